@@ -1,6 +1,8 @@
 //! Leg IK benchmarks: the analytical HRP-2 solve (target < 1 us) and the damped
 //! least-squares fallback on the 5-DOF legs of the humanoid_b fixture.
 
+#![allow(clippy::needless_range_loop)]
+
 use std::hint::black_box;
 use std::path::PathBuf;
 
@@ -27,7 +29,8 @@ fn bench_leg_ik(c: &mut Criterion) {
     let mut q = [0.0; 6];
     c.bench_function("leg_ik_hrp2_analytical", |b| {
         b.iter(|| {
-            ik.solve(black_box(&waist), black_box(&sole), &mut q).expect("solve");
+            ik.solve(black_box(&waist), black_box(&sole), &mut q)
+                .expect("solve");
             black_box(&q);
         })
     });

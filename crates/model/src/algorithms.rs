@@ -760,3 +760,36 @@ pub fn potential_energy(model: &Model, data: &Data) -> f64 {
 pub fn skew_matrix(v: &Vector3<f64>) -> Matrix3<f64> {
     skew(v)
 }
+
+/// Jacobian of one frame from the configuration alone (forward kinematics, then only the
+/// columns of the frame's supporting joints), written into `out` (6 x nv).
+pub fn compute_frame_jacobian(
+    model: &Model,
+    data: &mut Data,
+    q: &DVector<f64>,
+    frame: FrameIndex,
+    rf: ReferenceFrame,
+    out: &mut Matrix6xX<f64>,
+) {
+    forward_kinematics(model, data, q);
+    let f = &model.frames[frame];
+    let mut j = f.parent_joint;
+    while j > 0 {
+        let iv = model.idx_v[j];
+        let m = &data.omi[j];
+        match model.kinds[j] {
+            JointKind::FreeFlyer => {
+                for k in 0..6 {
+                    let col = m.act_motion(&unit_motion(k)).to_vector();
+                    data.j.set_column(iv + k, &col);
+                }
+            }
+            ref kind => {
+                let col = m.act_motion(&joint_subspace(kind)).to_vector();
+                data.j.set_column(iv, &col);
+            }
+        }
+        j = model.parents[j];
+    }
+    frame_jacobian(model, data, frame, rf, out);
+}

@@ -71,6 +71,9 @@
 //! beyond it the target is [`ModelError::Unreachable`], with shortfall
 //! `|hip - ankle| - (|t| + |s|)` (or `||t| - |s|| - |hip - ankle|` when too close).
 
+// Index loops over the parallel fixed-size per-joint arrays read better than zips here.
+#![allow(clippy::needless_range_loop)]
+
 use nalgebra::{DVector, Matrix3, Matrix6, Rotation3, Vector3, Vector6};
 
 use crate::error::ModelError;
@@ -106,10 +109,14 @@ pub enum LegIkMethod {
     /// Closed form for a six-joint leg of the HRP-2 kind (see the module doc): exact, about
     /// a microsecond, independent of the initial guess.
     Analytical,
-    /// Levenberg–Marquardt on the pose error, warm-started from the joint values passed in;
-    /// for any chain of one to [`MAX_LEG_DOF`] revolute joints. Exact for reachable targets
-    /// (including a five-joint leg's reachable poses); its answer depends on the initial
-    /// guess when several solutions exist.
+    /// Levenberg–Marquardt on the 6-D pose error `[position (m); rotation vector (rad)]`
+    /// with the chain's own Jacobian (fixed-size 6x6 normal equations, Cholesky), each
+    /// step projected onto the joint limits. Warm-started from the joint values passed in,
+    /// retried from the middle of the joint ranges; when only an unconstrained run
+    /// converges, the result is a [`ModelError::JointLimit`]. For any chain of one to
+    /// [`MAX_LEG_DOF`] revolute joints; converges to the exact pose for reachable targets
+    /// (including a five-joint leg's reachable poses, in the least-squares sense), and its
+    /// answer depends on the initial guess when several solutions exist.
     DampedLeastSquares,
 }
 
@@ -220,7 +227,29 @@ fn wrap(a: f64) -> f64 {
 /// Rotation error `log(R_target R^T)` as a rotation vector in the frame of both.
 #[inline]
 fn rotation_error(target: &Matrix3<f64>, current: &Matrix3<f64>) -> Vector3<f64> {
-    Rotation3::from_matrix_unchecked(target * current.transpose()).scaled_axis()
+    log3(&(target * current.transpose()))
+}
+
+/// The rotation vector of `r`, accurate to round-off for small angles (where an `acos` of
+/// the trace loses half the digits).
+#[inline]
+fn log3(r: &Matrix3<f64>) -> Vector3<f64> {
+    let v = 0.5
+        * Vector3::new(
+            r[(2, 1)] - r[(1, 2)],
+            r[(0, 2)] - r[(2, 0)],
+            r[(1, 0)] - r[(0, 1)],
+        );
+    let s = v.norm();
+    let c = 0.5 * (r.trace() - 1.0);
+    if c < 0.0 && s < 1e-6 {
+        // Near a half turn: the antisymmetric part vanishes.
+        return Rotation3::from_matrix_unchecked(*r).scaled_axis();
+    }
+    if s < 1e-300 {
+        return Vector3::zeros();
+    }
+    v * (s.atan2(c) / s)
 }
 
 impl LegIk {
@@ -492,10 +521,11 @@ impl LegIk {
     ///
     /// `q_leg` (length [`LegIk::dof`], hip first) receives the solution. With
     /// [`LegIkMethod::DampedLeastSquares`] its incoming values are the initial guess (when
-    /// finite); the analytical method ignores them. On error `q_leg` holds the best
-    /// attempt (the preferred branch, possibly outside the limits) or is left unchanged.
+    /// finite, else the middle of the joint ranges); the analytical method ignores them.
+    /// On error `q_leg` is left unchanged.
     ///
-    /// Does not allocate unless it returns an error.
+    /// The reach is checked before the limits: a target both too far and outside the
+    /// limits is reported as unreachable. Does not allocate unless it returns an error.
     ///
     /// # Errors
     /// - [`ModelError::Dimension`] if `q_leg.len() != self.dof()`;
@@ -583,7 +613,17 @@ impl LegIk {
         if da <= db { [a, b] } else { [b, a] }
     }
 
-    fn solve_closed(&self, c: &Closed, target: &Se3, q_out: &mut [f64]) -> Result<(), Failure> {
+    /// Enumerate the closed-form branches for `target` (foot in `H`), preferred first,
+    /// calling `visit` on each complete one (within the limits when `respect_limits`);
+    /// `visit` returns `true` to stop. `Ok` when at least one branch was visited, else the
+    /// failure of the preferred branch.
+    fn closed_branches<F: FnMut(&[f64; 6]) -> bool>(
+        &self,
+        c: &Closed,
+        target: &Se3,
+        respect_limits: bool,
+        mut visit: F,
+    ) -> Result<(), Failure> {
         let ta = target.mul(&c.foot_ankle);
         let ra = ta.rot;
         let pa = ta.trans;
@@ -610,39 +650,73 @@ impl LegIk {
         let delta = (-cc / rho).clamp(-1.0, 1.0).acos();
         let s = &c.sign;
         let mut first: Option<Failure> = None;
-        let mut best = [0.0; 6];
-        let mut note = |f: Failure, q: &[f64; 6], best: &mut [f64; 6]| {
+        let mut visited = false;
+        let fit = |k: usize, v: f64| -> Result<f64, Failure> {
+            if respect_limits {
+                self.fit(k, v)
+            } else {
+                Ok(wrap(v))
+            }
+        };
+        let mut note = |f: Failure| {
             if first.is_none() {
                 first = Some(f);
-                *best = *q;
             }
         };
         let mut q = [0.0; 6];
         let th0s = self.order(0, s[0], beta + delta, beta - delta);
         let n0 = if delta == 0.0 { 1 } else { 2 };
+        let (lt, ls) = (c.l_thigh, c.l_shank);
         for &th0 in th0s.iter().take(n0) {
             q[0] = s[0] * th0;
-            let q0 = match self.fit(0, q[0]) {
+            let rz = rot_z(th0);
+            let r = rz.transpose() * pa - h0;
+            let ryz = r.y.hypot(r.z);
+            // Reach first: it does not depend on the hip-roll branch.
+            let l2 = r.x * r.x + ryz * ryz;
+            let l = l2.sqrt();
+            let mut kappa = (l2 - lt * lt - ls * ls) / (2.0 * lt * ls);
+            if kappa > 1.0 {
+                let short = l - (lt + ls);
+                if short > REACH_TOLERANCE {
+                    let f = Failure::Reach {
+                        reason: "foot too far from the hip",
+                        shortfall: short,
+                    };
+                    note(f);
+                    continue;
+                }
+                kappa = 1.0;
+            } else if kappa < -1.0 {
+                let short = (lt - ls).abs() - l;
+                if short > REACH_TOLERANCE {
+                    let f = Failure::Reach {
+                        reason: "foot too close to the hip",
+                        shortfall: short,
+                    };
+                    note(f);
+                    continue;
+                }
+                kappa = -1.0;
+            }
+            let bend = kappa.acos();
+            let q0 = match fit(0, q[0]) {
                 Ok(v) => v,
                 Err(f) => {
-                    note(f, &q, &mut best);
+                    note(f);
                     continue;
                 }
             };
             q[0] = q0;
-            let th0 = s[0] * q0;
-            let rz = rot_z(th0);
-            let r = rz.transpose() * pa - h0;
-            let ryz = r.y.hypot(r.z);
             // The two hip-roll branches: thigh plane "down" (d_z < 0) or flipped.
             let down = r.y.atan2(-r.z);
             let th1s = self.order(1, s[1], down, down + std::f64::consts::PI);
             for &th1 in &th1s {
                 q[1] = s[1] * th1;
-                let q1 = match self.fit(1, q[1]) {
+                let q1 = match fit(1, q[1]) {
                     Ok(v) => v,
                     Err(f) => {
-                        note(f, &q, &mut best);
+                        note(f);
                         continue;
                     }
                 };
@@ -655,40 +729,6 @@ impl LegIk {
                     ryz
                 };
                 let dx = r.x;
-                let l2 = dx * dx + dz * dz;
-                let l = l2.sqrt();
-                let (lt, ls) = (c.l_thigh, c.l_shank);
-                let mut kappa = (l2 - lt * lt - ls * ls) / (2.0 * lt * ls);
-                if kappa > 1.0 {
-                    let short = l - (lt + ls);
-                    if short > REACH_TOLERANCE {
-                        note(
-                            Failure::Reach {
-                                reason: "foot too far from the hip",
-                                shortfall: short,
-                            },
-                            &q,
-                            &mut best,
-                        );
-                        continue;
-                    }
-                    kappa = 1.0;
-                } else if kappa < -1.0 {
-                    let short = (lt - ls).abs() - l;
-                    if short > REACH_TOLERANCE {
-                        note(
-                            Failure::Reach {
-                                reason: "foot too close to the hip",
-                                shortfall: short,
-                            },
-                            &q,
-                            &mut best,
-                        );
-                        continue;
-                    }
-                    kappa = -1.0;
-                }
-                let bend = kappa.acos();
                 let n3 = if bend == 0.0 { 1 } else { 2 };
                 let th3s = self.order(3, s[3], c.phi + bend, c.phi - bend);
                 let r01 = rz * rot_x(th1);
@@ -697,10 +737,10 @@ impl LegIk {
                 let th5 = (-m[(1, 2)]).atan2(m[(1, 1)]);
                 for &th3 in th3s.iter().take(n3) {
                     q[3] = s[3] * th3;
-                    let q3 = match self.fit(3, q[3]) {
+                    let q3 = match fit(3, q[3]) {
                         Ok(v) => v,
                         Err(f) => {
-                            note(f, &q, &mut best);
+                            note(f);
                             continue;
                         }
                     };
@@ -716,30 +756,67 @@ impl LegIk {
                     q[5] = s[5] * th5;
                     let mut ok = true;
                     for k in [2, 4, 5] {
-                        match self.fit(k, q[k]) {
+                        match fit(k, q[k]) {
                             Ok(v) => q[k] = v,
                             Err(f) => {
-                                note(f, &q, &mut best);
+                                note(f);
                                 ok = false;
                                 break;
                             }
                         }
                     }
                     if ok {
-                        q_out.copy_from_slice(&q);
-                        return Ok(());
+                        visited = true;
+                        if visit(&q) {
+                            return Ok(());
+                        }
                     }
                 }
             }
         }
-        let f = first.unwrap_or(Failure::Reach {
+        if visited {
+            return Ok(());
+        }
+        Err(first.unwrap_or(Failure::Reach {
             reason: "no solution branch",
             shortfall: 0.0,
+        }))
+    }
+
+    fn solve_closed(&self, c: &Closed, target: &Se3, q_out: &mut [f64]) -> Result<(), Failure> {
+        self.closed_branches(c, target, true, |q| {
+            q_out.copy_from_slice(q);
+            true
+        })
+    }
+
+    /// All closed-form solutions (at most 8: two hip-yaw roots, two hip-roll branches, two
+    /// knee branches) for a leg of the HRP-2 kind, in the order of preference of
+    /// [`LegIk::solve`] (whose answer is the first one when `within_limits`). With
+    /// `within_limits == false` the joint limits are ignored (angles wrapped into
+    /// `(-pi, pi]`). Returns the number written into `out`; 0 for an unreachable target or a
+    /// leg solved by least squares.
+    pub fn solutions(
+        &self,
+        waist_world: &Se3,
+        foot_world: &Se3,
+        within_limits: bool,
+        out: &mut [[f64; 6]; 8],
+    ) -> usize {
+        let Some(c) = &self.closed else {
+            return 0;
+        };
+        let target = self
+            .leg_in_waist
+            .inverse()
+            .mul(&waist_world.inverse().mul(foot_world));
+        let mut n = 0;
+        let _ = self.closed_branches(c, &target, within_limits, |q| {
+            out[n] = *q;
+            n += 1;
+            n == out.len()
         });
-        if let Failure::Limit { .. } = f {
-            q_out.copy_from_slice(&best);
-        }
-        Err(f)
+        n
     }
 
     /// Pose residual `[p_target - p; log(R_target R^T)]` in `H`, and the current joint axes
@@ -766,9 +843,15 @@ impl LegIk {
         (Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z), foot.trans)
     }
 
-    /// Levenberg–Marquardt from `x`; returns the residual norm reached.
-    fn lm(&self, target: &Se3, x: &mut [f64; MAX_LEG_DOF]) -> f64 {
+    /// Levenberg–Marquardt from `x` (projected onto the joint limits when `project`);
+    /// returns the residual norm reached.
+    fn lm(&self, target: &Se3, x: &mut [f64; MAX_LEG_DOF], project: bool) -> f64 {
         let n = self.dof;
+        if project {
+            for k in 0..n {
+                x[k] = x[k].clamp(self.lower[k], self.upper[k]);
+            }
+        }
         let mut axes_now = self.axes;
         let (mut e, mut p) = self.residual(x, target, &mut axes_now);
         let mut en = e.norm();
@@ -807,6 +890,9 @@ impl LegIk {
                 let mut xn = *x;
                 for k in 0..n {
                     xn[k] += dx[k];
+                    if project {
+                        xn[k] = xn[k].clamp(self.lower[k], self.upper[k]);
+                    }
                 }
                 let mut axes_try = self.axes;
                 let (e2, p2) = self.residual(&xn, target, &mut axes_try);
@@ -845,17 +931,27 @@ impl LegIk {
         for k in 0..n {
             x[k] = if warm { q_out[k] } else { mid(k) };
         }
-        let mut res = self.lm(target, &mut x);
+        let start = x;
+        let mut res = self.lm(target, &mut x, true);
         if res > DLS_TOLERANCE {
-            // Retry from the middle of the joint ranges with the knee-like joints bent.
+            // Retry from the middle of the joint ranges.
             let mut y = [0.0; MAX_LEG_DOF];
             for (k, v) in y.iter_mut().enumerate().take(n) {
                 *v = mid(k);
             }
-            let r2 = self.lm(target, &mut y);
+            let r2 = self.lm(target, &mut y, true);
             if r2 < res {
                 res = r2;
                 x = y;
+            }
+        }
+        if res > DLS_TOLERANCE {
+            // Reachable only outside the limits? Then report the joint limit.
+            let mut z = start;
+            let r3 = self.lm(target, &mut z, false);
+            if r3 <= DLS_TOLERANCE {
+                res = r3;
+                x = z;
             }
         }
         if res > DLS_TOLERANCE {
@@ -870,15 +966,16 @@ impl LegIk {
             match self.fit(k, x[k]) {
                 Ok(v) => q[k] = v,
                 Err(f) => {
-                    q[k] = wrap(x[k]);
                     err.get_or_insert(f);
                 }
             }
         }
-        q_out.copy_from_slice(&q[..n]);
         match err {
             Some(f) => Err(f),
-            None => Ok(()),
+            None => {
+                q_out.copy_from_slice(&q[..n]);
+                Ok(())
+            }
         }
     }
 }
@@ -906,7 +1003,8 @@ mod tests {
         let d = std::f64::consts::PI / 180.0;
         // (axis in the joint frame, placement translation, limits)
         let rt = hip_rot.transpose();
-        let spec: [(Vector3<f64>, Vector3<f64>, (f64, f64)); 6] = [
+        type Spec = (Vector3<f64>, Vector3<f64>, (f64, f64));
+        let spec: [Spec; 6] = [
             (
                 rt * Vector3::z(),
                 Vector3::new(0.0, -0.06, 0.0),

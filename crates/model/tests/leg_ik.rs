@@ -6,6 +6,8 @@
 //! `humanoid_c.urdf` (HRP-2-kind legs of other dimensions, rotated joint frames) and
 //! `humanoid_b.urdf` (5-DOF legs).
 
+#![allow(clippy::needless_range_loop)]
+
 use std::path::PathBuf;
 
 use model::ik::{LegIk, LegIkMethod, REACH_TOLERANCE};
@@ -19,6 +21,14 @@ use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
 
 const DEG: f64 = std::f64::consts::PI / 180.0;
+
+/// Proptest configuration: `cases` random cases, no failure-persistence files.
+fn config(cases: u32) -> Config {
+    Config {
+        failure_persistence: None,
+        ..Config::with_cases(cases)
+    }
+}
 
 fn repo_path(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
@@ -97,7 +107,11 @@ fn hrp2_spec(side: f64) -> LegSpec {
 /// Add a free-flyer waist and the given legs (prefix, spec) to a new model.
 fn build(legs: &[(&str, &str, LegSpec)]) -> Model {
     let mut m = Model::new("programmatic");
-    let inertia = Inertia::new(1.0, Vector3::new(0.0, 0.0, -0.05), Matrix3::identity() * 0.01);
+    let inertia = Inertia::new(
+        1.0,
+        Vector3::new(0.0, 0.0, -0.05),
+        Matrix3::identity() * 0.01,
+    );
     let ff = m.add_joint(
         0,
         JointKind::FreeFlyer,
@@ -131,7 +145,10 @@ fn build(legs: &[(&str, &str, LegSpec)]) -> Model {
         for k in 0..6 {
             let r = spec.frame_rot[k];
             // Placement in the parent frame: rotation parent^T r, offset in parent axes.
-            let placement = Se3::new(parent_rot.transpose() * r, parent_rot.transpose() * offsets[k]);
+            let placement = Se3::new(
+                parent_rot.transpose() * r,
+                parent_rot.transpose() * offsets[k],
+            );
             parent = m.add_joint(
                 parent,
                 JointKind::Revolute {
@@ -206,7 +223,13 @@ fn generic_programmatic() -> Model {
 }
 
 /// The world placement of `frame` and of the waist of `ik` for `q`, by the model's FK.
-fn model_fk(model: &Model, data: &mut Data, ik: &LegIk, q: &DVector<f64>, frame: &str) -> (Se3, Se3) {
+fn model_fk(
+    model: &Model,
+    data: &mut Data,
+    ik: &LegIk,
+    q: &DVector<f64>,
+    frame: &str,
+) -> (Se3, Se3) {
     forward_kinematics(model, data, q);
     update_frame_placements(model, data);
     let fid = model.frame_id(frame).expect("frame");
@@ -215,9 +238,9 @@ fn model_fk(model: &Model, data: &mut Data, ik: &LegIk, q: &DVector<f64>, frame:
 
 fn pose_error(a: &Se3, b: &Se3) -> f64 {
     let dp = (a.trans - b.trans).norm();
-    let dr = Rotation3::from_matrix_unchecked(a.rot * b.rot.transpose())
-        .scaled_axis()
-        .norm();
+    // Frobenius norm of the rotation difference (= 2 sqrt(2) sin(angle / 2)): accurate to
+    // round-off, unlike an acos of the trace.
+    let dr = (a.rot - b.rot).norm() / std::f64::consts::SQRT_2;
     dp.max(dr)
 }
 
@@ -267,7 +290,7 @@ fn check_round_trip(model: &Model, hip: &str, foot: &str, method: LegIkMethod, c
     let ik = LegIk::new(model, hip, foot).unwrap();
     assert_eq!(ik.method(), method, "{hip} -> {foot}");
     let data = std::cell::RefCell::new(Data::new(model));
-    let mut runner = TestRunner::new(Config::with_cases(cases));
+    let mut runner = TestRunner::new(config(cases));
     let strategy = (
         prop::array::uniform6(0.0f64..1.0),
         base_strategy(),
@@ -291,15 +314,34 @@ fn check_round_trip(model: &Model, hip: &str, foot: &str, method: LegIkMethod, c
             ik.write_into(&q_ik[..n], &mut q2);
             let (_, reached) = model_fk(model, &mut data.borrow_mut(), &ik, &q2, foot);
             let err = pose_error(&reached, &target);
-            prop_assert!(err < 1e-9, "pose error {err:e} for q = {:?} -> {:?}", &q_true[..n], &q_ik[..n]);
+            prop_assert!(
+                err < 1e-9,
+                "pose error {err:e} for q = {:?} -> {:?}",
+                &q_true[..n],
+                &q_ik[..n]
+            );
             if method == LegIkMethod::Analytical {
-                for k in 0..n {
-                    prop_assert!(
-                        (q_ik[k] - q_true[k]).abs() < 1e-8,
-                        "joint {k}: {:?} vs {:?}",
-                        &q_ik[..n],
-                        &q_true[..n]
-                    );
+                // The true configuration is one of the branches within the limits, the
+                // answer is the first of them, and each of them reaches the target.
+                let mut sols = [[0.0; 6]; 8];
+                let count = ik.solutions(&waist, &target, true, &mut sols);
+                prop_assert!(count >= 1);
+                prop_assert_eq!(sols[0], q_ik);
+                let same = |a: &[f64; 6], b: &[f64; 6]| (0..6).all(|k| (a[k] - b[k]).abs() < 1e-8);
+                prop_assert!(
+                    sols[..count].iter().any(|s| same(s, &q_true)),
+                    "{:?} not among {:?}",
+                    q_true,
+                    &sols[..count]
+                );
+                if count == 1 {
+                    prop_assert!(same(&q_ik, &q_true), "unique: {q_ik:?} vs {q_true:?}");
+                }
+                for s in &sols[..count] {
+                    let mut q3 = q.clone();
+                    ik.write_into(s, &mut q3);
+                    let (_, r3) = model_fk(model, &mut data.borrow_mut(), &ik, &q3, foot);
+                    prop_assert!(pose_error(&r3, &target) < 1e-9, "branch {s:?}");
                 }
             }
             Ok(())
@@ -323,7 +365,13 @@ fn round_trip_programmatic_stressed_closed_form() {
 #[test]
 fn round_trip_programmatic_generic_leg_uses_least_squares() {
     let m = generic_programmatic();
-    check_round_trip(&m, "GLEG_JOINT0", "g_sole", LegIkMethod::DampedLeastSquares, 200);
+    check_round_trip(
+        &m,
+        "GLEG_JOINT0",
+        "g_sole",
+        LegIkMethod::DampedLeastSquares,
+        200,
+    );
 }
 
 #[test]
@@ -345,8 +393,20 @@ fn round_trip_humanoid_b_five_dof_least_squares() {
     let m = load("tests/fixtures/humanoid_b.urdf");
     let ik = LegIk::new(&m, "r_hip_pitch", "right_sole").unwrap();
     assert_eq!(ik.dof(), 5);
-    check_round_trip(&m, "r_hip_pitch", "right_sole", LegIkMethod::DampedLeastSquares, 150);
-    check_round_trip(&m, "l_hip_pitch", "left_sole", LegIkMethod::DampedLeastSquares, 150);
+    check_round_trip(
+        &m,
+        "r_hip_pitch",
+        "right_sole",
+        LegIkMethod::DampedLeastSquares,
+        150,
+    );
+    check_round_trip(
+        &m,
+        "l_hip_pitch",
+        "left_sole",
+        LegIkMethod::DampedLeastSquares,
+        150,
+    );
 }
 
 #[test]
@@ -415,7 +475,11 @@ fn method_detection() {
     let mut short = [0.0; 5];
     assert!(matches!(
         ik.solve(&Se3::identity(), &Se3::identity(), &mut short),
-        Err(ModelError::Dimension { expected: 6, got: 5, .. })
+        Err(ModelError::Dimension {
+            expected: 6,
+            got: 5,
+            ..
+        })
     ));
 }
 
@@ -440,13 +504,8 @@ fn unreachable_targets_report_the_shortfall() {
         let ik = LegIk::new(&m, hip_joint, foot).unwrap();
         let (hip, ankle_sole) = hrp2_centres(&m, &ik, foot);
         let reach = ik.max_reach().unwrap();
-        let mut runner = TestRunner::new(Config::with_cases(200));
-        let strategy = (
-            -0.6f64..0.6,
-            -0.6f64..0.6,
-            1e-4f64..0.3,
-            base_strategy(),
-        );
+        let mut runner = TestRunner::new(config(200));
+        let strategy = (-0.6f64..0.6, -0.6f64..0.6, 1e-4f64..0.3, base_strategy());
         runner
             .run(&strategy, |(ax, ay, extra, base)| {
                 // Foot flat and unyawed, ankle at distance reach + extra from the hip centre
@@ -489,8 +548,11 @@ fn knee_stretch_tolerance() {
         assert!(err <= extra + 1e-12, "{err}");
     }
     // Beyond the tolerance: unreachable.
-    let target =
-        Se3::new(Matrix3::identity(), hip + dir * (reach + 2.0 * REACH_TOLERANCE)).mul(&ankle_sole);
+    let target = Se3::new(
+        Matrix3::identity(),
+        hip + dir * (reach + 2.0 * REACH_TOLERANCE),
+    )
+    .mul(&ankle_sole);
     let mut q = [0.0; 6];
     let e = ik.solve(&Se3::identity(), &target, &mut q).unwrap_err();
     assert!(
@@ -506,7 +568,10 @@ fn least_squares_unreachable_reports_the_residual() {
     // A 5-DOF leg cannot roll its foot independently: a rolled foot under the hip.
     let q0 = [-0.4, 0.0, 0.0, 0.8, -0.4];
     let foot = ik.foot_in_waist(&q0);
-    let rolled = Se3::new(*Rotation3::from_euler_angles(0.3, 0.0, 0.0).matrix() * foot.rot, foot.trans);
+    let rolled = Se3::new(
+        *Rotation3::from_euler_angles(0.3, 0.0, 0.0).matrix() * foot.rot,
+        foot.trans,
+    );
     let mut q = q0;
     match ik.solve(&Se3::identity(), &rolled, &mut q) {
         Err(ModelError::Unreachable { shortfall, .. }) => assert!(shortfall > 1e-3, "{shortfall}"),
@@ -527,8 +592,9 @@ fn check_limit_violations(model: &Model, hip: &str, foot: &str, cases: u32) {
     let ik = LegIk::new(model, hip, foot).unwrap();
     let n = ik.dof();
     let data = std::cell::RefCell::new(Data::new(model));
+    let violations = std::cell::Cell::new(0u32);
     let (lo, hi) = ik.limits();
-    let mut runner = TestRunner::new(Config::with_cases(cases));
+    let mut runner = TestRunner::new(config(cases));
     let strategy = (
         prop::array::uniform6(0.1f64..0.9),
         base_strategy(),
@@ -543,21 +609,82 @@ fn check_limit_violations(model: &Model, hip: &str, foot: &str, cases: u32) {
             let mut q = model.neutral();
             let mut q_true = [0.0; 6];
             configure(model, &ik, &u, &base, &mut q, &mut q_true[..n]);
-            q_true[k] = if upper { hi[k] + excess } else { lo[k] - excess };
+            q_true[k] = if upper {
+                hi[k] + excess
+            } else {
+                lo[k] - excess
+            };
             ik.write_into(&q_true[..n], &mut q);
             let (waist, target) = model_fk(model, &mut data.borrow_mut(), &ik, &q, foot);
+            // Every branch ignoring the limits reaches the target, the true configuration
+            // is one of them; the error is due exactly when none is within the limits.
+            let mut all = [[0.0; 6]; 8];
+            let n_all = ik.solutions(&waist, &target, false, &mut all);
+            let wrapped = |a: f64, b: f64| {
+                let d = (a - b).rem_euclid(std::f64::consts::TAU);
+                d.min(std::f64::consts::TAU - d) < 1e-8
+            };
+            prop_assert!(
+                all[..n_all]
+                    .iter()
+                    .any(|s| (0..n).all(|j| wrapped(s[j], q_true[j]))),
+                "{q_true:?} not among {:?}",
+                &all[..n_all]
+            );
+            let within = all[..n_all]
+                .iter()
+                .filter(|s| (0..n).all(|j| s[j] >= lo[j] && s[j] <= hi[j]))
+                .count();
             let mut q_ik = q_true;
             match ik.solve(&waist, &target, &mut q_ik[..n]) {
-                Err(ModelError::JointLimit { joint, value, lower, upper }) => {
-                    prop_assert_eq!(&joint, &ik.joint_names()[k]);
-                    prop_assert!((value - q_true[k]).abs() < 1e-8, "{value} vs {}", q_true[k]);
-                    prop_assert_eq!((lower, upper), (lo[k], hi[k]));
+                Err(ModelError::JointLimit {
+                    joint,
+                    value,
+                    lower,
+                    upper,
+                }) => {
+                    prop_assert_eq!(within, 0);
+                    let j = ik.joint_names().iter().position(|nm| *nm == joint);
+                    prop_assert!(j.is_some(), "{joint}");
+                    prop_assert!(
+                        value < lower || value > upper,
+                        "{value} in [{lower}, {upper}]"
+                    );
+                    prop_assert_eq!((lower, upper), (lo[j.unwrap()], hi[j.unwrap()]));
+                    // The preferred branch is the sampled one: its violated joint is named.
+                    if (0..n).all(|j| wrapped(all[0][j], q_true[j])) {
+                        prop_assert_eq!(&joint, &ik.joint_names()[k]);
+                        prop_assert!((value - q_true[k]).abs() < 1e-8, "{value} vs {}", q_true[k]);
+                    }
                 }
-                other => prop_assert!(false, "joint {k} at {}: expected JointLimit, got {other:?}", q_true[k]),
+                Ok(()) => {
+                    prop_assert!(
+                        within > 0,
+                        "solved {q_ik:?} although no branch is within limits"
+                    );
+                    let mut q2 = q.clone();
+                    ik.write_into(&q_ik[..n], &mut q2);
+                    let (_, r2) = model_fk(model, &mut data.borrow_mut(), &ik, &q2, foot);
+                    prop_assert!(pose_error(&r2, &target) < 1e-9);
+                }
+                other => prop_assert!(
+                    false,
+                    "joint {k} at {}: expected JointLimit, got {other:?}",
+                    q_true[k]
+                ),
+            }
+            if within == 0 {
+                violations.set(violations.get() + 1);
             }
             Ok(())
         })
         .unwrap();
+    // Most samples have no branch within the limits: the test does exercise JointLimit.
+    assert!(
+        violations.get() > cases / 2,
+        "{} of {cases}",
+        violations.get()
+    );
 }
 
 #[test]
@@ -589,4 +716,28 @@ fn write_into_and_read_from_use_idx_q() {
     let mut back = [0.0; 6];
     ik.read_from(&q, &mut back);
     assert_eq!(back, leg);
+}
+
+#[test]
+fn least_squares_reports_joint_limits() {
+    let m = load("tests/fixtures/humanoid_b.urdf");
+    let ik = LegIk::new(&m, "r_hip_pitch", "right_sole").unwrap();
+    let (lo, hi) = ik.limits();
+    // Hip yaw 0.1 rad beyond its upper limit, the rest well inside.
+    let q_true = [-0.5, 0.1, hi[2] + 0.1, 0.9, -0.4];
+    let foot = ik.foot_in_waist(&q_true);
+    let mut q = q_true;
+    match ik.solve(&Se3::identity(), &foot, &mut q) {
+        Err(ModelError::JointLimit { joint, value, .. }) => {
+            assert_eq!(joint, "r_hip_yaw");
+            assert!((value - q_true[2]).abs() < 1e-8, "{value}");
+        }
+        other => panic!("expected JointLimit, got {other:?}"),
+    }
+    // Within the limits, from a start 0.3 rad off on every joint: solved.
+    let q_ok = [-0.5, 0.1, lo[2] + 0.2, 0.9, -0.4];
+    let foot = ik.foot_in_waist(&q_ok);
+    let mut q = [-0.2, 0.4, lo[2] + 0.5, 0.6, -0.1];
+    ik.solve(&Se3::identity(), &foot, &mut q).unwrap();
+    assert!(pose_error(&ik.foot_in_waist(&q), &foot) < 1e-9);
 }

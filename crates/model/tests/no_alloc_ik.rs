@@ -1,5 +1,6 @@
 //! `LegIk::solve` does not allocate on success (counting global allocator).
 #![allow(unsafe_code)]
+#![allow(clippy::needless_range_loop)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -64,7 +65,14 @@ fn solve_does_not_allocate() {
     let mut targets_b = Vec::new();
     for i in 0..50 {
         let s = i as f64 / 50.0;
-        let q = [0.2 * s - 0.1, 0.1 * s, -0.45 - 0.3 * s, 0.87 + 0.4 * s, -0.42, 0.05 * s];
+        let q = [
+            0.2 * s - 0.1,
+            0.1 * s,
+            -0.45 - 0.3 * s,
+            0.87 + 0.4 * s,
+            -0.42,
+            0.05 * s,
+        ];
         targets.push(waist.mul(&ik.foot_in_waist(&q)));
         let qb = [-0.4 - 0.2 * s, 0.1 * s, 0.1 - 0.2 * s, 0.8 + 0.3 * s, -0.4];
         targets_b.push((qb, waist.mul(&ik_b.foot_in_waist(&qb))));
@@ -86,7 +94,12 @@ fn solve_does_not_allocate() {
     }
     let after = allocations();
     assert_eq!(solved, 100);
-    assert_eq!(after - before, 0, "solve allocated {} times", after - before);
+    assert_eq!(
+        after - before,
+        0,
+        "solve allocated {} times",
+        after - before
+    );
     // The counter works.
     let v = std::hint::black_box(vec![Matrix3::<f64>::identity(); 3]);
     assert!(allocations() > after, "{}", v.len());

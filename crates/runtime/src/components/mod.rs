@@ -1,0 +1,57 @@
+//! The components that exist today: the robot and the motion generator (with their
+//! pluggable backends), and the small counter/echo components the transports are tested
+//! with. [`build_component`] is the one table from a component kind to its constructor,
+//! shared by the CLI (`walkvision serve KIND`), scenarios, tests and benchmarks.
+
+pub mod motion;
+pub mod robot;
+pub mod script;
+pub mod servo;
+pub mod test_gait;
+pub mod testing;
+
+use crate::component::{Task, build};
+use crate::error::{Result, RuntimeError};
+
+/// Component kinds known to [`build_component`].
+pub const KINDS: &[&str] = &[
+    "robot",
+    "motion-generator",
+    "footstep-script",
+    "counter",
+    "echo",
+];
+
+/// Builds a component of `kind` from its TOML configuration table.
+///
+/// - `robot`: [`robot::Robot`] over the [`servo::ServoRobot`] backend (the `sim`
+///   backend plugs in the same way once the simulator lands);
+/// - `motion-generator`: [`motion::MotionGenerator`] over the [`test_gait::TestGait`]
+///   engine (the `walk` + `stabilizer` engine plugs in the same way);
+/// - `footstep-script`: [`script::FootstepScript`], timed footstep requests;
+/// - `counter`, `echo`: [`testing::Counter`], [`testing::Echo`].
+pub fn build_component(kind: &str, config: toml::Value) -> Result<Box<dyn Task>> {
+    match kind {
+        "robot" => build::<robot::Robot<servo::ServoRobot>>(config),
+        "motion-generator" | "motion_generator" => {
+            build::<motion::MotionGenerator<test_gait::TestGait>>(config)
+        }
+        "footstep-script" | "footstep_script" => build::<script::FootstepScript>(config),
+        "counter" => build::<testing::Counter>(config),
+        "echo" => build::<testing::Echo>(config),
+        other => Err(RuntimeError::Config {
+            what: format!("component kind {other:?}"),
+            reason: format!("unknown; known kinds: {}", KINDS.join(", ")),
+        }),
+    }
+}
+
+pub(crate) fn period_ns(what: &str, rate_hz: f64) -> Result<u64> {
+    if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 100_000.0) {
+        return Err(RuntimeError::Config {
+            what: what.to_owned(),
+            reason: format!("rate_hz {rate_hz} must be in (0, 100000]"),
+        });
+    }
+    Ok((1e9 / rate_hz).round() as u64)
+}

@@ -1,0 +1,218 @@
+//! Scenarios as data: a TOML file naming the robot, the seed, the duration and the
+//! components (kind + typed configuration table). The same file runs in-process
+//! ([`run_in_process`]) or distributed (one `walkvision serve KIND` process per component).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::components::build_component;
+use crate::error::{Result, RuntimeError};
+use crate::inprocess::InProcess;
+use crate::node::ZenohOptions;
+
+fn default_robot() -> String {
+    "hrp2".into()
+}
+
+/// One component of a scenario.
+#[derive(Deserialize, Serialize, Clone, Debug)]
+#[serde(deny_unknown_fields)]
+pub struct ComponentEntry {
+    /// Kind, one of [`crate::components::KINDS`].
+    pub kind: String,
+    /// Its configuration table (typed and checked by the component).
+    #[serde(default = "empty_table")]
+    pub config: toml::Value,
+}
+
+fn empty_table() -> toml::Value {
+    toml::Value::Table(toml::map::Map::new())
+}
+
+/// Distributed-mode settings of a scenario.
+#[derive(Deserialize, Serialize, Clone, Debug, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct DistributedConfig {
+    /// TCP port the first component (the robot) listens on, on 127.0.0.1; the others
+    /// connect to it. 0 = pick a free port.
+    pub port: u16,
+    /// Extra Zenoh options applied to every process (credentials, scouting).
+    pub zenoh: ZenohOptions,
+    /// Extra seconds the robot runs before and after the others.
+    pub margin_s: f64,
+}
+
+/// A scenario file.
+#[derive(Deserialize, Serialize, Clone, Debug)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Scenario name.
+    pub name: String,
+    /// Robot name (`<robot>` of the key expressions). Default `"hrp2"`.
+    #[serde(default = "default_robot")]
+    pub robot: String,
+    /// Seed; given to every component whose configuration has no `seed` of its own and
+    /// whose kind takes one (the robot).
+    #[serde(default)]
+    pub seed: u64,
+    /// Simulated duration (s).
+    pub duration_s: f64,
+    /// Components, in tick order (the robot first).
+    #[serde(default, rename = "component")]
+    pub components: Vec<ComponentEntry>,
+    /// Distributed-mode settings.
+    #[serde(default)]
+    pub distributed: DistributedConfig,
+}
+
+const SEEDED_KINDS: &[&str] = &["robot"];
+
+impl Scenario {
+    /// Parses a scenario from TOML text; `what` names the source in errors.
+    pub fn from_toml_str(text: &str, what: &str) -> Result<Self> {
+        let s: Scenario = toml::from_str(text).map_err(|e| RuntimeError::Config {
+            what: what.to_owned(),
+            reason: e.to_string(),
+        })?;
+        if !(s.duration_s.is_finite() && s.duration_s > 0.0) {
+            return Err(RuntimeError::Config {
+                what: what.to_owned(),
+                reason: format!("duration_s {} must be > 0", s.duration_s),
+            });
+        }
+        if s.components.is_empty() {
+            return Err(RuntimeError::Config {
+                what: what.to_owned(),
+                reason: "no [[component]]".into(),
+            });
+        }
+        Ok(s)
+    }
+
+    /// Reads and parses a scenario file.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| RuntimeError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The configuration table of component `i`, with the scenario seed filled in.
+    pub fn component_config(&self, i: usize) -> toml::Value {
+        let e = &self.components[i];
+        let mut c = e.config.clone();
+        if SEEDED_KINDS.contains(&e.kind.as_str())
+            && let toml::Value::Table(t) = &mut c
+            && !t.contains_key("seed")
+        {
+            t.insert("seed".into(), toml::Value::Integer(self.seed as i64));
+        }
+        c
+    }
+}
+
+/// What an in-process run produced.
+#[derive(Serialize, Deserialize, Clone, Debug)]
+pub struct RunSummary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Simulated time (s).
+    pub sim_s: f64,
+    /// Wall time (s).
+    pub wall_s: f64,
+    /// Simulated / wall time.
+    pub realtime_factor: f64,
+    /// Messages routed per topic.
+    pub messages: Vec<(String, u64)>,
+    /// Per-component summaries.
+    pub components: Vec<(String, serde_json::Value)>,
+    /// Last robot configuration `q`, if a robot ran.
+    pub final_q: Vec<f64>,
+    /// Whether the robot reported a fall.
+    pub fallen: bool,
+    /// MCAP log, if written.
+    pub mcap: Option<PathBuf>,
+}
+
+/// Builds the in-process scheduler of `scenario`.
+pub fn build_in_process(scenario: &Scenario) -> Result<InProcess> {
+    let mut sched = InProcess::new(&scenario.robot);
+    for (i, e) in scenario.components.iter().enumerate() {
+        sched.add(build_component(&e.kind, scenario.component_config(i))?)?;
+    }
+    Ok(sched)
+}
+
+/// Runs `scenario` in-process; writes `DIR/<name>.mcap` and `DIR/summary.json` when
+/// `out_dir` is given. `progress(sim_s)` is called every 10 ms of simulated time.
+pub fn run_in_process(
+    scenario: &Scenario,
+    out_dir: Option<&Path>,
+    mut progress: impl FnMut(f64),
+) -> Result<RunSummary> {
+    let mut sched = build_in_process(scenario)?;
+    if let Some(d) = out_dir {
+        sched.record_to(&d.join(format!("{}.mcap", scenario.name)))?;
+    }
+    let t0 = Instant::now();
+    let end_ns = (scenario.duration_s * 1e9).round() as u64;
+    sched.start()?;
+    sched.run_until(end_ns, 10_000_000, |t| progress(t as f64 * 1e-9))?;
+    let robot_name = scenario
+        .components
+        .iter()
+        .enumerate()
+        .find(|(_, c)| c.kind == "robot")
+        .and_then(|(i, _)| {
+            scenario
+                .component_config(i)
+                .get("name")
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .or_else(|| Some("robot".to_owned()))
+        });
+    let (final_q, fallen) = robot_name
+        .as_deref()
+        .and_then(|n| sched.io(n))
+        .map(|io| {
+            let s = io.outbox.state.msg();
+            (s.q.clone(), s.fallen)
+        })
+        .unwrap_or_default();
+    let names = sched.names();
+    let components = names
+        .iter()
+        .map(|n| (n.clone(), sched.summary(n).unwrap_or_default()))
+        .collect();
+    let messages = sched
+        .routed()
+        .into_iter()
+        .filter(|(_, n)| *n > 0)
+        .map(|(t, n)| (t.name().to_owned(), n))
+        .collect();
+    let sim_s = sched.now_ns() as f64 * 1e-9;
+    let mcap = sched.stop()?;
+    let wall_s = t0.elapsed().as_secs_f64();
+    let summary = RunSummary {
+        scenario: scenario.name.clone(),
+        sim_s,
+        wall_s,
+        realtime_factor: sim_s / wall_s.max(1e-9),
+        messages,
+        components,
+        final_q,
+        fallen,
+        mcap,
+    };
+    if let Some(d) = out_dir {
+        let p = d.join("summary.json");
+        let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
+        std::fs::write(&p, text).map_err(|source| RuntimeError::Io {
+            path: p.display().to_string(),
+            source,
+        })?;
+    }
+    Ok(summary)
+}

@@ -1,0 +1,196 @@
+//! Robot, motion generator and footstep script as separate OS processes over Zenoh on
+//! 127.0.0.1. The test binary re-executes itself (`child_node`, ignored when run
+//! normally) to host each node.
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use runtime::components::build_component;
+use runtime::node::{NodeOptions, NodeReport, run_node};
+use runtime::scenario::{Scenario, run_in_process};
+
+const CHILD_ENV: &str = "WALKVISION_TEST_CHILD";
+
+/// Hosts one node when re-executed by a test; does nothing otherwise.
+#[test]
+#[ignore = "helper: run by the multi-process tests as a child process"]
+fn child_node() {
+    let Ok(spec) = std::env::var(CHILD_ENV) else {
+        return;
+    };
+    let spec: serde_json::Value = serde_json::from_str(&spec).unwrap();
+    let kind = spec["kind"].as_str().unwrap();
+    let cfg: toml::Value = toml::from_str(spec["config"].as_str().unwrap()).unwrap();
+    let task = build_component(kind, cfg).unwrap();
+    let mut o = NodeOptions::new("hrp2");
+    o.verbose = true;
+    let ep = spec["endpoint"].as_str().unwrap().to_owned();
+    if spec["listen"].as_bool().unwrap() {
+        o.zenoh.listen = vec![ep];
+    } else {
+        o.zenoh.connect = vec![ep];
+    }
+    o.duration = Some(Duration::from_secs_f64(spec["duration"].as_f64().unwrap()));
+    let r = run_node(task, &o).unwrap();
+    std::fs::write(
+        spec["report"].as_str().unwrap(),
+        serde_json::to_string(&r).unwrap(),
+    )
+    .unwrap();
+}
+
+/// The walk scenario, with the motion generator's sensor timeout raised from 20 to 100 ms:
+/// these tests share two cores with whatever else runs, and a robot process descheduled
+/// for tens of ms would (correctly) stop the walk. The 20 ms behaviour itself is tested
+/// in-process, on simulated time.
+fn walk_scenario() -> Scenario {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/walk.toml");
+    let mut sc = Scenario::from_file(&path).unwrap();
+    let mg = sc.components[1].config.as_table_mut().unwrap();
+    mg.insert("sensor_timeout_ms".into(), toml::Value::Float(100.0));
+    sc
+}
+
+/// One multi-process test at a time (each runs three processes).
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+struct Node {
+    child: Child,
+    report: PathBuf,
+}
+
+impl Node {
+    fn spawn(sc: &Scenario, i: usize, port: u16, listen: bool, secs: f64, tag: &str) -> Node {
+        let dir = std::env::temp_dir().join(format!("wv-mp-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let report = dir.join(format!("{tag}.json"));
+        let _ = std::fs::remove_file(&report);
+        let spec = serde_json::json!({
+            "kind": sc.components[i].kind,
+            "config": toml::to_string(&sc.component_config(i)).unwrap(),
+            "endpoint": format!("tcp/127.0.0.1:{port}"),
+            "listen": listen,
+            "duration": secs,
+            "report": report.display().to_string(),
+        });
+        let child = Command::new(std::env::current_exe().unwrap())
+            .args([
+                "child_node",
+                "--exact",
+                "--ignored",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env(CHILD_ENV, spec.to_string())
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap();
+        Node { child, report }
+    }
+    fn join(mut self) -> NodeReport {
+        let st = self.child.wait().unwrap();
+        assert!(st.success(), "child failed: {st}");
+        serde_json::from_str(&std::fs::read_to_string(&self.report).unwrap()).unwrap()
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn max_abs_diff(a: &serde_json::Value, b: &[f64]) -> f64 {
+    let a: Vec<f64> = serde_json::from_value(a.clone()).unwrap();
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+fn print_perf(r: &NodeReport) {
+    eprintln!(
+        "{}: {} ticks, period error p50 {:.0} us p99 {:.0} us max {:.0} us, {} overruns, cpu {:.2} s in {:.2} s ({:.0}%)",
+        r.component,
+        r.ticks,
+        r.jitter.p50_us,
+        r.jitter.p99_us,
+        r.jitter.max_us,
+        r.jitter.overruns,
+        r.cpu_s,
+        r.wall_s,
+        100.0 * r.cpu_s / r.wall_s
+    );
+}
+
+#[test]
+fn separate_processes_walk_ten_steps_like_in_process() {
+    let _g = serial();
+    let sc = walk_scenario();
+    let reference = run_in_process(&sc, None, |_| {}).unwrap();
+    let port = free_port();
+    let robot = Node::spawn(&sc, 0, port, true, 12.0, "robot");
+    std::thread::sleep(Duration::from_millis(700));
+    let mg = Node::spawn(&sc, 1, port, false, 10.5, "mg");
+    let script = Node::spawn(&sc, 2, port, false, 10.5, "script");
+    let (s, m, r) = (script.join(), mg.join(), robot.join());
+    print_perf(&r);
+    print_perf(&m);
+    eprintln!(
+        "robot {}\nmg {}\nscript {}",
+        r.summary, m.summary, s.summary
+    );
+    assert_eq!(s.summary["completed"], 10, "{:?}", s.summary);
+    assert_eq!(m.summary["steps_done"], 10, "{:?}", m.summary);
+    assert_eq!(r.rejected.total() + m.rejected.total(), 0);
+    assert!(r.peers_seen.contains(&"motion_generator".to_owned()));
+    assert!(m.peers_seen.contains(&"robot".to_owned()));
+    // Same final posture and waist as in-process (to 5 cm / 0.01 rad).
+    let q = &r.summary["q"];
+    let d_waist = max_abs_diff(&q.as_array().unwrap()[..3].into(), &reference.final_q[..3]);
+    assert!(d_waist < 0.05, "waist differs by {d_waist} m");
+    let d_q = max_abs_diff(q, &reference.final_q);
+    assert!(d_q < 0.01, "final posture differs by {d_q}");
+    // The motion generator stopped before the robot, whose watchdog then took over.
+    assert_eq!(r.summary["mode"], "holding");
+}
+
+#[test]
+fn killed_motion_generator_robot_holds_and_restarted_one_walks_on() {
+    let _g = serial();
+    let sc = walk_scenario();
+    let port = free_port();
+    let robot = Node::spawn(&sc, 0, port, true, 15.0, "k-robot");
+    std::thread::sleep(Duration::from_millis(700));
+    let script = Node::spawn(&sc, 2, port, false, 14.0, "k-script");
+    let mut mg1 = Node::spawn(&sc, 1, port, false, 30.0, "k-mg1");
+    std::thread::sleep(Duration::from_millis(3000));
+    mg1.child.kill().unwrap(); // SIGKILL, mid-walk
+    let _ = mg1.child.wait();
+    std::thread::sleep(Duration::from_millis(1000));
+    let mg2 = Node::spawn(&sc, 1, port, false, 9.5, "k-mg2");
+    let (m2, s, r) = (mg2.join(), script.join(), robot.join());
+    eprintln!(
+        "robot {}\nmg2 {}\nscript {}",
+        r.summary, m2.summary, s.summary
+    );
+    let done2 = m2.summary["steps_done"].as_u64().unwrap();
+    assert!((6..10).contains(&done2), "restarted mg did {done2} steps");
+    assert_eq!(s.summary["completed"], 10, "{:?}", s.summary);
+    // Watchdog tripped when mg1 died and again when mg2 stopped.
+    // (More trips would mean the robot process itself was descheduled for > 50 ms.)
+    assert!(
+        r.summary["watchdog_trips"].as_u64().unwrap() >= 2,
+        "{:?}",
+        r.summary
+    );
+    assert_eq!(r.rejected.total(), 0);
+}

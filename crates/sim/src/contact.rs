@@ -1,0 +1,490 @@
+//! The compliant contact model and the point/sphere-versus-shape queries.
+//!
+//! # Geometry
+//! Every moving body carries *contact features*: spheres given by a centre in the body
+//! frame and a radius (a box corner is a sphere of radius 0, a ball one sphere, a capsule
+//! two). Each feature is tested against *target shapes* (the ground plane, static boxes,
+//! spheres and cylinders, and the shapes of the free objects) with closed-form signed
+//! distances: plane, sphere, box (closest point / deepest face), cylinder, capsule. This
+//! covers ball-plane, box-plane, sphere-box and box-box (corners of each box against the
+//! other; edge-edge crossings without a corner inside are missed, which is acceptable for
+//! resting and sliding boxes and is the usual simplification of point-contact simulators).
+//!
+//! # Normal force: Hunt–Crossley
+//! With the penetration `δ > 0` and its rate `δ̇` (positive when approaching),
+//! `f_n = max(0, k δ^1.5 (1 + d δ̇))`. The exponent 1.5 is Hertz's for curved bodies; the
+//! damping grows with the penetration, so the force is continuous at touch-down and at
+//! separation (no sticky pull and no force jump, unlike a linear spring-damper), and the
+//! dissipated energy reproduces a coefficient of restitution. The dissipation `d` (s/m)
+//! is set at the onset of each contact from the restitution `e` and the impact speed
+//! `v_in`: `d = χ(e) / v_in`, where `χ(e)` inverts the exact dimensionless impact of the
+//! law ([`hunt_crossley_chi`]; the closed-form approximations of Hunt–Crossley, Lankarani–
+//! Nikravesh or Flores et al. are off by several per cent at moderate `e`); `v_in` is
+//! bounded below by `min_impact_speed` (resting contacts) and `d` above by
+//! `max_dissipation`.
+//!
+//! # Tangential force: spring-damper anchored at the stick point, Coulomb cone
+//! At the onset the contact point is recorded as an *anchor* (in the target's frame).
+//! The tangential force is `f_t = -k_t Δ_t - c_t v_t` with `Δ_t` the tangential part of the
+//! contact point's displacement from the anchor and `v_t` the tangential slip velocity.
+//! When `|f_t| > μ f_n` the contact slides: the force is projected onto the cone,
+//! `f_t = μ f_n f̂_t`, and the anchor is moved so that the spring alone gives that force.
+//! Both `k_t = f_n / l` and `c_t = d_t f_n` are proportional to the normal force (an
+//! elasto-plastic "bristle" model, Dupont et al. 2002): the stick displacement before
+//! sliding, `μ l`, and the tangential natural frequency `sqrt(g / l)` of a resting body are
+//! then independent of its mass. Static friction is exact (a body under a tangential load
+//! below `μ f_n` settles at a fixed displacement `Δ_t = l f_t / f_n` and does not creep),
+//! which a regularised viscous Coulomb law `f_t = -μ f_n v_t / max(|v_t|, ε)` cannot give.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::scene::ContactSettings;
+
+/// A contact feature: a sphere rigidly attached to a body (radius 0 = a point).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Feature {
+    /// Centre in the body frame (m).
+    pub center: Vector3<f64>,
+    /// Radius (m).
+    pub radius: f64,
+}
+
+/// A target shape, in its own frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Shape {
+    /// The half-space below the plane `z = 0` of the shape's frame.
+    HalfSpace,
+    /// A box of half extents `half`.
+    Box {
+        /// Half side lengths (m).
+        half: Vector3<f64>,
+    },
+    /// A sphere.
+    Sphere {
+        /// Radius (m).
+        radius: f64,
+    },
+    /// A cylinder along z, of half length `half_length`.
+    Cylinder {
+        /// Radius (m).
+        radius: f64,
+        /// Half length (m).
+        half_length: f64,
+    },
+    /// A capsule along z: the segment `[-half_length, half_length]` thickened by `radius`.
+    Capsule {
+        /// Radius (m).
+        radius: f64,
+        /// Half length of the segment (m).
+        half_length: f64,
+    },
+}
+
+impl Shape {
+    /// Radius of a sphere around the shape's origin that contains it (`inf` for the
+    /// half-space).
+    pub fn bounding_radius(&self) -> f64 {
+        match self {
+            Shape::HalfSpace => f64::INFINITY,
+            Shape::Box { half } => half.norm(),
+            Shape::Sphere { radius } => *radius,
+            Shape::Cylinder {
+                radius,
+                half_length,
+            } => (radius * radius + half_length * half_length).sqrt(),
+            Shape::Capsule {
+                radius,
+                half_length,
+            } => radius + half_length,
+        }
+    }
+
+    /// Whether the shape is smooth (sphere, capsule): used to avoid testing the same pair
+    /// of smooth shapes twice.
+    pub fn is_smooth(&self) -> bool {
+        matches!(self, Shape::Sphere { .. } | Shape::Capsule { .. })
+    }
+
+    /// Signed distance from the point `p` (in the shape's frame) to the shape's surface
+    /// (negative inside) and the outward unit normal at the closest surface point.
+    pub fn signed_distance(&self, p: &Vector3<f64>) -> (f64, Vector3<f64>) {
+        match self {
+            Shape::HalfSpace => (p.z, Vector3::z()),
+            Shape::Sphere { radius } => sphere_sd(p, *radius),
+            Shape::Capsule {
+                radius,
+                half_length,
+            } => {
+                let c = Vector3::new(0.0, 0.0, p.z.clamp(-half_length, *half_length));
+                sphere_sd(&(p - c), *radius)
+            }
+            Shape::Box { half } => {
+                let q = p.abs() - half;
+                if q.x > 0.0 || q.y > 0.0 || q.z > 0.0 {
+                    let clamped = Vector3::new(
+                        p.x.clamp(-half.x, half.x),
+                        p.y.clamp(-half.y, half.y),
+                        p.z.clamp(-half.z, half.z),
+                    );
+                    let d = p - clamped;
+                    let n = d.norm();
+                    (n, d / n)
+                } else {
+                    // Inside: the nearest face.
+                    let (mut axis, mut best) = (0, q.x);
+                    if q.y > best {
+                        axis = 1;
+                        best = q.y;
+                    }
+                    if q.z > best {
+                        axis = 2;
+                        best = q.z;
+                    }
+                    let mut n = Vector3::zeros();
+                    n[axis] = if p[axis] >= 0.0 { 1.0 } else { -1.0 };
+                    (best, n)
+                }
+            }
+            Shape::Cylinder {
+                radius,
+                half_length,
+            } => {
+                let rho = (p.x * p.x + p.y * p.y).sqrt();
+                let dr = rho - radius;
+                let dz = p.z.abs() - half_length;
+                let radial = if rho > 1e-12 {
+                    Vector3::new(p.x / rho, p.y / rho, 0.0)
+                } else {
+                    Vector3::x()
+                };
+                let axial = Vector3::new(0.0, 0.0, p.z.signum());
+                if dr > 0.0 && dz > 0.0 {
+                    let d = (dr * dr + dz * dz).sqrt();
+                    (d, (radial * dr + axial * dz) / d)
+                } else if dr > dz {
+                    (dr, radial)
+                } else {
+                    (dz, axial)
+                }
+            }
+        }
+    }
+}
+
+fn sphere_sd(p: &Vector3<f64>, radius: f64) -> (f64, Vector3<f64>) {
+    let n = p.norm();
+    if n > 1e-12 {
+        (n - radius, p / n)
+    } else {
+        (-radius, Vector3::z())
+    }
+}
+
+/// A rigid placement (rotation matrix + translation) of a target shape in the world.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    /// Rotation world <- shape.
+    pub rot: Matrix3<f64>,
+    /// Origin of the shape frame in the world (m).
+    pub trans: Vector3<f64>,
+}
+
+impl Pose {
+    /// The identity.
+    pub fn identity() -> Self {
+        Self {
+            rot: Matrix3::identity(),
+            trans: Vector3::zeros(),
+        }
+    }
+    /// World point from shape-frame point.
+    #[inline]
+    pub fn apply(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.rot * p + self.trans
+    }
+    /// Shape-frame point from world point.
+    #[inline]
+    pub fn apply_inv(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.rot.tr_mul(&(p - self.trans))
+    }
+}
+
+/// The geometric result of a feature-versus-shape query, in world coordinates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Penetration {
+    /// Penetration depth `δ > 0` (m).
+    pub depth: f64,
+    /// Unit normal, from the target towards the feature.
+    pub normal: Vector3<f64>,
+    /// The feature's deepest point (where forces are applied).
+    pub point: Vector3<f64>,
+}
+
+/// Query a feature (centre `c` in the world, radius `r`) against a shape placed at `pose`.
+#[inline]
+pub fn penetration(shape: &Shape, pose: &Pose, c: &Vector3<f64>, r: f64) -> Option<Penetration> {
+    let pl = pose.apply_inv(c);
+    let (d, n_local) = shape.signed_distance(&pl);
+    let depth = r - d;
+    if depth <= 0.0 {
+        return None;
+    }
+    let normal = pose.rot * n_local;
+    Some(Penetration {
+        depth,
+        normal,
+        point: c - normal * r,
+    })
+}
+
+/// The parameters of the contact law (from [`ContactSettings`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactLaw {
+    /// Hunt–Crossley stiffness (N / m^1.5).
+    pub stiffness: f64,
+    /// Lower bound of the impact speed (m/s).
+    pub min_impact_speed: f64,
+    /// Upper bound of the dissipation (s/m).
+    pub max_dissipation: f64,
+    /// Stick length `l` (m): `k_t = f_n / l`.
+    pub stick_length: f64,
+    /// Tangential damping per unit normal force (s/m).
+    pub tangential_damping: f64,
+}
+
+impl From<&ContactSettings> for ContactLaw {
+    fn from(s: &ContactSettings) -> Self {
+        Self {
+            stiffness: s.stiffness,
+            min_impact_speed: s.min_impact_speed,
+            max_dissipation: s.max_dissipation,
+            stick_length: s.stick_length,
+            tangential_damping: s.tangential_damping,
+        }
+    }
+}
+
+/// The persistent state of one (feature, target) pair.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct ContactState {
+    /// Whether the pair was in contact at the last evaluation.
+    pub active: bool,
+    /// Whether it was sliding (on the friction cone) at the last evaluation.
+    pub sliding: bool,
+    /// Stick anchor in the target's frame (m).
+    pub anchor: Vector3<f64>,
+    /// Hunt–Crossley dissipation fixed at the onset (s/m).
+    pub dissipation: f64,
+    /// Last normal force (N).
+    pub normal_force: f64,
+}
+
+impl ContactLaw {
+    /// The dissipation `d` (s/m) that gives restitution `e` at impact speed `v_in`:
+    /// `d = χ(e) / v_in` with `χ` from [`hunt_crossley_chi`], bounded by the law's limits.
+    pub fn dissipation(&self, e: f64, v_in: f64) -> f64 {
+        let v = v_in.max(self.min_impact_speed);
+        if e <= 0.0 {
+            return self.max_dissipation;
+        }
+        (hunt_crossley_chi(e) / v).min(self.max_dissipation)
+    }
+
+    /// The contact force on the feature (world), updating the pair's state.
+    ///
+    /// `pen` is the geometric query, `v_rel` the velocity of the feature's contact point
+    /// relative to the target's material point there (world), `target` the target's pose
+    /// (the anchor is stored in its frame), `mu` and `e` the pair's friction and
+    /// restitution.
+    #[inline]
+    pub fn force(
+        &self,
+        state: &mut ContactState,
+        pen: &Penetration,
+        v_rel: &Vector3<f64>,
+        target: &Pose,
+        mu: f64,
+        e: f64,
+    ) -> Vector3<f64> {
+        let n = pen.normal;
+        let vn = v_rel.dot(&n);
+        let depth_rate = -vn;
+        if !state.active {
+            state.active = true;
+            state.anchor = target.apply_inv(&pen.point);
+            state.dissipation = self.dissipation(e, depth_rate);
+        }
+        let fe = self.stiffness * pen.depth * pen.depth.sqrt();
+        let fnorm = (fe * (1.0 + state.dissipation * depth_rate)).max(0.0);
+        state.normal_force = fnorm;
+        // Tangential part.
+        let anchor_w = target.apply(&state.anchor);
+        let mut disp = pen.point - anchor_w;
+        disp -= n * disp.dot(&n);
+        let vt = v_rel - n * vn;
+        let kt = fnorm / self.stick_length;
+        let ct = fnorm * self.tangential_damping;
+        let mut ft = -disp * kt - vt * ct;
+        let limit = mu * fnorm;
+        let mag = ft.norm();
+        state.sliding = false;
+        if mag > limit {
+            state.sliding = true;
+            ft *= if mag > 0.0 { limit / mag } else { 0.0 };
+            // Move the anchor so that the spring alone gives the cone force.
+            if kt > 0.0 {
+                let new_anchor = pen.point + ft / kt;
+                state.anchor = target.apply_inv(&new_anchor);
+            } else {
+                state.anchor = target.apply_inv(&pen.point);
+            }
+        }
+        n * fnorm + ft
+    }
+}
+
+/// The dimensionless Hunt–Crossley dissipation `χ = d v_in` that gives the coefficient of
+/// restitution `e` (for a free two-body impact, gravity neglected during the contact).
+///
+/// Scaling `δ = L x`, `t = T τ` with `L / T = v_in` and `m L / T² = k L^1.5` turns
+/// `m δ̈ = -k δ^1.5 (1 + d δ̇)` into `x'' = -x^1.5 (1 + χ x')`, `x(0) = 0`, `x'(0) = 1`,
+/// whose exit speed is `e(χ)`, independent of `k`, `m` and `v_in`. `e(χ)` is tabulated once
+/// (RK4) and inverted by linear interpolation; closed-form approximations (Hunt–Crossley
+/// 1975, Lankarani–Nikravesh 1990, Flores et al. 2011) are off by up to ~7 % in `e` at
+/// `e = 0.5`, which the bounce test would see.
+pub fn hunt_crossley_chi(e: f64) -> f64 {
+    static TABLE: std::sync::OnceLock<Vec<(f64, f64)>> = std::sync::OnceLock::new();
+    let table = TABLE.get_or_init(|| {
+        let mut t = Vec::with_capacity(401);
+        for i in 0..=400 {
+            let chi = 0.05 * i as f64;
+            t.push((chi, exit_speed(chi)));
+        }
+        t
+    });
+    if e >= 1.0 {
+        return 0.0;
+    }
+    for w in table.windows(2) {
+        let ((c0, e0), (c1, e1)) = (w[0], w[1]);
+        if e <= e0 && e >= e1 {
+            let s = if e0 > e1 { (e0 - e) / (e0 - e1) } else { 0.0 };
+            return c0 + s * (c1 - c0);
+        }
+    }
+    table.last().map(|x| x.0).unwrap_or(0.0)
+}
+
+/// Exit speed of the dimensionless Hunt–Crossley impact (see [`hunt_crossley_chi`]).
+fn exit_speed(chi: f64) -> f64 {
+    let f = |x: f64, v: f64| -> f64 {
+        let xp = x.max(0.0);
+        -(xp * xp.sqrt()) * (1.0 + chi * v).max(0.0)
+    };
+    let (mut x, mut v) = (0.0f64, 1.0f64);
+    let h = 1e-3;
+    for _ in 0..100_000 {
+        let (k1x, k1v) = (v, f(x, v));
+        let (k2x, k2v) = (v + 0.5 * h * k1v, f(x + 0.5 * h * k1x, v + 0.5 * h * k1v));
+        let (k3x, k3v) = (v + 0.5 * h * k2v, f(x + 0.5 * h * k2x, v + 0.5 * h * k2v));
+        let (k4x, k4v) = (v + h * k3v, f(x + h * k3x, v + h * k3v));
+        let xn = x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
+        let vn = v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+        if xn <= 0.0 && vn < 0.0 {
+            // Linear interpolation of the crossing.
+            let s = x / (x - xn);
+            return -(v + s * (vn - v));
+        }
+        if vn >= 0.0 && xn > 0.0 && v < 0.0 {
+            // Stopped inside (fully plastic): no rebound.
+            return 0.0;
+        }
+        x = xn;
+        v = vn;
+    }
+    0.0
+}
+
+/// Combine two surfaces' friction coefficients (geometric mean).
+#[inline]
+pub fn combine_friction(a: f64, b: f64) -> f64 {
+    (a * b).sqrt()
+}
+
+/// Combine two surfaces' restitutions (geometric mean).
+#[inline]
+pub fn combine_restitution(a: f64, b: f64) -> f64 {
+    (a * b).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_signed_distance_outside_inside() {
+        let s = Shape::Box {
+            half: Vector3::new(1.0, 2.0, 3.0),
+        };
+        let (d, n) = s.signed_distance(&Vector3::new(0.0, 0.0, 3.5));
+        assert!((d - 0.5).abs() < 1e-12 && (n - Vector3::z()).norm() < 1e-12);
+        let (d, n) = s.signed_distance(&Vector3::new(0.9, 0.0, 0.0));
+        assert!((d + 0.1).abs() < 1e-12 && (n - Vector3::x()).norm() < 1e-12);
+        let (d, _) = s.signed_distance(&Vector3::new(2.0, 3.0, 3.0));
+        assert!((d - 2f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn cylinder_and_capsule_distances() {
+        let c = Shape::Cylinder {
+            radius: 0.5,
+            half_length: 1.0,
+        };
+        assert!((c.signed_distance(&Vector3::new(1.0, 0.0, 0.0)).0 - 0.5).abs() < 1e-12);
+        assert!((c.signed_distance(&Vector3::new(0.0, 0.0, 1.2)).0 - 0.2).abs() < 1e-12);
+        assert!((c.signed_distance(&Vector3::new(0.4, 0.0, 0.0)).0 + 0.1).abs() < 1e-12);
+        let k = Shape::Capsule {
+            radius: 0.5,
+            half_length: 1.0,
+        };
+        assert!((k.signed_distance(&Vector3::new(0.0, 0.0, 2.0)).0 - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn normal_force_is_continuous_and_never_pulls() {
+        let law = ContactLaw::from(&ContactSettings::default());
+        let mut st = ContactState::default();
+        let pen = Penetration {
+            depth: 1e-3,
+            normal: Vector3::z(),
+            point: Vector3::zeros(),
+        };
+        // Separating fast: the force is clamped at zero, never negative.
+        let f = law.force(&mut st, &pen, &Vector3::new(0.0, 0.0, 100.0), &Pose::identity(), 1.0, 0.5);
+        assert!(f.z >= 0.0);
+        let mut st = ContactState::default();
+        let f = law.force(&mut st, &pen, &Vector3::zeros(), &Pose::identity(), 1.0, 0.5);
+        assert!((f.z - law.stiffness * 1e-3f64.powf(1.5)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn tangential_force_is_inside_the_cone() {
+        let law = ContactLaw::from(&ContactSettings::default());
+        let mut st = ContactState::default();
+        let pen = Penetration {
+            depth: 1e-3,
+            normal: Vector3::z(),
+            point: Vector3::zeros(),
+        };
+        law.force(&mut st, &pen, &Vector3::zeros(), &Pose::identity(), 0.5, 0.5);
+        let moved = Penetration {
+            point: Vector3::new(0.01, 0.0, 0.0),
+            ..pen
+        };
+        let f = law.force(&mut st, &moved, &Vector3::new(1.0, 0.0, 0.0), &Pose::identity(), 0.5, 0.5);
+        let ft = (f.x * f.x + f.y * f.y).sqrt();
+        assert!(st.sliding);
+        assert!((ft - 0.5 * f.z).abs() < 1e-9 * f.z.max(1.0));
+        assert!(f.x < 0.0);
+    }
+}

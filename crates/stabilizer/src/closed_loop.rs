@@ -1,0 +1,450 @@
+//! The closed loop: the pattern generator's walk, the stabilizer and the simulated robot.
+//!
+//! Every control period `T` (the generator's, 5 ms): take the next planned sample, feed it
+//! with the last sensor readings to the [`Stabilizer`] (unless disabled), send the
+//! corrected joint targets (with the planned joint velocities as velocity targets) to the
+//! simulator's servos, and run `T / dt` simulation steps. Both the planned and the
+//! measured (true) motion are recorded, with the contact forces per foot and the ZMP
+//! measured from the ankle F/T sensors, and summarised in [`Summary`].
+
+use model::Se3;
+use nalgebra::{DVector, Vector2, Vector3};
+use serde::Serialize;
+use sim::{Push, Simulator};
+use walk::footsteps::sole_rect;
+use walk::polygon::ConvexPolygon;
+use walk::{PlanSpec, WalkParams, WalkSample};
+
+use crate::{SolePlan, Stabilizer, StabilizerError, StabilizerInput, StabilizerParams, Support, Wrench};
+
+/// Errors of a closed-loop run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ClosedLoopError {
+    /// The pattern generator refused the plan.
+    #[error("pattern generator: {0}")]
+    Walk(#[from] walk::WalkError),
+    /// The simulator failed.
+    #[error("simulator: {0}")]
+    Sim(#[from] sim::SimError),
+    /// The stabilizer failed.
+    #[error("stabilizer: {0}")]
+    Stabilizer(#[from] StabilizerError),
+    /// The scene has no robot.
+    #[error("the scene has no robot")]
+    NoRobot,
+}
+
+/// One recorded row (planned or measured), in trajectory.csv's columns.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Row {
+    /// Time (s).
+    pub t: f64,
+    /// Configuration (nq): base x y z qw qx qy qz, joints.
+    pub q: DVector<f64>,
+    /// CoM (world).
+    pub com: Vector3<f64>,
+    /// ZMP reference.
+    pub zmp_ref: Vector2<f64>,
+    /// ZMP (planned: the plan's multi-body ZMP; measured: from the F/T sensors, NaN when
+    /// unloaded).
+    pub zmp: Vector2<f64>,
+    /// Support phase name (`double`, `left`, `right`).
+    pub support: &'static str,
+}
+
+/// Contact forces per foot at one control tick.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ContactRow {
+    /// Time (s).
+    pub t: f64,
+    /// Total contact force on the right foot (world, N).
+    pub right_force: Vector3<f64>,
+    /// Total contact force on the left foot (world, N).
+    pub left_force: Vector3<f64>,
+    /// Centre of pressure of the right foot on the ground (NaN when unloaded).
+    pub right_cop: Vector2<f64>,
+    /// Centre of pressure of the left foot.
+    pub left_cop: Vector2<f64>,
+    /// ZMP from the (noisy) ankle F/T sensors.
+    pub zmp_ft: Vector2<f64>,
+}
+
+/// The slip of one stance phase of one foot.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StanceSlip {
+    /// `right` or `left`.
+    pub foot: &'static str,
+    /// Start of the stance (s).
+    pub start: f64,
+    /// End of the stance (s).
+    pub end: f64,
+    /// Largest horizontal displacement of the sole frame from its position at the start
+    /// of the stance (m).
+    pub slip: f64,
+}
+
+/// Result of a push.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PushResult {
+    /// Force (world, N).
+    pub force: [f64; 3],
+    /// Start (s).
+    pub start: f64,
+    /// Duration (s).
+    pub duration: f64,
+    /// Whether the robot was standing at the end of the run.
+    pub survived: bool,
+}
+
+/// The summary of a run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    /// Whether the robot fell (CoM below 0.5 m, waist tilted more than 0.5 rad, or a body
+    /// other than the feet touching something).
+    pub fell: bool,
+    /// Time of the fall (s), if any.
+    pub fall_time: Option<f64>,
+    /// Whether the stabilizer was on.
+    pub stabilizer: bool,
+    /// Simulated duration (s).
+    pub duration: f64,
+    /// Horizontal distance between the measured and planned waist at the end (m).
+    pub final_waist_error: f64,
+    /// Measured minus planned waist at the end (x, y, z) (m).
+    pub final_waist_offset: [f64; 3],
+    /// Slip of each stance phase.
+    pub foot_slip: Vec<StanceSlip>,
+    /// Largest slip over all stances (m).
+    pub max_foot_slip: f64,
+    /// Largest distance of the F/T-measured ZMP outside the planned support polygon (m;
+    /// 0 when always inside).
+    pub max_zmp_margin_violation: f64,
+    /// Smallest margin of the F/T ZMP inside the support polygon (m; negative = outside).
+    pub min_zmp_margin: f64,
+    /// Ticks where the stabilizer's IK rejected the corrected pose.
+    pub ik_failures: usize,
+    /// Pushes applied.
+    pub pushes: Vec<PushResult>,
+    /// Wall-clock time of the simulation (s).
+    pub wall_time: f64,
+}
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct ClosedLoopConfig {
+    /// Footstep plan.
+    pub plan: PlanSpec,
+    /// Pattern-generator parameters.
+    pub walk: WalkParams,
+    /// Stabilizer parameters; `None` = open loop.
+    pub stabilizer: Option<StabilizerParams>,
+    /// Stop after this simulated time (s); default: the walk's duration.
+    pub duration: Option<f64>,
+    /// Pushes.
+    pub pushes: Vec<Push>,
+    /// Keep recording rows (planned/measured/contacts); off for bisection runs.
+    pub record: bool,
+}
+
+/// The recorded run.
+#[derive(Clone, Debug)]
+pub struct ClosedLoopRun {
+    /// Planned rows.
+    pub planned: Vec<Row>,
+    /// Measured (true state) rows.
+    pub measured: Vec<Row>,
+    /// Contact rows.
+    pub contacts: Vec<ContactRow>,
+    /// Stabilizer diagnostics per tick (desired ZMP, CoM offset).
+    pub diagnostics: Vec<crate::StabilizerOutput>,
+    /// Summary.
+    pub summary: Summary,
+    /// Names of the actuated joints (CSV header).
+    pub joint_names: Vec<String>,
+}
+
+fn support_of(s: walk::Support) -> Support {
+    match s {
+        walk::Support::Double => Support::Double,
+        walk::Support::Left => Support::Left,
+        walk::Support::Right => Support::Right,
+    }
+}
+
+fn support_name(s: walk::Support) -> &'static str {
+    match s {
+        walk::Support::Double => "double",
+        walk::Support::Left => "left",
+        walk::Support::Right => "right",
+    }
+}
+
+fn sole_plan(f: &walk::FootPose) -> SolePlan {
+    SolePlan {
+        position: Vector3::new(f.x, f.y, f.z),
+        yaw: f.yaw,
+    }
+}
+
+/// Run the plan on the simulator (whose robot must stand in the generator's initial
+/// posture).
+///
+/// # Errors
+/// Pattern-generator, simulator or stabilizer errors.
+pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun, ClosedLoopError> {
+    let wall = std::time::Instant::now();
+    let robot = sim.robot.as_ref().ok_or(ClosedLoopError::NoRobot)?;
+    let model = robot.model.clone();
+    let q0 = robot.q.clone();
+    let traj = walk::generate(&model, &cfg.walk, &cfg.plan, &q0)?;
+    let samples = &traj.samples;
+    let period = cfg.walk.dt;
+    let substeps = ((period / sim.dt).round() as usize).max(1);
+    let mut stab = match &cfg.stabilizer {
+        Some(p) => {
+            let mut p = p.clone();
+            p.dt = period;
+            p.com_height = traj.com_height;
+            Some(Stabilizer::new(&model, &p)?)
+        }
+        None => None,
+    };
+    for p in &cfg.pushes {
+        sim.pushes.push(*p);
+    }
+    let duration = cfg
+        .duration
+        .unwrap_or(samples.len() as f64 * period);
+    let nticks = (duration / period).round() as usize;
+    let fr = model.frame_id("r_sole").ok_or(sim::SimError::UnknownName {
+        what: "frame",
+        name: "r_sole".into(),
+    })?;
+    let fl = model.frame_id("l_sole").ok_or(sim::SimError::UnknownName {
+        what: "frame",
+        name: "l_sole".into(),
+    })?;
+    let ft_r = model.frame_id("r_ankle_ft");
+    let ft_l = model.frame_id("l_ankle_ft");
+    let foot_joints = [model.frames[fr].parent_joint, model.frames[fl].parent_joint];
+    let joint_names: Vec<String> = model.actuated_joint_names().map(str::to_string).collect();
+    let mut planned = Vec::new();
+    let mut measured = Vec::new();
+    let mut contacts = Vec::new();
+    let mut diagnostics = Vec::new();
+    let mut v_ref = DVector::zeros(model.nv);
+    let mut q_cmd = q0.clone();
+    let mut fell = false;
+    let mut fall_time = None;
+    let mut slips = Vec::new();
+    let mut stance_start: [Option<(f64, Vector2<f64>, f64)>; 2] = [None, None];
+    let mut max_violation: f64 = 0.0;
+    let mut min_margin = f64::INFINITY;
+    let mut last_sample: &WalkSample = &samples[0];
+    for k in 0..nticks {
+        let s = &samples[k.min(samples.len() - 1)];
+        let s_next = &samples[(k + 1).min(samples.len() - 1)];
+        last_sample = s;
+        let r = &sim.readings;
+        // Planned joint velocities as velocity targets.
+        {
+            let robot = sim.robot.as_ref().ok_or(ClosedLoopError::NoRobot)?;
+            for &j in &robot.actuated {
+                let (iq, iv) = (model.idx_q[j], model.idx_v[j]);
+                v_ref[iv] = if k + 1 < samples.len() {
+                    (s_next.q[iq] - s.q[iq]) / period
+                } else {
+                    0.0
+                };
+            }
+        }
+        let wr = |i: usize| Wrench {
+            force: r.ft[i].force,
+            torque: r.ft[i].torque,
+        };
+        match stab.as_mut() {
+            Some(st) if k > 0 => {
+                let input = StabilizerInput {
+                    q_plan: &s.q,
+                    com: s.com,
+                    com_vel: s.com_vel,
+                    zmp_ref: s.zmp_ref,
+                    right: sole_plan(&s.right),
+                    left: sole_plan(&s.left),
+                    support: support_of(s.support),
+                    ft_right: wr(0),
+                    ft_left: wr(1),
+                    gyro: r.imu.gyro,
+                    accel: r.imu.accel,
+                };
+                q_cmd.copy_from(st.tick(&input)?);
+                if cfg.record {
+                    diagnostics.push(*st.output());
+                }
+            }
+            _ => q_cmd.copy_from(&s.q),
+        }
+        sim.set_joint_targets(&q_cmd, Some(&v_ref))?;
+        for _ in 0..substeps {
+            sim.step();
+        }
+        // Measurements after the control period.
+        let robot = sim.robot.as_mut().ok_or(ClosedLoopError::NoRobot)?;
+        let com = robot.com();
+        let t = sim.time;
+        let sole_w = [robot.frame_placement(fr).trans, robot.frame_placement(fl).trans];
+        let waist = robot.q.fixed_rows::<3>(0).into_owned();
+        let qb = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            robot.q[3], robot.q[4], robot.q[5], robot.q[6],
+        ));
+        let tilt = (qb * Vector3::z()).angle(&Vector3::z());
+        // ZMP from the F/T sensors (noisy), at the measured sensor poses.
+        let mut sensors = [Se3::identity(); 2];
+        let mut wrenches = [Wrench::default(); 2];
+        for (i, f) in [ft_r, ft_l].iter().enumerate() {
+            if let Some(f) = f {
+                sensors[i] = robot.frame_placement(*f);
+                wrenches[i] = Wrench {
+                    force: sim.readings.ft[i].force,
+                    torque: sim.readings.ft[i].torque,
+                };
+            }
+        }
+        let zmp_ft = crate::zmp_from_wrenches(&sensors, &wrenches, 0.0, 30.0)
+            .unwrap_or(Vector2::new(f64::NAN, f64::NAN));
+        // Support polygon of the plan and the margin of the measured ZMP.
+        if zmp_ft.x.is_finite() {
+            let rect = |f: &walk::FootPose| sole_rect(&f.pose2(), &cfg.walk);
+            let poly = match s.support {
+                walk::Support::Double => ConvexPolygon::hull_of(&rect(&s.left), &rect(&s.right)),
+                walk::Support::Left => ConvexPolygon::from_rect(&rect(&s.left)),
+                walk::Support::Right => ConvexPolygon::from_rect(&rect(&s.right)),
+            };
+            let m = poly.margin(&zmp_ft);
+            min_margin = min_margin.min(m);
+            max_violation = max_violation.max(-m);
+        }
+        // Stance slip bookkeeping.
+        for i in 0..2 {
+            let in_stance = match (s.support, i) {
+                (walk::Support::Double, _) => true,
+                (walk::Support::Right, 0) | (walk::Support::Left, 1) => true,
+                _ => false,
+            };
+            match (&mut stance_start[i], in_stance) {
+                (None, true) => stance_start[i] = Some((t, sole_w[i].xy(), 0.0)),
+                (Some((_, p0, m)), true) => *m = m.max((sole_w[i].xy() - *p0).norm()),
+                (Some((t0, _, m)), false) => {
+                    slips.push(StanceSlip {
+                        foot: if i == 0 { "right" } else { "left" },
+                        start: *t0,
+                        end: t,
+                        slip: *m,
+                    });
+                    stance_start[i] = None;
+                }
+                (None, false) => {}
+            }
+        }
+        if !fell
+            && (com.z < 0.5 || tilt > 0.5 || sim.robot_touches_except(&foot_joints))
+        {
+            fell = true;
+            fall_time = Some(t);
+        }
+        if cfg.record {
+            let support = support_name(s.support);
+            planned.push(Row {
+                t,
+                q: s.q.clone(),
+                com: s.com,
+                zmp_ref: s.zmp_ref,
+                zmp: s.zmp,
+                support,
+            });
+            let robot = sim.robot.as_ref().ok_or(ClosedLoopError::NoRobot)?;
+            measured.push(Row {
+                t,
+                q: robot.q.clone(),
+                com,
+                zmp_ref: s.zmp_ref,
+                zmp: zmp_ft,
+                support,
+            });
+            let w = [
+                sim.robot_contact_wrench[foot_joints[0]],
+                sim.robot_contact_wrench[foot_joints[1]],
+            ];
+            let cop = |f: &model::Force| {
+                if f.lin.z > 1.0 {
+                    Vector2::new(-f.ang.y / f.lin.z, f.ang.x / f.lin.z)
+                } else {
+                    Vector2::new(f64::NAN, f64::NAN)
+                }
+            };
+            contacts.push(ContactRow {
+                t,
+                right_force: w[0].lin,
+                left_force: w[1].lin,
+                right_cop: cop(&w[0]),
+                left_cop: cop(&w[1]),
+                zmp_ft,
+            });
+        }
+        let _ = waist;
+        if fell && k > 0 && t > fall_time.unwrap_or(t) + 1.0 {
+            break;
+        }
+    }
+    for i in 0..2 {
+        if let Some((t0, _, m)) = stance_start[i] {
+            slips.push(StanceSlip {
+                foot: if i == 0 { "right" } else { "left" },
+                start: t0,
+                end: sim.time,
+                slip: m,
+            });
+        }
+    }
+    let robot = sim.robot.as_ref().ok_or(ClosedLoopError::NoRobot)?;
+    let off = Vector3::new(
+        robot.q[0] - last_sample.q[0],
+        robot.q[1] - last_sample.q[1],
+        robot.q[2] - last_sample.q[2],
+    );
+    let max_slip = slips.iter().map(|s| s.slip).fold(0.0, f64::max);
+    let pushes = cfg
+        .pushes
+        .iter()
+        .map(|p| PushResult {
+            force: [p.force.x, p.force.y, p.force.z],
+            start: p.start,
+            duration: p.duration,
+            survived: !fell,
+        })
+        .collect();
+    let summary = Summary {
+        fell,
+        fall_time,
+        stabilizer: stab.is_some(),
+        duration: sim.time,
+        final_waist_error: off.xy().norm(),
+        final_waist_offset: [off.x, off.y, off.z],
+        foot_slip: slips,
+        max_foot_slip: max_slip,
+        max_zmp_margin_violation: max_violation,
+        min_zmp_margin: if min_margin.is_finite() { min_margin } else { 0.0 },
+        ik_failures: stab.as_ref().map(|s| s.output().ik_failures).unwrap_or(0),
+        pushes,
+        wall_time: wall.elapsed().as_secs_f64(),
+    };
+    Ok(ClosedLoopRun {
+        planned,
+        measured,
+        contacts,
+        diagnostics,
+        summary,
+        joint_names,
+    })
+}

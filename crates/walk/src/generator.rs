@@ -1,0 +1,576 @@
+//! The streaming two-stage pattern generator ([`WalkGenerator`]) and the batch API
+//! ([`generate`]).
+//!
+//! ## Pipeline and lag
+//! One preallocated ring of `2 N_L + 8` slots, indexed by timeline tick. At every call of
+//! [`WalkGenerator::tick`], with `n` the input tick:
+//!
+//! 1. **reference**: slot `n` gets the ZMP reference (smoothed, so the raw reference is
+//!    read up to `n + h`), the sole poses and the support phase;
+//! 2. **stage 1** at `m1 = n - N_L`: the cart-table preview controller, which reads the
+//!    references `m1 + 1 ..= m1 + N_L`, gives the CoM; the whole-body layer gives `q1(m1)`;
+//! 3. **multi-body ZMP 1** at `m1 - 1` from `q1(m1 - 2 ..= m1)` (central differences for
+//!    `v` and `a`): the error `e(m1 - 1) = p_ref - p_mb1`;
+//! 4. **stage 2** at `m2 = m1 - 1 - N_L`: a second preview controller on the cart-table,
+//!    tracking `e` (it reads `e(m2 + 1 ..= m2 + N_L)`), gives the CoM correction `Δc`;
+//!    `c2 = c1 + Δc` is realised again, `q2(m2)`;
+//! 5. **multi-body ZMP 2** at `m3 = m2 - 1` from `q2(m3 - 1 ..= m3 + 1)`: tick `m3` is output.
+//!
+//! The output therefore lags the input by `2 N_L + 2` ticks. [`WalkGenerator::new`] primes
+//! the pipeline with that many ticks (ticks before 0 are the initial standing state), so
+//! the first call of `tick` returns tick 0. The timeline itself begins with
+//! [`crate::WalkParams::initial_stand`] (default `2 N_L T` = 3.2 s) of standing, so both
+//! preview stages see the whole first step: the robot stands in double support that long
+//! before the walk, as in the reference implementation. In one-stage mode step 4 copies
+//! stage 1 (`Δc = 0`); the lag is the same.
+
+use nalgebra::{DVector, Vector2, Vector3};
+
+use model::{Model, multibody_zmp};
+
+use crate::error::WalkError;
+use crate::footsteps::{Foot, Footstep, PlanFrame, PlanSpec, Pose2, sole_rect};
+use crate::params::WalkParams;
+use crate::polygon::ConvexPolygon;
+use crate::preview::{CartTable, PreviewController, PreviewGains};
+use crate::timeline::{FootPose, RefSample, Support, Timeline};
+use crate::wholebody::WholeBody;
+
+/// One output tick.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WalkSample {
+    /// Tick index of the timeline.
+    pub index: usize,
+    /// Time (s) = `index * T`.
+    pub t: f64,
+    /// Configuration `[x y z qw qx qy qz, joints]` of the final motion.
+    pub q: DVector<f64>,
+    /// Planned CoM (world, m): stage-1 CoM plus the stage-2 correction; z = ground + z_c.
+    pub com: Vector3<f64>,
+    /// Planned CoM velocity (m/s), from the two cart-table states.
+    pub com_vel: Vector3<f64>,
+    /// Planned CoM acceleration (m/s²).
+    pub com_acc: Vector3<f64>,
+    /// The model's CoM at `q` (world, m).
+    pub com_model: Vector3<f64>,
+    /// ZMP reference (world, m).
+    pub zmp_ref: Vector2<f64>,
+    /// Cart-table ZMP of stage 1 (m).
+    pub zmp_cart: Vector2<f64>,
+    /// Multi-body ZMP of the stage-1 motion (m).
+    pub zmp_first: Vector2<f64>,
+    /// Multi-body ZMP of the final motion (m).
+    pub zmp: Vector2<f64>,
+    /// Left sole.
+    pub left: FootPose,
+    /// Right sole.
+    pub right: FootPose,
+    /// Support phase.
+    pub support: Support,
+    /// Signed distance of [`WalkSample::zmp`] to the support polygon's boundary (m,
+    /// positive inside).
+    pub margin: f64,
+}
+
+#[derive(Clone, Debug)]
+struct Slot {
+    r: RefSample,
+    x1: Vector3<f64>,
+    y1: Vector3<f64>,
+    zmp_cart: Vector2<f64>,
+    q1: DVector<f64>,
+    zmp1: Vector2<f64>,
+    err: Vector2<f64>,
+    x2: Vector3<f64>,
+    y2: Vector3<f64>,
+    q2: DVector<f64>,
+    com2_model: Vector3<f64>,
+}
+
+/// The streaming generator. Build it with [`WalkGenerator::new`], call
+/// [`WalkGenerator::tick`] once per control period.
+#[derive(Clone, Debug)]
+pub struct WalkGenerator {
+    model: Model,
+    params: WalkParams,
+    gains: PreviewGains,
+    timeline: Timeline,
+    wb: WholeBody,
+    stage1: PreviewController,
+    stage2: PreviewController,
+    offset1: Vector2<f64>,
+    offset2: Vector2<f64>,
+    ring: Vec<Slot>,
+    n_in: i64,
+    nl: i64,
+    ground_z: f64,
+    zc: f64,
+    dv0: DVector<f64>,
+    dv1: DVector<f64>,
+    v: DVector<f64>,
+    a: DVector<f64>,
+    q_scratch: DVector<f64>,
+    out: WalkSample,
+    stopped: bool,
+}
+
+impl WalkGenerator {
+    /// Build the generator for `model` from the initial configuration `q0` (standing on
+    /// both feet, flat on the ground), validate `plan` entirely (geometry and leg
+    /// kinematics; nothing moves if a step is rejected), compute the gains and prime the
+    /// pipeline.
+    pub fn new(
+        model: &Model,
+        params: &WalkParams,
+        plan: &PlanSpec,
+        q0: &DVector<f64>,
+    ) -> Result<Self, WalkError> {
+        params.validate()?;
+        if q0.len() != model.nq || !model.has_free_flyer() {
+            return Err(WalkError::Model(model::ModelError::Dimension {
+                what: "initial configuration of a free-flyer model",
+                expected: model.nq,
+                got: q0.len(),
+            }));
+        }
+        let mut wb = WholeBody::new(model, q0, params)?;
+        let (lf, rf) = wb.soles(model, q0);
+        let ground_z = 0.5 * (lf.z + rf.z);
+        let mut data = model::Data::new(model);
+        let com0 = model::center_of_mass(model, &mut data, q0);
+        let zc = params.com_height.unwrap_or(com0.z - ground_z);
+        let gains = PreviewGains::compute(
+            CartTable::new(params.dt, zc, params.gravity),
+            params.q_weight,
+            params.r_weight,
+            params.preview_len(),
+        )?;
+        let c0 = Vector2::new(com0.x, com0.y);
+        let mut timeline = Timeline::new(
+            params,
+            lf.pose2(),
+            rf.pose2(),
+            ground_z,
+            c0,
+            plan.first_swing,
+        );
+        let mut q_scratch = q0.clone();
+        {
+            let wbr = &mut wb;
+            let qs = &mut q_scratch;
+            timeline.append(&plan.steps, plan.frame, None, |i, s| {
+                wbr.check_step(model, i, s, qs)
+            })?;
+        }
+        let nl = params.preview_len();
+        // the standing state realised by the whole-body layer
+        let mut q_stand = q0.clone();
+        let mut offset = wb.offset0;
+        let r0 = timeline.sample(0);
+        let com_model = wb.realise(
+            model,
+            &c0,
+            &r0.left,
+            &r0.right,
+            &mut offset,
+            &mut q_stand,
+            0,
+        )?;
+        let slot = Slot {
+            r: r0,
+            x1: Vector3::new(c0.x, 0.0, 0.0),
+            y1: Vector3::new(c0.y, 0.0, 0.0),
+            zmp_cart: c0,
+            q1: q_stand.clone(),
+            zmp1: c0,
+            err: Vector2::zeros(),
+            x2: Vector3::zeros(),
+            y2: Vector3::zeros(),
+            q2: q_stand.clone(),
+            com2_model: com_model,
+        };
+        let ring = vec![slot; 2 * nl + 8];
+        let out = WalkSample {
+            index: 0,
+            t: 0.0,
+            q: q_stand.clone(),
+            com: Vector3::new(c0.x, c0.y, ground_z + zc),
+            com_vel: Vector3::zeros(),
+            com_acc: Vector3::zeros(),
+            com_model,
+            zmp_ref: c0,
+            zmp_cart: c0,
+            zmp_first: c0,
+            zmp: c0,
+            left: r0.left,
+            right: r0.right,
+            support: Support::Double,
+            margin: 0.0,
+        };
+        let stage1 = PreviewController::at_rest(&gains, c0);
+        let stage2 = PreviewController::at_rest(&gains, Vector2::zeros());
+        let mut g = Self {
+            model: model.clone(),
+            params: params.clone(),
+            gains,
+            timeline,
+            wb,
+            stage1,
+            stage2,
+            offset1: offset,
+            offset2: offset,
+            ring,
+            n_in: 0,
+            nl: nl as i64,
+            ground_z,
+            zc,
+            dv0: DVector::zeros(model.nv),
+            dv1: DVector::zeros(model.nv),
+            v: DVector::zeros(model.nv),
+            a: DVector::zeros(model.nv),
+            q_scratch,
+            out,
+            stopped: false,
+        };
+        for _ in 0..g.lag() {
+            g.advance()?;
+        }
+        Ok(g)
+    }
+
+    /// Output lag behind the input, in ticks: `2 N_L + 2`.
+    pub fn lag(&self) -> usize {
+        (2 * self.nl + 2) as usize
+    }
+
+    /// The preview gains (shared by both stages).
+    pub fn gains(&self) -> &PreviewGains {
+        &self.gains
+    }
+
+    /// The cart-table height `z_c` (m).
+    pub fn com_height(&self) -> f64 {
+        self.zc
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &WalkParams {
+        &self.params
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The resolved footsteps (as currently planned).
+    pub fn footsteps(&self) -> &[Footstep] {
+        self.timeline.steps()
+    }
+
+    /// The reference timeline.
+    pub fn timeline(&self) -> &Timeline {
+        &self.timeline
+    }
+
+    /// Number of output ticks of the whole walk (as currently planned).
+    pub fn total_ticks(&self) -> usize {
+        self.timeline.total()
+    }
+
+    /// The next output tick index.
+    pub fn next_index(&self) -> usize {
+        (self.n_in - self.lag() as i64).max(0) as usize
+    }
+
+    fn horizon(&self) -> usize {
+        (self.n_in - 1).max(0) as usize + self.timeline.half_window()
+    }
+
+    /// Append steps while walking. They start after the last planned step, which must
+    /// still be ahead of the preview window (else [`WalkError::TooLate`]); each is checked
+    /// like the steps of the initial plan. The first appended step's foot is the one after
+    /// the last planned step.
+    pub fn append_steps(
+        &mut self,
+        steps: &[crate::footsteps::StepSpec],
+        frame: PlanFrame,
+    ) -> Result<(), WalkError> {
+        if self.stopped {
+            return Err(WalkError::TooLate("the walk has been stopped".into()));
+        }
+        let h = self.horizon();
+        let model = &self.model;
+        let wb = &mut self.wb;
+        let qs = &mut self.q_scratch;
+        self.timeline
+            .append(steps, frame, Some(h), |i, s| wb.check_step(model, i, s, qs))
+    }
+
+    /// Stop: the steps not yet in the preview window are dropped; the walk ends in double
+    /// support with the ZMP and the CoM between the feet. Returns the number of dropped
+    /// steps.
+    pub fn request_stop(&mut self) -> usize {
+        self.stopped = true;
+        let h = self.horizon();
+        self.timeline.stop(h)
+    }
+
+    fn slot_index(&self, i: i64) -> usize {
+        i.rem_euclid(self.ring.len() as i64) as usize
+    }
+
+    /// Multi-body ZMP at tick `k` from `q(k-1), q(k), q(k+1)` of stage `stage` (1 or 2).
+    fn mb_zmp(&mut self, k: i64, stage: u8) -> Result<Vector2<f64>, WalkError> {
+        let dt = self.params.dt;
+        let (i0, i1, i2) = (
+            self.slot_index(k - 1),
+            self.slot_index(k),
+            self.slot_index(k + 1),
+        );
+        fn q(s: &Slot, stage: u8) -> &DVector<f64> {
+            if stage == 1 { &s.q1 } else { &s.q2 }
+        }
+        self.model.difference(
+            q(&self.ring[i0], stage),
+            q(&self.ring[i1], stage),
+            &mut self.dv0,
+        );
+        self.model.difference(
+            q(&self.ring[i1], stage),
+            q(&self.ring[i2], stage),
+            &mut self.dv1,
+        );
+        for j in 0..self.model.nv {
+            self.v[j] = (self.dv0[j] + self.dv1[j]) / (2.0 * dt);
+            self.a[j] = (self.dv1[j] - self.dv0[j]) / (dt * dt);
+        }
+        let qk = q(&self.ring[i1], stage);
+        let r = multibody_zmp(
+            &self.model,
+            self.wb.data_mut(),
+            qk,
+            &self.v,
+            &self.a,
+            self.ground_z,
+        );
+        r.ok_or(WalkError::ZmpUndefined(k.max(0) as usize))
+    }
+
+    /// Push one input tick through the pipeline.
+    fn advance(&mut self) -> Result<(), WalkError> {
+        let n = self.n_in;
+        let nl = self.nl;
+        // 1. reference
+        let r = self.timeline.sample(n as usize);
+        let i = self.slot_index(n);
+        self.ring[i].r = r;
+        // 2. stage 1
+        let m1 = n - nl;
+        if m1 >= 0 {
+            let i = self.slot_index(m1);
+            let x1 = self.stage1.x;
+            let y1 = self.stage1.y;
+            let zc = self.stage1.zmp(&self.gains);
+            let p_now = self.ring[i].r.zmp;
+            {
+                let ring = &self.ring;
+                let len = ring.len() as i64;
+                self.stage1.step(&self.gains, p_now, |j| {
+                    ring[(m1 + j as i64).rem_euclid(len) as usize].r.zmp
+                });
+            }
+            let com = Vector2::new(x1[0], y1[0]);
+            let (left, right) = (self.ring[i].r.left, self.ring[i].r.right);
+            let mut q1 = std::mem::replace(&mut self.ring[i].q1, DVector::zeros(0));
+            let res = self.wb.realise(
+                &self.model,
+                &com,
+                &left,
+                &right,
+                &mut self.offset1,
+                &mut q1,
+                m1 as usize,
+            );
+            self.ring[i].q1 = q1;
+            self.with_time(res, m1)?;
+            let s = &mut self.ring[i];
+            s.x1 = x1;
+            s.y1 = y1;
+            s.zmp_cart = zc;
+        }
+        // 3. multi-body ZMP of stage 1
+        let k = m1 - 1;
+        if k >= 0 {
+            let z = self.mb_zmp(k, 1)?;
+            let i = self.slot_index(k);
+            self.ring[i].zmp1 = z;
+            self.ring[i].err = self.ring[i].r.zmp - z;
+        }
+        // 4. stage 2
+        let m2 = k - nl;
+        if m2 >= 0 {
+            let i = self.slot_index(m2);
+            let (x2, y2) = if self.params.two_stage {
+                let x2 = self.stage2.x;
+                let y2 = self.stage2.y;
+                let e_now = self.ring[i].err;
+                let ring = &self.ring;
+                let len = ring.len() as i64;
+                self.stage2.step(&self.gains, e_now, |j| {
+                    ring[(m2 + j as i64).rem_euclid(len) as usize].err
+                });
+                (x2, y2)
+            } else {
+                (Vector3::zeros(), Vector3::zeros())
+            };
+            let s = &self.ring[i];
+            let com = Vector2::new(s.x1[0] + x2[0], s.y1[0] + y2[0]);
+            let (left, right) = (s.r.left, s.r.right);
+            let mut q2 = std::mem::replace(&mut self.ring[i].q2, DVector::zeros(0));
+            let res = if self.params.two_stage {
+                self.wb.realise(
+                    &self.model,
+                    &com,
+                    &left,
+                    &right,
+                    &mut self.offset2,
+                    &mut q2,
+                    m2 as usize,
+                )
+            } else {
+                q2.copy_from(&self.ring[i].q1);
+                Ok(Vector3::zeros())
+            };
+            self.ring[i].q2 = q2;
+            let cm = self.with_time(res, m2)?;
+            let s = &mut self.ring[i];
+            s.x2 = x2;
+            s.y2 = y2;
+            s.com2_model = if self.params.two_stage {
+                cm
+            } else {
+                Vector3::new(f64::NAN, f64::NAN, f64::NAN)
+            };
+        }
+        // 5. final multi-body ZMP and output
+        let m3 = m2 - 1;
+        if m3 >= 0 {
+            let z = self.mb_zmp(m3, 2)?;
+            self.fill_output(m3, z);
+        }
+        self.n_in += 1;
+        Ok(())
+    }
+
+    fn with_time<T>(&self, r: Result<T, WalkError>, tick: i64) -> Result<T, WalkError> {
+        r.map_err(|e| match e {
+            WalkError::Realisation { source, .. } => WalkError::Realisation {
+                tick: tick as usize,
+                time: tick as f64 * self.params.dt,
+                source,
+            },
+            other => other,
+        })
+    }
+
+    fn fill_output(&mut self, m3: i64, zmp: Vector2<f64>) {
+        let i = self.slot_index(m3);
+        let s = &self.ring[i];
+        let o = &mut self.out;
+        o.index = m3 as usize;
+        o.t = m3 as f64 * self.params.dt;
+        o.q.copy_from(&s.q2);
+        o.com = Vector3::new(
+            s.x1[0] + s.x2[0],
+            s.y1[0] + s.y2[0],
+            self.ground_z + self.zc,
+        );
+        o.com_vel = Vector3::new(s.x1[1] + s.x2[1], s.y1[1] + s.y2[1], 0.0);
+        o.com_acc = Vector3::new(s.x1[2] + s.x2[2], s.y1[2] + s.y2[2], 0.0);
+        o.com_model = s.com2_model;
+        o.zmp_ref = s.r.zmp;
+        o.zmp_cart = s.zmp_cart;
+        o.zmp_first = s.zmp1;
+        o.zmp = zmp;
+        o.left = s.r.left;
+        o.right = s.r.right;
+        o.support = s.r.support;
+        let l = sole_rect(&s.r.left.pose2(), &self.params);
+        let r = sole_rect(&s.r.right.pose2(), &self.params);
+        let poly = match s.r.support {
+            Support::Double => ConvexPolygon::hull_of(&l, &r),
+            Support::Left => ConvexPolygon::from_rect(&l),
+            Support::Right => ConvexPolygon::from_rect(&r),
+        };
+        o.margin = poly.margin(&zmp);
+        if !self.params.two_stage {
+            o.com_model = Vector3::new(f64::NAN, f64::NAN, f64::NAN);
+        }
+    }
+
+    /// One control period: returns the next output tick, or `None` once the whole walk
+    /// (as currently planned) has been output. Never allocates.
+    pub fn tick(&mut self) -> Result<Option<&WalkSample>, WalkError> {
+        let next = self.n_in - self.lag() as i64;
+        if next >= self.timeline.total() as i64 {
+            return Ok(None);
+        }
+        self.advance()?;
+        Ok(Some(&self.out))
+    }
+
+    /// The last output sample.
+    pub fn last(&self) -> &WalkSample {
+        &self.out
+    }
+}
+
+/// A whole walk computed by [`generate`].
+#[derive(Clone, Debug)]
+pub struct WalkTrajectory {
+    /// Every output tick, from 0 to the end of the final stand.
+    pub samples: Vec<WalkSample>,
+    /// The resolved footsteps.
+    pub footsteps: Vec<Footstep>,
+    /// The initial soles `(left, right)`.
+    pub initial_feet: (Pose2, Pose2),
+    /// Cart-table height used (m).
+    pub com_height: f64,
+    /// Preview gains.
+    pub gains: PreviewGains,
+}
+
+/// Batch API: the whole walk of `plan` from `q0`.
+pub fn generate(
+    model: &Model,
+    params: &WalkParams,
+    plan: &PlanSpec,
+    q0: &DVector<f64>,
+) -> Result<WalkTrajectory, WalkError> {
+    let mut g = WalkGenerator::new(model, params, plan, q0)?;
+    let mut samples = Vec::with_capacity(g.total_ticks());
+    while let Some(s) = g.tick()? {
+        samples.push(s.clone());
+    }
+    let tl = g.timeline();
+    let init = (
+        tl_initial(tl, Foot::Left, &samples),
+        tl_initial(tl, Foot::Right, &samples),
+    );
+    Ok(WalkTrajectory {
+        samples,
+        footsteps: g.footsteps().to_vec(),
+        initial_feet: init,
+        com_height: g.com_height(),
+        gains: g.gains().clone(),
+    })
+}
+
+fn tl_initial(_tl: &Timeline, foot: Foot, samples: &[WalkSample]) -> Pose2 {
+    match (foot, samples.first()) {
+        (Foot::Left, Some(s)) => s.left.pose2(),
+        (Foot::Right, Some(s)) => s.right.pose2(),
+        _ => Pose2::default(),
+    }
+}

@@ -1,0 +1,583 @@
+//! [`Realiser`]: the two-stage realisation of a walk with a time-varying waist height and
+//! custom swing paths, built from the pattern generator's own parts.
+//!
+//! The streaming [`crate::WalkGenerator`] keeps the waist at a constant height and uses the
+//! standard swing profile. Until it has hooks for both (see the module doc of
+//! [`crate::step_over`]), this batch pipeline composes the same building blocks in the same
+//! order: the [`Timeline`] (ZMP reference, soles, phases), the first
+//! [`PreviewController`] on the cart-table of **nominal** height `z_c`, the
+//! whole-body realisation of [`WholeBody`] (the same waist-from-CoM rule, offset and
+//! refinement, but with the waist height moved by `Δz(t)` and the swing sole of the
+//! crossing steps replaced by a [`CrossingSwing`], which may pitch: `WholeBody::realise`
+//! takes flat soles and a constant waist height, so the placement is redone here with
+//! the same [`LegIk`]), the multi-body ZMP
+//! ([`model::multibody_zmp`], `v` and `a` by central differences of `q`), and the second
+//! preview controller on the ZMP error, whose CoM correction is realised again. Being a
+//! batch, it sees the whole reference and needs no priming stand.
+
+use nalgebra::{DVector, Matrix2, Rotation3, UnitQuaternion, Vector2, Vector3};
+
+use model::ik::LegIk;
+use model::{Data, Model, Se3, center_of_mass, forward_kinematics, multibody_zmp};
+
+use super::collision::LegCollision;
+use super::{ComHeightProfile, CrossingSwing, Obstacle, StepOverError};
+use crate::footsteps::{Footstep, PlanSpec, Pose2, sole_rect};
+use crate::params::WalkParams;
+use crate::polygon::ConvexPolygon;
+use crate::preview::{CartTable, PreviewController, PreviewGains};
+use crate::timeline::{FootPose, RefSample, Support, Timeline};
+use crate::wholebody::{LEFT_LEG, RIGHT_LEG, WholeBody, mean_yaw, sole_placement};
+
+/// Knee joints (for the knee-stretch check): right, left.
+pub const KNEES: [&str; 2] = ["RLEG_JOINT3", "LLEG_JOINT3"];
+
+/// One tick of a realised motion.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MotionSample {
+    /// Tick index.
+    pub index: usize,
+    /// Time (s).
+    pub t: f64,
+    /// Final configuration `[x y z qw qx qy qz, joints]`.
+    pub q: DVector<f64>,
+    /// Planned CoM: stage 1 + stage-2 correction horizontally, `ground + z_c + Δz(t)`
+    /// vertically (world, m).
+    pub com: Vector3<f64>,
+    /// ZMP reference (m).
+    pub zmp_ref: Vector2<f64>,
+    /// Cart-table ZMP of stage 1 (m).
+    pub zmp_cart: Vector2<f64>,
+    /// Multi-body ZMP of the stage-1 motion (m).
+    pub zmp_first: Vector2<f64>,
+    /// Multi-body ZMP of the final motion (m).
+    pub zmp: Vector2<f64>,
+    /// Left sole.
+    pub left: FootPose,
+    /// Right sole.
+    pub right: FootPose,
+    /// Support phase.
+    pub support: Support,
+    /// Signed distance of [`MotionSample::zmp`] to the support polygon's boundary (m,
+    /// positive inside).
+    pub margin: f64,
+    /// Smallest distance between the legs and the real obstacle (m; infinite without one).
+    pub clearance: f64,
+    /// Geometry of that smallest distance: index into [`StepOverMotion::links`].
+    pub clearance_geometry: Option<usize>,
+}
+
+/// A realised motion.
+#[derive(Clone, Debug)]
+pub struct StepOverMotion {
+    /// Every tick.
+    pub samples: Vec<MotionSample>,
+    /// Resolved footsteps.
+    pub footsteps: Vec<Footstep>,
+    /// Nominal cart-table height `z_c` (m).
+    pub com_height: f64,
+    /// Ground height (m).
+    pub ground_z: f64,
+    /// Names of the link of each collision geometry (see [`MotionSample::clearance_geometry`]).
+    pub links: Vec<String>,
+}
+
+/// The reference of a plan and its stage-1 CoM (independent of the waist height and of the
+/// swing paths, which only enter the whole-body realisation).
+#[derive(Clone, Debug)]
+pub struct Reference {
+    /// The timeline.
+    pub timeline: Timeline,
+    /// The reference at every tick `0 ..= N + N_L`.
+    pub refs: Vec<RefSample>,
+    /// Stage-1 cart-table states `(x, y)` at every tick `0 .. N`.
+    pub stage1: Vec<(Vector3<f64>, Vector3<f64>)>,
+    /// Stage-1 cart-table ZMP.
+    pub zmp_cart: Vec<Vector2<f64>>,
+    /// Per step: `(first tick, number of ticks)` of its swing (the part of single support
+    /// where the swing sole moves; the timeline's smoothing edges excluded).
+    pub swing_ticks: Vec<(usize, usize)>,
+}
+
+impl Reference {
+    /// Number of ticks `N`.
+    pub fn len(&self) -> usize {
+        self.stage1.len()
+    }
+
+    /// Whether empty (never).
+    pub fn is_empty(&self) -> bool {
+        self.stage1.is_empty()
+    }
+
+    /// Time (s) of the start of step `i`'s swing.
+    pub fn swing_start(&self, i: usize, dt: f64) -> f64 {
+        self.swing_ticks[i].0 as f64 * dt
+    }
+
+    /// Time (s) of the end of step `i`'s swing (touch-down).
+    pub fn swing_end(&self, i: usize, dt: f64) -> f64 {
+        (self.swing_ticks[i].0 + self.swing_ticks[i].1) as f64 * dt
+    }
+}
+
+/// Custom swing paths: `(step index, path)`.
+pub type Swings = [(usize, CrossingSwing)];
+
+/// What to verify at every realised tick.
+#[derive(Clone, Copy, Debug)]
+pub struct Checks<'a> {
+    /// The real obstacle and the legs' geometry, with the required clearance (m).
+    pub obstacle: Option<(&'a Obstacle, &'a LegCollision, f64)>,
+    /// Smallest knee angle allowed (rad), `None` = no check.
+    pub min_knee: Option<f64>,
+}
+
+/// The realisation pipeline (see the module doc).
+#[derive(Clone, Debug)]
+pub struct Realiser {
+    model: Model,
+    params: WalkParams,
+    gains: PreviewGains,
+    offset0: Vector2<f64>,
+    jinv: Matrix2<f64>,
+    left_ik: LegIk,
+    right_ik: LegIk,
+    qleg: [f64; 6],
+    data: Data,
+    q0: DVector<f64>,
+    waist_z0: f64,
+    /// Ground height (m).
+    pub ground_z: f64,
+    /// Nominal cart-table height (m).
+    pub zc: f64,
+    /// Initial horizontal CoM.
+    pub c0: Vector2<f64>,
+    /// Initial soles `(left, right)`.
+    pub feet0: (FootPose, FootPose),
+    knees: [usize; 2],
+}
+
+fn map_model(e: model::ModelError, t: f64) -> StepOverError {
+    match e {
+        model::ModelError::JointLimit {
+            joint,
+            value,
+            lower,
+            upper,
+        } => StepOverError::JointLimit {
+            joint,
+            value,
+            lower,
+            upper,
+            t,
+        },
+        model::ModelError::Unreachable {
+            leg,
+            reason,
+            shortfall,
+        } => StepOverError::LegReach {
+            leg,
+            reason,
+            shortfall,
+            t,
+        },
+        other => StepOverError::Model(other),
+    }
+}
+
+impl Realiser {
+    /// Set up for `model` standing at `q0` (both feet flat on the ground).
+    pub fn new(
+        model: &Model,
+        params: &WalkParams,
+        q0: &DVector<f64>,
+    ) -> Result<Self, StepOverError> {
+        params.validate()?;
+        if q0.len() != model.nq || !model.has_free_flyer() {
+            return Err(StepOverError::Model(model::ModelError::Dimension {
+                what: "initial configuration of a free-flyer model",
+                expected: model.nq,
+                got: q0.len(),
+            }));
+        }
+        let mut wb = WholeBody::new(model, q0, params)?;
+        let (lf, rf) = wb.soles(model, q0);
+        let ground_z = 0.5 * (lf.z + rf.z);
+        let mut data = Data::new(model);
+        let com0 = model::center_of_mass(model, &mut data, q0);
+        let zc = params.com_height.unwrap_or(com0.z - ground_z);
+        let gains = PreviewGains::compute(
+            CartTable::new(params.dt, zc, params.gravity),
+            params.q_weight,
+            params.r_weight,
+            params.preview_len(),
+        )?;
+        let knee = |n: &str| {
+            model.joint_id(n).map(|j| model.idx_q[j]).ok_or_else(|| {
+                StepOverError::Model(model::ModelError::UnknownName {
+                    what: "joint",
+                    name: n.to_string(),
+                })
+            })
+        };
+        let knees = [knee(KNEES[0])?, knee(KNEES[1])?];
+        Ok(Self {
+            model: model.clone(),
+            params: params.clone(),
+            gains,
+            waist_z0: wb.waist_z,
+            offset0: wb.offset0,
+            jinv: wb.jacobian_inverse(),
+            left_ik: LegIk::new(model, LEFT_LEG.0, LEFT_LEG.1)?,
+            right_ik: LegIk::new(model, RIGHT_LEG.0, RIGHT_LEG.1)?,
+            qleg: [0.0; 6],
+            data,
+            q0: q0.clone(),
+            ground_z,
+            zc,
+            c0: Vector2::new(com0.x, com0.y),
+            feet0: (lf, rf),
+            knees,
+        })
+    }
+
+    /// The walk parameters.
+    pub fn params(&self) -> &WalkParams {
+        &self.params
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// Waist height at the initial posture (world z, m).
+    pub fn waist_z0(&self) -> f64 {
+        self.waist_z0
+    }
+
+    /// Resolve `plan` into a timeline (geometric checks of [`crate::footsteps::check_geometry`]),
+    /// sample its reference and run the first preview stage.
+    pub fn reference(&self, plan: &PlanSpec) -> Result<Reference, StepOverError> {
+        let p = &self.params;
+        let mut timeline = Timeline::new(
+            p,
+            self.feet0.0.pose2(),
+            self.feet0.1.pose2(),
+            self.ground_z,
+            self.c0,
+            plan.first_swing,
+        );
+        timeline.append(&plan.steps, plan.frame, None, |_, _| Ok(()))?;
+        let n = timeline.total();
+        let nl = p.preview_len();
+        let refs: Vec<RefSample> = (0..=n + nl).map(|k| timeline.sample(k)).collect();
+        let mut ctrl = PreviewController::at_rest(&self.gains, self.c0);
+        let mut stage1 = Vec::with_capacity(n);
+        let mut zmp_cart = Vec::with_capacity(n);
+        for k in 0..n {
+            stage1.push((ctrl.x, ctrl.y));
+            zmp_cart.push(ctrl.zmp(&self.gains));
+            ctrl.step(&self.gains, refs[k].zmp, |j| refs[k + j].zmp);
+        }
+        let h = timeline.half_window();
+        let swing_ticks = timeline
+            .steps()
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let nds = p.ticks(s.double_support).max(if i == 0 { 1 } else { 0 });
+                let nss = p.ticks(s.single_support);
+                (timeline.step_start(i) + nds + h, nss - 2 * h)
+            })
+            .collect();
+        Ok(Reference {
+            timeline,
+            refs,
+            stage1,
+            zmp_cart,
+            swing_ticks,
+        })
+    }
+
+    /// The soles and support at tick `k`, with the crossing paths `swings` in place of the
+    /// standard swing: `(left, right, support, left sole placement, right sole placement)`
+    /// (the planar [`FootPose`]s give the pivot of a pitched sole).
+    pub fn feet(&self, r: &Reference, k: usize, swings: &Swings) -> (FootPose, FootPose, Support, Se3, Se3) {
+        let s = &r.refs[k];
+        let (mut left, mut right) = (s.left, s.right);
+        let (mut ml, mut mr) = (sole_placement(&left), sole_placement(&right));
+        for (i, path) in swings {
+            let (k0, len) = r.swing_ticks[*i];
+            if k >= k0 && k < k0 + len {
+                let tau = (k - k0) as f64 / len as f64;
+                let (x, y, z, yaw) = path.pose(tau);
+                let f = FootPose { x, y, z, yaw };
+                match r.timeline.steps()[*i].foot {
+                    crate::Foot::Left => {
+                        left = f;
+                        ml = path.sole(tau);
+                    }
+                    crate::Foot::Right => {
+                        right = f;
+                        mr = path.sole(tau);
+                    }
+                }
+            }
+        }
+        (left, right, s.support, ml, mr)
+    }
+
+    /// Waist at `waist_xy` (height `waist_z`, yaw `yaw`), legs from the IK: writes the base
+    /// and the legs of `q`.
+    #[allow(clippy::too_many_arguments)]
+    fn place(
+        &mut self,
+        waist_xy: &Vector2<f64>,
+        yaw: f64,
+        waist_z: f64,
+        left: &Se3,
+        right: &Se3,
+        q: &mut DVector<f64>,
+        t: f64,
+    ) -> Result<(), StepOverError> {
+        let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
+        let waist = Se3::new(*rot.matrix(), Vector3::new(waist_xy.x, waist_xy.y, waist_z));
+        for (ik, sole) in [(&self.left_ik, left), (&self.right_ik, right)] {
+            ik.solve(&waist, sole, &mut self.qleg).map_err(|e| map_model(e, t))?;
+            ik.write_into(&self.qleg, q);
+        }
+        let quat = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+        q[0] = waist_xy.x;
+        q[1] = waist_xy.y;
+        q[2] = waist_z;
+        q[3] = quat.w;
+        q[4] = quat.i;
+        q[5] = quat.j;
+        q[6] = quat.k;
+        Ok(())
+    }
+
+    /// Realise the horizontal CoM `com` at tick `k` with the waist lowered by the height
+    /// profile; checks the knees and the clearance. Returns the clearance and its geometry.
+    #[allow(clippy::too_many_arguments)]
+    fn realise_at(
+        &mut self,
+        r: &Reference,
+        k: usize,
+        com: &Vector2<f64>,
+        height: &ComHeightProfile,
+        swings: &Swings,
+        checks: &Checks,
+        offset: &mut Vector2<f64>,
+        q: &mut DVector<f64>,
+    ) -> Result<(f64, usize), StepOverError> {
+        let t = k as f64 * self.params.dt;
+        let (left, right, _, ml, mr) = self.feet(r, k, swings);
+        let waist_z = self.waist_z0 + height.offset(t);
+        // as WholeBody::realise: waist = com + Rz(yaw) offset, offset refined so that the
+        // model's horizontal CoM is the planned one (see crate::wholebody)
+        let yaw = mean_yaw(left.yaw, right.yaw);
+        let (sn, cs) = yaw.sin_cos();
+        let iterations = self.params.com_iterations;
+        for it in 0..=iterations {
+            let o = Vector2::new(cs * offset.x - sn * offset.y, sn * offset.x + cs * offset.y);
+            let waist = com + o;
+            self.place(&waist, yaw, waist_z, &ml, &mr, q, t)?;
+            if it < iterations {
+                let c = center_of_mass(&self.model, &mut self.data, q);
+                let e = com - Vector2::new(c.x, c.y);
+                let el = Vector2::new(cs * e.x + sn * e.y, -sn * e.x + cs * e.y);
+                *offset += self.jinv * el;
+            }
+        }
+        if let Some(min) = checks.min_knee {
+            for (i, &iq) in self.knees.iter().enumerate() {
+                if q[iq] < min {
+                    return Err(StepOverError::KneeStretch {
+                        joint: KNEES[i].to_string(),
+                        angle: q[iq],
+                        min,
+                        t,
+                    });
+                }
+            }
+        }
+        if let Some((obs, col, req)) = checks.obstacle {
+            forward_kinematics(&self.model, &mut self.data, q);
+            let c = col.min_distance(&self.data, obs, self.ground_z);
+            if c.distance < req {
+                return Err(StepOverError::Collision {
+                    link: col.link_name(c.geometry).to_string(),
+                    distance: c.distance,
+                    required: req,
+                    t,
+                });
+            }
+            return Ok((c.distance, c.geometry));
+        }
+        Ok((f64::INFINITY, usize::MAX))
+    }
+
+    /// Stage-1 feasibility of the ticks `ticks` (in that order): leg IK (reach, joint
+    /// limits), knee stretch and clearance. Stops at the first failure.
+    pub fn check_ticks(
+        &mut self,
+        r: &Reference,
+        ticks: &mut dyn Iterator<Item = usize>,
+        height: &ComHeightProfile,
+        swings: &Swings,
+        checks: &Checks,
+    ) -> Result<f64, StepOverError> {
+        let mut q = self.q0.clone();
+        let mut offset = self.offset0;
+        let mut best = f64::INFINITY;
+        for k in ticks {
+            let (x, y) = r.stage1[k];
+            let com = Vector2::new(x[0], y[0]);
+            let (d, _) =
+                self.realise_at(r, k, &com, height, swings, checks, &mut offset, &mut q)?;
+            best = best.min(d);
+        }
+        Ok(best)
+    }
+
+    fn mb_zmps(&mut self, qs: &[DVector<f64>]) -> Result<Vec<Vector2<f64>>, StepOverError> {
+        let n = qs.len();
+        let nv = self.model.nv;
+        let dt = self.params.dt;
+        let (mut d0, mut d1) = (DVector::zeros(nv), DVector::zeros(nv));
+        let (mut v, mut a) = (DVector::zeros(nv), DVector::zeros(nv));
+        let mut out = vec![Vector2::zeros(); n];
+        for k in 0..n {
+            let (km, kp) = (k.saturating_sub(1), (k + 1).min(n - 1));
+            self.model.difference(&qs[km], &qs[k], &mut d0);
+            self.model.difference(&qs[k], &qs[kp], &mut d1);
+            for j in 0..nv {
+                v[j] = (d0[j] + d1[j]) / (2.0 * dt);
+                a[j] = if km < k && kp > k {
+                    (d1[j] - d0[j]) / (dt * dt)
+                } else {
+                    0.0
+                };
+            }
+            out[k] = multibody_zmp(&self.model, &mut self.data, &qs[k], &v, &a, self.ground_z)
+                .ok_or(StepOverError::Walk(crate::WalkError::ZmpUndefined(k)))?;
+        }
+        Ok(out)
+    }
+
+    /// The whole two-stage motion (one stage if `two_stage` is false: the final motion is
+    /// then the stage-1 motion). Checks run on the final motion.
+    pub fn run(
+        &mut self,
+        r: &Reference,
+        height: &ComHeightProfile,
+        swings: &Swings,
+        two_stage: bool,
+        checks: &Checks,
+        collision: Option<&LegCollision>,
+    ) -> Result<StepOverMotion, StepOverError> {
+        let n = r.len();
+        let none = Checks {
+            obstacle: None,
+            min_knee: None,
+        };
+        // stage 1
+        let mut qs1 = Vec::with_capacity(n);
+        let mut q = self.q0.clone();
+        let mut offset = self.offset0;
+        for k in 0..n {
+            let (x, y) = r.stage1[k];
+            let com = Vector2::new(x[0], y[0]);
+            let c1 = if two_stage { &none } else { checks };
+            self.realise_at(r, k, &com, height, swings, c1, &mut offset, &mut q)?;
+            qs1.push(q.clone());
+        }
+        let zmp1 = self.mb_zmps(&qs1)?;
+        // stage 2
+        let mut corr = vec![Vector2::zeros(); n];
+        let qs2 = if two_stage {
+            let err: Vec<Vector2<f64>> = (0..n).map(|k| r.refs[k].zmp - zmp1[k]).collect();
+            let mut ctrl = PreviewController::at_rest(&self.gains, Vector2::zeros());
+            let mut qs2 = Vec::with_capacity(n);
+            let mut offset = self.offset0;
+            for k in 0..n {
+                corr[k] = ctrl.com();
+                ctrl.step(&self.gains, err[k], |j| err[(k + j).min(n - 1)]);
+            }
+            for k in 0..n {
+                let (x, y) = r.stage1[k];
+                let com = Vector2::new(x[0], y[0]) + corr[k];
+                self.realise_at(r, k, &com, height, swings, checks, &mut offset, &mut q)?;
+                qs2.push(q.clone());
+            }
+            qs2
+        } else {
+            qs1.clone()
+        };
+        let zmp2 = if two_stage {
+            self.mb_zmps(&qs2)?
+        } else {
+            zmp1.clone()
+        };
+        let links: Vec<String> = collision
+            .map(|c| (0..c.len()).map(|i| c.link_name(i).to_string()).collect())
+            .unwrap_or_default();
+        let mut samples = Vec::with_capacity(n);
+        for k in 0..n {
+            let t = k as f64 * self.params.dt;
+            let (left, right, support, _, _) = self.feet(r, k, swings);
+            let (l, rr) = (
+                sole_rect(&left.pose2(), &self.params),
+                sole_rect(&right.pose2(), &self.params),
+            );
+            let poly = match support {
+                Support::Double => ConvexPolygon::hull_of(&l, &rr),
+                Support::Left => ConvexPolygon::from_rect(&l),
+                Support::Right => ConvexPolygon::from_rect(&rr),
+            };
+            let (mut clearance, mut link) = (f64::INFINITY, None);
+            if let (Some((obs, col, _)), Some(_)) = (checks.obstacle, collision) {
+                forward_kinematics(&self.model, &mut self.data, &qs2[k]);
+                let c = col.min_distance(&self.data, obs, self.ground_z);
+                clearance = c.distance;
+                link = Some(c.geometry);
+            }
+            let (x, y) = r.stage1[k];
+            samples.push(MotionSample {
+                index: k,
+                t,
+                q: qs2[k].clone(),
+                com: Vector3::new(
+                    x[0] + corr[k].x,
+                    y[0] + corr[k].y,
+                    self.ground_z + self.zc + height.offset(t),
+                ),
+                zmp_ref: r.refs[k].zmp,
+                zmp_cart: r.zmp_cart[k],
+                zmp_first: zmp1[k],
+                zmp: zmp2[k],
+                left,
+                right,
+                support,
+                margin: poly.margin(&zmp2[k]),
+                clearance,
+                clearance_geometry: link,
+            });
+        }
+        Ok(StepOverMotion {
+            samples,
+            footsteps: r.timeline.steps().to_vec(),
+            com_height: self.zc,
+            ground_z: self.ground_z,
+            links,
+        })
+    }
+
+    /// Sole poses of the initial posture as planar poses `(left, right)`.
+    pub fn initial_feet(&self) -> (Pose2, Pose2) {
+        (self.feet0.0.pose2(), self.feet0.1.pose2())
+    }
+}

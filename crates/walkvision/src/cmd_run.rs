@@ -1,0 +1,235 @@
+//! `walkvision run SCENARIO`: runs a scenario end to end, in-process and deterministic
+//! (default), or with `--distributed` as one `walkvision serve` child process per
+//! component talking over Zenoh on 127.0.0.1.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use runtime::node::NodeReport;
+use runtime::scenario::{Scenario, run_in_process};
+
+/// Arguments of `walkvision run`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Scenario file (TOML), e.g. scenarios/walk.toml.
+    pub scenario: PathBuf,
+    /// Output directory: MCAP log(s) and summary.json.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Run each component as its own process over Zenoh on loopback.
+    #[arg(long)]
+    pub distributed: bool,
+    /// Override the scenario duration (s).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Override the scenario seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn bar(len: u64, quiet: bool) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(len);
+    if let Ok(style) =
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} ms {msg}")
+    {
+        pb.set_style(style);
+    }
+    pb
+}
+
+/// Run `walkvision run`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut sc = Scenario::from_file(&args.scenario)
+        .with_context(|| format!("loading scenario {}", args.scenario.display()))?;
+    if let Some(d) = args.duration {
+        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration {d} must be > 0");
+        sc.duration_s = d;
+    }
+    if let Some(s) = args.seed {
+        sc.seed = s;
+    }
+    if let Some(d) = &args.out {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    if args.distributed {
+        run_distributed(&sc, args.out.as_deref(), args.quiet)
+    } else {
+        let pb = bar((sc.duration_s * 1e3) as u64, args.quiet);
+        pb.set_message("in-process (simulated time)");
+        let s = run_in_process(&sc, args.out.as_deref(), |t| {
+            pb.set_position((t * 1e3) as u64)
+        })
+        .with_context(|| format!("running scenario {}", sc.name))?;
+        pb.finish_and_clear();
+        println!(
+            "scenario {}: {:.2} s simulated in {:.3} s wall ({:.0}x real time)",
+            s.scenario, s.sim_s, s.wall_s, s.realtime_factor
+        );
+        for (topic, n) in &s.messages {
+            println!("  {topic:<14} {n:>8} messages");
+        }
+        for (name, summary) in &s.components {
+            println!("  {name}: {summary}");
+        }
+        if s.final_q.len() >= 3 {
+            println!(
+                "  final waist ({:.3}, {:.3}, {:.3}) m, fallen: {}",
+                s.final_q[0], s.final_q[1], s.final_q[2], s.fallen
+            );
+        }
+        if let Some(p) = &s.mcap {
+            println!("  log: {}", p.display());
+        }
+        Ok(())
+    }
+}
+
+fn free_port() -> anyhow::Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?;
+    Ok(l.local_addr()?.port())
+}
+
+struct Proc {
+    name: String,
+    child: Child,
+    report: PathBuf,
+}
+
+fn run_distributed(sc: &Scenario, out: Option<&Path>, quiet: bool) -> anyhow::Result<()> {
+    let exe = std::env::current_exe().context("locating the walkvision executable")?;
+    let work = match out {
+        Some(d) => d.to_owned(),
+        None => std::env::temp_dir().join(format!("walkvision-run-{}", std::process::id())),
+    };
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let port = match sc.distributed.port {
+        0 => free_port()?,
+        p => p,
+    };
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let margin = sc.distributed.margin_s.max(0.0);
+    let mut procs: Vec<Proc> = Vec::new();
+    let t0 = Instant::now();
+    for (i, entry) in sc.components.iter().enumerate() {
+        let mut cfg = match sc.component_config(i) {
+            toml::Value::Table(t) => t,
+            _ => bail!("component {i} ({}): config must be a table", entry.kind),
+        };
+        let zenoh = toml::Value::try_from(&sc.distributed.zenoh)?;
+        cfg.insert("zenoh".into(), zenoh);
+        let name = cfg
+            .get("name")
+            .and_then(|v| v.as_str())
+            .map(str::to_owned)
+            .unwrap_or_else(|| entry.kind.replace('-', "_"));
+        let cfg_path = work.join(format!("{name}.toml"));
+        std::fs::write(&cfg_path, toml::to_string(&cfg)?)
+            .with_context(|| format!("writing {}", cfg_path.display()))?;
+        let report = work.join(format!("{name}.report.json"));
+        let first = i == 0;
+        let duration = if first {
+            sc.duration_s + 2.0 * margin
+        } else {
+            sc.duration_s
+        };
+        let mut cmd = Command::new(&exe);
+        cmd.arg("serve")
+            .arg(&entry.kind)
+            .arg("--config")
+            .arg(&cfg_path)
+            .arg("--robot")
+            .arg(&sc.robot)
+            .arg(if first { "--listen" } else { "--connect" })
+            .arg(&endpoint)
+            .arg("--duration")
+            .arg(format!("{duration}"))
+            .arg("--report")
+            .arg(&report)
+            .stdout(Stdio::null());
+        if out.is_some() {
+            cmd.arg("--record").arg(work.join(format!("{name}.mcap")));
+        }
+        let child = cmd
+            .spawn()
+            .with_context(|| format!("spawning walkvision serve {}", entry.kind))?;
+        procs.push(Proc {
+            name,
+            child,
+            report,
+        });
+        if first {
+            std::thread::sleep(Duration::from_secs_f64(margin));
+        }
+    }
+    let total = sc.duration_s + 2.0 * margin;
+    let pb = bar((total * 1e3) as u64, quiet);
+    pb.set_message(format!(
+        "distributed, {} processes on {endpoint}",
+        procs.len()
+    ));
+    let mut failed = Vec::new();
+    loop {
+        let mut running = 0;
+        for p in &mut procs {
+            if p.child.try_wait()?.is_none() {
+                running += 1;
+            }
+        }
+        pb.set_position((t0.elapsed().as_secs_f64() * 1e3) as u64);
+        if running == 0 {
+            break;
+        }
+        if t0.elapsed().as_secs_f64() > total + 30.0 {
+            for p in &mut procs {
+                let _ = p.child.kill();
+            }
+            bail!(
+                "distributed run did not finish within {:.0} s",
+                total + 30.0
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    pb.finish_and_clear();
+    println!(
+        "scenario {} (distributed over {endpoint}): {:.1} s wall",
+        sc.name,
+        t0.elapsed().as_secs_f64()
+    );
+    for p in &mut procs {
+        let status = p.child.wait()?;
+        if !status.success() {
+            failed.push(format!("{} exited with {status}", p.name));
+            continue;
+        }
+        let text = std::fs::read_to_string(&p.report)
+            .with_context(|| format!("reading {}", p.report.display()))?;
+        let r: NodeReport = serde_json::from_str(&text)
+            .with_context(|| format!("parsing {}", p.report.display()))?;
+        println!(
+            "  {}: {} ticks, jitter p50 {:.0} us p99 {:.0} us max {:.0} us, cpu {:.2} s / {:.1} s, rejected {}",
+            r.component,
+            r.ticks,
+            r.jitter.p50_us,
+            r.jitter.p99_us,
+            r.jitter.max_us,
+            r.cpu_s,
+            r.wall_s,
+            r.rejected.total()
+        );
+        println!("    {}", r.summary);
+    }
+    if !failed.is_empty() {
+        bail!("{}", failed.join("; "));
+    }
+    Ok(())
+}

@@ -1,0 +1,121 @@
+//! `walkvision run` and `walkvision serve` end to end (in-process and distributed).
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn exe() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_walkvision"))
+}
+
+fn scenario() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/walk.toml")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("wv-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn summary(dir: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+fn component<'a>(s: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    s["components"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c[0] == name)
+        .map(|c| &c[1])
+        .unwrap()
+}
+
+#[test]
+fn run_in_process_is_deterministic_and_walks_ten_steps() {
+    let (a, b) = (tmp("a"), tmp("b"));
+    for d in [&a, &b] {
+        let out = exe()
+            .arg("run")
+            .arg(scenario())
+            .arg("--out")
+            .arg(d)
+            .arg("--quiet")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.contains("real time"), "{text}");
+    }
+    let s = summary(&a);
+    assert_eq!(component(&s, "motion_generator")["steps_done"], 10);
+    assert_eq!(s["fallen"], false);
+    assert!(s["realtime_factor"].as_f64().unwrap() > 1.0);
+    let fa = std::fs::read(a.join("walk.mcap")).unwrap();
+    let fb = std::fs::read(b.join("walk.mcap")).unwrap();
+    assert!(fa == fb, "two runs with the same seed differ");
+}
+
+#[test]
+fn run_distributed_spawns_serve_processes_that_walk() {
+    let d = tmp("dist");
+    let out = exe()
+        .arg("run")
+        .arg(scenario())
+        .arg("--distributed")
+        .arg("--out")
+        .arg(&d)
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = |n: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join(format!("{n}.report.json"))).unwrap())
+            .unwrap()
+    };
+    let mg = report("motion_generator");
+    assert_eq!(mg["summary"]["steps_done"], 10, "{mg}");
+    assert_eq!(report("footstep_script")["summary"]["completed"], 10);
+    let robot = report("robot");
+    assert_eq!(robot["rejected"]["malformed"], 0);
+    for n in ["robot", "motion_generator", "footstep_script"] {
+        assert!(d.join(format!("{n}.mcap")).exists(), "{n}.mcap missing");
+    }
+}
+
+#[test]
+fn serve_robot_publishes_at_its_rate_and_reports() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let out = exe()
+        .args(["serve", "robot", "--duration", "1.0", "--listen"])
+        .arg(format!("tcp/127.0.0.1:{port}"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ticks = r["ticks"].as_u64().unwrap();
+    assert!(
+        (900..=1001).contains(&ticks),
+        "{ticks} ticks in 1 s at 1 kHz"
+    );
+    assert_eq!(r["summary"]["mode"], "waiting");
+    let bad = exe().args(["serve", "no-such-component"]).output().unwrap();
+    assert!(!bad.status.success());
+}
