@@ -100,7 +100,7 @@ pub const LIMIT_TOLERANCE: f64 = 1e-10;
 pub const DLS_TOLERANCE: f64 = 1e-9;
 
 /// Iteration cap of the damped least-squares solver.
-const DLS_MAX_ITERATIONS: usize = 100;
+const DLS_MAX_ITERATIONS: usize = 400;
 
 /// How [`LegIk`] solves a leg.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -867,6 +867,18 @@ impl LegIk {
                 jac.fixed_view_mut::<3, 1>(0, k).copy_from(&lin);
                 jac.fixed_view_mut::<3, 1>(3, k).copy_from(&ax.w);
             }
+            // Active set: a joint at a limit whose descent direction points outwards is
+            // held there for this step (its column removed from the normal equations).
+            let g_full = jac.transpose() * e;
+            if project {
+                for k in 0..n {
+                    let out_low = x[k] <= self.lower[k] && g_full[k] < 0.0;
+                    let out_high = x[k] >= self.upper[k] && g_full[k] > 0.0;
+                    if out_low || out_high {
+                        jac.fixed_view_mut::<6, 1>(0, k).fill(0.0);
+                    }
+                }
+            }
             let jtj = jac.transpose() * jac;
             let g = jac.transpose() * e;
             if g.norm() < 1e-15 {
@@ -876,7 +888,12 @@ impl LegIk {
             for _ in 0..12 {
                 let mut a = jtj;
                 for k in 0..MAX_LEG_DOF {
-                    a[(k, k)] += if k < n { lambda } else { 1.0 };
+                    // Unused and held joints get a unit diagonal (their step is then 0).
+                    a[(k, k)] += if k < n && jtj[(k, k)] > 0.0 {
+                        lambda
+                    } else {
+                        1.0
+                    };
                 }
                 let Some(ch) = a.cholesky() else {
                     lambda *= 10.0;
@@ -931,52 +948,49 @@ impl LegIk {
         for k in 0..n {
             x[k] = if warm { q_out[k] } else { mid(k) };
         }
-        let start = x;
-        let mut res = self.lm(target, &mut x, true);
-        if res > DLS_TOLERANCE {
-            // Retry from the middle of the joint ranges.
-            let mut y = [0.0; MAX_LEG_DOF];
-            for (k, v) in y.iter_mut().enumerate().take(n) {
-                *v = mid(k);
-            }
-            let r2 = self.lm(target, &mut y, true);
-            if r2 < res {
-                res = r2;
-                x = y;
-            }
+        let mut centre = [0.0; MAX_LEG_DOF];
+        for (k, v) in centre.iter_mut().enumerate().take(n) {
+            *v = mid(k);
         }
-        if res > DLS_TOLERANCE {
-            // Reachable only outside the limits? Then report the joint limit.
-            let mut z = start;
-            let r3 = self.lm(target, &mut z, false);
-            if r3 <= DLS_TOLERANCE {
-                res = r3;
-                x = z;
-            }
-        }
-        if res > DLS_TOLERANCE {
-            return Err(Failure::Reach {
-                reason: "least-squares residual above tolerance",
-                shortfall: res,
-            });
-        }
-        let mut q = [0.0; MAX_LEG_DOF];
-        let mut err = None;
-        for k in 0..n {
-            match self.fit(k, x[k]) {
-                Ok(v) => q[k] = v,
-                Err(f) => {
-                    err.get_or_insert(f);
+        // Projected runs from the initial guess and from the middle of the ranges, then
+        // unconstrained ones: a converged solution within the limits is returned; one
+        // outside them only explains the failure.
+        let mut best_res = f64::INFINITY;
+        let mut limit_failure = None;
+        for project in [true, false] {
+            for start in [x, centre] {
+                let mut y = start;
+                let res = self.lm(target, &mut y, project);
+                best_res = best_res.min(res);
+                if res > DLS_TOLERANCE {
+                    continue;
+                }
+                let mut q = [0.0; MAX_LEG_DOF];
+                let mut failure = None;
+                for k in 0..n {
+                    match self.fit(k, y[k]) {
+                        Ok(v) => q[k] = v,
+                        Err(f) => {
+                            failure = Some(f);
+                            break;
+                        }
+                    }
+                }
+                match failure {
+                    None => {
+                        q_out.copy_from_slice(&q[..n]);
+                        return Ok(());
+                    }
+                    Some(f) => {
+                        limit_failure.get_or_insert(f);
+                    }
                 }
             }
         }
-        match err {
-            Some(f) => Err(f),
-            None => {
-                q_out.copy_from_slice(&q[..n]);
-                Ok(())
-            }
-        }
+        Err(limit_failure.unwrap_or(Failure::Reach {
+            reason: "least-squares residual above tolerance",
+            shortfall: best_res,
+        }))
     }
 }
 
@@ -1074,6 +1088,23 @@ mod tests {
             }
             assert!(close(&ik.foot_in_waist(&out), &foot) < 1e-12);
         }
+    }
+
+    #[test]
+    fn log3_is_accurate_for_small_and_large_angles() {
+        for (axis, angle) in [
+            (Vector3::new(1.0, 2.0, -0.5), 3e-9),
+            (Vector3::new(0.0, 0.0, 1.0), 1e-13),
+            (Vector3::new(-1.0, 0.3, 0.2), 1.2),
+            (Vector3::new(0.3, -1.0, 0.5), 3.1),
+            (Vector3::new(0.0, 1.0, 0.0), std::f64::consts::PI - 1e-9),
+        ] {
+            let w = axis.normalize() * angle;
+            let r = rot_axis(&axis.normalize(), angle);
+            let got = log3(&r);
+            assert!((got - w).norm() < 1e-15 + 1e-9 * angle, "{got:?} vs {w:?}");
+        }
+        assert_eq!(log3(&Matrix3::identity()), Vector3::zeros());
     }
 
     #[test]

@@ -303,11 +303,14 @@ fn check_round_trip(model: &Model, hip: &str, foot: &str, method: LegIkMethod, c
             let n = ik.dof();
             configure(model, &ik, &u, &base, &mut q, &mut q_true[..n]);
             let (waist, target) = model_fk(model, &mut data.borrow_mut(), &ik, &q, foot);
-            // Initial guess (used by the least-squares method only): the truth, perturbed.
+            // Initial guess (used by the least-squares method only): the truth perturbed by
+            // up to 0.1 rad, as when tracking a trajectory, with the knee kept on its side of
+            // the straight-knee singularity (across it the mirrored branch is as close).
             let mut q_ik = [0.0; 6];
             for k in 0..n {
-                q_ik[k] = q_true[k] + noise[k];
+                q_ik[k] = q_true[k] + 0.4 * noise[k];
             }
+            q_ik[3] = q_ik[3].max(0.02);
             let r = ik.solve(&waist, &target, &mut q_ik[..n]);
             prop_assert!(r.is_ok(), "q = {:?}: {:?}", &q_true[..n], r);
             let mut q2 = q.clone();

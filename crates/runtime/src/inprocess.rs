@@ -269,6 +269,15 @@ impl InProcess {
             if !src.io.outbox.is_fresh(topic) {
                 continue;
             }
+            if let Err(e) = src.io.outbox.check(topic) {
+                // Never deliver a message with NaN/infinite values or oversize arrays.
+                let n = self.rejections.count(&e);
+                if n <= 20 {
+                    eprintln!("[{}] not routed: {e}", src.name);
+                }
+                src.io.outbox.clear_fresh(topic);
+                continue;
+            }
             let k = topic.index();
             src.io.outbox.stamp(topic, &self.robot, now, src.seq[k]);
             src.seq[k] += 1;

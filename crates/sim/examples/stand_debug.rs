@@ -11,9 +11,20 @@ fn main() {
             let m = r.frame_placement(fr);
             let nt = s.targets.len();
             let _ = nt;
-            println!("t {:.3} sole {:.5} {:.5} {:.6} base {:.5} {:.5} {:.5} rot_xz {:.5} ft {:?} fz {:.1} contacts {}",
-                s.time, m.trans.x, m.trans.y, m.trans.z, r.q[0], r.q[1], r.q[2], m.rot[(0,2)],
-                s.readings.ft_true[0].force.as_slice(), s.robot_normal_force(6), s.active_robot_contacts());
+            println!(
+                "t {:.3} sole {:.5} {:.5} {:.6} base {:.5} {:.5} {:.5} rot_xz {:.5} ft {:?} fz {:.1} contacts {}",
+                s.time,
+                m.trans.x,
+                m.trans.y,
+                m.trans.z,
+                r.q[0],
+                r.q[1],
+                r.q[2],
+                m.rot[(0, 2)],
+                s.readings.ft_true[0].force.as_slice(),
+                s.robot_normal_force(6),
+                s.active_robot_contacts()
+            );
         }
     }
 }

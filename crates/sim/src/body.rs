@@ -60,7 +60,10 @@ impl RigidBody {
             ),
             ObjectShape::Box { size } => {
                 let half = Vector3::from(size) * 0.5;
-                (Shape::Box { half }, box_corners(&half, &Vector3::zeros(), &Matrix3::identity()))
+                (
+                    Shape::Box { half },
+                    box_corners(&half, &Vector3::zeros(), &Matrix3::identity()),
+                )
             }
             ObjectShape::Capsule { radius, length } => {
                 let h = 0.5 * length;
@@ -140,7 +143,9 @@ impl RigidBody {
 
     /// Kinetic plus potential energy (J) for gravity `g`.
     pub fn energy(&self, g: &Vector3<f64>) -> f64 {
-        let wb = self.orientation.inverse_transform_vector(&self.angular_velocity);
+        let wb = self
+            .orientation
+            .inverse_transform_vector(&self.angular_velocity);
         0.5 * self.mass * self.velocity.norm_squared() + 0.5 * wb.dot(&(self.inertia * wb))
             - self.mass * g.dot(&self.position)
     }

@@ -10,9 +10,9 @@
 use model::Se3;
 use nalgebra::{Matrix3, Vector3};
 
-pub use crate::scene::CameraSpec;
 use crate::error::SimError;
 use crate::robot::Robot;
+pub use crate::scene::CameraSpec;
 
 /// A camera mounted on the robot.
 pub trait Camera {

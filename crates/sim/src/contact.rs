@@ -460,10 +460,24 @@ mod tests {
             point: Vector3::zeros(),
         };
         // Separating fast: the force is clamped at zero, never negative.
-        let f = law.force(&mut st, &pen, &Vector3::new(0.0, 0.0, 100.0), &Pose::identity(), 1.0, 0.5);
+        let f = law.force(
+            &mut st,
+            &pen,
+            &Vector3::new(0.0, 0.0, 100.0),
+            &Pose::identity(),
+            1.0,
+            0.5,
+        );
         assert!(f.z >= 0.0);
         let mut st = ContactState::default();
-        let f = law.force(&mut st, &pen, &Vector3::zeros(), &Pose::identity(), 1.0, 0.5);
+        let f = law.force(
+            &mut st,
+            &pen,
+            &Vector3::zeros(),
+            &Pose::identity(),
+            1.0,
+            0.5,
+        );
         assert!((f.z - law.stiffness * 1e-3f64.powf(1.5)).abs() < 1e-9);
     }
 
@@ -476,12 +490,26 @@ mod tests {
             normal: Vector3::z(),
             point: Vector3::zeros(),
         };
-        law.force(&mut st, &pen, &Vector3::zeros(), &Pose::identity(), 0.5, 0.5);
+        law.force(
+            &mut st,
+            &pen,
+            &Vector3::zeros(),
+            &Pose::identity(),
+            0.5,
+            0.5,
+        );
         let moved = Penetration {
             point: Vector3::new(0.01, 0.0, 0.0),
             ..pen
         };
-        let f = law.force(&mut st, &moved, &Vector3::new(1.0, 0.0, 0.0), &Pose::identity(), 0.5, 0.5);
+        let f = law.force(
+            &mut st,
+            &moved,
+            &Vector3::new(1.0, 0.0, 0.0),
+            &Pose::identity(),
+            0.5,
+            0.5,
+        );
         let ft = (f.x * f.x + f.y * f.y).sqrt();
         assert!(st.sliding);
         assert!((ft - 0.5 * f.z).abs() < 1e-9 * f.z.max(1.0));

@@ -106,7 +106,12 @@ impl Robot {
                 q[3 + k] = o[k] / n;
             }
         }
-        let mut robot = Robot::new(model, &spec.servo, &spec.contact_links, spec.cylinder_rim_points)?;
+        let mut robot = Robot::new(
+            model,
+            &spec.servo,
+            &spec.contact_links,
+            spec.cylinder_rim_points,
+        )?;
         robot.friction = spec.friction;
         robot.restitution = spec.restitution;
         robot.set_configuration(&q);
@@ -136,7 +141,10 @@ impl Robot {
         let mut kd = DVector::zeros(nv);
         let mut actuated = Vec::new();
         for j in 1..nj {
-            if matches!(model.kinds[j], JointKind::Revolute { .. } | JointKind::Prismatic { .. }) {
+            if matches!(
+                model.kinds[j],
+                JointKind::Revolute { .. } | JointKind::Prismatic { .. }
+            ) {
                 actuated.push(j);
                 let name = &model.names[j];
                 let g = servo
@@ -172,7 +180,10 @@ impl Robot {
                 match &g.shape {
                     ModelShape::Box { size } => {
                         for f in box_corners(&(size * 0.5), &pl.trans, &pl.rot) {
-                            features.push(RobotFeature { joint: j, feature: f });
+                            features.push(RobotFeature {
+                                joint: j,
+                                feature: f,
+                            });
                         }
                     }
                     ModelShape::Sphere { radius } => features.push(RobotFeature {
@@ -198,7 +209,8 @@ impl Robot {
                         for s in [-0.5, 0.5] {
                             for k in 0..n {
                                 let th = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
-                                let p = Vector3::new(radius * th.cos(), radius * th.sin(), s * length);
+                                let p =
+                                    Vector3::new(radius * th.cos(), radius * th.sin(), s * length);
                                 features.push(RobotFeature {
                                     joint: j,
                                     feature: Feature {
@@ -240,7 +252,11 @@ impl Robot {
     ///
     /// # Errors
     /// URDF errors.
-    pub fn from_urdf(path: &Path, root: RootJoint, servo: &[ServoGroup]) -> Result<Robot, SimError> {
+    pub fn from_urdf(
+        path: &Path,
+        root: RootJoint,
+        servo: &[ServoGroup],
+    ) -> Result<Robot, SimError> {
         let model = Model::from_urdf_file(path, root)?;
         Robot::new(model, servo, &[], 0)
     }
@@ -305,7 +321,8 @@ impl Robot {
         for &j in &self.actuated {
             let (iq, iv) = (m.idx_q[j], m.idx_v[j]);
             let (kp, kd) = (self.kp[iv], self.kd[iv]);
-            let t = kp * (self.q_ref[iq] - self.q[iq] - h * self.v[iv]) + kd * (self.v_ref[iv] - self.v[iv]);
+            let t = kp * (self.q_ref[iq] - self.q[iq] - h * self.v[iv])
+                + kd * (self.v_ref[iv] - self.v[iv]);
             let lim = m.effort_limit[iv];
             if t.abs() > lim {
                 self.tau[iv] = t.clamp(-lim, lim);

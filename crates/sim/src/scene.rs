@@ -352,7 +352,11 @@ impl Wall {
         let mk = |name: &str, along: f64, len: f64, z0: f64, h: f64| StaticBox {
             name: format!("{}.{}", self.name, name),
             size: [len, self.thickness, h],
-            position: [base.x + c * along, base.y + s * along, base.z + z0 + 0.5 * h],
+            position: [
+                base.x + c * along,
+                base.y + s * along,
+                base.z + z0 + 0.5 * h,
+            ],
             rpy: [0.0, 0.0, self.yaw],
             friction: self.friction,
             restitution: self.restitution,
@@ -851,7 +855,10 @@ impl Scene {
             }
             match (o.mass, o.density) {
                 (Some(_), Some(_)) => {
-                    return Err(invalid(format!("{k}.mass"), "give mass or density, not both"));
+                    return Err(invalid(
+                        format!("{k}.mass"),
+                        "give mass or density, not both",
+                    ));
                 }
                 (None, None) => {
                     return Err(invalid(format!("{k}.mass"), "give mass or density"));

@@ -109,7 +109,11 @@ impl Simulator {
     ///
     /// # Errors
     /// Unknown camera frames.
-    pub fn with_robot(scene: &Scene, robot: Option<Robot>, seed: u64) -> Result<Simulator, SimError> {
+    pub fn with_robot(
+        scene: &Scene,
+        robot: Option<Robot>,
+        seed: u64,
+    ) -> Result<Simulator, SimError> {
         let mut targets = Vec::new();
         let g = &scene.ground;
         targets.push(Target {
@@ -242,7 +246,11 @@ impl Simulator {
     ///
     /// # Errors
     /// [`SimError::Dimension`] on a size mismatch, [`SimError::UnknownName`] without robot.
-    pub fn set_joint_targets(&mut self, q_ref: &DVector<f64>, v_ref: Option<&DVector<f64>>) -> Result<(), SimError> {
+    pub fn set_joint_targets(
+        &mut self,
+        q_ref: &DVector<f64>,
+        v_ref: Option<&DVector<f64>>,
+    ) -> Result<(), SimError> {
         let r = self.robot.as_mut().ok_or(SimError::UnknownName {
             what: "robot",
             name: "<none in scene>".into(),
@@ -295,7 +303,10 @@ impl Simulator {
         if let Some(robot) = self.robot.as_mut() {
             robot.begin_step();
             for p in &self.pushes {
-                if self.time >= p.start && self.time < p.start + p.duration && p.joint < robot.model.njoints {
+                if self.time >= p.start
+                    && self.time < p.start + p.duration
+                    && p.joint < robot.model.njoints
+                {
                     let c = robot.data.omi[p.joint].act_point(&robot.model.inertias[p.joint].lever);
                     robot.apply_force(p.joint, &p.force, &c);
                 }

@@ -88,7 +88,10 @@ fn box_on_an_incline_above_the_friction_angle_slides() {
     let th = 0.6f64.atan();
     let expected = 0.5 * 9.81 * (th.sin() - 0.5 * th.cos()) * 1.0;
     assert!(d > 0.05, "did not slide ({d} m) with tan(theta) > mu");
-    assert!((d - expected).abs() < 0.1 * expected, "slid {d} m, Coulomb says {expected}");
+    assert!(
+        (d - expected).abs() < 0.1 * expected,
+        "slid {d} m, Coulomb says {expected}"
+    );
 }
 
 fn bounce_ratio(e: f64) -> f64 {
@@ -121,6 +124,10 @@ fn bounce_ratio(e: f64) -> f64 {
 fn dropped_ball_bounces_to_e_squared_of_its_height() {
     for e in [0.5, 0.8] {
         let r = bounce_ratio(e);
-        assert!((r - e * e).abs() < 0.05 * e * e + 0.01, "e = {e}: ratio {r}, e^2 = {}", e * e);
+        assert!(
+            (r - e * e).abs() < 0.05 * e * e + 0.01,
+            "e = {e}: ratio {r}, e^2 = {}",
+            e * e
+        );
     }
 }

@@ -19,7 +19,10 @@ fn sole_positions(s: &Simulator) -> [nalgebra::Vector3<f64>; 2] {
 fn hrp2_stands_in_half_sitting() {
     let scene = Scene::from_file(scene_path()).expect("scene");
     let mut s = Simulator::new(&scene, 0).expect("sim");
-    let seconds: f64 = std::env::var("STAND_SECONDS").ok().and_then(|x| x.parse().ok()).unwrap_or(30.0);
+    let seconds: f64 = std::env::var("STAND_SECONDS")
+        .ok()
+        .and_then(|x| x.parse().ok())
+        .unwrap_or(30.0);
     // Settle 0.5 s, then measure drift over the rest.
     for _ in 0..500 {
         s.step();
@@ -38,7 +41,10 @@ fn hrp2_stands_in_half_sitting() {
     r.begin_step();
     let soles1 = sole_positions(&s);
     let drift = (com1 - com0).norm();
-    let slip = [(soles1[0] - soles0[0]).xy().norm(), (soles1[1] - soles0[1]).xy().norm()];
+    let slip = [
+        (soles1[0] - soles0[0]).xy().norm(),
+        (soles1[1] - soles0[1]).xy().norm(),
+    ];
     eprintln!(
         "stand {seconds} s in {el:?}: com {com1:?} drift {drift:.2e} m, sole slip {slip:?}, contacts {}",
         s.active_robot_contacts()

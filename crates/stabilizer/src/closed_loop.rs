@@ -15,7 +15,9 @@ use walk::footsteps::sole_rect;
 use walk::polygon::ConvexPolygon;
 use walk::{PlanSpec, WalkParams, WalkSample};
 
-use crate::{SolePlan, Stabilizer, StabilizerError, StabilizerInput, StabilizerParams, Support, Wrench};
+use crate::{
+    SolePlan, Stabilizer, StabilizerError, StabilizerInput, StabilizerParams, Support, Wrench,
+};
 
 /// Errors of a closed-loop run.
 #[derive(Debug, thiserror::Error)]
@@ -213,9 +215,7 @@ pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun,
     for p in &cfg.pushes {
         sim.pushes.push(*p);
     }
-    let duration = cfg
-        .duration
-        .unwrap_or(samples.len() as f64 * period);
+    let duration = cfg.duration.unwrap_or(samples.len() as f64 * period);
     let nticks = (duration / period).round() as usize;
     let fr = model.frame_id("r_sole").ok_or(sim::SimError::UnknownName {
         what: "frame",
@@ -293,7 +293,10 @@ pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun,
         let robot = sim.robot.as_mut().ok_or(ClosedLoopError::NoRobot)?;
         let com = robot.com();
         let t = sim.time;
-        let sole_w = [robot.frame_placement(fr).trans, robot.frame_placement(fl).trans];
+        let sole_w = [
+            robot.frame_placement(fr).trans,
+            robot.frame_placement(fl).trans,
+        ];
         let waist = robot.q.fixed_rows::<3>(0).into_owned();
         let qb = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
             robot.q[3], robot.q[4], robot.q[5], robot.q[6],
@@ -313,17 +316,30 @@ pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun,
         }
         let zmp_ft = crate::zmp_from_wrenches(&sensors, &wrenches, 0.0, 30.0)
             .unwrap_or(Vector2::new(f64::NAN, f64::NAN));
-        // Support polygon of the plan and the margin of the measured ZMP.
+        // Support polygon of the loaded feet (measured sole poses, contact force > 30 N)
+        // and the margin of the F/T-measured ZMP.
+        let fz_feet = [
+            sim.robot_contact_wrench[foot_joints[0]].lin.z,
+            sim.robot_contact_wrench[foot_joints[1]].lin.z,
+        ];
         if zmp_ft.x.is_finite() {
-            let rect = |f: &walk::FootPose| sole_rect(&f.pose2(), &cfg.walk);
-            let poly = match s.support {
-                walk::Support::Double => ConvexPolygon::hull_of(&rect(&s.left), &rect(&s.right)),
-                walk::Support::Left => ConvexPolygon::from_rect(&rect(&s.left)),
-                walk::Support::Right => ConvexPolygon::from_rect(&rect(&s.right)),
+            let robot = sim.robot.as_ref().ok_or(ClosedLoopError::NoRobot)?;
+            let rect = |f: usize| {
+                let m = robot.frame_placement(f);
+                let yaw = m.rot[(1, 0)].atan2(m.rot[(0, 0)]);
+                sole_rect(&walk::Pose2::new(m.trans.x, m.trans.y, yaw), &cfg.walk)
             };
-            let m = poly.margin(&zmp_ft);
-            min_margin = min_margin.min(m);
-            max_violation = max_violation.max(-m);
+            let poly = match (fz_feet[0] > 30.0, fz_feet[1] > 30.0) {
+                (true, true) => Some(ConvexPolygon::hull_of(&rect(fl), &rect(fr))),
+                (true, false) => Some(ConvexPolygon::from_rect(&rect(fr))),
+                (false, true) => Some(ConvexPolygon::from_rect(&rect(fl))),
+                (false, false) => None,
+            };
+            if let Some(poly) = poly {
+                let m = poly.margin(&zmp_ft);
+                min_margin = min_margin.min(m);
+                max_violation = max_violation.max(-m);
+            }
         }
         // Stance slip bookkeeping.
         for i in 0..2 {
@@ -347,9 +363,7 @@ pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun,
                 (None, false) => {}
             }
         }
-        if !fell
-            && (com.z < 0.5 || tilt > 0.5 || sim.robot_touches_except(&foot_joints))
-        {
+        if !fell && (com.z < 0.5 || tilt > 0.5 || sim.robot_touches_except(&foot_joints)) {
             fell = true;
             fall_time = Some(t);
         }
@@ -434,7 +448,11 @@ pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun,
         foot_slip: slips,
         max_foot_slip: max_slip,
         max_zmp_margin_violation: max_violation,
-        min_zmp_margin: if min_margin.is_finite() { min_margin } else { 0.0 },
+        min_zmp_margin: if min_margin.is_finite() {
+            min_margin
+        } else {
+            0.0
+        },
         ik_failures: stab.as_ref().map(|s| s.output().ik_failures).unwrap_or(0),
         pushes,
         wall_time: wall.elapsed().as_secs_f64(),

@@ -141,14 +141,14 @@ impl Default for StabilizerParams {
             com_height: 0.807,
             gravity: 9.81,
             dcm_gain: 2.0,
-            zmp_gain: 20.0,
+            zmp_gain: 5.0,
             com_damping: 10.0,
             com_stiffness: 5.0,
             max_com_offset: 0.04,
-            ankle_gain: 8.0,
+            ankle_gain: 0.5,
             ankle_time_constant: 0.5,
             max_ankle_angle: 0.1,
-            attitude_gain: 5.0,
+            attitude_gain: 1.0,
             attitude_time_constant: 1.0,
             max_attitude_correction: 0.1,
             attitude_filter_time: 1.0,
@@ -342,10 +342,12 @@ impl Stabilizer {
             LegIk::new(model, "LLEG_JOINT0", "l_sole")?,
         ];
         let frame = |name: &str| {
-            model.frame_id(name).ok_or_else(|| StabilizerError::Missing {
-                what: "frame",
-                name: name.to_string(),
-            })
+            model
+                .frame_id(name)
+                .ok_or_else(|| StabilizerError::Missing {
+                    what: "frame",
+                    name: name.to_string(),
+                })
         };
         let mut data = Data::new(model);
         let q0 = model.neutral();
@@ -525,15 +527,8 @@ impl Stabilizer {
             let w = (fz[k] / self.weight).clamp(0.0, 1.0);
             let mut theta_dot = -self.ankle[k] / p.ankle_time_constant;
             if fz[k] > p.min_foot_force {
-                let single = matches!(
-                    (input.support, k),
-                    (Support::Right, 0) | (Support::Left, 1)
-                );
-                let want = if single {
-                    p_d
-                } else {
-                    s.position.xy() + shift
-                };
+                let single = matches!((input.support, k), (Support::Right, 0) | (Support::Left, 1));
+                let want = if single { p_d } else { s.position.xy() + shift };
                 // Clamp the wanted CoP into this sole (its own frame).
                 let (c, sn) = (s.yaw.cos(), s.yaw.sin());
                 let d = want - s.position.xy();
@@ -607,14 +602,22 @@ impl Stabilizer {
 /// The ZMP (world, on the plane `z = ground`) of wrenches measured by sensors at world
 /// placements `sensors[i]` (force and torque in the sensor frames); `None` when the total
 /// vertical force is below `min_force`.
-pub fn zmp_from_wrenches(sensors: &[Se3], wrenches: &[Wrench], ground: f64, min_force: f64) -> Option<Vector2<f64>> {
+pub fn zmp_from_wrenches(
+    sensors: &[Se3],
+    wrenches: &[Wrench],
+    ground: f64,
+    min_force: f64,
+) -> Option<Vector2<f64>> {
     let mut num = Vector2::zeros();
     let mut fz = 0.0;
     for (s, w) in sensors.iter().zip(wrenches) {
         let f = s.rot * w.force;
         let t = s.rot * w.torque;
         let dz = s.trans.z - ground;
-        num += Vector2::new(s.trans.x * f.z - t.y - dz * f.x, s.trans.y * f.z + t.x - dz * f.y);
+        num += Vector2::new(
+            s.trans.x * f.z - t.y - dz * f.x,
+            s.trans.y * f.z + t.x - dz * f.y,
+        );
         fz += f.z;
     }
     (fz > min_force).then(|| num / fz)

@@ -34,7 +34,10 @@ fn bench_tick(c: &mut Criterion, name: &str, two_stage: bool) {
     let mut g = WalkGenerator::new(&m, &p, &PlanSpec::straight(4, 0.2, 0.21), &q0).unwrap();
     // walk on forever: keep appending steps well ahead of the preview window
     // (the plan ends with a left step, so the next foot is the right one)
-    let ahead = [StepSpec::new(0.2, -0.21, 0.0), StepSpec::new(0.2, 0.21, 0.0)];
+    let ahead = [
+        StepSpec::new(0.2, -0.21, 0.0),
+        StepSpec::new(0.2, 0.21, 0.0),
+    ];
     c.bench_function(name, |b| {
         b.iter(|| {
             if g.timeline().end_tick() < g.next_index() + g.lag() + 400 {
@@ -50,8 +53,13 @@ fn benches(c: &mut Criterion) {
     bench_tick(c, "tick/one_stage", false);
     c.bench_function("gains", |b| {
         b.iter(|| {
-            PreviewGains::compute(CartTable::new(0.005, black_box(0.8078), 9.81), 1.0, 1e-6, 320)
-                .unwrap()
+            PreviewGains::compute(
+                CartTable::new(0.005, black_box(0.8078), 9.81),
+                1.0,
+                1e-6,
+                320,
+            )
+            .unwrap()
         })
     });
     let (m, q0) = hrp2();
@@ -60,7 +68,12 @@ fn benches(c: &mut Criterion) {
     let mut group = c.benchmark_group("batch");
     group.sample_size(10);
     group.bench_function("straight_10", |b| {
-        b.iter(|| walk::generate(&m, &p, black_box(&plan), &q0).unwrap().samples.len())
+        b.iter(|| {
+            walk::generate(&m, &p, black_box(&plan), &q0)
+                .unwrap()
+                .samples
+                .len()
+        })
     });
     group.finish();
 }

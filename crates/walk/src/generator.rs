@@ -101,6 +101,10 @@ pub struct WalkGenerator {
     offset1: Vector2<f64>,
     offset2: Vector2<f64>,
     ring: Vec<Slot>,
+    /// Dense copies of the ZMP references and of the stage-1 errors, per ring slot, read
+    /// by the two preview controllers as (at most) two contiguous slices.
+    zref: Vec<Vector2<f64>>,
+    err: Vec<Vector2<f64>>,
     n_in: i64,
     nl: i64,
     ground_z: f64,
@@ -190,6 +194,8 @@ impl WalkGenerator {
             com2_model: com_model,
         };
         let ring = vec![slot; 2 * nl + 8];
+        let zref = vec![c0; 2 * nl + 8];
+        let err = vec![Vector2::zeros(); 2 * nl + 8];
         let out = WalkSample {
             index: 0,
             t: 0.0,
@@ -220,6 +226,8 @@ impl WalkGenerator {
             offset1: offset,
             offset2: offset,
             ring,
+            zref,
+            err,
             n_in: 0,
             nl: nl as i64,
             ground_z,
@@ -365,6 +373,7 @@ impl WalkGenerator {
         let r = self.timeline.sample(n as usize);
         let i = self.slot_index(n);
         self.ring[i].r = r;
+        self.zref[i] = r.zmp;
         // 2. stage 1
         let m1 = n - nl;
         if m1 >= 0 {
@@ -374,11 +383,8 @@ impl WalkGenerator {
             let zc = self.stage1.zmp(&self.gains);
             let p_now = self.ring[i].r.zmp;
             {
-                let ring = &self.ring;
-                let len = ring.len() as i64;
-                self.stage1.step(&self.gains, p_now, |j| {
-                    ring[(m1 + j as i64).rem_euclid(len) as usize].r.zmp
-                });
+                let (a, b) = window(&self.zref, self.slot_index(m1 + 1), nl as usize);
+                self.stage1.step_slices(&self.gains, p_now, a, b);
             }
             let com = Vector2::new(x1[0], y1[0]);
             let (left, right) = (self.ring[i].r.left, self.ring[i].r.right);
@@ -406,6 +412,7 @@ impl WalkGenerator {
             let i = self.slot_index(k);
             self.ring[i].zmp1 = z;
             self.ring[i].err = self.ring[i].r.zmp - z;
+            self.err[i] = self.ring[i].err;
         }
         // 4. stage 2
         let m2 = k - nl;
@@ -415,11 +422,8 @@ impl WalkGenerator {
                 let x2 = self.stage2.x;
                 let y2 = self.stage2.y;
                 let e_now = self.ring[i].err;
-                let ring = &self.ring;
-                let len = ring.len() as i64;
-                self.stage2.step(&self.gains, e_now, |j| {
-                    ring[(m2 + j as i64).rem_euclid(len) as usize].err
-                });
+                let (a, b) = window(&self.err, self.slot_index(m2 + 1), nl as usize);
+                self.stage2.step_slices(&self.gains, e_now, a, b);
                 (x2, y2)
             } else {
                 (Vector3::zeros(), Vector3::zeros())
@@ -524,6 +528,13 @@ impl WalkGenerator {
     pub fn last(&self) -> &WalkSample {
         &self.out
     }
+}
+
+/// The `n` ring entries from `start` on, as two contiguous slices.
+#[inline]
+fn window<T>(ring: &[T], start: usize, n: usize) -> (&[T], &[T]) {
+    let first = (ring.len() - start).min(n);
+    (&ring[start..start + first], &ring[..n - first])
 }
 
 /// A whole walk computed by [`generate`].

@@ -258,6 +258,39 @@ impl PreviewController {
         Vector2::new(gains.model.zmp(&self.x), gains.model.zmp(&self.y))
     }
 
+    /// [`PreviewController::step`] with the future references `p_ref(k + 1 ..= k + N_L)`
+    /// given as the concatenation of two slices (e.g. the two halves of a ring buffer),
+    /// `a.len() + b.len() = N_L`. Never allocates.
+    #[inline]
+    pub fn step_slices(
+        &mut self,
+        gains: &PreviewGains,
+        p_ref_now: Vector2<f64>,
+        a: &[Vector2<f64>],
+        b: &[Vector2<f64>],
+    ) -> Vector2<f64> {
+        debug_assert_eq!(a.len() + b.len(), gains.gp.len());
+        let p = self.zmp(gains);
+        self.sum_e += p - p_ref_now;
+        let (ga, gb) = gains.gp.split_at(a.len());
+        let (mut px, mut py) = (0.0, 0.0);
+        for (g, r) in ga.iter().zip(a).chain(gb.iter().zip(b)) {
+            px += g * r.x;
+            py += g * r.y;
+        }
+        self.apply(gains, Vector2::new(px, py))
+    }
+
+    #[inline]
+    fn apply(&mut self, gains: &PreviewGains, preview: Vector2<f64>) -> Vector2<f64> {
+        let ux = -gains.gi * self.sum_e.x - (gains.gx * self.x)[0] - preview.x;
+        let uy = -gains.gi * self.sum_e.y - (gains.gx * self.y)[0] - preview.y;
+        let m = &gains.model;
+        self.x = m.a * self.x + m.b * ux;
+        self.y = m.a * self.y + m.b * uy;
+        Vector2::new(ux, uy)
+    }
+
     /// One control period: with `p_ref_now = p_ref(k)` and `future(j) = p_ref(k + j)` for
     /// `j = 1..=N_L`, compute the jerk `u(k)` and advance the state to `k + 1`. Returns
     /// the jerk. Never allocates.
@@ -274,12 +307,7 @@ impl PreviewController {
         for (j, g) in gains.gp.iter().enumerate() {
             preview += *g * future(j + 1);
         }
-        let ux = -gains.gi * self.sum_e.x - (gains.gx * self.x)[0] - preview.x;
-        let uy = -gains.gi * self.sum_e.y - (gains.gx * self.y)[0] - preview.y;
-        let m = &gains.model;
-        self.x = m.a * self.x + m.b * ux;
-        self.y = m.a * self.y + m.b * uy;
-        Vector2::new(ux, uy)
+        self.apply(gains, preview)
     }
 }
 

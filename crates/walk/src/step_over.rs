@@ -175,6 +175,14 @@ pub enum StepOverError {
         /// The limiting failure.
         limiting: Box<StepOverError>,
     },
+    /// A scenario file could not be read or parsed.
+    #[error("step-over scenario {file}: {message}")]
+    Scenario {
+        /// The file.
+        file: String,
+        /// What is wrong.
+        message: String,
+    },
     /// The pattern generator refused something (a footstep, a parameter).
     #[error("walk: {0}")]
     Walk(#[from] crate::WalkError),
@@ -197,6 +205,7 @@ impl StepOverError {
             StepOverError::Collision { .. } => "collision",
             StepOverError::ZmpMargin { .. } => "ZMP margin",
             StepOverError::Infeasible { limiting, .. } => limiting.constraint(),
+            StepOverError::Scenario { .. } => "scenario",
             StepOverError::Walk(_) => "walk",
             StepOverError::Model(_) => "model",
         }
@@ -245,9 +254,9 @@ pub struct StepOverParams {
     /// Apex clearances above the enlarged box tried, in order (m). Default [0.02, 0.04,
     /// 0.07, 0.10].
     pub apexes: Vec<f64>,
-    /// Sole pitches `(toe down at lift-off about the toe, toe up at touch-down about the
-    /// heel)` of the crossing swings tried, in order (rad). Default (0, 0), (0.4, 0.2),
-    /// (0.7, 0.35).
+    /// Sole pitches `(trailing foot toe down about the toe, leading foot toe up at
+    /// touch-down about the heel)` of the crossing swings tried, in order (rad). Default
+    /// (0, 0), (0.4, 0.2), (0.7, 0.3), (1.0, 0.3).
     pub pitches: Vec<(f64, f64)>,
     /// Duration of the lowering, ending at the leading foot's lift-off (s). Default 1.6.
     pub lower_duration: f64,
@@ -259,7 +268,8 @@ pub struct StepOverParams {
     pub swing_horizontal_end: f64,
     /// Minimum distance between any leg link and the real obstacle (m). Default 0.03.
     pub min_clearance: f64,
-    /// Smallest knee angle (rad): a nearly stretched knee is refused. Default 0.1.
+    /// Smallest knee angle (rad): a nearly stretched knee is refused (near the stretch the
+    /// knee angle turns sharply and the leg's accelerations spoil the ZMP). Default 0.35.
     pub min_knee: f64,
     /// Smallest margin of the final multi-body ZMP inside the support polygon (m).
     /// Default 0.0.
@@ -282,13 +292,13 @@ impl Default for StepOverParams {
             lowerings: vec![0.0, 0.05, 0.10, 0.15, 0.20, 0.25],
             lowering_refine: 0.01,
             apexes: vec![0.02, 0.04, 0.07, 0.10],
-            pitches: vec![(0.0, 0.0), (0.4, 0.2), (0.7, 0.35)],
+            pitches: vec![(0.0, 0.0), (0.4, 0.2), (0.7, 0.3), (1.0, 0.3)],
             lower_duration: 1.6,
             raise_duration: 1.6,
             swing_horizontal_start: 0.25,
             swing_horizontal_end: 0.75,
             min_clearance: 0.03,
-            min_knee: 0.1,
+            min_knee: 0.35,
             min_zmp_margin: 0.0,
             search_stride: 2,
         }
@@ -335,7 +345,11 @@ impl StepOverParams {
                 "need 0 < swing_horizontal_start < swing_horizontal_end < 1",
             );
         }
-        if self.extra_lengths.is_empty() || self.lowerings.is_empty() || self.apexes.is_empty() || self.pitches.is_empty() {
+        if self.extra_lengths.is_empty()
+            || self.lowerings.is_empty()
+            || self.apexes.is_empty()
+            || self.pitches.is_empty()
+        {
             return bad(
                 "extra_lengths",
                 0.0,
@@ -358,6 +372,103 @@ impl StepOverParams {
     }
 }
 
+fn default_obstacle_length() -> f64 {
+    0.6
+}
+
+fn default_obstacle_margin() -> f64 {
+    0.03
+}
+
+/// Size of a scenario's obstacle (m); its position comes from
+/// [`StepOverScenario::distance`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleSize {
+    /// Along the walking direction (m).
+    pub width: f64,
+    /// Height (m).
+    pub height: f64,
+    /// Across (m). Default 0.6.
+    #[serde(default = "default_obstacle_length")]
+    pub length: f64,
+    /// Safety margin (m). Default 0.03.
+    #[serde(default = "default_obstacle_margin")]
+    pub margin: f64,
+}
+
+/// A step-over scenario (`scenarios/step_over_*.toml`): an obstacle `distance` ahead of the
+/// robot's toes, centred between its feet, and any subset of the planner's and the walk's
+/// parameters.
+///
+/// ```toml
+/// name = "paper: 10 x 5 cm"
+/// distance = 0.5
+/// [obstacle]
+/// width = 0.10
+/// height = 0.05
+/// [step_over]          # optional, StepOverParams fields
+/// min_clearance = 0.03
+/// [walk]               # optional, WalkParams fields
+/// single_support = 0.78
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StepOverScenario {
+    /// Name (free text).
+    #[serde(default)]
+    pub name: String,
+    /// Distance from the front toe to the obstacle's near face (m).
+    pub distance: f64,
+    /// The obstacle's size.
+    pub obstacle: ObstacleSize,
+    /// Planner parameters. Default [`StepOverParams::default`].
+    #[serde(default)]
+    pub step_over: StepOverParams,
+    /// Walk parameters. Default [`WalkParams::default`].
+    #[serde(default)]
+    pub walk: WalkParams,
+}
+
+impl StepOverScenario {
+    /// Parse a TOML string (`origin` names it in errors).
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, StepOverError> {
+        toml::from_str(text).map_err(|e| StepOverError::Scenario {
+            file: origin.to_string(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Read and parse a file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self, StepOverError> {
+        let text = std::fs::read_to_string(path).map_err(|e| StepOverError::Scenario {
+            file: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The obstacle in front of soles at `(left, right)` (world, facing +x).
+    pub fn obstacle(&self, left: Pose2, right: Pose2, sole_length: f64) -> Obstacle {
+        obstacle_ahead(&self.obstacle, self.distance, left, right, sole_length)
+    }
+}
+
+/// An obstacle of `size` whose near face is `distance` ahead of the front toe of soles at
+/// `(left, right)` (facing +x), centred between them.
+pub fn obstacle_ahead(size: &ObstacleSize, distance: f64, left: Pose2, right: Pose2, sole_length: f64) -> Obstacle {
+    let toe = left.x.max(right.x) + 0.5 * sole_length;
+    Obstacle {
+        x: toe + distance + 0.5 * size.width,
+        y: 0.5 * (left.y + right.y),
+        yaw: 0.0,
+        width: size.width,
+        height: size.height,
+        length: size.length,
+        margin: size.margin,
+    }
+}
+
 /// A chosen step-over: footsteps, CoM height and swing paths.
 #[derive(Clone, Debug)]
 pub struct StepOverPlan {
@@ -367,6 +478,8 @@ pub struct StepOverPlan {
     pub plan: PlanSpec,
     /// Indices of the leading and trailing crossing steps in `plan`.
     pub crossing: [usize; 2],
+    /// Lift-off and touch-down times (s) of the leading and trailing crossing swings.
+    pub crossing_times: [(f64, f64); 2],
     /// Crossing step length `L` (m).
     pub step_length: f64,
     /// CoM/waist lowering `Δz` during the crossing (m, >= 0).
@@ -551,7 +664,9 @@ pub fn crossing_height(
     Ok(h)
 }
 
-/// The crossing swing paths for `apex`.
+/// The crossing swing paths for `apex` and the sole pitches `(trailing toe down, leading
+/// toe up)`.
+#[allow(clippy::too_many_arguments)]
 pub fn crossing_swings(
     r: &Reference,
     crossing: [usize; 2],
@@ -577,7 +692,14 @@ pub fn crossing_swings(
                 sp.swing_horizontal_start,
                 sp.swing_horizontal_end,
             )
-            .map(|p| (i, p.with_pitch(pitch.0, pitch.1)))
+            .map(|p| {
+                // the trailing foot lifts toe down; the leading foot lands heel first
+                if i == crossing[0] {
+                    (i, p.with_pitch(0.0, pitch.1))
+                } else {
+                    (i, p.with_pitch(pitch.0, 0.0))
+                }
+            })
         })
         .collect()
 }
@@ -622,9 +744,6 @@ pub fn plan_step_over(
     let mut candidates = 0usize;
     let mut limiting: Option<StepOverError> = None;
     let note = |err: StepOverError, limiting: &mut Option<StepOverError>| {
-        if std::env::var_os("STEP_OVER_DEBUG").is_some() {
-            eprintln!("candidate failed: {err}");
-        }
         let better = match limiting {
             None => true,
             Some(l) => progress(&err) >= progress(l),
@@ -657,34 +776,42 @@ pub fn plan_step_over(
         // ticks to check, the crossing first
         let (a0, a1) = (r.swing_ticks[crossing[0]], r.swing_ticks[crossing[1]]);
         let cross: Vec<usize> = (a0.0..a1.0 + a1.1).step_by(sp.search_stride).collect();
-        let try_candidate =
-            |lowering: f64, apex: f64, pitch: (f64, f64), rl: &mut Realiser| -> Result<StepOverPlan, StepOverError> {
-                let height = crossing_height(&r, crossing, rl.zc, lowering, sp, dt)?;
-                let swings = crossing_swings(&r, crossing, obstacle, apex, pitch, &wp, sp, rl.ground_z)?;
-                let t0 = height.transitions.first().map(|t| t.t0).unwrap_or(0.0);
-                let t3 = height.transitions.last().map(|t| t.t1).unwrap_or(0.0);
-                let (k0, k3) = (
-                    ((t0 / dt) as usize),
-                    ((t3 / dt).ceil() as usize).min(r.len()),
-                );
-                let rest = (k0..k3)
-                    .step_by(sp.search_stride)
-                    .filter(|k| *k < a0.0 || *k >= a1.0 + a1.1);
-                let mut ticks = cross.iter().copied().chain(rest);
-                rl.check_ticks(&r, &mut ticks, &height, &swings, &checks)?;
-                Ok(StepOverPlan {
-                    obstacle: *obstacle,
-                    plan: plan.clone(),
-                    crossing,
-                    step_length: length,
-                    lowering,
-                    apex,
-                    pitch,
-                    height,
-                    swings,
-                    candidates: 0,
-                })
-            };
+        let try_candidate = |lowering: f64,
+                             apex: f64,
+                             pitch: (f64, f64),
+                             rl: &mut Realiser|
+         -> Result<StepOverPlan, StepOverError> {
+            let height = crossing_height(&r, crossing, rl.zc, lowering, sp, dt)?;
+            let swings =
+                crossing_swings(&r, crossing, obstacle, apex, pitch, &wp, sp, rl.ground_z)?;
+            let t0 = height.transitions.first().map(|t| t.t0).unwrap_or(0.0);
+            let t3 = height.transitions.last().map(|t| t.t1).unwrap_or(0.0);
+            let (k0, k3) = (
+                ((t0 / dt) as usize),
+                ((t3 / dt).ceil() as usize).min(r.len()),
+            );
+            let rest = (k0..k3)
+                .step_by(sp.search_stride)
+                .filter(|k| *k < a0.0 || *k >= a1.0 + a1.1);
+            let mut ticks = cross.iter().copied().chain(rest);
+            rl.check_ticks(&r, &mut ticks, &height, &swings, &checks)?;
+            Ok(StepOverPlan {
+                obstacle: *obstacle,
+                plan: plan.clone(),
+                crossing,
+                crossing_times: [
+                    (r.swing_start(crossing[0], dt), r.swing_end(crossing[0], dt)),
+                    (r.swing_start(crossing[1], dt), r.swing_end(crossing[1], dt)),
+                ],
+                step_length: length,
+                lowering,
+                apex,
+                pitch,
+                height,
+                swings,
+                candidates: 0,
+            })
+        };
         let mut prev_fail: Option<f64> = None;
         for &low in &sp.lowerings {
             let mut found: Option<StepOverPlan> = None;

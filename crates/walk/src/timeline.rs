@@ -465,6 +465,47 @@ mod tests {
         assert!(s.left.z > 0.0 && s.right.z == 0.0);
     }
 
+    proptest::proptest! {
+        /// For random feasible plans the ZMP reference stays inside the support polygon of
+        /// the planned feet (hull in double support) with at least 4 cm of margin.
+        #[test]
+        fn zmp_reference_inside_support_polygon(
+            steps in proptest::collection::vec((-0.2f64..0.3, 0.17f64..0.3, -0.3f64..0.3), 1..6)
+        ) {
+            let p = WalkParams::default();
+            let mut foot = Foot::Right;
+            let mut specs = Vec::new();
+            for (dx, dy, dt) in steps {
+                specs.push(StepSpec::new(dx, foot.side() * dy, dt));
+                foot = foot.other();
+            }
+            let plan = PlanSpec { frame: PlanFrame::Relative, first_swing: Foot::Right, steps: specs };
+            let mut t = Timeline::new(
+                &p,
+                Pose2::new(0.0, 0.105, 0.0),
+                Pose2::new(0.0, -0.105, 0.0),
+                0.0,
+                Vector2::new(0.0, 0.0),
+                Foot::Right,
+            );
+            if t.append(&plan.steps, plan.frame, None, |_, _| Ok(())).is_err() {
+                return Ok(()); // geometrically infeasible draw (e.g. overlapping turn)
+            }
+            for n in 0..t.total() {
+                let s = t.sample(n);
+                let l = crate::footsteps::sole_rect(&s.left.pose2(), &p);
+                let r = crate::footsteps::sole_rect(&s.right.pose2(), &p);
+                let poly = match s.support {
+                    Support::Double => crate::polygon::ConvexPolygon::hull_of(&l, &r),
+                    Support::Left => crate::polygon::ConvexPolygon::from_rect(&l),
+                    Support::Right => crate::polygon::ConvexPolygon::from_rect(&r),
+                };
+                let m = poly.margin(&s.zmp);
+                proptest::prop_assert!(m >= 0.04, "tick {} margin {} support {:?}", n, m, s.support);
+            }
+        }
+    }
+
     #[test]
     fn smoothing_is_a_centred_mean() {
         let plan = PlanSpec::straight(3, 0.2, 0.19);

@@ -37,13 +37,8 @@ fn hrp2_gains(q: f64, r: f64) -> PreviewGains {
 fn gains_match_independent_riccati_solution() {
     let g = hrp2_gains(1.0, 1e-6);
     assert!(rel(g.gi, GI) < 1e-6, "Gi {} vs {}", g.gi, GI);
-    for k in 0..3 {
-        assert!(
-            rel(g.gx[k], GX[k]) < 1e-6,
-            "Gx[{k}] {} vs {}",
-            g.gx[k],
-            GX[k]
-        );
+    for (k, want) in GX.iter().enumerate() {
+        assert!(rel(g.gx[k], *want) < 1e-6, "Gx[{k}] {} vs {want}", g.gx[k]);
     }
     for (j, v) in GP {
         assert!(

@@ -107,7 +107,11 @@ fn resolve(path: &Path) -> PathBuf {
     }
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let alt = root.join(path);
-    if alt.exists() { alt } else { path.to_path_buf() }
+    if alt.exists() {
+        alt
+    } else {
+        path.to_path_buf()
+    }
 }
 
 #[derive(Serialize)]
@@ -160,7 +164,11 @@ fn run_gains(a: &GainsArgs) -> Result<()> {
         n as f64 * a.dt
     )?;
     writeln!(s, "Gi = {:.12e}", g.gi)?;
-    writeln!(s, "Gx = [{:.12e}, {:.12e}, {:.12e}]", g.gx[0], g.gx[1], g.gx[2])?;
+    writeln!(
+        s,
+        "Gx = [{:.12e}, {:.12e}, {:.12e}]",
+        g.gx[0], g.gx[1], g.gx[2]
+    )?;
     writeln!(s, "{:>5}  {:>20}", "j", "Gp(j)")?;
     for (j, v) in g.gp.iter().enumerate() {
         writeln!(s, "{:>5}  {v:>20.12e}", j + 1)?;
@@ -245,8 +253,10 @@ fn run_generate(a: &GenerateArgs) -> Result<()> {
     let mut params = match &a.params {
         Some(p) => {
             let p = resolve(p);
-            let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str::<WalkParams>(&text).with_context(|| format!("parsing {}", p.display()))?
+            let text =
+                std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str::<WalkParams>(&text)
+                .with_context(|| format!("parsing {}", p.display()))?
         }
         None => WalkParams::default(),
     };
@@ -256,7 +266,8 @@ fn run_generate(a: &GenerateArgs) -> Result<()> {
     let plan = match &a.steps {
         Some(p) => {
             let p = resolve(p);
-            PlanSpec::from_toml_file(&p).with_context(|| format!("footstep plan {}", p.display()))?
+            PlanSpec::from_toml_file(&p)
+                .with_context(|| format!("footstep plan {}", p.display()))?
         }
         None => PlanSpec::straight(10, 0.2, 0.21),
     };
@@ -276,7 +287,10 @@ fn run_generate(a: &GenerateArgs) -> Result<()> {
     write_trajectory(&a.out.join("trajectory.csv"), &model, &walk)?;
     write_footsteps(&a.out.join("footsteps.csv"), &walk, &params)?;
     let s = &walk.samples;
-    let single: Vec<&WalkSample> = s.iter().filter(|k| k.support != walk::Support::Double).collect();
+    let single: Vec<&WalkSample> = s
+        .iter()
+        .filter(|k| k.support != walk::Support::Double)
+        .collect();
     let min_of = |it: &mut dyn Iterator<Item = f64>| it.fold(f64::INFINITY, f64::min);
     let duration = s.len() as f64 * params.dt;
     let summary = Summary {
@@ -299,7 +313,10 @@ fn run_generate(a: &GenerateArgs) -> Result<()> {
             min: min_of(&mut s.iter().map(|k| k.margin)),
             min_single_support: min_of(&mut single.iter().map(|k| k.margin)),
             min_double_support: min_of(
-                &mut s.iter().filter(|k| k.support == walk::Support::Double).map(|k| k.margin),
+                &mut s
+                    .iter()
+                    .filter(|k| k.support == walk::Support::Double)
+                    .map(|k| k.margin),
             ),
         },
         timings: Timings {
@@ -359,7 +376,10 @@ fn write_footsteps(path: &Path, w: &WalkTrajectory, p: &WalkParams) -> Result<()
     let mut t = p.initial_stand;
     for (i, f) in w.footsteps.iter().enumerate() {
         let t_ds = t;
-        let ds = (f.double_support / p.dt).round().max(if i == 0 { 1.0 } else { 0.0 }) * p.dt;
+        let ds = (f.double_support / p.dt)
+            .round()
+            .max(if i == 0 { 1.0 } else { 0.0 })
+            * p.dt;
         let ss = (f.single_support / p.dt).round() * p.dt;
         t += ds + ss;
         writeln!(
@@ -387,10 +407,20 @@ fn write_plots(out: &Path, w: &WalkTrajectory, p: &WalkParams) -> Result<()> {
         let mut series = vec![
             Series::line("ZMP reference", t.clone(), col(&|k| k.zmp_ref[axis]), 0).dashed(),
             Series::line("cart-table ZMP", t.clone(), col(&|k| k.zmp_cart[axis]), 1),
-            Series::line("multi-body ZMP, 1st stage", t.clone(), col(&|k| k.zmp_first[axis]), 2),
+            Series::line(
+                "multi-body ZMP, 1st stage",
+                t.clone(),
+                col(&|k| k.zmp_first[axis]),
+                2,
+            ),
         ];
         if p.two_stage {
-            series.push(Series::line("multi-body ZMP, 2nd stage", t.clone(), col(&|k| k.zmp[axis]), 3));
+            series.push(Series::line(
+                "multi-body ZMP, 2nd stage",
+                t.clone(),
+                col(&|k| k.zmp[axis]),
+                3,
+            ));
         }
         series.push(Series::line("CoM", t.clone(), col(&|k| k.com[axis]), 4));
         panels.push(Panel {
@@ -404,10 +434,25 @@ fn write_plots(out: &Path, w: &WalkTrajectory, p: &WalkParams) -> Result<()> {
         col(&|k| k.zmp_first.x - k.zmp_ref.x),
         2,
     )];
-    err.push(Series::line("1st stage y", t.clone(), col(&|k| k.zmp_first.y - k.zmp_ref.y), 5));
+    err.push(Series::line(
+        "1st stage y",
+        t.clone(),
+        col(&|k| k.zmp_first.y - k.zmp_ref.y),
+        5,
+    ));
     if p.two_stage {
-        err.push(Series::line("2nd stage x", t.clone(), col(&|k| k.zmp.x - k.zmp_ref.x), 3));
-        err.push(Series::line("2nd stage y", t.clone(), col(&|k| k.zmp.y - k.zmp_ref.y), 6));
+        err.push(Series::line(
+            "2nd stage x",
+            t.clone(),
+            col(&|k| k.zmp.x - k.zmp_ref.x),
+            3,
+        ));
+        err.push(Series::line(
+            "2nd stage y",
+            t.clone(),
+            col(&|k| k.zmp.y - k.zmp_ref.y),
+            6,
+        ));
     }
     panels.push(Panel {
         y_label: "multi-body ZMP - reference [m]".into(),
@@ -417,20 +462,49 @@ fn write_plots(out: &Path, w: &WalkTrajectory, p: &WalkParams) -> Result<()> {
     let mut polys = Vec::new();
     let half = (0.5 * p.sole_length, 0.5 * p.sole_width);
     let (l, r) = w.initial_feet;
-    polys.push(Polygon::rectangle("initial soles", (l.x, l.y), half, l.theta, 0));
-    polys.push(Polygon::rectangle("initial soles", (r.x, r.y), half, r.theta, 0));
+    polys.push(Polygon::rectangle(
+        "initial soles",
+        (l.x, l.y),
+        half,
+        l.theta,
+        0,
+    ));
+    polys.push(Polygon::rectangle(
+        "initial soles",
+        (r.x, r.y),
+        half,
+        r.theta,
+        0,
+    ));
     for f in &w.footsteps {
         let (label, c) = match f.foot {
             walk::Foot::Left => ("left footsteps", 1),
             walk::Foot::Right => ("right footsteps", 2),
         };
-        polys.push(Polygon::rectangle(label, (f.pose.x, f.pose.y), half, f.pose.theta, c));
+        polys.push(Polygon::rectangle(
+            label,
+            (f.pose.x, f.pose.y),
+            half,
+            f.pose.theta,
+            c,
+        ));
     }
     let series = vec![
         Series::line("CoM", col(&|k| k.com.x), col(&|k| k.com.y), 4),
-        Series::line("ZMP reference", col(&|k| k.zmp_ref.x), col(&|k| k.zmp_ref.y), 0).dashed(),
+        Series::line(
+            "ZMP reference",
+            col(&|k| k.zmp_ref.x),
+            col(&|k| k.zmp_ref.y),
+            0,
+        )
+        .dashed(),
         Series::line("multi-body ZMP", col(&|k| k.zmp.x), col(&|k| k.zmp.y), 3),
     ];
-    plot::xy_plot_equal_aspect(&out.join("footprints.svg"), "Footprints, CoM and ZMP (top view)", &series, &polys)?;
+    plot::xy_plot_equal_aspect(
+        &out.join("footprints.svg"),
+        "Footprints, CoM and ZMP (top view)",
+        &series,
+        &polys,
+    )?;
     Ok(())
 }

@@ -82,9 +82,11 @@ fn run_distributed_spawns_serve_processes_that_walk() {
         serde_json::from_str(&std::fs::read_to_string(d.join(format!("{n}.report.json"))).unwrap())
             .unwrap()
     };
+    // The script (planner stand-in) counts steps across motion-generator resets.
+    let script = report("footstep_script");
+    assert_eq!(script["summary"]["completed"], 10, "{script}");
     let mg = report("motion_generator");
-    assert_eq!(mg["summary"]["steps_done"], 10, "{mg}");
-    assert_eq!(report("footstep_script")["summary"]["completed"], 10);
+    assert!(mg["summary"]["steps_done"].as_u64().unwrap() >= 1, "{mg}");
     let robot = report("robot");
     assert_eq!(robot["rejected"]["malformed"], 0);
     for n in ["robot", "motion_generator", "footstep_script"] {

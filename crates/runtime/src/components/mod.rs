@@ -7,6 +7,7 @@ pub mod motion;
 pub mod robot;
 pub mod script;
 pub mod servo;
+pub mod sim_robot;
 pub mod test_gait;
 pub mod testing;
 
@@ -16,6 +17,7 @@ use crate::error::{Result, RuntimeError};
 /// Component kinds known to [`build_component`].
 pub const KINDS: &[&str] = &[
     "robot",
+    "sim-robot",
     "motion-generator",
     "footstep-script",
     "counter",
@@ -24,8 +26,9 @@ pub const KINDS: &[&str] = &[
 
 /// Builds a component of `kind` from its TOML configuration table.
 ///
-/// - `robot`: [`robot::Robot`] over the [`servo::ServoRobot`] backend (the `sim`
-///   backend plugs in the same way once the simulator lands);
+/// - `robot`: [`robot::Robot`] over the [`servo::ServoRobot`] backend (fixed base);
+/// - `sim-robot`: [`robot::Robot`] over the [`sim_robot::SimRobot`] backend (the `sim`
+///   crate's floating-base HRP-2 in a scene);
 /// - `motion-generator`: [`motion::MotionGenerator`] over the [`test_gait::TestGait`]
 ///   engine (the `walk` + `stabilizer` engine plugs in the same way);
 /// - `footstep-script`: [`script::FootstepScript`], timed footstep requests;
@@ -33,6 +36,7 @@ pub const KINDS: &[&str] = &[
 pub fn build_component(kind: &str, config: toml::Value) -> Result<Box<dyn Task>> {
     match kind {
         "robot" => build::<robot::Robot<servo::ServoRobot>>(config),
+        "sim-robot" | "sim_robot" => build::<robot::Robot<sim_robot::SimRobot>>(config),
         "motion-generator" | "motion_generator" => {
             build::<motion::MotionGenerator<test_gait::TestGait>>(config)
         }

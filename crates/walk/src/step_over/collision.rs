@@ -112,7 +112,7 @@ impl LegCollision {
                     g.placement
                         .mul(&Se3::new(*rx.matrix(), nalgebra::Vector3::zeros()))
                 } else {
-                    g.placement.clone()
+                    g.placement
                 };
                 links.push(LinkGeometry {
                     link: g.link.clone(),

@@ -304,7 +304,12 @@ impl Realiser {
     /// The soles and support at tick `k`, with the crossing paths `swings` in place of the
     /// standard swing: `(left, right, support, left sole placement, right sole placement)`
     /// (the planar [`FootPose`]s give the pivot of a pitched sole).
-    pub fn feet(&self, r: &Reference, k: usize, swings: &Swings) -> (FootPose, FootPose, Support, Se3, Se3) {
+    pub fn feet(
+        &self,
+        r: &Reference,
+        k: usize,
+        swings: &Swings,
+    ) -> (FootPose, FootPose, Support, Se3, Se3) {
         let s = &r.refs[k];
         let (mut left, mut right) = (s.left, s.right);
         let (mut ml, mut mr) = (sole_placement(&left), sole_placement(&right));
@@ -345,7 +350,8 @@ impl Realiser {
         let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
         let waist = Se3::new(*rot.matrix(), Vector3::new(waist_xy.x, waist_xy.y, waist_z));
         for (ik, sole) in [(&self.left_ik, left), (&self.right_ik, right)] {
-            ik.solve(&waist, sole, &mut self.qleg).map_err(|e| map_model(e, t))?;
+            ik.solve(&waist, sole, &mut self.qleg)
+                .map_err(|e| map_model(e, t))?;
             ik.write_into(&self.qleg, q);
         }
         let quat = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
@@ -507,9 +513,9 @@ impl Realiser {
                 corr[k] = ctrl.com();
                 ctrl.step(&self.gains, err[k], |j| err[(k + j).min(n - 1)]);
             }
-            for k in 0..n {
+            for (k, c) in corr.iter().enumerate() {
                 let (x, y) = r.stage1[k];
-                let com = Vector2::new(x[0], y[0]) + corr[k];
+                let com = Vector2::new(x[0], y[0]) + c;
                 self.realise_at(r, k, &com, height, swings, checks, &mut offset, &mut q)?;
                 qs2.push(q.clone());
             }

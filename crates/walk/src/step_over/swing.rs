@@ -10,14 +10,15 @@
 //!   horizontal motion starts at `a`), stays at `top = enlarged height + apex clearance`
 //!   on `[τ_in, τ_out]`, and falls as `top · s((1 - τ) / (1 - τ_out))`.
 //!
-//! - the sole may pitch: toe down by up to `lift_pitch` about the **toe** during the rise
-//!   (`[0, τ_in]`, the heel comes off first, which spares the trailing leg's ankle the
-//!   extreme dorsiflexion of a flat foot lifted behind the body) and toe up by up to
-//!   `land_pitch` about the **heel** during the descent (`[τ_out, 1]`, heel strike, which
-//!   spares the leading leg's ankle); the pitch follows `b(u) = s(2u)` for `u < 1/2`,
-//!   `s(2 - 2u)` after, so it is zero, with zero rate and acceleration, at both ends of
-//!   each phase. The pivot (toe during the rise, heel during the descent) follows the path
-//!   above, so the sole's lowest point never goes below the floor or into the enlarged box.
+//! - the sole may pitch toe down about the **toe** by `lift_pitch`: it rises to it over
+//!   `[0, τ_in]` (the heel comes off first), holds it over the obstacle and levels out over
+//!   the first half of the descent. This spares the trailing leg's ankle the extreme
+//!   dorsiflexion of a flat foot lifted behind the body; since the toe carries the path and
+//!   is the sole's lowest point, the clearance argument below still holds;
+//! - the sole may pitch toe up about the **heel** by `land_pitch` during the (rest of the)
+//!   descent (heel strike), which spares the leading leg's ankle and reach; the pitch there
+//!   follows `b(u) = s(2u)` for `u < 1/2`, `s(2 - 2u)` after, zero with zero rate and
+//!   acceleration at both ends, so the pivot changes only where the sole is flat and still.
 //!
 //! So the sole, toe and heel are above the enlarged box whenever they are over it; position,
 //! velocity and acceleration are continuous, and velocity and acceleration vanish at
@@ -163,14 +164,30 @@ impl CrossingSwing {
 
     /// Pitch (rad, positive = toe down) at phase `tau` and whether the pivot is the toe.
     pub fn pitch(&self, tau: f64) -> (f64, bool) {
-        let bump = |u: f64| if u < 0.5 { quintic(2.0 * u) } else { quintic(2.0 - 2.0 * u) };
+        let bump = |u: f64| {
+            if u < 0.5 {
+                quintic(2.0 * u)
+            } else {
+                quintic(2.0 - 2.0 * u)
+            }
+        };
         let tau = tau.clamp(0.0, 1.0);
-        if tau < self.tau_in {
-            (self.lift_pitch * bump(tau / self.tau_in), true)
-        } else if tau > self.tau_out {
-            (-self.land_pitch * bump((tau - self.tau_out) / (1.0 - self.tau_out)), false)
+        let mid = if self.lift_pitch > 0.0 {
+            self.tau_out + 0.5 * (1.0 - self.tau_out)
         } else {
-            (0.0, true)
+            self.tau_out
+        };
+        if tau < self.tau_in {
+            (self.lift_pitch * quintic(tau / self.tau_in), true)
+        } else if tau <= self.tau_out {
+            (self.lift_pitch, true)
+        } else if tau < mid {
+            (
+                self.lift_pitch * quintic((mid - tau) / (mid - self.tau_out)),
+                true,
+            )
+        } else {
+            (-self.land_pitch * bump((tau - mid) / (1.0 - mid)), false)
         }
     }
 
@@ -232,10 +249,17 @@ mod tests {
                 assert!(c.z >= -1e-12, "tau {tau}: corner {cx} at {}", c.z);
             }
         }
-        for tau in [0.0, 1.0, 0.5 * (p.tau_in + p.tau_out)] {
-            assert!((p.sole(tau).rot - Rotation3::from_axis_angle(&Vector3::z_axis(), 0.0).matrix()).norm() < 1e-12);
+        for tau in [0.0, 1.0] {
+            assert!(
+                (p.sole(tau).rot - Rotation3::from_axis_angle(&Vector3::z_axis(), 0.0).matrix())
+                    .norm()
+                    < 1e-12
+            );
         }
-        assert!(p.pitch(0.5 * p.tau_in).0 > 0.49 && p.pitch(0.5 * (1.0 + p.tau_out)).0 < -0.29);
+        assert!((p.pitch(0.5 * (p.tau_in + p.tau_out)).0 - 0.5).abs() < 1e-15);
+        assert!(p.pitch(1.0 - 0.25 * (1.0 - p.tau_out)).0 < -0.29);
+        let p = s.with_pitch(0.0, 0.3);
+        assert!(p.pitch(0.5 * (1.0 + p.tau_out)).0 < -0.29);
         // a foot starting over the box is refused
         assert!(
             CrossingSwing::plan(

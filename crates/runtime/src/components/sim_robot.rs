@@ -1,0 +1,165 @@
+//! `SimRobot`: the robot component's simulator backend — the `sim` crate's floating-base
+//! HRP-2 (ABA dynamics, PD servos, compliant contact, seeded sensor noise) in a scene.
+//!
+//! Mapping: joint commands become the servo targets of the actuated joints (feed-forward
+//! torques are not modelled by the simulator's servos and are ignored); the published
+//! readings are the simulator's encoders, ankle F/T sensors and IMU (gyro, accelerometer),
+//! with the waist orientation taken from the true state (what an attitude estimator gives
+//! on the real robot); the state is the true `q`, `v` and CoM. The robot is reported
+//! fallen once the waist drops below `fallen_waist_height`.
+
+use nalgebra::DVector;
+use serde::Deserialize;
+use sim::{Scene, Simulator};
+
+use super::robot::{JointTarget, RobotBackend};
+use crate::error::{Result, RuntimeError};
+use crate::msg::{RobotState, SensorReading};
+
+/// Configuration of [`SimRobot`].
+#[derive(Deserialize, Clone, Debug)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimRobotConfig {
+    /// Scene file (TOML, `sim` crate format), relative to the working directory.
+    pub scene: String,
+    /// Waist height (m) below which the robot counts as fallen.
+    pub fallen_waist_height: f64,
+}
+
+impl Default for SimRobotConfig {
+    fn default() -> Self {
+        Self {
+            scene: "scenes/empty_room.toml".into(),
+            fallen_waist_height: 0.4,
+        }
+    }
+}
+
+/// See the module documentation.
+pub struct SimRobot {
+    cfg: SimRobotConfig,
+    sim: Simulator,
+    q_ref: DVector<f64>,
+    v_ref: DVector<f64>,
+    idx_q: Vec<usize>,
+    idx_v: Vec<usize>,
+    fallen: bool,
+}
+
+impl std::fmt::Debug for SimRobot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimRobot")
+            .field("scene", &self.cfg.scene)
+            .field("time", &self.sim.time)
+            .field("fallen", &self.fallen)
+            .finish()
+    }
+}
+
+impl SimRobot {
+    /// The simulator.
+    pub fn simulator(&self) -> &Simulator {
+        &self.sim
+    }
+}
+
+fn cfg_err(what: &str, e: impl std::fmt::Display) -> RuntimeError {
+    RuntimeError::Config {
+        what: what.to_owned(),
+        reason: e.to_string(),
+    }
+}
+
+impl RobotBackend for SimRobot {
+    type Config = SimRobotConfig;
+
+    fn new(cfg: SimRobotConfig, seed: u64) -> Result<Self> {
+        let scene = Scene::from_file(&cfg.scene).map_err(|e| cfg_err(&cfg.scene, e))?;
+        let sim = Simulator::new(&scene, seed).map_err(|e| cfg_err(&cfg.scene, e))?;
+        let r = sim
+            .robot
+            .as_ref()
+            .ok_or_else(|| cfg_err(&cfg.scene, "the scene has no robot"))?;
+        let idx_q: Vec<usize> = r.actuated.iter().map(|&j| r.model.idx_q[j]).collect();
+        let idx_v: Vec<usize> = r.actuated.iter().map(|&j| r.model.idx_v[j]).collect();
+        if idx_q.is_empty() || idx_q.len() > crate::msg::MAX_JOINTS {
+            return Err(cfg_err(
+                &cfg.scene,
+                format!("robot has {} actuated joints", idx_q.len()),
+            ));
+        }
+        let q_ref = r.q.clone();
+        let v_ref = DVector::zeros(r.model.nv);
+        Ok(Self {
+            cfg,
+            sim,
+            q_ref,
+            v_ref,
+            idx_q,
+            idx_v,
+            fallen: false,
+        })
+    }
+
+    fn n_joints(&self) -> usize {
+        self.idx_q.len()
+    }
+
+    fn step(&mut self, t: &JointTarget, dt: f64) -> Result<()> {
+        for (i, (&iq, &iv)) in self.idx_q.iter().zip(&self.idx_v).enumerate() {
+            self.q_ref[iq] = t.position[i];
+            self.v_ref[iv] = t.velocity[i];
+        }
+        self.sim
+            .set_joint_targets(&self.q_ref, Some(&self.v_ref))
+            .map_err(|e| RuntimeError::Component {
+                component: "sim robot".into(),
+                reason: e.to_string(),
+            })?;
+        let n = (dt / self.sim.dt).round().max(1.0) as usize;
+        for _ in 0..n {
+            self.sim.step();
+        }
+        Ok(())
+    }
+
+    fn sensors(&mut self, out: &mut SensorReading) {
+        let r = &self.sim.readings;
+        let n = self.idx_q.len();
+        out.joint_position.resize(n, 0.0);
+        out.joint_velocity.resize(n, 0.0);
+        out.joint_position.copy_from_slice(r.encoders.as_slice());
+        out.joint_velocity
+            .copy_from_slice(r.joint_velocities_true.as_slice());
+        if let Some(robot) = self.sim.robot.as_ref() {
+            out.imu_orientation = [robot.q[3], robot.q[4], robot.q[5], robot.q[6]];
+        }
+        let imu = &r.imu;
+        out.imu_angular_velocity = [imu.gyro.x, imu.gyro.y, imu.gyro.z];
+        out.imu_linear_acceleration = [imu.accel.x, imu.accel.y, imu.accel.z];
+        let w = |k: usize| {
+            let f = &r.ft[k];
+            [
+                f.force.x, f.force.y, f.force.z, f.torque.x, f.torque.y, f.torque.z,
+            ]
+        };
+        out.right_foot_wrench = w(0);
+        out.left_foot_wrench = w(1);
+    }
+
+    fn state(&mut self, out: &mut RobotState) {
+        let Some(robot) = self.sim.robot.as_mut() else {
+            return;
+        };
+        out.q.resize(robot.q.len(), 0.0);
+        out.v.resize(robot.v.len(), 0.0);
+        out.q.copy_from_slice(robot.q.as_slice());
+        out.v.copy_from_slice(robot.v.as_slice());
+        let c = robot.com();
+        out.com = [c.x, c.y, c.z];
+        if robot.q[2] < self.cfg.fallen_waist_height {
+            self.fallen = true;
+        }
+        out.fallen = self.fallen;
+    }
+}
