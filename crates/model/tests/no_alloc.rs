@@ -45,7 +45,14 @@ fn algorithms_do_not_allocate() {
     update_frame_placements(&m, &mut d);
     compute_joint_jacobians(&m, &mut d, &q);
     frame_jacobian(&m, &d, frame, ReferenceFrame::Local, &mut jac);
-    compute_frame_jacobian(&m, &mut d, &q, frame, ReferenceFrame::LocalWorldAligned, &mut jac);
+    compute_frame_jacobian(
+        &m,
+        &mut d,
+        &q,
+        frame,
+        ReferenceFrame::LocalWorldAligned,
+        &mut jac,
+    );
     center_of_mass_va(&m, &mut d, &q, &v, &a);
     jacobian_center_of_mass(&m, &mut d, &q);
     rnea(&m, &mut d, &q, &v, &a);

@@ -10,9 +10,27 @@ use runtime::record::read_mcap;
 use runtime::scenario::{Scenario, build_in_process, run_in_process};
 use runtime::{InProcess, Topic};
 
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+/// The product's walk scenario: simulated HRP-2, real motion generator (walk + stabilizer),
+/// with the scene paths made absolute (tests run in the crate directory).
 fn walk_scenario() -> Scenario {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/walk.toml");
-    Scenario::from_file(&path).expect("scenarios/walk.toml parses")
+    let path = PathBuf::from(ROOT).join("scenarios/walk.toml");
+    let mut sc = Scenario::from_file(&path).expect("scenarios/walk.toml parses");
+    let scene = toml::Value::String(format!("{ROOT}/scenes/empty_room.toml"));
+    sc.components[0].config["backend"]["scene"] = scene.clone();
+    sc.components[1].config["engine"]["scene"] = scene;
+    sc
+}
+
+/// The protocol-test scenario: fixed-base servo robot and the TestGait test engine.
+fn test_gait_scenario() -> Scenario {
+    let path = PathBuf::from(ROOT).join("scenarios/walk_test_gait.toml");
+    Scenario::from_file(&path).expect("scenarios/walk_test_gait.toml parses")
+}
+
+fn engine_summary(s: &InProcess) -> serde_json::Value {
+    s.summary("motion_generator").unwrap()["engine"].clone()
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -69,14 +87,22 @@ fn walk_scenario_completes_ten_steps_and_logs_every_topic() {
     assert_eq!(mg["steps_remaining"], 0);
     assert_eq!(mg["phase"], "standing");
     assert!(!s.fallen);
+    // The real engine: no fall (from the robot state), waist where the plan put it, the
+    // stabilizer closing the loop, no refused request.
+    let e = &mg["engine"];
+    assert_eq!(e["fell"], false, "{e}");
+    assert!(e["waist_error_xy"].as_f64().unwrap() < 0.05, "{e}");
+    assert!(e["waist_measured"][0].as_f64().unwrap() > 1.7, "{e}");
+    assert!(e["stabilized_ticks"].as_u64().unwrap() > 4000, "{e}");
+    assert_eq!(e["requests_rejected"], 0);
     let robot = &s.components.iter().find(|(n, _)| n == "robot").unwrap().1;
     assert_eq!(robot["watchdog_trips"], 0, "{robot}");
     assert_eq!(robot["mode"], "commanded");
-    // 1 kHz sensors + state, 200 Hz commands + status for 10 s.
+    // 1 kHz sensors + state, 200 Hz commands + status for 24 s.
     let count = |t: &str| s.messages.iter().find(|(n, _)| n == t).unwrap().1;
-    assert_eq!(count("sensors"), 10_001);
-    assert_eq!(count("walk_status"), 2000);
-    assert!((1999..=2000).contains(&count("joint_command")));
+    assert_eq!(count("sensors"), 24_001);
+    assert_eq!(count("walk_status"), 4800);
+    assert!((4799..=4800).contains(&count("joint_command")));
     assert_eq!(count("footsteps"), 1);
     let msgs = read_mcap(&dir.join("walk.mcap")).unwrap();
     let total: u64 = s.messages.iter().map(|(_, n)| n).sum();
@@ -100,13 +126,16 @@ fn walk_scenario_completes_ten_steps_and_logs_every_topic() {
 #[test]
 fn same_seed_gives_bit_identical_logs_other_seed_differs() {
     let mut sc = walk_scenario();
-    sc.duration_s = 3.0;
+    // Into the second step (first swing at 4.5 s).
+    sc.duration_s = 7.0;
     let a = tmp("det-a");
     let b = tmp("det-b");
     let c = tmp("det-c");
     run_in_process(&sc, Some(&a), |_| {}).unwrap();
     run_in_process(&sc, Some(&b), |_| {}).unwrap();
     sc.seed += 1;
+    // The scenario names its robot's seed explicitly (see scenarios/walk.toml).
+    sc.components[0].config["seed"] = toml::Value::Integer(sc.seed as i64);
     run_in_process(&sc, Some(&c), |_| {}).unwrap();
     let fa = std::fs::read(a.join("walk.mcap")).unwrap();
     let fb = std::fs::read(b.join("walk.mcap")).unwrap();
@@ -121,12 +150,14 @@ fn killed_motion_generator_trips_watchdog_and_restart_walks_on() {
     let sc = walk_scenario();
     let mut s = build_in_process(&sc).unwrap();
     s.start().unwrap();
-    // Kill the motion generator mid-swing of the 4th step.
-    s.run_until(3_000_000_000, 1_000_000_000, |_| {}).unwrap();
+    // Kill the motion generator in the swing of the 4th step. Timeline: plan sent at 0.5 s,
+    // 3.2 s initial stand, 0.8 s first shift, then 1.4 s swing + 0.1 s double support per
+    // step: the 4th swing is 9.0-10.4 s; 9.3 s is early in it, the swing foot lifting.
+    s.run_until(9_300_000_000, 1_000_000_000, |_| {}).unwrap();
     let done_before = s.summary("motion_generator").unwrap()["steps_done"]
         .as_u64()
         .unwrap();
-    assert!((2..=4).contains(&done_before), "{done_before}");
+    assert_eq!(done_before, 3, "{done_before}");
     s.kill("motion_generator").unwrap();
     let q_kill = s
         .io("robot")
@@ -136,13 +167,13 @@ fn killed_motion_generator_trips_watchdog_and_restart_walks_on() {
         .msg()
         .joint_position
         .clone();
-    s.run_until(3_040_000_000, 1_000_000_000, |_| {}).unwrap();
+    s.run_until(9_340_000_000, 1_000_000_000, |_| {}).unwrap();
     assert_eq!(
         s.summary("robot").unwrap()["mode"],
         "commanded",
         "watchdog tripped before 50 ms"
     );
-    s.run_until(3_060_000_000, 1_000_000_000, |_| {}).unwrap();
+    s.run_until(9_360_000_000, 1_000_000_000, |_| {}).unwrap();
     assert_eq!(s.summary("robot").unwrap()["mode"], "holding");
     // Holding: after 2 s the posture has barely moved from where it was held.
     let q_hold = s
@@ -153,7 +184,7 @@ fn killed_motion_generator_trips_watchdog_and_restart_walks_on() {
         .msg()
         .joint_position
         .clone();
-    s.run_until(5_000_000_000, 1_000_000_000, |_| {}).unwrap();
+    s.run_until(11_300_000_000, 1_000_000_000, |_| {}).unwrap();
     let q_late = s
         .io("robot")
         .unwrap()
@@ -181,18 +212,26 @@ fn killed_motion_generator_trips_watchdog_and_restart_walks_on() {
     // Restart: the new motion generator starts from the measured state and the walk goes on.
     let mg = build_component("motion-generator", sc.component_config(1)).unwrap();
     s.add(mg).unwrap();
-    s.run_until(16_000_000_000, 1_000_000_000, |_| {}).unwrap();
+    // 1 s settle (the swing foot is lowered), then the 7 remaining steps: 4.0 + 7 x 1.5
+    // - 0.1 + 2.4 s.
+    s.run_until(30_000_000_000, 1_000_000_000, |_| {}).unwrap();
     assert_eq!(s.summary("robot").unwrap()["mode"], "commanded");
     let script = s.summary("footstep_script").unwrap();
     assert_eq!(script["completed"], 10, "{script}");
     let st = s.io("footstep_script").unwrap().inbox.walk_status.msg();
     assert_eq!(st.phase, WalkPhase::Standing);
     assert_eq!(st.support, Support::Double);
+    let e = engine_summary(&s);
+    assert_eq!(e["fell"], false, "{e}");
+    assert_eq!(e["steps_done"], 7, "{e}");
+    assert!(!s.io("robot").unwrap().outbox.state.msg().fallen);
+    let x = s.io("robot").unwrap().outbox.state.msg().q[0];
+    assert!((x - 1.775).abs() < 0.05, "final waist x {x}");
 }
 
 #[test]
-fn motion_generator_stops_in_double_support_when_sensors_stop() {
-    let sc = walk_scenario();
+fn test_engine_stops_in_double_support_when_sensors_stop() {
+    let sc = test_gait_scenario();
     let mut s = build_in_process(&sc).unwrap();
     s.start().unwrap();
     // 1.0 s: in the middle of the first step (plan sent at 0.5 s).
@@ -231,6 +270,54 @@ fn motion_generator_stops_in_double_support_when_sensors_stop() {
     assert_eq!(
         st.steps_done, 1,
         "the current step is finished, the rest dropped"
+    );
+}
+
+#[test]
+fn walk_engine_stops_in_double_support_when_sensors_stop() {
+    let sc = walk_scenario();
+    let mut s = build_in_process(&sc).unwrap();
+    s.start().unwrap();
+    // 5.2 s: in the middle of the first swing (4.5-5.9 s).
+    s.run_until(5_200_000_000, 1_000_000_000, |_| {}).unwrap();
+    let st = s
+        .io("footstep_script")
+        .unwrap()
+        .inbox
+        .walk_status
+        .msg()
+        .clone();
+    assert_eq!(st.phase, WalkPhase::Walking);
+    assert_ne!(st.support, Support::Double);
+    s.kill("robot").unwrap();
+    s.run_until(5_300_000_000, 1_000_000_000, |_| {}).unwrap();
+    let st = s
+        .io("footstep_script")
+        .unwrap()
+        .inbox
+        .walk_status
+        .msg()
+        .clone();
+    assert_eq!(st.phase, WalkPhase::Stopping, "{st:?}");
+    assert!(!st.sensors_ok);
+    // The steps already in the preview window (3.2 s ahead of the output) are finished
+    // open loop, then the last shift and the final stand.
+    s.run_until(14_000_000_000, 1_000_000_000, |_| {}).unwrap();
+    let st = s
+        .io("footstep_script")
+        .unwrap()
+        .inbox
+        .walk_status
+        .msg()
+        .clone();
+    assert_eq!(st.phase, WalkPhase::Fault);
+    assert_eq!(st.support, Support::Double);
+    assert_eq!(st.steps_remaining, 0);
+    // At 5.2 s the generator has read its reference up to 8.4 s: steps 1-3 (double
+    // supports from 3.7, 5.9 and 7.4 s) are kept, step 4 (8.9 s) and later are dropped.
+    assert_eq!(
+        st.steps_done, 3,
+        "the steps in the preview window are finished, the rest dropped"
     );
 }
 

@@ -66,13 +66,24 @@ struct Node {
 
 impl Node {
     fn spawn(sc: &Scenario, i: usize, port: u16, listen: bool, secs: f64, tag: &str) -> Node {
+        let kind = sc.components[i].kind.clone();
+        Node::spawn_kind(&kind, &sc.component_config(i), port, listen, secs, tag)
+    }
+    fn spawn_kind(
+        kind: &str,
+        config: &toml::Value,
+        port: u16,
+        listen: bool,
+        secs: f64,
+        tag: &str,
+    ) -> Node {
         let dir = std::env::temp_dir().join(format!("wv-mp-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let report = dir.join(format!("{tag}.json"));
         let _ = std::fs::remove_file(&report);
         let spec = serde_json::json!({
-            "kind": sc.components[i].kind,
-            "config": toml::to_string(&sc.component_config(i)).unwrap(),
+            "kind": kind,
+            "config": toml::to_string(config).unwrap(),
             "endpoint": format!("tcp/127.0.0.1:{port}"),
             "listen": listen,
             "duration": secs,
@@ -193,4 +204,34 @@ fn killed_motion_generator_robot_holds_and_restarted_one_walks_on() {
         r.summary
     );
     assert_eq!(r.rejected.total(), 0);
+}
+
+#[test]
+fn simulated_hrp2_stands_under_a_separate_motion_generator_then_holds() {
+    let _g = serial();
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenes/empty_room.toml");
+    let robot_cfg: toml::Value =
+        toml::from_str(&format!("[backend]\nscene = {scene:?}\n")).unwrap();
+    // The initial waist height, from an in-process instance.
+    let mut s = runtime::InProcess::new("hrp2");
+    s.add(build_component("sim-robot", robot_cfg.clone()).unwrap())
+        .unwrap();
+    s.start().unwrap();
+    let z0 = s.io("robot").unwrap().outbox.state.msg().q[2];
+    let mg_cfg: toml::Value = toml::from_str("sensor_timeout_ms = 100.0").unwrap();
+    let port = free_port();
+    let robot = Node::spawn_kind("sim-robot", &robot_cfg, port, true, 4.0, "sim-robot");
+    std::thread::sleep(Duration::from_millis(500));
+    let mg = Node::spawn_kind("motion-generator", &mg_cfg, port, false, 2.5, "sim-mg");
+    let (m, r) = (mg.join(), robot.join());
+    print_perf(&r);
+    assert_eq!(m.summary["phase"], "standing", "{:?}", m.summary);
+    assert!(
+        r.summary["commands_applied"].as_u64().unwrap() > 300,
+        "{:?}",
+        r.summary
+    );
+    assert_eq!(r.summary["mode"], "holding");
+    let z = r.summary["q"][2].as_f64().unwrap();
+    assert!((z - z0).abs() < 0.02, "waist height {z0} -> {z}");
 }

@@ -26,8 +26,8 @@ fn simulated_hrp2_keeps_standing_when_the_motion_generator_dies() {
         .joint_position
         .len();
     assert!(n >= 30, "{n} actuated joints");
-    // A motion generator that stands (no footsteps: it commands the measured posture).
-    let mg = format!("[engine]\nn_joints = {n}\n");
+    // The real motion generator (walk + stabilizer), standing: no footsteps.
+    let mg = format!("[engine]\nscene = {SCENE:?}\n");
     s.add(build_component("motion-generator", table(&mg)).unwrap())
         .unwrap();
     s.run_until(500_000_000, u64::MAX, |_| {}).unwrap();
@@ -46,4 +46,25 @@ fn simulated_hrp2_keeps_standing_when_the_motion_generator_dies() {
     let f = s.io("robot").unwrap().outbox.sensors.msg();
     let fz = f.right_foot_wrench[2] + f.left_foot_wrench[2];
     assert!(fz.abs() > 300.0, "feet carry {fz} N");
+}
+
+#[test]
+fn uncommanded_simulated_hrp2_holds_its_initial_posture() {
+    let robot_cfg = format!("[backend]\nscene = {SCENE:?}\n");
+    let mut s = InProcess::new("hrp2");
+    s.add(build_component("sim-robot", table(&robot_cfg)).unwrap())
+        .unwrap();
+    s.start().unwrap();
+    let q0 = s.io("robot").unwrap().outbox.state.msg().q.clone();
+    s.run_until(1_500_000_000, u64::MAX, |_| {}).unwrap();
+    assert_eq!(s.summary("robot").unwrap()["mode"], "waiting");
+    let st = s.io("robot").unwrap().outbox.state.msg();
+    assert!(!st.fallen);
+    assert!(st.com[2] > 0.7, "CoM height {}", st.com[2]);
+    let dj = q0[7..]
+        .iter()
+        .zip(&st.q[7..])
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(dj < 0.02, "joints moved {dj} rad without any command");
 }

@@ -235,7 +235,7 @@ fn independent_python_client_reads_state_and_sends_footsteps() {
     thread::sleep(Duration::from_millis(300));
     // 100 ms sensor timeout: the robot shares two cores with the test harness.
     let mg = spawn_node(
-        "motion-generator",
+        "test-motion-generator",
         "sensor_timeout_ms = 100.0",
         opts("hrp2", None, Some(port), 6.5),
     );

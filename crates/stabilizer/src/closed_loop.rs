@@ -343,11 +343,10 @@ pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun,
         }
         // Stance slip bookkeeping.
         for i in 0..2 {
-            let in_stance = match (s.support, i) {
-                (walk::Support::Double, _) => true,
-                (walk::Support::Right, 0) | (walk::Support::Left, 1) => true,
-                _ => false,
-            };
+            let in_stance = matches!(
+                (s.support, i),
+                (walk::Support::Double, _) | (walk::Support::Right, 0) | (walk::Support::Left, 1)
+            );
             match (&mut stance_start[i], in_stance) {
                 (None, true) => stance_start[i] = Some((t, sole_w[i].xy(), 0.0)),
                 (Some((_, p0, m)), true) => *m = m.max((sole_w[i].xy() - *p0).norm()),
@@ -411,8 +410,8 @@ pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun,
             break;
         }
     }
-    for i in 0..2 {
-        if let Some((t0, _, m)) = stance_start[i] {
+    for (i, st) in stance_start.iter().enumerate() {
+        if let Some((t0, _, m)) = *st {
             slips.push(StanceSlip {
                 foot: if i == 0 { "right" } else { "left" },
                 start: t0,

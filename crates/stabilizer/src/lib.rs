@@ -40,6 +40,12 @@
 //! joints are kept for that tick (counted in [`StabilizerOutput::ik_failures`]).
 //!
 //! [`Stabilizer::tick`] does not allocate.
+//!
+//! [`closed_loop`] runs a footstep plan through the pattern generator (`walk`), this
+//! stabilizer and the simulator (`sim`), and records planned and measured motion, contact
+//! forces and a summary (fall, waist error, foot slip, ZMP margin, pushes): the engine of
+//! `walkvision sim` (source `crates/walkvision/src/cmd_sim.rs`, also built as this
+//! crate's `sim_cli` example).
 
 #![warn(missing_docs)]
 

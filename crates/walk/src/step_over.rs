@@ -456,7 +456,13 @@ impl StepOverScenario {
 
 /// An obstacle of `size` whose near face is `distance` ahead of the front toe of soles at
 /// `(left, right)` (facing +x), centred between them.
-pub fn obstacle_ahead(size: &ObstacleSize, distance: f64, left: Pose2, right: Pose2, sole_length: f64) -> Obstacle {
+pub fn obstacle_ahead(
+    size: &ObstacleSize,
+    distance: f64,
+    left: Pose2,
+    right: Pose2,
+    sole_length: f64,
+) -> Obstacle {
     let toe = left.x.max(right.x) + 0.5 * sole_length;
     Obstacle {
         x: toe + distance + 0.5 * size.width,

@@ -283,3 +283,32 @@ fn lowered_waist_walk_is_compensated_by_the_second_stage() {
         .fold(0.0, f64::max);
     eprintln!("nominal height: stage 1 {e1_flat:.4} m");
 }
+
+#[test]
+fn paper_scenarios_parse_and_place_the_obstacle() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios");
+    for (name, w, h) in [
+        ("10x5", 0.10, 0.05),
+        ("15x5", 0.15, 0.05),
+        ("10x10", 0.10, 0.10),
+    ] {
+        let s = walk::step_over::StepOverScenario::from_file(
+            &dir.join(format!("step_over_{name}.toml")),
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(
+            (s.obstacle.width, s.obstacle.height, s.obstacle.margin),
+            (w, h, 0.03)
+        );
+        assert_eq!(s.step_over.crossing_single_support, 1.5);
+        let l = walk::Pose2::new(0.0, 0.095, 0.0);
+        let r = walk::Pose2::new(0.0, -0.095, 0.0);
+        let o = s.obstacle(l, r, 0.2172);
+        assert!((o.x - 0.5 * w - (0.1086 + s.distance)).abs() < 1e-12 && o.y.abs() < 1e-15);
+    }
+    let bad = walk::step_over::StepOverScenario::from_toml_str(
+        "distance = 0.5\nheight = 1\n[obstacle]\nwidth = 0.1\nheight = 0.1\n",
+        "t",
+    );
+    assert!(matches!(bad, Err(StepOverError::Scenario { .. })));
+}

@@ -29,8 +29,8 @@ use model::urdf::RootJoint;
 use serde::Serialize;
 use walk::WalkParams;
 use walk::step_over::{
-    LegCollision, Obstacle, ObstacleSize, StepOver, StepOverParams, StepOverScenario, obstacle_ahead,
-    plan_step_over,
+    LegCollision, Obstacle, ObstacleSize, StepOver, StepOverParams, StepOverScenario,
+    obstacle_ahead, plan_step_over,
 };
 
 use crate::plot::{self, Polygon, Series};
@@ -146,11 +146,7 @@ pub fn run(a: Args) -> Result<()> {
         .with_context(|| format!("posture {}", posture_path.display()))?;
     let (size, distance, sp, wp) = match &a.scenario {
         Some(f) => {
-            let f = resolve(f);
-            let text =
-                std::fs::read_to_string(&f).with_context(|| format!("reading {}", f.display()))?;
-            let s: Scenario =
-                toml::from_str(&text).with_context(|| format!("parsing {}", f.display()))?;
+            let s = StepOverScenario::from_file(&resolve(f))?;
             let o = s.obstacle;
             (
                 (o.width, o.height, o.length, o.margin),

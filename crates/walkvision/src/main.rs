@@ -6,6 +6,11 @@
 use clap::{Parser, Subcommand};
 
 mod cmd_model;
+mod cmd_run;
+mod cmd_serve;
+mod cmd_sim;
+mod cmd_step_over;
+mod cmd_walk;
 mod plot;
 
 /// walkvision: walking, vision, mapping, planning and acting for an HRP-2-class humanoid.
@@ -20,12 +25,27 @@ struct Cli {
 enum Command {
     /// Inspect and evaluate robot models (URDF).
     Model(cmd_model::Args),
+    /// Generate a walking pattern (two-stage ZMP preview control) and its plots.
+    Walk(cmd_walk::Args),
+    /// Run the simulator: the robot in a scene, walking with the stabilizer.
+    Sim(cmd_sim::Args),
+    /// Plan and execute stepping over an obstacle.
+    StepOver(cmd_step_over::Args),
+    /// Run a scenario end to end (in one process by default).
+    Run(cmd_run::Args),
+    /// Serve one component over Zenoh.
+    Serve(Box<cmd_serve::Args>),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Model(a) => cmd_model::run(a),
+        Command::Walk(a) => cmd_walk::run(a),
+        Command::Sim(a) => cmd_sim::run(a),
+        Command::StepOver(a) => cmd_step_over::run(a),
+        Command::Run(a) => cmd_run::run(a),
+        Command::Serve(a) => cmd_serve::run(*a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

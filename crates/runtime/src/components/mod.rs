@@ -10,6 +10,7 @@ pub mod servo;
 pub mod sim_robot;
 pub mod test_gait;
 pub mod testing;
+pub mod walk_engine;
 
 use crate::component::{Task, build};
 use crate::error::{Result, RuntimeError};
@@ -19,6 +20,7 @@ pub const KINDS: &[&str] = &[
     "robot",
     "sim-robot",
     "motion-generator",
+    "test-motion-generator",
     "footstep-script",
     "counter",
     "echo",
@@ -29,8 +31,11 @@ pub const KINDS: &[&str] = &[
 /// - `robot`: [`robot::Robot`] over the [`servo::ServoRobot`] backend (fixed base);
 /// - `sim-robot`: [`robot::Robot`] over the [`sim_robot::SimRobot`] backend (the `sim`
 ///   crate's floating-base HRP-2 in a scene);
-/// - `motion-generator`: [`motion::MotionGenerator`] over the [`test_gait::TestGait`]
-///   engine (the `walk` + `stabilizer` engine plugs in the same way);
+/// - `motion-generator`: [`motion::MotionGenerator`] over the [`walk_engine::WalkEngine`]
+///   engine (the `walk` pattern generator followed by the `stabilizer`);
+/// - `test-motion-generator`: [`motion::MotionGenerator`] over the
+///   [`test_gait::TestGait`] test engine (one knee flexion per step, no balance: for
+///   protocol tests on the fixed-base `robot` only);
 /// - `footstep-script`: [`script::FootstepScript`], timed footstep requests;
 /// - `counter`, `echo`: [`testing::Counter`], [`testing::Echo`].
 pub fn build_component(kind: &str, config: toml::Value) -> Result<Box<dyn Task>> {
@@ -38,6 +43,9 @@ pub fn build_component(kind: &str, config: toml::Value) -> Result<Box<dyn Task>>
         "robot" => build::<robot::Robot<servo::ServoRobot>>(config),
         "sim-robot" | "sim_robot" => build::<robot::Robot<sim_robot::SimRobot>>(config),
         "motion-generator" | "motion_generator" => {
+            build::<motion::MotionGenerator<walk_engine::WalkEngine>>(config)
+        }
+        "test-motion-generator" | "test_motion_generator" => {
             build::<motion::MotionGenerator<test_gait::TestGait>>(config)
         }
         "footstep-script" | "footstep_script" => build::<script::FootstepScript>(config),

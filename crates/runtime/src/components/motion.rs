@@ -15,7 +15,9 @@ use serde::{Deserialize, de::DeserializeOwned};
 
 use crate::component::{Component, ComponentSpec, Io};
 use crate::error::{Result, RuntimeError};
-use crate::msg::{FootstepMode, FootstepRequest, JointCommand, SensorReading, Support, WalkPhase};
+use crate::msg::{
+    FootstepMode, FootstepRequest, JointCommand, RobotState, SensorReading, Support, WalkPhase,
+};
 use crate::topic::Topic;
 
 /// What the engine reports after each step.
@@ -41,6 +43,21 @@ pub trait MotionEngine: Send + 'static {
         Self: Sized;
     /// Number of actuated joints commanded.
     fn n_joints(&self) -> usize;
+    /// Whether the engine needs the robot state (base pose) besides the sensor readings:
+    /// the motion generator then subscribes to it and waits for it before resetting.
+    fn needs_state(&self) -> bool {
+        false
+    }
+    /// The latest robot state (called before `reset_from` and `step` whenever one arrived).
+    fn observe_state(&mut self, _state: &RobotState) {}
+    /// Footstep requests refused so far (infeasible steps, too late to append).
+    fn requests_rejected(&self) -> u64 {
+        0
+    }
+    /// Engine figures for the run report (default: none).
+    fn summary(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
     /// (Re-)initialises from measured readings: standing, in double support, no steps.
     fn reset_from(&mut self, sensors: &SensorReading) -> Result<()>;
     /// Applies a footstep request (`append` or `replace`).
@@ -94,10 +111,12 @@ pub struct MotionGenerator<E: MotionEngine> {
     period_ns: u64,
     phase: WalkPhase,
     last_sensor_ns: Option<u64>,
+    state_seen: bool,
     status: EngineStatus,
     sensor_timeouts: u64,
     requests_ignored: u64,
     requests_applied: u64,
+    requests_rejected: u64,
     resets: u64,
 }
 
@@ -126,10 +145,12 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
             period_ns,
             phase: WalkPhase::Idle,
             last_sensor_ns: None,
+            state_seen: false,
             status: EngineStatus::default(),
             sensor_timeouts: 0,
             requests_ignored: 0,
             requests_applied: 0,
+            requests_rejected: 0,
             resets: 0,
         })
     }
@@ -138,7 +159,11 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
         ComponentSpec {
             name: self.cfg.name.clone(),
             period_ns: self.period_ns,
-            subscribes: vec![Topic::Sensors, Topic::Footsteps],
+            subscribes: if self.engine.needs_state() {
+                vec![Topic::Sensors, Topic::State, Topic::Footsteps]
+            } else {
+                vec![Topic::Sensors, Topic::Footsteps]
+            },
             publishes: vec![Topic::JointCommand, Topic::WalkStatus],
         }
     }
@@ -158,6 +183,11 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
         if inbox.sensors.take().is_some() {
             self.last_sensor_ns = Some(now);
         }
+        if let Some(st) = inbox.state.take() {
+            self.engine.observe_state(st);
+            self.state_seen = true;
+        }
+        let state_ok = self.state_seen || !self.engine.needs_state();
         let timeout_ns = (self.cfg.sensor_timeout_ms * 1e6) as u64;
         let sensors_ok = self
             .last_sensor_ns
@@ -166,7 +196,7 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
         let measured_ok = |s: &SensorReading| s.joint_position.len() == n;
 
         match self.phase {
-            WalkPhase::Idle | WalkPhase::Fault if sensors_ok => {
+            WalkPhase::Idle | WalkPhase::Fault if sensors_ok && state_ok => {
                 if let Some(s) = inbox.sensors.latest().filter(|s| measured_ok(s)) {
                     self.engine.reset_from(s)?;
                     self.resets += 1;
@@ -207,8 +237,13 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
                         }
                     }
                     FootstepMode::Append | FootstepMode::Replace => {
+                        let refused = self.engine.requests_rejected();
                         self.engine.request(req);
-                        if self.phase == WalkPhase::Standing {
+                        if self.engine.requests_rejected() > refused {
+                            self.requests_applied -= 1;
+                            self.requests_rejected += 1;
+                            eprintln!("[{}] footstep request refused", self.cfg.name);
+                        } else if self.phase == WalkPhase::Standing {
                             self.phase = WalkPhase::Walking;
                         }
                     }
@@ -260,7 +295,9 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
             "sensor_timeouts": self.sensor_timeouts,
             "requests_applied": self.requests_applied,
             "requests_ignored": self.requests_ignored,
+            "requests_rejected": self.requests_rejected,
             "resets": self.resets,
+            "engine": self.engine.summary(),
         })
     }
 }

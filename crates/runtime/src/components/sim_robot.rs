@@ -44,6 +44,7 @@ pub struct SimRobot {
     idx_q: Vec<usize>,
     idx_v: Vec<usize>,
     fallen: bool,
+    stepped: bool,
 }
 
 impl std::fmt::Debug for SimRobot {
@@ -98,6 +99,7 @@ impl RobotBackend for SimRobot {
             idx_q,
             idx_v,
             fallen: false,
+            stepped: false,
         })
     }
 
@@ -120,6 +122,7 @@ impl RobotBackend for SimRobot {
         for _ in 0..n {
             self.sim.step();
         }
+        self.stepped = true;
         Ok(())
     }
 
@@ -128,9 +131,18 @@ impl RobotBackend for SimRobot {
         let n = self.idx_q.len();
         out.joint_position.resize(n, 0.0);
         out.joint_velocity.resize(n, 0.0);
-        out.joint_position.copy_from_slice(r.encoders.as_slice());
-        out.joint_velocity
-            .copy_from_slice(r.joint_velocities_true.as_slice());
+        if self.stepped {
+            out.joint_position.copy_from_slice(r.encoders.as_slice());
+            out.joint_velocity
+                .copy_from_slice(r.joint_velocities_true.as_slice());
+        } else if let Some(robot) = self.sim.robot.as_ref() {
+            // Before the first step the simulator has no readings yet: report the initial
+            // configuration (this is the posture the robot holds until commanded).
+            for (k, &iq) in self.idx_q.iter().enumerate() {
+                out.joint_position[k] = robot.q[iq];
+            }
+            out.joint_velocity.fill(0.0);
+        }
         if let Some(robot) = self.sim.robot.as_ref() {
             out.imu_orientation = [robot.q[3], robot.q[4], robot.q[5], robot.q[6]];
         }

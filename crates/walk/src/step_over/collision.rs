@@ -2,8 +2,8 @@
 //! (parry3d-f64, GJK/EPA on the exact shapes).
 //!
 //! The legs' geometries are the model's [`GeometryRole::Collision`] objects carried by the
-//! joints of the subtrees of the two hip joints; each is placed by `data.omi[parent_joint]
-//! * placement` (forward kinematics must have been run on `data`).
+//! joints of the subtrees of the two hip joints; each is placed at
+//! `data.omi[parent_joint] * placement` (forward kinematics must have been run on `data`).
 
 use parry3d_f64::math::{Pose, Rotation, Vector};
 use parry3d_f64::query;

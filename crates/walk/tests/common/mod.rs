@@ -120,6 +120,7 @@ pub fn check_walk(
             .iter()
             .map(|k| ((k.com_model - k.com).xy()).norm())
             .fold(0.0, f64::max);
+        eprintln!("{name}: model CoM off the plan by at most {worst:.2e} m");
         assert!(worst < 5e-4, "{name}: model CoM off the plan by {worst} m");
     }
     // the realised soles are where they were planned
