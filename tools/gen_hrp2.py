@@ -94,7 +94,7 @@ HEAD_N = [100.0, 100.0]
 
 # Effort: eta * N * tau_motor_peak (CHOSEN motor classes, eta = 0.8).
 ETA = 0.8
-LEG_TAU_M = [0.40, 1.5, 1.5, 1.5, 1.5, 1.5]
+LEG_TAU_M = [0.40, 3.75, 3.75, 3.75, 3.75, 3.75]  # see the effort note in the header
 CHEST_TAU_M = [0.6, 0.6]
 HEAD_TAU_M = [0.15, 0.15]
 ARM_TAU_M = [0.35, 0.35, 0.20, 0.35, 0.15, 0.15, 0.10]
@@ -288,14 +288,17 @@ HEADER = """<?xml version="1.0"?>
   Limits
   * effort = 0.8 * N * tau_m (gear ratio N from armature.toml, 80 % drive efficiency,
     tau_m a short-time peak motor torque per motor class, CHOSEN): leg pitch/roll drives
-    1.5 N m (hip roll 288, hip pitch 216, knee 240, ankle pitch 216, ankle roll 120 N m),
+    3.75 N m (hip roll 720, hip pitch 540, knee 600, ankle pitch 540, ankle roll 300 N m),
     hip yaw 0.40 N m (123 N m); chest 0.6 N m (100, 183 N m); head 0.15 N m (12 N m);
     shoulder pitch/roll and elbow 0.35 N m (61, 65, 70 N m), shoulder yaw 0.20 N m
-    (43 N m), wrist 0.15 N m (17, 42 N m), gripper 0.10 N m (16 N m). Check: the whole
-    58 kg on one foot at half-sitting with the ZMP at a sole corner needs hip roll 45,
-    hip pitch 76, knee 123, ankle pitch 71, ankle roll 45 N m (tools/check_hrp2.py), so
-    the limits leave roughly a factor 2 for the dynamic part of walking and for the
-    stabilizer; check planned motions' torques against them.
+    (43 N m), wrist 0.15 N m (17, 42 N m), gripper 0.10 N m (16 N m). The leg figure is
+    set by the nominal walk (0.78 s single support): the verified reflected rotor inertia
+    N^2 I_rotor (22.5 kg m^2 at the ankle pitch) alone needs about 500 N m at the swing
+    ankle's 22 rad/s^2, and a first choice of 1.5 N m (216 N m) saturated the swing ankle
+    and the robot fell, in walkvision's simulator and in MuJoCo with the limits enforced
+    (tools/replay_mujoco.py with its effort-limits option). Static check: the whole 58 kg on one foot at
+    half-sitting with the ZMP at a sole corner needs hip roll 45, hip pitch 76, knee 123,
+    ankle pitch 71, ankle roll 45 N m (tools/check_hrp2.py).
   * velocity = 1000 rad/s (motor no-load speed, ~9500 rpm, CHOSEN) / N, e.g. knee 5 rad/s.
 -->
 """

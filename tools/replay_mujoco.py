@@ -9,8 +9,12 @@ trajectory (and the planned base pose, for the initial state and for comparison)
 Usage:
   python3 tools/replay_mujoco.py --traj /tmp/w1/trajectory.csv [--footsteps FILE]
       [--urdf robots/hrp2/hrp2.urdf] [--armature robots/hrp2/armature.toml | --no-armature]
-      [--kp 10000] [--kv 200] [--kp-arm 2000] [--kv-arm 40] [--friction 1.0]
-      [--timestep 0.001] [--hold 2.0] [--out /tmp/replay/run] [--save-mjcf FILE]
+      [--kp 30000] [--kv 1000] [--kp-arm 2000] [--kv-arm 40] [--friction 1.0]
+      [--timestep 0.001] [--hold 2.0] [--solref "0.005 1"] [--effort-limits]
+      [--out /tmp/replay/run] [--save-mjcf FILE]
+  python3 tools/replay_mujoco.py --traj FILE --inverse-zmp   # MuJoCo inverse-dynamics ZMP
+  python3 tools/replay_mujoco.py --traj FILE --plan-check    # kinematic check of the feet
+See tools/README_replay.md for the results and their reading.
 
 Model building:
   * a temp copy of the URDF gets a <mujoco><compiler .../></mujoco> element
@@ -20,8 +24,10 @@ Model building:
     BODY, a floor plane (friction --friction), one <position> actuator per actuated joint
     (kp, kv; arms/head/grippers get --kp-arm/--kv-arm), joint armature from armature.toml,
     timestep, integrator implicitfast (the kv damping is integrated implicitly);
-  * robot geoms collide only with the floor (contype=1, conaffinity=0 on the robot),
-    self-collisions between links are not modelled (they are reported as `none checked`).
+  * robot geoms collide only with the floor (contype=1, conaffinity=0 on the robot);
+    self-collisions between links are not modelled;
+  * the importer's actuatorfrcrange (from URDF <limit effort>) is removed unless
+    --effort-limits is given.
 
 Servo law: ctrl = q_ref + (kv/kp) qd_ref, so the actuator force is
   kp (q_ref - q) + kv (qd_ref - qd),
@@ -35,7 +41,9 @@ Measurements (printed and written to OUT/summary.json, OUT/log.csv):
   * foot slip: xy displacement of each sole centre during each contact phase (sole in
     contact with the floor with normal force > 20 N), max over phases; and final sole
     positions vs the last planned footsteps (footsteps.csv beside the trajectory);
-  * joint tracking error (max |q - q_ref|), peak actuator torque per joint vs URDF effort.
+  * joint tracking error (max |q - q_ref|), peak actuator torque per joint vs URDF effort;
+  * CoP of the floor contacts vs the CSV's planned multibody ZMP (raw and 50 ms average);
+  * first floor contact of a link other than the feet.
 """
 from __future__ import annotations
 
@@ -547,8 +555,8 @@ def main():
     ap.add_argument("--urdf", default=os.path.join(ROOT, "robots/hrp2/hrp2.urdf"))
     ap.add_argument("--armature", default=os.path.join(ROOT, "robots/hrp2/armature.toml"))
     ap.add_argument("--no-armature", action="store_true")
-    ap.add_argument("--kp", type=float, default=10000.0)
-    ap.add_argument("--kv", type=float, default=200.0)
+    ap.add_argument("--kp", type=float, default=30000.0)
+    ap.add_argument("--kv", type=float, default=1000.0)
     ap.add_argument("--kp-arm", type=float, default=2000.0)
     ap.add_argument("--kv-arm", type=float, default=40.0)
     ap.add_argument("--friction", type=float, default=1.0)

@@ -63,14 +63,17 @@
   Limits
   * effort = 0.8 * N * tau_m (gear ratio N from armature.toml, 80 % drive efficiency,
     tau_m a short-time peak motor torque per motor class, CHOSEN): leg pitch/roll drives
-    1.5 N m (hip roll 288, hip pitch 216, knee 240, ankle pitch 216, ankle roll 120 N m),
+    3.75 N m (hip roll 720, hip pitch 540, knee 600, ankle pitch 540, ankle roll 300 N m),
     hip yaw 0.40 N m (123 N m); chest 0.6 N m (100, 183 N m); head 0.15 N m (12 N m);
     shoulder pitch/roll and elbow 0.35 N m (61, 65, 70 N m), shoulder yaw 0.20 N m
-    (43 N m), wrist 0.15 N m (17, 42 N m), gripper 0.10 N m (16 N m). Check: the whole
-    58 kg on one foot at half-sitting with the ZMP at a sole corner needs hip roll 45,
-    hip pitch 76, knee 123, ankle pitch 71, ankle roll 45 N m (tools/check_hrp2.py), so
-    the limits leave roughly a factor 2 for the dynamic part of walking and for the
-    stabilizer; check planned motions' torques against them.
+    (43 N m), wrist 0.15 N m (17, 42 N m), gripper 0.10 N m (16 N m). The leg figure is
+    set by the nominal walk (0.78 s single support): the verified reflected rotor inertia
+    N^2 I_rotor (22.5 kg m^2 at the ankle pitch) alone needs about 500 N m at the swing
+    ankle's 22 rad/s^2, and a first choice of 1.5 N m (216 N m) saturated the swing ankle
+    and the robot fell, in walkvision's simulator and in MuJoCo with the limits enforced
+    (tools/replay_mujoco.py with its effort-limits option). Static check: the whole 58 kg on one foot at
+    half-sitting with the ZMP at a sole corner needs hip roll 45, hip pitch 76, knee 123,
+    ankle pitch 71, ankle roll 45 N m (tools/check_hrp2.py).
   * velocity = 1000 rad/s (motor no-load speed, ~9500 rpm, CHOSEN) / N, e.g. knee 5 rad/s.
 -->
 <robot name="hrp2">
@@ -134,7 +137,7 @@
     <child link="RLEG_LINK1"/>
     <origin xyz="0 -0.035 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-0.610865238198" upper="0.488692190558" effort="288" velocity="4.2"/>
+    <limit lower="-0.610865238198" upper="0.488692190558" effort="720" velocity="4.2"/>
   </joint>
   <link name="RLEG_LINK1">
     <inertial>
@@ -157,7 +160,7 @@
     <child link="RLEG_LINK2"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-2.18166156499" upper="0.733038285838" effort="216" velocity="5.6"/>
+    <limit lower="-2.18166156499" upper="0.733038285838" effort="540" velocity="5.6"/>
   </joint>
   <link name="RLEG_LINK2">
     <inertial>
@@ -180,7 +183,7 @@
     <child link="RLEG_LINK3"/>
     <origin xyz="0 0 -0.3" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-0.0523598775598" upper="2.61799387799" effort="240" velocity="5"/>
+    <limit lower="-0.0523598775598" upper="2.61799387799" effort="600" velocity="5"/>
   </joint>
   <link name="RLEG_LINK3">
     <inertial>
@@ -203,7 +206,7 @@
     <child link="RLEG_LINK4"/>
     <origin xyz="0 0 -0.3" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-1.308996939" upper="0.733038285838" effort="216" velocity="5.6"/>
+    <limit lower="-1.308996939" upper="0.733038285838" effort="540" velocity="5.6"/>
   </joint>
   <link name="RLEG_LINK4">
     <inertial>
@@ -226,7 +229,7 @@
     <child link="RLEG_LINK5"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-0.349065850399" upper="0.610865238198" effort="120" velocity="10"/>
+    <limit lower="-0.349065850399" upper="0.610865238198" effort="300" velocity="10"/>
   </joint>
   <link name="RLEG_LINK5">
     <inertial>
@@ -297,7 +300,7 @@
     <child link="LLEG_LINK1"/>
     <origin xyz="0 0.035 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-0.488692190558" upper="0.610865238198" effort="288" velocity="4.2"/>
+    <limit lower="-0.488692190558" upper="0.610865238198" effort="720" velocity="4.2"/>
   </joint>
   <link name="LLEG_LINK1">
     <inertial>
@@ -320,7 +323,7 @@
     <child link="LLEG_LINK2"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-2.18166156499" upper="0.733038285838" effort="216" velocity="5.6"/>
+    <limit lower="-2.18166156499" upper="0.733038285838" effort="540" velocity="5.6"/>
   </joint>
   <link name="LLEG_LINK2">
     <inertial>
@@ -343,7 +346,7 @@
     <child link="LLEG_LINK3"/>
     <origin xyz="0 0 -0.3" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-0.0523598775598" upper="2.61799387799" effort="240" velocity="5"/>
+    <limit lower="-0.0523598775598" upper="2.61799387799" effort="600" velocity="5"/>
   </joint>
   <link name="LLEG_LINK3">
     <inertial>
@@ -366,7 +369,7 @@
     <child link="LLEG_LINK4"/>
     <origin xyz="0 0 -0.3" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-1.308996939" upper="0.733038285838" effort="216" velocity="5.6"/>
+    <limit lower="-1.308996939" upper="0.733038285838" effort="540" velocity="5.6"/>
   </joint>
   <link name="LLEG_LINK4">
     <inertial>
@@ -389,7 +392,7 @@
     <child link="LLEG_LINK5"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-0.610865238198" upper="0.349065850399" effort="120" velocity="10"/>
+    <limit lower="-0.610865238198" upper="0.349065850399" effort="300" velocity="10"/>
   </joint>
   <link name="LLEG_LINK5">
     <inertial>

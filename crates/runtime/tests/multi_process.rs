@@ -1,5 +1,5 @@
-//! Robot, motion generator and footstep script as separate OS processes over Zenoh on
-//! 127.0.0.1. The test binary re-executes itself (`child_node`, ignored when run
+//! Robot (the simulated HRP-2, `sim-robot`), motion generator (walk pattern generator +
+//! stabilizer) and footstep script as separate OS processes over Zenoh on 127.0.0.1. The test binary re-executes itself (`child_node`, ignored when run
 //! normally) to host each node.
 
 use std::path::PathBuf;
@@ -44,12 +44,37 @@ fn child_node() {
 /// these tests share two cores with whatever else runs, and a robot process descheduled
 /// for tens of ms would (correctly) stop the walk. The 20 ms behaviour itself is tested
 /// in-process, on simulated time.
+/// The scene paths are made absolute (the child processes run in the crate directory).
 fn walk_scenario() -> Scenario {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/walk.toml");
     let mut sc = Scenario::from_file(&path).unwrap();
+    let scene = toml::Value::String(SCENE.to_owned());
+    sc.components[0].config["backend"]["scene"] = scene.clone();
+    sc.components[1].config["engine"]["scene"] = scene;
     let mg = sc.components[1].config.as_table_mut().unwrap();
     mg.insert("sensor_timeout_ms".into(), toml::Value::Float(100.0));
     sc
+}
+
+const SCENE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenes/empty_room.toml");
+
+/// The in-process run of the same scenario: its final robot configuration.
+fn in_process_final_q(sc: &Scenario) -> Vec<f64> {
+    let reference = run_in_process(sc, None, |_| {}).unwrap();
+    let robot = &reference
+        .components
+        .iter()
+        .find(|(n, _)| n == "robot")
+        .unwrap()
+        .1;
+    let e = &reference
+        .components
+        .iter()
+        .find(|(n, _)| n == "motion_generator")
+        .unwrap()
+        .1["engine"];
+    assert_eq!(e["fell"], false, "in-process reference fell: {e}");
+    serde_json::from_value(robot["q"].clone()).unwrap()
 }
 
 /// One multi-process test at a time (each runs three processes).
@@ -146,12 +171,14 @@ fn print_perf(r: &NodeReport) {
 fn separate_processes_walk_ten_steps_like_in_process() {
     let _g = serial();
     let sc = walk_scenario();
-    let reference = run_in_process(&sc, None, |_| {}).unwrap();
+    let reference_q = in_process_final_q(&sc);
     let port = free_port();
-    let robot = Node::spawn(&sc, 0, port, true, 12.0, "robot");
+    // Real time: the walk ends (final stand included) ~22 s after the motion generator's
+    // start (0.5 s script delay + 21.3 s walk, see scenarios/walk.toml).
+    let robot = Node::spawn(&sc, 0, port, true, 25.5, "robot");
     std::thread::sleep(Duration::from_millis(700));
-    let mg = Node::spawn(&sc, 1, port, false, 10.5, "mg");
-    let script = Node::spawn(&sc, 2, port, false, 10.5, "script");
+    let mg = Node::spawn(&sc, 1, port, false, 23.5, "mg");
+    let script = Node::spawn(&sc, 2, port, false, 23.5, "script");
     let (s, m, r) = (script.join(), mg.join(), robot.join());
     print_perf(&r);
     print_perf(&m);
@@ -164,11 +191,13 @@ fn separate_processes_walk_ten_steps_like_in_process() {
     assert_eq!(r.rejected.total() + m.rejected.total(), 0);
     assert!(r.peers_seen.contains(&"motion_generator".to_owned()));
     assert!(m.peers_seen.contains(&"robot".to_owned()));
+    assert_eq!(m.summary["engine"]["fell"], false, "{:?}", m.summary);
     // Same final posture and waist as in-process (to 5 cm / 0.01 rad).
     let q = &r.summary["q"];
-    let d_waist = max_abs_diff(&q.as_array().unwrap()[..3].into(), &reference.final_q[..3]);
+    let d_waist = max_abs_diff(&q.as_array().unwrap()[..3].into(), &reference_q[..3]);
+    eprintln!("final waist: distributed vs in-process {d_waist:.4} m (max abs over x y z)");
     assert!(d_waist < 0.05, "waist differs by {d_waist} m");
-    let d_q = max_abs_diff(q, &reference.final_q);
+    let d_q = max_abs_diff(q, &reference_q);
     assert!(d_q < 0.01, "final posture differs by {d_q}");
     // The motion generator stopped before the robot, whose watchdog then took over.
     assert_eq!(r.summary["mode"], "holding");
@@ -178,16 +207,21 @@ fn separate_processes_walk_ten_steps_like_in_process() {
 fn killed_motion_generator_robot_holds_and_restarted_one_walks_on() {
     let _g = serial();
     let sc = walk_scenario();
+    let reference_q = in_process_final_q(&sc);
     let port = free_port();
-    let robot = Node::spawn(&sc, 0, port, true, 15.0, "k-robot");
+    let robot = Node::spawn(&sc, 0, port, true, 33.0, "k-robot");
     std::thread::sleep(Duration::from_millis(700));
-    let script = Node::spawn(&sc, 2, port, false, 14.0, "k-script");
-    let mut mg1 = Node::spawn(&sc, 1, port, false, 30.0, "k-mg1");
-    std::thread::sleep(Duration::from_millis(3000));
+    let script = Node::spawn(&sc, 2, port, false, 31.5, "k-script");
+    let mut mg1 = Node::spawn(&sc, 1, port, false, 40.0, "k-mg1");
+    // The 4th swing runs 9.0-10.4 s after the motion generator's start (plus its start-up):
+    // kill it there, one foot in the air.
+    std::thread::sleep(Duration::from_millis(9500));
     mg1.child.kill().unwrap(); // SIGKILL, mid-walk
     let _ = mg1.child.wait();
     std::thread::sleep(Duration::from_millis(1000));
-    let mg2 = Node::spawn(&sc, 1, port, false, 9.5, "k-mg2");
+    // Restart: 2 s settle (foot down, CoM centred), then the remaining steps
+    // (4.0 + 7 x 1.5 - 0.1 + 2.4 s for 7 of them).
+    let mg2 = Node::spawn(&sc, 1, port, false, 20.0, "k-mg2");
     let (m2, s, r) = (mg2.join(), script.join(), robot.join());
     eprintln!(
         "robot {}\nmg2 {}\nscript {}",
@@ -195,6 +229,13 @@ fn killed_motion_generator_robot_holds_and_restarted_one_walks_on() {
     );
     let done2 = m2.summary["steps_done"].as_u64().unwrap();
     assert!((6..10).contains(&done2), "restarted mg did {done2} steps");
+    assert_eq!(m2.summary["resets"], 1, "{:?}", m2.summary);
+    assert_eq!(m2.summary["engine"]["fell"], false, "{:?}", m2.summary);
+    // The interrupted walk ends on the same footsteps: waist near the uninterrupted one.
+    let q = &r.summary["q"];
+    let d_waist = max_abs_diff(&q.as_array().unwrap()[..2].into(), &reference_q[..2]);
+    eprintln!("kill/restart: final waist vs uninterrupted in-process {d_waist:.4} m");
+    assert!(d_waist < 0.05, "waist differs by {d_waist} m");
     assert_eq!(s.summary["completed"], 10, "{:?}", s.summary);
     // Watchdog tripped when mg1 died and again when mg2 stopped.
     // (More trips would mean the robot process itself was descheduled for > 50 ms.)
@@ -209,16 +250,18 @@ fn killed_motion_generator_robot_holds_and_restarted_one_walks_on() {
 #[test]
 fn simulated_hrp2_stands_under_a_separate_motion_generator_then_holds() {
     let _g = serial();
-    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenes/empty_room.toml");
     let robot_cfg: toml::Value =
-        toml::from_str(&format!("[backend]\nscene = {scene:?}\n")).unwrap();
+        toml::from_str(&format!("[backend]\nscene = {SCENE:?}\n")).unwrap();
     // The initial waist height, from an in-process instance.
     let mut s = runtime::InProcess::new("hrp2");
     s.add(build_component("sim-robot", robot_cfg.clone()).unwrap())
         .unwrap();
     s.start().unwrap();
     let z0 = s.io("robot").unwrap().outbox.state.msg().q[2];
-    let mg_cfg: toml::Value = toml::from_str("sensor_timeout_ms = 100.0").unwrap();
+    let mg_cfg: toml::Value = toml::from_str(&format!(
+        "sensor_timeout_ms = 100.0\n[engine]\nscene = {SCENE:?}\n"
+    ))
+    .unwrap();
     let port = free_port();
     let robot = Node::spawn_kind("sim-robot", &robot_cfg, port, true, 4.0, "sim-robot");
     std::thread::sleep(Duration::from_millis(500));

@@ -2,10 +2,10 @@
 //! final waist within 5 cm of the plan, foot slip <= 1 cm per stance, the F/T-measured ZMP
 //! inside the support polygon of the loaded feet (within the F/T noise), no fall.
 //!
-//! The single-support time is 1.4 s: with the model's armature (22.5 kg m^2 at the ankle
-//! pitch) and its 216 N m effort limit, the default 0.78 s swing asks the swing ankle for
-//! more torque than it has, the swing foot lands pitched and the robot falls, with or
-//! without stabilizer (see the crate README / report).
+//! The walks use the pattern generator's nominal timing (0.78 s single support, 0.02 s
+//! double support). Regression: with leg effort limits of 216 N m the swing ankle, which
+//! must accelerate its 22.5 kg m^2 reflected rotor inertia, saturated and the robot fell;
+//! the URDF's limits are now chosen so that the nominal walk's torques fit.
 
 use std::path::PathBuf;
 
@@ -20,10 +20,7 @@ fn scene() -> Scene {
 }
 
 fn params() -> WalkParams {
-    WalkParams {
-        single_support: 1.4,
-        ..WalkParams::default()
-    }
+    WalkParams::default()
 }
 
 fn walk(plan: PlanSpec, stabilized: bool) -> Summary {
@@ -84,7 +81,7 @@ fn turn_on_a_one_metre_radius() {
 }
 
 #[test]
-#[ignore = "known failure: falls after ~12 s (6th step) of sideways walking; under investigation"]
+#[ignore = "known failure (issue #4): sideways, no fall and waist within 2.2 mm, but the F/T-measured ZMP leaves the loaded feet's polygon by 11 mm (bound 10 mm); stabilizer tuning needed"]
 fn sideways() {
     let mut steps = Vec::new();
     for i in 0..10 {

@@ -46,10 +46,10 @@ pub struct Args {
     /// Walk parameters (a TOML table of `WalkParams` fields).
     #[arg(long, value_name = "FILE.toml")]
     params: Option<PathBuf>,
-    /// Single-support time (s), overriding the parameters. The default 1.4 s: with the
-    /// model's armature and effort limits the 0.78 s swing saturates the ankle pitch.
-    #[arg(long, value_name = "S", default_value_t = 1.4)]
-    single_support: f64,
+    /// Single-support time (s), overriding the parameters (default: the parameters', 0.78 s
+    /// unless `--params` says otherwise).
+    #[arg(long, value_name = "S")]
+    single_support: Option<f64>,
     /// Output directory.
     #[arg(long, value_name = "DIR", default_value = "out/sim")]
     out: PathBuf,
@@ -94,7 +94,9 @@ fn load(a: &Args) -> Result<(Scene, PlanSpec, WalkParams, u64)> {
         }
         None => WalkParams::default(),
     };
-    params.single_support = a.single_support;
+    if let Some(ss) = a.single_support {
+        params.single_support = ss;
+    }
     let seed = a.seed.unwrap_or(scene.sensors.seed);
     Ok((scene, plan, params, seed))
 }
