@@ -404,11 +404,7 @@ pub fn rnea<'a>(
     v: &DVector<f64>,
     a: &DVector<f64>,
 ) -> &'a DVector<f64> {
-    rnea_impl(model, data, q, Some(v), Some(a), None);
-    for k in 0..model.nv {
-        data.tau[k] += model.armature[k] * a[k];
-    }
-    &data.tau
+    rnea_with_armature(model, data, q, v, a, None)
 }
 
 /// Inverse dynamics with external forces: `fext[j]` is the spatial force applied to body `j`,
@@ -422,7 +418,19 @@ pub fn rnea_ext<'a>(
     fext: &[Force],
 ) -> &'a DVector<f64> {
     debug_assert_eq!(fext.len(), model.njoints);
-    rnea_impl(model, data, q, Some(v), Some(a), Some(fext));
+    rnea_with_armature(model, data, q, v, a, Some(fext))
+}
+
+/// The RNEA passes plus the armature's `armature .* a`.
+fn rnea_with_armature<'a>(
+    model: &Model,
+    data: &'a mut Data,
+    q: &DVector<f64>,
+    v: &DVector<f64>,
+    a: &DVector<f64>,
+    fext: Option<&[Force]>,
+) -> &'a DVector<f64> {
+    rnea_impl(model, data, q, Some(v), Some(a), fext);
     for k in 0..model.nv {
         data.tau[k] += model.armature[k] * a[k];
     }
@@ -454,57 +462,76 @@ pub fn gravity_torques<'a>(
 
 /// Composite rigid-body algorithm: the joint-space mass matrix `M(q)` (full, symmetric,
 /// armature on the diagonal) into `data.m`.
+///
+/// Computed in the world frame, as Pinocchio does: composite inertias `oYc_i` of every
+/// subtree and the world-frame motion subspaces `S_i` (the columns of `data.j`), then
+/// `M_ji = S_j^T (oYc_i S_i)` for every ancestor `j` of `i`: one 6-vector product per entry,
+/// no transform along the ancestor chain.
 pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &DVector<f64>) -> &'a nalgebra::DMatrix<f64> {
     forward_kinematics(model, data, q);
     for j in 0..model.njoints {
-        data.ycrb[j] = model.inertias[j];
+        data.oycrb[j] = model.inertias[j].se3_action(&data.omi[j]);
+    }
+    for j in (1..model.njoints).rev() {
+        let p = model.parents[j];
+        let y = data.oycrb[j];
+        data.oycrb[p] = data.oycrb[p].add(&y);
+    }
+    for i in 1..model.njoints {
+        let iv = model.idx_v[i];
+        let m = data.omi[i];
+        match model.kinds[i] {
+            JointKind::FreeFlyer => {
+                for k in 0..6 {
+                    data.j
+                        .set_column(iv + k, &m.act_motion(&unit_motion(k)).to_vector());
+                }
+            }
+            ref kind => {
+                data.j
+                    .set_column(iv, &m.act_motion(&joint_subspace(kind)).to_vector());
+            }
+        }
     }
     data.m.fill(0.0);
-    for i in (1..model.njoints).rev() {
+    for i in 1..model.njoints {
         let iv = model.idx_v[i];
-        let nvi = model.kinds[i].nv();
-        for k in 0..nvi {
-            let s = match model.kinds[i] {
-                JointKind::FreeFlyer => unit_motion(k),
-                ref kind => joint_subspace(kind),
-            };
-            let mut f = data.ycrb[i].mul_motion(&s);
-            // Diagonal block and the columns of the ancestors.
+        for k in iv..iv + model.kinds[i].nv() {
+            let s = motion_column(&data.j, k);
+            let f = data.oycrb[i].mul_motion(&s);
+            // Columns of i itself (k..) and of every ancestor.
             let mut j = i;
             loop {
                 let jv = model.idx_v[j];
-                match model.kinds[j] {
-                    JointKind::FreeFlyer => {
-                        let fv = f.to_vector();
-                        for r in 0..6 {
-                            data.m[(jv + r, iv + k)] = fv[r];
-                            data.m[(iv + k, jv + r)] = fv[r];
-                        }
+                for c in jv..jv + model.kinds[j].nv() {
+                    if j == i && c < k {
+                        continue;
                     }
-                    ref kind => {
-                        let val = f.dot(&joint_subspace(kind));
-                        data.m[(jv, iv + k)] = val;
-                        data.m[(iv + k, jv)] = val;
-                    }
+                    let val = f.dot(&motion_column(&data.j, c));
+                    data.m[(c, k)] = val;
+                    data.m[(k, c)] = val;
                 }
-                let p = model.parents[j];
-                if p == 0 {
+                j = model.parents[j];
+                if j == 0 {
                     break;
                 }
-                f = data.limi[j].act_force(&f);
-                j = p;
             }
-        }
-        let p = model.parents[i];
-        if p > 0 {
-            let yi = data.ycrb[i].se3_action(&data.limi[i]);
-            data.ycrb[p] = data.ycrb[p].add(&yi);
         }
     }
     for k in 0..model.nv {
         data.m[(k, k)] += model.armature[k];
     }
     &data.m
+}
+
+/// Column `k` of a 6 x n matrix as a motion.
+#[inline]
+fn motion_column(j: &Matrix6xX<f64>, k: usize) -> Motion {
+    let c = j.column(k);
+    Motion::new(
+        Vector3::new(c[0], c[1], c[2]),
+        Vector3::new(c[3], c[4], c[5]),
+    )
 }
 
 /// Forward dynamics (articulated-body algorithm): `qdd` such that

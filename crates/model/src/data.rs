@@ -29,9 +29,7 @@ pub struct Data {
     pub c: Vec<Motion>,
     /// Spatial force transmitted by each joint to its body (local), after RNEA.
     pub f: Vec<Force>,
-    /// Composite rigid-body inertia of each subtree, in the joint frame (CRBA).
-    pub ycrb: Vec<Inertia>,
-    /// Composite inertia of each subtree expressed in the world frame (CCRBA, CoM Jacobian).
+    /// Composite inertia of each subtree expressed in the world frame (CRBA, CCRBA).
     pub oycrb: Vec<Inertia>,
     /// Mass of each subtree (kg); `mass[0]` is the total mass.
     pub mass: Vec<f64>,
@@ -94,7 +92,6 @@ impl Data {
             a_gf: vec![Motion::zero(); n],
             c: vec![Motion::zero(); n],
             f: vec![Force::zero(); n],
-            ycrb: vec![Inertia::zero(); n],
             oycrb: vec![Inertia::zero(); n],
             mass: vec![0.0; n],
             com_subtree: vec![Vector3::zeros(); n],
