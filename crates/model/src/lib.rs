@@ -19,9 +19,10 @@
 //! - CRBA: composite inertias `Ic_i`, `M_ij = S_i^T Ic_i ... S_j`, plus the armature on the
 //!   diagonal.
 //! - ABA: articulated-body inertias `IA_i`, three passes, `O(n)`.
-//! - Multi-body ZMP on the plane `z = z0`, from the total rate of linear momentum `Pdot` and
-//!   of angular momentum about the world origin `Ldot` (gravity included as an external
-//!   force): `p_x = (m g x_c ... )`; see [`zmp`].
+//! - Multi-body ZMP on the plane `z = z0`, from the wrench `(f, n)` the environment must
+//!   apply at the world origin for the motion (the root reaction of RNEA, gravity
+//!   included): `p_x = (z0 f_x - n_y) / f_z`, `p_y = (n_x + z0 f_y) / f_z`; see
+//!   [`multibody_zmp`].
 
 #![warn(missing_docs)]
 

@@ -67,7 +67,7 @@ pub struct Scenario {
     pub distributed: DistributedConfig,
 }
 
-const SEEDED_KINDS: &[&str] = &["robot"];
+const SEEDED_KINDS: &[&str] = &["robot", "sim-robot"];
 
 impl Scenario {
     /// Parses a scenario from TOML text; `what` names the source in errors.
@@ -165,7 +165,7 @@ pub fn run_in_process(
         .components
         .iter()
         .enumerate()
-        .find(|(_, c)| c.kind == "robot")
+        .find(|(_, c)| SEEDED_KINDS.contains(&c.kind.as_str()))
         .and_then(|(i, _)| {
             scenario
                 .component_config(i)

@@ -16,17 +16,28 @@ struct Counting;
 
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
 
+thread_local! {
+    /// Only the allocations of the measuring test's thread count (not the harness's).
+    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+fn count() {
+    if COUNTING.with(|c| c.get()) {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 // Forwards every call to the system allocator, counting allocations.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.realloc(p, l, n) }
     }
 }
@@ -43,6 +54,7 @@ static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn allocations_after(sc: &Scenario, warm_ns: u64, n: usize) -> u64 {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    COUNTING.with(|c| c.set(true));
     let mut s = build_in_process(sc).unwrap();
     s.start().unwrap();
     s.run_until(warm_ns, u64::MAX, |_| {}).unwrap();
@@ -98,6 +110,7 @@ static SCRIPT_ALLOCS: AtomicU64 = AtomicU64::new(0);
 #[test]
 fn walk_engine_ticks_do_not_allocate_while_walking() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    COUNTING.with(|c| c.set(true));
     let sc = product_walk();
     let mut s = InProcess::new(&sc.robot);
     let counted = [(1, &MG_ALLOCS), (2, &SCRIPT_ALLOCS)];
@@ -135,8 +148,6 @@ fn walk_engine_ticks_do_not_allocate_while_walking() {
 
 /// The whole product walk (scheduler, simulated robot, motion generator, script).
 #[test]
-#[ignore = "sim::Simulator::set_joint_targets allocates once per call (`ok_or` builds its \
-            error String eagerly; needs `ok_or_else`, in the sim crate)"]
 fn walk_scenario_steps_do_not_allocate() {
     // Warm up past the footstep request (0.5 s, which builds the walk's generator) into
     // the first swing (4.5 s), then 3 s of walking.

@@ -233,6 +233,7 @@ fn independent_python_client_reads_state_and_sends_footsteps() {
     let port = free_port();
     let robot = spawn_node("robot", "", opts("hrp2", Some(port), None, 7.0));
     thread::sleep(Duration::from_millis(300));
+    // Protocol test: the fixed-base servo robot and the TestGait test engine.
     // 100 ms sensor timeout: the robot shares two cores with the test harness.
     let mg = spawn_node(
         "test-motion-generator",

@@ -251,7 +251,7 @@ impl Simulator {
         q_ref: &DVector<f64>,
         v_ref: Option<&DVector<f64>>,
     ) -> Result<(), SimError> {
-        let r = self.robot.as_mut().ok_or(SimError::UnknownName {
+        let r = self.robot.as_mut().ok_or_else(|| SimError::UnknownName {
             what: "robot",
             name: "<none in scene>".into(),
         })?;

@@ -14,11 +14,13 @@ use runtime::scenario::{Scenario, run_in_process};
 /// Arguments of `walkvision run`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Scenario file (TOML), e.g. scenarios/walk.toml.
+    /// Scenario file (TOML); the default is the main job, the 10-step walk of the
+    /// simulated HRP-2 driven by the motion generator.
+    #[arg(default_value = "scenarios/walk.toml")]
     pub scenario: PathBuf,
     /// Output directory: MCAP log(s) and summary.json.
-    #[arg(long)]
-    pub out: Option<PathBuf>,
+    #[arg(long, default_value = "out/run")]
+    pub out: PathBuf,
     /// Run each component as its own process over Zenoh on loopback.
     #[arg(long)]
     pub distributed: bool,
@@ -57,18 +59,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(s) = args.seed {
         sc.seed = s;
     }
-    if let Some(d) = &args.out {
-        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
-    }
+    let out = &args.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     if args.distributed {
-        run_distributed(&sc, args.out.as_deref(), args.quiet)
+        run_distributed(&sc, Some(out), args.quiet)
     } else {
         let pb = bar((sc.duration_s * 1e3) as u64, args.quiet);
         pb.set_message("in-process (simulated time)");
-        let s = run_in_process(&sc, args.out.as_deref(), |t| {
-            pb.set_position((t * 1e3) as u64)
-        })
-        .with_context(|| format!("running scenario {}", sc.name))?;
+        let s = run_in_process(&sc, Some(out), |t| pb.set_position((t * 1e3) as u64))
+            .with_context(|| format!("running scenario {}", sc.name))?;
         pb.finish_and_clear();
         println!(
             "scenario {}: {:.2} s simulated in {:.3} s wall ({:.0}x real time)",

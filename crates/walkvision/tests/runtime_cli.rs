@@ -3,8 +3,11 @@
 use std::path::PathBuf;
 use std::process::Command;
 
+/// The binary, run from the workspace root (scenario and scene paths are relative to it).
 fn exe() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_walkvision"))
+    let mut c = Command::new(env!("CARGO_BIN_EXE_walkvision"));
+    c.current_dir(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.."));
+    c
 }
 
 fn scenario() -> PathBuf {

@@ -5,9 +5,8 @@
 //!
 //! - **Reset** ([`MotionEngine::reset_from`]): from the measured robot state (base pose and
 //!   encoders, [`RobotState::q`]). Both soles are put flat on the ground at the height of the
-//!   lower one, under the measured CoM, by the generator's own whole-body layer, which gives
-//!   the standing configuration `q_stand` (when the robot was stopped in single support
-//!   this lowers the swing foot), then the CoM is moved to its nominal place between the
+//!   lower one, under the measured CoM, by the generator's own whole-body layer (when the
+//!   robot was stopped in single support this lowers the swing foot), then the CoM is moved to its nominal place between the
 //!   soles (as in the scene's initial posture), which gives the standing configuration
 //!   `q_stand`. A standing generator (empty plan) is built from it, and the command blends
 //!   open loop from the measured joints to the feet-down posture over `settle_s`, then to
@@ -397,12 +396,12 @@ impl MotionEngine for WalkEngine {
         self.plan.first_swing = self.specs[0].foot.unwrap_or(walk::Foot::Right);
         match self.new_generator(&self.plan, &q0) {
             Ok(g) => {
-                if (g.com_height() - self.stab.params().com_height).abs() > 1e-9 {
-                    if let Err(e) = self.rebuild_stabilizer(g.com_height()) {
-                        eprintln!("[walk engine] {e}");
-                        self.rejected += 1;
-                        return;
-                    }
+                if (g.com_height() - self.stab.params().com_height).abs() > 1e-9
+                    && let Err(e) = self.rebuild_stabilizer(g.com_height())
+                {
+                    eprintln!("[walk engine] {e}");
+                    self.rejected += 1;
+                    return;
                 }
                 self.done_base += self.done_gen;
                 self.done_gen = 0;
@@ -499,7 +498,7 @@ impl MotionEngine for WalkEngine {
             .map_or(0, |g| g.timeline().steps().len() as u32);
         let done = self.done_base + self.done_gen;
         let remaining = if self.walking_gen {
-            planned - self.done_gen
+            planned.saturating_sub(self.done_gen)
         } else {
             0
         };
