@@ -133,9 +133,8 @@ fn same_seed_gives_bit_identical_logs_other_seed_differs() {
     let c = tmp("det-c");
     run_in_process(&sc, Some(&a), |_| {}).unwrap();
     run_in_process(&sc, Some(&b), |_| {}).unwrap();
+    // The scenario seed reaches the simulated robot's sensor noise.
     sc.seed += 1;
-    // The scenario names its robot's seed explicitly (see scenarios/walk.toml).
-    sc.components[0].config["seed"] = toml::Value::Integer(sc.seed as i64);
     run_in_process(&sc, Some(&c), |_| {}).unwrap();
     let fa = std::fs::read(a.join("walk.mcap")).unwrap();
     let fb = std::fs::read(b.join("walk.mcap")).unwrap();
