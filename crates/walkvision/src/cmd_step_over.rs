@@ -269,33 +269,18 @@ fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
 }
 
 fn write_trajectory(path: &Path, model: &Model, s: &StepOver) -> Result<()> {
-    let m = &s.motion;
-    let mut out = String::with_capacity(m.samples.len() * 600);
-    out.push_str("t,base_x,base_y,base_z,base_qw,base_qx,base_qy,base_qz");
-    for n in model.actuated_joint_names() {
-        out.push(',');
-        out.push_str(n);
-    }
-    out.push_str(",com_x,com_y,com_z,zmp_ref_x,zmp_ref_y,zmp_x,zmp_y,support\n");
-    for k in &m.samples {
-        write!(out, "{:.3}", k.t)?;
-        for v in k.q.iter() {
-            write!(out, ",{v:.9}")?;
-        }
-        writeln!(
-            out,
-            ",{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{}",
-            k.com.x,
-            k.com.y,
-            k.com.z,
-            k.zmp_ref.x,
-            k.zmp_ref.y,
-            k.zmp.x,
-            k.zmp.y,
-            k.support.name()
-        )?;
-    }
-    std::fs::write(path, out).with_context(|| format!("writing {}", path.display()))
+    crate::trajectory_csv::write(
+        path,
+        model,
+        s.motion.samples.iter().map(|k| crate::trajectory_csv::Row {
+            t: k.t,
+            q: &k.q,
+            com: [k.com.x, k.com.y, k.com.z],
+            zmp_ref: [k.zmp_ref.x, k.zmp_ref.y],
+            zmp: [k.zmp.x, k.zmp.y],
+            support: k.support.name(),
+        }),
+    )
 }
 
 fn write_footsteps(path: &Path, s: &StepOver) -> Result<()> {

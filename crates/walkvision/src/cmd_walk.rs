@@ -338,32 +338,18 @@ fn run_generate(a: &GenerateArgs) -> Result<()> {
 }
 
 fn write_trajectory(path: &Path, model: &Model, w: &WalkTrajectory) -> Result<()> {
-    let mut s = String::with_capacity(w.samples.len() * 600);
-    s.push_str("t,base_x,base_y,base_z,base_qw,base_qx,base_qy,base_qz");
-    for n in model.actuated_joint_names() {
-        s.push(',');
-        s.push_str(n);
-    }
-    s.push_str(",com_x,com_y,com_z,zmp_ref_x,zmp_ref_y,zmp_x,zmp_y,support\n");
-    for k in &w.samples {
-        write!(s, "{:.3}", k.t)?;
-        for v in k.q.iter() {
-            write!(s, ",{v:.9}")?;
-        }
-        writeln!(
-            s,
-            ",{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{}",
-            k.com.x,
-            k.com.y,
-            k.com.z,
-            k.zmp_ref.x,
-            k.zmp_ref.y,
-            k.zmp.x,
-            k.zmp.y,
-            k.support.name()
-        )?;
-    }
-    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+    crate::trajectory_csv::write(
+        path,
+        model,
+        w.samples.iter().map(|k| crate::trajectory_csv::Row {
+            t: k.t,
+            q: &k.q,
+            com: [k.com.x, k.com.y, k.com.z],
+            zmp_ref: [k.zmp_ref.x, k.zmp_ref.y],
+            zmp: [k.zmp.x, k.zmp.y],
+            support: k.support.name(),
+        }),
+    )
 }
 
 fn write_footsteps(path: &Path, w: &WalkTrajectory, p: &WalkParams) -> Result<()> {

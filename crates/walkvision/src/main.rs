@@ -12,6 +12,7 @@ mod cmd_sim;
 mod cmd_step_over;
 mod cmd_walk;
 mod plot;
+mod trajectory_csv;
 
 /// walkvision: walking, vision, mapping, planning and acting for an HRP-2-class humanoid.
 #[derive(Parser, Debug)]
