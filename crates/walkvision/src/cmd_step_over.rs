@@ -72,19 +72,7 @@ fn default_length() -> f64 {
     0.6
 }
 
-/// A path as given, or relative to the workspace root when it does not exist as given.
-fn resolve(path: &Path) -> PathBuf {
-    if path.is_absolute() || path.exists() {
-        return path.to_path_buf();
-    }
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let alt = root.join(path);
-    if alt.exists() {
-        alt
-    } else {
-        path.to_path_buf()
-    }
-}
+use crate::paths::resolve;
 
 fn parse_size(s: &str) -> Result<(f64, f64, Option<f64>)> {
     let v: Vec<f64> = s

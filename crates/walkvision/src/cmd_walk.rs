@@ -100,19 +100,7 @@ pub fn run(args: Args) -> Result<()> {
     }
 }
 
-/// A path as given, or relative to the workspace root when it does not exist as given.
-fn resolve(path: &Path) -> PathBuf {
-    if path.is_absolute() || path.exists() {
-        return path.to_path_buf();
-    }
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let alt = root.join(path);
-    if alt.exists() {
-        alt
-    } else {
-        path.to_path_buf()
-    }
-}
+use crate::paths::resolve;
 
 #[derive(Serialize)]
 struct GainsJson {

@@ -11,6 +11,7 @@ mod cmd_serve;
 mod cmd_sim;
 mod cmd_step_over;
 mod cmd_walk;
+mod paths;
 mod plot;
 mod trajectory_csv;
 
