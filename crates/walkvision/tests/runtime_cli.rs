@@ -101,8 +101,11 @@ fn run_distributed_spawns_serve_processes_that_walk() {
     // The script (planner stand-in) counts steps across motion-generator resets.
     let script = report("footstep_script");
     assert_eq!(script["summary"]["completed"], 10, "{script}");
+    // On a loaded machine the robot process can be starved past the sensor timeout: the
+    // motion generator then stops, resets from the measured state and the script resends
+    // the rest. The steps of all sessions add up to the plan.
     let mg = report("motion_generator");
-    assert!(mg["summary"]["steps_done"].as_u64().unwrap() >= 1, "{mg}");
+    assert_eq!(mg["summary"]["steps_done_total"], 10, "{mg}");
     let robot = report("robot");
     assert_eq!(robot["rejected"]["malformed"], 0);
     for n in ["robot", "motion_generator", "footstep_script"] {

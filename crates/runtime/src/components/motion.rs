@@ -118,6 +118,8 @@ pub struct MotionGenerator<E: MotionEngine> {
     requests_applied: u64,
     requests_rejected: u64,
     resets: u64,
+    /// Steps completed in the sessions before the current one (a session ends with a reset).
+    steps_before_session: u64,
 }
 
 impl<E: MotionEngine + std::fmt::Debug> MotionGenerator<E> {
@@ -152,6 +154,7 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
             requests_applied: 0,
             requests_rejected: 0,
             resets: 0,
+            steps_before_session: 0,
         })
     }
 
@@ -200,6 +203,8 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
                 if let Some(s) = inbox.sensors.latest().filter(|s| measured_ok(s)) {
                     self.engine.reset_from(s)?;
                     self.resets += 1;
+                    self.steps_before_session += u64::from(self.status.steps_done);
+                    self.status = EngineStatus::default();
                     self.phase = WalkPhase::Standing;
                 } else if inbox.sensors.latest().is_some() {
                     return Err(RuntimeError::Component {
@@ -291,6 +296,7 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
         serde_json::json!({
             "phase": self.phase,
             "steps_done": self.status.steps_done,
+            "steps_done_total": self.steps_before_session + u64::from(self.status.steps_done),
             "steps_remaining": self.status.steps_remaining,
             "sensor_timeouts": self.sensor_timeouts,
             "requests_applied": self.requests_applied,
