@@ -242,11 +242,13 @@ pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun,
     let mut max_violation: f64 = 0.0;
     let mut min_margin = f64::INFINITY;
     let mut last_sample: &WalkSample = &samples[0];
+    let mut gyro_mean = Vector3::zeros();
+    let mut accel_mean = Vector3::zeros();
+    let mut ft_mean = [Wrench::default(); 2];
     for k in 0..nticks {
         let s = &samples[k.min(samples.len() - 1)];
         let s_next = &samples[(k + 1).min(samples.len() - 1)];
         last_sample = s;
-        let r = &sim.readings;
         // Planned joint velocities as velocity targets.
         {
             let robot = sim.robot.as_ref().ok_or(ClosedLoopError::NoRobot)?;
@@ -259,10 +261,6 @@ pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun,
                 };
             }
         }
-        let wr = |i: usize| Wrench {
-            force: r.ft[i].force,
-            torque: r.ft[i].torque,
-        };
         match stab.as_mut() {
             Some(st) if k > 0 => {
                 let input = StabilizerInput {
@@ -273,10 +271,10 @@ pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun,
                     right: sole_plan(&s.right),
                     left: sole_plan(&s.left),
                     support: support_of(s.support),
-                    ft_right: wr(0),
-                    ft_left: wr(1),
-                    gyro: r.imu.gyro,
-                    accel: r.imu.accel,
+                    ft_right: ft_mean[0],
+                    ft_left: ft_mean[1],
+                    gyro: gyro_mean,
+                    accel: accel_mean,
                 };
                 q_cmd.copy_from(st.tick(&input)?);
                 if cfg.record {
@@ -286,8 +284,22 @@ pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun,
             _ => q_cmd.copy_from(&s.q),
         }
         sim.set_joint_targets(&q_cmd, Some(&v_ref))?;
+        // The sensors as the controller receives them: the mean of the 1 kHz samples over
+        // the control period (a single instantaneous sample aliases the contact
+        // vibrations; integrating such gyro samples drifted by 1.5 deg over a walk).
+        gyro_mean = Vector3::zeros();
+        accel_mean = Vector3::zeros();
+        ft_mean = [Wrench::default(); 2];
+        let w = 1.0 / substeps as f64;
         for _ in 0..substeps {
             sim.step();
+            let r = &sim.readings;
+            gyro_mean += r.imu.gyro * w;
+            accel_mean += r.imu.accel * w;
+            for (m, f) in ft_mean.iter_mut().zip(&r.ft) {
+                m.force += f.force * w;
+                m.torque += f.torque * w;
+            }
         }
         // Measurements after the control period.
         let robot = sim.robot.as_mut().ok_or(ClosedLoopError::NoRobot)?;

@@ -15,7 +15,12 @@
 //!    same per foot for its centre of pressure.
 //! 2. **Attitude estimate**: a complementary filter on the IMU: the gyro integrated on
 //!    SO(3) and pulled towards the accelerometer's gravity direction with time constant
-//!    `attitude_filter_time`. Its roll/pitch minus the plan's is the body tilt `θ`.
+//!    `attitude_filter_time`. Its roll/pitch minus the plan's is the body tilt `θ`. The
+//!    planned CoM acceleration is removed from the accelerometer's specific force before
+//!    it is taken for gravity, and samples whose magnitude is more than 20 % away from `g`
+//!    (impacts) are skipped. The readings must be the means over the control period (as
+//!    [`closed_loop`] passes them): one instantaneous gyro sample per 5 ms aliases the
+//!    contact vibrations and its integral drifted by 1.5 deg over a 10-step walk.
 //! 3. **DCM feedback**: with `ω = sqrt(g / z_c)`, the CoM error is estimated as
 //!    `e_c = Δc + z_c (θ_pitch, -θ_roll)` (the whole robot rotating about its feet), and
 //!    `e_ξ = e_c + ė_c / ω` (gyro for the tilt rate). The desired ZMP is
@@ -31,12 +36,23 @@
 //!    `θ̇_x = -k_a w (p_des,y - p_cop,y) - θ_x / T_a`, with `w = f_z / (m g)` so that an
 //!    unloaded (swing) foot returns to the plan. Pitching the toe down moves the centre of
 //!    pressure forward; rolling the outer edge down moves it outward.
-//! 6. **Body attitude feedback**: the waist is rotated against the tilt,
+//! 6. **Foot force difference control** (Kajita et al. 2010, § IV-C): the measured total
+//!    vertical force is split by the desired ZMP's position on the segment between the
+//!    soles, `α = clamp((p_d - r)·(l - r) / |l - r|², 0, 1)` (α = 1 / 0 in left / right
+//!    single support), `f_l,d = α f`, `f_r,d = (1 - α) f`, and the soles move vertically in
+//!    opposite directions by `±Δz / 2` with
+//!    `Δż = k_f ((f_l - f_r) - (f_l,d - f_r,d)) - Δz / T_f`, bounded. In the simulator the
+//!    support foot sinks ~2 mm into the compliant floor and rolls, so the swing foot,
+//!    whose planned height approaches the floor as `(1 - τ)³`, touched down ~0.07 s early;
+//!    position-controlled, it then levered the robot back onto the old support foot, the
+//!    weight transfer came late and the CoM overshot outward (the ZMP rocked to the outer
+//!    sole edges). With this loop the early contact force lifts the landing foot instead.
+//! 7. **Body attitude feedback**: the waist is rotated against the tilt,
 //!    `Δφ̇ = -k_att θ - Δφ / T_att`, bounded.
 //!
 //! The corrections are realised by the analytical leg IK ([`model::ik::LegIk`]): the waist
-//! moved by `Δc` and rotated by `Δφ`, the soles rotated by the ankle offsets, and the six
-//! leg joints solved for each leg. If the IK rejects a corrected pose the planned leg
+//! moved by `Δc` and rotated by `Δφ`, the soles rotated by the ankle offsets and raised by
+//! `±Δz / 2`, and the six leg joints solved for each leg. If the IK rejects a corrected pose the planned leg
 //! joints are kept for that tick (counted in [`StabilizerOutput::ik_failures`]).
 //!
 //! [`Stabilizer::tick`] does not allocate.
@@ -138,6 +154,13 @@ pub struct StabilizerParams {
     pub sole_margin: f64,
     /// Robot weight `m g` (N), for the load ratio `w`; 0 = take it from the model.
     pub weight: f64,
+    /// Foot force difference control gain `k_f` (m/(N s)): rate of the foot height
+    /// difference per newton of vertical force distribution error.
+    pub force_diff_gain: f64,
+    /// Return time constant `T_f` of the foot height difference (s).
+    pub force_diff_time_constant: f64,
+    /// Bound of the foot height difference `|Δz|` (m).
+    pub max_foot_height_difference: f64,
 }
 
 impl Default for StabilizerParams {
@@ -157,12 +180,15 @@ impl Default for StabilizerParams {
             attitude_gain: 1.0,
             attitude_time_constant: 1.0,
             max_attitude_correction: 0.1,
-            attitude_filter_time: 1.0,
+            attitude_filter_time: 4.0,
             min_foot_force: 30.0,
             sole_length: 0.2172,
             sole_width: 0.138,
             sole_margin: 0.02,
             weight: 0.0,
+            force_diff_gain: 1.0e-4,
+            force_diff_time_constant: 0.5,
+            max_foot_height_difference: 0.02,
         }
     }
 }
@@ -182,6 +208,7 @@ impl StabilizerParams {
             ("attitude_filter_time", self.attitude_filter_time),
             ("sole_length", self.sole_length),
             ("sole_width", self.sole_width),
+            ("force_diff_time_constant", self.force_diff_time_constant),
         ];
         for (name, value) in pos {
             if !(value.is_finite() && value > 0.0) {
@@ -204,6 +231,11 @@ impl StabilizerParams {
             ("min_foot_force", self.min_foot_force),
             ("sole_margin", self.sole_margin),
             ("weight", self.weight),
+            ("force_diff_gain", self.force_diff_gain),
+            (
+                "max_foot_height_difference",
+                self.max_foot_height_difference,
+            ),
         ];
         for (name, value) in nonneg {
             if !(value.is_finite() && value >= 0.0) {
@@ -302,6 +334,10 @@ pub struct StabilizerOutput {
     pub attitude_correction: Vector2<f64>,
     /// Total vertical force measured (N).
     pub total_force: f64,
+    /// Desired vertical forces (right, left) of the force distribution (N).
+    pub desired_forces: Vector2<f64>,
+    /// Foot height difference `Δz = z_left - z_right` of the force difference control (m).
+    pub foot_height_difference: f64,
     /// Number of ticks whose corrected pose the IK rejected so far.
     pub ik_failures: usize,
 }
@@ -323,6 +359,8 @@ pub struct Stabilizer {
     dc_vel: Vector2<f64>,
     ankle: [Vector2<f64>; 2],
     att: Vector2<f64>,
+    dz: f64,
+    com_vel_prev: Option<Vector3<f64>>,
     out: StabilizerOutput,
     q_out: DVector<f64>,
     q_leg: [f64; 6],
@@ -386,6 +424,8 @@ impl Stabilizer {
             dc_vel: Vector2::zeros(),
             ankle: [Vector2::zeros(); 2],
             att: Vector2::zeros(),
+            dz: 0.0,
+            com_vel_prev: None,
             out: StabilizerOutput::default(),
             q_out: q0,
             q_leg: [0.0; 6],
@@ -410,6 +450,8 @@ impl Stabilizer {
         self.dc_vel = Vector2::zeros();
         self.ankle = [Vector2::zeros(); 2];
         self.att = Vector2::zeros();
+        self.dz = 0.0;
+        self.com_vel_prev = None;
     }
 
     fn sensor_world(&self, leg: usize, sole: &SolePlan) -> Se3 {
@@ -441,11 +483,20 @@ impl Stabilizer {
             self.attitude_init = true;
         }
         self.attitude *= UnitQuaternion::from_scaled_axis(input.gyro * dt);
-        let an = input.accel.norm();
-        if an > 1e-3 {
-            // Gravity direction measured, in world: R a / |a| should be +z.
-            let up_est = self.attitude * (input.accel / an);
-            let corr = up_est.cross(&Vector3::z());
+        // The accelerometer reads `R^T (a - g)`: `R accel - a` is `-g`, straight up. The
+        // planned CoM acceleration stands in for `a` (without it the walking accelerations
+        // bias the estimate by several degrees), and samples whose magnitude is far from
+        // `g` (impacts) are ignored.
+        let com_acc = match self.com_vel_prev {
+            Some(v) => (input.com_vel - v) / dt,
+            None => Vector3::zeros(),
+        };
+        self.com_vel_prev = Some(input.com_vel);
+        let up = self.attitude * input.accel - com_acc;
+        let an = up.norm();
+        if (an - p.gravity).abs() < 0.2 * p.gravity {
+            // Gravity direction measured, in world: should be +z.
+            let corr = (up / an).cross(&Vector3::z());
             let alpha = (dt / p.attitude_filter_time).min(1.0);
             self.attitude = UnitQuaternion::from_scaled_axis(corr * alpha) * self.attitude;
         }
@@ -550,7 +601,34 @@ impl Stabilizer {
             self.ankle[k] += theta_dot * dt;
             self.ankle[k] = self.ankle[k].map(|a| a.clamp(-p.max_ankle_angle, p.max_ankle_angle));
         }
-        // --- 6. Body attitude feedback.
+        // --- 6. Foot force difference control (Kajita et al. 2010): distribute the measured
+        // total vertical force by the desired ZMP's position between the soles (all on the
+        // support foot in single support) and move the soles vertically, in opposite
+        // directions, so that the measured difference follows the desired one. An early
+        // touch-down of the swing foot then lifts it instead of levering the robot up.
+        let f_meas = Vector2::new(fz[0].max(0.0), fz[1].max(0.0));
+        let f_total = f_meas.x + f_meas.y;
+        let alpha = match input.support {
+            Support::Right => 0.0,
+            Support::Left => 1.0,
+            Support::Double => {
+                let (r, l) = (soles[0].position.xy(), soles[1].position.xy());
+                let d = l - r;
+                let n2 = d.norm_squared();
+                if n2 > 1e-12 {
+                    ((p_d - r).dot(&d) / n2).clamp(0.0, 1.0)
+                } else {
+                    0.5
+                }
+            }
+        };
+        let f_des = Vector2::new((1.0 - alpha) * f_total, alpha * f_total);
+        let e_f = (f_meas.y - f_meas.x) - (f_des.y - f_des.x);
+        self.dz += (p.force_diff_gain * e_f - self.dz / p.force_diff_time_constant) * dt;
+        self.dz = self
+            .dz
+            .clamp(-p.max_foot_height_difference, p.max_foot_height_difference);
+        // --- 7. Body attitude feedback.
         let att_dot = -tilt * p.attitude_gain - self.att / p.attitude_time_constant;
         self.att += att_dot * dt;
         self.att = self
@@ -571,7 +649,15 @@ impl Stabilizer {
             let foot_w = waist_plan.mul(&leg.foot_in_waist(&self.q_leg));
             // Ankle offsets about the sole's own axes.
             let ra = Rotation3::from_euler_angles(self.ankle[k].x, self.ankle[k].y, 0.0);
-            let foot_new = Se3::new(foot_w.rot * ra.matrix(), foot_w.trans);
+            let lift = if k == 0 {
+                -0.5 * self.dz
+            } else {
+                0.5 * self.dz
+            };
+            let foot_new = Se3::new(
+                foot_w.rot * ra.matrix(),
+                foot_w.trans + Vector3::new(0.0, 0.0, lift),
+            );
             let target = waist_new.inverse().mul(&foot_new);
             let mut sol = self.q_leg;
             if leg.solve_in_waist(&target, &mut sol).is_ok() {
@@ -601,6 +687,8 @@ impl Stabilizer {
         self.out.ankle_left = self.ankle[1];
         self.out.attitude_correction = self.att;
         self.out.total_force = fz[0] + fz[1];
+        self.out.desired_forces = f_des;
+        self.out.foot_height_difference = self.dz;
         Ok(&self.q_out)
     }
 }

@@ -110,7 +110,8 @@ fn forward_tilt_moves_the_desired_zmp_forward_and_rotates_the_waist_back() {
     let mut s = Stabilizer::new(&fx.model, &StabilizerParams::default()).unwrap();
     s.tick(&input(&fx, Vector2::zeros(), 0.0)).unwrap();
     let inp = input(&fx, Vector2::zeros(), 0.05);
-    for _ in 0..400 {
+    // 6 s: the accelerometer pulls the estimate with a 4 s time constant.
+    for _ in 0..1200 {
         s.tick(&inp).unwrap();
     }
     let out = s.output();
@@ -143,5 +144,71 @@ fn zmp_ahead_of_desired_shifts_the_com_forward_and_lifts_the_toes() {
         "ankle pitch {:?} {:?}",
         out.ankle_right,
         out.ankle_left
+    );
+}
+
+/// The soles' heights (right, left) in the waist frame of the corrected configuration.
+fn sole_heights_in_waist(fx: &Fixture, q: &DVector<f64>) -> (f64, f64) {
+    let mut d = model::Data::new(&fx.model);
+    model::forward_kinematics(&fx.model, &mut d, q);
+    let f = |n: &str| model::frame_placement(&fx.model, &d, fx.model.frame_id(n).unwrap());
+    let w = f("BODY").inverse();
+    (w.mul(&f("r_sole")).trans.z, w.mul(&f("l_sole")).trans.z)
+}
+
+#[test]
+fn force_difference_control_lifts_the_overloaded_foot() {
+    let fx = fixture();
+    let mut s = Stabilizer::new(&fx.model, &StabilizerParams::default()).unwrap();
+    let (r0, l0) = sole_heights_in_waist(&fx, &fx.q);
+    // Double support, ZMP reference midway: the desired split is about even, but the left foot
+    // carries 70 % of the weight.
+    let w = fx.model.total_mass() * 9.81;
+    let mut inp = input(&fx, Vector2::zeros(), 0.0);
+    inp.ft_right = wrench(&fx.sensors[0], 0.3 * w, fx.soles[0].position.xy());
+    inp.ft_left = wrench(&fx.sensors[1], 0.7 * w, fx.soles[1].position.xy());
+    for _ in 0..20 {
+        s.tick(&inp).unwrap();
+    }
+    let out = *s.output();
+    // (the desired ZMP moves a little with the DCM and CoM feedback of the off-centre ZMP)
+    assert!(
+        out.desired_forces.y < 0.6 * w && out.desired_forces.x > 0.4 * w,
+        "desired split {:?}",
+        out.desired_forces
+    );
+    assert!(
+        out.foot_height_difference > 1e-4,
+        "Δz = {}",
+        out.foot_height_difference
+    );
+    let q = s.tick(&inp).unwrap().clone();
+    let (r1, l1) = sole_heights_in_waist(&fx, &q);
+    assert!(
+        (l1 - l0) > 4e-5 && (r1 - r0) < -4e-5,
+        "left sole moved {} m, right {} m",
+        l1 - l0,
+        r1 - r0
+    );
+    // Single support on the right: the swing (left) foot touching the ground early (its
+    // desired force is 0) is lifted as well.
+    let mut s = Stabilizer::new(&fx.model, &StabilizerParams::default()).unwrap();
+    inp.support = Support::Right;
+    inp.zmp_ref = fx.soles[0].position.xy();
+    inp.ft_right = wrench(&fx.sensors[0], 0.8 * w, fx.soles[0].position.xy());
+    inp.ft_left = wrench(&fx.sensors[1], 0.2 * w, fx.soles[1].position.xy());
+    for _ in 0..20 {
+        s.tick(&inp).unwrap();
+    }
+    let out = *s.output();
+    assert!(
+        out.desired_forces.y.abs() < 1e-9,
+        "{:?}",
+        out.desired_forces
+    );
+    assert!(
+        out.foot_height_difference > 1e-4,
+        "Δz = {}",
+        out.foot_height_difference
     );
 }

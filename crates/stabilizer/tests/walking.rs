@@ -1,6 +1,17 @@
 //! Walks of the pattern generator on the simulated HRP-2, closed by the stabilizer:
 //! final waist within 5 cm of the plan, foot slip <= 1 cm per stance, the F/T-measured ZMP
-//! inside the support polygon of the loaded feet (within the F/T noise), no fall.
+//! inside the support polygon of the loaded feet (within the F/T noise), no fall; and the
+//! stabilizer tracks the plan better than the open loop does.
+//!
+//! Regressions: (1) the attitude estimate integrated one instantaneous gyro sample per 5 ms
+//! control period; the samples alias the contact vibrations and the estimate drifted by
+//! 1.5 deg over a walk, so the body attitude feedback leaned the robot forward (CoM 2.5 cm
+//! ahead of the plan). (2) Without the foot force difference control the swing foot,
+//! landing ~3 mm lower than planned (sinkage and roll of the support foot in the compliant
+//! contact), touched down ~0.07 s early under position control, levered the robot back
+//! onto the old support foot and delayed the weight transfer; the CoM overshot outward
+//! and the ZMP rocked to the sole's outer edge (the sideways walk left the polygon by
+//! 11 mm).
 //!
 //! The walks use the pattern generator's nominal timing (0.78 s single support, 0.02 s
 //! double support). Regression: with leg effort limits of 216 N m the swing ankle, which
@@ -11,7 +22,7 @@ use std::path::PathBuf;
 
 use sim::{Scene, Simulator};
 use stabilizer::StabilizerParams;
-use stabilizer::closed_loop::{ClosedLoopConfig, Summary, run};
+use stabilizer::closed_loop::{ClosedLoopConfig, ClosedLoopRun, Summary, run};
 use walk::{Foot, PlanFrame, PlanSpec, StepSpec, WalkParams};
 
 fn scene() -> Scene {
@@ -23,7 +34,7 @@ fn params() -> WalkParams {
     WalkParams::default()
 }
 
-fn walk(plan: PlanSpec, stabilized: bool) -> Summary {
+fn run_walk(plan: PlanSpec, stabilized: bool) -> ClosedLoopRun {
     let mut s = Simulator::new(&scene(), 0).expect("sim");
     let cfg = ClosedLoopConfig {
         plan,
@@ -31,11 +42,33 @@ fn walk(plan: PlanSpec, stabilized: bool) -> Summary {
         stabilizer: stabilized.then(StabilizerParams::default),
         duration: None,
         pushes: vec![],
-        record: false,
+        record: true,
     };
     let r = run(&mut s, &cfg).expect("run");
     eprintln!("{}", serde_json::to_string(&r.summary).unwrap_or_default());
-    r.summary
+    r
+}
+
+/// Tracking of the plan: RMS distance of the F/T ZMP from the reference over the single
+/// supports, and the largest horizontal CoM error (m).
+struct Tracking {
+    zmp_rms: f64,
+    com_max: f64,
+}
+
+fn tracking(r: &ClosedLoopRun) -> Tracking {
+    let (mut s2, mut n, mut com_max) = (0.0, 0usize, 0.0f64);
+    for (p, m) in r.planned.iter().zip(&r.measured) {
+        com_max = com_max.max((m.com.xy() - p.com.xy()).norm());
+        if p.support != "double" && m.zmp.x.is_finite() {
+            s2 += (m.zmp - p.zmp_ref).norm_squared();
+            n += 1;
+        }
+    }
+    Tracking {
+        zmp_rms: (s2 / n.max(1) as f64).sqrt(),
+        com_max,
+    }
 }
 
 fn check(s: &Summary) {
@@ -54,9 +87,34 @@ fn check(s: &Summary) {
     );
 }
 
+/// The stabilized walk passes [`check`] and tracks the plan better than the open loop:
+/// ZMP RMS error at most half, CoM error at most 60 %.
+fn check_against_open_loop(plan: PlanSpec) {
+    let st = run_walk(plan.clone(), true);
+    check(&st.summary);
+    let ol = run_walk(plan, false);
+    let (a, b) = (tracking(&st), tracking(&ol));
+    eprintln!(
+        "ZMP RMS error {:.4} m (open loop {:.4}), max CoM error {:.4} m (open loop {:.4})",
+        a.zmp_rms, b.zmp_rms, a.com_max, b.com_max
+    );
+    assert!(
+        a.zmp_rms <= 0.5 * b.zmp_rms,
+        "ZMP RMS error {} m stabilized vs {} m open loop",
+        a.zmp_rms,
+        b.zmp_rms
+    );
+    assert!(
+        a.com_max <= 0.6 * b.com_max,
+        "CoM error {} m stabilized vs {} m open loop",
+        a.com_max,
+        b.com_max
+    );
+}
+
 #[test]
 fn straight_ten_steps() {
-    check(&walk(PlanSpec::straight(10, 0.2, 0.19), true));
+    check_against_open_loop(PlanSpec::straight(10, 0.2, 0.19));
 }
 
 #[test]
@@ -77,11 +135,10 @@ fn turn_on_a_one_metre_radius() {
         first_swing: Foot::Right,
         steps,
     };
-    check(&walk(plan, true));
+    check_against_open_loop(plan);
 }
 
 #[test]
-#[ignore = "known failure (issue #4): sideways, no fall and waist within 2.2 mm, but the F/T-measured ZMP leaves the loaded feet's polygon by 11 mm (bound 10 mm); stabilizer tuning needed"]
 fn sideways() {
     let mut steps = Vec::new();
     for i in 0..10 {
@@ -94,5 +151,10 @@ fn sideways() {
         first_swing: Foot::Left,
         steps,
     };
-    check(&walk(plan, true));
+    let r = run_walk(plan.clone(), true);
+    check(&r.summary);
+    // The walk went where it was planned: 5 x 0.06 m to the left.
+    let end = r.measured.last().expect("rows").q[1] - r.measured[0].q[1];
+    assert!((end - 0.3).abs() < 0.05, "moved {end} m sideways");
+    check_against_open_loop(plan);
 }

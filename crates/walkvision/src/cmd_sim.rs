@@ -53,6 +53,10 @@ pub struct Args {
     /// Output directory.
     #[arg(long, value_name = "DIR", default_value = "out/sim")]
     out: PathBuf,
+    /// Stabilizer parameters (a TOML table of `StabilizerParams` fields; default: the
+    /// defaults).
+    #[arg(long, value_name = "FILE.toml")]
+    stabilizer: Option<PathBuf>,
     /// Run open loop (no stabilizer).
     #[arg(long)]
     no_stabilizer: bool,
@@ -74,6 +78,25 @@ pub struct Args {
     /// Do not write plots.
     #[arg(long)]
     no_plots: bool,
+}
+
+fn stabilizer_params(a: &Args) -> Result<Option<StabilizerParams>> {
+    if a.no_stabilizer {
+        return Ok(None);
+    }
+    let p = match &a.stabilizer {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let sp = toml::from_str::<StabilizerParams>(&text)
+                .with_context(|| format!("parsing {}", p.display()))?;
+            sp.validate()
+                .with_context(|| format!("checking {}", p.display()))?;
+            sp
+        }
+        None => StabilizerParams::default(),
+    };
+    Ok(Some(p))
 }
 
 fn load(a: &Args) -> Result<(Scene, PlanSpec, WalkParams, u64)> {
@@ -157,7 +180,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut cfg = ClosedLoopConfig {
         plan,
         walk: params,
-        stabilizer: (!a.no_stabilizer).then(StabilizerParams::default),
+        stabilizer: stabilizer_params(&a)?,
         duration: a.duration,
         pushes: a
             .push
@@ -179,6 +202,9 @@ pub fn run(a: Args) -> Result<()> {
         &result.measured,
     )?;
     write_contacts(&a.out.join("contacts.csv"), &result)?;
+    if !result.diagnostics.is_empty() {
+        write_diagnostics(&a.out.join("stabilizer.csv"), &result)?;
+    }
     let mut summary = serde_json::to_value(&result.summary)?;
     if a.push_search {
         // Standing: a push at 1 s, during the initial stand (the walk starts after it),
@@ -268,6 +294,39 @@ fn write_contacts(path: &Path, r: &ClosedLoopRun) -> Result<()> {
             c.left_cop.y,
             c.zmp_ft.x,
             c.zmp_ft.y
+        )?;
+    }
+    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+}
+
+/// The stabilizer's per-tick diagnostics (from the second control tick on, when the first
+/// sensor readings exist), time-aligned with `measured.csv`.
+fn write_diagnostics(path: &Path, r: &ClosedLoopRun) -> Result<()> {
+    let mut s = String::from(
+        "t,zmp_desired_x,zmp_desired_y,dcm_error_x,dcm_error_y,com_offset_x,com_offset_y,tilt_roll,tilt_pitch,ankle_right_roll,ankle_right_pitch,ankle_left_roll,ankle_left_pitch,attitude_roll,attitude_pitch,foot_height_difference,desired_force_right,desired_force_left\n",
+    );
+    for (d, m) in r.diagnostics.iter().zip(r.measured.iter().skip(1)) {
+        writeln!(
+            s,
+            "{:.3},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3},{:.3}",
+            m.t,
+            d.zmp_desired.x,
+            d.zmp_desired.y,
+            d.dcm_error.x,
+            d.dcm_error.y,
+            d.com_offset.x,
+            d.com_offset.y,
+            d.tilt.x,
+            d.tilt.y,
+            d.ankle_right.x,
+            d.ankle_right.y,
+            d.ankle_left.x,
+            d.ankle_left.y,
+            d.attitude_correction.x,
+            d.attitude_correction.y,
+            d.foot_height_difference,
+            d.desired_forces.x,
+            d.desired_forces.y
         )?;
     }
     std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
