@@ -23,7 +23,7 @@ use std::path::PathBuf;
 use sim::{Scene, Simulator};
 use stabilizer::StabilizerParams;
 use stabilizer::closed_loop::{ClosedLoopConfig, ClosedLoopRun, Summary, run};
-use walk::{Foot, PlanFrame, PlanSpec, StepSpec, WalkParams};
+use walk::{PlanSpec, WalkParams};
 
 fn scene() -> Scene {
     Scene::from_file(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scenes/empty_room.toml"))
@@ -112,49 +112,53 @@ fn check_against_open_loop(plan: PlanSpec) {
     );
 }
 
+fn scenario(name: &str) -> PlanSpec {
+    PlanSpec::from_toml_file(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../scenarios")
+            .join(name),
+    )
+    .expect("scenario")
+}
+
 #[test]
 fn straight_ten_steps() {
-    check_against_open_loop(PlanSpec::straight(10, 0.2, 0.19));
+    check_against_open_loop(scenario("walk_straight.toml"));
 }
 
 #[test]
 fn turn_on_a_one_metre_radius() {
-    let mut steps = Vec::new();
-    let mut side = -1.0;
-    for i in 0..10 {
-        let last = i == 9;
-        steps.push(StepSpec::new(
-            if last { 0.0 } else { 0.15 },
-            side * 0.19,
-            if last { 0.0 } else { 0.15 },
-        ));
-        side = -side;
-    }
-    let plan = PlanSpec {
-        frame: PlanFrame::Relative,
-        first_swing: Foot::Right,
-        steps,
-    };
-    check_against_open_loop(plan);
+    check_against_open_loop(scenario("walk_turn.toml"));
 }
 
 #[test]
 fn sideways() {
-    let mut steps = Vec::new();
-    for i in 0..10 {
-        // Left foot first, moving left by 0.06 m per pair.
-        let y = if i % 2 == 0 { 0.25 } else { -0.19 };
-        steps.push(StepSpec::new(0.0, y, 0.0));
-    }
-    let plan = PlanSpec {
-        frame: PlanFrame::Relative,
-        first_swing: Foot::Left,
-        steps,
-    };
+    let plan = scenario("walk_sideways.toml");
     let r = run_walk(plan.clone(), true);
     check(&r.summary);
-    // The walk went where it was planned: 5 x 0.06 m to the left.
+    // The walk went where it was planned: 3 x 0.08 m to the left.
     let end = r.measured.last().expect("rows").q[1] - r.measured[0].q[1];
-    assert!((end - 0.3).abs() < 0.05, "moved {end} m sideways");
+    assert!((end - 0.24).abs() < 0.05, "moved {end} m sideways");
     check_against_open_loop(plan);
+}
+
+/// The plan's stance width must be the initial one (sole centres 0.21 m apart in
+/// half-sitting): with 0.19 m, as the CLI default once had, the right foot steps 2 cm
+/// inwards (the ZMP reference on it at y = -0.085 m instead of -0.105 m) and the whole walk
+/// runs 1 cm left of the start.
+#[test]
+fn straight_plan_keeps_the_initial_stance_width() {
+    let plan = scenario("walk_straight.toml");
+    let default = PlanSpec::straight(10, 0.2, 0.21);
+    assert_eq!(plan.steps.len(), default.steps.len());
+    for (i, (s, d)) in plan.steps.iter().zip(&default.steps).enumerate() {
+        assert!((s.y.abs() - 0.21).abs() < 1e-12, "step {i}: y = {}", s.y);
+        assert!(
+            (s.x - d.x).abs() < 1e-12 && (s.y - d.y).abs() < 1e-12,
+            "step {i}"
+        );
+    }
+    let r = run_walk(plan, true);
+    let y_end = r.planned.last().expect("rows").q[1];
+    assert!(y_end.abs() < 1e-3, "planned waist ends at y = {y_end}");
 }

@@ -16,7 +16,8 @@
 //! - `zmp.svg`, `com.svg`, `forces.svg` unless `--no-plots`.
 //!
 //! `--push N` applies a lateral force of N newtons for 0.1 s; `--push-search` finds, by
-//! bisection, the largest lateral push survived while standing and while walking.
+//! bisection, the largest lateral push survived while standing and while walking (the
+//! smallest over four phases of one step).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -106,7 +107,7 @@ fn load(a: &Args) -> Result<(Scene, PlanSpec, WalkParams, u64)> {
         Some(p) => {
             PlanSpec::from_toml_file(p).with_context(|| format!("loading {}", p.display()))?
         }
-        None => PlanSpec::straight(10, 0.2, 0.19),
+        None => PlanSpec::straight(10, 0.2, 0.21),
     };
     let mut params = match &a.params {
         Some(p) => {
@@ -208,13 +209,25 @@ pub fn run(a: Args) -> Result<()> {
     let mut summary = serde_json::to_value(&result.summary)?;
     if a.push_search {
         // Standing: a push at 1 s, during the initial stand (the walk starts after it),
-        // judged 2.5 s later. Walking: a push in the middle of the walk.
+        // judged 2.5 s later. Walking: pushes at four phases of one step, from the middle
+        // of the walk on; the figure is the smallest of the four.
         cfg.record = false;
         let standing = bisect(&scene, seed, &cfg, 1.0, Some(3.5))?;
+        let step = cfg.walk.single_support + cfg.walk.double_support;
         let mid = 0.5 * result.summary.duration;
-        let walking = bisect(&scene, seed, &cfg, mid, None)?;
+        let mut phases = Vec::new();
+        for i in 0..4 {
+            let t = mid + step * i as f64 / 4.0;
+            phases.push((t, bisect(&scene, seed, &cfg, t, None)?));
+        }
+        let walking = phases.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
         eprintln!(
-            "largest lateral push (0.1 s) survived: standing {standing:.0} N, walking {walking:.0} N (at t = {mid:.2} s)"
+            "largest lateral push (0.1 s) survived: standing {standing:.0} N, walking {walking:.0} N (smallest over {})",
+            phases
+                .iter()
+                .map(|(t, f)| format!("{f:.0} N at {t:.2} s"))
+                .collect::<Vec<_>>()
+                .join(", ")
         );
         summary["push_search"] = serde_json::json!({
             "duration_s": 0.1,
@@ -222,7 +235,10 @@ pub fn run(a: Args) -> Result<()> {
             "standing_max_N": standing,
             "standing_time_s": 1.0,
             "walking_max_N": walking,
-            "walking_time_s": mid,
+            "walking_phases": phases
+                .iter()
+                .map(|(t, f)| serde_json::json!({"time_s": t, "max_N": f}))
+                .collect::<Vec<_>>(),
             "resolution_N": 5.0,
         });
     }
