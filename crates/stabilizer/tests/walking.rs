@@ -89,13 +89,13 @@ fn check(s: &Summary) {
 
 /// The stabilized walk passes [`check`] and tracks the plan better than the open loop:
 /// ZMP RMS error at most half, CoM error at most 60 %.
-fn check_against_open_loop(plan: PlanSpec) {
+fn check_against_open_loop(name: &str, plan: PlanSpec) {
     let st = run_walk(plan.clone(), true);
     check(&st.summary);
     let ol = run_walk(plan, false);
     let (a, b) = (tracking(&st), tracking(&ol));
     eprintln!(
-        "ZMP RMS error {:.4} m (open loop {:.4}), max CoM error {:.4} m (open loop {:.4})",
+        "{name}: ZMP RMS error {:.4} m (open loop {:.4}), max CoM error {:.4} m (open loop {:.4})",
         a.zmp_rms, b.zmp_rms, a.com_max, b.com_max
     );
     assert!(
@@ -123,12 +123,12 @@ fn scenario(name: &str) -> PlanSpec {
 
 #[test]
 fn straight_ten_steps() {
-    check_against_open_loop(scenario("walk_straight.toml"));
+    check_against_open_loop("straight", scenario("walk_straight.toml"));
 }
 
 #[test]
 fn turn_on_a_one_metre_radius() {
-    check_against_open_loop(scenario("walk_turn.toml"));
+    check_against_open_loop("turn", scenario("walk_turn.toml"));
 }
 
 #[test]
@@ -139,7 +139,7 @@ fn sideways() {
     // The walk went where it was planned: 3 x 0.08 m to the left.
     let end = r.measured.last().expect("rows").q[1] - r.measured[0].q[1];
     assert!((end - 0.24).abs() < 0.05, "moved {end} m sideways");
-    check_against_open_loop(plan);
+    check_against_open_loop("sideways", plan);
 }
 
 /// The plan's stance width must be the initial one (sole centres 0.21 m apart in
@@ -161,4 +161,36 @@ fn straight_plan_keeps_the_initial_stance_width() {
     let r = run_walk(plan, true);
     let y_end = r.planned.last().expect("rows").q[1];
     assert!(y_end.abs() < 1e-3, "planned waist ends at y = {y_end}");
+}
+
+/// A lateral push of 130 N for 0.1 s on the waist in the middle of the straight walk
+/// (t = 7.39 s, early in a left single support): the open loop falls (it survives at most
+/// ~82 N at this phase), the stabilized robot walks on (up to ~180 N).
+#[test]
+fn lateral_push_while_walking_is_survived_only_with_the_stabilizer() {
+    let push = |stabilized: bool| {
+        let mut s = Simulator::new(&scene(), 0).expect("sim");
+        let cfg = ClosedLoopConfig {
+            plan: scenario("walk_straight.toml"),
+            walk: params(),
+            stabilizer: stabilized.then(StabilizerParams::default),
+            duration: None,
+            pushes: vec![sim::Push {
+                joint: 1,
+                force: nalgebra::Vector3::new(0.0, 130.0, 0.0),
+                start: 7.39,
+                duration: 0.1,
+            }],
+            record: false,
+        };
+        run(&mut s, &cfg).expect("run").summary
+    };
+    let st = push(true);
+    assert!(!st.fell, "stabilized robot fell at {:?}", st.fall_time);
+    assert!(st.final_waist_error < 0.05, "{}", st.final_waist_error);
+    let ol = push(false);
+    assert!(
+        ol.fell,
+        "the open loop survived the push: the test proves nothing"
+    );
 }

@@ -11,6 +11,10 @@
 //!   measured from the (noisy) ankle F/T sensors;
 //! - `contacts.csv`: contact force per foot (world) and its centre of pressure, and the
 //!   F/T ZMP;
+//! - `stabilizer.csv` (with the stabilizer): per tick the desired ZMP, DCM error, CoM
+//!   offset, estimated tilt, ankle and waist attitude corrections, the foot height
+//!   difference and the desired vertical forces (`--stabilizer FILE.toml` sets its
+//!   parameters);
 //! - `summary.json`: fall, final waist error, foot slip per stance, ZMP margin violation,
 //!   push results;
 //! - `zmp.svg`, `com.svg`, `forces.svg` unless `--no-plots`.
