@@ -460,6 +460,22 @@ impl Simulator {
         self.robot_states.iter().filter(|s| s.active).count()
     }
 
+    /// Contact of the robot with target `target` (an index into [`Simulator::targets`]) at
+    /// the last contact evaluation: the number of robot features in contact with it and the
+    /// sum of their normal forces (N). `(0, 0.0)` for an unknown target or without robot.
+    pub fn robot_contact_with_target(&self, target: usize) -> (usize, f64) {
+        let (Some(robot), nt) = (self.robot.as_ref(), self.targets.len()) else {
+            return (0, 0.0);
+        };
+        if target >= nt {
+            return (0, 0.0);
+        }
+        (0..robot.features.len())
+            .map(|fi| &self.robot_states[fi * nt + target])
+            .filter(|st| st.active)
+            .fold((0, 0.0), |(n, f), st| (n + 1, f + st.normal_force))
+    }
+
     /// Whether any robot feature on a body other than `allowed` is in contact.
     pub fn robot_touches_except(&self, allowed: &[usize]) -> bool {
         let Some(robot) = self.robot.as_ref() else {

@@ -6,6 +6,11 @@
 //! simulator's servos, and run `T / dt` simulation steps. Both the planned and the
 //! measured (true) motion are recorded, with the contact forces per foot and the ZMP
 //! measured from the ankle F/T sensors, and summarised in [`Summary`].
+//!
+//! [`run`] generates the walk of a footstep plan with the pattern generator
+//! ([`walk::generate`]) and replays it; [`run_trajectory`] replays any precomputed
+//! trajectory of [`WalkSample`]s (e.g. a step-over motion, see [`crate::step_over`]) and
+//! calls an observer after every simulation step.
 
 use model::Se3;
 use nalgebra::{DVector, Vector2, Vector3};
@@ -35,6 +40,12 @@ pub enum ClosedLoopError {
     /// The scene has no robot.
     #[error("the scene has no robot")]
     NoRobot,
+    /// The step-over planner refused the obstacle (before anything moved).
+    #[error("step-over: {0}")]
+    StepOver(#[from] walk::step_over::StepOverError),
+    /// A trajectory to replay has no sample.
+    #[error("the trajectory to replay is empty")]
+    EmptyTrajectory,
 }
 
 /// One recorded row (planned or measured), in trajectory.csv's columns.
@@ -189,18 +200,95 @@ fn sole_plan(f: &walk::FootPose) -> SolePlan {
     }
 }
 
-/// Run the plan on the simulator (whose robot must stand in the generator's initial
-/// posture).
+/// How to run a precomputed trajectory (see [`run_trajectory`]).
+#[derive(Clone, Debug)]
+pub struct TrajectoryConfig {
+    /// Pattern-generator parameters of the trajectory (control period `dt`, sole size for
+    /// the support polygons).
+    pub walk: WalkParams,
+    /// Stabilizer parameters; `None` = open loop.
+    pub stabilizer: Option<StabilizerParams>,
+    /// Stop after this simulated time (s); default: the trajectory's duration.
+    pub duration: Option<f64>,
+    /// Pushes.
+    pub pushes: Vec<Push>,
+    /// Keep recording rows (planned/measured/contacts); off for bisection runs.
+    pub record: bool,
+}
+
+impl ClosedLoopConfig {
+    /// The part of the configuration that [`run_trajectory`] needs.
+    pub fn trajectory_config(&self) -> TrajectoryConfig {
+        TrajectoryConfig {
+            walk: self.walk.clone(),
+            stabilizer: self.stabilizer.clone(),
+            duration: self.duration,
+            pushes: self.pushes.clone(),
+            record: self.record,
+        }
+    }
+}
+
+/// A planned trajectory to replay: one sample per control period `walk.dt`, starting at
+/// the simulated robot's current posture.
+#[derive(Clone, Copy, Debug)]
+pub struct PlannedTrajectory<'a> {
+    /// The samples (configuration, CoM with its velocity, ZMP reference, soles, support).
+    pub samples: &'a [WalkSample],
+    /// Cart-table CoM height `z_c` the trajectory was planned with (m): the stabilizer's
+    /// LIPM height.
+    pub com_height: f64,
+}
+
+/// Generate the walk of `cfg.plan` with the pattern generator ([`walk::generate`]) from
+/// the simulated robot's posture, then run it with [`run_trajectory`].
 ///
 /// # Errors
 /// Pattern-generator, simulator or stabilizer errors.
 pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun, ClosedLoopError> {
+    let robot = sim.robot.as_ref().ok_or(ClosedLoopError::NoRobot)?;
+    let traj = walk::generate(&robot.model, &cfg.walk, &cfg.plan, &robot.q)?;
+    run_trajectory(
+        sim,
+        &PlannedTrajectory {
+            samples: &traj.samples,
+            com_height: traj.com_height,
+        },
+        &cfg.trajectory_config(),
+        &mut |_| {},
+    )
+}
+
+/// Run a precomputed trajectory on the simulator (whose robot must stand in the
+/// trajectory's first posture) with the stabilizer of `cfg` (or open loop).
+///
+/// `observe` is called after every simulation step (every `sim.dt`) with the simulator,
+/// for measurements the loop does not make itself (e.g. distances to an obstacle).
+///
+/// # Errors
+/// An empty trajectory ([`ClosedLoopError::EmptyTrajectory`]), simulator or stabilizer
+/// errors.
+pub fn run_trajectory(
+    sim: &mut Simulator,
+    traj: &PlannedTrajectory<'_>,
+    cfg: &TrajectoryConfig,
+    observe: &mut dyn FnMut(&Simulator),
+) -> Result<ClosedLoopRun, ClosedLoopError> {
     let wall = std::time::Instant::now();
     let robot = sim.robot.as_ref().ok_or(ClosedLoopError::NoRobot)?;
     let model = robot.model.clone();
     let q0 = robot.q.clone();
-    let traj = walk::generate(&model, &cfg.walk, &cfg.plan, &q0)?;
-    let samples = &traj.samples;
+    let samples = traj.samples;
+    if samples.is_empty() {
+        return Err(ClosedLoopError::EmptyTrajectory);
+    }
+    if let Some(s) = samples.iter().find(|s| s.q.len() != model.nq) {
+        return Err(ClosedLoopError::Sim(sim::SimError::Dimension {
+            what: "trajectory configuration",
+            expected: model.nq,
+            got: s.q.len(),
+        }));
+    }
     let period = cfg.walk.dt;
     let substeps = ((period / sim.dt).round() as usize).max(1);
     let mut stab = match &cfg.stabilizer {
@@ -288,6 +376,7 @@ pub fn run(sim: &mut Simulator, cfg: &ClosedLoopConfig) -> Result<ClosedLoopRun,
         sim.set_joint_targets(&q_cmd, Some(&v_ref))?;
         for _ in 0..substeps {
             sim.step();
+            observe(sim);
         }
         // Measurements after the control period.
         let robot = sim.robot.as_mut().ok_or(ClosedLoopError::NoRobot)?;

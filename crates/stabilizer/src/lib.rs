@@ -50,6 +50,7 @@
 #![warn(missing_docs)]
 
 pub mod closed_loop;
+pub mod step_over;
 
 use model::ik::LegIk;
 use model::{Data, Model, Se3};

@@ -17,7 +17,7 @@
 //!    so the heel lands `g + e` after the enlarged box; `L <=`
 //!    [`StepOverParams::max_step_length`];
 //! 3. the trailing step brings the other foot beside it; both crossing steps have a single
-//!    support of [`StepOverParams::crossing_single_support`] (1.5 s);
+//!    support of [`StepOverParams::crossing_single_support`] (1.8 s);
 //! 4. the waist is lowered by `Δz` with a quintic before the leading foot lifts off and
 //!    raised back after the trailing foot lands ([`ComHeightProfile`]);
 //! 5. the crossing swing paths rise, pass `apex` above the enlarged box and descend
@@ -28,7 +28,8 @@
 //! stretch) over the crossing with the legs' collision geometry checked against the **real**
 //! obstacle (parry3d-f64; distance >= [`StepOverParams::min_clearance`]); the first
 //! candidate that passes is realised with both stages and verified again on the final
-//! motion, together with the multi-body ZMP margin. An obstacle that no candidate crosses is
+//! motion, together with the multi-body ZMP margin and the swing legs' joint torques against
+//! their effort limits ([`SwingTorque`], [`StepOverParams::max_swing_torque_ratio`]). An obstacle that no candidate crosses is
 //! refused before anything moves, with the constraint that stopped the best candidate
 //! ([`StepOverError::Infeasible`]).
 //!
@@ -48,7 +49,7 @@ pub mod swing;
 
 pub use collision::LegCollision;
 pub use height::ComHeightProfile;
-pub use motion::{MotionSample, Realiser, StepOverMotion};
+pub use motion::{MotionSample, Realiser, StepOverMotion, SwingTorque};
 pub use obstacle::Obstacle;
 pub use swing::CrossingSwing;
 
@@ -166,6 +167,24 @@ pub enum StepOverError {
         /// Time (s).
         t: f64,
     },
+    /// The motion asks a swing-leg joint for more torque than allowed.
+    #[error(
+        "actuator torque at t = {t:.3} s: {joint} needs {torque:.1} N m, {ratio:.2} times its {limit:.1} N m limit (allowed {allowed:.2})"
+    )]
+    Torque {
+        /// The joint.
+        joint: String,
+        /// Torque (N m).
+        torque: f64,
+        /// Effort limit (N m).
+        limit: f64,
+        /// `|torque| / limit`.
+        ratio: f64,
+        /// Allowed ratio.
+        allowed: f64,
+        /// Time (s).
+        t: f64,
+    },
     /// No candidate crosses the obstacle; `limiting` is the failure of the candidate that
     /// got furthest.
     #[error("no feasible step-over among {candidates} candidates; limiting constraint: {limiting}")]
@@ -204,6 +223,7 @@ impl StepOverError {
             StepOverError::KneeStretch { .. } => "knee stretch",
             StepOverError::Collision { .. } => "collision",
             StepOverError::ZmpMargin { .. } => "ZMP margin",
+            StepOverError::Torque { .. } => "actuator torque",
             StepOverError::Infeasible { limiting, .. } => limiting.constraint(),
             StepOverError::Scenario { .. } => "scenario",
             StepOverError::Walk(_) => "walk",
@@ -218,7 +238,8 @@ impl StepOverError {
             | StepOverError::JointLimit { t, .. }
             | StepOverError::KneeStretch { t, .. }
             | StepOverError::Collision { t, .. }
-            | StepOverError::ZmpMargin { t, .. } => Some(*t),
+            | StepOverError::ZmpMargin { t, .. }
+            | StepOverError::Torque { t, .. } => Some(*t),
             StepOverError::Infeasible { limiting, .. } => limiting.time(),
             _ => None,
         }
@@ -230,7 +251,9 @@ impl StepOverError {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct StepOverParams {
-    /// Single support of the two crossing steps (s). Default 1.5.
+    /// Single support of the two crossing steps (s). Default 1.8: at 1.5 s the swing ankle
+    /// (reflected rotor inertia 22.6 kg m²) needed up to 2.1 times its torque limit near
+    /// the heel strike and the simulated robot fell there.
     pub crossing_single_support: f64,
     /// Double support before the trailing crossing step and before the step after it (s).
     /// Default 0.3.
@@ -262,9 +285,10 @@ pub struct StepOverParams {
     pub lower_duration: f64,
     /// Duration of the raising, starting at the trailing foot's touch-down (s). Default 1.6.
     pub raise_duration: f64,
-    /// Start of the crossing swing's horizontal motion (fraction of the swing). Default 0.25.
+    /// Start of the crossing swing's horizontal motion (fraction of the swing). Default 0.2.
     pub swing_horizontal_start: f64,
-    /// End of the crossing swing's horizontal motion. Default 0.75.
+    /// End of the crossing swing's horizontal motion. Default 0.65: the descent after it is
+    /// long enough for the ankle's torque (see [`StepOverParams::crossing_single_support`]).
     pub swing_horizontal_end: f64,
     /// Minimum distance between any leg link and the real obstacle (m). Default 0.03.
     pub min_clearance: f64,
@@ -274,6 +298,12 @@ pub struct StepOverParams {
     /// Smallest margin of the final multi-body ZMP inside the support polygon (m).
     /// Default 0.0.
     pub min_zmp_margin: f64,
+    /// Largest torque of a swing-leg joint allowed, relative to its effort limit, on the
+    /// final motion ([`SwingTorque`]; with the model's armature, which dominates the swing
+    /// ankle's and hip's inertia). Default 1.5: brief peaks of up to 1.31 at the trailing
+    /// foot's lift-off, while the foot is unloaded, are survived by the simulated robot
+    /// (the servo saturates and lags a few milliradians); 2.1 at a heel strike was not.
+    pub max_swing_torque_ratio: f64,
     /// Tick stride of the stage-1 checks during the search (the final motion is checked at
     /// every tick). Default 2.
     pub search_stride: usize,
@@ -282,7 +312,7 @@ pub struct StepOverParams {
 impl Default for StepOverParams {
     fn default() -> Self {
         Self {
-            crossing_single_support: 1.5,
+            crossing_single_support: 1.8,
             crossing_double_support: 0.3,
             approach_step: 0.2,
             approach_gap: 0.01,
@@ -295,11 +325,12 @@ impl Default for StepOverParams {
             pitches: vec![(0.0, 0.0), (0.4, 0.2), (0.7, 0.3), (1.0, 0.3)],
             lower_duration: 1.6,
             raise_duration: 1.6,
-            swing_horizontal_start: 0.25,
-            swing_horizontal_end: 0.75,
+            swing_horizontal_start: 0.2,
+            swing_horizontal_end: 0.65,
             min_clearance: 0.03,
             min_knee: 0.35,
             min_zmp_margin: 0.0,
+            max_swing_torque_ratio: 1.5,
             search_stride: 2,
         }
     }
@@ -321,6 +352,7 @@ impl StepOverParams {
             ("max_step_length", self.max_step_length),
             ("lower_duration", self.lower_duration),
             ("raise_duration", self.raise_duration),
+            ("max_swing_torque_ratio", self.max_swing_torque_ratio),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(n, v, "must be finite and > 0");
@@ -877,6 +909,22 @@ pub fn plan_step_over(
                                 margin: zmp_margin,
                                 required: sp.min_zmp_margin,
                                 t: s,
+                            },
+                            &mut limiting,
+                        );
+                        prev_fail = Some(low);
+                        continue;
+                    }
+                    let st = &motion.swing_torque;
+                    if st.ratio > sp.max_swing_torque_ratio {
+                        note(
+                            StepOverError::Torque {
+                                joint: st.joint.clone(),
+                                torque: st.torque,
+                                limit: st.limit,
+                                ratio: st.ratio,
+                                allowed: sp.max_swing_torque_ratio,
+                                t: st.t,
                             },
                             &mut limiting,
                         );

@@ -49,7 +49,7 @@ fn check_crossing(width: f64, height: f64) {
             steps[i].pose.x - 0.5 * 0.2172 >= o.x + e.far() - 1e-9,
             "step {i} ends after the box"
         );
-        assert!((steps[i].single_support - 1.5).abs() < 1e-12);
+        assert!((steps[i].single_support - 1.8).abs() < 1e-12);
     }
     // clearance at every tick of the final motion, measured against the real box
     let min = samples
@@ -300,7 +300,7 @@ fn paper_scenarios_parse_and_place_the_obstacle() {
             (s.obstacle.width, s.obstacle.height, s.obstacle.margin),
             (w, h, 0.03)
         );
-        assert_eq!(s.step_over.crossing_single_support, 1.5);
+        assert_eq!(s.step_over.crossing_single_support, 1.8);
         let l = walk::Pose2::new(0.0, 0.095, 0.0);
         let r = walk::Pose2::new(0.0, -0.095, 0.0);
         let o = s.obstacle(l, r, 0.2172);

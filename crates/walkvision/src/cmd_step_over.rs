@@ -11,9 +11,19 @@
 //!   legs over the obstacle.
 //! - `--scenario scenarios/step_over_*.toml` reads the obstacle, distance and parameters
 //!   from a file instead.
-//! - `--sim` would replay the motion in the simulator: the simulator crate does not yet
-//!   take a joint trajectory with a static box in its scene from here (see the report of
-//!   issue #5), so the flag is refused with that message.
+//! - `--sim` runs the same motion on the simulated robot (`stabilizer::step_over`): the
+//!   obstacle is a static box in the scene (`--scene`, default `scenes/empty_room.toml`),
+//!   the plan is made from the simulated robot's posture on its floor, and the stabilizer
+//!   closes the loop (`--no-stabilizer`: open loop, reported as it is). Writes beside the
+//!   planned files `measured.csv` (the same columns: the simulated robot's true state, the
+//!   ZMP measured by the ankle F/T sensors), `zmp.svg`, `com.svg`, `clearance_sim.svg`
+//!   (the simulated legs over the obstacle) and a `sim` section in `summary.json`: fall,
+//!   whether any contact feature of the robot touched the box and the largest force from
+//!   it, the smallest exact distance between the simulated legs and the box (link, time),
+//!   foot slip, the F/T ZMP against the support polygon, final waist error.
+//!
+//! The model is the URDF with the `armature.toml` beside it (when present): the planner
+//! checks the swing legs' torques against the effort limits with it.
 //!
 //! A refused obstacle still writes `summary.json` (`"feasible": false`, the constraint and
 //! its message) and the command exits with an error, before anything moves.
@@ -24,7 +34,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use model::Model;
-use model::posture::Posture;
+use model::posture::{Armature, Posture};
 use model::urdf::RootJoint;
 use serde::Serialize;
 use walk::WalkParams;
@@ -33,7 +43,11 @@ use walk::step_over::{
     obstacle_ahead, plan_step_over,
 };
 
-use crate::plot::{self, Polygon, Series};
+use crate::plot::{self, Panel, Polygon, Series};
+use sim::Scene;
+use stabilizer::StabilizerParams;
+use stabilizer::closed_loop::{ClosedLoopError, ClosedLoopRun, Row};
+use stabilizer::step_over::{StepOverSimConfig, run_step_over};
 
 /// Arguments of `walkvision step-over`.
 #[derive(clap::Args, Debug)]
@@ -54,9 +68,22 @@ pub struct Args {
     /// Output directory.
     #[arg(long, value_name = "DIR", default_value = "out/step_over")]
     out: PathBuf,
-    /// Replay the motion in the simulator.
+    /// Run the motion on the simulated robot, the obstacle in the scene.
     #[arg(long)]
     sim: bool,
+    /// Scene of `--sim` (the obstacle is added to it).
+    #[arg(
+        long,
+        value_name = "FILE.toml",
+        default_value = "scenes/empty_room.toml"
+    )]
+    scene: PathBuf,
+    /// With `--sim`: run open loop (no stabilizer).
+    #[arg(long)]
+    no_stabilizer: bool,
+    /// With `--sim`: seed of the sensor noise (default: the scene's).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Robot model.
     #[arg(long, value_name = "FILE", default_value = "robots/hrp2/hrp2.urdf")]
     urdf: PathBuf,
@@ -101,6 +128,19 @@ struct Summary {
     #[serde(skip_serializing_if = "Option::is_none")]
     plan: Option<PlanSummary>,
     planning_ms: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    sim: Option<SimSummary>,
+}
+
+#[derive(Serialize)]
+struct SimSummary {
+    scene: String,
+    seed: u64,
+    /// The closed loop's summary (fall, waist error, slip, ZMP margins, stabilizer on/off).
+    #[serde(flatten)]
+    run: stabilizer::closed_loop::Summary,
+    /// Contact with and distance to the obstacle.
+    obstacle: stabilizer::step_over::ObstacleReport,
 }
 
 #[derive(Serialize)]
@@ -116,6 +156,7 @@ struct PlanSummary {
     zmp_margin_min: f64,
     zmp_error_first_stage_max: f64,
     zmp_error_max: f64,
+    swing_torque: walk::step_over::SwingTorque,
     ticks: usize,
     duration: f64,
 }
@@ -123,8 +164,14 @@ struct PlanSummary {
 /// Run `walkvision step-over`.
 pub fn run(a: Args) -> Result<()> {
     let urdf = resolve(&a.urdf);
-    let model = Model::from_urdf_file(&urdf, RootJoint::FreeFlyer)
+    let mut model = Model::from_urdf_file(&urdf, RootJoint::FreeFlyer)
         .with_context(|| format!("loading {}", urdf.display()))?;
+    let arm = urdf.with_file_name("armature.toml");
+    if arm.is_file() {
+        Armature::from_file(&arm)
+            .and_then(|a| a.apply(&mut model))
+            .with_context(|| format!("armature {}", arm.display()))?;
+    }
     let posture_path = match &a.posture {
         Some(p) => resolve(p),
         None => urdf.with_file_name("half_sitting.toml"),
@@ -157,10 +204,15 @@ pub fn run(a: Args) -> Result<()> {
             )
         }
     };
+    let (w, h, length, margin) = size;
+    let osize = ObstacleSize {
+        width: w,
+        height: h,
+        length,
+        margin,
+    };
     if a.sim {
-        bail!(
-            "--sim: the simulator (crate sim) cannot yet replay a planned joint trajectory with a static box from this command; run without --sim (see the issue #5 report)"
-        );
+        return run_sim(&a, osize, distance, sp, wp);
     }
     // the obstacle's near face `distance` ahead of the front toe, centred between the feet
     let mut data = model::Data::new(&model);
@@ -173,20 +225,8 @@ pub fn run(a: Args) -> Result<()> {
         Ok(data.omf[f].trans)
     };
     let (l, r) = (sole("l_sole")?, sole("r_sole")?);
-    let (w, h, length, margin) = size;
     let pose = |p: &nalgebra::Vector3<f64>| walk::Pose2::new(p.x, p.y, 0.0);
-    let obstacle = obstacle_ahead(
-        &ObstacleSize {
-            width: w,
-            height: h,
-            length,
-            margin,
-        },
-        distance,
-        pose(&l),
-        pose(&r),
-        wp.sole_length,
-    );
+    let obstacle = obstacle_ahead(&osize, distance, pose(&l), pose(&r), wp.sole_length);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let t0 = Instant::now();
     let res = plan_step_over(&model, &wp, &sp, &q0, &obstacle);
@@ -201,42 +241,69 @@ pub fn run(a: Args) -> Result<()> {
                 message: Some(e.to_string()),
                 plan: None,
                 planning_ms,
+                sim: None,
             };
             write_json(&a.out.join("summary.json"), &summary)?;
             bail!("obstacle {w} x {h} m refused ({}): {e}", e.constraint());
         }
     };
-    write_trajectory(&a.out.join("trajectory.csv"), &model, &s)?;
-    write_footsteps(&a.out.join("footsteps.csv"), &s)?;
-    let m = &s.motion;
+    write_planned(&a.out, &model, &s, a.no_plots)?;
     let summary = Summary {
         feasible: true,
         obstacle,
         constraint: None,
         message: None,
-        plan: Some(PlanSummary {
-            step_length: s.plan.step_length,
-            com_lowering: s.plan.lowering,
-            apex_clearance: s.plan.apex,
-            trailing_toe_down_pitch: s.plan.pitch.0,
-            leading_toe_up_pitch: s.plan.pitch.1,
-            candidates: s.plan.candidates,
-            crossing_steps: s.plan.crossing,
-            min_clearance: s.clearance.clone(),
-            zmp_margin_min: s.zmp_margin,
-            zmp_error_first_stage_max: s.zmp_error_first,
-            zmp_error_max: s.zmp_error,
-            ticks: m.samples.len(),
-            duration: m.samples.last().map(|k| k.t).unwrap_or(0.0),
-        }),
+        plan: Some(plan_summary(&s)),
         planning_ms,
+        sim: None,
     };
     write_json(&a.out.join("summary.json"), &summary)?;
-    if !a.no_plots {
-        write_side_view(&a.out.join("clearance.svg"), &model, &s)?;
+    print_plan(w, h, &s, planning_ms, &a.out);
+    Ok(())
+}
+
+fn plan_summary(s: &StepOver) -> PlanSummary {
+    let m = &s.motion;
+    PlanSummary {
+        step_length: s.plan.step_length,
+        com_lowering: s.plan.lowering,
+        apex_clearance: s.plan.apex,
+        trailing_toe_down_pitch: s.plan.pitch.0,
+        leading_toe_up_pitch: s.plan.pitch.1,
+        candidates: s.plan.candidates,
+        crossing_steps: s.plan.crossing,
+        min_clearance: s.clearance.clone(),
+        zmp_margin_min: s.zmp_margin,
+        zmp_error_first_stage_max: s.zmp_error_first,
+        zmp_error_max: s.zmp_error,
+        swing_torque: m.swing_torque.clone(),
+        ticks: m.samples.len(),
+        duration: m.samples.last().map(|k| k.t).unwrap_or(0.0),
     }
+}
+
+/// trajectory.csv, footsteps.csv and the planned side view.
+fn write_planned(out: &Path, model: &Model, s: &StepOver, no_plots: bool) -> Result<()> {
+    write_trajectory(&out.join("trajectory.csv"), model, s)?;
+    write_footsteps(&out.join("footsteps.csv"), s)?;
+    if !no_plots {
+        let qs: Vec<(f64, &nalgebra::DVector<f64>)> =
+            s.motion.samples.iter().map(|k| (k.t, &k.q)).collect();
+        write_side_view(
+            &out.join("clearance.svg"),
+            model,
+            s,
+            &qs,
+            "planned",
+            (s.clearance.distance, &s.clearance.link, s.clearance.t),
+        )?;
+    }
+    Ok(())
+}
+
+fn print_plan(w: f64, h: f64, s: &StepOver, planning_ms: f64, out: &Path) {
     println!(
-        "stepped over {w} x {h} m: step {:.3} m, CoM lowered {:.3} m, apex +{:.3} m; min clearance {:.4} m ({} at {:.3} s); ZMP margin >= {:.4} m; max ZMP error {:.4} m (stage 1 {:.4} m); planned in {planning_ms:.0} ms -> {}",
+        "stepped over {w} x {h} m: step {:.3} m, CoM lowered {:.3} m, apex +{:.3} m; min clearance {:.4} m ({} at {:.3} s); ZMP margin >= {:.4} m; max ZMP error {:.4} m (stage 1 {:.4} m); swing torque {:.2} x limit ({}); planned in {planning_ms:.0} ms -> {}",
         s.plan.step_length,
         s.plan.lowering,
         s.plan.apex,
@@ -246,9 +313,178 @@ pub fn run(a: Args) -> Result<()> {
         s.zmp_margin,
         s.zmp_error,
         s.zmp_error_first,
+        s.motion.swing_torque.ratio,
+        s.motion.swing_torque.joint,
+        out.display()
+    );
+}
+
+/// `--sim`: plan from the simulated robot's posture and run the motion on the simulator.
+fn run_sim(
+    a: &Args,
+    size: ObstacleSize,
+    distance: f64,
+    sp: StepOverParams,
+    wp: WalkParams,
+) -> Result<()> {
+    let scene_path = resolve(&a.scene);
+    let scene = Scene::from_file(&scene_path)
+        .with_context(|| format!("loading {}", scene_path.display()))?;
+    let seed = a.seed.unwrap_or(scene.sensors.seed);
+    let cfg = StepOverSimConfig {
+        obstacle: size,
+        distance,
+        step_over: sp,
+        walk: wp,
+        stabilizer: (!a.no_stabilizer).then(StabilizerParams::default),
+        settle: 1.0,
+        record: true,
+    };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let t0 = Instant::now();
+    let r = match run_step_over(&scene, seed, &cfg) {
+        Ok(r) => r,
+        Err(ClosedLoopError::StepOver(e)) => {
+            let planning_ms = t0.elapsed().as_secs_f64() * 1e3;
+            let summary = serde_json::json!({
+                "feasible": false,
+                "constraint": e.constraint(),
+                "message": e.to_string(),
+                "planning_ms": planning_ms,
+            });
+            write_json(&a.out.join("summary.json"), &summary)?;
+            bail!(
+                "obstacle {} x {} m refused ({}): {e}",
+                size.width,
+                size.height,
+                e.constraint()
+            );
+        }
+        Err(e) => return Err(e).context("step-over on the simulator"),
+    };
+    let elapsed_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let model = r
+        .sim
+        .robot
+        .as_ref()
+        .map(|x| x.model.clone())
+        .context("the scene has no robot")?;
+    let s = &r.plan;
+    write_planned(&a.out, &model, s, a.no_plots)?;
+    crate::trajectory_csv::write(
+        &a.out.join("measured.csv"),
+        &model,
+        r.run.measured.iter().map(|k| crate::trajectory_csv::Row {
+            t: k.t,
+            q: &k.q,
+            com: [k.com.x, k.com.y, k.com.z],
+            zmp_ref: [k.zmp_ref.x, k.zmp_ref.y],
+            zmp: [k.zmp.x, k.zmp.y],
+            support: k.support,
+        }),
+    )?;
+    let summary = Summary {
+        feasible: true,
+        obstacle: s.plan.obstacle,
+        constraint: None,
+        message: None,
+        plan: Some(plan_summary(s)),
+        planning_ms: elapsed_ms - r.run.summary.wall_time * 1e3,
+        sim: Some(SimSummary {
+            scene: scene_path.display().to_string(),
+            seed,
+            run: r.run.summary.clone(),
+            obstacle: r.obstacle.clone(),
+        }),
+    };
+    write_json(&a.out.join("summary.json"), &summary)?;
+    if !a.no_plots {
+        let qs: Vec<(f64, &nalgebra::DVector<f64>)> =
+            r.run.measured.iter().map(|k| (k.t, &k.q)).collect();
+        let o = &r.obstacle;
+        write_side_view(
+            &a.out.join("clearance_sim.svg"),
+            &model,
+            s,
+            &qs,
+            "simulated",
+            (o.min_distance, &o.min_distance_link, o.min_distance_time),
+        )?;
+        sim_plots(&a.out, &r.run)?;
+    }
+    let (sm, o) = (&r.run.summary, &r.obstacle);
+    println!(
+        "simulated step-over of {} x {} m ({}): fell {}, touched the obstacle {} (max force {:.1} N), min leg-obstacle distance {:.4} m ({} at {:.3} s), max foot slip {:.5} m, F/T ZMP outside the support polygon by at most {:.4} m, final waist error {:.4} m; {:.1} s simulated in {:.2} s -> {}",
+        size.width,
+        size.height,
+        if sm.stabilizer {
+            "stabilized"
+        } else {
+            "open loop"
+        },
+        sm.fell,
+        o.touched,
+        o.max_normal_force,
+        o.min_distance,
+        o.min_distance_link,
+        o.min_distance_time,
+        sm.max_foot_slip,
+        sm.max_zmp_margin_violation,
+        sm.final_waist_error,
+        sm.duration,
+        sm.wall_time,
         a.out.display()
     );
     Ok(())
+}
+
+/// ZMP (reference, planned multi-body, F/T-measured) and CoM (planned, simulated) over time.
+fn sim_plots(out: &Path, r: &ClosedLoopRun) -> Result<()> {
+    let t: Vec<f64> = r.measured.iter().map(|x| x.t).collect();
+    let col = |rows: &[Row], f: &dyn Fn(&Row) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
+    let zmp = |k: usize, name: &str| Panel {
+        y_label: format!("ZMP {name} [m]"),
+        series: vec![
+            Series::line(
+                "reference",
+                t.clone(),
+                col(&r.planned, &|x| x.zmp_ref[k]),
+                0,
+            )
+            .dashed(),
+            Series::line(
+                "planned (multi-body)",
+                t.clone(),
+                col(&r.planned, &|x| x.zmp[k]),
+                1,
+            ),
+            Series::line(
+                "measured (F/T)",
+                t.clone(),
+                col(&r.measured, &|x| x.zmp[k]),
+                3,
+            ),
+        ],
+    };
+    plot::stacked_plots(
+        &out.join("zmp.svg"),
+        "step-over on the simulator: ZMP",
+        "time [s]",
+        &[zmp(0, "x"), zmp(1, "y")],
+    )?;
+    let com = |k: usize, name: &str| Panel {
+        y_label: format!("CoM {name} [m]"),
+        series: vec![
+            Series::line("planned", t.clone(), col(&r.planned, &|x| x.com[k]), 0).dashed(),
+            Series::line("simulated", t.clone(), col(&r.measured, &|x| x.com[k]), 3),
+        ],
+    };
+    plot::stacked_plots(
+        &out.join("com.svg"),
+        "step-over on the simulator: CoM",
+        "time [s]",
+        &[com(0, "x"), com(1, "y"), com(2, "z")],
+    )
 }
 
 fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
@@ -292,7 +528,14 @@ fn write_footsteps(path: &Path, s: &StepOver) -> Result<()> {
 /// Side view (x, z): the real and enlarged obstacle, the legs' outlines every 0.15 s of the
 /// two crossing swings, the paths of the soles' toes and heels, and the legs at the
 /// instant of minimum clearance.
-fn write_side_view(path: &Path, model: &Model, s: &StepOver) -> Result<()> {
+fn write_side_view(
+    path: &Path,
+    model: &Model,
+    s: &StepOver,
+    qs: &[(f64, &nalgebra::DVector<f64>)],
+    what: &str,
+    min: (f64, &str, f64),
+) -> Result<()> {
     let col = LegCollision::new(model, &["RLEG_JOINT0", "LLEG_JOINT0"])?;
     let mut data = model::Data::new(model);
     let o = &s.plan.obstacle;
@@ -317,16 +560,16 @@ fn write_side_view(path: &Path, model: &Model, s: &StepOver) -> Result<()> {
     let (ta, tb) = (s.plan.crossing_times[0].0, s.plan.crossing_times[1].1);
     let mut next = ta;
     let mut first = true;
-    for k in &s.motion.samples {
-        if k.t + 1e-9 < next || k.t > tb {
+    for &(t, q) in qs {
+        if t + 1e-9 < next || t > tb {
             continue;
         }
         next += 0.15;
-        model::forward_kinematics(model, &mut data, &k.q);
+        model::forward_kinematics(model, &mut data, q);
         for g in 0..col.len() {
             polys.push(Polygon {
                 label: if first && g == 0 {
-                    "legs every 0.15 s".into()
+                    format!("{what} legs every 0.15 s")
                 } else {
                     String::new()
                 },
@@ -337,20 +580,16 @@ fn write_side_view(path: &Path, model: &Model, s: &StepOver) -> Result<()> {
         first = false;
     }
     // the legs at the minimum clearance
-    if let Some(k) = s
-        .motion
-        .samples
+    let (dmin, link, tmin) = min;
+    if let Some(&(t, q)) = qs
         .iter()
-        .min_by(|a, b| a.clearance.total_cmp(&b.clearance))
+        .min_by(|a, b| (a.0 - tmin).abs().total_cmp(&(b.0 - tmin).abs()))
     {
-        model::forward_kinematics(model, &mut data, &k.q);
+        model::forward_kinematics(model, &mut data, q);
         for g in 0..col.len() {
             polys.push(Polygon {
                 label: if g == 0 {
-                    format!(
-                        "legs at min clearance {:.3} m ({}, t = {:.2} s)",
-                        s.clearance.distance, s.clearance.link, k.t
-                    )
+                    format!("legs at min clearance {dmin:.3} m ({link}, t = {t:.2} s)")
                 } else {
                     String::new()
                 },
@@ -379,8 +618,8 @@ fn write_side_view(path: &Path, model: &Model, s: &StepOver) -> Result<()> {
         series.push(Series::line(format!("{name} sole (pivot) heel"), xh, zh, c).dashed());
     }
     let title = format!(
-        "step over {:.2} x {:.2} m: CoM lowered {:.3} m, min clearance {:.3} m",
-        o.width, o.height, s.plan.lowering, s.clearance.distance
+        "step over {:.2} x {:.2} m ({what}): CoM lowered {:.3} m, min clearance {dmin:.3} m",
+        o.width, o.height, s.plan.lowering
     );
     plot::xy_plot_equal_aspect(path, &title, &series, &polys)
 }

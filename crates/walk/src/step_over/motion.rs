@@ -23,6 +23,7 @@ use model::{Data, Model, Se3, center_of_mass, forward_kinematics, multibody_zmp}
 use super::collision::LegCollision;
 use super::{ComHeightProfile, CrossingSwing, Obstacle, StepOverError};
 use crate::footsteps::{Footstep, PlanSpec, Pose2, sole_rect};
+use crate::generator::WalkSample;
 use crate::params::WalkParams;
 use crate::polygon::ConvexPolygon;
 use crate::preview::{CartTable, PreviewController, PreviewGains};
@@ -80,6 +81,76 @@ pub struct StepOverMotion {
     pub ground_z: f64,
     /// Names of the link of each collision geometry (see [`MotionSample::clearance_geometry`]).
     pub links: Vec<String>,
+    /// The largest torque the motion asks of a swing-leg joint, relative to its effort
+    /// limit (see [`SwingTorque`]).
+    pub swing_torque: SwingTorque,
+}
+
+/// The largest `|τ_j| / τ_max,j` over the joints of the swing leg during single support,
+/// with `τ` from inverse dynamics ([`model::rnea`], armature included when the model has
+/// it) of the planned motion (`v`, `a` by central differences of `q`). The swing leg
+/// carries no contact, so these torques are exact for the plan (the stance leg's depend on
+/// the contact wrench and are not included).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct SwingTorque {
+    /// `max |τ| / τ_max` (0 when the motion has no single support).
+    pub ratio: f64,
+    /// The joint.
+    pub joint: String,
+    /// Its torque (N m).
+    pub torque: f64,
+    /// Its effort limit (N m).
+    pub limit: f64,
+    /// Time (s).
+    pub t: f64,
+}
+
+impl StepOverMotion {
+    /// The motion as pattern-generator samples ([`WalkSample`]), e.g. to replay it on a
+    /// simulator with a stabilizer. What a [`MotionSample`] does not carry is computed:
+    /// the planned CoM's velocity and acceleration by central differences of
+    /// [`MotionSample::com`] over one tick (one-sided, zero acceleration, at the ends), and
+    /// the model's CoM at `q` ([`WalkSample::com_model`]) by [`center_of_mass`] on `model`
+    /// (the model the motion was planned for).
+    pub fn walk_samples(&self, model: &Model) -> Vec<WalkSample> {
+        let mut data = Data::new(model);
+        let n = self.samples.len();
+        let mut out = Vec::with_capacity(n);
+        for (k, s) in self.samples.iter().enumerate() {
+            let (km, kp) = (k.saturating_sub(1), (k + 1).min(n.saturating_sub(1)));
+            let (pm, pp) = (&self.samples[km], &self.samples[kp]);
+            let span = pp.t - pm.t;
+            let com_vel = if span > 0.0 {
+                (pp.com - pm.com) / span
+            } else {
+                Vector3::zeros()
+            };
+            let com_acc = if km < k && kp > k {
+                let h = 0.5 * span;
+                (pp.com - 2.0 * s.com + pm.com) / (h * h)
+            } else {
+                Vector3::zeros()
+            };
+            out.push(WalkSample {
+                index: s.index,
+                t: s.t,
+                q: s.q.clone(),
+                com: s.com,
+                com_vel,
+                com_acc,
+                com_model: center_of_mass(model, &mut data, &s.q),
+                zmp_ref: s.zmp_ref,
+                zmp_cart: s.zmp_cart,
+                zmp_first: s.zmp_first,
+                zmp: s.zmp,
+                left: s.left,
+                right: s.right,
+                support: s.support,
+                margin: s.margin,
+            });
+        }
+        out
+    }
 }
 
 /// The reference of a plan and its stage-1 CoM (independent of the waist height and of the
@@ -156,6 +227,8 @@ pub struct Realiser {
     /// Initial soles `(left, right)`.
     pub feet0: (FootPose, FootPose),
     knees: [usize; 2],
+    /// Joint ranges `(hip, last joint of its subtree)` of the right and left legs.
+    leg_joints: [(usize, usize); 2],
 }
 
 fn map_model(e: model::ModelError, t: f64) -> StepOverError {
@@ -222,6 +295,18 @@ impl Realiser {
             })
         };
         let knees = [knee(KNEES[0])?, knee(KNEES[1])?];
+        let leg = |hip: &str| {
+            model
+                .joint_id(hip)
+                .map(|j| (j, model.subtree_last[j]))
+                .ok_or_else(|| {
+                    StepOverError::Model(model::ModelError::UnknownName {
+                        what: "joint",
+                        name: hip.to_string(),
+                    })
+                })
+        };
+        let leg_joints = [leg(RIGHT_LEG.0)?, leg(LEFT_LEG.0)?];
         Ok(Self {
             model: model.clone(),
             params: params.clone(),
@@ -239,6 +324,7 @@ impl Realiser {
             c0: Vector2::new(com0.x, com0.y),
             feet0: (lf, rf),
             knees,
+            leg_joints,
         })
     }
 
@@ -449,6 +535,51 @@ impl Realiser {
         Ok(best)
     }
 
+    /// The swing legs' torque peak of the motion `qs` (see [`SwingTorque`]).
+    fn swing_torque(&mut self, r: &Reference, qs: &[DVector<f64>]) -> SwingTorque {
+        let m = &self.model;
+        let n = qs.len();
+        let nv = m.nv;
+        let dt = self.params.dt;
+        let (mut d0, mut d1) = (DVector::zeros(nv), DVector::zeros(nv));
+        let (mut v, mut a) = (DVector::zeros(nv), DVector::zeros(nv));
+        let mut best = SwingTorque {
+            ratio: 0.0,
+            joint: String::new(),
+            torque: 0.0,
+            limit: 0.0,
+            t: 0.0,
+        };
+        for k in 1..n.saturating_sub(1) {
+            let legs = match r.refs[k].support {
+                Support::Double => continue,
+                Support::Left => self.leg_joints[0],
+                Support::Right => self.leg_joints[1],
+            };
+            m.difference(&qs[k - 1], &qs[k], &mut d0);
+            m.difference(&qs[k], &qs[k + 1], &mut d1);
+            for j in 0..nv {
+                v[j] = (d0[j] + d1[j]) / (2.0 * dt);
+                a[j] = (d1[j] - d0[j]) / (dt * dt);
+            }
+            let tau = model::rnea(m, &mut self.data, &qs[k], &v, &a);
+            for j in legs.0..=legs.1 {
+                let iv = m.idx_v[j];
+                let lim = m.effort_limit[iv];
+                if lim > 0.0 && tau[iv].abs() / lim > best.ratio {
+                    best = SwingTorque {
+                        ratio: tau[iv].abs() / lim,
+                        joint: m.names[j].clone(),
+                        torque: tau[iv],
+                        limit: lim,
+                        t: k as f64 * dt,
+                    };
+                }
+            }
+        }
+        best
+    }
+
     fn mb_zmps(&mut self, qs: &[DVector<f64>]) -> Result<Vec<Vector2<f64>>, StepOverError> {
         let n = qs.len();
         let nv = self.model.nv;
@@ -528,6 +659,7 @@ impl Realiser {
         } else {
             zmp1.clone()
         };
+        let swing_torque = self.swing_torque(r, &qs2);
         let links: Vec<String> = collision
             .map(|c| (0..c.len()).map(|i| c.link_name(i).to_string()).collect())
             .unwrap_or_default();
@@ -579,6 +711,7 @@ impl Realiser {
             com_height: self.zc,
             ground_z: self.ground_z,
             links,
+            swing_torque,
         })
     }
 

@@ -11,14 +11,22 @@
 //!   on `[τ_in, τ_out]`, and falls as `top · s((1 - τ) / (1 - τ_out))`.
 //!
 //! - the sole may pitch toe down about the **toe** by `lift_pitch`: it rises to it over
-//!   `[0, τ_in]` (the heel comes off first), holds it over the obstacle and levels out over
-//!   the first half of the descent. This spares the trailing leg's ankle the extreme
-//!   dorsiflexion of a flat foot lifted behind the body; since the toe carries the path and
-//!   is the sole's lowest point, the clearance argument below still holds;
-//! - the sole may pitch toe up about the **heel** by `land_pitch` during the (rest of the)
-//!   descent (heel strike), which spares the leading leg's ankle and reach; the pitch there
-//!   follows `b(u) = s(2u)` for `u < 1/2`, `s(2 - 2u)` after, zero with zero rate and
-//!   acceleration at both ends, so the pivot changes only where the sole is flat and still.
+//!   `[0, τ_in]` (the heel comes off first), holds it to the middle of the plateau
+//!   `m0 = (τ_in + τ_out) / 2` and levels out from there, until the touch-down (or until
+//!   the middle of the descent if the sole also pitches toe up). This spares the trailing
+//!   leg's ankle the extreme dorsiflexion of a flat foot lifted behind the body; since the
+//!   toe carries the path and is the sole's lowest point, the clearance argument below
+//!   still holds;
+//! - the sole may pitch toe up about the **heel** by `land_pitch`, from `m0` (or the middle
+//!   of the descent) to the touch-down (heel first), which spares the leading leg's ankle
+//!   and reach; the pitch there follows `b(u) = s(2u)` for `u < 1/2`, `s(2 - 2u)` after,
+//!   zero with zero rate and acceleration at both ends, so the pivot changes only where the
+//!   sole is flat and still. The heel carries the path and is then the lowest point.
+//!
+//! The pitch changes over the longest spans this allows: with the ankle's large reflected
+//! rotor inertia (22.6 kg m² on HRP-2) a pitch of 0.2 rad changed within 0.2 s asks the
+//! ankle for twice its torque limit (regression: the simulated robot fell at the leading
+//! foot's heel strike, its ankle saturated and lagging 0.2 rad behind the plan).
 //!
 //! So the sole, toe and heel are above the enlarged box whenever they are over it; position,
 //! velocity and acceleration are continuous, and velocity and acceleration vanish at
@@ -172,22 +180,27 @@ impl CrossingSwing {
             }
         };
         let tau = tau.clamp(0.0, 1.0);
-        let mid = if self.lift_pitch > 0.0 {
-            self.tau_out + 0.5 * (1.0 - self.tau_out)
-        } else {
-            self.tau_out
+        // the pitch changes over the longest spans the clearance argument allows (the
+        // pivot is the sole's lowest point and stays on the path): the toe-down pitch is
+        // levelled out from the middle of the plateau, and the toe-up bump ends at the
+        // touch-down; spans of a few tenths of a second would ask the ankle, with its
+        // large reflected rotor inertia, for more than its torque
+        let m0 = 0.5 * (self.tau_in + self.tau_out);
+        let mid = match (self.lift_pitch > 0.0, self.land_pitch > 0.0) {
+            (true, true) => m0 + 0.5 * (1.0 - m0),
+            (true, false) => 1.0,
+            (false, _) => m0,
         };
         if tau < self.tau_in {
             (self.lift_pitch * quintic(tau / self.tau_in), true)
-        } else if tau <= self.tau_out {
+        } else if tau <= m0 {
             (self.lift_pitch, true)
         } else if tau < mid {
-            (
-                self.lift_pitch * quintic((mid - tau) / (mid - self.tau_out)),
-                true,
-            )
-        } else {
+            (self.lift_pitch * quintic((mid - tau) / (mid - m0)), true)
+        } else if self.land_pitch > 0.0 {
             (-self.land_pitch * bump((tau - mid) / (1.0 - mid)), false)
+        } else {
+            (0.0, false)
         }
     }
 
@@ -257,9 +270,15 @@ mod tests {
             );
         }
         assert!((p.pitch(0.5 * (p.tau_in + p.tau_out)).0 - 0.5).abs() < 1e-15);
-        assert!(p.pitch(1.0 - 0.25 * (1.0 - p.tau_out)).0 < -0.29);
+        // toe-up bump at its peak, in the middle of its span
+        let m0 = 0.5 * (p.tau_in + p.tau_out);
+        let m1 = m0 + 0.5 * (1.0 - m0);
+        assert!(p.pitch(0.5 * (m1 + 1.0)).0 < -0.29);
         let p = s.with_pitch(0.0, 0.3);
-        assert!(p.pitch(0.5 * (1.0 + p.tau_out)).0 < -0.29);
+        assert!(p.pitch(0.5 * (m0 + 1.0)).0 < -0.29);
+        // toe down only: levelled out over the second half of the plateau and the descent
+        let p = s.with_pitch(0.5, 0.0);
+        assert!(p.pitch(p.tau_out).0 > 0.0 && p.pitch(1.0).0 == 0.0);
         // a foot starting over the box is refused
         assert!(
             CrossingSwing::plan(

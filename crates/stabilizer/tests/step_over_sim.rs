@@ -1,0 +1,140 @@
+//! The paper's three obstacles (Stasse et al. 2008, sec. 4: 10 x 5, 15 x 5 and 10 x 10 cm,
+//! width x height) stepped over on the simulated HRP-2 with the stabilizer: the robot does
+//! not fall, no contact feature of the robot ever touches the box (zero contact force from
+//! it), the exact distance between the legs' collision geometry at the simulated
+//! configuration and the real box stays positive (>= 1 cm) at every 1 ms step, the feet do
+//! not slip, the F/T-measured ZMP stays in the support polygon (within the F/T noise) and
+//! the waist ends where it was planned.
+
+use std::path::PathBuf;
+
+use sim::{Scene, Simulator};
+use stabilizer::StabilizerParams;
+use stabilizer::step_over::{
+    StepOverSimConfig, StepOverSimRun, run_step_over, scene_with_obstacle,
+};
+use walk::WalkParams;
+use walk::step_over::{Obstacle, ObstacleSize, StepOverParams};
+
+fn scene() -> Scene {
+    Scene::from_file(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scenes/empty_room.toml"))
+        .expect("scene")
+}
+
+fn cfg(width: f64, height: f64, stabilized: bool) -> StepOverSimConfig {
+    StepOverSimConfig {
+        obstacle: ObstacleSize {
+            width,
+            height,
+            length: 0.6,
+            margin: 0.03,
+        },
+        distance: 0.5,
+        step_over: StepOverParams::default(),
+        walk: WalkParams::default(),
+        stabilizer: stabilized.then(StabilizerParams::default),
+        settle: 1.0,
+        record: false,
+    }
+}
+
+fn run(width: f64, height: f64) -> StepOverSimRun {
+    let r = run_step_over(&scene(), 0, &cfg(width, height, true)).expect("step-over run");
+    eprintln!(
+        "{width} x {height}: {}\nobstacle: {}",
+        serde_json::to_string(&r.run.summary).unwrap_or_default(),
+        serde_json::to_string(&r.obstacle).unwrap_or_default()
+    );
+    r
+}
+
+fn check(r: &StepOverSimRun) {
+    let s = &r.run.summary;
+    let o = &r.obstacle;
+    assert!(!s.fell, "fell at {:?}", s.fall_time);
+    assert!(
+        !o.touched && o.max_normal_force == 0.0,
+        "touched the obstacle at {:?}: {} features, {} N",
+        o.first_touch,
+        o.max_features_in_contact,
+        o.max_normal_force
+    );
+    assert!(
+        o.min_distance >= 0.01,
+        "legs {} m from the obstacle ({} at {} s)",
+        o.min_distance,
+        o.min_distance_link,
+        o.min_distance_time
+    );
+    // every simulation step of the motion and the settling was checked
+    let expected = (s.duration / 0.001).round() as usize;
+    assert!(
+        o.steps_checked + 1 >= expected,
+        "{} steps checked",
+        o.steps_checked
+    );
+    assert!(s.max_foot_slip <= 0.01, "foot slip {} m", s.max_foot_slip);
+    // 1.5 cm of tolerance: the F/T noise, the sole-corner contact at the polygon edge
+    // (as in the walking tests) and the leading foot's heel strike (11.4 mm on 10 x 10)
+    assert!(
+        s.max_zmp_margin_violation <= 0.015,
+        "ZMP outside by {} m",
+        s.max_zmp_margin_violation
+    );
+    assert!(
+        s.final_waist_error < 0.05,
+        "final waist error {} m",
+        s.final_waist_error
+    );
+}
+
+#[test]
+fn steps_over_10x5_in_the_simulator() {
+    check(&run(0.10, 0.05));
+}
+
+#[test]
+fn steps_over_15x5_in_the_simulator() {
+    check(&run(0.15, 0.05));
+}
+
+#[test]
+fn steps_over_10x10_in_the_simulator() {
+    check(&run(0.10, 0.10));
+}
+
+/// The measurement can fail: a box whose top is 5 mm above the right sole (its bottom
+/// below the floor) is touched by the sole's corners, and the contact query reports them
+/// with their force; the exact distance of the legs to it is zero.
+#[test]
+fn a_box_under_the_foot_is_touched_and_measured() {
+    let sc = scene();
+    let probe = Simulator::new(&sc, 0).expect("sim");
+    let robot = probe.robot.as_ref().expect("robot");
+    let model = robot.model.clone();
+    let f = model.frame_id("r_sole").expect("r_sole");
+    let m = robot.frame_placement(f);
+    let o = Obstacle {
+        x: m.trans.x,
+        y: m.trans.y,
+        yaw: 0.0,
+        width: 0.3,
+        height: 0.1,
+        length: 0.2,
+        margin: 0.0,
+    };
+    let mut with_box = scene_with_obstacle(&sc, &o);
+    with_box.boxes[0].position[2] = m.trans.z + 0.005 - 0.5 * o.height;
+    let mut s = Simulator::new(&with_box, 0).expect("sim");
+    s.step();
+    let (n, force) = s.robot_contact_with_target(1);
+    assert!(n >= 4 && force > 100.0, "{n} features, {force} N");
+    // an unknown target reports no contact
+    assert_eq!(s.robot_contact_with_target(99), (0, 0.0));
+    let col =
+        walk::step_over::LegCollision::new(&model, &["RLEG_JOINT0", "LLEG_JOINT0"]).expect("legs");
+    let mut data = model::Data::new(&model);
+    model::forward_kinematics(&model, &mut data, &s.robot.as_ref().expect("robot").q);
+    let c = col.min_distance(&data, &o, m.trans.z + 0.005 - o.height);
+    assert_eq!(c.distance, 0.0, "legs {} m from the box", c.distance);
+}
