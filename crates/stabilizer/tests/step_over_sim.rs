@@ -39,7 +39,12 @@ fn cfg(width: f64, height: f64, stabilized: bool) -> StepOverSimConfig {
 }
 
 fn run(width: f64, height: f64) -> StepOverSimRun {
-    let r = run_step_over(&scene(), 0, &cfg(width, height, true)).expect("step-over run");
+    run_with(cfg(width, height, true))
+}
+
+fn run_with(c: StepOverSimConfig) -> StepOverSimRun {
+    let (width, height) = (c.obstacle.width, c.obstacle.height);
+    let r = run_step_over(&scene(), 0, &c).expect("step-over run");
     eprintln!(
         "{width} x {height}: {}\nobstacle: {}",
         serde_json::to_string(&r.run.summary).unwrap_or_default(),
@@ -101,6 +106,30 @@ fn steps_over_15x5_in_the_simulator() {
 #[test]
 fn steps_over_10x10_in_the_simulator() {
     check(&run(0.10, 0.10));
+}
+
+/// Beyond the paper: the widest obstacle the planner crosses at 5 cm height.
+#[test]
+fn steps_over_20x5_in_the_simulator() {
+    check(&run(0.20, 0.05));
+}
+
+/// Beyond the paper: the highest obstacle crossed at 10 cm width (trailing toe 3 cm before
+/// the enlarged box, scenarios/step_over_10x11.toml).
+#[test]
+fn steps_over_10x11_in_the_simulator() {
+    let mut c = cfg(0.10, 0.11, true);
+    c.step_over.approach_gap = 0.03;
+    check(&run_with(c));
+}
+
+/// Open loop (no stabilizer) the paper's highest obstacle is crossed too on the simulator
+/// (its floor is flat and its robot is the planner's model).
+#[test]
+fn steps_over_10x10_open_loop() {
+    let r = run_with(cfg(0.10, 0.10, false));
+    assert!(!r.run.summary.stabilizer);
+    check(&r);
 }
 
 /// The measurement can fail: a box whose top is 5 mm above the right sole (its bottom

@@ -28,10 +28,10 @@
 //! stretch) over the crossing with the legs' collision geometry checked against the **real**
 //! obstacle (parry3d-f64; distance >= [`StepOverParams::min_clearance`]); the first
 //! candidate that passes is realised with both stages and verified again on the final
-//! motion, together with the multi-body ZMP margin and the swing legs' joint torques against
-//! their effort limits ([`SwingTorque`], [`StepOverParams::max_swing_torque_ratio`]). An obstacle that no candidate crosses is
-//! refused before anything moves, with the constraint that stopped the best candidate
-//! ([`StepOverError::Infeasible`]).
+//! motion, together with the multi-body ZMP margin and the swing legs' joint torques
+//! against their effort limits ([`SwingTorque`], [`StepOverParams::max_swing_torque_ratio`]).
+//! An obstacle that no candidate crosses is refused before anything moves, with the
+//! constraint that stopped the best candidate ([`StepOverError::Infeasible`]).
 //!
 //! ## Hook needed in the pattern generator
 //! The streaming [`crate::WalkGenerator`] has a constant waist height and one swing

@@ -291,6 +291,8 @@ fn paper_scenarios_parse_and_place_the_obstacle() {
         ("10x5", 0.10, 0.05),
         ("15x5", 0.15, 0.05),
         ("10x10", 0.10, 0.10),
+        ("20x5", 0.20, 0.05),
+        ("10x11", 0.10, 0.11),
     ] {
         let s = walk::step_over::StepOverScenario::from_file(
             &dir.join(format!("step_over_{name}.toml")),
