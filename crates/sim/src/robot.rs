@@ -74,6 +74,10 @@ pub struct Robot {
     pub fext: Vec<Force>,
     /// Contact features.
     pub features: Vec<RobotFeature>,
+    /// Index of the first surface sample in [`Robot::features`] (see
+    /// [`Robot::add_surface_samples`]): the features from it on are not tested against the
+    /// ground. `features.len()` when there are none.
+    pub first_surface_sample: usize,
     /// Indices of the actuated (one-DOF) joints.
     pub actuated: Vec<usize>,
     /// Surface friction.
@@ -114,6 +118,13 @@ impl Robot {
         )?;
         robot.friction = spec.friction;
         robot.restitution = spec.restitution;
+        if spec.surface_sample_spacing > 0.0 {
+            robot.add_surface_samples(
+                &spec.contact_links,
+                spec.surface_sample_spacing,
+                spec.cylinder_rim_points,
+            )?;
+        }
         robot.set_configuration(&q);
         if spec.place_on_ground {
             let low = robot.lowest_feature_height();
@@ -226,6 +237,7 @@ impl Robot {
             }
         }
         let q = model.neutral();
+        let first_surface_sample = features.len();
         Ok(Robot {
             data,
             q: q.clone(),
@@ -240,12 +252,113 @@ impl Robot {
             extra_diag: DVector::zeros(nv),
             fext: vec![Force::zero(); nj],
             features,
+            first_surface_sample,
             actuated,
             friction: 1.0,
             restitution: 0.2,
             q_tmp: q,
             model,
         })
+    }
+
+    /// Add contact points sampled on the collision boxes (a grid of spacing at most
+    /// `spacing` on each face, corners excluded) and cylinders (`rim_points` points on
+    /// rings at most `spacing` apart between the two rims) of `links`. They are tested
+    /// against every target but the ground, so that an obstacle's edge is felt against a
+    /// face or a shin without changing how the soles stand on the floor.
+    ///
+    /// # Errors
+    /// [`SimError::UnknownName`] for a link that is not in the model,
+    /// [`SimError::InvalidValue`] for a spacing that is not positive.
+    pub fn add_surface_samples(
+        &mut self,
+        links: &[String],
+        spacing: f64,
+        rim_points: usize,
+    ) -> Result<(), SimError> {
+        if !(spacing.is_finite() && spacing > 0.0) {
+            return Err(SimError::InvalidValue {
+                key: "robot.surface_sample_spacing".into(),
+                message: format!("must be finite and > 0, got {spacing}"),
+            });
+        }
+        let model = &self.model;
+        let mut added = Vec::new();
+        for link in links {
+            let j = model
+                .body_names
+                .iter()
+                .position(|b| b == link)
+                .or_else(|| model.frame_id(link).map(|f| model.frames[f].parent_joint))
+                .ok_or_else(|| SimError::UnknownName {
+                    what: "contact link",
+                    name: link.clone(),
+                })?;
+            for g in model
+                .geometries
+                .iter()
+                .filter(|g| g.role == model::GeometryRole::Collision && &g.link == link)
+            {
+                let pl = &g.placement;
+                let mut pts: Vec<Vector3<f64>> = Vec::new();
+                match &g.shape {
+                    ModelShape::Box { size } => {
+                        let h = size * 0.5;
+                        let n = |l: f64| ((l / spacing).ceil() as usize).max(1);
+                        let (nx, ny, nz) = (n(size.x), n(size.y), n(size.z));
+                        let lin = |k: usize, m: usize, half: f64| {
+                            -half + 2.0 * half * k as f64 / m as f64
+                        };
+                        for ix in 0..=nx {
+                            for iy in 0..=ny {
+                                for iz in 0..=nz {
+                                    let on_x = ix == 0 || ix == nx;
+                                    let on_y = iy == 0 || iy == ny;
+                                    let on_z = iz == 0 || iz == nz;
+                                    // on the surface, not a corner
+                                    if !(on_x || on_y || on_z) || (on_x && on_y && on_z) {
+                                        continue;
+                                    }
+                                    pts.push(Vector3::new(
+                                        lin(ix, nx, h.x),
+                                        lin(iy, ny, h.y),
+                                        lin(iz, nz, h.z),
+                                    ));
+                                }
+                            }
+                        }
+                    }
+                    ModelShape::Cylinder { radius, length } => {
+                        let m = ((length / spacing).ceil() as usize).max(1);
+                        let n = rim_points.max(3);
+                        for r in 1..m {
+                            let z = -0.5 * length + length * r as f64 / m as f64;
+                            for k in 0..n {
+                                let th = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+                                pts.push(Vector3::new(radius * th.cos(), radius * th.sin(), z));
+                            }
+                        }
+                    }
+                    // spheres and capsules are exact already; meshes have no features
+                    _ => {}
+                }
+                for p in pts {
+                    added.push(RobotFeature {
+                        joint: j,
+                        feature: Feature {
+                            center: pl.act_point(&p),
+                            radius: 0.0,
+                        },
+                    });
+                }
+            }
+        }
+        // the surface samples stay at the end of the feature list
+        if self.first_surface_sample > self.features.len() {
+            self.first_surface_sample = self.features.len();
+        }
+        self.features.extend(added);
+        Ok(())
     }
 
     /// Load a URDF with a fixed or free root and no contact links (tests, benches).

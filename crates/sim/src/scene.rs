@@ -549,6 +549,12 @@ pub struct RobotSpec {
     /// Sample points per cylinder rim.
     #[serde(default = "RobotSpec::default_rim_points")]
     pub cylinder_rim_points: usize,
+    /// Spacing (m) of extra contact points sampled on the contact links' boxes (a grid on
+    /// every face) and cylinders (rings between the rims), tested against every target but
+    /// the ground: they detect an obstacle's edge against a face or a shin, which corners
+    /// and rims alone miss. Default 0 (off): corners and rims only.
+    #[serde(default)]
+    pub surface_sample_spacing: f64,
     /// Friction of the robot's surfaces (soles).
     #[serde(default = "RobotSpec::default_robot_friction")]
     pub friction: f64,
@@ -785,6 +791,14 @@ impl Scene {
         surface("ground", self.ground.friction, self.ground.restitution)?;
         appearance("ground", &self.ground.appearance)?;
         let c = &self.contact;
+        if let Some(r) = &self.robot
+            && !(r.surface_sample_spacing.is_finite() && r.surface_sample_spacing >= 0.0)
+        {
+            return Err(invalid(
+                "robot.surface_sample_spacing",
+                format!("must be finite and >= 0, got {}", r.surface_sample_spacing),
+            ));
+        }
         positive("contact.stiffness", c.stiffness)?;
         positive("contact.min_impact_speed", c.min_impact_speed)?;
         positive("contact.max_dissipation", c.max_dissipation)?;

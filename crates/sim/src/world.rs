@@ -318,7 +318,9 @@ impl Simulator {
                     let t = &self.targets[ti];
                     let st = &mut self.robot_states[fi * nt + ti];
                     let pen = if t.kind == TargetKind::Ground {
-                        if c.z - rf.feature.radius >= t.pose.trans.z {
+                        if fi >= robot.first_surface_sample
+                            || c.z - rf.feature.radius >= t.pose.trans.z
+                        {
                             None
                         } else {
                             penetration(&t.shape, &t.pose, &c, rf.feature.radius)

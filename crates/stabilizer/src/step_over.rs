@@ -7,13 +7,16 @@
 //! to the scene at the planner's pose, on the scene's floor. Every contact link of the
 //! legs (hip to sole, both legs) is made a contact link of the simulated robot, so that
 //! the simulator's contact features of thighs, knees, shins, ankles and feet are tested
-//! against the box.
+//! against the box, with points sampled every 2 cm on their faces and along the shins
+//! ([`SURFACE_SAMPLE_SPACING`]; tested against the box only, not the floor) besides the
+//! corners and rims.
 //!
 //! Two independent measurements of "never touches", after every simulation step (1 ms):
 //! - **contact**: the number of the robot's contact features in contact with the box, and
 //!   their normal force, from the simulator's contact model
 //!   ([`sim::Simulator::robot_contact_with_target`]); the simulator's features are points
-//!   (box corners, cylinder rim points), which can miss an edge crossing an edge;
+//!   (corners, rims and the 2 cm surface samples), so an edge could still slip between
+//!   two of them by up to about a centimetre;
 //! - **distance**: the exact distance (parry3d, [`LegCollision`]) between the legs'
 //!   collision geometry at the *simulated* configuration and the real box. A positive
 //!   minimum over the run proves that no leg geometry ever intersected the box, whatever
@@ -46,6 +49,10 @@ pub const LEG_LINKS: [&str; 12] = [
     "LLEG_LINK4",
     "LLEG_LINK5",
 ];
+
+/// Spacing of the contact points sampled on the legs' boxes and shins in a step-over scene
+/// (m), when the scene sets none (see `sim::scene::RobotSpec::surface_sample_spacing`).
+pub const SURFACE_SAMPLE_SPACING: f64 = 0.02;
 
 /// What to run.
 #[derive(Clone, Debug)]
@@ -120,6 +127,9 @@ pub fn scene_with_obstacle(scene: &Scene, obstacle: &Obstacle) -> Scene {
         },
     );
     if let Some(r) = s.robot.as_mut() {
+        if r.surface_sample_spacing <= 0.0 {
+            r.surface_sample_spacing = SURFACE_SAMPLE_SPACING;
+        }
         for l in LEG_LINKS {
             if !r.contact_links.iter().any(|c| c == l) {
                 r.contact_links.push(l.to_string());

@@ -167,3 +167,48 @@ fn a_box_under_the_foot_is_touched_and_measured() {
     let c = col.min_distance(&data, &o, m.trans.z + 0.005 - o.height);
     assert_eq!(c.distance, 0.0, "legs {} m from the box", c.distance);
 }
+
+/// The surface samples feel an obstacle's edge against the middle of a shin, which the
+/// corners and rims alone miss: a static box whose lower near edge is 4 mm inside the front
+/// of the right shin, halfway between its rims.
+#[test]
+fn a_box_edge_against_the_shin_is_felt_with_surface_samples() {
+    let sc = scene();
+    let probe = Simulator::new(&sc, 0).expect("sim");
+    let robot = probe.robot.as_ref().expect("robot");
+    let model = robot.model.clone();
+    let g = model
+        .geometries
+        .iter()
+        .find(|g| g.role == model::GeometryRole::Collision && g.link == "RLEG_LINK3")
+        .expect("shin geometry");
+    let m = robot.data.omi[g.parent_joint].mul(&g.placement);
+    let axis = m.rot * nalgebra::Vector3::z();
+    let forward = axis.cross(&nalgebra::Vector3::y()).normalize();
+    let forward = if forward.x < 0.0 { -forward } else { forward };
+    let front = m.trans + forward * 0.05;
+    let o = Obstacle {
+        x: front.x - 0.004 + 0.05,
+        y: front.y,
+        yaw: 0.0,
+        width: 0.1,
+        height: 0.1,
+        length: 0.02,
+        margin: 0.0,
+    };
+    let place = |s: &mut Scene| s.boxes[0].position[2] = front.z + 0.05;
+    let mut with = scene_with_obstacle(&sc, &o);
+    place(&mut with);
+    let mut without = with.clone();
+    if let Some(r) = without.robot.as_mut() {
+        r.surface_sample_spacing = 0.0;
+    }
+    let mut a = Simulator::new(&with, 0).expect("sim");
+    let mut b = Simulator::new(&without, 0).expect("sim");
+    a.step();
+    b.step();
+    let (na, fa) = a.robot_contact_with_target(1);
+    let (nb, _) = b.robot_contact_with_target(1);
+    assert!(na >= 1 && fa > 0.0, "with samples: {na} features, {fa} N");
+    assert_eq!(nb, 0, "corners and rims alone");
+}
