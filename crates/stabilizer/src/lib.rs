@@ -186,7 +186,7 @@ impl Default for StabilizerParams {
             sole_width: 0.138,
             sole_margin: 0.02,
             weight: 0.0,
-            force_diff_gain: 1.0e-4,
+            force_diff_gain: 3.0e-4,
             force_diff_time_constant: 0.5,
             max_foot_height_difference: 0.02,
         }

@@ -88,7 +88,8 @@ fn check(s: &Summary) {
 }
 
 /// The stabilized walk passes [`check`] and tracks the plan better than the open loop:
-/// ZMP RMS error at most half, CoM error at most 60 %.
+/// ZMP RMS error at most 35 %, CoM error at most 40 % of the open loop's (measured: 14-17 %
+/// and 16-30 %).
 fn check_against_open_loop(name: &str, plan: PlanSpec) {
     let st = run_walk(plan.clone(), true);
     check(&st.summary);
@@ -99,13 +100,13 @@ fn check_against_open_loop(name: &str, plan: PlanSpec) {
         a.zmp_rms, b.zmp_rms, a.com_max, b.com_max
     );
     assert!(
-        a.zmp_rms <= 0.5 * b.zmp_rms,
+        a.zmp_rms <= 0.35 * b.zmp_rms,
         "ZMP RMS error {} m stabilized vs {} m open loop",
         a.zmp_rms,
         b.zmp_rms
     );
     assert!(
-        a.com_max <= 0.6 * b.com_max,
+        a.com_max <= 0.4 * b.com_max,
         "CoM error {} m stabilized vs {} m open loop",
         a.com_max,
         b.com_max
