@@ -23,10 +23,19 @@
 //! preview stages see the whole first step: the robot stands in double support that long
 //! before the walk, as in the reference implementation. In one-stage mode step 4 copies
 //! stage 1 (`Δc = 0`); the lag is the same.
+//!
+//! ## Shaping hooks
+//! [`WalkGenerator::with_shaping`] takes a [`Shaping`]: a waist (and CoM) height offset
+//! `Δz(t)` and, per tick, sole placements that replace the timeline's flat soles (a swing
+//! sole pitched over an obstacle). Both only enter the whole-body realisation of stages 1
+//! and 2; the preview controllers keep the cart-table of nominal height `z_c`, and the
+//! second stage compensates the error this makes in the multi-body ZMP (Stasse et al.
+//! 2008, sec. 3.4). The step-over planner ([`crate::step_over`]) realises its final motion
+//! this way.
 
 use nalgebra::{DVector, Vector2, Vector3};
 
-use model::{Model, multibody_zmp};
+use model::{Model, Se3, multibody_zmp};
 
 use crate::error::WalkError;
 use crate::footsteps::{Foot, Footstep, PlanFrame, PlanSpec, Pose2, sole_rect};
@@ -34,7 +43,20 @@ use crate::params::WalkParams;
 use crate::polygon::ConvexPolygon;
 use crate::preview::{CartTable, PreviewController, PreviewGains};
 use crate::timeline::{FootPose, RefSample, Support, Timeline};
-use crate::wholebody::WholeBody;
+use crate::wholebody::{WholeBody, mean_yaw};
+
+/// Shaping of the whole-body realisation (see the module doc): the waist height offset and
+/// custom sole placements per tick. Implementations must be cheap and must not allocate
+/// (they are called twice per tick).
+pub trait Shaping: std::fmt::Debug + Send + Sync {
+    /// Waist (and CoM) height offset `(Δz, Δż, Δz̈)` at time `t` (m, m/s, m/s²).
+    fn height_offset(&self, t: f64) -> (f64, f64, f64);
+    /// The soles at tick `k` whose timeline reference is `r`: `None` keeps the timeline's
+    /// flat soles; `Some((left, right, left placement, right placement))` gives the planar
+    /// poses reported in [`WalkSample`] and the sole placements (world) that the legs
+    /// reach.
+    fn soles(&self, k: usize, r: &RefSample) -> Option<(FootPose, FootPose, Se3, Se3)>;
+}
 
 /// One output tick.
 #[derive(Clone, Debug, PartialEq)]
@@ -116,6 +138,8 @@ pub struct WalkGenerator {
     q_scratch: DVector<f64>,
     out: WalkSample,
     stopped: bool,
+    shaping: Option<std::sync::Arc<dyn Shaping>>,
+    waist_z0: f64,
 }
 
 impl WalkGenerator {
@@ -128,6 +152,31 @@ impl WalkGenerator {
         params: &WalkParams,
         plan: &PlanSpec,
         q0: &DVector<f64>,
+    ) -> Result<Self, WalkError> {
+        Self::build(model, params, plan, q0, None)
+    }
+
+    /// As [`WalkGenerator::new`], with the realisation shaped by `shaping` (see the
+    /// module doc). The steps' kinematic check at the nominal waist height is skipped: the
+    /// shaping's author checks the shaped motion (the step-over planner does, tick by
+    /// tick); a leg that cannot reach still fails the tick with
+    /// [`WalkError::Realisation`].
+    pub fn with_shaping(
+        model: &Model,
+        params: &WalkParams,
+        plan: &PlanSpec,
+        q0: &DVector<f64>,
+        shaping: std::sync::Arc<dyn Shaping>,
+    ) -> Result<Self, WalkError> {
+        Self::build(model, params, plan, q0, Some(shaping))
+    }
+
+    fn build(
+        model: &Model,
+        params: &WalkParams,
+        plan: &PlanSpec,
+        q0: &DVector<f64>,
+        shaping: Option<std::sync::Arc<dyn Shaping>>,
     ) -> Result<Self, WalkError> {
         params.validate()?;
         if q0.len() != model.nq || !model.has_free_flyer() {
@@ -162,8 +211,13 @@ impl WalkGenerator {
         {
             let wbr = &mut wb;
             let qs = &mut q_scratch;
+            let check = shaping.is_none();
             timeline.append(&plan.steps, plan.frame, None, |i, s| {
-                wbr.check_step(model, i, s, qs)
+                if check {
+                    wbr.check_step(model, i, s, qs)
+                } else {
+                    Ok(())
+                }
             })?;
         }
         let nl = params.preview_len();
@@ -215,6 +269,7 @@ impl WalkGenerator {
         };
         let stage1 = PreviewController::at_rest(&gains, c0);
         let stage2 = PreviewController::at_rest(&gains, Vector2::zeros());
+        let waist_z0 = wb.waist_z;
         let mut g = Self {
             model: model.clone(),
             params: params.clone(),
@@ -239,6 +294,8 @@ impl WalkGenerator {
             q_scratch,
             out,
             stopped: false,
+            waist_z0,
+            shaping,
         };
         for _ in 0..g.lag() {
             g.advance()?;
@@ -365,6 +422,48 @@ impl WalkGenerator {
         r.ok_or(WalkError::ZmpUndefined(k.max(0) as usize))
     }
 
+    /// Realise the horizontal CoM `com` at tick `k` (reference in slot `slot`), shaped when
+    /// a [`Shaping`] is set.
+    fn realise(
+        &mut self,
+        k: i64,
+        slot: usize,
+        com: &Vector2<f64>,
+        stage: u8,
+        q: &mut DVector<f64>,
+    ) -> Result<Vector3<f64>, WalkError> {
+        let r = self.ring[slot].r;
+        let offset = if stage == 1 {
+            &mut self.offset1
+        } else {
+            &mut self.offset2
+        };
+        let Some(sh) = self.shaping.as_ref() else {
+            return self
+                .wb
+                .realise(&self.model, com, &r.left, &r.right, offset, q, k as usize);
+        };
+        let t = k as f64 * self.params.dt;
+        self.wb.waist_z = self.waist_z0 + sh.height_offset(t).0;
+        let res = match sh.soles(k as usize, &r) {
+            Some((l, rr, ml, mr)) => self.wb.realise_soles(
+                &self.model,
+                com,
+                mean_yaw(l.yaw, rr.yaw),
+                &ml,
+                &mr,
+                offset,
+                q,
+                k as usize,
+            ),
+            None => self
+                .wb
+                .realise(&self.model, com, &r.left, &r.right, offset, q, k as usize),
+        };
+        self.wb.waist_z = self.waist_z0;
+        res
+    }
+
     /// Push one input tick through the pipeline.
     fn advance(&mut self) -> Result<(), WalkError> {
         let n = self.n_in;
@@ -387,17 +486,8 @@ impl WalkGenerator {
                 self.stage1.step_slices(&self.gains, p_now, a, b);
             }
             let com = Vector2::new(x1[0], y1[0]);
-            let (left, right) = (self.ring[i].r.left, self.ring[i].r.right);
             let mut q1 = std::mem::replace(&mut self.ring[i].q1, DVector::zeros(0));
-            let res = self.wb.realise(
-                &self.model,
-                &com,
-                &left,
-                &right,
-                &mut self.offset1,
-                &mut q1,
-                m1 as usize,
-            );
+            let res = self.realise(m1, i, &com, 1, &mut q1);
             self.ring[i].q1 = q1;
             self.with_time(res, m1)?;
             let s = &mut self.ring[i];
@@ -430,18 +520,9 @@ impl WalkGenerator {
             };
             let s = &self.ring[i];
             let com = Vector2::new(s.x1[0] + x2[0], s.y1[0] + y2[0]);
-            let (left, right) = (s.r.left, s.r.right);
             let mut q2 = std::mem::replace(&mut self.ring[i].q2, DVector::zeros(0));
             let res = if self.params.two_stage {
-                self.wb.realise(
-                    &self.model,
-                    &com,
-                    &left,
-                    &right,
-                    &mut self.offset2,
-                    &mut q2,
-                    m2 as usize,
-                )
+                self.realise(m2, i, &com, 2, &mut q2)
             } else {
                 q2.copy_from(&self.ring[i].q1);
                 Ok(Vector3::zeros())
@@ -485,23 +566,34 @@ impl WalkGenerator {
         o.index = m3 as usize;
         o.t = m3 as f64 * self.params.dt;
         o.q.copy_from(&s.q2);
+        let (dz, dzv, dza) = self
+            .shaping
+            .as_ref()
+            .map(|sh| sh.height_offset(o.t))
+            .unwrap_or((0.0, 0.0, 0.0));
         o.com = Vector3::new(
             s.x1[0] + s.x2[0],
             s.y1[0] + s.y2[0],
-            self.ground_z + self.zc,
+            self.ground_z + self.zc + dz,
         );
-        o.com_vel = Vector3::new(s.x1[1] + s.x2[1], s.y1[1] + s.y2[1], 0.0);
-        o.com_acc = Vector3::new(s.x1[2] + s.x2[2], s.y1[2] + s.y2[2], 0.0);
+        o.com_vel = Vector3::new(s.x1[1] + s.x2[1], s.y1[1] + s.y2[1], dzv);
+        o.com_acc = Vector3::new(s.x1[2] + s.x2[2], s.y1[2] + s.y2[2], dza);
         o.com_model = s.com2_model;
         o.zmp_ref = s.r.zmp;
         o.zmp_cart = s.zmp_cart;
         o.zmp_first = s.zmp1;
         o.zmp = zmp;
-        o.left = s.r.left;
-        o.right = s.r.right;
+        let (left, right) = self
+            .shaping
+            .as_ref()
+            .and_then(|sh| sh.soles(m3 as usize, &s.r))
+            .map(|(l, r, _, _)| (l, r))
+            .unwrap_or((s.r.left, s.r.right));
+        o.left = left;
+        o.right = right;
         o.support = s.r.support;
-        let l = sole_rect(&s.r.left.pose2(), &self.params);
-        let r = sole_rect(&s.r.right.pose2(), &self.params);
+        let l = sole_rect(&left.pose2(), &self.params);
+        let r = sole_rect(&right.pose2(), &self.params);
         let poly = match s.r.support {
             Support::Double => ConvexPolygon::hull_of(&l, &r),
             Support::Left => ConvexPolygon::from_rect(&l),

@@ -73,7 +73,7 @@ pub mod wholebody;
 
 pub use error::{StepConstraint, WalkError};
 pub use footsteps::{Foot, Footstep, PlanFrame, PlanSpec, Pose2, StepSpec};
-pub use generator::{WalkGenerator, WalkSample, WalkTrajectory, generate};
+pub use generator::{Shaping, WalkGenerator, WalkSample, WalkTrajectory, generate};
 pub use params::WalkParams;
 pub use preview::{CartTable, PreviewController, PreviewGains};
 pub use timeline::{FootPose, Support};

@@ -33,11 +33,16 @@
 //! An obstacle that no candidate crosses is refused before anything moves, with the
 //! constraint that stopped the best candidate ([`StepOverError::Infeasible`]).
 //!
-//! ## Hook needed in the pattern generator
-//! The streaming [`crate::WalkGenerator`] has a constant waist height and one swing
-//! profile; [`motion::Realiser`] composes the generator's parts in batch with two hooks:
-//! a waist height `waist_z0 + Δz(t)` in the whole-body realisation (the preview stages keep
-//! the nominal `z_c`) and a per-step swing path. See the report of issue #5.
+//! ## Realisation: search in batch, final motion streamed
+//! The search realises many candidates' stage-1 motions at strided ticks, which only a batch
+//! pipeline can do cheaply: [`motion::Realiser`] composes the generator's parts (timeline,
+//! first preview stage, the whole-body layer's [`crate::wholebody::WholeBody::realise_soles`])
+//! for that. The chosen candidate's final two-stage motion comes from the streaming
+//! [`crate::WalkGenerator`] itself, through its shaping hooks
+//! ([`crate::WalkGenerator::with_shaping`], [`motion::StepOverShaping`]): the waist height
+//! `waist_z0 + Δz(t)` and the crossing swing paths in the whole-body realisation of both
+//! stages, the preview stages keeping the nominal `z_c`. The batch [`Realiser::run`] agrees
+//! with it to 0.1 mm (`tests/step_over_streaming.rs`).
 
 use thiserror::Error;
 
@@ -886,11 +891,11 @@ pub fn plan_step_over(
                 }
             }
             // realise with both stages and verify the final motion
-            let motion = rl.run(
+            let motion = rl.run_streaming(
+                &plan,
                 &r,
                 &chosen.height,
                 &chosen.swings,
-                wp.two_stage,
                 &checks,
                 Some(&col),
             );

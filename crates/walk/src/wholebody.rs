@@ -162,6 +162,26 @@ impl WholeBody {
         q: &mut DVector<f64>,
         tick: usize,
     ) -> Result<(), WalkError> {
+        self.place_soles(
+            waist_xy,
+            yaw,
+            &sole_placement(left),
+            &sole_placement(right),
+            q,
+            tick,
+        )
+    }
+
+    /// As [`WholeBody::place`] with any sole placements (e.g. pitched soles).
+    fn place_soles(
+        &mut self,
+        waist_xy: &Vector2<f64>,
+        yaw: f64,
+        left: &Se3,
+        right: &Se3,
+        q: &mut DVector<f64>,
+        tick: usize,
+    ) -> Result<(), WalkError> {
         let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
         let waist = Se3::new(
             *rot.matrix(),
@@ -172,12 +192,10 @@ impl WholeBody {
             time: f64::NAN,
             source: e,
         };
-        self.left
-            .solve(&waist, &sole_placement(left), &mut self.qleg)
-            .map_err(err)?;
+        self.left.solve(&waist, left, &mut self.qleg).map_err(err)?;
         self.left.write_into(&self.qleg, q);
         self.right
-            .solve(&waist, &sole_placement(right), &mut self.qleg)
+            .solve(&waist, right, &mut self.qleg)
             .map_err(err)?;
         self.right.write_into(&self.qleg, q);
         let quat = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
@@ -189,6 +207,37 @@ impl WholeBody {
         q[5] = quat.j;
         q[6] = quat.k;
         Ok(())
+    }
+
+    /// As [`WholeBody::realise`] with any sole placements (world; e.g. pitched soles of a
+    /// step over an obstacle) and the waist yaw `yaw`, at the current
+    /// [`WholeBody::waist_z`]. Never allocates.
+    #[allow(clippy::too_many_arguments)]
+    pub fn realise_soles(
+        &mut self,
+        model: &Model,
+        com_xy: &Vector2<f64>,
+        yaw: f64,
+        left: &Se3,
+        right: &Se3,
+        offset: &mut Vector2<f64>,
+        q: &mut DVector<f64>,
+        tick: usize,
+    ) -> Result<Vector3<f64>, WalkError> {
+        let (s, c) = yaw.sin_cos();
+        let mut com = Vector3::zeros();
+        for it in 0..=self.iterations {
+            let o = Vector2::new(c * offset.x - s * offset.y, s * offset.x + c * offset.y);
+            let waist = com_xy + o;
+            self.place_soles(&waist, yaw, left, right, q, tick)?;
+            com = center_of_mass(model, &mut self.data, q);
+            if it < self.iterations {
+                let e = com_xy - Vector2::new(com.x, com.y);
+                let el = Vector2::new(c * e.x + s * e.y, -s * e.x + c * e.y);
+                *offset += self.jinv * el;
+            }
+        }
+        Ok(com)
     }
 
     /// Realise the planned horizontal CoM `com_xy` with the given soles: writes the base

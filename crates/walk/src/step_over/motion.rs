@@ -1,29 +1,26 @@
-//! [`Realiser`]: the two-stage realisation of a walk with a time-varying waist height and
-//! custom swing paths, built from the pattern generator's own parts.
+//! [`Realiser`]: the batch realisation of a walk with a time-varying waist height and
+//! custom swing paths, built from the pattern generator's own parts, for the planner's
+//! search; [`StepOverShaping`]: the same shaping as hooks of the streaming
+//! [`crate::WalkGenerator`], which realises the final motion ([`Realiser::run_streaming`]).
 //!
-//! The streaming [`crate::WalkGenerator`] keeps the waist at a constant height and uses the
-//! standard swing profile. Until it has hooks for both (see the module doc of
-//! [`crate::step_over`]), this batch pipeline composes the same building blocks in the same
-//! order: the [`Timeline`] (ZMP reference, soles, phases), the first
-//! [`PreviewController`] on the cart-table of **nominal** height `z_c`, the
-//! whole-body realisation of [`WholeBody`] (the same waist-from-CoM rule, offset and
-//! refinement, but with the waist height moved by `Δz(t)` and the swing sole of the
-//! crossing steps replaced by a [`CrossingSwing`], which may pitch: `WholeBody::realise`
-//! takes flat soles and a constant waist height, so the placement is redone here with
-//! the same [`LegIk`]), the multi-body ZMP
-//! ([`model::multibody_zmp`], `v` and `a` by central differences of `q`), and the second
-//! preview controller on the ZMP error, whose CoM correction is realised again. Being a
-//! batch, it sees the whole reference and needs no priming stand.
+//! The batch pipeline composes the generator's building blocks in the same order: the
+//! [`Timeline`] (ZMP reference, soles, phases), the first [`PreviewController`] on the
+//! cart-table of **nominal** height `z_c`, the whole-body realisation (the waist-from-CoM
+//! rule, offset and refinement of [`WholeBody`], with the waist height moved by `Δz(t)` and
+//! the swing sole of the crossing steps replaced by a [`CrossingSwing`], which may pitch),
+//! the multi-body ZMP ([`model::multibody_zmp`], `v` and `a` by central differences of
+//! `q`), and the second preview controller on the ZMP error, whose CoM correction is
+//! realised again. Being a batch, it sees the whole reference and needs no priming stand;
+//! its stage-1 checks at strided ticks are what makes the search cheap.
 
-use nalgebra::{DVector, Matrix2, Rotation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{DVector, Vector2, Vector3};
 
-use model::ik::LegIk;
 use model::{Data, Model, Se3, center_of_mass, forward_kinematics, multibody_zmp};
 
 use super::collision::LegCollision;
 use super::{ComHeightProfile, CrossingSwing, Obstacle, StepOverError};
 use crate::footsteps::{Footstep, PlanSpec, Pose2, sole_rect};
-use crate::generator::WalkSample;
+use crate::generator::{Shaping, WalkGenerator, WalkSample};
 use crate::params::WalkParams;
 use crate::polygon::ConvexPolygon;
 use crate::preview::{CartTable, PreviewController, PreviewGains};
@@ -103,6 +100,14 @@ pub struct SwingTorque {
     pub limit: f64,
     /// Time (s).
     pub t: f64,
+}
+
+/// A pattern-generator error as a step-over constraint (with its time).
+fn map_walk(e: crate::WalkError, dt: f64) -> StepOverError {
+    match e {
+        crate::WalkError::Realisation { tick, source, .. } => map_model(source, tick as f64 * dt),
+        other => StepOverError::Walk(other),
+    }
 }
 
 impl StepOverMotion {
@@ -210,11 +215,8 @@ pub struct Realiser {
     model: Model,
     params: WalkParams,
     gains: PreviewGains,
+    wb: WholeBody,
     offset0: Vector2<f64>,
-    jinv: Matrix2<f64>,
-    left_ik: LegIk,
-    right_ik: LegIk,
-    qleg: [f64; 6],
     data: Data,
     q0: DVector<f64>,
     waist_z0: f64,
@@ -256,6 +258,90 @@ fn map_model(e: model::ModelError, t: f64) -> StepOverError {
             t,
         },
         other => StepOverError::Model(other),
+    }
+}
+
+/// The step-over's [`Shaping`] of the streaming [`WalkGenerator`]: the waist height
+/// profile and the crossing swing paths (in place of the standard swing during the swing
+/// ticks of their steps).
+#[derive(Clone, Debug)]
+pub struct StepOverShaping {
+    /// The height profile (offsets from the nominal height).
+    pub height: ComHeightProfile,
+    /// The crossing swing paths `(step index, path)`.
+    pub swings: Vec<(usize, CrossingSwing)>,
+    /// Per step: `(first tick, number of ticks)` of its swing ([`Reference::swing_ticks`]).
+    pub swing_ticks: Vec<(usize, usize)>,
+    /// Per step: the swinging foot.
+    pub feet: Vec<crate::Foot>,
+}
+
+impl StepOverShaping {
+    /// The shaping of the plan whose reference is `r`.
+    pub fn new(r: &Reference, height: &ComHeightProfile, swings: &Swings) -> Self {
+        Self {
+            height: height.clone(),
+            swings: swings.to_vec(),
+            swing_ticks: r.swing_ticks.clone(),
+            feet: r.timeline.steps().iter().map(|s| s.foot).collect(),
+        }
+    }
+
+    /// The soles at tick `k` of reference sample `s`: `(left, right, left placement,
+    /// right placement)` with the crossing paths in place of the standard swing.
+    pub fn feet_at(&self, k: usize, s: &RefSample) -> (FootPose, FootPose, Se3, Se3) {
+        shaped_feet(&self.swing_ticks, &self.swings, |i| self.feet[i], k, s)
+    }
+}
+
+/// The soles at tick `k` of reference sample `s` with the crossing paths `swings` in place
+/// of the standard swing during their swing ticks: `(left, right, left placement, right
+/// placement)` (`foot_of(i)`: the swinging foot of step `i`). Does not allocate.
+fn shaped_feet(
+    swing_ticks: &[(usize, usize)],
+    swings: &Swings,
+    foot_of: impl Fn(usize) -> crate::Foot,
+    k: usize,
+    s: &RefSample,
+) -> (FootPose, FootPose, Se3, Se3) {
+    let (mut left, mut right) = (s.left, s.right);
+    let (mut ml, mut mr) = (sole_placement(&left), sole_placement(&right));
+    for (i, path) in swings {
+        let (k0, len) = swing_ticks[*i];
+        if k >= k0 && k < k0 + len {
+            let tau = (k - k0) as f64 / len as f64;
+            let (x, y, z, yaw) = path.pose(tau);
+            let f = FootPose { x, y, z, yaw };
+            match foot_of(*i) {
+                crate::Foot::Left => {
+                    left = f;
+                    ml = path.sole(tau);
+                }
+                crate::Foot::Right => {
+                    right = f;
+                    mr = path.sole(tau);
+                }
+            }
+        }
+    }
+    (left, right, ml, mr)
+}
+
+impl Shaping for StepOverShaping {
+    fn height_offset(&self, t: f64) -> (f64, f64, f64) {
+        (
+            self.height.offset(t),
+            self.height.velocity(t),
+            self.height.acceleration(t),
+        )
+    }
+
+    fn soles(&self, k: usize, r: &RefSample) -> Option<(FootPose, FootPose, Se3, Se3)> {
+        let active = self.swings.iter().any(|(i, _)| {
+            let (k0, len) = self.swing_ticks[*i];
+            k >= k0 && k < k0 + len
+        });
+        active.then(|| self.feet_at(k, r))
     }
 }
 
@@ -313,10 +399,7 @@ impl Realiser {
             gains,
             waist_z0: wb.waist_z,
             offset0: wb.offset0,
-            jinv: wb.jacobian_inverse(),
-            left_ik: LegIk::new(model, LEFT_LEG.0, LEFT_LEG.1)?,
-            right_ik: LegIk::new(model, RIGHT_LEG.0, RIGHT_LEG.1)?,
-            qleg: [0.0; 6],
+            wb,
             data,
             q0: q0.clone(),
             ground_z,
@@ -397,58 +480,9 @@ impl Realiser {
         swings: &Swings,
     ) -> (FootPose, FootPose, Support, Se3, Se3) {
         let s = &r.refs[k];
-        let (mut left, mut right) = (s.left, s.right);
-        let (mut ml, mut mr) = (sole_placement(&left), sole_placement(&right));
-        for (i, path) in swings {
-            let (k0, len) = r.swing_ticks[*i];
-            if k >= k0 && k < k0 + len {
-                let tau = (k - k0) as f64 / len as f64;
-                let (x, y, z, yaw) = path.pose(tau);
-                let f = FootPose { x, y, z, yaw };
-                match r.timeline.steps()[*i].foot {
-                    crate::Foot::Left => {
-                        left = f;
-                        ml = path.sole(tau);
-                    }
-                    crate::Foot::Right => {
-                        right = f;
-                        mr = path.sole(tau);
-                    }
-                }
-            }
-        }
+        let steps = r.timeline.steps();
+        let (left, right, ml, mr) = shaped_feet(&r.swing_ticks, swings, |i| steps[i].foot, k, s);
         (left, right, s.support, ml, mr)
-    }
-
-    /// Waist at `waist_xy` (height `waist_z`, yaw `yaw`), legs from the IK: writes the base
-    /// and the legs of `q`.
-    #[allow(clippy::too_many_arguments)]
-    fn place(
-        &mut self,
-        waist_xy: &Vector2<f64>,
-        yaw: f64,
-        waist_z: f64,
-        left: &Se3,
-        right: &Se3,
-        q: &mut DVector<f64>,
-        t: f64,
-    ) -> Result<(), StepOverError> {
-        let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
-        let waist = Se3::new(*rot.matrix(), Vector3::new(waist_xy.x, waist_xy.y, waist_z));
-        for (ik, sole) in [(&self.left_ik, left), (&self.right_ik, right)] {
-            ik.solve(&waist, sole, &mut self.qleg)
-                .map_err(|e| map_model(e, t))?;
-            ik.write_into(&self.qleg, q);
-        }
-        let quat = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
-        q[0] = waist_xy.x;
-        q[1] = waist_xy.y;
-        q[2] = waist_z;
-        q[3] = quat.w;
-        q[4] = quat.i;
-        q[5] = quat.j;
-        q[6] = quat.k;
-        Ok(())
     }
 
     /// Realise the horizontal CoM `com` at tick `k` with the waist lowered by the height
@@ -467,23 +501,14 @@ impl Realiser {
     ) -> Result<(f64, usize), StepOverError> {
         let t = k as f64 * self.params.dt;
         let (left, right, _, ml, mr) = self.feet(r, k, swings);
-        let waist_z = self.waist_z0 + height.offset(t);
-        // as WholeBody::realise: waist = com + Rz(yaw) offset, offset refined so that the
-        // model's horizontal CoM is the planned one (see crate::wholebody)
+        // the generator's whole-body layer, with the waist lowered and the shaped soles
+        self.wb.waist_z = self.waist_z0 + height.offset(t);
         let yaw = mean_yaw(left.yaw, right.yaw);
-        let (sn, cs) = yaw.sin_cos();
-        let iterations = self.params.com_iterations;
-        for it in 0..=iterations {
-            let o = Vector2::new(cs * offset.x - sn * offset.y, sn * offset.x + cs * offset.y);
-            let waist = com + o;
-            self.place(&waist, yaw, waist_z, &ml, &mr, q, t)?;
-            if it < iterations {
-                let c = center_of_mass(&self.model, &mut self.data, q);
-                let e = com - Vector2::new(c.x, c.y);
-                let el = Vector2::new(cs * e.x + sn * e.y, -sn * e.x + cs * e.y);
-                *offset += self.jinv * el;
-            }
-        }
+        let res = self
+            .wb
+            .realise_soles(&self.model, com, yaw, &ml, &mr, offset, q, k);
+        self.wb.waist_z = self.waist_z0;
+        res.map_err(|e| map_walk(e, self.params.dt))?;
         if let Some(min) = checks.min_knee {
             for (i, &iq) in self.knees.iter().enumerate() {
                 if q[iq] < min {
@@ -708,6 +733,91 @@ impl Realiser {
         Ok(StepOverMotion {
             samples,
             footsteps: r.timeline.steps().to_vec(),
+            com_height: self.zc,
+            ground_z: self.ground_z,
+            links,
+            swing_torque,
+        })
+    }
+
+    /// The final motion of `plan` (whose reference is `r`) from the streaming
+    /// [`WalkGenerator`] with the [`StepOverShaping`] of `height` and `swings` (both
+    /// preview stages unless the walk parameters say one), checked at every tick: leg IK
+    /// (reach, joint limits), knee stretch and clearance, as [`Realiser::run`] does.
+    pub fn run_streaming(
+        &mut self,
+        plan: &PlanSpec,
+        r: &Reference,
+        height: &ComHeightProfile,
+        swings: &Swings,
+        checks: &Checks,
+        collision: Option<&LegCollision>,
+    ) -> Result<StepOverMotion, StepOverError> {
+        let dt = self.params.dt;
+        let shaping = std::sync::Arc::new(StepOverShaping::new(r, height, swings));
+        let mut g = WalkGenerator::with_shaping(&self.model, &self.params, plan, &self.q0, shaping)
+            .map_err(|e| map_walk(e, dt))?;
+        let mut samples = Vec::with_capacity(g.total_ticks());
+        let mut qs = Vec::with_capacity(g.total_ticks());
+        loop {
+            let s = match g.tick() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(e) => return Err(map_walk(e, dt)),
+            };
+            let t = s.t;
+            if let Some(min) = checks.min_knee {
+                for (i, &iq) in self.knees.iter().enumerate() {
+                    if s.q[iq] < min {
+                        return Err(StepOverError::KneeStretch {
+                            joint: KNEES[i].to_string(),
+                            angle: s.q[iq],
+                            min,
+                            t,
+                        });
+                    }
+                }
+            }
+            let (mut clearance, mut link) = (f64::INFINITY, None);
+            if let Some((obs, col, req)) = checks.obstacle {
+                forward_kinematics(&self.model, &mut self.data, &s.q);
+                let c = col.min_distance(&self.data, obs, self.ground_z);
+                if c.distance < req {
+                    return Err(StepOverError::Collision {
+                        link: col.link_name(c.geometry).to_string(),
+                        distance: c.distance,
+                        required: req,
+                        t,
+                    });
+                }
+                clearance = c.distance;
+                link = Some(c.geometry);
+            }
+            qs.push(s.q.clone());
+            samples.push(MotionSample {
+                index: s.index,
+                t,
+                q: s.q.clone(),
+                com: s.com,
+                zmp_ref: s.zmp_ref,
+                zmp_cart: s.zmp_cart,
+                zmp_first: s.zmp_first,
+                zmp: s.zmp,
+                left: s.left,
+                right: s.right,
+                support: s.support,
+                margin: s.margin,
+                clearance,
+                clearance_geometry: link,
+            });
+        }
+        let swing_torque = self.swing_torque(r, &qs);
+        let links: Vec<String> = collision
+            .map(|c| (0..c.len()).map(|i| c.link_name(i).to_string()).collect())
+            .unwrap_or_default();
+        Ok(StepOverMotion {
+            samples,
+            footsteps: g.footsteps().to_vec(),
             com_height: self.zc,
             ground_z: self.ground_z,
             links,
