@@ -34,6 +34,10 @@ pub struct Io {
     pub peers: Vec<String>,
     /// Incremented whenever `peers` changes.
     pub peers_epoch: u64,
+    /// True on the real clock (a Zenoh node), false on the in-process simulated clock.
+    /// A component may then let background work finish late instead of waiting for it
+    /// (in-process it must wait, so that runs stay deterministic).
+    pub realtime: bool,
 }
 
 impl Io {

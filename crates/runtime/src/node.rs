@@ -5,7 +5,24 @@
 //! `docs/protocol.md`), declares a liveliness token `walkvision/<robot>/alive/<component>`
 //! and watches the other tokens to see its peers appear and vanish. Payloads are decoded
 //! and validated in the subscriber callbacks; rejected ones are counted and logged, never
-//! delivered. The tick loop runs at the component's period with absolute deadlines.
+//! delivered.
+//!
+//! **Tick scheduling.** Tick `k` is due at `t0 + k T` (absolute deadlines, no drift). The
+//! loop sleeps to the deadline, minus `spin` which it busy-waits (the sleep is coarse: a
+//! woken thread may start 50-100 µs late, far more on a loaded machine). After a late tick
+//! it catches the missed ticks up, each at least `T / 2` after the previous one, so that a
+//! component's time keeps up with the real clock without a burst; when it falls more than
+//! `max_lag` behind it drops the missed ticks and resynchronises (counted as an overrun,
+//! the dropped ticks as `skipped`).
+//!
+//! **Real-time priority.** With `rt_priority` set, the node puts every thread of its
+//! process (its tick loop, Zenoh's I/O threads, background builds) under the Linux
+//! `SCHED_FIFO` policy at that priority, through util-linux's `chrt` (which needs
+//! `CAP_SYS_NICE`, e.g. root); without it the loop competes with every other process and
+//! is descheduled for tens of ms on a loaded machine. Failure is reported, not fatal.
+//!
+//! **Interrupts.** [`stop_on_interrupt`] makes SIGINT/SIGTERM set the node's stop flag:
+//! the loop ends, the component stops, the MCAP file is finalised and the report made.
 
 use std::collections::BTreeSet;
 use std::path::PathBuf;
@@ -205,6 +222,11 @@ pub struct NodeOptions {
     pub stop: Arc<AtomicBool>,
     /// Busy-wait this long before each deadline (after sleeping) to cut wake-up jitter.
     pub spin: Duration,
+    /// Fall at most this far behind the schedule before dropping ticks (see the module
+    /// documentation).
+    pub max_lag: Duration,
+    /// Run under `SCHED_FIFO` at this priority (1-99; see the module documentation).
+    pub rt_priority: Option<u8>,
     /// Print peer appear/vanish events on stderr.
     pub verbose: bool,
 }
@@ -219,13 +241,17 @@ impl NodeOptions {
             record: None,
             stop: Arc::new(AtomicBool::new(false)),
             spin: Duration::from_micros(0),
+            max_lag: Duration::from_millis(100),
+            rt_priority: None,
             verbose: true,
         }
     }
 }
 
-/// Period statistics of a real-time loop (tick start-to-start interval minus the period).
+/// Period statistics of a real-time loop (tick start-to-start interval minus the period),
+/// and how late the ticks started against their absolute deadlines.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(default)]
 pub struct JitterStats {
     /// Intervals measured.
     pub samples: u64,
@@ -235,28 +261,55 @@ pub struct JitterStats {
     pub p99_us: f64,
     /// Largest |interval - period| (µs).
     pub max_us: f64,
-    /// Ticks that started more than one period late.
+    /// Times the loop fell more than `max_lag` behind and resynchronised.
     pub overruns: u64,
+    /// Ticks dropped by those resynchronisations.
+    pub skipped: u64,
+    /// Median start delay after the deadline (µs).
+    pub late_p50_us: f64,
+    /// 99th percentile start delay after the deadline (µs).
+    pub late_p99_us: f64,
+    /// Largest start delay after the deadline (µs).
+    pub late_max_us: f64,
+}
+
+/// Quantile `p` of sorted nanoseconds, in µs (0 when empty).
+fn quantile_us(sorted_ns: &[u64], p: f64) -> f64 {
+    if sorted_ns.is_empty() {
+        return 0.0;
+    }
+    let i = ((sorted_ns.len() - 1) as f64 * p).round() as usize;
+    sorted_ns[i] as f64 / 1e3
 }
 
 impl JitterStats {
     /// Statistics of absolute period errors `errs_ns`.
     pub fn from_errors(errs_ns: &mut [u64], overruns: u64) -> Self {
         if errs_ns.is_empty() {
-            return Self::default();
+            return Self {
+                overruns,
+                ..Self::default()
+            };
         }
         errs_ns.sort_unstable();
-        let q = |p: f64| {
-            let i = ((errs_ns.len() - 1) as f64 * p).round() as usize;
-            errs_ns[i] as f64 / 1e3
-        };
         Self {
             samples: errs_ns.len() as u64,
-            p50_us: q(0.5),
-            p99_us: q(0.99),
-            max_us: q(1.0),
+            p50_us: quantile_us(errs_ns, 0.5),
+            p99_us: quantile_us(errs_ns, 0.99),
+            max_us: quantile_us(errs_ns, 1.0),
             overruns,
+            ..Self::default()
         }
+    }
+
+    /// Adds the start delays `late_ns` (after the deadlines) and the dropped tick count.
+    pub fn with_lateness(mut self, late_ns: &mut [u64], skipped: u64) -> Self {
+        late_ns.sort_unstable();
+        self.late_p50_us = quantile_us(late_ns, 0.5);
+        self.late_p99_us = quantile_us(late_ns, 0.99);
+        self.late_max_us = quantile_us(late_ns, 1.0);
+        self.skipped = skipped;
+        self
     }
 }
 
@@ -282,6 +335,12 @@ pub struct NodeReport {
     pub rejected: RejectionCounts,
     /// Every peer component seen alive at some point.
     pub peers_seen: Vec<String>,
+    /// Whether the process ran under `SCHED_FIFO` ([`NodeOptions::rt_priority`]).
+    #[serde(default)]
+    pub rt_priority: Option<u8>,
+    /// Whether the node was stopped by its stop flag (e.g. SIGINT) rather than its duration.
+    #[serde(default)]
+    pub interrupted: bool,
     /// The component's own summary.
     pub summary: serde_json::Value,
 }
@@ -300,6 +359,47 @@ pub fn process_cpu_seconds() -> f64 {
     let tick = |i: usize| f.get(i).and_then(|x| x.parse::<f64>().ok()).unwrap_or(0.0);
     // f[0] is field 3 (state); utime = field 14 -> f[11], stime = field 15 -> f[12].
     (tick(11) + tick(12)) / 100.0
+}
+
+/// Puts every thread of this process under `SCHED_FIFO` at `priority` (1-99) with
+/// util-linux's `chrt`.
+pub fn set_realtime_priority(priority: u8) -> Result<()> {
+    let err = |reason: String| RuntimeError::Transport {
+        what: format!("real-time priority {priority}"),
+        reason,
+    };
+    if !(1..=99).contains(&priority) {
+        return Err(err("must be in 1..=99".into()));
+    }
+    let out = std::process::Command::new("chrt")
+        .args(["--fifo", "--all-tasks", "--pid"])
+        .arg(priority.to_string())
+        .arg(std::process::id().to_string())
+        .output()
+        .map_err(|e| err(format!("running chrt: {e}")))?;
+    if !out.status.success() {
+        return Err(err(format!(
+            "chrt failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
+    }
+    Ok(())
+}
+
+/// Makes SIGINT (Ctrl-C) and SIGTERM set `stop`, so that [`run_node`] ends cleanly: the
+/// component's `stop`, the MCAP file finalised, the report returned. A second signal
+/// while stopping exits at once (status 130). Call once per process.
+pub fn stop_on_interrupt(stop: Arc<AtomicBool>) -> Result<()> {
+    ctrlc::set_handler(move || {
+        if stop.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+    })
+    .map_err(|e| RuntimeError::Transport {
+        what: "SIGINT/SIGTERM handler".into(),
+        reason: e.to_string(),
+    })
 }
 
 fn unix_ns() -> u64 {
@@ -324,6 +424,17 @@ pub fn run_node(mut task: Box<dyn Task>, opts: &NodeOptions) -> Result<NodeRepor
     let name = spec.name.clone();
     let robot = opts.robot.clone();
     let session = opts.zenoh.open()?;
+    // After the session opened, so that Zenoh's threads are raised too.
+    let rt_priority = match opts.rt_priority {
+        Some(p) => match set_realtime_priority(p) {
+            Ok(()) => Some(p),
+            Err(e) => {
+                eprintln!("[{name}] {e}; running at normal priority");
+                None
+            }
+        },
+        None => None,
+    };
     let shared = Arc::new(Shared {
         staging: Mutex::new(Mailbox::default()),
         rejections: Rejections::default(),
@@ -418,20 +529,25 @@ pub fn run_node(mut task: Box<dyn Task>, opts: &NodeOptions) -> Result<NodeRepor
         Some(p) => Some(Recorder::create(p, &robot)?),
         None => None,
     };
-    let mut io = Io::default();
+    let mut io = Io {
+        realtime: true,
+        ..Io::default()
+    };
     let mut seq = vec![0u64; Topic::ALL.len()];
     let mut published = vec![0u64; Topic::ALL.len()];
     let mut received = vec![0u64; Topic::ALL.len()];
     let mut buf: Vec<u8> = Vec::with_capacity(8192);
     let period = Duration::from_nanos(spec.period_ns);
     let max_samples = 2_000_000usize;
-    let mut errs: Vec<u64> = Vec::with_capacity(
-        opts.duration
-            .map(|d| (d.as_nanos() / spec.period_ns.max(1) as u128) as usize + 16)
-            .unwrap_or(100_000)
-            .min(max_samples),
-    );
+    let cap = opts
+        .duration
+        .map(|d| (d.as_nanos() / spec.period_ns.max(1) as u128) as usize + 16)
+        .unwrap_or(100_000)
+        .min(max_samples);
+    let mut errs: Vec<u64> = Vec::with_capacity(cap);
+    let mut late: Vec<u64> = Vec::with_capacity(cap);
     let mut overruns = 0u64;
+    let mut skipped = 0u64;
     let mut peers_epoch_seen = u64::MAX;
     let cpu0 = process_cpu_seconds();
     let t_start = Instant::now();
@@ -498,21 +614,37 @@ pub fn run_node(mut task: Box<dyn Task>, opts: &NodeOptions) -> Result<NodeRepor
 
     cycle(&mut task, &mut io, 0)?;
     let mut ticks = 0u64;
-    let mut deadline = Instant::now();
+    let t_sched = Instant::now();
+    // Schedule index of the next tick: due at t_sched + k T.
+    let mut k: u64 = 0;
+    let period_ns = spec.period_ns.max(1);
+    let min_gap = period / 2;
+    let max_lag_ns = opts.max_lag.as_nanos() as u64;
     let mut last_start: Option<Instant> = None;
     let end = opts.duration.map(|d| t_start + d);
+    let mut interrupted = false;
     loop {
-        if opts.stop.load(Ordering::Relaxed) || end.is_some_and(|e| Instant::now() >= e) {
+        if opts.stop.load(Ordering::Relaxed) {
+            interrupted = true;
             break;
         }
-        // Sleep to the deadline, then spin the last bit.
+        if end.is_some_and(|e| Instant::now() >= e) {
+            break;
+        }
+        let deadline = t_sched + Duration::from_nanos(k.saturating_mul(period_ns));
+        // Catching up: never closer than T/2 to the previous tick.
+        let target = match last_start {
+            Some(prev) => deadline.max(prev + min_gap),
+            None => deadline,
+        };
+        // Sleep to the target, then spin the last bit.
         let now = Instant::now();
-        if deadline > now {
-            let wait = deadline - now;
+        if target > now {
+            let wait = target - now;
             if wait > opts.spin {
                 std::thread::sleep(wait - opts.spin);
             }
-            while Instant::now() < deadline {
+            while Instant::now() < target {
                 std::hint::spin_loop();
             }
         }
@@ -522,16 +654,22 @@ pub fn run_node(mut task: Box<dyn Task>, opts: &NodeOptions) -> Result<NodeRepor
         {
             let dt = started.duration_since(prev).as_nanos() as i128;
             errs.push((dt - period.as_nanos() as i128).unsigned_abs() as u64);
+            late.push(started.saturating_duration_since(deadline).as_nanos() as u64);
         }
         last_start = Some(started);
         cycle(&mut task, &mut io, 1)?;
         ticks += 1;
-        deadline += period;
-        let after = Instant::now();
-        if after > deadline + period {
-            // Fell more than a period behind: skip the missed ticks rather than burst.
+        k += 1;
+        // Too far behind: drop the missed ticks and resynchronise.
+        let behind = Instant::now()
+            .saturating_duration_since(t_sched)
+            .as_nanos()
+            .saturating_sub(u128::from(k) * u128::from(period_ns));
+        if behind > u128::from(max_lag_ns) {
+            let drop = (behind / u128::from(period_ns)) as u64;
             overruns += 1;
-            deadline = after;
+            skipped += drop;
+            k += drop;
         }
     }
     cycle(&mut task, &mut io, 2)?;
@@ -546,7 +684,7 @@ pub fn run_node(mut task: Box<dyn Task>, opts: &NodeOptions) -> Result<NodeRepor
     if let Some(r) = recorder.take() {
         r.finish()?;
     }
-    let jitter = JitterStats::from_errors(&mut errs, overruns);
+    let jitter = JitterStats::from_errors(&mut errs, overruns).with_lateness(&mut late, skipped);
     let by_name = |v: &[u64]| -> Vec<(String, u64)> {
         Topic::ALL
             .iter()
@@ -569,6 +707,8 @@ pub fn run_node(mut task: Box<dyn Task>, opts: &NodeOptions) -> Result<NodeRepor
         published: by_name(&published),
         rejected: shared.rejections.snapshot(),
         peers_seen,
+        rt_priority,
+        interrupted,
         summary: task.summary(),
     })
 }

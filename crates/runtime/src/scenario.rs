@@ -3,6 +3,7 @@
 //! ([`run_in_process`]) or distributed (one `walkvision serve KIND` process per component).
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
@@ -42,6 +43,9 @@ pub struct DistributedConfig {
     pub zenoh: ZenohOptions,
     /// Extra seconds the robot runs before and after the others.
     pub margin_s: f64,
+    /// Run the robot and the motion generator under `SCHED_FIFO` at this priority
+    /// (`walkvision serve --rt-priority`; needs CAP_SYS_NICE, else a warning).
+    pub rt_priority: Option<u8>,
 }
 
 /// A scenario file.
@@ -135,6 +139,9 @@ pub struct RunSummary {
     pub fallen: bool,
     /// MCAP log, if written.
     pub mcap: Option<PathBuf>,
+    /// Stopped early by the stop flag (SIGINT); the log is complete up to `sim_s`.
+    #[serde(default)]
+    pub interrupted: bool,
 }
 
 /// Builds the in-process scheduler of `scenario`.
@@ -151,7 +158,18 @@ pub fn build_in_process(scenario: &Scenario) -> Result<InProcess> {
 pub fn run_in_process(
     scenario: &Scenario,
     out_dir: Option<&Path>,
+    progress: impl FnMut(f64),
+) -> Result<RunSummary> {
+    run_in_process_until(scenario, out_dir, progress, &AtomicBool::new(false))
+}
+
+/// [`run_in_process`] that also ends (cleanly: components stopped, log finalised, summary
+/// written) as soon as `stop` is set, e.g. by SIGINT ([`crate::node::stop_on_interrupt`]).
+pub fn run_in_process_until(
+    scenario: &Scenario,
+    out_dir: Option<&Path>,
     mut progress: impl FnMut(f64),
+    stop: &AtomicBool,
 ) -> Result<RunSummary> {
     let mut sched = build_in_process(scenario)?;
     if let Some(d) = out_dir {
@@ -160,7 +178,17 @@ pub fn run_in_process(
     let t0 = Instant::now();
     let end_ns = (scenario.duration_s * 1e9).round() as u64;
     sched.start()?;
-    sched.run_until(end_ns, 10_000_000, |t| progress(t as f64 * 1e-9))?;
+    // In 10 ms slices of simulated time, checking the stop flag between them.
+    let slice_ns = 10_000_000u64;
+    let mut interrupted = false;
+    while sched.now_ns() < end_ns {
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+        let next = (sched.now_ns() / slice_ns + 1) * slice_ns;
+        sched.run_until(next.min(end_ns), slice_ns, |t| progress(t as f64 * 1e-9))?;
+    }
     let robot_name = scenario
         .components
         .iter()
@@ -205,6 +233,7 @@ pub fn run_in_process(
         final_q,
         fallen,
         mcap,
+        interrupted,
     };
     if let Some(d) = out_dir {
         let p = d.join("summary.json");

@@ -1,9 +1,9 @@
 //! Robot (the simulated HRP-2, `sim-robot`), motion generator (walk pattern generator +
 //! stabilizer) and footstep script as separate OS processes over Zenoh on 127.0.0.1. The
 //! test binary re-executes itself (`child_node`, ignored when run normally) to host each
-//! node. The two real-time walks are `#[ignore]`d (flaky on a loaded machine): run them
-//! with `cargo test --release -p walkvision-runtime --test multi_process -- --ignored
-//! --test-threads=1`.
+//! node. The robot and the motion generator run under SCHED_FIFO when the test may set it
+//! (root / CAP_SYS_NICE). The two real-time walks take 26 and 35 s: run them with
+//! `cargo test --release -p walkvision-runtime --test multi_process -- --test-threads=1`.
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -35,6 +35,7 @@ fn child_node() {
         o.zenoh.connect = vec![ep];
     }
     o.duration = Some(Duration::from_secs_f64(spec["duration"].as_f64().unwrap()));
+    o.rt_priority = spec["rt_priority"].as_u64().map(|p| p as u8);
     let r = run_node(task, &o).unwrap();
     std::fs::write(
         spec["report"].as_str().unwrap(),
@@ -43,9 +44,11 @@ fn child_node() {
     .unwrap();
 }
 
-/// The walk scenario, with the motion generator's sensor timeout raised from 20 to 300 ms:
-/// these tests share two cores with whatever else runs, and a robot process descheduled
-/// for tens of ms would (correctly) stop the walk. The 20 ms behaviour itself is tested
+/// The walk scenario, with the motion generator's sensor timeout and the robot's watchdog
+/// raised from 50 to 300 ms: these tests share two cores with whatever else runs, and even
+/// under SCHED_FIFO the processes are occasionally held up for up to ~100 ms (measured on
+/// the 2-core CI VM: tick lateness max 75-100 ms at real-time priority), which would
+/// (correctly) stop the walk or trip the watchdog. The 50 ms behaviour itself is tested
 /// in-process, on simulated time.
 /// The scene paths are made absolute (the child processes run in the crate directory).
 fn walk_scenario() -> Scenario {
@@ -56,13 +59,15 @@ fn walk_scenario() -> Scenario {
     sc.components[1].config["engine"]["scene"] = scene;
     let mg = sc.components[1].config.as_table_mut().unwrap();
     mg.insert("sensor_timeout_ms".into(), toml::Value::Float(300.0));
-    // Starting a walk builds the pattern generator (gains, `2 N_L + 2` priming ticks): one
-    // motion-generator tick of tens of ms, more on a loaded machine; the robot's watchdog
-    // is raised so that such a tick does not count as a dead motion generator.
     let robot = sc.components[0].config.as_table_mut().unwrap();
     robot.insert("watchdog_ms".into(), toml::Value::Float(300.0));
     sc
 }
+
+/// The robot and the motion generator run under SCHED_FIFO (as a real controller would):
+/// at normal priority, a machine loaded by other work deschedules them for 100-400 ms.
+/// Without CAP_SYS_NICE the nodes warn and run at normal priority.
+const RT_PRIORITY: Option<u8> = Some(20);
 
 const SCENE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenes/empty_room.toml");
 
@@ -121,6 +126,7 @@ impl Node {
             "listen": listen,
             "duration": secs,
             "report": report.display().to_string(),
+            "rt_priority": RT_PRIORITY.filter(|_| kind != "footstep-script"),
         });
         let child = Command::new(std::env::current_exe().unwrap())
             .args([
@@ -143,6 +149,75 @@ impl Node {
     }
 }
 
+/// The test's own Zenoh session: the latest walking status and robot state.
+struct Watcher {
+    _session: zenoh::Session,
+    _subs: Vec<zenoh::pubsub::Subscriber<()>>,
+    latest: std::sync::Arc<std::sync::Mutex<(serde_json::Value, serde_json::Value)>>,
+}
+
+impl Watcher {
+    fn connect(port: u16) -> Watcher {
+        use zenoh::Wait;
+        let o = runtime::node::ZenohOptions {
+            connect: vec![format!("tcp/127.0.0.1:{port}")],
+            ..Default::default()
+        };
+        let session = o.open().unwrap();
+        let latest = std::sync::Arc::new(std::sync::Mutex::new((
+            serde_json::Value::Null,
+            serde_json::Value::Null,
+        )));
+        let mut subs = Vec::new();
+        for (topic, slot) in [("walk_status", 0), ("state", 1)] {
+            let l = std::sync::Arc::clone(&latest);
+            let sub = session
+                .declare_subscriber(format!("walkvision/hrp2/{topic}"))
+                .callback(move |sample| {
+                    let bytes = sample.payload().to_bytes();
+                    if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes)
+                        && let Ok(mut g) = l.lock()
+                    {
+                        if slot == 0 {
+                            g.0 = v;
+                        } else {
+                            g.1 = v;
+                        }
+                    }
+                })
+                .wait()
+                .unwrap();
+            subs.push(sub);
+        }
+        Watcher {
+            _session: session,
+            _subs: subs,
+            latest,
+        }
+    }
+    /// Polls until `cond(status, state)` holds; false on timeout.
+    fn wait(
+        &self,
+        timeout: Duration,
+        cond: impl Fn(&serde_json::Value, &serde_json::Value) -> bool,
+    ) -> bool {
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < timeout {
+            {
+                let g = self.latest.lock().unwrap();
+                if cond(&g.0, &g.1) {
+                    return true;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        false
+    }
+    fn robot_fallen(&self) -> bool {
+        self.latest.lock().unwrap().1["fallen"] == true
+    }
+}
+
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
@@ -162,13 +237,16 @@ fn max_abs_diff(a: &serde_json::Value, b: &[f64]) -> f64 {
 
 fn print_perf(r: &NodeReport) {
     eprintln!(
-        "{}: {} ticks, period error p50 {:.0} us p99 {:.0} us max {:.0} us, {} overruns, cpu {:.2} s in {:.2} s ({:.0}%)",
+        "{}: {} ticks, period error p50 {:.0} us p99 {:.0} us max {:.0} us, lateness p99 {:.0} us max {:.0} us, {} overruns ({} ticks dropped), cpu {:.2} s in {:.2} s ({:.0}%)",
         r.component,
         r.ticks,
         r.jitter.p50_us,
         r.jitter.p99_us,
         r.jitter.max_us,
+        r.jitter.late_p99_us,
+        r.jitter.late_max_us,
         r.jitter.overruns,
+        r.jitter.skipped,
         r.cpu_s,
         r.wall_s,
         100.0 * r.cpu_s / r.wall_s
@@ -176,9 +254,6 @@ fn print_perf(r: &NodeReport) {
 }
 
 #[test]
-#[ignore = "real-time 22-25 s walk of the simulated HRP-2 over Zenoh: passes on an idle \
-            machine, flaky when the 2 cores are shared (a descheduled motion generator stalls \
-            the plan mid-step); run with --ignored"]
 fn separate_processes_walk_ten_steps_like_in_process() {
     let _g = serial();
     let sc = walk_scenario();
@@ -215,9 +290,6 @@ fn separate_processes_walk_ten_steps_like_in_process() {
 }
 
 #[test]
-#[ignore = "real-time 22-25 s walk of the simulated HRP-2 over Zenoh: passes on an idle \
-            machine, flaky when the 2 cores are shared (a descheduled motion generator stalls \
-            the plan mid-step); run with --ignored"]
 fn killed_motion_generator_robot_holds_and_restarted_one_walks_on() {
     let _g = serial();
     let sc = walk_scenario();
@@ -227,16 +299,26 @@ fn killed_motion_generator_robot_holds_and_restarted_one_walks_on() {
     std::thread::sleep(Duration::from_millis(700));
     let script = Node::spawn(&sc, 2, port, false, 31.5, "k-script");
     let mut mg1 = Node::spawn(&sc, 1, port, false, 40.0, "k-mg1");
-    // The 4th swing runs 9.0-10.4 s after the motion generator's start (plus its start-up):
-    // kill it there, one foot in the air.
-    std::thread::sleep(Duration::from_millis(9500));
+    // Kill it 0.2 s into the 4th swing (as the in-process test does), one foot in the air,
+    // found from its walking status rather than from a guess of its start-up time.
+    let watch = Watcher::connect(port);
+    let swing = watch.wait(Duration::from_secs(30), |st, _| {
+        st["steps_done"] == 3 && st["support"] != "double"
+    });
+    assert!(swing, "the 4th swing never came");
+    std::thread::sleep(Duration::from_millis(200));
     mg1.child.kill().unwrap(); // SIGKILL, mid-walk
     let _ = mg1.child.wait();
+    let fallen_at_kill = watch.robot_fallen();
+    assert!(!fallen_at_kill, "the robot fell before the kill");
     std::thread::sleep(Duration::from_millis(1000));
+    assert!(!watch.robot_fallen(), "the robot fell while holding");
     // Restart: 2 s settle (foot down, CoM centred), then the remaining steps
     // (4.0 + 7 x 1.5 - 0.1 + 2.4 s for 7 of them).
     let mg2 = Node::spawn(&sc, 1, port, false, 20.0, "k-mg2");
     let (m2, s, r) = (mg2.join(), script.join(), robot.join());
+    print_perf(&r);
+    print_perf(&m2);
     eprintln!(
         "robot {}\nmg2 {}\nscript {}",
         r.summary, m2.summary, s.summary

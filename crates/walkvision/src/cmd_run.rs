@@ -1,15 +1,19 @@
 //! `walkvision run SCENARIO`: runs a scenario end to end, in-process and deterministic
 //! (default), or with `--distributed` as one `walkvision serve` child process per
-//! component talking over Zenoh on 127.0.0.1.
+//! component talking over Zenoh on 127.0.0.1. SIGINT (Ctrl-C) or SIGTERM ends either run
+//! cleanly: logs finalised, summary printed (the children of a distributed run are sent
+//! SIGINT and waited for).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use runtime::node::NodeReport;
-use runtime::scenario::{Scenario, run_in_process};
+use runtime::scenario::{Scenario, run_in_process_until};
 
 /// Arguments of `walkvision run`.
 #[derive(clap::Args, Debug)]
@@ -61,17 +65,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let out = &args.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    runtime::node::stop_on_interrupt(Arc::clone(&stop))?;
     if args.distributed {
-        run_distributed(&sc, Some(out), args.quiet)
+        run_distributed(&sc, Some(out), args.quiet, &stop)
     } else {
         let pb = bar((sc.duration_s * 1e3) as u64, args.quiet);
         pb.set_message("in-process (simulated time)");
-        let s = run_in_process(&sc, Some(out), |t| pb.set_position((t * 1e3) as u64))
+        let s = run_in_process_until(&sc, Some(out), |t| pb.set_position((t * 1e3) as u64), &stop)
             .with_context(|| format!("running scenario {}", sc.name))?;
         pb.finish_and_clear();
         println!(
-            "scenario {}: {:.2} s simulated in {:.3} s wall ({:.0}x real time)",
-            s.scenario, s.sim_s, s.wall_s, s.realtime_factor
+            "scenario {}: {:.2} s simulated in {:.3} s wall ({:.0}x real time){}",
+            s.scenario,
+            s.sim_s,
+            s.wall_s,
+            s.realtime_factor,
+            if s.interrupted { ", interrupted" } else { "" }
         );
         for (topic, n) in &s.messages {
             println!("  {topic:<14} {n:>8} messages");
@@ -103,7 +113,21 @@ struct Proc {
     report: PathBuf,
 }
 
-fn run_distributed(sc: &Scenario, out: Option<&Path>, quiet: bool) -> anyhow::Result<()> {
+/// Sends SIGINT to `pid` (util-linux/procps `kill`; std has no signal API).
+fn interrupt(pid: u32) {
+    let _ = Command::new("kill")
+        .arg("-INT")
+        .arg(pid.to_string())
+        .stderr(Stdio::null())
+        .status();
+}
+
+fn run_distributed(
+    sc: &Scenario,
+    out: Option<&Path>,
+    quiet: bool,
+    stop: &AtomicBool,
+) -> anyhow::Result<()> {
     let exe = std::env::current_exe().context("locating the walkvision executable")?;
     let work = match out {
         Some(d) => d.to_owned(),
@@ -154,6 +178,14 @@ fn run_distributed(sc: &Scenario, out: Option<&Path>, quiet: bool) -> anyhow::Re
             .arg("--report")
             .arg(&report)
             .stdout(Stdio::null());
+        if let Some(prio) = sc.distributed.rt_priority
+            && matches!(
+                entry.kind.as_str(),
+                "robot" | "sim-robot" | "motion-generator" | "test-motion-generator"
+            )
+        {
+            cmd.arg("--rt-priority").arg(prio.to_string());
+        }
         if out.is_some() {
             cmd.arg("--record").arg(work.join(format!("{name}.mcap")));
         }
@@ -176,7 +208,17 @@ fn run_distributed(sc: &Scenario, out: Option<&Path>, quiet: bool) -> anyhow::Re
         procs.len()
     ));
     let mut failed = Vec::new();
+    let mut interrupted = false;
     loop {
+        if !interrupted && stop.load(Ordering::Relaxed) {
+            // Ctrl-C in a terminal reaches the children too; a signal sent to this
+            // process alone is forwarded. Each child then finalises its log and report.
+            interrupted = true;
+            pb.set_message("interrupted: stopping the components");
+            for p in &procs {
+                interrupt(p.child.id());
+            }
+        }
         let mut running = 0;
         for p in &mut procs {
             if p.child.try_wait()?.is_none() {
@@ -200,9 +242,10 @@ fn run_distributed(sc: &Scenario, out: Option<&Path>, quiet: bool) -> anyhow::Re
     }
     pb.finish_and_clear();
     println!(
-        "scenario {} (distributed over {endpoint}): {:.1} s wall",
+        "scenario {} (distributed over {endpoint}): {:.1} s wall{}",
         sc.name,
-        t0.elapsed().as_secs_f64()
+        t0.elapsed().as_secs_f64(),
+        if interrupted { ", interrupted" } else { "" }
     );
     for p in &mut procs {
         let status = p.child.wait()?;
@@ -215,12 +258,13 @@ fn run_distributed(sc: &Scenario, out: Option<&Path>, quiet: bool) -> anyhow::Re
         let r: NodeReport = serde_json::from_str(&text)
             .with_context(|| format!("parsing {}", p.report.display()))?;
         println!(
-            "  {}: {} ticks, jitter p50 {:.0} us p99 {:.0} us max {:.0} us, cpu {:.2} s / {:.1} s, rejected {}",
+            "  {}: {} ticks, period error p50 {:.0} us p99 {:.0} us max {:.0} us, {} ticks dropped, cpu {:.2} s / {:.1} s, rejected {}",
             r.component,
             r.ticks,
             r.jitter.p50_us,
             r.jitter.p99_us,
             r.jitter.max_us,
+            r.jitter.skipped,
             r.cpu_s,
             r.wall_s,
             r.rejected.total()

@@ -1,5 +1,6 @@
 //! `walkvision serve KIND`: runs one component as its own process, on the real clock,
-//! talking over Zenoh (`walkvision/<robot>/<topic>`, see docs/protocol.md).
+//! talking over Zenoh (`walkvision/<robot>/<topic>`, see docs/protocol.md). SIGINT
+//! (Ctrl-C) or SIGTERM stops it cleanly: the MCAP file is finalised and the report printed.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -54,9 +55,18 @@ pub struct Args {
     /// Write the final report (JSON) to this file (it is always printed on stdout).
     #[arg(long)]
     pub report: Option<PathBuf>,
-    /// Busy-wait this many microseconds before each deadline to cut wake-up jitter.
+    /// Sleep to each deadline minus this many microseconds, then busy-wait (cuts wake-up
+    /// jitter at the price of CPU; see the README's runtime figures).
     #[arg(long, default_value_t = 0)]
     pub spin_us: u64,
+    /// Run under the Linux SCHED_FIFO policy at this priority (1-99; needs CAP_SYS_NICE):
+    /// keeps the control loop on time on a loaded machine.
+    #[arg(long)]
+    pub rt_priority: Option<u8>,
+    /// Fall at most this many ms behind the schedule (catching up at up to twice the
+    /// rate) before dropping the missed ticks.
+    #[arg(long, default_value_t = 100)]
+    pub max_lag_ms: u64,
 }
 
 /// Splits a config file into the component table and the `[zenoh]` options.
@@ -113,11 +123,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     opts.zenoh = zenoh;
     opts.record = args.record.clone();
     opts.spin = Duration::from_micros(args.spin_us);
+    opts.rt_priority = args.rt_priority;
+    opts.max_lag = Duration::from_millis(args.max_lag_ms);
+    runtime::node::stop_on_interrupt(opts.stop.clone())?;
     if let Some(d) = args.duration {
         anyhow::ensure!(d.is_finite() && d > 0.0, "--duration {d} must be > 0");
         opts.duration = Some(Duration::from_secs_f64(d));
     }
     let report = run_node(task, &opts).with_context(|| format!("serving {}", args.kind))?;
+    if report.interrupted {
+        eprintln!(
+            "[{}] interrupted: stopped after {:.1} s{}",
+            report.component,
+            report.wall_s,
+            match &args.record {
+                Some(p) => format!(", log {} finalised", p.display()),
+                None => String::new(),
+            }
+        );
+    }
     let json = serde_json::to_string(&report)?;
     if let Some(p) = &args.report {
         std::fs::write(p, &json).with_context(|| format!("writing {}", p.display()))?;

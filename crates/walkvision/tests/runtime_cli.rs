@@ -74,7 +74,7 @@ fn run_in_process_is_deterministic_and_walks_ten_steps() {
 
 /// The distributed launcher on the protocol scenario (the test gait on the servo robot):
 /// real processes, real Zenoh, the launcher's plumbing. The product walk over Zenoh is
-/// `crates/runtime/tests/multi_process.rs` (not yet reliable on a loaded 2-core machine).
+/// `crates/runtime/tests/multi_process.rs`.
 #[test]
 fn run_distributed_spawns_serve_processes_that_walk() {
     let _serial = serial();
@@ -140,4 +140,94 @@ fn serve_robot_publishes_at_its_rate_and_reports() {
     assert_eq!(r["summary"]["mode"], "waiting");
     let bad = exe().args(["serve", "no-such-component"]).output().unwrap();
     assert!(!bad.status.success());
+}
+
+/// Sends SIGINT to `child` (as Ctrl-C would) and waits for it, at most `secs`.
+fn interrupt_and_wait(child: &mut std::process::Child, secs: f64) -> std::process::ExitStatus {
+    let st = Command::new("kill")
+        .arg("-INT")
+        .arg(child.id().to_string())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let t0 = std::time::Instant::now();
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            return st;
+        }
+        if t0.elapsed().as_secs_f64() > secs {
+            let _ = child.kill();
+            panic!("no exit within {secs} s of SIGINT");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn sigint_stops_serve_cleanly_with_a_complete_mcap_and_report() {
+    let _serial = serial();
+    let d = tmp("sigint-serve");
+    std::fs::create_dir_all(&d).unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mcap = d.join("robot.mcap");
+    let report = d.join("robot.json");
+    let mut child = exe()
+        .args(["serve", "robot", "--listen"])
+        .arg(format!("tcp/127.0.0.1:{port}"))
+        .arg("--record")
+        .arg(&mcap)
+        .arg("--report")
+        .arg(&report)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let st = interrupt_and_wait(&mut child, 10.0);
+    assert!(st.success(), "exit status {st} after SIGINT");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["interrupted"], true, "{r}");
+    let ticks = r["ticks"].as_u64().unwrap();
+    assert!(ticks > 100, "{ticks} ticks");
+    // The MCAP file was finalised (summary and footer written): it reads back whole.
+    let msgs = runtime::record::read_mcap(&mcap).unwrap();
+    let sensors = msgs.iter().filter(|m| m.0.ends_with("/sensors")).count() as u64;
+    assert!(
+        sensors + 2 >= ticks && sensors > 100,
+        "{sensors} sensor messages for {ticks} ticks"
+    );
+}
+
+#[test]
+fn sigint_stops_an_in_process_run_with_a_complete_log_and_summary() {
+    let _serial = serial();
+    let d = tmp("sigint-run");
+    let mut child = exe()
+        .arg("run")
+        .arg(scenario())
+        .args(["--duration", "3600", "--quiet", "--out"])
+        .arg(&d)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    let st = interrupt_and_wait(&mut child, 20.0);
+    assert!(st.success(), "exit status {st} after SIGINT");
+    let s = summary(&d);
+    assert_eq!(s["interrupted"], true);
+    let sim_s = s["sim_s"].as_f64().unwrap();
+    assert!(sim_s > 0.0 && sim_s < 3600.0, "{sim_s}");
+    let msgs = runtime::record::read_mcap(&d.join("walk.mcap")).unwrap();
+    let last = msgs.iter().map(|m| m.1).max().unwrap();
+    assert!(
+        (last as f64 * 1e-9 - sim_s).abs() < 0.01,
+        "log ends at {} s, run at {sim_s} s",
+        last as f64 * 1e-9
+    );
 }

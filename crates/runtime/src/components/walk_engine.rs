@@ -10,19 +10,38 @@
 //!   soles (as in the scene's initial posture), which gives the standing configuration
 //!   `q_stand`. A standing generator (empty plan) is built from it, and the command blends
 //!   open loop from the measured joints to the feet-down posture over `settle_s`, then to
-//!   `q_stand` over another `settle_s`.
+//!   `q_stand` over another `settle_s`. The standing generator is built on a background
+//!   thread during the first blend (see *generator builds* below).
 //! - **Footstep requests** ([`FootstepRequest`], world sole poses): while a walk is being
 //!   generated they are appended ([`walk::WalkGenerator::append_steps`]); otherwise a new
 //!   generator is built from the current planned standing configuration with the request
-//!   as its plan (this one event allocates and runs the generator's priming, `2 N_L + 2`
-//!   internal ticks). A request the generator refuses (infeasible step, too late to append,
+//!   as its plan. A request the generator refuses (infeasible step, too late to append,
 //!   replace while walking) is dropped and counted ([`MotionEngine::requests_rejected`]).
+//! - **Generator builds** never run on the control thread. Building a generator computes
+//!   the preview gains and primes the two preview stages (`2 N_L + 2` internal ticks, 642
+//!   at the default 1.6 s preview: tens of ms, far more than a 5 ms period). The build runs
+//!   on a background thread while the engine keeps commanding the current posture (the
+//!   standing generator's output, or the first settle blend after a reset); the new
+//!   generator takes over `start_delay_s` (0.1 s) after the request, or after the first
+//!   settle blend after a reset. In-process (simulated clock) the engine waits for the
+//!   build at that tick, so runs stay deterministic; on the real clock
+//!   ([`MotionEngine::set_realtime`]) it keeps standing until the build is done and counts
+//!   the late builds. A request during a reset's build replaces it by a walk build from the
+//!   reset's standing posture (a walk starts with a long stand); appends during a walk's
+//!   build are queued and appended when it completes; a replace restarts the build.
 //! - **Stop**: [`walk::WalkGenerator::request_stop`] (steps already in the preview window
 //!   are still walked; the walk ends in double support).
 //! - **Each tick** (the generator's period, 5 ms): the next planned sample; the stabilizer
 //!   corrects it from the latest ankle F/T sensors and IMU (open loop when the readings are
 //!   stale or the stabilizer is disabled); the command is the corrected actuated joints,
 //!   with the planned joint rates (backward difference) as desired rates. Never allocates.
+//! - **Errors** (a leg IK failure of the generator, the stabilizer or a reset) are returned
+//!   to the [`super::motion::MotionGenerator`], which reports a fault and recovers from the
+//!   measured state; they never end the process.
+
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use model::Model;
 use nalgebra::{DVector, Vector2, Vector3};
@@ -56,6 +75,9 @@ pub struct WalkEngineConfig {
     /// Duration of each of the two blends after a reset (s): measured posture to both feet
     /// down, then CoM to its nominal place. Default 1.0.
     pub settle_s: f64,
+    /// Time between a footstep request that starts a walk and the new generator taking
+    /// over (s): the budget of its background build. Default 0.1.
+    pub start_delay_s: f64,
 }
 
 impl Default for WalkEngineConfig {
@@ -70,6 +92,51 @@ impl Default for WalkEngineConfig {
             stabilizer: StabilizerParams::default(),
             stabilize: true,
             settle_s: 1.0,
+            start_delay_s: 0.1,
+        }
+    }
+}
+
+/// What a background generator build is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum BuildKind {
+    /// The standing generator after a reset.
+    Reset,
+    /// A walk from the standing posture.
+    Walk,
+}
+
+type BuildResult = (
+    std::result::Result<WalkGenerator, walk::WalkError>,
+    Duration,
+);
+
+/// A generator being built off the control thread.
+struct Build {
+    handle: Option<JoinHandle<BuildResult>>,
+    /// Result of a build that ran inline (the thread could not be spawned).
+    ready: Option<BuildResult>,
+    /// Engine tick from which the new generator takes over.
+    due: u64,
+    kind: BuildKind,
+    /// Counted as late already.
+    late: bool,
+}
+
+impl Build {
+    fn finished(&self) -> bool {
+        self.ready.is_some() || self.handle.as_ref().is_some_and(|h| h.is_finished())
+    }
+    /// Waits for the result.
+    fn take(mut self) -> Result<BuildResult> {
+        if let Some(r) = self.ready.take() {
+            return Ok(r);
+        }
+        match self.handle.take() {
+            Some(h) => h
+                .join()
+                .map_err(|_| engine_err("the generator build thread panicked")),
+            None => Err(engine_err("generator build lost")),
         }
     }
 }
@@ -77,7 +144,7 @@ impl Default for WalkEngineConfig {
 /// See the module documentation.
 pub struct WalkEngine {
     cfg: WalkEngineConfig,
-    model: Model,
+    model: Arc<Model>,
     /// `idx_q` of the actuated joints, in command order.
     idx_q: Vec<usize>,
     pg: Option<WalkGenerator>,
@@ -88,6 +155,8 @@ pub struct WalkEngine {
     q_settle: DVector<f64>,
     /// Both soles flat, CoM as measured (end of the first settle half).
     q_down: DVector<f64>,
+    /// The standing configuration after the last reset (end of the second settle half).
+    q_stand: DVector<f64>,
     /// CoM minus the mid-sole point of the scene's initial posture, in the mid-sole yaw
     /// frame: where the standing CoM is put after a reset.
     com_offset: Vector2<f64>,
@@ -107,6 +176,17 @@ pub struct WalkEngine {
     rejected: u64,
     stab_ticks: u64,
     fallen: bool,
+    /// Engine ticks run (calls of `step`).
+    ticks: u64,
+    /// Real clock: do not wait for background builds.
+    realtime: bool,
+    start_delay_ticks: u64,
+    build: Option<Build>,
+    /// Steps requested while a build was pending, applied when it completes.
+    queued: Vec<StepSpec>,
+    builds: u64,
+    late_builds: u64,
+    build_max: Duration,
 }
 
 impl std::fmt::Debug for WalkEngine {
@@ -116,6 +196,7 @@ impl std::fmt::Debug for WalkEngine {
             .field("walking", &self.walking_gen)
             .field("steps_done", &(self.done_base + self.done_gen))
             .field("rejected", &self.rejected)
+            .field("building", &self.build.as_ref().map(|b| b.kind))
             .finish()
     }
 }
@@ -162,8 +243,151 @@ impl WalkEngine {
         self.stab_ticks
     }
 
-    fn new_generator(&self, plan: &PlanSpec, q0: &DVector<f64>) -> Result<WalkGenerator> {
-        WalkGenerator::new(&self.model, &self.cfg.walk, plan, q0).map_err(engine_err)
+    /// Starts building a generator for `plan` from `q0` on a background thread; it takes
+    /// over at engine tick `due` (see the module documentation).
+    fn spawn_build(&mut self, kind: BuildKind, q0: &DVector<f64>, due: u64) {
+        let model = Arc::clone(&self.model);
+        let params = self.cfg.walk.clone();
+        let plan = self.plan.clone();
+        let q_start = q0.clone();
+        let job = move || {
+            let t0 = Instant::now();
+            let g = WalkGenerator::new(&model, &params, &plan, &q_start);
+            (g, t0.elapsed())
+        };
+        let (handle, ready) = match std::thread::Builder::new()
+            .name("walk-generator-build".into())
+            .spawn(job)
+        {
+            Ok(h) => (Some(h), None),
+            Err(e) => {
+                eprintln!("[walk engine] cannot spawn a build thread ({e}); building inline");
+                let t0 = Instant::now();
+                let g = WalkGenerator::new(&self.model, &self.cfg.walk, &self.plan, q0);
+                (None, Some((g, t0.elapsed())))
+            }
+        };
+        self.builds += 1;
+        self.build = Some(Build {
+            handle,
+            ready,
+            due,
+            kind,
+            late: false,
+        });
+    }
+
+    /// Starts a walk on `self.plan` from the current standing generator's posture.
+    fn start_walk(&mut self) {
+        let Some(g) = self.pg.as_ref() else {
+            self.rejected += 1;
+            return;
+        };
+        let q0 = g.last().q.clone();
+        let due = self.ticks + self.start_delay_ticks;
+        self.spawn_build(BuildKind::Walk, &q0, due);
+    }
+
+    /// Adopts a finished build when it is due (waits for it on the simulated clock).
+    fn poll_build(&mut self) -> Result<()> {
+        let Some(b) = self.build.as_mut() else {
+            return Ok(());
+        };
+        if self.ticks < b.due {
+            return Ok(());
+        }
+        if self.realtime && !b.finished() {
+            if !b.late {
+                b.late = true;
+                self.late_builds += 1;
+            }
+            return Ok(());
+        }
+        let Some(b) = self.build.take() else {
+            return Ok(());
+        };
+        let kind = b.kind;
+        let (res, took) = b.take()?;
+        self.build_max = self.build_max.max(took);
+        match (kind, res) {
+            (BuildKind::Reset, Ok(g)) => {
+                self.rebuild_stabilizer(g.com_height())?;
+                self.pg = Some(g);
+            }
+            (BuildKind::Reset, Err(e)) => {
+                self.queued.clear();
+                return Err(engine_err(format!("standing generator after a reset: {e}")));
+            }
+            (BuildKind::Walk, Ok(mut g)) => {
+                if self.pg.is_none()
+                    || (g.com_height() - self.stab.params().com_height).abs() > 1e-9
+                {
+                    self.rebuild_stabilizer(g.com_height())?;
+                }
+                if !self.queued.is_empty() {
+                    if let Err(e) = g.append_steps(&self.queued, PlanFrame::Absolute) {
+                        eprintln!("[walk engine] queued footsteps refused: {e}");
+                        self.rejected += 1;
+                    }
+                    self.queued.clear();
+                }
+                self.done_base += self.done_gen;
+                self.done_gen = 0;
+                self.pg = Some(g);
+                self.walking_gen = true;
+            }
+            (BuildKind::Walk, Err(e)) => {
+                eprintln!("[walk engine] footstep request refused: {e}");
+                self.rejected += 1;
+                self.queued.clear();
+                if self.pg.is_none() {
+                    // The walk replaced a reset's standing generator: build that again.
+                    self.plan.steps.clear();
+                    let q0 = self.q_stand.clone();
+                    let due = self.ticks;
+                    self.spawn_build(BuildKind::Reset, &q0, due);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Queues `self.specs` behind a pending build (false when the queue is full).
+    fn queue_specs(&mut self) -> bool {
+        if self.queued.len() + self.specs.len() > MAX_FOOTSTEPS {
+            return false;
+        }
+        self.queued.extend_from_slice(&self.specs);
+        true
+    }
+
+    /// The command while no generator exists yet (a reset's standing generator is being
+    /// built): the first settle blend, then holding its end posture.
+    fn settle_without_generator(&mut self, cmd: &mut JointCommand) -> EngineStatus {
+        let n = self.settle_ticks;
+        let i = 2 * n - self.settle_left;
+        let (from, to, a) = if n > 0 && i < n {
+            self.settle_left -= 1;
+            let s = (i + 1) as f64 / n as f64;
+            (&self.q_settle, &self.q_down, s * s * (3.0 - 2.0 * s))
+        } else if n > 0 {
+            (&self.q_down, &self.q_down, 0.0)
+        } else {
+            (&self.q_settle, &self.q_settle, 0.0)
+        };
+        for (k, &iq) in self.idx_q.iter().enumerate() {
+            cmd.position[k] = from[iq] + a * (to[iq] - from[iq]);
+            cmd.velocity[k] = 0.0;
+        }
+        cmd.torque.fill(0.0);
+        self.have_prev = false;
+        self.ticks += 1;
+        EngineStatus {
+            walking: false,
+            support: Support::Double,
+            steps_done: 0,
+            steps_remaining: 0,
+        }
     }
 
     fn rebuild_stabilizer(&mut self, com_height: f64) -> Result<()> {
@@ -226,13 +450,20 @@ impl MotionEngine for WalkEngine {
             what: cfg.scene.clone(),
             reason: "the scene has no robot".into(),
         })?;
-        let model = robot.model.clone();
+        let model = Arc::new(robot.model.clone());
         let idx_q: Vec<usize> = robot.actuated.iter().map(|&j| model.idx_q[j]).collect();
         let q0 = robot.q.clone();
         let mut p = cfg.stabilizer.clone();
         p.dt = cfg.walk.dt;
         let stab = Stabilizer::new(&model, &p).map_err(engine_err)?;
         let settle_ticks = cfg.walk.ticks(cfg.settle_s);
+        if !(cfg.start_delay_s.is_finite() && cfg.start_delay_s >= 0.0) {
+            return Err(RuntimeError::Config {
+                what: "walk engine".into(),
+                reason: format!("start_delay_s {} must be >= 0", cfg.start_delay_s),
+            });
+        }
+        let start_delay_ticks = cfg.walk.ticks(cfg.start_delay_s) as u64;
         let mut wb = WholeBody::new(&model, &q0, &cfg.walk).map_err(engine_err)?;
         let (l, r) = wb.soles(&model, &q0);
         let mut data = model::Data::new(&model);
@@ -243,6 +474,7 @@ impl MotionEngine for WalkEngine {
         let com_offset = Vector2::new(cs * d.x + sn * d.y, -sn * d.x + cs * d.y);
         Ok(Self {
             q_down: q0.clone(),
+            q_stand: q0.clone(),
             com_offset,
             model,
             idx_q,
@@ -266,6 +498,14 @@ impl MotionEngine for WalkEngine {
             rejected: 0,
             stab_ticks: 0,
             fallen: false,
+            ticks: 0,
+            realtime: false,
+            start_delay_ticks,
+            build: None,
+            queued: Vec::with_capacity(MAX_FOOTSTEPS),
+            builds: 0,
+            late_builds: 0,
+            build_max: Duration::ZERO,
             cfg,
         })
     }
@@ -289,6 +529,10 @@ impl MotionEngine for WalkEngine {
         self.rejected
     }
 
+    fn set_realtime(&mut self, realtime: bool) {
+        self.realtime = realtime;
+    }
+
     fn summary(&self) -> serde_json::Value {
         let m = &self.q_meas;
         let (planned, steps_planned) = self.pg.as_ref().map_or(([0.0; 3], 0), |g| {
@@ -306,6 +550,9 @@ impl MotionEngine for WalkEngine {
             "requests_rejected": self.rejected,
             "stabilized_ticks": self.stab_ticks,
             "ik_failures": self.stab.output().ik_failures,
+            "generator_builds": self.builds,
+            "late_builds": self.late_builds,
+            "build_max_ms": self.build_max.as_secs_f64() * 1e3,
         })
     }
 
@@ -347,10 +594,14 @@ impl MotionEngine for WalkEngine {
         let mut q_stand = self.q_down.clone();
         wb.realise(&self.model, &c_mid, &l, &r, &mut offset, &mut q_stand, 0)
             .map_err(engine_err)?;
+        self.q_stand.copy_from(&q_stand);
+        // The standing generator is built in the background during the first blend.
+        self.build = None;
+        self.queued.clear();
+        self.pg = None;
         self.plan.steps.clear();
-        let g = self.new_generator(&self.plan, &q_stand)?;
-        self.rebuild_stabilizer(g.com_height())?;
-        self.pg = Some(g);
+        let due = self.ticks + self.settle_ticks as u64;
+        self.spawn_build(BuildKind::Reset, &q_stand, due);
         self.q_settle.copy_from(&q);
         self.settle_left = 2 * self.settle_ticks;
         self.have_prev = false;
@@ -373,6 +624,38 @@ impl MotionEngine for WalkEngine {
         if self.specs.is_empty() {
             return;
         }
+        if let Some(kind) = self.build.as_ref().map(|b| b.kind) {
+            // A build is pending: queue (append) or restart it (replace).
+            match (kind, req.mode) {
+                (BuildKind::Walk, FootstepMode::Append) => {
+                    if !self.queue_specs() {
+                        self.rejected += 1;
+                    }
+                }
+                (BuildKind::Reset, _) => {
+                    // Walk from the reset's standing posture; the walk generator replaces
+                    // the standing one being built (it starts with a long stand anyway).
+                    let due = self.build.as_ref().map_or(0, |b| b.due);
+                    self.build = None;
+                    self.queued.clear();
+                    self.plan.steps.clear();
+                    self.plan.steps.extend_from_slice(&self.specs);
+                    self.plan.first_swing = self.specs[0].foot.unwrap_or(walk::Foot::Right);
+                    let due = due.min(self.ticks + self.start_delay_ticks);
+                    let q0 = self.q_stand.clone();
+                    self.spawn_build(BuildKind::Walk, &q0, due);
+                }
+                (BuildKind::Walk, _) => {
+                    self.build = None;
+                    self.queued.clear();
+                    self.plan.steps.clear();
+                    self.plan.steps.extend_from_slice(&self.specs);
+                    self.plan.first_swing = self.specs[0].foot.unwrap_or(walk::Foot::Right);
+                    self.start_walk();
+                }
+            }
+            return;
+        }
         let walking = self.walking_gen && !self.gen_finished();
         if walking {
             let ok = req.mode == FootstepMode::Append
@@ -385,37 +668,25 @@ impl MotionEngine for WalkEngine {
             }
             return;
         }
-        // Standing: a new walk from the planned standing configuration.
-        let Some(g) = self.pg.as_ref() else {
-            self.rejected += 1;
-            return;
-        };
-        let q0 = g.last().q.clone();
+        // Standing: a new walk from the planned standing configuration, built in the
+        // background; the standing generator keeps commanding meanwhile.
         self.plan.steps.clear();
         self.plan.steps.extend_from_slice(&self.specs);
         self.plan.first_swing = self.specs[0].foot.unwrap_or(walk::Foot::Right);
-        match self.new_generator(&self.plan, &q0) {
-            Ok(g) => {
-                if (g.com_height() - self.stab.params().com_height).abs() > 1e-9
-                    && let Err(e) = self.rebuild_stabilizer(g.com_height())
-                {
-                    eprintln!("[walk engine] {e}");
-                    self.rejected += 1;
-                    return;
-                }
-                self.done_base += self.done_gen;
-                self.done_gen = 0;
-                self.pg = Some(g);
-                self.walking_gen = true;
-            }
-            Err(e) => {
-                eprintln!("[walk engine] footstep request refused: {e}");
-                self.rejected += 1;
-            }
-        }
+        self.start_walk();
     }
 
     fn request_stop(&mut self) {
+        self.queued.clear();
+        if self
+            .build
+            .as_ref()
+            .is_some_and(|b| b.kind == BuildKind::Walk)
+        {
+            // The walk has not started: cancel it (the thread's result is dropped).
+            self.build = None;
+            return;
+        }
         if let Some(g) = self.pg.as_mut() {
             g.request_stop();
         }
@@ -427,6 +698,10 @@ impl MotionEngine for WalkEngine {
         sensors: Option<&SensorReading>,
         cmd: &mut JointCommand,
     ) -> Result<EngineStatus> {
+        self.poll_build()?;
+        if self.pg.is_none() && self.build.is_some() {
+            return Ok(self.settle_without_generator(cmd));
+        }
         let dt = self.cfg.walk.dt;
         let pg = self.pg.as_mut().ok_or_else(|| engine_err("not reset"))?;
         let sample: &WalkSample = match pg.tick().map_err(engine_err)? {
@@ -497,13 +772,20 @@ impl MotionEngine for WalkEngine {
             .as_ref()
             .map_or(0, |g| g.timeline().steps().len() as u32);
         let done = self.done_base + self.done_gen;
-        let remaining = if self.walking_gen {
+        let starting = self
+            .build
+            .as_ref()
+            .is_some_and(|b| b.kind == BuildKind::Walk);
+        let remaining = if starting {
+            (self.plan.steps.len() + self.queued.len()) as u32
+        } else if self.walking_gen {
             planned.saturating_sub(self.done_gen)
         } else {
             0
         };
+        self.ticks += 1;
         Ok(EngineStatus {
-            walking: self.walking_gen,
+            walking: self.walking_gen || starting,
             support,
             steps_done: done,
             steps_remaining: remaining,
