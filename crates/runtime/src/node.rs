@@ -58,8 +58,17 @@ pub struct ZenohOptions {
     /// File of `user:password` lines accepted from connecting peers. When set, a peer
     /// without valid credentials cannot open a session with this node.
     pub dictionary_file: Option<String>,
-    /// A full Zenoh JSON5 configuration file (e.g. for TLS); the fields above are applied
-    /// on top of it.
+    /// TLS: PEM file of the certificate authority that signed the peers' certificates
+    /// (use `tls/HOST:PORT` endpoints; the host name must match the listener's certificate).
+    pub tls_root_ca: Option<String>,
+    /// TLS: PEM certificate this node presents (as listener and, with mutual TLS, as client).
+    pub tls_certificate: Option<String>,
+    /// TLS: PEM private key of `tls_certificate`.
+    pub tls_private_key: Option<String>,
+    /// TLS: mutual authentication: a listener accepts only clients with a certificate
+    /// signed by `tls_root_ca` (default true when a CA is given).
+    pub tls_mutual: Option<bool>,
+    /// A full Zenoh JSON5 configuration file; the fields above are applied on top of it.
     pub config_file: Option<PathBuf>,
 }
 
@@ -73,6 +82,10 @@ impl Default for ZenohOptions {
             user: None,
             password: None,
             dictionary_file: None,
+            tls_root_ca: None,
+            tls_certificate: None,
+            tls_private_key: None,
+            tls_mutual: None,
             config_file: None,
         }
     }
@@ -103,6 +116,21 @@ impl ZenohOptions {
         }
         if !self.listen.is_empty() {
             set("listen/endpoints", json(&self.listen))?;
+        }
+        if let Some(ca) = &self.tls_root_ca {
+            set("transport/link/tls/root_ca_certificate", json(ca))?;
+            set(
+                "transport/link/tls/enable_mtls",
+                json(&self.tls_mutual.unwrap_or(true)),
+            )?;
+        }
+        if let Some(cert) = &self.tls_certificate {
+            set("transport/link/tls/listen_certificate", json(cert))?;
+            set("transport/link/tls/connect_certificate", json(cert))?;
+        }
+        if let Some(key) = &self.tls_private_key {
+            set("transport/link/tls/listen_private_key", json(key))?;
+            set("transport/link/tls/connect_private_key", json(key))?;
         }
         if let Some(u) = &self.user {
             set("transport/auth/usrpwd/user", json(u))?;

@@ -259,3 +259,154 @@ fn independent_python_client_reads_state_and_sends_footsteps() {
     assert_eq!(m.summary["steps_done"], 2, "{:?}", m.summary);
     assert_eq!(m.rejected.total() + r.rejected.total(), 0);
 }
+
+/// A private CA and one certificate it signs for `localhost`, made with the `openssl`
+/// command; None when it is not installed.
+fn make_certificates(dir: &std::path::Path) -> Option<()> {
+    let run = |args: &[&str]| {
+        std::process::Command::new("openssl")
+            .args(args)
+            .current_dir(dir)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    let ext = "subjectAltName=DNS:localhost\nbasicConstraints=CA:FALSE\n";
+    std::fs::write(dir.join("ext.cnf"), ext).ok()?;
+    let ok = run(&[
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=walkvision test CA",
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+    ]) && run(&[
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-subj",
+        "/CN=localhost",
+        "-keyout",
+        "node.key",
+        "-out",
+        "node.csr",
+    ]) && run(&[
+        "x509",
+        "-req",
+        "-in",
+        "node.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-days",
+        "2",
+        "-extfile",
+        "ext.cnf",
+        "-out",
+        "node.pem",
+    ]) && run(&[
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=localhost",
+        "-addext",
+        "subjectAltName=DNS:localhost",
+        "-keyout",
+        "rogue.key",
+        "-out",
+        "rogue.pem",
+    ]);
+    ok.then_some(())
+}
+
+#[test]
+fn tls_peer_without_a_certificate_of_the_ca_can_neither_read_nor_command() {
+    let _g = serial();
+    let dir = std::env::temp_dir().join(format!("wv-tls-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    if make_certificates(&dir).is_none() {
+        eprintln!("openssl not available: TLS test skipped");
+        return;
+    }
+    let f = |n: &str| Some(dir.join(n).display().to_string());
+    let port = free_port();
+    let mut o = opts("hrp2", None, None, 4.0);
+    o.zenoh.listen = vec![format!("tls/localhost:{port}")];
+    o.zenoh.tls_root_ca = f("ca.pem");
+    o.zenoh.tls_certificate = f("node.pem");
+    o.zenoh.tls_private_key = f("node.key");
+    let robot = spawn_node("robot", "", o);
+    thread::sleep(Duration::from_millis(500));
+
+    let open = |endpoint: String, ca: Option<&str>, cert: Option<(&str, &str)>| {
+        let z = ZenohOptions {
+            connect: vec![endpoint],
+            tls_root_ca: ca.and_then(f),
+            tls_certificate: cert.and_then(|c| f(c.0)),
+            tls_private_key: cert.and_then(|c| f(c.1)),
+            ..ZenohOptions::default()
+        };
+        // A refused peer still gets a (lonely) session: Zenoh retries in the background.
+        z.open().unwrap()
+    };
+    let count_states = |s: &zenoh::Session| {
+        let n = Arc::new(Mutex::new(0u64));
+        let m = Arc::clone(&n);
+        let sub = s
+            .declare_subscriber("walkvision/hrp2/state")
+            .callback(move |_| *m.lock().unwrap() += 1)
+            .wait()
+            .unwrap();
+        (sub, n)
+    };
+    let zeros = format!("[{}]", vec!["0.1"; 30].join(","));
+    let cmd = command(&header("walkvision.JointCommand", 1, "hrp2"), &zeros);
+    let tls = format!("tls/localhost:{port}");
+    // Plain TCP to the TLS port; TLS with a self-signed certificate the CA did not sign.
+    let plain = open(format!("tcp/127.0.0.1:{port}"), None, None);
+    let (_s1, n1) = count_states(&plain);
+    let rogue = open(
+        tls.clone(),
+        Some("ca.pem"),
+        Some(("rogue.pem", "rogue.key")),
+    );
+    let (_s2, n2) = count_states(&rogue);
+    for _ in 0..50 {
+        for s in [&plain, &rogue] {
+            s.put("walkvision/hrp2/joint_command", cmd.clone())
+                .wait()
+                .unwrap();
+        }
+        thread::sleep(Duration::from_millis(10));
+    }
+    // A peer with a certificate of the CA reads the state.
+    let friend = open(tls, Some("ca.pem"), Some(("node.pem", "node.key")));
+    let (_s3, n3) = count_states(&friend);
+    thread::sleep(Duration::from_millis(1000));
+    let (n1, n2, n3) = (
+        *n1.lock().unwrap(),
+        *n2.lock().unwrap(),
+        *n3.lock().unwrap(),
+    );
+    let r = robot.join().unwrap();
+    assert_eq!(n1, 0, "plain TCP peer read {n1} messages");
+    assert_eq!(n2, 0, "peer with a foreign certificate read {n2} messages");
+    assert!(n3 > 500, "TLS peer read only {n3} messages");
+    assert_eq!(r.summary["commands_applied"], 0, "{:?}", r.summary);
+}
