@@ -7,6 +7,12 @@
 //! with the waist orientation taken from the true state (what an attitude estimator gives
 //! on the real robot); the state is the true `q`, `v` and CoM. The robot is reported
 //! fallen once the waist drops below `fallen_waist_height`.
+//!
+//! The IMU and ankle F/T fields are means over the last `sensor_mean_samples` simulator
+//! steps (a boxcar anti-aliasing filter, 5 ms by default, one 200 Hz control period): a
+//! consumer that takes one instantaneous 1 kHz sample per 5 ms aliases the contact
+//! vibrations (integrating such gyro samples drifted the stabilizer's attitude estimate by
+//! 1.5 deg over a walk; see `stabilizer`'s documentation). Encoders are not filtered.
 
 use nalgebra::DVector;
 use serde::Deserialize;
@@ -24,13 +30,23 @@ pub struct SimRobotConfig {
     pub scene: String,
     /// Waist height (m) below which the robot counts as fallen.
     pub fallen_waist_height: f64,
+    /// Number of 1 ms simulator samples averaged in the published IMU and F/T readings
+    /// (1 = instantaneous; at most [`MAX_MEAN_SAMPLES`]).
+    pub sensor_mean_samples: usize,
 }
+
+/// Largest [`SimRobotConfig::sensor_mean_samples`].
+pub const MAX_MEAN_SAMPLES: usize = 64;
+
+/// One filtered sample: gyro (3), accelerometer (3), right F/T (6), left F/T (6).
+type FilterSample = [f64; 18];
 
 impl Default for SimRobotConfig {
     fn default() -> Self {
         Self {
             scene: "scenes/empty_room.toml".into(),
             fallen_waist_height: 0.4,
+            sensor_mean_samples: 5,
         }
     }
 }
@@ -45,6 +61,10 @@ pub struct SimRobot {
     idx_v: Vec<usize>,
     fallen: bool,
     stepped: bool,
+    /// Ring of the last samples (preallocated, [`MAX_MEAN_SAMPLES`] long).
+    ring: Vec<FilterSample>,
+    ring_next: usize,
+    ring_len: usize,
 }
 
 impl std::fmt::Debug for SimRobot {
@@ -61,6 +81,33 @@ impl SimRobot {
     /// The simulator.
     pub fn simulator(&self) -> &Simulator {
         &self.sim
+    }
+
+    fn record_sample(&mut self) {
+        let r = &self.sim.readings;
+        let mut x = [0.0; 18];
+        x[0..3].copy_from_slice(r.imu.gyro.as_slice());
+        x[3..6].copy_from_slice(r.imu.accel.as_slice());
+        for k in 0..2 {
+            x[6 + 6 * k..9 + 6 * k].copy_from_slice(r.ft[k].force.as_slice());
+            x[9 + 6 * k..12 + 6 * k].copy_from_slice(r.ft[k].torque.as_slice());
+        }
+        let n = self.cfg.sensor_mean_samples;
+        self.ring[self.ring_next] = x;
+        self.ring_next = (self.ring_next + 1) % n;
+        self.ring_len = (self.ring_len + 1).min(n);
+    }
+
+    fn filtered(&self) -> FilterSample {
+        let mut m = [0.0; 18];
+        let n = self.ring_len.max(1);
+        for x in &self.ring[..self.ring_len] {
+            for (a, b) in m.iter_mut().zip(x) {
+                *a += b;
+            }
+        }
+        m.iter_mut().for_each(|a| *a /= n as f64);
+        m
     }
 }
 
@@ -89,9 +136,22 @@ impl RobotBackend for SimRobot {
                 format!("robot has {} actuated joints", idx_q.len()),
             ));
         }
+        if !(1..=MAX_MEAN_SAMPLES).contains(&cfg.sensor_mean_samples) {
+            return Err(cfg_err(
+                "sensor_mean_samples",
+                format!(
+                    "{} must be in 1..={MAX_MEAN_SAMPLES}",
+                    cfg.sensor_mean_samples
+                ),
+            ));
+        }
         let q_ref = r.q.clone();
         let v_ref = DVector::zeros(r.model.nv);
+        let ring = vec![[0.0; 18]; cfg.sensor_mean_samples];
         Ok(Self {
+            ring,
+            ring_next: 0,
+            ring_len: 0,
             cfg,
             sim,
             q_ref,
@@ -121,6 +181,7 @@ impl RobotBackend for SimRobot {
         let n = (dt / self.sim.dt).round().max(1.0) as usize;
         for _ in 0..n {
             self.sim.step();
+            self.record_sample();
         }
         self.stepped = true;
         Ok(())
@@ -146,17 +207,25 @@ impl RobotBackend for SimRobot {
         if let Some(robot) = self.sim.robot.as_ref() {
             out.imu_orientation = [robot.q[3], robot.q[4], robot.q[5], robot.q[6]];
         }
-        let imu = &r.imu;
-        out.imu_angular_velocity = [imu.gyro.x, imu.gyro.y, imu.gyro.z];
-        out.imu_linear_acceleration = [imu.accel.x, imu.accel.y, imu.accel.z];
-        let w = |k: usize| {
-            let f = &r.ft[k];
-            [
-                f.force.x, f.force.y, f.force.z, f.torque.x, f.torque.y, f.torque.z,
-            ]
-        };
-        out.right_foot_wrench = w(0);
-        out.left_foot_wrench = w(1);
+        if self.ring_len == 0 {
+            let imu = &r.imu;
+            out.imu_angular_velocity = [imu.gyro.x, imu.gyro.y, imu.gyro.z];
+            out.imu_linear_acceleration = [imu.accel.x, imu.accel.y, imu.accel.z];
+            let w = |k: usize| {
+                let f = &r.ft[k];
+                [
+                    f.force.x, f.force.y, f.force.z, f.torque.x, f.torque.y, f.torque.z,
+                ]
+            };
+            out.right_foot_wrench = w(0);
+            out.left_foot_wrench = w(1);
+        } else {
+            let m = self.filtered();
+            out.imu_angular_velocity.copy_from_slice(&m[0..3]);
+            out.imu_linear_acceleration.copy_from_slice(&m[3..6]);
+            out.right_foot_wrench.copy_from_slice(&m[6..12]);
+            out.left_foot_wrench.copy_from_slice(&m[12..18]);
+        }
     }
 
     fn state(&mut self, out: &mut RobotState) {
