@@ -79,8 +79,11 @@ pub struct ContactRow {
     pub right_cop: Vector2<f64>,
     /// Centre of pressure of the left foot.
     pub left_cop: Vector2<f64>,
-    /// ZMP from the (noisy) ankle F/T sensors.
+    /// ZMP from the (noisy) ankle F/T sensors, the feet's weight compensated.
     pub zmp_ft: Vector2<f64>,
+    /// The true centre of pressure of both feet on the floor plane, from the simulator's
+    /// contact forces (NaN when no foot is loaded): what `zmp_ft` measures.
+    pub cop: Vector2<f64>,
 }
 
 /// The slip of one stance phase of one foot.
@@ -135,6 +138,9 @@ pub struct Summary {
     pub max_zmp_margin_violation: f64,
     /// Smallest margin of the F/T ZMP inside the support polygon (m; negative = outside).
     pub min_zmp_margin: f64,
+    /// Largest distance of the true centre of pressure (simulator contact forces) outside
+    /// the same support polygon (m; 0 when always inside).
+    pub max_cop_margin_violation: f64,
     /// Ticks where the stabilizer's IK rejected the corrected pose.
     pub ik_failures: usize,
     /// Pushes applied.
@@ -191,6 +197,40 @@ fn support_name(s: walk::Support) -> &'static str {
         walk::Support::Left => "left",
         walk::Support::Right => "right",
     }
+}
+
+/// Vertical force (N) below which a foot's compensated F/T reading (weight and inertia of
+/// the foot added back) is left out of the measured ZMP: a foot in the air reads noise
+/// (1 N std) and what the compensation misses, which a lever of a step would turn into
+/// millimetres of ZMP.
+pub const FT_MIN_FOOT_FORCE: f64 = 10.0;
+
+/// The specific force `a - g` (world) of the centre of mass of body `joint` (the foot
+/// below an ankle sensor) in the state of the last readings: the kinematics of the
+/// simulated robot (what encoder-based kinematics and its derivatives give a real robot,
+/// here noise-free).
+fn foot_specific_force(robot: &sim::Robot, joint: usize, gravity: Vector3<f64>) -> Vector3<f64> {
+    if joint >= robot.data.a_gf.len() {
+        return -gravity;
+    }
+    let p = robot.model.inertias[joint].lever;
+    let (v, a) = (&robot.data.v[joint], &robot.data.a_gf[joint]);
+    // Spatial to classical acceleration of the point p (body frame); `a_gf` already
+    // contains `-g`.
+    let acc = a.lin + a.ang.cross(&p) + v.ang.cross(&(v.lin + v.ang.cross(&p)));
+    robot.data.omi[joint].rot * acc
+}
+
+/// The planned CoM height above the supporting soles (their mean height in double
+/// support): the stabilizer's `z_c` for this tick. The step-over lowers the waist by
+/// several centimetres; a walk on flat ground keeps it near the generator's `z_c`.
+pub fn planned_com_height(s: &WalkSample) -> f64 {
+    let ground = match s.support {
+        walk::Support::Double => 0.5 * (s.right.z + s.left.z),
+        walk::Support::Right => s.right.z,
+        walk::Support::Left => s.left.z,
+    };
+    s.com.z - ground
 }
 
 fn sole_plan(f: &walk::FootPose) -> SolePlan {
@@ -328,6 +368,12 @@ pub fn run_trajectory(
     let mut slips = Vec::new();
     let mut stance_start: [Option<(f64, Vector2<f64>, f64)>; 2] = [None, None];
     let mut max_violation: f64 = 0.0;
+    let mut max_cop_violation: f64 = 0.0;
+    let loads = [
+        crate::SensorLoad::of_frame(&model, "r_ankle_ft").ok(),
+        crate::SensorLoad::of_frame(&model, "l_ankle_ft").ok(),
+    ];
+    let gravity = sim.gravity;
     let mut min_margin = f64::INFINITY;
     let mut last_sample: &WalkSample = &samples[0];
     let mut gyro_mean = Vector3::zeros();
@@ -359,6 +405,10 @@ pub fn run_trajectory(
                     right: sole_plan(&s.right),
                     left: sole_plan(&s.left),
                     support: support_of(s.support),
+                    com_height: st
+                        .params()
+                        .follow_planned_com_height
+                        .then(|| planned_com_height(s)),
                     ft_right: ft_mean[0],
                     ft_left: ft_mean[1],
                     gyro: gyro_mean,
@@ -390,8 +440,27 @@ pub fn run_trajectory(
             }
             observe(sim);
         }
-        // Measurements after the control period.
+        // Measurements after the control period. The F/T sensor poses first: `data` still
+        // holds the kinematics of the state the last readings were taken in (`com()` below
+        // moves it to the new state).
         let robot = sim.robot.as_mut().ok_or(ClosedLoopError::NoRobot)?;
+        // ZMP from the F/T sensors (noisy), at the measured sensor poses, each foot's weight
+        // below its sensor added back (the sensor does not weigh it).
+        let mut sensors = [Se3::identity(); 2];
+        let mut wrenches = [Wrench::default(); 2];
+        for (i, f) in [ft_r, ft_l].iter().enumerate() {
+            if let (Some(f), Some(load)) = (f, &loads[i]) {
+                sensors[i] = robot.frame_placement(*f);
+                let w = Wrench {
+                    force: sim.readings.ft[i].force,
+                    torque: sim.readings.ft[i].torque,
+                };
+                let sf = foot_specific_force(robot, foot_joints[i], gravity);
+                wrenches[i] = load.contact_wrench(&sensors[i], &w, &sf);
+            }
+        }
+        let zmp_ft = crate::zmp_from_wrenches(&sensors, &wrenches, 0.0, FT_MIN_FOOT_FORCE)
+            .unwrap_or(Vector2::new(f64::NAN, f64::NAN));
         let com = robot.com();
         let t = sim.time;
         let sole_w = [
@@ -403,27 +472,22 @@ pub fn run_trajectory(
             robot.q[3], robot.q[4], robot.q[5], robot.q[6],
         ));
         let tilt = (qb * Vector3::z()).angle(&Vector3::z());
-        // ZMP from the F/T sensors (noisy), at the measured sensor poses.
-        let mut sensors = [Se3::identity(); 2];
-        let mut wrenches = [Wrench::default(); 2];
-        for (i, f) in [ft_r, ft_l].iter().enumerate() {
-            if let Some(f) = f {
-                sensors[i] = robot.frame_placement(*f);
-                wrenches[i] = Wrench {
-                    force: sim.readings.ft[i].force,
-                    torque: sim.readings.ft[i].torque,
-                };
-            }
-        }
-        let zmp_ft = crate::zmp_from_wrenches(&sensors, &wrenches, 0.0, 30.0)
-            .unwrap_or(Vector2::new(f64::NAN, f64::NAN));
         // Support polygon of the loaded feet (measured sole poses, contact force > 30 N)
         // and the margin of the F/T-measured ZMP.
         let fz_feet = [
             sim.robot_contact_wrench[foot_joints[0]].lin.z,
             sim.robot_contact_wrench[foot_joints[1]].lin.z,
         ];
-        if zmp_ft.x.is_finite() {
+        let cop = {
+            let w =
+                sim.robot_contact_wrench[foot_joints[0]] + sim.robot_contact_wrench[foot_joints[1]];
+            if w.lin.z > 1.0 {
+                Vector2::new(-w.ang.y / w.lin.z, w.ang.x / w.lin.z)
+            } else {
+                Vector2::new(f64::NAN, f64::NAN)
+            }
+        };
+        {
             let robot = sim.robot.as_ref().ok_or(ClosedLoopError::NoRobot)?;
             let rect = |f: usize| {
                 let m = robot.frame_placement(f);
@@ -437,9 +501,14 @@ pub fn run_trajectory(
                 (false, false) => None,
             };
             if let Some(poly) = poly {
-                let m = poly.margin(&zmp_ft);
-                min_margin = min_margin.min(m);
-                max_violation = max_violation.max(-m);
+                if zmp_ft.x.is_finite() {
+                    let m = poly.margin(&zmp_ft);
+                    min_margin = min_margin.min(m);
+                    max_violation = max_violation.max(-m);
+                }
+                if cop.x.is_finite() {
+                    max_cop_violation = max_cop_violation.max(-poly.margin(&cop));
+                }
             }
         }
         // Stance slip bookkeeping.
@@ -490,7 +559,7 @@ pub fn run_trajectory(
                 sim.robot_contact_wrench[foot_joints[0]],
                 sim.robot_contact_wrench[foot_joints[1]],
             ];
-            let cop = |f: &model::Force| {
+            let foot_cop = |f: &model::Force| {
                 if f.lin.z > 1.0 {
                     Vector2::new(-f.ang.y / f.lin.z, f.ang.x / f.lin.z)
                 } else {
@@ -501,9 +570,10 @@ pub fn run_trajectory(
                 t,
                 right_force: w[0].lin,
                 left_force: w[1].lin,
-                right_cop: cop(&w[0]),
-                left_cop: cop(&w[1]),
+                right_cop: foot_cop(&w[0]),
+                left_cop: foot_cop(&w[1]),
                 zmp_ft,
+                cop,
             });
         }
         let _ = waist;
@@ -548,6 +618,7 @@ pub fn run_trajectory(
         foot_slip: slips,
         max_foot_slip: max_slip,
         max_zmp_margin_violation: max_violation,
+        max_cop_margin_violation: max_cop_violation,
         min_zmp_margin: if min_margin.is_finite() {
             min_margin
         } else {

@@ -9,7 +9,10 @@
 //! stabilizer):
 //!
 //! 1. **Measured ZMP** from the ankle F/T wrenches `(f_i, τ_i)` (sensor frames), placed at
-//!    the planned feet: with the sensor origin `s_i` (world) and the sole plane `z = h`,
+//!    the planned feet. Each sensor does not weigh the foot below it (1.2 kg): the foot's
+//!    `m (a - g)` at its centre of mass ([`SensorLoad`], from the model; `a` the planned
+//!    sole acceleration) is added back first, as HRP-2's own software compensates the
+//!    sensor's load. With the sensor origin `s_i` (world) and the sole plane `z = h`,
 //!    `p_x = Σ (s_x f_z - τ_y - (s_z - h) f_x) / Σ f_z`,
 //!    `p_y = Σ (s_y f_z + τ_x - (s_z - h) f_y) / Σ f_z` (world-aligned wrenches), and the
 //!    same per foot for its centre of pressure.
@@ -21,7 +24,9 @@
 //!    (impacts) are skipped. The readings must be the means over the control period (as
 //!    [`closed_loop`] passes them): one instantaneous gyro sample per 5 ms aliases the
 //!    contact vibrations and its integral drifted by 1.5 deg over a 10-step walk.
-//! 3. **DCM feedback**: with `ω = sqrt(g / z_c)`, the CoM error is estimated as
+//! 3. **DCM feedback**: with `ω = sqrt(g / z_c)` (`z_c` the plan's CoM height above the
+//!    supporting soles of this tick, [`StabilizerInput::com_height`]: the step-over lowers
+//!    the waist), the CoM error is estimated as
 //!    `e_c = Δc + z_c (θ_pitch, -θ_roll)` (the whole robot rotating about its feet), and
 //!    `e_ξ = e_c + ė_c / ω` (gyro for the tilt rate). The desired ZMP is
 //!    `p_d = p_ref + k_ξ e_ξ`, clamped into the support region: the divergent component
@@ -162,6 +167,9 @@ pub struct StabilizerParams {
     pub force_diff_time_constant: f64,
     /// Bound of the foot height difference `|Δz|` (m).
     pub max_foot_height_difference: f64,
+    /// Whether [`closed_loop`] passes the plan's CoM height above the supporting soles to
+    /// every tick ([`StabilizerInput::com_height`]) instead of the constant `com_height`.
+    pub follow_planned_com_height: bool,
 }
 
 impl Default for StabilizerParams {
@@ -190,6 +198,7 @@ impl Default for StabilizerParams {
             force_diff_gain: 3.0e-4,
             force_diff_time_constant: 0.5,
             max_foot_height_difference: 0.02,
+            follow_planned_com_height: true,
         }
     }
 }
@@ -304,6 +313,10 @@ pub struct StabilizerInput<'a> {
     pub left: SolePlan,
     /// Planned support phase.
     pub support: Support,
+    /// Planned CoM height above the supporting soles (m), for `ω = sqrt(g / z_c)` and the
+    /// tilt-to-CoM lever; `None` = [`StabilizerParams::com_height`]. A motion that lowers
+    /// the waist (the step-over) passes its own height here every tick.
+    pub com_height: Option<f64>,
     /// Right ankle F/T (sensor frame).
     pub ft_right: Wrench,
     /// Left ankle F/T (sensor frame).
@@ -351,6 +364,8 @@ pub struct Stabilizer {
     legs: [LegIk; 2],
     /// Placement of the ankle F/T frame in the sole frame, per leg (right, left).
     sensor_in_sole: [Se3; 2],
+    /// The feet below the ankle sensors (right, left), whose weight the sensors do not see.
+    loads: [SensorLoad; 2],
     imu_frame: usize,
     data: Data,
     // State.
@@ -362,6 +377,9 @@ pub struct Stabilizer {
     att: Vector2<f64>,
     dz: f64,
     com_vel_prev: Option<Vector3<f64>>,
+    /// The planned sole positions of the last two ticks (right, left), for the feet's
+    /// planned accelerations.
+    sole_prev: Option<[[Vector3<f64>; 2]; 2]>,
     out: StabilizerOutput,
     q_out: DVector<f64>,
     q_leg: [f64; 6],
@@ -407,6 +425,10 @@ impl Stabilizer {
             rel(&data, frame("l_sole")?, frame("l_ankle_ft")?),
         ];
         let imu_frame = frame("imu")?;
+        let loads = [
+            SensorLoad::of_frame(model, "r_ankle_ft")?,
+            SensorLoad::of_frame(model, "l_ankle_ft")?,
+        ];
         let weight = if params.weight > 0.0 {
             params.weight
         } else {
@@ -417,6 +439,7 @@ impl Stabilizer {
             model: model.clone(),
             legs,
             sensor_in_sole,
+            loads,
             imu_frame,
             data,
             attitude: UnitQuaternion::identity(),
@@ -427,6 +450,7 @@ impl Stabilizer {
             att: Vector2::zeros(),
             dz: 0.0,
             com_vel_prev: None,
+            sole_prev: None,
             out: StabilizerOutput::default(),
             q_out: q0,
             q_leg: [0.0; 6],
@@ -453,6 +477,7 @@ impl Stabilizer {
         self.att = Vector2::zeros();
         self.dz = 0.0;
         self.com_vel_prev = None;
+        self.sole_prev = None;
     }
 
     fn sensor_world(&self, leg: usize, sole: &SolePlan) -> Se3 {
@@ -464,7 +489,8 @@ impl Stabilizer {
     /// corrected waist pose, for information).
     ///
     /// # Errors
-    /// [`StabilizerError::Dimension`] if `q_plan` has the wrong size.
+    /// [`StabilizerError::Dimension`] if `q_plan` has the wrong size,
+    /// [`StabilizerError::Parameter`] if `input.com_height` is not a finite number > 0.
     pub fn tick(&mut self, input: &StabilizerInput<'_>) -> Result<&DVector<f64>, StabilizerError> {
         let p = &self.params;
         let dt = p.dt;
@@ -505,18 +531,49 @@ impl Stabilizer {
         let tilt_plan = roll_pitch(&imu_plan.rot);
         let tilt = tilt_est - tilt_plan;
         let rate_w = self.attitude * input.gyro;
-        let omega = (p.gravity / p.com_height).sqrt();
+        let z_c = match input.com_height {
+            None => p.com_height,
+            Some(z) if z.is_finite() && z > 0.0 => z,
+            Some(z) => {
+                return Err(StabilizerError::Parameter {
+                    name: "com_height (input)",
+                    value: z,
+                    message: "must be a finite number > 0",
+                });
+            }
+        };
+        let omega = (p.gravity / z_c).sqrt();
         // --- 1. Measured ZMP and per-foot centres of pressure.
         let soles = [input.right, input.left];
         let fts = [input.ft_right, input.ft_left];
+        // The feet's planned accelerations at the previous tick (the readings are the means
+        // over the period since then), from the last three planned sole positions: a swing
+        // foot lifted fast reads its inertia (1.2 kg times up to ~35 m/s^2 at the
+        // step-over's trailing lift-off), more than the unloaded-foot threshold.
+        let now = [soles[0].position, soles[1].position];
+        let foot_acc = match self.sole_prev {
+            Some([p1, p2]) => [
+                (now[0] - p1[0] * 2.0 + p2[0]) / (dt * dt),
+                (now[1] - p1[1] * 2.0 + p2[1]) / (dt * dt),
+            ],
+            None => [Vector3::zeros(); 2],
+        };
+        self.sole_prev = Some(match self.sole_prev {
+            Some([p1, _]) => [now, p1],
+            None => [now, now],
+        });
         let mut num = Vector2::zeros();
         let mut fz_tot = 0.0;
         let mut cop = [Vector2::zeros(); 2];
         let mut fz = [0.0; 2];
         for k in 0..2 {
             let s = self.sensor_world(k, &soles[k]);
-            let f = s.rot * fts[k].force;
-            let t = s.rot * fts[k].torque;
+            // The ground's wrench on the foot: the reading plus the foot's own weight and
+            // (planned) inertia.
+            let sf = foot_acc[k] + Vector3::new(0.0, 0.0, p.gravity);
+            let w = self.loads[k].contact_wrench(&s, &fts[k], &sf);
+            let f = s.rot * w.force;
+            let t = s.rot * w.torque;
             let h = soles[k].position.z;
             let dz = s.trans.z - h;
             let nx = s.trans.x * f.z - t.y - dz * f.x;
@@ -535,8 +592,8 @@ impl Stabilizer {
             Vector2::new(f64::NAN, f64::NAN)
         };
         // --- 3. DCM feedback.
-        let e_c = self.dc + Vector2::new(tilt.y, -tilt.x) * p.com_height;
-        let e_cd = self.dc_vel + Vector2::new(rate_w.y, -rate_w.x) * p.com_height;
+        let e_c = self.dc + Vector2::new(tilt.y, -tilt.x) * z_c;
+        let e_cd = self.dc_vel + Vector2::new(rate_w.y, -rate_w.x) * z_c;
         let e_xi = e_c + e_cd / omega;
         let mut p_d = input.zmp_ref + e_xi * p.dcm_gain;
         // Clamp into the support region (axis-aligned bounds of the loaded planned soles,
@@ -694,9 +751,75 @@ impl Stabilizer {
     }
 }
 
+/// The part of the robot below (distal to) an F/T sensor that the sensor carries but does
+/// not weigh: for an ankle sensor, the foot. Its mass and centre of mass (sensor frame)
+/// come from the model.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct SensorLoad {
+    /// Mass distal to the sensor (kg).
+    pub mass: f64,
+    /// Its centre of mass in the sensor frame (m).
+    pub com: Vector3<f64>,
+}
+
+impl SensorLoad {
+    /// The load of the sensor frame `frame` of `model`: the mass and centre of mass of the
+    /// subtree of the frame's parent body, taken at the neutral configuration (exact for an
+    /// ankle sensor, below which the foot is one rigid body).
+    ///
+    /// # Errors
+    /// [`StabilizerError::Missing`] if the frame does not exist.
+    pub fn of_frame(model: &Model, frame: &str) -> Result<SensorLoad, StabilizerError> {
+        let id = model
+            .frame_id(frame)
+            .ok_or_else(|| StabilizerError::Missing {
+                what: "frame",
+                name: frame.to_string(),
+            })?;
+        let mut data = Data::new(model);
+        model::forward_kinematics(model, &mut data, &model.neutral());
+        let j0 = model.frames[id].parent_joint;
+        let (mut mass, mut first) = (0.0, Vector3::zeros());
+        for b in j0..=model.subtree_last[j0] {
+            let i = &model.inertias[b];
+            mass += i.mass;
+            first += data.omi[b].act_point(&i.lever) * i.mass;
+        }
+        let sensor = model::frame_placement(model, &data, id);
+        let com = if mass > 0.0 {
+            sensor.act_inv_point(&(first / mass))
+        } else {
+            Vector3::zeros()
+        };
+        Ok(SensorLoad { mass, com })
+    }
+
+    /// The wrench that the ground exerts on the part below the sensor (sensor frame, about
+    /// the sensor origin), from the sensor's reading `w`, the sensor's world placement
+    /// `sensor` and the specific force `a - g` of the load's centre of mass (world;
+    /// `(0, 0, 9.81)` for a foot at rest): the sensor reads the contact wrench less the
+    /// load's `m (a - g)` at its centre of mass, which is added back. The load's rotational
+    /// inertia (`I ω̇`, a few mN m for a foot) is neglected.
+    pub fn contact_wrench(
+        &self,
+        sensor: &Se3,
+        w: &Wrench,
+        specific_force: &Vector3<f64>,
+    ) -> Wrench {
+        let fi = sensor.rot.tr_mul(specific_force) * self.mass;
+        Wrench {
+            force: w.force + fi,
+            torque: w.torque + self.com.cross(&fi),
+        }
+    }
+}
+
 /// The ZMP (world, on the plane `z = ground`) of wrenches measured by sensors at world
-/// placements `sensors[i]` (force and torque in the sensor frames); `None` when the total
-/// vertical force is below `min_force`.
+/// placements `sensors[i]` (force and torque in the sensor frames, as the ground exerts
+/// them on the feet: see [`SensorLoad::contact_wrench`]). A wrench whose vertical force is
+/// at most `min_force` is left out (an unloaded foot: what it reads is its own inertia, and
+/// a lever of a whole step width would turn that into centimetres of ZMP); `None` when no
+/// wrench is left.
 pub fn zmp_from_wrenches(
     sensors: &[Se3],
     wrenches: &[Wrench],
@@ -705,8 +828,12 @@ pub fn zmp_from_wrenches(
 ) -> Option<Vector2<f64>> {
     let mut num = Vector2::zeros();
     let mut fz = 0.0;
+    let mut any = false;
     for (s, w) in sensors.iter().zip(wrenches) {
         let f = s.rot * w.force;
+        if f.z <= min_force {
+            continue;
+        }
         let t = s.rot * w.torque;
         let dz = s.trans.z - ground;
         num += Vector2::new(
@@ -714,6 +841,7 @@ pub fn zmp_from_wrenches(
             s.trans.y * f.z + t.x - dz * f.y,
         );
         fz += f.z;
+        any = true;
     }
-    (fz > min_force).then(|| num / fz)
+    (any && fz > 0.0).then(|| num / fz)
 }

@@ -5,14 +5,23 @@ use std::path::PathBuf;
 use model::Model;
 use model::urdf::RootJoint;
 use nalgebra::{DVector, Rotation3, Vector2, Vector3};
-use stabilizer::{SolePlan, Stabilizer, StabilizerInput, StabilizerParams, Support, Wrench};
+use stabilizer::{
+    SensorLoad, SolePlan, Stabilizer, StabilizerInput, StabilizerParams, Support, Wrench,
+    zmp_from_wrenches,
+};
 
 struct Fixture {
     model: Model,
     q: DVector<f64>,
     soles: [SolePlan; 2],
-    sensors: [model::Se3; 2],
+    sensors: [Sensor; 2],
     imu: model::Se3,
+}
+
+/// An ankle F/T sensor: its pose and the foot below it.
+struct Sensor {
+    pose: model::Se3,
+    load: SensorLoad,
 }
 
 fn fixture() -> Fixture {
@@ -37,21 +46,34 @@ fn fixture() -> Fixture {
                 yaw: 0.0,
             },
         ],
-        sensors: [f("r_ankle_ft"), f("l_ankle_ft")],
+        sensors: [
+            Sensor {
+                pose: f("r_ankle_ft"),
+                load: SensorLoad::of_frame(&model, "r_ankle_ft").unwrap(),
+            },
+            Sensor {
+                pose: f("l_ankle_ft"),
+                load: SensorLoad::of_frame(&model, "l_ankle_ft").unwrap(),
+            },
+        ],
         imu: f("imu"),
         q,
         model,
     }
 }
 
-/// F/T wrench (sensor frame) of a vertical force `fz` whose centre of pressure is `cop`.
-fn wrench(sensor: &model::Se3, fz: f64, cop: Vector2<f64>) -> Wrench {
+/// F/T reading (sensor frame) of a foot at rest on which the ground exerts a vertical force
+/// `fz` with centre of pressure `cop`: that wrench plus the foot's own weight, which hangs
+/// on the sensor.
+fn wrench(sensor: &Sensor, fz: f64, cop: Vector2<f64>) -> Wrench {
+    let s = &sensor.pose;
     let f = Vector3::new(0.0, 0.0, fz);
-    let r = Vector3::new(cop.x, cop.y, 0.0) - sensor.trans;
-    let t = r.cross(&f);
+    let t = (Vector3::new(cop.x, cop.y, 0.0) - s.trans).cross(&f);
+    let g = Vector3::new(0.0, 0.0, -9.81 * sensor.load.mass);
+    let c = s.rot * sensor.load.com;
     Wrench {
-        force: sensor.rot.transpose() * f,
-        torque: sensor.rot.transpose() * t,
+        force: s.rot.transpose() * (f + g),
+        torque: s.rot.transpose() * (t + c.cross(&g)),
     }
 }
 
@@ -67,6 +89,7 @@ fn input<'a>(fx: &'a Fixture, cop_shift: Vector2<f64>, imu_pitch: f64) -> Stabil
         right: fx.soles[0],
         left: fx.soles[1],
         support: Support::Double,
+        com_height: None,
         ft_right: wrench(&fx.sensors[0], w, fx.soles[0].position.xy() + cop_shift),
         ft_left: wrench(&fx.sensors[1], w, fx.soles[1].position.xy() + cop_shift),
         gyro: Vector3::zeros(),
@@ -211,4 +234,104 @@ fn force_difference_control_lifts_the_overloaded_foot() {
         "Δz = {}",
         out.foot_height_difference
     );
+}
+
+/// The foot below each ankle sensor is the 1.2 kg foot link, its centre of mass below the
+/// sensor; a foot at rest reads the ground's wrench less its weight, and
+/// [`SensorLoad::contact_wrench`] recovers the ground's centre of pressure exactly
+/// (without it the ZMP is off by `m_f g |c_f - p| / f_z`, here several millimetres).
+#[test]
+fn foot_weight_is_compensated() {
+    const G: Vector3<f64> = Vector3::new(0.0, 0.0, 9.81);
+    let fx = fixture();
+    for (k, s) in fx.sensors.iter().enumerate() {
+        assert!(
+            (s.load.mass - 1.2).abs() < 1e-9,
+            "foot mass {}",
+            s.load.mass
+        );
+        assert!(s.load.com.z < -0.05, "foot CoM {:?}", s.load.com);
+        for (fz, dx, dy) in [(570.0, 0.08, -0.05), (130.0, -0.09, 0.06), (20.0, 0.0, 0.0)] {
+            let cop = fx.soles[k].position.xy() + Vector2::new(dx, dy);
+            let reading = wrench(s, fz, cop);
+            assert!((reading.force.z - (fz - 1.2 * 9.81)).abs() < 1e-9);
+            let raw = zmp_from_wrenches(&[s.pose], &[reading], 0.0, 0.0).unwrap();
+            let w = s.load.contact_wrench(&s.pose, &reading, &G);
+            let p = zmp_from_wrenches(&[s.pose], &[w], 0.0, 0.0).unwrap();
+            assert!((p - cop).norm() < 1e-9, "compensated {p:?} vs {cop:?}");
+            assert!((raw - cop).norm() > 1e-4, "the weight matters: {raw:?}");
+        }
+    }
+    // A foot in the air reads (minus) its weight; left out of the ZMP, it does not move it.
+    let air = fx.sensors[1].load.contact_wrench(
+        &fx.sensors[1].pose,
+        &wrench(&fx.sensors[1], 0.0, Vector2::zeros()),
+        &G,
+    );
+    assert!(air.force.norm() < 1e-9 && air.torque.norm() < 1e-9);
+    let cop = fx.soles[0].position.xy();
+    let r = fx.sensors[0].load.contact_wrench(
+        &fx.sensors[0].pose,
+        &wrench(&fx.sensors[0], 570.0, cop),
+        &G,
+    );
+    let p = zmp_from_wrenches(
+        &[fx.sensors[0].pose, fx.sensors[1].pose],
+        &[r, air],
+        0.0,
+        10.0,
+    );
+    assert!((p.unwrap() - cop).norm() < 1e-9);
+    assert!(zmp_from_wrenches(&[fx.sensors[1].pose], &[air], 0.0, 10.0).is_none());
+}
+
+/// The planned CoM height is an input: a lower CoM (larger `ω`) weighs the DCM's velocity
+/// term less and the tilt lever less; a bad height is an error naming it.
+#[test]
+fn planned_com_height_is_an_input() {
+    let fx = fixture();
+    let mut st = Stabilizer::new(&fx.model, &StabilizerParams::default()).unwrap();
+    let mut inp = input(&fx, Vector2::zeros(), 0.02);
+    inp.com_height = Some(f64::NAN);
+    let e = st.tick(&inp).unwrap_err();
+    assert!(e.to_string().contains("com_height"), "{e}");
+    inp.com_height = Some(-0.1);
+    assert!(st.tick(&inp).is_err());
+    // The same tilt: the CoM error estimate is `z_c θ`, proportional to the height.
+    let dcm = |z: Option<f64>| {
+        let mut st = Stabilizer::new(&fx.model, &StabilizerParams::default()).unwrap();
+        let mut inp = input(&fx, Vector2::zeros(), 0.02);
+        inp.com_height = z;
+        st.tick(&inp).unwrap();
+        st.output().dcm_error
+    };
+    let (nominal, default, low) = (dcm(Some(0.807)), dcm(None), dcm(Some(0.707)));
+    assert!((nominal - default).norm() < 1e-12);
+    assert!(nominal.x.abs() > 1e-7, "{nominal:?}");
+    assert!(
+        (low.x / nominal.x - 0.707 / 0.807).abs() < 1e-6,
+        "{low:?} vs {nominal:?}"
+    );
+}
+
+/// A foot accelerating in the air reads its inertia, `-m (a - g)` at its centre of mass;
+/// given the specific force, the compensation returns a zero contact wrench.
+#[test]
+fn foot_inertia_is_compensated() {
+    let fx = fixture();
+    let s = &fx.sensors[0];
+    let sf = Vector3::new(3.0, -2.0, 9.81 + 30.0);
+    let fi = -sf * s.load.mass;
+    let c = s.pose.rot * s.load.com;
+    let reading = Wrench {
+        force: s.pose.rot.transpose() * fi,
+        torque: s.pose.rot.transpose() * c.cross(&fi),
+    };
+    let w = s.load.contact_wrench(&s.pose, &reading, &sf);
+    assert!(w.force.norm() < 1e-9 && w.torque.norm() < 1e-9, "{w:?}");
+    // Taken for a foot at rest it would read as a 36 N contact.
+    let g = s
+        .load
+        .contact_wrench(&s.pose, &reading, &Vector3::new(0.0, 0.0, 9.81));
+    assert!((g.force.z + 36.0).abs() < 0.1, "{g:?}");
 }

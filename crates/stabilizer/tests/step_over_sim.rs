@@ -3,8 +3,9 @@
 //! not fall, no contact feature of the robot ever touches the box (zero contact force from
 //! it), the exact distance between the legs' collision geometry at the simulated
 //! configuration and the real box stays positive (>= 1 cm) at every 1 ms step, the feet do
-//! not slip, the F/T-measured ZMP stays in the support polygon (within the F/T noise) and
-//! the waist ends where it was planned.
+//! not slip, the true centre of pressure stays in the support polygon and the F/T-measured
+//! ZMP within 2.5 mm of it (its measured error bound) and the waist ends where it was
+//! planned.
 
 use std::path::PathBuf;
 
@@ -34,7 +35,7 @@ fn cfg(width: f64, height: f64, stabilized: bool) -> StepOverSimConfig {
         walk: WalkParams::default(),
         stabilizer: stabilized.then(StabilizerParams::default),
         settle: 1.0,
-        record: false,
+        record: true,
     }
 }
 
@@ -51,6 +52,21 @@ fn run_with(c: StepOverSimConfig) -> StepOverSimRun {
         serde_json::to_string(&r.obstacle).unwrap_or_default()
     );
     r
+}
+
+/// Largest distance (m) between the F/T ZMP and the true centre of pressure over the ticks
+/// where each foot is either unloaded or carries more than 30 N.
+fn ft_error(r: &StepOverSimRun) -> f64 {
+    r.run
+        .contacts
+        .iter()
+        .filter(|c| c.zmp_ft.x.is_finite() && c.cop.x.is_finite())
+        .filter(|c| {
+            let (fr, fl) = (c.right_force.z, c.left_force.z);
+            (fr == 0.0 || fr > 30.0) && (fl == 0.0 || fl > 30.0)
+        })
+        .map(|c| (c.zmp_ft - c.cop).norm())
+        .fold(0.0, f64::max)
 }
 
 fn check(r: &StepOverSimRun) {
@@ -79,10 +95,31 @@ fn check(r: &StepOverSimRun) {
         o.steps_checked
     );
     assert!(s.max_foot_slip <= 0.01, "foot slip {} m", s.max_foot_slip);
-    // 1.5 cm of tolerance: the F/T noise, the sole-corner contact at the polygon edge
-    // (as in the walking tests) and the leading foot's heel strike (11.4 mm on 10 x 10)
+    // The true centre of pressure (contact forces) is inside by construction: the contact
+    // points lie in the sole rectangles the polygon is made of.
     assert!(
-        s.max_zmp_margin_violation <= 0.015,
+        s.max_cop_margin_violation <= 5e-4,
+        "true CoP outside by {} m",
+        s.max_cop_margin_violation
+    );
+    // The F/T ZMP may leave it by its measurement error, which is bounded here: at most
+    // 2.5 mm from the true CoP whenever each foot is either unloaded or carries > 30 N
+    // (measured 1.83-1.89 mm stabilized, 2.24 mm open loop, at the weight transfers; the
+    // F/T noise alone is 0.2 mm std at full load, 1.7 mm std on a foot carrying 30 N).
+    // Regression: the raw readings, the swing foot's weight and inertia summed in on a
+    // lever of a step, left the polygon by 8.9 / 9.3 / 11.4 mm (10x5 / 15x5 / 10x10, at
+    // the leading foot's heel strike) and were up to 22 mm from the true CoP at the
+    // trailing foot's lift-off (1.2 kg lifted at ~35 m/s^2).
+    let e = ft_error(r);
+    eprintln!(
+        "F/T ZMP - true CoP: max {:.2} mm; outside the polygon: F/T {:.2} mm, true CoP {:.2} mm",
+        e * 1e3,
+        s.max_zmp_margin_violation * 1e3,
+        s.max_cop_margin_violation * 1e3
+    );
+    assert!(e <= 0.0025, "F/T ZMP {e} m from the true CoP");
+    assert!(
+        s.max_zmp_margin_violation <= 0.0025,
         "ZMP outside by {} m",
         s.max_zmp_margin_violation
     );

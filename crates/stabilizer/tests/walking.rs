@@ -1,6 +1,7 @@
 //! Walks of the pattern generator on the simulated HRP-2, closed by the stabilizer:
-//! final waist within 5 cm of the plan, foot slip <= 1 cm per stance, the F/T-measured ZMP
-//! inside the support polygon of the loaded feet (within the F/T noise), no fall; and the
+//! final waist within 5 cm of the plan, foot slip <= 1 cm per stance, the true centre of
+//! pressure inside the support polygon of the loaded feet and the F/T-measured ZMP within
+//! 2 mm of it (its measured error bound), no fall; and the
 //! stabilizer tracks the plan better than the open loop does.
 //!
 //! Regressions: (1) the attitude estimate integrated one instantaneous gyro sample per 5 ms
@@ -79,9 +80,18 @@ fn check(s: &Summary) {
         s.final_waist_error
     );
     assert!(s.max_foot_slip <= 0.01, "foot slip {} m", s.max_foot_slip);
-    // 1 cm of tolerance for the F/T noise and the sole-corner contact at the polygon edge.
+    // The true centre of pressure (contact forces) is inside by construction (the contact
+    // points lie in the sole rectangles of the polygon); the F/T ZMP may leave it by its
+    // measurement error, at most 1.6 mm over these walks (tests/ft_zmp.rs: 0.8 mm in single
+    // support, where the F/T noise alone is 0.2 mm std at full load; up to 1.6 mm at the
+    // weight transfers, where a lightly loaded foot's noise counts more): 2 mm allowed.
     assert!(
-        s.max_zmp_margin_violation <= 0.01,
+        s.max_cop_margin_violation <= 5e-4,
+        "true CoP outside by {} m",
+        s.max_cop_margin_violation
+    );
+    assert!(
+        s.max_zmp_margin_violation <= 0.002,
         "ZMP outside by {} m",
         s.max_zmp_margin_violation
     );

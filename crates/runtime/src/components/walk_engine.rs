@@ -449,6 +449,7 @@ impl MotionEngine for WalkEngine {
                     right: sole(&sample.right),
                     left: sole(&sample.left),
                     support: stab_support,
+                    com_height: None,
                     ft_right: w(&m.right_foot_wrench),
                     ft_left: w(&m.left_foot_wrench),
                     gyro: v3(&m.imu_angular_velocity),
