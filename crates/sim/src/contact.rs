@@ -10,6 +10,30 @@
 //! other; edge-edge crossings without a corner inside are missed, which is acceptable for
 //! resting and sliding boxes and is the usual simplification of point-contact simulators).
 //!
+//! # Pairs and two-way forces
+//! Every pair applies `f` to the feature's body and `-f` to the target's body at the same
+//! world point (the feature's deepest point), with the same law, the pair's friction and
+//! restitution (geometric means of the two surfaces') and the velocity of the feature's
+//! point relative to the target's material point there. The pairs are:
+//! - robot contact points (corners, rims, surface samples of `contact_links`) against the
+//!   ground, static shapes and free objects (`-f` on the object);
+//! - free objects' features against the ground, static shapes, the other objects, and the
+//!   robot's *link shapes* (every collision box, cylinder, sphere, capsule of the robot,
+//!   moving with its body; `-f` on the link's body as an external wrench, so the F/T
+//!   sensors feel it). A free ball is tested only this way (sphere against box/cylinder,
+//!   exact), not through the robot's points, so a ball on a hand is not counted twice;
+//!   a box object is tested both ways (its corners in the links, the links' corners in
+//!   it), as box-box between objects, and so is a capsule (a bar: the robot's points on
+//!   its whole length, its end spheres on the links; an end cap touching a link's corner
+//!   may then be counted by both queries, the same approximation as box-box);
+//! - with `robot.self_collision` (off by default), the sample points of each
+//!   `self_collision_links` shape (corners plus a face grid, rims plus rings and caps)
+//!   against the shapes of the links on other kinematic branches (left leg against right
+//!   leg), `f` on one body and `-f` on the other.
+//!
+//! The anchor of the friction spring is kept in the target's frame, so a contact on a
+//! moving link or object sticks to the material point, not to the world.
+//!
 //! # Normal force: Hunt–Crossley
 //! With the penetration `δ > 0` and its rate `δ̇` (positive when approaching),
 //! `f_n = max(0, k δ^1.5 (1 + d δ̇))`. The exponent 1.5 is Hertz's for curved bodies; the

@@ -10,7 +10,8 @@
 //! - [`scene`]: scenes as TOML data (`deny_unknown_fields`), validation naming the key;
 //!   walls with doors expanded into boxes.
 //! - [`contact`]: Hunt–Crossley normal force + stick-anchored tangential spring with a
-//!   Coulomb cone; feature (sphere/point) versus shape queries.
+//!   Coulomb cone; feature (sphere/point) versus shape queries; which pairs are tested
+//!   (robot/ground, robot/objects both ways, objects/objects, optional self-collision).
 //! - [`body`]: free rigid objects, Newton–Euler with semi-implicit Euler.
 //! - [`robot`]: the robot: ABA forward dynamics, implicit PD servos, contact features,
 //!   true F/T and IMU values.
@@ -45,7 +46,7 @@ pub use body::RigidBody;
 pub use camera::{Camera, CameraSpec, RobotCamera};
 pub use contact::{ContactLaw, ContactState, Feature, Penetration, Pose, Shape};
 pub use error::SimError;
-pub use robot::{Robot, RobotFeature};
+pub use robot::{LinkShape, Robot, RobotFeature, SelfPair};
 pub use scene::Scene;
 pub use sensors::{FtReading, FtSensor, ImuReading, NoiseModel, SensorReadings};
 pub use world::{Push, Simulator, Target, TargetKind};

@@ -20,6 +20,11 @@
 //! features: the 8 corners of each box (the sole boxes' bottom corners carry the weight),
 //! sphere centres with their radius, `cylinder_rim_points` points on each rim of a
 //! cylinder (the shins), the two end spheres of a capsule.
+//!
+//! Every collision geometry of every link (box, sphere, cylinder, capsule) is also kept as
+//! a [`LinkShape`], a contact *target* moving with its body: free objects' features are
+//! tested against them (a ball on a hand or a forearm), and so are the self-collision
+//! points ([`Robot::enable_self_collision`]) of the other links.
 
 use std::path::Path;
 
@@ -29,7 +34,7 @@ use model::{Data, Force, JointKind, Model, Motion, Se3, Shape as ModelShape};
 use nalgebra::{DVector, Vector3};
 
 use crate::body::box_corners;
-use crate::contact::Feature;
+use crate::contact::{Feature, Pose, Shape};
 use crate::error::SimError;
 use crate::scene::{RobotSpec, ServoGroup};
 
@@ -40,6 +45,33 @@ pub struct RobotFeature {
     pub joint: usize,
     /// The feature (centre in the joint frame).
     pub feature: Feature,
+}
+
+/// A collision shape of a robot body, as a contact target.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LinkShape {
+    /// The joint whose body carries it.
+    pub joint: usize,
+    /// The shape, in its own frame.
+    pub shape: Shape,
+    /// Placement of the shape frame in the joint frame.
+    pub placement: Pose,
+    /// Radius of a sphere around the shape frame's origin that contains the shape (m).
+    pub bound: f64,
+}
+
+/// A self-collision pair: the sample points of one link shape against another link shape
+/// on a different kinematic branch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SelfPair {
+    /// Index in [`Robot::link_shapes`] of the shape whose points are tested.
+    pub source: usize,
+    /// Index in [`Robot::link_shapes`] of the shape they are tested against.
+    pub target: usize,
+    /// Range `[start, end)` of the source's points in [`Robot::self_features`].
+    pub start: usize,
+    /// End of the range.
+    pub end: usize,
 }
 
 /// The simulated robot.
@@ -78,6 +110,14 @@ pub struct Robot {
     /// [`Robot::add_surface_samples`]): the features from it on are not tested against the
     /// ground. `features.len()` when there are none.
     pub first_surface_sample: usize,
+    /// Collision shapes of all links (contact targets moving with their bodies).
+    pub link_shapes: Vec<LinkShape>,
+    /// World poses of [`Robot::link_shapes`], updated by [`Robot::update_link_shape_poses`].
+    pub link_shape_poses: Vec<Pose>,
+    /// Self-collision sample points (empty when self-collision is off).
+    pub self_features: Vec<RobotFeature>,
+    /// Self-collision pairs (empty when self-collision is off).
+    pub self_pairs: Vec<SelfPair>,
     /// Indices of the actuated (one-DOF) joints.
     pub actuated: Vec<usize>,
     /// Surface friction.
@@ -118,6 +158,13 @@ impl Robot {
         )?;
         robot.friction = spec.friction;
         robot.restitution = spec.restitution;
+        if spec.self_collision {
+            robot.enable_self_collision(
+                &spec.self_collision_links,
+                spec.self_collision_spacing,
+                spec.cylinder_rim_points,
+            )?;
+        }
         if spec.surface_sample_spacing > 0.0 {
             robot.add_surface_samples(
                 &spec.contact_links,
@@ -236,6 +283,27 @@ impl Robot {
                 }
             }
         }
+        let mut link_shapes = Vec::new();
+        for g in model
+            .geometries
+            .iter()
+            .filter(|g| g.role == model::GeometryRole::Collision)
+        {
+            let (Some(j), Some(shape)) = (link_joint(&model, &g.link), target_shape(&g.shape))
+            else {
+                continue;
+            };
+            link_shapes.push(LinkShape {
+                joint: j,
+                shape,
+                placement: Pose {
+                    rot: g.placement.rot,
+                    trans: g.placement.trans,
+                },
+                bound: shape.bounding_radius(),
+            });
+        }
+        let link_shape_poses = vec![Pose::identity(); link_shapes.len()];
         let q = model.neutral();
         let first_surface_sample = features.len();
         Ok(Robot {
@@ -253,6 +321,10 @@ impl Robot {
             fext: vec![Force::zero(); nj],
             features,
             first_surface_sample,
+            link_shapes,
+            link_shape_poses,
+            self_features: Vec::new(),
+            self_pairs: Vec::new(),
             actuated,
             friction: 1.0,
             restitution: 0.2,
@@ -359,6 +431,126 @@ impl Robot {
         }
         self.features.extend(added);
         Ok(())
+    }
+
+    /// Turn on self-collision between the collision shapes of `links`: each box gets its
+    /// corners and a grid of points at most `spacing` apart on every face, each cylinder
+    /// its rims and rings of `rim_points` points at most `spacing` apart, a sphere or a
+    /// capsule its sphere(s); the points of each shape are tested against every shape of
+    /// the other links that are on a different kinematic branch (neither an ancestor of the
+    /// other: for the legs, left against right). Replaces a previous set.
+    ///
+    /// # Errors
+    /// [`SimError::UnknownName`] for a link that is not in the model,
+    /// [`SimError::InvalidValue`] for a spacing that is not positive.
+    pub fn enable_self_collision(
+        &mut self,
+        links: &[String],
+        spacing: f64,
+        rim_points: usize,
+    ) -> Result<(), SimError> {
+        if !(spacing.is_finite() && spacing > 0.0) {
+            return Err(SimError::InvalidValue {
+                key: "robot.self_collision_spacing".into(),
+                message: format!("must be finite and > 0, got {spacing}"),
+            });
+        }
+        let model = &self.model;
+        // The link shapes of the self-collision links, with their points.
+        let mut members: Vec<(usize, Vec<Feature>)> = Vec::new();
+        for link in links {
+            let j = link_joint(model, link).ok_or_else(|| SimError::UnknownName {
+                what: "self-collision link",
+                name: link.clone(),
+            })?;
+            for g in model
+                .geometries
+                .iter()
+                .filter(|g| g.role == model::GeometryRole::Collision && &g.link == link)
+            {
+                let Some(shape) = target_shape(&g.shape) else {
+                    continue;
+                };
+                let pl = Pose {
+                    rot: g.placement.rot,
+                    trans: g.placement.trans,
+                };
+                let Some(k) = self
+                    .link_shapes
+                    .iter()
+                    .position(|s| s.joint == j && s.shape == shape && s.placement == pl)
+                else {
+                    continue;
+                };
+                if members.iter().any(|(m, _)| *m == k) {
+                    continue;
+                }
+                members.push((k, shape_points(&g.shape, &g.placement, spacing, rim_points)));
+            }
+        }
+        let related = |a: usize, b: usize| {
+            (a <= b && b <= model.subtree_last[a]) || (b <= a && a <= model.subtree_last[b])
+        };
+        self.self_features.clear();
+        self.self_pairs.clear();
+        let mut ranges = Vec::with_capacity(members.len());
+        for (k, pts) in &members {
+            let start = self.self_features.len();
+            let joint = self.link_shapes[*k].joint;
+            self.self_features
+                .extend(pts.iter().map(|&feature| RobotFeature { joint, feature }));
+            ranges.push((start, self.self_features.len()));
+        }
+        for (a, (ka, _)) in members.iter().enumerate() {
+            for (kb, _) in &members {
+                let (ja, jb) = (self.link_shapes[*ka].joint, self.link_shapes[*kb].joint);
+                if !related(ja, jb) {
+                    self.self_pairs.push(SelfPair {
+                        source: *ka,
+                        target: *kb,
+                        start: ranges[a].0,
+                        end: ranges[a].1,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// World poses of the link shapes from the current kinematics (after
+    /// [`Robot::begin_step`]).
+    pub fn update_link_shape_poses(&mut self) {
+        for (s, p) in self
+            .link_shapes
+            .iter()
+            .zip(self.link_shape_poses.iter_mut())
+        {
+            let m = &self.data.omi[s.joint];
+            *p = Pose {
+                rot: m.rot * s.placement.rot,
+                trans: m.rot * s.placement.trans + m.trans,
+            };
+        }
+    }
+
+    /// World position of self-collision point `k` (after [`Robot::begin_step`]).
+    #[inline]
+    pub fn self_feature_center(&self, k: usize) -> Vector3<f64> {
+        let f = &self.self_features[k];
+        self.data.omi[f.joint].act_point(&f.feature.center)
+    }
+
+    /// Linear momentum of the robot (world, kg m/s): `Σ_b m_b v_b(c_b)`. Runs a kinematics
+    /// pass.
+    pub fn linear_momentum(&mut self) -> Vector3<f64> {
+        model::forward_kinematics_v(&self.model, &mut self.data, &self.q, &self.v);
+        let mut p = Vector3::zeros();
+        for j in 1..self.model.njoints {
+            let inertia = &self.model.inertias[j];
+            let c = self.data.omi[j].act_point(&inertia.lever);
+            p += self.point_velocity(j, &c) * inertia.mass;
+        }
+        p
     }
 
     /// Load a URDF with a fixed or free root and no contact links (tests, benches).
@@ -513,4 +705,102 @@ impl Robot {
     pub fn com(&mut self) -> Vector3<f64> {
         model::center_of_mass(&self.model, &mut self.data, &self.q)
     }
+}
+
+/// The joint carrying link `link` (a link merged into its parent by a fixed joint: its
+/// frame's joint).
+fn link_joint(model: &Model, link: &str) -> Option<usize> {
+    model
+        .body_names
+        .iter()
+        .position(|b| b == link)
+        .or_else(|| model.frame_id(link).map(|f| model.frames[f].parent_joint))
+}
+
+/// A collision geometry as a contact target shape (`None` for meshes).
+fn target_shape(shape: &ModelShape) -> Option<Shape> {
+    match shape {
+        ModelShape::Box { size } => Some(Shape::Box { half: size * 0.5 }),
+        ModelShape::Sphere { radius } => Some(Shape::Sphere { radius: *radius }),
+        ModelShape::Cylinder { radius, length } => Some(Shape::Cylinder {
+            radius: *radius,
+            half_length: 0.5 * length,
+        }),
+        ModelShape::Capsule { radius, length } => Some(Shape::Capsule {
+            radius: *radius,
+            half_length: 0.5 * length,
+        }),
+        ModelShape::Mesh { .. } => None,
+    }
+}
+
+/// Contact points covering a collision geometry placed at `pl` (joint frame): a box's
+/// corners and a face grid of spacing at most `spacing`; a cylinder's rims and the rings
+/// between them (`rim_points` a ring) and a cross of points on each cap; a sphere; the two
+/// end spheres of a capsule.
+fn shape_points(shape: &ModelShape, pl: &Se3, spacing: f64, rim_points: usize) -> Vec<Feature> {
+    let mut pts: Vec<Feature> = Vec::new();
+    let mut point = |p: Vector3<f64>| {
+        pts.push(Feature {
+            center: pl.act_point(&p),
+            radius: 0.0,
+        })
+    };
+    match shape {
+        ModelShape::Box { size } => {
+            let h = size * 0.5;
+            let n = |l: f64| ((l / spacing).ceil() as usize).max(1);
+            let (nx, ny, nz) = (n(size.x), n(size.y), n(size.z));
+            let lin = |k: usize, m: usize, half: f64| -half + 2.0 * half * k as f64 / m as f64;
+            for ix in 0..=nx {
+                for iy in 0..=ny {
+                    for iz in 0..=nz {
+                        if ix == 0 || ix == nx || iy == 0 || iy == ny || iz == 0 || iz == nz {
+                            point(Vector3::new(
+                                lin(ix, nx, h.x),
+                                lin(iy, ny, h.y),
+                                lin(iz, nz, h.z),
+                            ));
+                        }
+                    }
+                }
+            }
+        }
+        ModelShape::Cylinder { radius, length } => {
+            let m = ((length / spacing).ceil() as usize).max(1);
+            let n = rim_points.max(3);
+            for r in 0..=m {
+                let z = -0.5 * length + length * r as f64 / m as f64;
+                for k in 0..n {
+                    let th = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+                    point(Vector3::new(radius * th.cos(), radius * th.sin(), z));
+                }
+            }
+            let nr = ((radius / spacing).ceil() as usize).max(1);
+            for z in [-0.5 * length, 0.5 * length] {
+                point(Vector3::new(0.0, 0.0, z));
+                for i in 1..nr {
+                    let rho = radius * i as f64 / nr as f64;
+                    for k in 0..n {
+                        let th = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+                        point(Vector3::new(rho * th.cos(), rho * th.sin(), z));
+                    }
+                }
+            }
+        }
+        ModelShape::Sphere { radius } => pts.push(Feature {
+            center: pl.trans,
+            radius: *radius,
+        }),
+        ModelShape::Capsule { radius, length } => {
+            for s in [-0.5, 0.5] {
+                pts.push(Feature {
+                    center: pl.act_point(&Vector3::new(0.0, 0.0, s * length)),
+                    radius: *radius,
+                });
+            }
+        }
+        ModelShape::Mesh { .. } => {}
+    }
+    pts
 }

@@ -555,6 +555,18 @@ pub struct RobotSpec {
     /// and rims alone miss. Default 0 (off): corners and rims only.
     #[serde(default)]
     pub surface_sample_spacing: f64,
+    /// Robot self-collision between the links of `self_collision_links` that are on
+    /// different kinematic branches (neither an ancestor of the other), with the same
+    /// contact law as every other pair. Default false (off): it costs time every step.
+    #[serde(default)]
+    pub self_collision: bool,
+    /// Links taking part in self-collision. Default: thighs, shins and feet of HRP-2.
+    #[serde(default = "RobotSpec::default_self_collision_links")]
+    pub self_collision_links: Vec<String>,
+    /// Spacing (m) of the contact points sampled on the self-collision links' boxes and
+    /// cylinders (corners and rims always included). Default 0.03.
+    #[serde(default = "RobotSpec::default_self_collision_spacing")]
+    pub self_collision_spacing: f64,
     /// Friction of the robot's surfaces (soles).
     #[serde(default = "RobotSpec::default_robot_friction")]
     pub friction: f64,
@@ -583,6 +595,22 @@ impl RobotSpec {
         .iter()
         .map(|s| s.to_string())
         .collect()
+    }
+    fn default_self_collision_links() -> Vec<String> {
+        [
+            "RLEG_LINK2",
+            "RLEG_LINK3",
+            "RLEG_LINK5",
+            "LLEG_LINK2",
+            "LLEG_LINK3",
+            "LLEG_LINK5",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    }
+    fn default_self_collision_spacing() -> f64 {
+        0.03
     }
     fn default_rim_points() -> usize {
         6
@@ -797,6 +825,14 @@ impl Scene {
             return Err(invalid(
                 "robot.surface_sample_spacing",
                 format!("must be finite and >= 0, got {}", r.surface_sample_spacing),
+            ));
+        }
+        if let Some(r) = &self.robot
+            && !(r.self_collision_spacing.is_finite() && r.self_collision_spacing > 0.0)
+        {
+            return Err(invalid(
+                "robot.self_collision_spacing",
+                format!("must be finite and > 0, got {}", r.self_collision_spacing),
             ));
         }
         positive("contact.stiffness", c.stiffness)?;

@@ -78,8 +78,15 @@ pub struct Simulator {
     robot_states: Vec<ContactState>,
     object_states: Vec<ContactState>,
     object_feature_offset: Vec<usize>,
+    /// States of (object feature, robot link shape) pairs: `slot * nls + shape`.
+    object_link_states: Vec<ContactState>,
+    /// States of the self-collision points, pair by pair (`self_state_offset`).
+    self_states: Vec<ContactState>,
+    self_state_offset: Vec<usize>,
+    /// Whether any point of a self-collision pair was in contact at the last evaluation.
+    self_pair_active: Vec<bool>,
     /// Contact wrench on each robot body over the last step (world frame, about the world
-    /// origin), per joint.
+    /// origin), per joint: ground, static shapes, free objects and self-contact.
     pub robot_contact_wrench: Vec<Force>,
     /// Sensor readings of the last step.
     pub readings: SensorReadings,
@@ -195,10 +202,23 @@ impl Simulator {
             object_feature_offset.push(nof);
             nof += o.features.len();
         }
-        let (nrf, nact, njoints) = match &robot {
-            Some(r) => (r.features.len(), r.actuated.len(), r.model.njoints),
-            None => (0, 0, 0),
+        let (nrf, nact, njoints, nls) = match &robot {
+            Some(r) => (
+                r.features.len(),
+                r.actuated.len(),
+                r.model.njoints,
+                r.link_shapes.len(),
+            ),
+            None => (0, 0, 0, 0),
         };
+        let mut self_state_offset = Vec::new();
+        let mut nself = 0;
+        if let Some(r) = &robot {
+            for p in &r.self_pairs {
+                self_state_offset.push(nself);
+                nself += p.end - p.start;
+            }
+        }
         let mut readings = SensorReadings::new(nact);
         let mut ft_frames = [None; 4];
         let mut imu_frame = None;
@@ -227,6 +247,10 @@ impl Simulator {
             robot_states: vec![ContactState::default(); nrf * nt],
             object_states: vec![ContactState::default(); nof * nt],
             object_feature_offset,
+            object_link_states: vec![ContactState::default(); nof * nls],
+            self_pair_active: vec![false; self_state_offset.len()],
+            self_states: vec![ContactState::default(); nself],
+            self_state_offset,
             robot_contact_wrench: vec![Force::zero(); njoints],
             readings,
             noise: NoiseModel::new(&scene.sensors, seed),
@@ -302,6 +326,57 @@ impl Simulator {
         // Robot features.
         if let Some(robot) = self.robot.as_mut() {
             robot.begin_step();
+            if !self.objects.is_empty() || !robot.self_pairs.is_empty() {
+                robot.update_link_shape_poses();
+            }
+            // Self-collision: points of one link shape against a shape of another branch.
+            for p in 0..robot.self_pairs.len() {
+                let pair = robot.self_pairs[p];
+                let (src, tgt) = (
+                    robot.link_shapes[pair.source],
+                    robot.link_shapes[pair.target],
+                );
+                let tpose = robot.link_shape_poses[pair.target];
+                let spose = robot.link_shape_poses[pair.source];
+                let off = self.self_state_offset[p];
+                let states = &mut self.self_states[off..off + pair.end - pair.start];
+                if (spose.trans - tpose.trans).norm() > src.bound + tgt.bound {
+                    if self.self_pair_active[p] {
+                        for st in states.iter_mut() {
+                            st.active = false;
+                            st.normal_force = 0.0;
+                        }
+                        self.self_pair_active[p] = false;
+                    }
+                    continue;
+                }
+                let mut any = false;
+                for (k, st) in (pair.start..pair.end).zip(states.iter_mut()) {
+                    let rf = robot.self_features[k];
+                    let c = robot.data.omi[rf.joint].act_point(&rf.feature.center);
+                    let pen = if (c - tpose.trans).norm() > tgt.bound + rf.feature.radius {
+                        None
+                    } else {
+                        penetration(&tgt.shape, &tpose, &c, rf.feature.radius)
+                    };
+                    let Some(pen) = pen else {
+                        st.active = false;
+                        st.normal_force = 0.0;
+                        continue;
+                    };
+                    any = true;
+                    let v_rel = robot.point_velocity(src.joint, &pen.point)
+                        - robot.point_velocity(tgt.joint, &pen.point);
+                    let f = law.force(st, &pen, &v_rel, &tpose, robot.friction, robot.restitution);
+                    robot.apply_force(src.joint, &f, &pen.point);
+                    robot.apply_force(tgt.joint, &(-f), &pen.point);
+                    self.robot_contact_wrench[src.joint] +=
+                        Force::at_point(f * inv_sub, &pen.point);
+                    self.robot_contact_wrench[tgt.joint] +=
+                        Force::at_point(-f * inv_sub, &pen.point);
+                }
+                self.self_pair_active[p] = any;
+            }
             for p in &self.pushes {
                 if self.time >= p.start
                     && self.time < p.start + p.duration
@@ -325,7 +400,12 @@ impl Simulator {
                         } else {
                             penetration(&t.shape, &t.pose, &c, rf.feature.radius)
                         }
-                    } else if (c - t.pose.trans).norm() > t.bound + rf.feature.radius {
+                    } else if (c - t.pose.trans).norm() > t.bound + rf.feature.radius
+                        || (matches!(t.kind, TargetKind::Object(_))
+                            && matches!(t.shape, Shape::Sphere { .. }))
+                    {
+                        // A free ball is tested exactly against the robot's link shapes
+                        // (object pass below), not through the links' points.
                         None
                     } else {
                         penetration(&t.shape, &t.pose, &c, rf.feature.radius)
@@ -398,6 +478,37 @@ impl Simulator {
                     if let TargetKind::Object(o2) = t.kind {
                         self.objects[o2].apply_force(&(-f), &pen.point);
                     }
+                }
+                // The same feature against the robot's link shapes: equal and opposite
+                // forces on the object and on the link's body, at the contact point.
+                let Some(robot) = self.robot.as_mut() else {
+                    continue;
+                };
+                let nls = robot.link_shapes.len();
+                for ls in 0..nls {
+                    let lsh = robot.link_shapes[ls];
+                    let lpose = robot.link_shape_poses[ls];
+                    let st = &mut self.object_link_states[slot * nls + ls];
+                    let pen = if (c - lpose.trans).norm() > lsh.bound + feat.radius {
+                        None
+                    } else {
+                        penetration(&lsh.shape, &lpose, &c, feat.radius)
+                    };
+                    let Some(pen) = pen else {
+                        st.active = false;
+                        st.normal_force = 0.0;
+                        continue;
+                    };
+                    let o = &mut self.objects[oi];
+                    let v_rel =
+                        o.point_velocity(&pen.point) - robot.point_velocity(lsh.joint, &pen.point);
+                    let mu = combine_friction(o.friction, robot.friction);
+                    let e = combine_restitution(o.restitution, robot.restitution);
+                    let f = law.force(st, &pen, &v_rel, &lpose, mu, e);
+                    o.apply_force(&f, &pen.point);
+                    robot.apply_force(lsh.joint, &(-f), &pen.point);
+                    self.robot_contact_wrench[lsh.joint] +=
+                        Force::at_point(-f * inv_sub, &pen.point);
                 }
             }
         }
@@ -476,6 +587,36 @@ impl Simulator {
             .map(|fi| &self.robot_states[fi * nt + target])
             .filter(|st| st.active)
             .fold((0, 0.0), |(n, f), st| (n + 1, f + st.normal_force))
+    }
+
+    /// Robot self-contact at the last contact evaluation: the number of self-collision
+    /// points in contact and the sum of their normal forces (N).
+    pub fn self_contact(&self) -> (usize, f64) {
+        self.self_states
+            .iter()
+            .filter(|st| st.active)
+            .fold((0, 0.0), |(n, f), st| (n + 1, f + st.normal_force))
+    }
+
+    /// Contact between the robot and free object `object` at the last contact evaluation
+    /// (robot points on the object and object features on the robot's link shapes): the
+    /// number of contact points and the sum of their normal forces (N). `(0, 0.0)` for an
+    /// unknown object or without robot.
+    pub fn robot_object_contact(&self, object: usize) -> (usize, f64) {
+        let Some(robot) = self.robot.as_ref() else {
+            return (0, 0.0);
+        };
+        if object >= self.objects.len() {
+            return (0, 0.0);
+        }
+        let (n, f) = self.robot_contact_with_target(self.first_object_target + object);
+        let nls = robot.link_shapes.len();
+        let start = self.object_feature_offset[object] * nls;
+        let end = start + self.objects[object].features.len() * nls;
+        self.object_link_states[start..end]
+            .iter()
+            .filter(|st| st.active)
+            .fold((n, f), |(n, f), st| (n + 1, f + st.normal_force))
     }
 
     /// Whether any robot feature on a body other than `allowed` is in contact.

@@ -28,6 +28,8 @@ static A: Counting = Counting;
 fn step_does_not_allocate() {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scenes/empty_room.toml");
     let mut scene = sim::Scene::from_file(path).unwrap();
+    // Self-collision on too: its pairs and states are built at construction.
+    scene.robot.as_mut().unwrap().self_collision = true;
     scene.objects = sim::Scene::from_toml_str(
         "[[object]]\nshape = { type = \"sphere\", radius = 0.1 }\nmass = 1.0\nposition = [1.0, 0.0, 0.3]\n\
          [[object]]\nshape = { type = \"box\", size = [0.2, 0.2, 0.2] }\nmass = 1.0\nposition = [1.0, 0.0, 0.6]\n",
