@@ -146,13 +146,30 @@ fn the_hand_pushes_a_box_that_slides_on_the_floor() {
     scene.ground.friction = 0.5;
     let mut s = Simulator::with_robot(&scene, Some(robot), 0).unwrap();
     let hand = shape_center(&mut s, "RARM_JOINT5");
-    // The hand box is 0.05 x 0.09 x 0.12, hanging vertically.
-    let ground = hand.z - 0.06 - 0.01;
+    // World bounding box of the hand and gripper boxes.
+    let (lo, hi) = {
+        let r = s.robot.as_ref().unwrap();
+        let js = [joint(r, "RARM_JOINT5"), joint(r, "RARM_JOINT6")];
+        let (mut lo, mut hi) = (
+            Vector3::repeat(f64::INFINITY),
+            Vector3::repeat(f64::NEG_INFINITY),
+        );
+        for (k, l) in r.link_shapes.iter().enumerate() {
+            if let (true, sim::Shape::Box { half }) = (js.contains(&l.joint), l.shape) {
+                let p = r.link_shape_poses[k];
+                let ext = p.rot.abs() * half;
+                lo = lo.inf(&(p.trans - ext));
+                hi = hi.sup(&(p.trans + ext));
+            }
+        }
+        (lo, hi)
+    };
+    let ground = lo.z - 0.01;
     scene.ground.height = ground;
     let size = 0.1;
     scene.objects = objects(&format!(
         "[[object]]\nshape = {{ type = \"box\", size = [{size}, {size}, {size}] }}\nmass = 1.0\nfriction = 0.5\nposition = [{}, {}, {}]\n",
-        hand.x + 0.025 + 0.5 * size + 0.01,
+        hi.x + 0.5 * size + 0.02,
         hand.y,
         ground + 0.5 * size
     ));
@@ -164,17 +181,25 @@ fn the_hand_pushes_a_box_that_slides_on_the_floor() {
     let iq = r.model.idx_q[j0];
     let mut q_ref = r.q.clone();
     let mut max_force: f64 = 0.0;
+    let mut peak_step = 0;
     for k in 0..1500 {
         // Shoulder pitch ramps to -0.3 rad (forward) over 1 s.
         q_ref[iq] = -0.3 * (k as f64 / 1000.0).min(1.0);
         s.set_joint_targets(&q_ref, None).unwrap();
         s.step();
-        max_force = max_force.max(s.robot_object_contact(0).1);
+        let f = s.robot_object_contact(0).1;
+        if k < 20 {
+            assert_eq!(f, 0.0, "the box must start clear of the hand");
+        }
+        if f > max_force {
+            max_force = f;
+            peak_step = k;
+        }
     }
     let b1 = s.objects[0].position;
     let up = s.objects[0].orientation * Vector3::z();
     println!(
-        "box moved {:?} m, up {:?}, peak hand force {max_force:.1} N",
+        "box moved {:?} m, up {:?}, peak hand force {max_force:.1} N at step {peak_step}",
         (b1 - b0).as_slice(),
         up.as_slice()
     );
