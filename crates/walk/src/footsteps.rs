@@ -18,6 +18,7 @@
 //! single_support = 0.78   # optional override (s)
 //! double_support = 0.02   # optional override of the double support *before* this step (s)
 //! step_height = 0.06      # optional override (m)
+//! waist_height = -0.15    # optional: waist/CoM height change (m) reached over this step
 //! foot = "right"          # optional; if given it must be the alternating foot
 //! ```
 
@@ -152,7 +153,19 @@ pub struct StepSpec {
     /// Step-height override (m).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub step_height: Option<f64>,
+    /// Waist (and CoM) height relative to the nominal (m; negative lowers), reached by a
+    /// quintic transition (zero velocity and acceleration at both ends) over this step's
+    /// single support and held until a later step sets another value (the paper's
+    /// sec. 3.4: the cart-table model keeps its nominal height, the second preview stage
+    /// compensates the error). Allowed range [`WAIST_HEIGHT_RANGE`]; only in the plan the
+    /// generator is built with, not in appended steps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub waist_height: Option<f64>,
 }
+
+/// Allowed range of [`StepSpec::waist_height`] (m): lowered by up to 0.30 m, raised by up
+/// to 0.03 m (the half-sitting knee leaves little stretch).
+pub const WAIST_HEIGHT_RANGE: (f64, f64) = (-0.30, 0.03);
 
 impl StepSpec {
     /// A step with default timing.
@@ -165,6 +178,7 @@ impl StepSpec {
             single_support: None,
             double_support: None,
             step_height: None,
+            waist_height: None,
         }
     }
 }
@@ -293,6 +307,16 @@ pub fn resolve_step(
     if !(h.is_finite() && (0.0..=0.5).contains(&h)) {
         return Err(bad("step_height", h));
     }
+    if let Some(w) = s.waist_height {
+        let (lo, hi) = WAIST_HEIGHT_RANGE;
+        if !(w.is_finite() && (lo..=hi).contains(&w)) {
+            return Err(WalkError::InfeasibleStep {
+                step: i,
+                constraint: StepConstraint::Kinematics,
+                detail: format!("waist_height = {w} m outside [{lo}, {hi}] m"),
+            });
+        }
+    }
     let step = Footstep {
         foot,
         from: feet[idx(foot)],
@@ -301,6 +325,7 @@ pub fn resolve_step(
         single_support: ss,
         double_support: ds,
         step_height: h,
+        waist_height: s.waist_height,
     };
     feet[idx(foot)] = pose;
     Ok(step)
@@ -323,6 +348,8 @@ pub struct Footstep {
     pub double_support: f64,
     /// Apex height of the swing (m).
     pub step_height: f64,
+    /// Waist height change reached over this step (see [`StepSpec::waist_height`]).
+    pub waist_height: Option<f64>,
 }
 
 /// Sole rectangle of a pose.

@@ -58,6 +58,60 @@ pub trait Shaping: std::fmt::Debug + Send + Sync {
     fn soles(&self, k: usize, r: &RefSample) -> Option<(FootPose, FootPose, Se3, Se3)>;
 }
 
+/// The waist-height shaping of a plan's per-step [`crate::StepSpec::waist_height`]: a
+/// [`crate::step_over::ComHeightProfile`] whose transitions span the single supports of the
+/// steps that set a height; the soles stay the timeline's.
+#[derive(Clone, Debug)]
+pub struct WaistHeightShaping {
+    /// The profile (`nominal` = the cart-table height).
+    pub profile: crate::step_over::ComHeightProfile,
+}
+
+impl WaistHeightShaping {
+    /// The shaping of the timeline's steps, `None` when no step sets a waist height.
+    ///
+    /// # Errors
+    /// [`WalkError::InfeasibleStep`] if a transition cannot be placed.
+    pub fn from_timeline(
+        timeline: &Timeline,
+        params: &WalkParams,
+        nominal: f64,
+    ) -> Result<Option<Self>, WalkError> {
+        let steps = timeline.steps();
+        if steps.iter().all(|s| s.waist_height.is_none()) {
+            return Ok(None);
+        }
+        let mut profile = crate::step_over::ComHeightProfile::constant(nominal);
+        for (i, s) in steps.iter().enumerate() {
+            let Some(w) = s.waist_height else { continue };
+            let t0 = (timeline.step_start(i) + params.ticks(s.double_support)) as f64 * params.dt;
+            let t1 = t0 + s.single_support;
+            profile
+                .push(t0, t1, w)
+                .map_err(|e| WalkError::InfeasibleStep {
+                    step: i,
+                    constraint: crate::error::StepConstraint::Kinematics,
+                    detail: format!("waist height transition: {e}"),
+                })?;
+        }
+        Ok(Some(Self { profile }))
+    }
+}
+
+impl Shaping for WaistHeightShaping {
+    fn height_offset(&self, t: f64) -> (f64, f64, f64) {
+        (
+            self.profile.offset(t),
+            self.profile.velocity(t),
+            self.profile.acceleration(t),
+        )
+    }
+
+    fn soles(&self, _k: usize, _r: &RefSample) -> Option<(FootPose, FootPose, Se3, Se3)> {
+        None
+    }
+}
+
 /// One output tick.
 #[derive(Clone, Debug, PartialEq)]
 pub struct WalkSample {
@@ -220,6 +274,13 @@ impl WalkGenerator {
                 }
             })?;
         }
+        // Per-step waist heights (StepSpec::waist_height) become a height shaping, unless
+        // the caller gave its own.
+        let shaping = match shaping {
+            Some(sh) => Some(sh),
+            None => WaistHeightShaping::from_timeline(&timeline, params, zc)?
+                .map(|w| std::sync::Arc::new(w) as std::sync::Arc<dyn Shaping>),
+        };
         let nl = params.preview_len();
         // the standing state realised by the whole-body layer
         let mut q_stand = q0.clone();
@@ -363,6 +424,14 @@ impl WalkGenerator {
     ) -> Result<(), WalkError> {
         if self.stopped {
             return Err(WalkError::TooLate("the walk has been stopped".into()));
+        }
+        if let Some(i) = steps.iter().position(|s| s.waist_height.is_some()) {
+            return Err(WalkError::InfeasibleStep {
+                step: i,
+                constraint: crate::error::StepConstraint::Kinematics,
+                detail: "waist_height is only accepted in the plan the generator is built with"
+                    .into(),
+            });
         }
         let h = self.horizon();
         let model = &self.model;

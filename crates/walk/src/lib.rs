@@ -72,8 +72,10 @@ pub mod timeline;
 pub mod wholebody;
 
 pub use error::{StepConstraint, WalkError};
-pub use footsteps::{Foot, Footstep, PlanFrame, PlanSpec, Pose2, StepSpec};
-pub use generator::{Shaping, WalkGenerator, WalkSample, WalkTrajectory, generate};
+pub use footsteps::{Foot, Footstep, PlanFrame, PlanSpec, Pose2, StepSpec, WAIST_HEIGHT_RANGE};
+pub use generator::{
+    Shaping, WaistHeightShaping, WalkGenerator, WalkSample, WalkTrajectory, generate,
+};
 pub use params::WalkParams;
 pub use preview::{CartTable, PreviewController, PreviewGains};
 pub use timeline::{FootPose, Support};

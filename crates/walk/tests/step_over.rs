@@ -314,3 +314,46 @@ fn paper_scenarios_parse_and_place_the_obstacle() {
     );
     assert!(matches!(bad, Err(StepOverError::Scenario { .. })));
 }
+
+/// The same fig. 4 walk through the streaming generator from a plan file with per-step
+/// `waist_height` (scenarios/walk_lowered_waist.toml): lowered by 0.15 m, stage 1 off by
+/// centimetres, stage 2 under 12 mm, back to the nominal height at the end.
+#[test]
+fn per_step_waist_height_in_a_plan_lowers_the_waist_and_stage_two_compensates() {
+    let (m, q0) = common::hrp2();
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../scenarios/walk_lowered_waist.toml"
+    );
+    let plan = PlanSpec::from_toml_file(std::path::Path::new(path)).unwrap();
+    assert_eq!(plan.steps[0].waist_height, Some(-0.15));
+    let walk = walk::generate(&m, &WalkParams::default(), &plan, &q0).unwrap();
+    let zs: Vec<f64> = walk.samples.iter().map(|k| k.q[2]).collect();
+    let zmin = zs.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!((q0[2] - zmin - 0.15).abs() < 1e-6, "lowest waist {zmin}");
+    assert!((zs.last().unwrap() - q0[2]).abs() < 1e-9);
+    // smooth: no jump of the waist between ticks larger than the quintic's peak rate allows
+    let ss = WalkParams::default().single_support;
+    let vmax = 1.875 * 0.15 / ss;
+    for w in zs.windows(2) {
+        assert!((w[1] - w[0]).abs() <= vmax * 0.005 * 1.01);
+    }
+    let err = |f: &dyn Fn(&walk::WalkSample) -> Vector2<f64>| {
+        walk.samples
+            .iter()
+            .map(|k| (f(k) - k.zmp_ref).norm())
+            .fold(0.0, f64::max)
+    };
+    let (e1, e2) = (err(&|k| k.zmp_first), err(&|k| k.zmp));
+    eprintln!("plan waist_height -0.15: stage 1 {e1:.4} m, stage 2 {e2:.4} m");
+    assert!(e1 > 0.015, "stage 1 {e1}");
+    assert!(e2 < 0.012, "stage 2 {e2}");
+    // an out-of-range height is refused before anything moves, naming the step
+    let mut bad = plan.clone();
+    bad.steps[3].waist_height = Some(-0.5);
+    let e = walk::generate(&m, &WalkParams::default(), &bad, &q0).unwrap_err();
+    assert!(
+        e.to_string().contains("footstep 3") && e.to_string().contains("waist_height"),
+        "{e}"
+    );
+}

@@ -220,6 +220,8 @@ struct Summary {
     dt: f64,
     preview_samples: usize,
     com_height: f64,
+    /// Lowest and highest waist height of the motion (m; per-step `waist_height` moves it).
+    waist_z_range: [f64; 2],
     pipeline_lag_ticks: usize,
     footsteps: usize,
     zmp_error_m: ZmpErrors,
@@ -290,6 +292,10 @@ fn run_generate(a: &GenerateArgs) -> Result<()> {
         dt: params.dt,
         preview_samples: params.preview_len(),
         com_height: walk.com_height,
+        waist_z_range: [
+            min_of(&mut s.iter().map(|k| k.q[2])),
+            -min_of(&mut s.iter().map(|k| -k.q[2])),
+        ],
         pipeline_lag_ticks: 2 * params.preview_len() + 2,
         footsteps: walk.footsteps.len(),
         zmp_error_m: ZmpErrors {
