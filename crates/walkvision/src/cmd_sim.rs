@@ -250,7 +250,7 @@ pub fn run(a: Args) -> Result<()> {
     std::fs::write(a.out.join("summary.json"), &text)
         .with_context(|| format!("writing {}", a.out.join("summary.json").display()))?;
     if !a.no_plots {
-        plots(&a.out, &result)?;
+        plots(&a.out, &result, "walk")?;
     }
     let s = &result.summary;
     eprintln!(
@@ -352,7 +352,10 @@ fn write_diagnostics(path: &Path, r: &ClosedLoopRun) -> Result<()> {
     std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
 }
 
-fn plots(out: &Path, r: &ClosedLoopRun) -> Result<()> {
+/// `zmp.svg` (reference, planned multi-body, F/T-measured), `com.svg` (planned vs
+/// simulated) and `forces.svg` (vertical foot forces) of a closed-loop run; `what` names the
+/// run in the titles.
+pub(crate) fn plots(out: &Path, r: &ClosedLoopRun, what: &str) -> Result<()> {
     let t: Vec<f64> = r.measured.iter().map(|x| x.t).collect();
     let col = |rows: &[Row], f: &dyn Fn(&Row) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
     let axis = |k: usize, name: &str| Panel {
@@ -381,7 +384,7 @@ fn plots(out: &Path, r: &ClosedLoopRun) -> Result<()> {
     };
     stacked_plots(
         &out.join("zmp.svg"),
-        "ZMP: reference, plan, measured",
+        &format!("{what}: ZMP, reference, plan, measured"),
         "time [s]",
         &[axis(0, "x"), axis(1, "y")],
     )?;
@@ -394,7 +397,7 @@ fn plots(out: &Path, r: &ClosedLoopRun) -> Result<()> {
     };
     stacked_plots(
         &out.join("com.svg"),
-        "CoM: plan vs simulated robot",
+        &format!("{what}: CoM, plan vs simulated robot"),
         "time [s]",
         &[com(0, "x"), com(1, "y"), com(2, "z")],
     )?;
@@ -418,7 +421,7 @@ fn plots(out: &Path, r: &ClosedLoopRun) -> Result<()> {
     };
     stacked_plots(
         &out.join("forces.svg"),
-        "Contact forces",
+        &format!("{what}: contact forces"),
         "time [s]",
         &[forces],
     )?;

@@ -16,7 +16,7 @@
 //!   the plan is made from the simulated robot's posture on its floor, and the stabilizer
 //!   closes the loop (`--no-stabilizer`: open loop, reported as it is). Writes beside the
 //!   planned files `measured.csv` (the same columns: the simulated robot's true state, the
-//!   ZMP measured by the ankle F/T sensors), `zmp.svg`, `com.svg`, `clearance_sim.svg`
+//!   ZMP measured by the ankle F/T sensors), `zmp.svg`, `com.svg`, `forces.svg`, `clearance_sim.svg`
 //!   (the simulated legs over the obstacle) and a `sim` section in `summary.json`: fall,
 //!   whether any contact feature of the robot touched the box and the largest force from
 //!   it, the smallest exact distance between the simulated legs and the box (link, time),
@@ -43,10 +43,10 @@ use walk::step_over::{
     obstacle_ahead, plan_step_over,
 };
 
-use crate::plot::{self, Panel, Polygon, Series};
+use crate::plot::{self, Polygon, Series};
 use sim::Scene;
 use stabilizer::StabilizerParams;
-use stabilizer::closed_loop::{ClosedLoopError, ClosedLoopRun, Row};
+use stabilizer::closed_loop::ClosedLoopError;
 use stabilizer::step_over::{StepOverSimConfig, run_step_over};
 
 /// Arguments of `walkvision step-over`.
@@ -410,7 +410,7 @@ fn run_sim(
             "simulated",
             (o.min_distance, &o.min_distance_link, o.min_distance_time),
         )?;
-        sim_plots(&a.out, &r.run)?;
+        crate::cmd_sim::plots(&a.out, &r.run, "step-over on the simulator")?;
     }
     let (sm, o) = (&r.run.summary, &r.obstacle);
     println!(
@@ -436,55 +436,6 @@ fn run_sim(
         a.out.display()
     );
     Ok(())
-}
-
-/// ZMP (reference, planned multi-body, F/T-measured) and CoM (planned, simulated) over time.
-fn sim_plots(out: &Path, r: &ClosedLoopRun) -> Result<()> {
-    let t: Vec<f64> = r.measured.iter().map(|x| x.t).collect();
-    let col = |rows: &[Row], f: &dyn Fn(&Row) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
-    let zmp = |k: usize, name: &str| Panel {
-        y_label: format!("ZMP {name} [m]"),
-        series: vec![
-            Series::line(
-                "reference",
-                t.clone(),
-                col(&r.planned, &|x| x.zmp_ref[k]),
-                0,
-            )
-            .dashed(),
-            Series::line(
-                "planned (multi-body)",
-                t.clone(),
-                col(&r.planned, &|x| x.zmp[k]),
-                1,
-            ),
-            Series::line(
-                "measured (F/T)",
-                t.clone(),
-                col(&r.measured, &|x| x.zmp[k]),
-                3,
-            ),
-        ],
-    };
-    plot::stacked_plots(
-        &out.join("zmp.svg"),
-        "step-over on the simulator: ZMP",
-        "time [s]",
-        &[zmp(0, "x"), zmp(1, "y")],
-    )?;
-    let com = |k: usize, name: &str| Panel {
-        y_label: format!("CoM {name} [m]"),
-        series: vec![
-            Series::line("planned", t.clone(), col(&r.planned, &|x| x.com[k]), 0).dashed(),
-            Series::line("simulated", t.clone(), col(&r.measured, &|x| x.com[k]), 3),
-        ],
-    };
-    plot::stacked_plots(
-        &out.join("com.svg"),
-        "step-over on the simulator: CoM",
-        "time [s]",
-        &[com(0, "x"), com(1, "y"), com(2, "z")],
-    )
 }
 
 fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
