@@ -357,72 +357,20 @@ impl Robot {
         let model = &self.model;
         let mut added = Vec::new();
         for link in links {
-            let j = model
-                .body_names
-                .iter()
-                .position(|b| b == link)
-                .or_else(|| model.frame_id(link).map(|f| model.frames[f].parent_joint))
-                .ok_or_else(|| SimError::UnknownName {
-                    what: "contact link",
-                    name: link.clone(),
-                })?;
+            let j = link_joint(model, link).ok_or_else(|| SimError::UnknownName {
+                what: "contact link",
+                name: link.clone(),
+            })?;
             for g in model
                 .geometries
                 .iter()
                 .filter(|g| g.role == model::GeometryRole::Collision && &g.link == link)
             {
-                let pl = &g.placement;
-                let mut pts: Vec<Vector3<f64>> = Vec::new();
-                match &g.shape {
-                    ModelShape::Box { size } => {
-                        let h = size * 0.5;
-                        let n = |l: f64| ((l / spacing).ceil() as usize).max(1);
-                        let (nx, ny, nz) = (n(size.x), n(size.y), n(size.z));
-                        let lin = |k: usize, m: usize, half: f64| {
-                            -half + 2.0 * half * k as f64 / m as f64
-                        };
-                        for ix in 0..=nx {
-                            for iy in 0..=ny {
-                                for iz in 0..=nz {
-                                    let on_x = ix == 0 || ix == nx;
-                                    let on_y = iy == 0 || iy == ny;
-                                    let on_z = iz == 0 || iz == nz;
-                                    // on the surface, not a corner
-                                    if !(on_x || on_y || on_z) || (on_x && on_y && on_z) {
-                                        continue;
-                                    }
-                                    pts.push(Vector3::new(
-                                        lin(ix, nx, h.x),
-                                        lin(iy, ny, h.y),
-                                        lin(iz, nz, h.z),
-                                    ));
-                                }
-                            }
-                        }
-                    }
-                    ModelShape::Cylinder { radius, length } => {
-                        let m = ((length / spacing).ceil() as usize).max(1);
-                        let n = rim_points.max(3);
-                        for r in 1..m {
-                            let z = -0.5 * length + length * r as f64 / m as f64;
-                            for k in 0..n {
-                                let th = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
-                                pts.push(Vector3::new(radius * th.cos(), radius * th.sin(), z));
-                            }
-                        }
-                    }
-                    // spheres and capsules are exact already; meshes have no features
-                    _ => {}
-                }
-                for p in pts {
-                    added.push(RobotFeature {
-                        joint: j,
-                        feature: Feature {
-                            center: pl.act_point(&p),
-                            radius: 0.0,
-                        },
-                    });
-                }
+                added.extend(
+                    shape_points(&g.shape, &g.placement, spacing, rim_points, true)
+                        .into_iter()
+                        .map(|feature| RobotFeature { joint: j, feature }),
+                );
             }
         }
         // the surface samples stay at the end of the feature list
@@ -485,7 +433,10 @@ impl Robot {
                 if members.iter().any(|(m, _)| *m == k) {
                     continue;
                 }
-                members.push((k, shape_points(&g.shape, &g.placement, spacing, rim_points)));
+                members.push((
+                    k,
+                    shape_points(&g.shape, &g.placement, spacing, rim_points, false),
+                ));
             }
         }
         let related = |a: usize, b: usize| {
@@ -737,8 +688,16 @@ fn target_shape(shape: &ModelShape) -> Option<Shape> {
 /// Contact points covering a collision geometry placed at `pl` (joint frame): a box's
 /// corners and a face grid of spacing at most `spacing`; a cylinder's rims and the rings
 /// between them (`rim_points` a ring) and a cross of points on each cap; a sphere; the two
-/// end spheres of a capsule.
-fn shape_points(shape: &ModelShape, pl: &Se3, spacing: f64, rim_points: usize) -> Vec<Feature> {
+/// end spheres of a capsule. With `faces_only`, only what the robot's own contact features
+/// (box corners, cylinder rims, spheres) do not already cover: the box face grids without
+/// the corners and the cylinder rings between the rims (the surface samples).
+fn shape_points(
+    shape: &ModelShape,
+    pl: &Se3,
+    spacing: f64,
+    rim_points: usize,
+    faces_only: bool,
+) -> Vec<Feature> {
     let mut pts: Vec<Feature> = Vec::new();
     let mut point = |p: Vector3<f64>| {
         pts.push(Feature {
@@ -755,7 +714,13 @@ fn shape_points(shape: &ModelShape, pl: &Se3, spacing: f64, rim_points: usize) -
             for ix in 0..=nx {
                 for iy in 0..=ny {
                     for iz in 0..=nz {
-                        if ix == 0 || ix == nx || iy == 0 || iy == ny || iz == 0 || iz == nz {
+                        let on = [
+                            ix == 0 || ix == nx,
+                            iy == 0 || iy == ny,
+                            iz == 0 || iz == nz,
+                        ];
+                        let corner = on.iter().all(|&b| b);
+                        if on.iter().any(|&b| b) && !(faces_only && corner) {
                             point(Vector3::new(
                                 lin(ix, nx, h.x),
                                 lin(iy, ny, h.y),
@@ -769,7 +734,8 @@ fn shape_points(shape: &ModelShape, pl: &Se3, spacing: f64, rim_points: usize) -
         ModelShape::Cylinder { radius, length } => {
             let m = ((length / spacing).ceil() as usize).max(1);
             let n = rim_points.max(3);
-            for r in 0..=m {
+            let rings = if faces_only { 1..m } else { 0..m + 1 };
+            for r in rings {
                 let z = -0.5 * length + length * r as f64 / m as f64;
                 for k in 0..n {
                     let th = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
@@ -777,7 +743,12 @@ fn shape_points(shape: &ModelShape, pl: &Se3, spacing: f64, rim_points: usize) -
                 }
             }
             let nr = ((radius / spacing).ceil() as usize).max(1);
-            for z in [-0.5 * length, 0.5 * length] {
+            let caps: &[f64] = if faces_only {
+                &[]
+            } else {
+                &[-0.5 * length, 0.5 * length]
+            };
+            for &z in caps {
                 point(Vector3::new(0.0, 0.0, z));
                 for i in 1..nr {
                     let rho = radius * i as f64 / nr as f64;
@@ -788,6 +759,8 @@ fn shape_points(shape: &ModelShape, pl: &Se3, spacing: f64, rim_points: usize) -
                 }
             }
         }
+        // spheres and capsules are exact already: no face samples
+        ModelShape::Sphere { .. } | ModelShape::Capsule { .. } if faces_only => {}
         ModelShape::Sphere { radius } => pts.push(Feature {
             center: pl.trans,
             radius: *radius,
