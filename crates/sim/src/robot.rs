@@ -348,12 +348,7 @@ impl Robot {
         spacing: f64,
         rim_points: usize,
     ) -> Result<(), SimError> {
-        if !(spacing.is_finite() && spacing > 0.0) {
-            return Err(SimError::InvalidValue {
-                key: "robot.surface_sample_spacing".into(),
-                message: format!("must be finite and > 0, got {spacing}"),
-            });
-        }
+        check_spacing("robot.surface_sample_spacing", spacing)?;
         let model = &self.model;
         let mut added = Vec::new();
         for link in links {
@@ -397,12 +392,7 @@ impl Robot {
         spacing: f64,
         rim_points: usize,
     ) -> Result<(), SimError> {
-        if !(spacing.is_finite() && spacing > 0.0) {
-            return Err(SimError::InvalidValue {
-                key: "robot.self_collision_spacing".into(),
-                message: format!("must be finite and > 0, got {spacing}"),
-            });
-        }
+        check_spacing("robot.self_collision_spacing", spacing)?;
         let model = &self.model;
         // The link shapes of the self-collision links, with their points.
         let mut members: Vec<(usize, Vec<Feature>)> = Vec::new();
@@ -660,6 +650,18 @@ impl Robot {
 
 /// The joint carrying link `link` (a link merged into its parent by a fixed joint: its
 /// frame's joint).
+/// A sample spacing must be finite and positive; the error names the scene key.
+fn check_spacing(key: &str, spacing: f64) -> Result<(), SimError> {
+    if spacing.is_finite() && spacing > 0.0 {
+        Ok(())
+    } else {
+        Err(SimError::InvalidValue {
+            key: key.into(),
+            message: format!("must be finite and > 0, got {spacing}"),
+        })
+    }
+}
+
 fn link_joint(model: &Model, link: &str) -> Option<usize> {
     model
         .body_names
