@@ -1,0 +1,104 @@
+//! The crate's error type.
+
+/// Errors of the stack of tasks. Each variant names the offending value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SotError {
+    /// A frame index outside the model's frames.
+    #[error("unknown frame index {index} (the model has {count} frames)")]
+    UnknownFrame {
+        /// The index given.
+        index: usize,
+        /// Number of frames of the model.
+        count: usize,
+    },
+    /// A frame name that the model does not have.
+    #[error("unknown frame `{0}`")]
+    UnknownFrameName(String),
+    /// A joint name that the model does not have, or that is not a one-DOF joint.
+    #[error("unknown or non-actuated joint `{0}`")]
+    UnknownJoint(String),
+    /// A selected row outside the feature's dimension.
+    #[error("task `{task}`: row {row} selected but the feature has {dim} rows")]
+    BadRow {
+        /// Task name.
+        task: String,
+        /// The row.
+        row: usize,
+        /// Feature dimension.
+        dim: usize,
+    },
+    /// An empty task (no rows).
+    #[error("task `{0}` has no rows")]
+    EmptyTask(String),
+    /// A gain or a parameter that must be finite and positive (or non-negative).
+    #[error("parameter `{name}` = {value} is out of range ({expected})")]
+    BadParameter {
+        /// Parameter name.
+        name: &'static str,
+        /// Value given.
+        value: f64,
+        /// What was expected.
+        expected: &'static str,
+    },
+    /// A vector or matrix of the wrong size.
+    #[error("`{name}` has size {got}, expected {expected}")]
+    SizeMismatch {
+        /// What was passed.
+        name: &'static str,
+        /// Its size.
+        got: usize,
+        /// The size expected.
+        expected: usize,
+    },
+    /// A non-finite entry in an input.
+    #[error("`{name}` has a non-finite entry at index {index}: {value}")]
+    NonFinite {
+        /// What was passed.
+        name: &'static str,
+        /// Index of the entry.
+        index: usize,
+        /// The entry.
+        value: f64,
+    },
+    /// A visual point at or behind the camera plane.
+    #[error(
+        "task `{task}`: the point is at depth {depth} m in the camera frame (must be > {min} m)"
+    )]
+    PointBehindCamera {
+        /// Task name.
+        task: String,
+        /// Depth along the optical axis (m).
+        depth: f64,
+        /// The smallest depth accepted (m).
+        min: f64,
+    },
+    /// A task id that does not belong to the stack.
+    #[error("unknown task id {0}")]
+    UnknownTask(usize),
+    /// The stack has more rows than its solver was sized for.
+    #[error("task `{task}` has {rows} rows; the solver was sized for at most {max}")]
+    TooManyRows {
+        /// Task name.
+        task: String,
+        /// Its rows.
+        rows: usize,
+        /// The solver's limit.
+        max: usize,
+    },
+    /// An error of the pattern generator.
+    #[error("walk: {0}")]
+    Walk(String),
+}
+
+/// Check that every entry of `v` is finite.
+pub(crate) fn check_finite(name: &'static str, v: &[f64]) -> Result<(), SotError> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(index) => Err(SotError::NonFinite {
+            name,
+            index,
+            value: v[index],
+        }),
+        None => Ok(()),
+    }
+}
