@@ -44,7 +44,9 @@ use crate::task::{Switch, Task};
 pub struct StackParams {
     /// Solver parameters.
     pub solver: SolverParams,
-    /// `mu` of the smooth switching (1/s); `None` switches abruptly. Default 20 /s.
+    /// `mu` of the smooth switching (1/s); `None` switches abruptly. Default 10 /s (a
+    /// time constant of 0.1 s: the blend then changes the velocity by at most `mu dt` = 5 %
+    /// of the switch's jump per 5 ms tick).
     pub smoothing_rate: Option<f64>,
     /// Whether joint limits are enforced. Default true.
     pub joint_limits: bool,
@@ -60,7 +62,7 @@ impl Default for StackParams {
     fn default() -> Self {
         Self {
             solver: SolverParams::default(),
-            smoothing_rate: Some(20.0),
+            smoothing_rate: Some(10.0),
             joint_limits: true,
             position_margin: 0.0,
             velocity_scale: 1.0,

@@ -58,7 +58,7 @@ pub fn six_task_stack(model: &Model, q0: &DVector<f64>, params: StackParams) -> 
     let com = Task::with_rows(
         "com",
         Feature::com(model, data.com + Vector3::new(0.01, -0.005, 0.0)).unwrap(),
-        gain,
+        Gain::Constant(5.0),
         &[0, 1],
     )
     .unwrap();
@@ -85,7 +85,7 @@ pub fn six_task_stack(model: &Model, q0: &DVector<f64>, params: StackParams) -> 
     let gripper = Task::new(
         "gripper",
         Feature::frame_pose(model, "r_gripper", gripper_target).unwrap(),
-        gain,
+        Gain::Constant(1.0),
     )
     .unwrap();
     let names = joint_names(model);

@@ -1,0 +1,62 @@
+//! A stack tick (six tasks on HRP-2, kinematics included), an insertion and a removal do
+//! not allocate (counting global allocator).
+#![allow(unsafe_code)]
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+struct Counting;
+
+thread_local! {
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+// SAFETY: forwards to the system allocator; only counts calls on the current thread.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> usize {
+    ALLOCS.with(|c| c.get())
+}
+
+#[test]
+fn tick_insert_remove_do_not_allocate() {
+    let (model, q0) = common::hrp2();
+    let (mut stack, ids) = common::six_task_stack(&model, &q0, sot::StackParams::default());
+    let mut q = q0.clone();
+    let mut qn = q0.clone();
+    let dt = 0.005;
+    stack.tick(&model, &q, dt).unwrap();
+    let before = allocations();
+    for k in 0..200 {
+        if k == 50 {
+            stack.remove(ids.gripper).unwrap();
+        }
+        if k == 120 {
+            stack.insert(ids.gripper).unwrap();
+        }
+        let v = stack.tick(&model, &q, dt).unwrap();
+        model.integrate(&q, v, dt, &mut qn);
+        std::mem::swap(&mut q, &mut qn);
+    }
+    assert_eq!(allocations() - before, 0, "the stack allocated per tick");
+}
