@@ -27,6 +27,24 @@ fn levels(nv: usize, sizes: &[usize], vals: &[f64]) -> Vec<(DMatrix<f64>, DVecto
         .collect()
 }
 
+/// Pseudo-inverse through the symmetric eigen-decomposition of `A^T A` (a reference
+/// independent of the solver; nalgebra's SVD of matrices with zero columns is not reliable
+/// enough for one: it broke the hierarchy by 3e-3 on a proptest case).
+fn pinv(a: &DMatrix<f64>) -> DMatrix<f64> {
+    let ata = a.transpose() * a;
+    let eig = ata.symmetric_eigen();
+    let n = a.ncols();
+    let mut inv = DMatrix::zeros(n, n);
+    for k in 0..n {
+        let l = eig.eigenvalues[k];
+        if l > 1e-10 {
+            let v = eig.eigenvectors.column(k);
+            inv += v * v.transpose() / l;
+        }
+    }
+    inv * a.transpose()
+}
+
 fn solve(nv: usize, lv: &[(DMatrix<f64>, DVector<f64>)], params: SolverParams) -> DVector<f64> {
     let max = lv.iter().map(|(j, _)| j.nrows()).max().unwrap_or(1);
     let mut s = HierarchicalSolver::new(nv, max, params).unwrap();
@@ -72,11 +90,14 @@ proptest! {
         let lv = levels(nv, &[m1, m2], &vals);
         let (j1, t1) = &lv[0];
         let (j2, t2) = &lv[1];
-        let p1 = j1.clone().pseudo_inverse(1e-10).unwrap();
+        let p1 = pinv(j1);
         let v1 = &p1 * t1;
         let n1 = DMatrix::identity(nv, nv) - &p1 * j1;
         let j2n = j2 * &n1;
-        let p2 = j2n.clone().pseudo_inverse(1e-10).unwrap();
+        // Only where the rank is unambiguous (no singular value near the thresholds).
+        let clear = |m: &DMatrix<f64>| (m.transpose() * m).symmetric_eigen().eigenvalues.iter().all(|&x| !(1e-14..1e-4).contains(&x));
+        prop_assume!(clear(j1) && clear(&j2n));
+        let p2 = pinv(&j2n);
         let v = &v1 + &p2 * (t2 - j2 * &v1);
         let got = solve(nv, &lv, SolverParams::default());
         prop_assert!((&got - &v).amax() < 1e-8 * (1.0 + v.amax()), "{got} vs {v}");
@@ -109,7 +130,7 @@ fn rank_deficient_levels() {
     let after1 = s.qdot().clone();
     assert!((&base * &after1 - &t_base).amax() < 1e-12);
     // The minimum-norm solution, as the SVD pseudo-inverse gives it.
-    let reference = j1.clone().pseudo_inverse(1e-10).unwrap() * &t1;
+    let reference = pinv(&j1) * &t1;
     assert!((&after1 - &reference).amax() < 1e-12);
     let r2 = s.add_level(&j2, &t2).unwrap();
     assert_eq!(r2.rank, 1, "the dependent row has no freedom left");
