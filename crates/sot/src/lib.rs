@@ -32,6 +32,7 @@
 //! - [`task`]: gains, row selection, feed-forward;
 //! - [`solver`]: the hierarchical solver (allocation-free);
 //! - [`stack`]: tasks, limits, switching, the per-tick call;
+//! - [`walking`]: the pattern generator's motion as tasks (feet, CoM, waist).
 
 #![warn(missing_docs)]
 
@@ -41,9 +42,11 @@ pub mod lie;
 pub mod solver;
 pub mod stack;
 pub mod task;
+pub mod walking;
 
 pub use error::SotError;
 pub use feature::{Feature, FeatureKind};
 pub use solver::{HierarchicalSolver, LevelReport, SolverParams};
 pub use stack::{Stack, StackParams, TaskId, TickReport};
 pub use task::{Gain, Task};
+pub use walking::{WalkingParams, WalkingStack};
