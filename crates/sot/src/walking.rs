@@ -14,9 +14,10 @@
 //! the tick, `log6(M*_k^{-1} M*_{k+1}) / dt` (so the caller passes the next sample too: run
 //! the generator one tick ahead). The joint velocities are integrated over `dt` (200 Hz)
 //! into the joint command `q_{k+1}` ([`WalkingStack::q`]). Lower-priority tasks (gaze,
-//! gripper) can be added to [`WalkingStack::stack_mut`] with priorities above
-//! [`WalkingStack::LOWEST_WALK_PRIORITY`]. The stabilizer and the simulator are not in
-//! this loop yet.
+//! gripper) can be added to [`WalkingStack::stack_mut`] with priorities between
+//! [`WalkingStack::WALK_PRIORITY`] and [`WalkingStack::POSTURE_PRIORITY`] (below the walk,
+//! above the upper-body posture, which would otherwise take every direction left). The
+//! stabilizer and the simulator are not in this loop yet.
 
 use model::{Model, Se3, jacobian_center_of_mass};
 use nalgebra::{DVector, Vector3};
@@ -75,9 +76,11 @@ fn leg_joint(name: &str) -> bool {
 }
 
 impl WalkingStack {
-    /// Priority of the last walking task (the upper-body posture); tasks added with a
-    /// larger priority value come below the walk.
-    pub const LOWEST_WALK_PRIORITY: i32 = 3;
+    /// Priority of the last walking task (waist attitude and height): tasks with a larger
+    /// priority value come below the walk.
+    pub const WALK_PRIORITY: i32 = 2;
+    /// Priority of the upper-body posture, the last task.
+    pub const POSTURE_PRIORITY: i32 = 10;
 
     /// The tasks at the configuration `q0` (the generator's first sample).
     ///
@@ -137,7 +140,7 @@ impl WalkingStack {
                 Feature::orientation(model, &root, w.rot)?,
                 g,
             )?,
-            2,
+            Self::WALK_PRIORITY,
             true,
         )?;
         let waist_z = stack.add_task(
@@ -147,7 +150,7 @@ impl WalkingStack {
                 g,
                 &[2],
             )?,
-            2,
+            Self::WALK_PRIORITY,
             true,
         )?;
         let upper: Vec<&str> = model
@@ -160,7 +163,7 @@ impl WalkingStack {
                 Feature::posture(model, &upper, q0)?,
                 Gain::Constant(params.posture_gain),
             )?,
-            Self::LOWEST_WALK_PRIORITY,
+            Self::POSTURE_PRIORITY,
             true,
         )?;
         Ok(Self {
