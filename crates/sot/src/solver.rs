@@ -99,6 +99,9 @@ pub struct HierarchicalSolver {
     qdot: DVector<f64>,
     /// `J^T` of the level, column-major `nv x max_rows`.
     jt: Vec<f64>,
+    /// Non-zero columns of each row of `J` (`nv x max_rows`) and their counts.
+    nz: Vec<usize>,
+    nnz: Vec<usize>,
     /// `B^T = Z^T J^T` and then its QR factors, leading dimension `nv`.
     bt: Vec<f64>,
     b: Vec<f64>,
@@ -126,6 +129,8 @@ impl HierarchicalSolver {
             identity: true,
             qdot: DVector::zeros(nv),
             jt: vec![0.0; nv * max_rows],
+            nz: vec![0; nv * max_rows],
+            nnz: vec![0; max_rows],
             bt: vec![0.0; nv * max_rows],
             b: vec![0.0; max_rows],
             c: vec![0.0; max_rows],
@@ -252,9 +257,16 @@ impl HierarchicalSolver {
         let js = j.as_slice();
         for k in 0..m {
             let col = &mut self.jt[k * nv..(k + 1) * nv];
+            let nz = &mut self.nz[k * nv..(k + 1) * nv];
+            let mut n = 0;
             for (l, x) in col.iter_mut().enumerate() {
                 *x = js[l * m + k];
+                if *x != 0.0 {
+                    nz[n] = l;
+                    n += 1;
+                }
             }
+            self.nnz[k] = n;
             self.b[k] = target[k] - dot(col, self.qdot.as_slice());
         }
         // B^T = Z_active^T J^T (r x m, leading dimension nv).
@@ -262,11 +274,25 @@ impl HierarchicalSolver {
         if self.identity {
             self.bt[..m * nv].copy_from_slice(&self.jt[..m * nv]);
         } else {
+            // Rows of J are sparse (a foot moves 12 of HRP-2's 36 DOFs, a posture row 1):
+            // dense dots only for dense rows.
             for k in 0..m {
                 let jk = &self.jt[k * nv..(k + 1) * nv];
-                for i in 0..r {
-                    let zc = &self.z[(c0 + i) * nv..(c0 + i + 1) * nv];
-                    self.bt[k * nv + i] = dot(zc, jk);
+                let nz = &self.nz[k * nv..k * nv + self.nnz[k]];
+                if 2 * nz.len() > nv {
+                    for i in 0..r {
+                        let zc = &self.z[(c0 + i) * nv..(c0 + i + 1) * nv];
+                        self.bt[k * nv + i] = dot(zc, jk);
+                    }
+                } else {
+                    for i in 0..r {
+                        let zc = &self.z[(c0 + i) * nv..(c0 + i + 1) * nv];
+                        let mut acc = 0.0;
+                        for &l in nz {
+                            acc += zc[l] * jk[l];
+                        }
+                        self.bt[k * nv + i] = acc;
+                    }
                 }
             }
         }
