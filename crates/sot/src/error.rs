@@ -86,9 +86,6 @@ pub enum SotError {
         /// The solver's limit.
         max: usize,
     },
-    /// An error of the pattern generator.
-    #[error("walk: {0}")]
-    Walk(String),
 }
 
 /// Check that every entry of `v` is finite.
