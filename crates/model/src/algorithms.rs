@@ -5,7 +5,7 @@
 
 use nalgebra::{DVector, Matrix3, Matrix6, Matrix6xX, Vector2, Vector3, Vector6};
 
-use crate::data::Data;
+use crate::data::{Data, InertiaAtOrigin};
 use crate::model::{FrameIndex, JointKind, Model, free_flyer_placement};
 use crate::spatial::{Force, Motion, Se3, skew};
 
@@ -40,16 +40,41 @@ fn axis_rotation(a: &Vector3<f64>, theta: f64) -> Matrix3<f64> {
     )
 }
 
+/// Which unit axis `a` is, if any: 0, 1, 2 for x, y, z; 3 for a general axis.
+#[inline(always)]
+fn unit_axis(a: &Vector3<f64>) -> u8 {
+    if a.y == 0.0 && a.z == 0.0 && a.x == 1.0 {
+        0
+    } else if a.x == 0.0 && a.z == 0.0 && a.y == 1.0 {
+        1
+    } else if a.x == 0.0 && a.y == 0.0 && a.z == 1.0 {
+        2
+    } else {
+        3
+    }
+}
+
+/// `m0 * R(axis, theta)`, with the product written out for the unit axes (most URDF joints):
+/// a rotation about `x`, `y` or `z` mixes only two columns of `m0`.
+#[inline(always)]
+fn rotate_about(m0: &Matrix3<f64>, axis: &Vector3<f64>, theta: f64) -> Matrix3<f64> {
+    let (s, c) = theta.sin_cos();
+    let (c0, c1, c2) = (m0.column(0), m0.column(1), m0.column(2));
+    match unit_axis(axis) {
+        0 => Matrix3::from_columns(&[c0.into_owned(), c1 * c + c2 * s, c2 * c - c1 * s]),
+        1 => Matrix3::from_columns(&[c0 * c - c2 * s, c1.into_owned(), c0 * s + c2 * c]),
+        2 => Matrix3::from_columns(&[c0 * c + c1 * s, c1 * c - c0 * s, c2.into_owned()]),
+        _ => m0 * axis_rotation(axis, theta),
+    }
+}
+
 /// The placement of joint `j` relative to its parent for configuration `q`.
 #[inline]
 fn joint_placement(model: &Model, j: usize, q: &DVector<f64>) -> Se3 {
     let iq = model.idx_q[j];
     let m0 = &model.placements[j];
     match model.kinds[j] {
-        JointKind::Revolute { axis } => {
-            let r = axis_rotation(&axis, q[iq]);
-            Se3::new(m0.rot * r, m0.trans)
-        }
+        JointKind::Revolute { axis } => Se3::new(rotate_about(&m0.rot, &axis, q[iq]), m0.trans),
         JointKind::Prismatic { axis } => Se3::new(m0.rot, m0.trans + m0.rot * (axis * q[iq])),
         JointKind::FreeFlyer => m0.mul(&free_flyer_placement(q, iq)),
         JointKind::Universe => Se3::identity(),
@@ -347,24 +372,47 @@ fn rnea_impl(
     fext: Option<&[Force]>,
 ) {
     data.v[0] = Motion::zero();
-    data.a[0] = Motion::zero();
     data.a_gf[0] = Motion::new(-model.gravity, Vector3::zeros());
     for j in 1..model.njoints {
         let p = model.parents[j];
-        data.limi[j] = joint_placement(model, j, q);
-        data.omi[j] = data.omi[p].mul(&data.limi[j]);
-        let vj = match v {
-            Some(v) => joint_motion(model, j, v),
-            None => Motion::zero(),
+        let x = joint_placement(model, j, q);
+        data.limi[j] = x;
+        data.omi[j] = data.omi[p].mul(&x);
+        let vp = x.act_inv_motion(&data.v[p]);
+        let ap = x.act_inv_motion(&data.a_gf[p]);
+        let (vj, aj) = match model.kinds[j] {
+            // One-DOF joints: S qd and S qdd written out (half of each motion is zero).
+            JointKind::Revolute { axis } => {
+                let iv = model.idx_v[j];
+                let qd = v.map_or(0.0, |v| v[iv]);
+                let qdd = a.map_or(0.0, |a| a[iv]);
+                let wj = axis * qd;
+                let vi = Motion::new(vp.lin, vp.ang + wj);
+                let c = Motion::new(vi.lin.cross(&wj), vi.ang.cross(&wj));
+                data.v[j] = vi;
+                data.c[j] = c;
+                data.a_gf[j] = Motion::new(ap.lin + c.lin, ap.ang + axis * qdd + c.ang);
+                (None, None)
+            }
+            _ => {
+                let vj = match v {
+                    Some(v) => joint_motion(model, j, v),
+                    None => Motion::zero(),
+                };
+                let aj = match a {
+                    Some(a) => joint_motion(model, j, a),
+                    None => Motion::zero(),
+                };
+                (Some(vj), Some(aj))
+            }
         };
-        let aj = match a {
-            Some(a) => joint_motion(model, j, a),
-            None => Motion::zero(),
-        };
-        data.v[j] = data.limi[j].act_inv_motion(&data.v[p]) + vj;
-        data.c[j] = data.v[j].cross_motion(&vj);
-        data.a[j] = data.limi[j].act_inv_motion(&data.a[p]) + aj + data.c[j];
-        data.a_gf[j] = data.limi[j].act_inv_motion(&data.a_gf[p]) + aj + data.c[j];
+        if let (Some(vj), Some(aj)) = (vj, aj) {
+            let vi = vp + vj;
+            let c = vi.cross_motion(&vj);
+            data.v[j] = vi;
+            data.c[j] = c;
+            data.a_gf[j] = ap + aj + c;
+        }
         let inertia = &model.inertias[j];
         let h = inertia.mul_motion(&data.v[j]);
         let mut f = inertia.mul_motion(&data.a_gf[j]) + data.v[j].cross_force(&h);
@@ -383,9 +431,8 @@ fn rnea_impl(
                     data.tau[iv + k] = fv[k];
                 }
             }
-            JointKind::Revolute { .. } | JointKind::Prismatic { .. } => {
-                data.tau[iv] = data.f[j].dot(&joint_subspace(&model.kinds[j]));
-            }
+            JointKind::Revolute { axis } => data.tau[iv] = axis.dot(&data.f[j].ang),
+            JointKind::Prismatic { axis } => data.tau[iv] = axis.dot(&data.f[j].lin),
             JointKind::Universe => {}
         }
         let p = model.parents[j];
@@ -461,77 +508,137 @@ pub fn gravity_torques<'a>(
 }
 
 /// Composite rigid-body algorithm: the joint-space mass matrix `M(q)` (full, symmetric,
-/// armature on the diagonal) into `data.m`.
+/// armature on the diagonal) into `data.m`; also fills the placements and the world-frame
+/// motion subspaces (`data.j`).
 ///
-/// Computed in the world frame, as Pinocchio does: composite inertias `oYc_i` of every
-/// subtree and the world-frame motion subspaces `S_i` (the columns of `data.j`), then
-/// `M_ji = S_j^T (oYc_i S_i)` for every ancestor `j` of `i`: one 6-vector product per entry,
-/// no transform along the ancestor chain.
+/// Computed in the world frame: the composite inertia `oYc_i` of every subtree about the
+/// world origin (mass, first moment, rotational inertia: subtrees add up without
+/// parallel-axis terms), the world-frame motion subspaces `S_i` (the columns of `data.j`),
+/// then `M_ji = S_j^T (oYc_i S_i)` for every ancestor `j` of `i`: one 6-vector product per
+/// entry, no transform along the ancestor chain.
 pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &DVector<f64>) -> &'a nalgebra::DMatrix<f64> {
-    forward_kinematics(model, data, q);
-    for j in 0..model.njoints {
-        data.oycrb[j] = model.inertias[j].se3_action(&data.omi[j]);
-    }
-    for j in (1..model.njoints).rev() {
-        let p = model.parents[j];
-        let y = data.oycrb[j];
-        data.oycrb[p] = data.oycrb[p].add(&y);
-    }
-    for i in 1..model.njoints {
+    debug_assert_eq!(q.len(), model.nq);
+    let n = model.njoints;
+    let nv = model.nv;
+    data.oyc[0] = InertiaAtOrigin::from_body(&model.inertias[0], &Se3::identity());
+    for i in 1..n {
+        let p = model.parents[i];
+        data.limi[i] = joint_placement(model, i, q);
+        data.omi[i] = data.omi[p].mul(&data.limi[i]);
+        let o = data.omi[i];
+        data.oyc[i] = InertiaAtOrigin::from_body(&model.inertias[i], &o);
         let iv = model.idx_v[i];
-        let m = data.omi[i];
+        let cols = data.j.as_mut_slice();
+        let mut put = |k: usize, lin: Vector3<f64>, ang: Vector3<f64>| {
+            cols[6 * k..6 * k + 6].copy_from_slice(&[lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]);
+        };
         match model.kinds[i] {
+            JointKind::Revolute { axis } => {
+                let w = o.rot * axis;
+                put(iv, o.trans.cross(&w), w);
+            }
+            JointKind::Prismatic { axis } => put(iv, o.rot * axis, Vector3::zeros()),
             JointKind::FreeFlyer => {
-                for k in 0..6 {
-                    data.j
-                        .set_column(iv + k, &m.act_motion(&unit_motion(k)).to_vector());
+                for k in 0..3 {
+                    let r = o.rot.column(k).into_owned();
+                    put(iv + k, r, Vector3::zeros());
+                    put(iv + 3 + k, o.trans.cross(&r), r);
                 }
             }
-            ref kind => {
-                data.j
-                    .set_column(iv, &m.act_motion(&joint_subspace(kind)).to_vector());
-            }
+            JointKind::Universe => {}
         }
     }
-    data.m.fill(0.0);
-    for i in 1..model.njoints {
+    for i in (1..n).rev() {
+        let p = model.parents[i];
+        let y = data.oyc[i];
+        data.oyc[p].add_assign(&y);
+    }
+    let s = data.j.as_slice();
+    let m = data.m.as_mut_slice();
+    // The structural zeros (pairs of DOFs of which neither supports the other).
+    m.fill(0.0);
+    let dot6 = |a: &[f64; 6], c: usize| -> f64 {
+        let b = &s[6 * c..6 * c + 6];
+        a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
+    };
+    for i in 1..n {
         let iv = model.idx_v[i];
+        let y = &data.oyc[i];
         for k in iv..iv + model.kinds[i].nv() {
-            let s = motion_column(&data.j, k);
-            let f = data.oycrb[i].mul_motion(&s);
-            // Columns of i itself (k..) and of every ancestor.
-            let mut j = i;
-            loop {
+            let sk = &s[6 * k..6 * k + 6];
+            let f = y.mul_motion(
+                &Vector3::new(sk[0], sk[1], sk[2]),
+                &Vector3::new(sk[3], sk[4], sk[5]),
+            );
+            // The DOFs of i itself up to k, then those of every ancestor: M is filled
+            // completely (both triangles); the entries of non-ancestor pairs are zero.
+            for c in iv..=k {
+                let val = dot6(&f, c);
+                m[c * nv + k] = val;
+                m[k * nv + c] = val;
+            }
+            let mut j = model.parents[i];
+            while j > 0 {
                 let jv = model.idx_v[j];
                 for c in jv..jv + model.kinds[j].nv() {
-                    if j == i && c < k {
-                        continue;
-                    }
-                    let val = f.dot(&motion_column(&data.j, c));
-                    data.m[(c, k)] = val;
-                    data.m[(k, c)] = val;
+                    let val = dot6(&f, c);
+                    m[c * nv + k] = val;
+                    m[k * nv + c] = val;
                 }
                 j = model.parents[j];
-                if j == 0 {
-                    break;
-                }
             }
         }
     }
-    for k in 0..model.nv {
-        data.m[(k, k)] += model.armature[k];
+    for k in 0..nv {
+        m[k * nv + k] += model.armature[k];
     }
     &data.m
 }
 
-/// Column `k` of a 6 x n matrix as a motion.
+/// `T X` for `T = [t]x`: the cross product of `t` with each column of `x`.
+#[inline(always)]
+fn skew_mul(t: &Vector3<f64>, x: &Matrix3<f64>) -> Matrix3<f64> {
+    Matrix3::from_columns(&[
+        t.cross(&x.column(0)),
+        t.cross(&x.column(1)),
+        t.cross(&x.column(2)),
+    ])
+}
+
+/// `X T` for `T = [t]x`, column by column (`T e_x = (0, t_z, -t_y)` etc.).
+#[inline(always)]
+fn mul_skew(x: &Matrix3<f64>, t: &Vector3<f64>) -> Matrix3<f64> {
+    let (c0, c1, c2) = (x.column(0), x.column(1), x.column(2));
+    Matrix3::from_columns(&[
+        c1 * t.z - c2 * t.y,
+        c2 * t.x - c0 * t.z,
+        c0 * t.y - c1 * t.x,
+    ])
+}
+
+/// A symmetric spatial matrix (an articulated-body inertia, `[linear; angular]` blocks
+/// `[[A, B], [B^T, C]]`) given in a child frame, expressed in the parent frame for
+/// `liMi = (R, t)`: `X* IA X^-1` with `X* = [[1, 0], [T, 1]] diag(R, R)`, `T = [t]x`,
+/// computed by blocks: rotate `A' = R A R^T` (likewise `B'`, `C'`), then shift:
+/// `[[A', B' - A' T], [., C' + T B' + (T B')^T - T A' T]]`.
 #[inline]
-fn motion_column(j: &Matrix6xX<f64>, k: usize) -> Motion {
-    let c = j.column(k);
-    Motion::new(
-        Vector3::new(c[0], c[1], c[2]),
-        Vector3::new(c[3], c[4], c[5]),
-    )
+fn spatial_matrix_to_parent(x: &Se3, ia: &Matrix6<f64>) -> Matrix6<f64> {
+    let r = &x.rot;
+    let rt = r.transpose();
+    let a = r * ia.fixed_view::<3, 3>(0, 0) * rt;
+    let b = r * ia.fixed_view::<3, 3>(0, 3) * rt;
+    let c = r * ia.fixed_view::<3, 3>(3, 3) * rt;
+    let t = &x.trans;
+    let at = mul_skew(&a, t);
+    let b2 = b - at;
+    let e = skew_mul(t, &b);
+    let lr = c + e + e.transpose() - skew_mul(t, &at);
+    let mut out = Matrix6::zeros();
+    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&a);
+    out.fixed_view_mut::<3, 3>(0, 3).copy_from(&b2);
+    out.fixed_view_mut::<3, 3>(3, 0).copy_from(&b2.transpose());
+    out.fixed_view_mut::<3, 3>(3, 3).copy_from(&lr);
+    out
 }
 
 /// Forward dynamics (articulated-body algorithm): `qdd` such that
@@ -588,24 +695,42 @@ pub fn aba_with_diagonal<'a>(
                 // The free-flyer transmits nothing to the universe.
                 continue;
             }
-            JointKind::Revolute { .. } | JointKind::Prismatic { .. } => {
-                let s = joint_subspace(&model.kinds[j]).to_vector();
-                let u = data.ia[j] * s;
-                let mut d = s.dot(&u) + model.armature[iv];
+            JointKind::Revolute { axis } | JointKind::Prismatic { axis } => {
+                let revolute = matches!(model.kinds[j], JointKind::Revolute { .. });
+                let ia = &data.ia[j];
+                let pa = &data.pa[j];
+                // U = IA S, D = S^T U, u = tau - S^T pA, S = [0; axis] or [axis; 0].
+                let (u, sp): (Vector6<f64>, f64) = if revolute {
+                    let u = match unit_axis(&axis) {
+                        a @ 0..=2 => ia.column(3 + a as usize).into_owned(),
+                        _ => ia.fixed_columns::<3>(3) * axis,
+                    };
+                    (u, axis.dot(&pa.fixed_rows::<3>(3)))
+                } else {
+                    (
+                        ia.fixed_columns::<3>(0) * axis,
+                        axis.dot(&pa.fixed_rows::<3>(0)),
+                    )
+                };
+                let mut d = if revolute {
+                    axis.dot(&u.fixed_rows::<3>(3))
+                } else {
+                    axis.dot(&u.fixed_rows::<3>(0))
+                } + model.armature[iv];
                 if let Some(extra) = extra_diagonal {
                     d += extra[iv];
                 }
                 let dinv = 1.0 / d;
-                let uu = tau[iv] - s.dot(&data.pa[j]);
+                let uu = tau[iv] - sp;
                 data.u_vec[j] = u;
                 data.d_inv[j] = dinv;
                 data.u_scalar[j] = uu;
                 if p > 0 {
-                    let ia = data.ia[j] - u * u.transpose() * dinv;
+                    let udinv = u * dinv;
+                    let ia_a = ia - udinv * u.transpose();
                     let c = data.c[j].to_vector();
-                    let pa = data.pa[j] + ia * c + u * (uu * dinv);
-                    let xinv = data.limi[j].inverse().action_matrix();
-                    let ia_p = xinv.transpose() * ia * xinv;
+                    let pa = pa + ia_a * c + udinv * uu;
+                    let ia_p = spatial_matrix_to_parent(&data.limi[j], &ia_a);
                     data.ia[p] += ia_p;
                     let fp = data.limi[j].act_force(&Force::new(
                         Vector3::new(pa[0], pa[1], pa[2]),
@@ -788,8 +913,14 @@ pub fn skew_matrix(v: &Vector3<f64>) -> Matrix3<f64> {
     skew(v)
 }
 
-/// Jacobian of one frame from the configuration alone (forward kinematics, then only the
-/// columns of the frame's supporting joints), written into `out` (6 x nv).
+/// Jacobian of one frame from the configuration alone, written into `out` (6 x nv; the
+/// columns of DOFs that do not move the frame are zero).
+///
+/// Only the frame's supporting chain is computed, as Pinocchio's `computeFrameJacobian`
+/// does: `data.limi` and `data.omi` are updated for the joints from the root to the frame's
+/// parent joint and are left as they were for every other joint; `data.j` is not touched.
+/// Call [`forward_kinematics`] (or [`compute_joint_jacobians`]) when the whole tree's
+/// placements are needed afterwards.
 pub fn compute_frame_jacobian(
     model: &Model,
     data: &mut Data,
@@ -798,25 +929,60 @@ pub fn compute_frame_jacobian(
     rf: ReferenceFrame,
     out: &mut Matrix6xX<f64>,
 ) {
-    forward_kinematics(model, data, q);
+    debug_assert_eq!(q.len(), model.nq);
+    debug_assert_eq!(out.ncols(), model.nv);
     let f = &model.frames[frame];
-    let mut j = f.parent_joint;
-    while j > 0 {
-        let iv = model.idx_v[j];
-        let m = &data.omi[j];
-        match model.kinds[j] {
+    let leaf = f.parent_joint;
+    // Joints are in depth-first order: the supports of `leaf` are the joints `i <= leaf`
+    // whose subtree contains it, met from the root down.
+    for i in 1..=leaf {
+        if model.subtree_last[i] >= leaf {
+            let p = model.parents[i];
+            data.limi[i] = joint_placement(model, i, q);
+            data.omi[i] = data.omi[p].mul(&data.limi[i]);
+        }
+    }
+    let omf = data.omi[leaf].mul(&f.placement);
+    out.fill(0.0);
+    let cols = out.as_mut_slice();
+    let mut put = |k: usize, m: &Motion| {
+        let m = match rf {
+            ReferenceFrame::World => *m,
+            ReferenceFrame::LocalWorldAligned => {
+                Motion::new(m.lin + m.ang.cross(&omf.trans), m.ang)
+            }
+            ReferenceFrame::Local => omf.act_inv_motion(m),
+        };
+        let c = &mut cols[6 * k..6 * k + 6];
+        c[0] = m.lin.x;
+        c[1] = m.lin.y;
+        c[2] = m.lin.z;
+        c[3] = m.ang.x;
+        c[4] = m.ang.y;
+        c[5] = m.ang.z;
+    };
+    for i in 1..=leaf {
+        if model.subtree_last[i] < leaf {
+            continue;
+        }
+        let iv = model.idx_v[i];
+        let o = &data.omi[i];
+        match model.kinds[i] {
+            JointKind::Revolute { axis } => {
+                let w = o.rot * axis;
+                put(iv, &Motion::new(o.trans.cross(&w), w));
+            }
+            JointKind::Prismatic { axis } => {
+                put(iv, &Motion::new(o.rot * axis, Vector3::zeros()));
+            }
             JointKind::FreeFlyer => {
-                for k in 0..6 {
-                    let col = m.act_motion(&unit_motion(k)).to_vector();
-                    data.j.set_column(iv + k, &col);
+                for k in 0..3 {
+                    let r = o.rot.column(k).into_owned();
+                    put(iv + k, &Motion::new(r, Vector3::zeros()));
+                    put(iv + 3 + k, &Motion::new(o.trans.cross(&r), r));
                 }
             }
-            ref kind => {
-                let col = m.act_motion(&joint_subspace(kind)).to_vector();
-                data.j.set_column(iv, &col);
-            }
+            JointKind::Universe => {}
         }
-        j = model.parents[j];
     }
-    frame_jacobian(model, data, frame, rf, out);
 }

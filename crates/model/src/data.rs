@@ -1,6 +1,6 @@
 //! The mutable workspace of the algorithms, sized once from a [`Model`].
 
-use nalgebra::{DMatrix, DVector, Matrix3xX, Matrix6, Matrix6xX, Vector3, Vector6};
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix3xX, Matrix6, Matrix6xX, Vector3, Vector6};
 
 use crate::model::Model;
 use crate::spatial::{Force, Inertia, Motion, Se3};
@@ -29,8 +29,11 @@ pub struct Data {
     pub c: Vec<Motion>,
     /// Spatial force transmitted by each joint to its body (local), after RNEA.
     pub f: Vec<Force>,
-    /// Composite inertia of each subtree expressed in the world frame (CRBA, CCRBA).
+    /// Composite inertia of each subtree expressed in the world frame (filled by
+    /// [`crate::ccrba`]).
     pub oycrb: Vec<Inertia>,
+    /// CRBA: composite inertia of each subtree, world frame, about the world origin.
+    pub(crate) oyc: Vec<InertiaAtOrigin>,
     /// Mass of each subtree (kg); `mass[0]` is the total mass.
     pub mass: Vec<f64>,
     /// Centre of mass of each subtree, in the world frame.
@@ -78,6 +81,53 @@ pub struct Data {
     pub tmp_nv: DVector<f64>,
 }
 
+/// A spatial inertia about the origin of the frame it is expressed in: mass, first moment
+/// `h = m c` and rotational inertia `I_O` about the origin. Sums of inertias in one frame
+/// are plain sums of these ten numbers (no parallel-axis terms).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct InertiaAtOrigin {
+    /// Mass.
+    pub(crate) m: f64,
+    /// First moment `m c`.
+    pub(crate) h: Vector3<f64>,
+    /// Rotational inertia about the origin.
+    pub(crate) i: Matrix3<f64>,
+}
+
+impl InertiaAtOrigin {
+    /// The inertia `inertia` (given in a body frame) expressed in frame `a` given `aMb`.
+    #[inline]
+    pub(crate) fn from_body(inertia: &Inertia, m: &Se3) -> Self {
+        let c = m.act_point(&inertia.lever);
+        let ic = m.rot * inertia.inertia_com * m.rot.transpose();
+        let mass = inertia.mass;
+        let mc = c * mass;
+        // I_O = I_c + m (|c|^2 1 - c c^T)
+        let mut i = ic - mc * c.transpose();
+        let d = mc.dot(&c);
+        i[(0, 0)] += d;
+        i[(1, 1)] += d;
+        i[(2, 2)] += d;
+        Self { m: mass, h: mc, i }
+    }
+
+    /// `self += o`.
+    #[inline]
+    pub(crate) fn add_assign(&mut self, o: &Self) {
+        self.m += o.m;
+        self.h += o.h;
+        self.i += o.i;
+    }
+
+    /// The momentum `Y v` of the motion `v = [lin; ang]` (at the origin).
+    #[inline]
+    pub(crate) fn mul_motion(&self, lin: &Vector3<f64>, ang: &Vector3<f64>) -> [f64; 6] {
+        let fl = lin * self.m - self.h.cross(ang);
+        let fa = self.i * ang + self.h.cross(lin);
+        [fl.x, fl.y, fl.z, fa.x, fa.y, fa.z]
+    }
+}
+
 impl Data {
     /// Allocate a workspace for `model`.
     pub fn new(model: &Model) -> Self {
@@ -93,6 +143,7 @@ impl Data {
             c: vec![Motion::zero(); n],
             f: vec![Force::zero(); n],
             oycrb: vec![Inertia::zero(); n],
+            oyc: vec![InertiaAtOrigin::default(); n],
             mass: vec![0.0; n],
             com_subtree: vec![Vector3::zeros(); n],
             com: Vector3::zeros(),

@@ -233,7 +233,11 @@ pub extern "C" fn wv_output(h: *mut Bench, algo: i32, k: usize, out: *mut f64) -
         FK => (0..m.njoints)
             .flat_map(|j| {
                 let o = d.omi[j];
-                o.trans.iter().chain(o.rot.iter()).copied().collect::<Vec<_>>()
+                o.trans
+                    .iter()
+                    .chain(o.rot.iter())
+                    .copied()
+                    .collect::<Vec<_>>()
             })
             .collect(),
         RNEA => d.tau.iter().copied().collect(),
