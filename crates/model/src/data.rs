@@ -21,9 +21,12 @@ pub struct Data {
     pub omf: Vec<Se3>,
     /// Spatial velocity of each body (local).
     pub v: Vec<Motion>,
-    /// Spatial acceleration of each body (local), gravity not included.
+    /// Spatial acceleration of each body (local), gravity not included; filled by
+    /// [`crate::forward_kinematics_va`] and the CoM / centroidal functions built on it (RNEA
+    /// and ABA work with [`Data::a_gf`]).
     pub a: Vec<Motion>,
-    /// Spatial acceleration of each body (local), minus gravity (`a - g`), used by RNEA.
+    /// Spatial acceleration of each body (local), minus gravity (`a - g`), used by RNEA and
+    /// ABA.
     pub a_gf: Vec<Motion>,
     /// Velocity-product acceleration `c_i = v_i x (S_i qd_i)` (local).
     pub c: Vec<Motion>,

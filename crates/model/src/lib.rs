@@ -16,9 +16,14 @@
 //! - RNEA (Featherstone 2008, table 5.1): `v_i = iXp v_p + S_i qd_i`,
 //!   `a_i = iXp a_p + S_i qdd_i + v_i x S_i qd_i`, `f_i = I_i a_i + v_i x* I_i v_i - f_ext_i`,
 //!   `tau_i = S_i^T f_i`, `f_p += pXi* f_i`; gravity enters as `a_0 = -g`.
-//! - CRBA: composite inertias `Ic_i`, `M_ij = S_i^T Ic_i ... S_j`, plus the armature on the
-//!   diagonal.
-//! - ABA: articulated-body inertias `IA_i`, three passes, `O(n)`.
+//! - CRBA (world frame): composite inertias `oYc_i` of every subtree about the world origin
+//!   (mass, first moment, rotational inertia: they add without parallel-axis terms),
+//!   world motion subspaces `S_j`, `M_ji = S_j^T oYc_i S_i` for `j` supporting `i`, plus
+//!   the armature on the diagonal.
+//! - ABA: articulated-body inertias `IA_i`, three passes, `O(n)`; `IA_i` is moved to the
+//!   parent by 3x3 blocks (rotate, then shift by the translation's skew matrix).
+//! - Frame Jacobian from `q` ([`compute_frame_jacobian`]): placements of the frame's
+//!   supporting chain only.
 //! - Multi-body ZMP on the plane `z = z0`, from the wrench `(f, n)` the environment must
 //!   apply at the world origin for the motion (the root reaction of RNEA, gravity
 //!   included): `p_x = (z0 f_x - n_y) / f_z`, `p_y = (n_x + z0 f_y) / f_z`; see

@@ -44,10 +44,31 @@ fn check_frame_jacobians(m: &Model, seed: u64) {
     let mut qm = q.clone();
     let mut dp = Data::new(m);
     let mut dm = Data::new(m);
+    // compute_frame_jacobian updates only the frame's chain: start it from the placements
+    // of another configuration, so that a joint it missed would show.
+    let mut dc = Data::new(m);
+    let (q_other, _, _) = common::random_state(m, seed.wrapping_add(1));
+    forward_kinematics(m, &mut dc, &q_other);
+    let mut jc = Matrix6xX::zeros(m.nv);
     for f in 0..m.frames.len() {
         frame_jacobian(m, &d, f, ReferenceFrame::LocalWorldAligned, &mut jl);
         frame_jacobian(m, &d, f, ReferenceFrame::World, &mut jw);
         frame_jacobian(m, &d, f, ReferenceFrame::Local, &mut jloc);
+        for (rf, full) in [
+            (ReferenceFrame::LocalWorldAligned, &jl),
+            (ReferenceFrame::World, &jw),
+            (ReferenceFrame::Local, &jloc),
+        ] {
+            jc.fill(f64::NAN);
+            compute_frame_jacobian(m, &mut dc, &q, f, rf, &mut jc);
+            let err = (&jc - full).amax();
+            assert!(
+                err < 1e-12,
+                "{}: frame '{}' {rf:?}: chain-only Jacobian differs by {err:e}",
+                m.name,
+                m.frames[f].name
+            );
+        }
         for k in 0..m.nv {
             dq.fill(0.0);
             dq[k] = 1.0;
