@@ -35,9 +35,18 @@ echo "# Pinocchio $PINV from $PREFIX; g++ $CXXFLAGS; $(g++ --version | head -1);
 # from libpinocchio_default.so (explicit template instantiation), as in a CMake project.
 PINDEFS="-DBOOST_MPL_LIMIT_LIST_SIZE=30 -DBOOST_MPL_LIMIT_VECTOR_SIZE=30 -DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS -DBOOST_FUSION_INVOKE_MAX_ARITY=12 -DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION -DPINOCCHIO_WITH_URDFDOM -DPINOCCHIO_URDFDOM_HEADERS_MAJOR_VERSION=3 -DPINOCCHIO_URDFDOM_HEADERS_MINOR_VERSION=0 -DPINOCCHIO_URDFDOM_HEADERS_PATCH_VERSION=0"
 echo "# defines: $PINDEFS"
-g++ -std=c++17 $CXXFLAGS $PINDEFS -I"$PREFIX/include" -I"$PREFIX/include/eigen3" -I"$PREFIX/include/urdfdom_headers" \
-  "$ROOT/tools/bench_pinocchio/bench.cpp" -o "$OUT/bench" \
-  "$TARGET/release/libwv_ffi.a" \
+# Pinocchio's headers take minutes to compile: the object is rebuilt only when bench.cpp,
+# this script or the flags change; the link with the (re)built walkvision library is redone
+# every time.
+STAMP="$OUT/bench.o.flags"
+FLAGS="$CXXFLAGS $PINDEFS $PREFIX"
+if [[ ! -f "$OUT/bench.o" || "$ROOT/tools/bench_pinocchio/bench.cpp" -nt "$OUT/bench.o" \
+      || "${BASH_SOURCE[0]}" -nt "$OUT/bench.o" || "$(cat "$STAMP" 2>/dev/null)" != "$FLAGS" ]]; then
+  g++ -std=c++17 $CXXFLAGS $PINDEFS -I"$PREFIX/include" -I"$PREFIX/include/eigen3" \
+    -I"$PREFIX/include/urdfdom_headers" -c "$ROOT/tools/bench_pinocchio/bench.cpp" -o "$OUT/bench.o"
+  echo "$FLAGS" > "$STAMP"
+fi
+g++ $CXXFLAGS "$OUT/bench.o" -o "$OUT/bench" "$TARGET/release/libwv_ffi.a" \
   -L"$PREFIX/lib" -Wl,-rpath,"$PREFIX/lib" \
   -lpinocchio_parsers -lpinocchio_default -lurdfdom_model -lconsole_bridge -lpthread -ldl -lm
 ALL="$OUT/runs.tsv"

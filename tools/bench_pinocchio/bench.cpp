@@ -99,9 +99,10 @@ static inline double pin_call(Pin &p, int algo, size_t k) {
     return p.J(0, 6);
   case ZMP: {
     // The contact wrench at the world origin: the root joint's transmitted force in the
-    // world frame, after RNEA; then the ZMP on z = 0.
+    // world frame, after RNEA (joint 1's parent is the universe: liMi[1] = oMi[1], and
+    // RNEA fills liMi); then the ZMP on z = 0.
     pin::rnea(m, d, q, v, a);
-    const pin::Force w = d.oMi[1].act(d.f[1]);
+    const pin::Force w = d.liMi[1].act(d.f[1]);
     const double fz = w.linear()[2];
     return fz > 1e-9 ? -w.angular()[1] / fz : 0.0;
   }
@@ -292,7 +293,7 @@ int main(int argc, char **argv) {
           for (int k = 0; k < 6; ++k) upd(out[6 * c + k], p.J(k, v_map[c]));
         break;
       case ZMP: {
-        const pin::Force w = d.oMi[1].act(d.f[1]);
+        const pin::Force w = d.liMi[1].act(d.f[1]);
         const double fz = w.linear()[2];
         for (int k = 0; k < 3; ++k) upd(out[k], w.linear()[k]);
         for (int k = 0; k < 3; ++k) upd(out[3 + k], w.angular()[k]);

@@ -943,9 +943,8 @@ pub fn compute_frame_jacobian(
         }
     }
     let omf = data.omi[leaf].mul(&f.placement);
-    out.fill(0.0);
     let cols = out.as_mut_slice();
-    let mut put = |k: usize, m: &Motion| {
+    let put = |cols: &mut [f64], k: usize, m: &Motion| {
         let m = match rf {
             ReferenceFrame::World => *m,
             ReferenceFrame::LocalWorldAligned => {
@@ -961,25 +960,29 @@ pub fn compute_frame_jacobian(
         c[4] = m.ang.y;
         c[5] = m.ang.z;
     };
-    for i in 1..=leaf {
-        if model.subtree_last[i] < leaf {
+    for i in 1..model.njoints {
+        let iv = model.idx_v[i];
+        if i > leaf || model.subtree_last[i] < leaf {
+            // Not a support of the frame: a zero column (written here rather than by a
+            // fill of the whole matrix, which would write the chain's columns twice).
+            let nv = model.kinds[i].nv();
+            cols[6 * iv..6 * (iv + nv)].fill(0.0);
             continue;
         }
-        let iv = model.idx_v[i];
         let o = &data.omi[i];
         match model.kinds[i] {
             JointKind::Revolute { axis } => {
                 let w = o.rot * axis;
-                put(iv, &Motion::new(o.trans.cross(&w), w));
+                put(cols, iv, &Motion::new(o.trans.cross(&w), w));
             }
             JointKind::Prismatic { axis } => {
-                put(iv, &Motion::new(o.rot * axis, Vector3::zeros()));
+                put(cols, iv, &Motion::new(o.rot * axis, Vector3::zeros()));
             }
             JointKind::FreeFlyer => {
                 for k in 0..3 {
                     let r = o.rot.column(k).into_owned();
-                    put(iv + k, &Motion::new(r, Vector3::zeros()));
-                    put(iv + 3 + k, &Motion::new(o.trans.cross(&r), r));
+                    put(cols, iv + k, &Motion::new(r, Vector3::zeros()));
+                    put(cols, iv + 3 + k, &Motion::new(o.trans.cross(&r), r));
                 }
             }
             JointKind::Universe => {}
