@@ -29,8 +29,11 @@
 //! obstacle (parry3d-f64; distance >= [`StepOverParams::min_clearance`]); the first
 //! candidate that passes is realised with both stages and verified again on the final
 //! motion, together with the multi-body ZMP margin and the swing legs' joint torques
-//! against their effort limits ([`SwingTorque`], [`StepOverParams::max_swing_torque_ratio`]).
-//! An obstacle that no candidate crosses is refused before anything moves, with the
+//! against their effort limits ([`SwingTorque`], [`StepOverParams::max_swing_torque_ratio`],
+//! 1.0 by default: the planned motion fits the actuators). When the torques do not fit,
+//! the search is repeated with longer crossing single supports
+//! ([`StepOverParams::retime_single_supports`]); the chosen one is
+//! [`StepOverPlan::single_support`]. An obstacle that no candidate crosses is refused before anything moves, with the
 //! constraint that stopped the best candidate ([`StepOverError::Infeasible`]).
 //!
 //! ## Realisation: search in batch, final motion streamed
@@ -54,7 +57,7 @@ pub mod swing;
 
 pub use collision::LegCollision;
 pub use height::ComHeightProfile;
-pub use motion::{MotionSample, Realiser, StepOverMotion, SwingTorque};
+pub use motion::{JointTorquePeak, MotionSample, Realiser, StepOverMotion, SwingTorque};
 pub use obstacle::Obstacle;
 pub use swing::CrossingSwing;
 
@@ -305,10 +308,17 @@ pub struct StepOverParams {
     pub min_zmp_margin: f64,
     /// Largest torque of a swing-leg joint allowed, relative to its effort limit, on the
     /// final motion ([`SwingTorque`]; with the model's armature, which dominates the swing
-    /// ankle's and hip's inertia). Default 1.5: brief peaks of up to 1.31 at the trailing
-    /// foot's lift-off, while the foot is unloaded, are survived by the simulated robot
-    /// (the servo saturates and lags a few milliradians); 2.1 at a heel strike was not.
+    /// ankle's and hip's inertia). Default 1.0: planned motions fit the actuators (a servo
+    /// asked for more saturates and then tracks badly). Values above 1 rely on the
+    /// actuator's saturation (the simulated robot survived brief peaks of 1.31 at the
+    /// trailing foot's lift-off, not 2.1 at a heel strike).
     pub max_swing_torque_ratio: f64,
+    /// Longer single supports of the crossing steps tried, in order, when the motion at
+    /// [`StepOverParams::crossing_single_support`] asks a swing-leg joint for more than
+    /// [`StepOverParams::max_swing_torque_ratio`] (a slower swing needs smaller
+    /// accelerations; the swing's shape is kept). Default [2.0, 2.2, 2.5, 2.8]; the
+    /// values not above `crossing_single_support` are skipped.
+    pub retime_single_supports: Vec<f64>,
     /// Tick stride of the stage-1 checks during the search (the final motion is checked at
     /// every tick). Default 2.
     pub search_stride: usize,
@@ -335,7 +345,8 @@ impl Default for StepOverParams {
             min_clearance: 0.03,
             min_knee: 0.35,
             min_zmp_margin: 0.0,
-            max_swing_torque_ratio: 1.5,
+            max_swing_torque_ratio: 1.0,
+            retime_single_supports: vec![2.0, 2.2, 2.5, 2.8],
             search_stride: 2,
         }
     }
@@ -404,6 +415,13 @@ impl StepOverParams {
         }
         if self.search_stride == 0 {
             return bad("search_stride", 0.0, "must be >= 1");
+        }
+        if let Some(&t) = self
+            .retime_single_supports
+            .iter()
+            .find(|t| !(t.is_finite() && **t > 0.0))
+        {
+            return bad("retime_single_supports", t, "must be finite and > 0");
         }
         Ok(())
     }
@@ -535,8 +553,11 @@ pub struct StepOverPlan {
     pub height: ComHeightProfile,
     /// The crossing swing paths `(step index, path)`.
     pub swings: Vec<(usize, CrossingSwing)>,
-    /// Candidates evaluated by the search.
+    /// Candidates evaluated by the search (over every timing tried).
     pub candidates: usize,
+    /// Single support of the crossing steps (s): [`StepOverParams::crossing_single_support`]
+    /// or the retimed value that made the swing torques fit.
+    pub single_support: f64,
 }
 
 /// The smallest clearance of a motion and where it occurs.
@@ -755,7 +776,12 @@ fn progress(e: &StepOverError) -> f64 {
 
 /// Plan a step-over of `obstacle` by `model` standing at `q0`: search the candidates (see
 /// the module doc), realise the first feasible one with both preview stages and verify it.
-/// Nothing moves when it fails: the error names the limiting constraint.
+/// When every candidate's final motion asks a swing-leg joint for more torque than
+/// [`StepOverParams::max_swing_torque_ratio`] times its effort limit, the search is run
+/// again with the longer crossing single supports of
+/// [`StepOverParams::retime_single_supports`], in order.
+/// Nothing moves when it fails: the error names the limiting constraint (for the torque,
+/// the joint, its torque and its limit at the longest single support tried).
 pub fn plan_step_over(
     model: &model::Model,
     walk: &WalkParams,
@@ -765,6 +791,49 @@ pub fn plan_step_over(
 ) -> Result<StepOver, StepOverError> {
     obstacle.validate()?;
     sp.validate()?;
+    let mut timed = sp.clone();
+    let mut candidates = 0;
+    let longer = sp
+        .retime_single_supports
+        .iter()
+        .copied()
+        .filter(|t| *t > sp.crossing_single_support);
+    let mut last_err = None;
+    for t in std::iter::once(sp.crossing_single_support).chain(longer) {
+        timed.crossing_single_support = t;
+        match plan_step_over_timed(model, walk, &timed, q0, obstacle) {
+            Ok(mut s) => {
+                s.plan.candidates += candidates;
+                return Ok(s);
+            }
+            Err(StepOverError::Infeasible {
+                candidates: n,
+                limiting,
+            }) => {
+                candidates += n;
+                let torque = matches!(*limiting, StepOverError::Torque { .. });
+                last_err = Some(StepOverError::Infeasible {
+                    candidates,
+                    limiting,
+                });
+                if !torque {
+                    break;
+                }
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    Err(last_err.unwrap_or(StepOverError::Unsupported("no timing tried".into())))
+}
+
+/// [`plan_step_over`] at the single support `sp.crossing_single_support` only.
+fn plan_step_over_timed(
+    model: &model::Model,
+    walk: &WalkParams,
+    sp: &StepOverParams,
+    q0: &DVector<f64>,
+    obstacle: &Obstacle,
+) -> Result<StepOver, StepOverError> {
     let wp = walk_params_for(walk, sp);
     let mut rl = Realiser::new(model, &wp, q0)?;
     let col = LegCollision::new(
@@ -853,6 +922,7 @@ pub fn plan_step_over(
                 height,
                 swings,
                 candidates: 0,
+                single_support: sp.crossing_single_support,
             })
         };
         let mut prev_fail: Option<f64> = None;

@@ -100,6 +100,24 @@ pub struct SwingTorque {
     pub limit: f64,
     /// Time (s).
     pub t: f64,
+    /// The peak of every swing-leg joint (both legs, each while it swings), in the model's
+    /// joint order.
+    pub per_joint: Vec<JointTorquePeak>,
+}
+
+/// The largest `|τ| / τ_max` of one joint over the single supports in which its leg swings.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct JointTorquePeak {
+    /// The joint.
+    pub joint: String,
+    /// `max |τ| / τ_max`.
+    pub ratio: f64,
+    /// The torque at that instant (N m).
+    pub torque: f64,
+    /// Effort limit (N m).
+    pub limit: f64,
+    /// Time (s).
+    pub t: f64,
 }
 
 /// A pattern-generator error as a step-over constraint (with its time).
@@ -574,7 +592,20 @@ impl Realiser {
             torque: 0.0,
             limit: 0.0,
             t: 0.0,
+            per_joint: Vec::new(),
         };
+        let (l0, l1) = (self.leg_joints[0], self.leg_joints[1]);
+        let mut peaks: Vec<JointTorquePeak> = (l0.0..=l0.1)
+            .chain(l1.0..=l1.1)
+            .map(|j| JointTorquePeak {
+                joint: m.names[j].clone(),
+                ratio: 0.0,
+                torque: 0.0,
+                limit: m.effort_limit[m.idx_v[j]],
+                t: 0.0,
+            })
+            .collect();
+        peaks.sort_by_key(|p| m.names.iter().position(|n| *n == p.joint));
         for k in 1..n.saturating_sub(1) {
             let legs = match r.refs[k].support {
                 Support::Double => continue,
@@ -591,17 +622,27 @@ impl Realiser {
             for j in legs.0..=legs.1 {
                 let iv = m.idx_v[j];
                 let lim = m.effort_limit[iv];
-                if lim > 0.0 && tau[iv].abs() / lim > best.ratio {
-                    best = SwingTorque {
-                        ratio: tau[iv].abs() / lim,
-                        joint: m.names[j].clone(),
-                        torque: tau[iv],
-                        limit: lim,
-                        t: k as f64 * dt,
-                    };
+                if lim <= 0.0 {
+                    continue;
+                }
+                let ratio = tau[iv].abs() / lim;
+                if let Some(p) = peaks.iter_mut().find(|p| p.joint == m.names[j])
+                    && ratio > p.ratio
+                {
+                    p.ratio = ratio;
+                    p.torque = tau[iv];
+                    p.t = k as f64 * dt;
+                }
+                if ratio > best.ratio {
+                    best.ratio = ratio;
+                    best.joint.clone_from(&m.names[j]);
+                    best.torque = tau[iv];
+                    best.limit = lim;
+                    best.t = k as f64 * dt;
                 }
             }
         }
+        best.per_joint = peaks;
         best
     }
 
