@@ -801,7 +801,8 @@ pub fn plan_step_over(
     let mut last_err = None;
     for t in std::iter::once(sp.crossing_single_support).chain(longer) {
         timed.crossing_single_support = t;
-        match plan_step_over_timed(model, walk, &timed, q0, obstacle) {
+        let mut torque = None;
+        match plan_step_over_timed(model, walk, &timed, q0, obstacle, &mut torque) {
             Ok(mut s) => {
                 s.plan.candidates += candidates;
                 return Ok(s);
@@ -811,12 +812,14 @@ pub fn plan_step_over(
                 limiting,
             }) => {
                 candidates += n;
-                let torque = matches!(*limiting, StepOverError::Torque { .. });
+                // A candidate that passed everything but the torque check: a slower swing
+                // may fit; that torque is then what refuses the obstacle.
+                let retime = torque.is_some();
                 last_err = Some(StepOverError::Infeasible {
                     candidates,
-                    limiting,
+                    limiting: torque.map(Box::new).unwrap_or(limiting),
                 });
-                if !torque {
+                if !retime {
                     break;
                 }
             }
@@ -833,6 +836,7 @@ fn plan_step_over_timed(
     sp: &StepOverParams,
     q0: &DVector<f64>,
     obstacle: &Obstacle,
+    torque_failure: &mut Option<StepOverError>,
 ) -> Result<StepOver, StepOverError> {
     let wp = walk_params_for(walk, sp);
     let mut rl = Realiser::new(model, &wp, q0)?;
@@ -992,17 +996,23 @@ fn plan_step_over_timed(
                     }
                     let st = &motion.swing_torque;
                     if st.ratio > sp.max_swing_torque_ratio {
-                        note(
-                            StepOverError::Torque {
-                                joint: st.joint.clone(),
-                                torque: st.torque,
-                                limit: st.limit,
-                                ratio: st.ratio,
-                                allowed: sp.max_swing_torque_ratio,
-                                t: st.t,
-                            },
-                            &mut limiting,
-                        );
+                        let err = || StepOverError::Torque {
+                            joint: st.joint.clone(),
+                            torque: st.torque,
+                            limit: st.limit,
+                            ratio: st.ratio,
+                            allowed: sp.max_swing_torque_ratio,
+                            t: st.t,
+                        };
+                        // the least excess seen at this timing
+                        let better = match torque_failure {
+                            Some(StepOverError::Torque { ratio, .. }) => st.ratio < *ratio,
+                            _ => true,
+                        };
+                        if better {
+                            *torque_failure = Some(err());
+                        }
+                        note(err(), &mut limiting);
                         prev_fail = Some(low);
                         continue;
                     }

@@ -49,8 +49,19 @@ fn check_crossing(width: f64, height: f64) {
             steps[i].pose.x - 0.5 * 0.2172 >= o.x + e.far() - 1e-9,
             "step {i} ends after the box"
         );
-        assert!((steps[i].single_support - 1.8).abs() < 1e-12);
+        assert!((steps[i].single_support - s.plan.single_support).abs() < 1e-12);
     }
+    // the swing legs' torques fit their effort limits (retimed if needed)
+    assert!(s.plan.single_support >= sp.crossing_single_support);
+    let st = &s.motion.swing_torque;
+    assert_eq!(st.per_joint.len(), 12);
+    assert!(st.ratio <= sp.max_swing_torque_ratio, "{st:?}");
+    let peak = st.per_joint.iter().map(|p| p.ratio).fold(0.0, f64::max);
+    assert_eq!(peak, st.ratio);
+    eprintln!(
+        "{width} x {height}: single support {:.1} s, peak torque {:.3} x limit at {}",
+        s.plan.single_support, st.ratio, st.joint
+    );
     // clearance at every tick of the final motion, measured against the real box
     let min = samples
         .iter()
