@@ -13,7 +13,10 @@ use std::path::PathBuf;
 use runtime::InProcess;
 use runtime::Topic;
 use runtime::components::build_component;
-use runtime::msg::{Support, WalkPhase, WalkingStatus};
+use runtime::components::script::{FootstepScript, ScriptConfig};
+use runtime::msg::{
+    FootstepMode, FootstepRequest, RequestResult, Support, WalkPhase, WalkingStatus,
+};
 use runtime::scenario::{Scenario, build_in_process};
 
 const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
@@ -268,9 +271,64 @@ fn killed_in_double_support_with_the_ack_lost_the_step_is_not_walked_again() {
     check_end(&r, 10, "killed in double support, ack lost");
 }
 
-/// The motion generator's sensor data are lost for `outage_s` from the start of step 4's
-/// swing (the robot process starved), and the footstep script's statuses from then until
-/// `status_back_s` later. Returns the run 30 s after the start.
+/// A client that sends one footstep request at a given time, whatever it hears: a planner
+/// resending the plan from a stale acknowledgement.
+struct Resend {
+    at_ns: u64,
+    req: FootstepRequest,
+    sent: bool,
+}
+
+impl runtime::Component for Resend {
+    type Config = ();
+    fn new(_: ()) -> runtime::Result<Self> {
+        Ok(Resend {
+            at_ns: 0,
+            req: FootstepRequest::default(),
+            sent: false,
+        })
+    }
+    fn spec(&self) -> runtime::ComponentSpec {
+        runtime::ComponentSpec {
+            name: "stale_client".into(),
+            period_ns: 10_000_000,
+            subscribes: vec![],
+            publishes: vec![Topic::Footsteps],
+        }
+    }
+    fn start(&mut self, _io: &mut runtime::Io) -> runtime::Result<()> {
+        Ok(())
+    }
+    fn tick(&mut self, io: &mut runtime::Io) -> runtime::Result<()> {
+        if !self.sent && io.now_ns >= self.at_ns {
+            io.outbox.footsteps.msg_mut().clone_from(&self.req);
+            io.outbox.footsteps.send();
+            self.sent = true;
+        }
+        Ok(())
+    }
+    fn stop(&mut self, _io: &mut runtime::Io) -> runtime::Result<()> {
+        Ok(())
+    }
+}
+
+/// The script's plan from step `from` on (ids `from..=10`), as request `id`.
+fn stale_request(sc: &Scenario, id: u64, from: u64) -> FootstepRequest {
+    let cfg: ScriptConfig = sc.component_config(2).try_into().unwrap();
+    let script = <FootstepScript as runtime::Component>::new(cfg).unwrap();
+    FootstepRequest {
+        id,
+        mode: FootstepMode::Append,
+        steps: script.plan().iter().filter(|s| s.id >= from).copied().collect(),
+        ..FootstepRequest::default()
+    }
+}
+
+/// Cuts the motion generator's sensor data and state for `outage_s` from the start of
+/// step 4's swing (the robot process starved past the sensor timeout), and the script's
+/// statuses from then until `status_back_s` later; once the motion generator stands again
+/// after its re-initialisation, a client with a stale acknowledgement (step 3) resends the
+/// plan from step 4.
 fn sensor_outage(sc: &Scenario, outage_s: f64, status_back_s: f64) -> Run {
     let mut r = Run::new(sc);
     r.until(15.0, "step 4's swing", |st| {
@@ -280,8 +338,19 @@ fn sensor_outage(sc: &Scenario, outage_s: f64, status_back_s: f64) -> Run {
     r.s.lose(Topic::Sensors, MG, true);
     r.s.lose(Topic::State, MG, true);
     r.run_for(outage_s);
+    assert_eq!(r.status().phase, WalkPhase::Fault, "{:?}", r.status());
+    let done = r.status().last_step_done;
+    assert!(done >= 4, "the step in progress is finished: {done}");
     r.s.lose(Topic::Sensors, MG, false);
     r.s.lose(Topic::State, MG, false);
+    r.until(1.0, "re-initialised", |st| st.phase == WalkPhase::Standing);
+    assert_eq!(r.status().last_step_done, done, "the acknowledgement survives");
+    let resend = Resend {
+        at_ns: r.s.now_ns(),
+        req: stale_request(sc, 99, 4),
+        sent: false,
+    };
+    r.s.add(Box::new(resend)).unwrap();
     r.run_for(status_back_s - outage_s);
     r.s.lose(Topic::WalkStatus, SCRIPT, false);
     assert!(r.s.lost() > 0);
@@ -289,28 +358,29 @@ fn sensor_outage(sc: &Scenario, outage_s: f64, status_back_s: f64) -> Run {
 }
 
 #[test]
-fn walk_engine_sensor_outage_and_lost_statuses_walk_each_step_once() {
-    // The outage stops the walk after the steps already in the preview window (4-6), open
-    // loop; the generator reports a fault, then re-initialises when the data return. The
-    // script saw none of it and resends from step 4: steps 4-6 are skipped by id.
+fn walk_engine_sensor_outage_and_a_stale_resend_walk_each_step_once() {
+    // The outage stops the walk after the steps already in the preview window, open loop;
+    // the generator reports a fault and re-initialises when the data return. The stale
+    // resend's steps already walked are dropped by id; the script sends the rest.
     let sc = walk_scenario();
-    let mut r = sensor_outage(&sc, 6.0, 9.0);
-    r.run_for(35.0 - r.s.now_ns() as f64 * 1e-9);
+    let mut r = sensor_outage(&sc, 8.0, 8.5);
+    let done = r.summary(MG)["last_step_done"].as_u64().unwrap();
+    r.run_for(42.0 - r.s.now_ns() as f64 * 1e-9);
     let mg = r.summary(MG);
     eprintln!("{mg}");
     assert_eq!(mg["resets"], 2, "{mg}");
     assert_eq!(mg["steps_done_total"], 10, "{mg}");
-    assert!(mg["steps_duplicate"].as_u64().unwrap() >= 3, "{mg}");
+    assert_eq!(mg["steps_duplicate"].as_u64().unwrap(), done - 3, "{mg}");
     assert_eq!(mg["steps_found_walked"], 0, "{mg}");
-    check_end(&r, 10, "sensor outage, statuses lost");
+    check_end(&r, 10, "sensor outage, stale resend");
 }
 
 #[test]
-fn test_gait_sensor_outage_and_lost_statuses_walk_each_step_once() {
+fn test_gait_sensor_outage_and_a_stale_resend_walk_each_step_once() {
     // The launcher test's failure (11 steps for 10 after resets on a loaded machine), made
     // exact: the test engine finishes the step in progress when the data stop, reports a
-    // fault, re-initialises when they return; the script missed that step's
-    // acknowledgement and resends it: it is dropped by id, not walked again.
+    // fault and re-initialises when they return; a resend from a stale acknowledgement
+    // includes that step: it is dropped by id, not walked again.
     let sc = test_gait_scenario();
     let mut s = build_in_process(&sc).unwrap();
     s.start().unwrap();
@@ -326,7 +396,17 @@ fn test_gait_sensor_outage_and_lost_statuses_walk_each_step_once() {
     assert_eq!(st.phase, WalkPhase::Fault, "{st:?}");
     assert_eq!(st.last_step_done, 4, "the step in progress is finished");
     s.lose(Topic::Sensors, MG, false);
+    s.run_until(t + 1_100_000_000, u64::MAX, |_| {}).unwrap();
+    assert_eq!(status(&s).phase, WalkPhase::Standing);
+    s.add(Box::new(Resend {
+        at_ns: s.now_ns(),
+        req: stale_request(&sc, 99, 4),
+        sent: false,
+    }))
+    .unwrap();
     s.run_until(t + 1_200_000_000, u64::MAX, |_| {}).unwrap();
+    assert_eq!(status(&s).request_id, 99);
+    assert_eq!(status(&s).request_result, RequestResult::Accepted);
     s.lose(Topic::WalkStatus, SCRIPT, false);
     s.run_until(t + 8_000_000_000, u64::MAX, |_| {}).unwrap();
     let mg = s.summary(MG).unwrap();

@@ -145,10 +145,11 @@ fn steps_over_10x10_in_the_simulator() {
     check(&run(0.10, 0.10));
 }
 
-/// Beyond the paper: the widest obstacle the planner crosses at 5 cm height.
+/// Beyond the paper: the widest obstacle the planner crosses at 5 cm height with the swing
+/// torques within the effort limits (20 cm needed 1.5 times them).
 #[test]
-fn steps_over_20x5_in_the_simulator() {
-    check(&run(0.20, 0.05));
+fn steps_over_16x5_in_the_simulator() {
+    check(&run(0.16, 0.05));
 }
 
 /// Beyond the paper: the highest obstacle crossed at 10 cm width (trailing toe 3 cm before

@@ -250,6 +250,9 @@ impl<E: MotionEngine + std::fmt::Debug> MotionGenerator<E> {
     fn engine_fault(&mut self, now: u64, what: &str, e: &RuntimeError) {
         self.engine_faults += 1;
         self.phase = WalkPhase::Fault;
+        if self.doubt_to != u64::MAX {
+            self.doubt_to = self.doubt_to.max(self.status.last_queued_id);
+        }
         self.status = EngineStatus::default();
         let retry_ns = (self.cfg.fault_retry_ms * 1e6) as u64;
         self.engine_failed_until = Some(now.saturating_add(retry_ns));
