@@ -78,8 +78,9 @@ impl Run {
     fn new(sc: &Scenario) -> Run {
         let mut s = build_in_process(sc).unwrap();
         s.start().unwrap();
+        // A foot counts as lifted only after it carried weight (not at the first contact).
         let lift = LiftOffs {
-            loaded: [true, true],
+            loaded: [false, false],
             count: [0, 0],
         };
         Run { s, lift }
@@ -134,8 +135,8 @@ fn check_end(r: &Run, lift_offs: u32, what: &str) {
     assert_eq!(st.support, Support::Double, "{what}");
     assert_eq!(st.steps_remaining, 0, "{what}");
     assert_eq!(r.summary(SCRIPT)["completed"], 10, "{what}");
-    let e = &r.summary(MG)["engine"];
-    assert_eq!(e["fell"], false, "{what}: {e}");
+    let mg = r.summary(MG);
+    assert_eq!(mg["engine"]["fell"], false, "{what}: {mg}");
     assert_eq!(
         r.lift.total(),
         lift_offs,
@@ -153,7 +154,10 @@ fn check_end(r: &Run, lift_offs: u32, what: &str) {
         dl * 1e3,
         dr * 1e3
     );
-    assert!(dl < FEET_TOLERANCE && dr < FEET_TOLERANCE, "{what}: {l:?} {rr:?}");
+    assert!(
+        dl < FEET_TOLERANCE && dr < FEET_TOLERANCE,
+        "{what}: {l:?} {rr:?}"
+    );
 }
 
 #[test]
@@ -206,7 +210,9 @@ fn kill_at(phase: Phase) -> Run {
             r.until(15.0, "step 4's swing", |st| {
                 at_step_4(st) && st.support != Support::Double
             });
-            r.until(3.0, "step 4's touch-down", |st| st.support == Support::Double);
+            r.until(3.0, "step 4's touch-down", |st| {
+                st.support == Support::Double
+            });
             let st = r.status();
             assert_eq!((st.current_step, st.last_step_done), (4, 3), "{st:?}");
         }
@@ -220,18 +226,22 @@ fn kill_at(phase: Phase) -> Run {
             assert_eq!(r.status().support, Support::Double);
         }
     }
-    let mg1 = r.s.kill(MG).unwrap().summary();
+    let killed = r.s.kill(MG).unwrap();
+    let mg1 = runtime::Task::summary(&*killed);
     let walked_before = mg1["steps_done_total"].as_u64().unwrap();
     r.run_for(0.5);
     r.s.lose(Topic::WalkStatus, SCRIPT, false);
     assert_eq!(r.summary("robot")["mode"], "holding");
     r.restart_mg(&sc);
-    // 2 s settle, then at most 7 steps: 4.0 + 7 x 1.5 - 0.1 + 2.4 s.
-    r.run_for(18.0);
+    // The walk build, 3.2 s stand and 0.8 s shift, at most 7 steps: 4.1 + 7 x 1.5 - 0.1
+    // + 2.4 s = 16.9 s.
+    r.run_for(19.0);
     let mg2 = r.summary(MG);
     let walked_after = mg2["steps_done_total"].as_u64().unwrap();
     let found = mg2["steps_found_walked"].as_u64().unwrap();
-    eprintln!("{phase:?}: first generator walked {walked_before}, second {walked_after} (+{found} found walked)");
+    eprintln!(
+        "{phase:?}: first generator walked {walked_before}, second {walked_after} (+{found} found walked)"
+    );
     match phase {
         Phase::BeforeLiftOff | Phase::MidSwing => {
             assert_eq!((walked_before, walked_after, found), (3, 7, 0), "{mg2}")
@@ -319,7 +329,12 @@ fn stale_request(sc: &Scenario, id: u64, from: u64) -> FootstepRequest {
     FootstepRequest {
         id,
         mode: FootstepMode::Append,
-        steps: script.plan().iter().filter(|s| s.id >= from).copied().collect(),
+        steps: script
+            .plan()
+            .iter()
+            .filter(|s| s.id >= from)
+            .copied()
+            .collect(),
         ..FootstepRequest::default()
     }
 }
@@ -344,7 +359,11 @@ fn sensor_outage(sc: &Scenario, outage_s: f64, status_back_s: f64) -> Run {
     r.s.lose(Topic::Sensors, MG, false);
     r.s.lose(Topic::State, MG, false);
     r.until(1.0, "re-initialised", |st| st.phase == WalkPhase::Standing);
-    assert_eq!(r.status().last_step_done, done, "the acknowledgement survives");
+    assert_eq!(
+        r.status().last_step_done,
+        done,
+        "the acknowledgement survives"
+    );
     let resend = Resend {
         at_ns: r.s.now_ns(),
         req: stale_request(sc, 99, 4),

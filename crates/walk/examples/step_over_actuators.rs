@@ -99,12 +99,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 Ok(s) => {
                     println!(
                         "scan width {w:.2} x 0.05: planned ({:.1} s, {:.3} x at {})",
-                        s.plan.single_support, s.motion.swing_torque.ratio, s.motion.swing_torque.joint
+                        s.plan.single_support,
+                        s.motion.swing_torque.ratio,
+                        s.motion.swing_torque.joint
                     );
                     widest = Some(w);
                 }
                 Err(e) => {
-                    println!("scan width {w:.2} x 0.05: refused [{}]: {e}", e.constraint());
+                    println!(
+                        "scan width {w:.2} x 0.05: refused [{}]: {e}",
+                        e.constraint()
+                    );
                     break;
                 }
             }

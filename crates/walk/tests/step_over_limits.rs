@@ -99,7 +99,10 @@ fn swing_torque_bound_refuses_and_names_the_joint() {
     let e = plan(0.10, 0.10, &strict).expect_err("10 x 10 cm at 1.8 s");
     assert_eq!(e.constraint(), "actuator torque", "{e}");
     let text = e.to_string();
-    assert!(text.contains("LLEG_JOINT") || text.contains("RLEG_JOINT"), "{text}");
+    assert!(
+        text.contains("LLEG_JOINT") || text.contains("RLEG_JOINT"),
+        "{text}"
+    );
     let loose = StepOverParams {
         max_swing_torque_ratio: 1.5,
         ..strict
