@@ -144,7 +144,10 @@ impl InProcess {
     /// component `to` (a lost sample, as a transport that drops under congestion loses it);
     /// the other subscribers still get them. Deterministic: set and cleared between steps.
     pub fn lose(&mut self, topic: Topic, to: &str, lost: bool) {
-        let i = self.blocked.iter().position(|(t, n)| *t == topic && n == to);
+        let i = self
+            .blocked
+            .iter()
+            .position(|(t, n)| *t == topic && n == to);
         match (i, lost) {
             (None, true) => self.blocked.push((topic, to.to_owned())),
             (Some(i), false) => {

@@ -422,7 +422,10 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
                             if self.engine.requests_rejected() > refused {
                                 self.requests_rejected += 1;
                                 self.request_result = RequestResult::Rejected;
-                                eprintln!("[{}] footstep request {} refused", self.cfg.name, req.id);
+                                eprintln!(
+                                    "[{}] footstep request {} refused",
+                                    self.cfg.name, req.id
+                                );
                             } else {
                                 self.requests_applied += 1;
                                 self.request_result = RequestResult::Accepted;
@@ -707,12 +710,16 @@ mod tests {
                     m.steps.clear();
                     m.steps.extend(ids.iter().map(|&i| step(i)));
                     self.src.footsteps.send();
-                    self.io.inbox.deliver_from(&self.src, Topic::Footsteps, self.t);
+                    self.io
+                        .inbox
+                        .deliver_from(&self.src, Topic::Footsteps, self.t);
                 }
                 for _ in 0..n {
                     self.src.sensors.send();
                     self.io.now_ns = self.t;
-                    self.io.inbox.deliver_from(&self.src, Topic::Sensors, self.t);
+                    self.io
+                        .inbox
+                        .deliver_from(&self.src, Topic::Sensors, self.t);
                     self.mg.tick(&mut self.io).unwrap();
                     self.io.outbox.clear_fresh(Topic::JointCommand);
                     self.io.outbox.clear_fresh(Topic::WalkStatus);
@@ -728,7 +735,10 @@ mod tests {
             let st = b.run(2, None);
             assert_eq!(st.phase, WalkPhase::Standing);
             let st = b.run(1, Some((7, &[1, 2, 3])));
-            assert_eq!((st.request_id, st.request_result), (7, RequestResult::Accepted));
+            assert_eq!(
+                (st.request_id, st.request_result),
+                (7, RequestResult::Accepted)
+            );
             assert_eq!((st.current_step, st.last_step_done), (1, 0));
             // 0.15 s (30 ticks) per step: after 65 ticks two are done, the third in progress.
             let st = b.run(64, None);
@@ -765,7 +775,10 @@ mod tests {
             assert!((1..4).contains(&done), "{st:?}");
             // Back: a reset, the ack kept; the whole plan resent: only the rest walked.
             let st = b.run(2, None);
-            assert_eq!((st.phase, st.steps_done, st.last_step_done), (WalkPhase::Standing, 0, done));
+            assert_eq!(
+                (st.phase, st.steps_done, st.last_step_done),
+                (WalkPhase::Standing, 0, done)
+            );
             b.run(1, Some((2, &[1, 2, 3, 4])));
             let st = b.run(200, None);
             assert_eq!(st.last_step_done, 4);

@@ -84,7 +84,10 @@ impl Component for FootstepScript {
         if cfg.first_id == 0 || cfg.first_id.checked_add(cfg.steps as u64).is_none() {
             return Err(RuntimeError::Config {
                 what: cfg.name.clone(),
-                reason: format!("first_id {} must be > 0 (and leave room for the plan)", cfg.first_id),
+                reason: format!(
+                    "first_id {} must be > 0 (and leave room for the plan)",
+                    cfg.first_id
+                ),
             });
         }
         if cfg.steps > MAX_FOOTSTEPS {

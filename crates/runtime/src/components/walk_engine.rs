@@ -580,6 +580,7 @@ impl MotionEngine for WalkEngine {
             gen_ids: Vec::with_capacity(4 * MAX_FOOTSTEPS),
             last_done_id: 0,
             wb_meas: wb,
+            plan: PlanSpec {
                 frame: PlanFrame::Absolute,
                 first_swing: walk::Foot::Right,
                 steps: Vec::with_capacity(MAX_FOOTSTEPS),
