@@ -43,4 +43,4 @@ pub use spatial::{Force, Inertia, Motion, Se3};
 pub mod ik;
 pub mod posture;
 pub mod urdf;
-pub use urdf::RootJoint;
+pub use urdf::{LoadOptions, LoadWarning, RootJoint};

@@ -10,12 +10,16 @@
 //!   counts in [`Model::total_mass`] but cannot move.
 //! - **Order.** Joints are added depth first from the root, the children of a link taken in
 //!   the order their joints appear in the file.
-//! - **Joint kinds.** `revolute` becomes [`JointKind::Revolute`] (it needs a `<limit>`),
-//!   `continuous` a revolute joint with infinite position limits (one coordinate, not
-//!   Pinocchio's `(cos, sin)` pair), `prismatic` [`JointKind::Prismatic`] (needs a
-//!   `<limit>`). `floating`, `planar` and `spherical` joints are rejected. The axis is
-//!   expressed in the joint frame (which is also the child link frame) and normalised.
-//!   Velocity and effort limits come from `<limit>` (`+inf` when a continuous joint has none).
+//! - **Joint kinds.** `revolute` becomes [`JointKind::Revolute`], `continuous` a revolute
+//!   joint with infinite position limits (one coordinate, not Pinocchio's `(cos, sin)`
+//!   pair), `prismatic` [`JointKind::Prismatic`], `fixed` is merged (below). A revolute or
+//!   prismatic joint without `<limit>` is unbounded (with a warning; urdfdom reads it as
+//!   `[0, 0]`, zero velocity and effort). `floating`, `planar` and `spherical` joints inside
+//!   the tree are rejected (only the root may float, through [`RootJoint::FreeFlyer`]).
+//!   The axis is expressed in the joint frame (which is also the child link frame) and
+//!   normalised. Velocity and effort limits come from `<limit>` (`+inf` when there is none).
+//! - **Mimic joints** are loaded as independent joints (as Pinocchio does by default), with
+//!   a warning naming the joint and the one it mimics.
 //! - **Fixed joints are merged.** The child link of a `fixed` joint rides on the body of its
 //!   parent: its inertia is transformed into that body's joint frame and added, its
 //!   geometries are attached to that body with composed placements, and both the fixed joint
@@ -31,7 +35,10 @@
 //!   are kept with their placement in the body's joint frame. Meshes are kept by file name
 //!   (`package://` is fine) and never opened. A visual's colour is its `<material>`'s
 //!   `<color>`, or that of the robot-level material with the same name.
-//! - **Unknown elements** (`<gazebo>`, `<transmission>`, `<ros2_control>`, ...) are ignored.
+//! - **Unknown elements** (`<gazebo>`, `<transmission>`, `<ros2_control>`, `xacro:`
+//!   leftovers that are elements, ...) are ignored. A `<texture>` without `filename`
+//!   (which urdfdom ignores) is removed before parsing, with a warning.
+//! - **Name.** A robot without a name is named after its root link (with a warning).
 //!
 //! # Validation
 //!
@@ -40,17 +47,37 @@
 //! [`ModelError::Invalid`], whose `element` names the culprit (`link 'X'`, `joint 'Y'`,
 //! `robot 'Z'`): an empty robot, duplicate link or joint names, a joint whose parent or child
 //! link does not exist, a link that is the child of two joints, two root links (both named),
-//! a cycle (the links and joints on it named), a negative mass, an inertia tensor that is not
-//! positive definite or violates the triangle inequality `I1 + I2 >= I3` of its principal
-//! moments (a massless link may have an all-zero tensor), a zero joint axis, `lower > upper`,
-//! a negative velocity or effort limit, an unsupported joint type, and NaN or infinite
-//! numbers anywhere (position, velocity and effort limits may be infinite, meaning
-//! "unbounded", but never NaN).
+//! a cycle (the links and joints on it named), a negative mass, a zero joint axis,
+//! `lower > upper`, a negative velocity or effort limit, an unsupported joint type, and NaN
+//! or infinite numbers anywhere (position, velocity and effort limits may be infinite,
+//! meaning "unbounded", but never NaN).
+//!
+//! # Warnings
+//!
+//! Real files contain things that are questionable but loadable; the loader accepts them and
+//! returns a [`LoadWarning`] naming the element
+//! ([`Model::from_urdf_str_with_options`]); with [`LoadOptions::strict`] each becomes a
+//! [`ModelError::Invalid`] instead:
+//!
+//! - an inertia tensor with a negative principal moment (beyond a relative rounding
+//!   tolerance of 1e-9 of the largest: `-2.2e-22` next to `3e-6` is a zero), or whose
+//!   principal moments violate the triangle inequality `I1 + I2 >= I3`; the tensor is used
+//!   as written, as Pinocchio does. A zero tensor (a point mass, e.g. a camera optical frame
+//!   with a mass) and singular ones (a thin rod) are physically valid and load silently;
+//! - a revolute or prismatic joint without `<limit>`;
+//! - a mimic joint;
+//! - a `<texture>` without `filename`;
+//! - a robot without a name.
+//!
+//! A link without `<inertial>` is massless (silently). A model may thus have a singular
+//! joint-space inertia (a massless leaf link on a movable joint): kinematics, RNEA and CRBA
+//! are fine, forward dynamics is not; the simulator checks this and refuses such a model
+//! naming the link.
 //!
 //! `urdf-rs` does not say whether a `<limit>` element was present; a limit whose four values
 //! are all zero (what it reports for a missing element) is taken as missing, so a revolute or
-//! prismatic joint written with `lower="0" upper="0" velocity="0" effort="0"` is rejected like
-//! one without `<limit>` (such a joint could not move anyway).
+//! prismatic joint written with `lower="0" upper="0" velocity="0" effort="0"` is unbounded
+//! with the same warning.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -76,33 +103,241 @@ pub enum RootJoint {
     Fixed,
 }
 
-/// Relative tolerance of the positive-definiteness and triangle-inequality checks.
+/// Options of the URDF loader ([`Model::from_urdf_str_with_options`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub struct LoadOptions {
+    /// How the root link is attached to the world.
+    pub root: RootJoint,
+    /// Refuse the file instead of warning: every [`LoadWarning`] becomes a
+    /// [`ModelError::Invalid`] naming the same element.
+    pub strict: bool,
+}
+
+impl LoadOptions {
+    /// Lenient loading with the given root.
+    pub fn new(root: RootJoint) -> Self {
+        LoadOptions {
+            root,
+            strict: false,
+        }
+    }
+
+    /// The same options with `strict` set.
+    pub fn strict(self, strict: bool) -> Self {
+        LoadOptions { strict, ..self }
+    }
+}
+
+/// Something the loader accepted but the user should know about (see the
+/// [module documentation](crate::urdf#warnings)).
+#[derive(Clone, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub struct LoadWarning {
+    /// The element concerned, e.g. `link 'RShoulderYawLink'` or `joint 'joint1'`.
+    pub element: String,
+    /// What was accepted and how it was read.
+    pub message: String,
+}
+
+impl std::fmt::Display for LoadWarning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.element, self.message)
+    }
+}
+
+/// Collects the warnings of one load, or turns them into errors under `strict`.
+struct Warnings {
+    strict: bool,
+    list: Vec<LoadWarning>,
+}
+
+impl Warnings {
+    fn warn(&mut self, element: String, message: String) -> Result<(), ModelError> {
+        if self.strict {
+            return Err(ModelError::Invalid {
+                element,
+                message: format!("{message} (refused under strict loading)"),
+            });
+        }
+        self.list.push(LoadWarning { element, message });
+        Ok(())
+    }
+}
+
+/// Relative tolerance of the positive-semi-definiteness and triangle-inequality checks
+/// (relative to the largest principal moment).
 const INERTIA_TOL: f64 = 1e-9;
 
 impl Model {
     /// Load a URDF file; see the [module documentation](crate::urdf) for the semantics.
     ///
+    /// Lenient: what [`Model::from_urdf_file_with_options`] would warn about is accepted
+    /// silently.
+    ///
     /// # Errors
     /// [`ModelError::Io`] when the file cannot be read, and every error of
     /// [`Model::from_urdf_str`].
     pub fn from_urdf_file(path: impl AsRef<Path>, root: RootJoint) -> Result<Model, ModelError> {
+        Self::from_urdf_file_with_options(path, &LoadOptions::new(root)).map(|(m, _)| m)
+    }
+
+    /// Load a URDF file with `options`, returning the model and the loader's warnings.
+    ///
+    /// # Errors
+    /// [`ModelError::Io`] when the file cannot be read, and every error of
+    /// [`Model::from_urdf_str_with_options`].
+    pub fn from_urdf_file_with_options(
+        path: impl AsRef<Path>,
+        options: &LoadOptions,
+    ) -> Result<(Model, Vec<LoadWarning>), ModelError> {
         let path = path.as_ref();
         let xml = std::fs::read_to_string(path).map_err(|e| ModelError::Io {
             path: path.display().to_string(),
             message: e.to_string(),
         })?;
-        Self::from_urdf_str(&xml, root)
+        Self::from_urdf_str_with_options(&xml, options)
     }
 
     /// Build a model from URDF text; see the [module documentation](crate::urdf).
+    ///
+    /// Lenient: what [`Model::from_urdf_str_with_options`] would warn about is accepted
+    /// silently.
     ///
     /// # Errors
     /// [`ModelError::Parse`] for malformed XML, [`ModelError::Invalid`] (naming the element)
     /// for a URDF that does not describe a valid kinematic tree.
     pub fn from_urdf_str(xml: &str, root: RootJoint) -> Result<Model, ModelError> {
-        let robot = urdf_rs::read_from_string(xml).map_err(|e| ModelError::Parse(e.to_string()))?;
-        build(&robot, root)
+        Self::from_urdf_str_with_options(xml, &LoadOptions::new(root)).map(|(m, _)| m)
     }
+
+    /// Build a model from URDF text with `options`, returning the model and the loader's
+    /// warnings (in file order of the elements concerned).
+    ///
+    /// # Errors
+    /// [`ModelError::Parse`] for malformed XML, [`ModelError::Invalid`] (naming the element)
+    /// for a URDF that does not describe a valid kinematic tree, or for the first warning
+    /// under [`LoadOptions::strict`].
+    pub fn from_urdf_str_with_options(
+        xml: &str,
+        options: &LoadOptions,
+    ) -> Result<(Model, Vec<LoadWarning>), ModelError> {
+        let mut w = Warnings {
+            strict: options.strict,
+            list: Vec::new(),
+        };
+        let (clean, dropped) = strip_textures_without_filename(xml);
+        // One warning per material, in order of first appearance.
+        let mut per_material: Vec<(String, Vec<usize>)> = Vec::new();
+        for (material, line) in dropped {
+            match per_material.iter_mut().find(|(m, _)| *m == material) {
+                Some((_, lines)) => lines.push(line),
+                None => per_material.push((material, vec![line])),
+            }
+        }
+        for (material, lines) in per_material {
+            let message = if lines.len() == 1 {
+                format!("<texture> without a filename (line {}) ignored", lines[0])
+            } else {
+                format!(
+                    "{} <texture> elements without a filename (the first at line {}) ignored",
+                    lines.len(),
+                    lines[0]
+                )
+            };
+            w.warn(material, message)?;
+        }
+        let robot =
+            urdf_rs::read_from_string(&clean).map_err(|e| ModelError::Parse(e.to_string()))?;
+        let model = build(&robot, options.root, &mut w)?;
+        Ok((model, w.list))
+    }
+}
+
+/// Remove every `<texture>` element that has no `filename` attribute (urdfdom ignores them,
+/// `urdf-rs` refuses them), returning the text and, for each one removed, the enclosing
+/// material (`material 'NAME'`) and its line number.
+fn strip_textures_without_filename(xml: &str) -> (std::borrow::Cow<'_, str>, Vec<(String, usize)>) {
+    let mut out = String::new();
+    let mut dropped = Vec::new();
+    let mut copied = 0;
+    let mut from = 0;
+    while let Some(k) = xml[from..].find("<texture") {
+        let start = from + k;
+        let after = start + "<texture".len();
+        from = after;
+        if !xml[after..].starts_with(|c: char| c.is_whitespace() || c == '/' || c == '>') {
+            continue;
+        }
+        let Some(tag_len) = start_tag_len(&xml[start..]) else {
+            break;
+        };
+        let tag = &xml[start..start + tag_len];
+        if has_attribute(tag, "filename") {
+            continue;
+        }
+        let end = if tag.ends_with("/>") {
+            start + tag_len
+        } else {
+            match xml[start + tag_len..].find("</texture>") {
+                Some(e) => start + tag_len + e + "</texture>".len(),
+                None => break,
+            }
+        };
+        let line = xml[..start].matches('\n').count() + 1;
+        let material = xml[..start]
+            .rfind("<material")
+            .and_then(|m| start_tag_len(&xml[m..]).map(|l| &xml[m..m + l]))
+            .and_then(|t| attribute(t, "name"))
+            .map_or_else(|| "material".to_string(), |n| format!("material '{n}'"));
+        dropped.push((material, line));
+        out.push_str(&xml[copied..start]);
+        copied = end;
+        from = end;
+    }
+    if dropped.is_empty() {
+        return (std::borrow::Cow::Borrowed(xml), dropped);
+    }
+    out.push_str(&xml[copied..]);
+    (std::borrow::Cow::Owned(out), dropped)
+}
+
+/// Length of the start tag at the beginning of `s` (through its `>`), quotes respected.
+fn start_tag_len(s: &str) -> Option<usize> {
+    let mut quote = None;
+    for (i, c) in s.char_indices() {
+        match (quote, c) {
+            (None, '"' | '\'') => quote = Some(c),
+            (Some(q), _) if c == q => quote = None,
+            (None, '>') => return Some(i + 1),
+            _ => {}
+        }
+    }
+    None
+}
+
+/// The value of attribute `name` in a start tag.
+fn attribute<'a>(tag: &'a str, name: &str) -> Option<&'a str> {
+    let mut from = 0;
+    while let Some(k) = tag[from..].find(name) {
+        let i = from + k;
+        from = i + name.len();
+        let before_ok = tag[..i].ends_with(|c: char| c.is_whitespace());
+        let rest = tag[from..].trim_start();
+        if before_ok && let Some(rest) = rest.strip_prefix('=') {
+            let rest = rest.trim_start();
+            let q = rest.chars().next()?;
+            if q == '"' || q == '\'' {
+                let body = &rest[1..];
+                return body.find(q).map(|e| &body[..e]);
+            }
+        }
+    }
+    None
+}
+
+fn has_attribute(tag: &str, name: &str) -> bool {
+    attribute(tag, name).is_some()
 }
 
 fn invalid(element: String, message: impl Into<String>) -> ModelError {
@@ -142,7 +377,7 @@ fn pose_to_se3(pose: &urdf_rs::Pose) -> Se3 {
 }
 
 /// The link's spatial inertia in its own frame, after validation.
-fn link_inertia(link: &urdf_rs::Link) -> Result<Inertia, ModelError> {
+fn link_inertia(link: &urdf_rs::Link, w: &mut Warnings) -> Result<Inertia, ModelError> {
     let el = link_el(&link.name);
     let inertial = &link.inertial;
     check_pose(&el, "inertial origin", &inertial.origin)?;
@@ -156,9 +391,8 @@ fn link_inertia(link: &urdf_rs::Link) -> Result<Inertia, ModelError> {
     let tensor = Matrix3::new(
         i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
     );
-    let all_zero = tensor.iter().all(|v| *v == 0.0);
-    if m > 0.0 || !all_zero {
-        check_inertia_tensor(&el, &tensor)?;
+    if let Some(message) = inertia_tensor_defect(&tensor) {
+        w.warn(el, message)?;
     }
     let frame = pose_to_se3(&inertial.origin);
     Ok(Inertia::new(
@@ -168,31 +402,30 @@ fn link_inertia(link: &urdf_rs::Link) -> Result<Inertia, ModelError> {
     ))
 }
 
-/// Positive definiteness and the triangle inequality of the principal moments.
-fn check_inertia_tensor(el: &str, tensor: &Matrix3<f64>) -> Result<(), ModelError> {
+/// What is physically wrong with a rotational inertia about the centre of mass, if
+/// anything: a negative principal moment (beyond rounding) or a violation of the triangle
+/// inequality `I1 + I2 >= I3`. Zero moments are fine (a point mass, a thin rod).
+fn inertia_tensor_defect(tensor: &Matrix3<f64>) -> Option<String> {
+    if tensor.iter().all(|v| *v == 0.0) {
+        return None;
+    }
     let eig = SymmetricEigen::new(*tensor).eigenvalues;
     let mut p = [eig[0], eig[1], eig[2]];
     p.sort_by(|a, b| a.total_cmp(b));
-    let scale = p[2].abs().max(f64::MIN_POSITIVE);
-    if p[0] <= INERTIA_TOL * scale || p[2] <= 0.0 {
-        return Err(invalid(
-            el.to_string(),
-            format!(
-                "inertia tensor is not positive definite (principal moments {:.6e}, {:.6e}, {:.6e} kg m^2)",
-                p[0], p[1], p[2]
-            ),
+    let scale = p[0].abs().max(p[2].abs());
+    if p[0] < -INERTIA_TOL * scale {
+        return Some(format!(
+            "inertia tensor is not positive semi-definite (principal moments {:.6e}, {:.6e}, {:.6e} kg m^2); used as written",
+            p[0], p[1], p[2]
         ));
     }
-    if p[0] + p[1] < p[2] * (1.0 - INERTIA_TOL) {
-        return Err(invalid(
-            el.to_string(),
-            format!(
-                "inertia tensor violates the triangle inequality: principal moments {:.6e} + {:.6e} < {:.6e} kg m^2",
-                p[0], p[1], p[2]
-            ),
+    if p[0] + p[1] < p[2] - INERTIA_TOL * scale {
+        return Some(format!(
+            "inertia tensor violates the triangle inequality: principal moments {:.6e} + {:.6e} < {:.6e} kg m^2; used as written",
+            p[0], p[1], p[2]
         ));
     }
-    Ok(())
+    None
 }
 
 /// A validated joint, ready to be added.
@@ -209,7 +442,7 @@ fn limit_missing(l: &urdf_rs::JointLimit) -> bool {
     l.lower == 0.0 && l.upper == 0.0 && l.velocity == 0.0 && l.effort == 0.0
 }
 
-fn joint_spec(joint: &urdf_rs::Joint) -> Result<JointSpec, ModelError> {
+fn joint_spec(joint: &urdf_rs::Joint, w: &mut Warnings) -> Result<JointSpec, ModelError> {
     let el = joint_el(&joint.name);
     check_pose(&el, "origin", &joint.origin)?;
     let l = &joint.limit;
@@ -274,19 +507,22 @@ fn joint_spec(joint: &urdf_rs::Joint) -> Result<JointSpec, ModelError> {
             effort: eff,
         },
         T::Revolute | T::Prismatic => {
-            if missing {
-                return Err(invalid(
-                    el,
+            let (lower, upper) = if missing {
+                w.warn(
+                    el.clone(),
                     format!(
-                        "{} joint has no <limit> (or an all-zero one)",
+                        "{} joint has no <limit> (or an all-zero one): position, velocity and effort unbounded",
                         if joint.joint_type == T::Revolute {
                             "revolute"
                         } else {
                             "prismatic"
                         }
                     ),
-                ));
-            }
+                )?;
+                (f64::NEG_INFINITY, f64::INFINITY)
+            } else {
+                (l.lower, l.upper)
+            };
             let a = axis()?;
             JointSpec {
                 kind: Some(if joint.joint_type == T::Revolute {
@@ -295,7 +531,7 @@ fn joint_spec(joint: &urdf_rs::Joint) -> Result<JointSpec, ModelError> {
                     JointKind::Prismatic { axis: a }
                 }),
                 placement,
-                limits: (l.lower, l.upper),
+                limits: (lower, upper),
                 velocity: vel,
                 effort: eff,
             }
@@ -307,6 +543,19 @@ fn joint_spec(joint: &urdf_rs::Joint) -> Result<JointSpec, ModelError> {
             ));
         }
     };
+    if let Some(mimic) = &joint.mimic
+        && spec.kind.is_some()
+    {
+        w.warn(
+            el,
+            format!(
+                "mimics joint '{}' (multiplier {}, offset {}); loaded as an independent joint",
+                mimic.joint,
+                mimic.multiplier.unwrap_or(1.0),
+                mimic.offset.unwrap_or(0.0)
+            ),
+        )?;
+    }
     Ok(spec)
 }
 
@@ -402,8 +651,12 @@ fn add_geometries(
     Ok(())
 }
 
-fn build(robot: &urdf_rs::Robot, root: RootJoint) -> Result<Model, ModelError> {
-    let robot_el = format!("robot '{}'", robot.name);
+fn build(robot: &urdf_rs::Robot, root: RootJoint, w: &mut Warnings) -> Result<Model, ModelError> {
+    let robot_el = if robot.name.is_empty() {
+        "robot (unnamed)".to_string()
+    } else {
+        format!("robot '{}'", robot.name)
+    };
     if robot.links.is_empty() {
         return Err(invalid(robot_el, "has no links"));
     }
@@ -489,21 +742,31 @@ fn build(robot: &urdf_rs::Robot, root: RootJoint) -> Result<Model, ModelError> {
         return Err(cycle_error(robot, &parent_joint_of, 0));
     }
     let root_link = roots[0];
+    let name = if robot.name.is_empty() {
+        let root_name = &robot.links[root_link].name;
+        w.warn(
+            robot_el,
+            format!("has no name; the model is named after its root link '{root_name}'"),
+        )?;
+        root_name.clone()
+    } else {
+        robot.name.clone()
+    };
 
     // Validate everything before building.
     let inertias: Vec<Inertia> = robot
         .links
         .iter()
-        .map(link_inertia)
+        .map(|l| link_inertia(l, w))
         .collect::<Result<_, _>>()?;
     let specs: Vec<JointSpec> = robot
         .joints
         .iter()
-        .map(joint_spec)
+        .map(|j| joint_spec(j, w))
         .collect::<Result<_, _>>()?;
 
     // Depth-first construction.
-    let mut model = Model::new(&robot.name);
+    let mut model = Model::new(&name);
     let root_name = robot.links[root_link].name.as_str();
     let root_body = match root {
         RootJoint::FreeFlyer => model.add_joint(

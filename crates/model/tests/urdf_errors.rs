@@ -8,7 +8,7 @@
 use std::path::PathBuf;
 
 use model::posture::{Posture, load_robot};
-use model::urdf::RootJoint;
+use model::urdf::{LoadOptions, RootJoint};
 use model::{FrameKind, GeometryRole, JointKind, Model, ModelError, Se3, Shape};
 use nalgebra::{DVector, Matrix3, Rotation3, Unit, Vector3};
 
@@ -181,38 +181,48 @@ fn negative_mass() {
     assert_invalid(load(&body), &["link 'bad'"], "negative mass");
 }
 
+fn load_strict(body: &str) -> Result<Model, ModelError> {
+    Model::from_urdf_str_with_options(
+        &robot(body),
+        &LoadOptions::new(RootJoint::FreeFlyer).strict(true),
+    )
+    .map(|(m, _)| m)
+}
+
 #[test]
-fn inertia_not_positive_definite() {
+fn inertia_not_positive_semi_definite_is_refused_when_strict() {
     let body = format!(
         r#"{}<link name="bad"><inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="-0.1" iyz="0" izz="0.1"/></inertial></link>{}"#,
         link("base", 1.0, "0 0 0"),
         revolute("j1", "base", "bad", "0 0 0")
     );
-    assert_invalid(load(&body), &["link 'bad'"], "not positive definite");
+    assert_invalid(
+        load_strict(&body),
+        &["link 'bad'"],
+        "not positive semi-definite",
+    );
+    load(&body).unwrap();
     // Off-diagonal terms make a tensor with positive diagonal indefinite.
     let body = format!(
         r#"{}<link name="skew"><inertial><mass value="1"/><inertia ixx="0.1" ixy="0.5" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>{}"#,
         link("base", 1.0, "0 0 0"),
         revolute("j1", "base", "skew", "0 0 0")
     );
-    assert_invalid(load(&body), &["link 'skew'"], "not positive definite");
-    // A massive link needs a rotational inertia (a point mass is rejected).
-    let body = format!(
-        r#"{}<link name="point"><inertial><mass value="1"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>{}"#,
-        link("base", 1.0, "0 0 0"),
-        revolute("j1", "base", "point", "0 0 0")
+    assert_invalid(
+        load_strict(&body),
+        &["link 'skew'"],
+        "not positive semi-definite",
     );
-    assert_invalid(load(&body), &["link 'point'"], "not positive definite");
 }
 
 #[test]
-fn inertia_violating_triangle_inequality() {
+fn inertia_violating_triangle_inequality_is_refused_when_strict() {
     let body = format!(
         r#"{}<link name="bad"><inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.3"/></inertial></link>{}"#,
         link("base", 1.0, "0 0 0"),
         revolute("j1", "base", "bad", "0 0 0")
     );
-    assert_invalid(load(&body), &["link 'bad'"], "triangle inequality");
+    assert_invalid(load_strict(&body), &["link 'bad'"], "triangle inequality");
 }
 
 #[test]
@@ -266,13 +276,13 @@ fn lower_limit_above_upper() {
 }
 
 #[test]
-fn revolute_without_limit() {
+fn revolute_without_limit_is_refused_when_strict() {
     let body = format!(
         r#"{}{}<joint name="jn" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/></joint>"#,
         link("base", 1.0, "0 0 0"),
         link("a", 1.0, "0 0 0")
     );
-    assert_invalid(load(&body), &["joint 'jn'"], "no <limit>");
+    assert_invalid(load_strict(&body), &["joint 'jn'"], "no <limit>");
 }
 
 #[test]

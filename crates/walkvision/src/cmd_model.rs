@@ -8,7 +8,10 @@
 //!   every link's pose, the inverse-dynamics joint torques (gravity 9.81 m/s^2 along -z) and
 //!   the multi-body ZMP on `z = 0`, as JSON.
 //!
-//! The URDF's root gets a free-flyer unless `--fixed-base` is given. An `armature.toml`
+//! The URDF's root gets a free-flyer unless `--fixed-base` is given. What the loader accepts
+//! but questions (an inertia violating the triangle inequality, a revolute joint without
+//! `<limit>`, a mimic joint, ...) is printed on standard error as `warning: ...` and listed
+//! under `warnings` in `inspect`'s output; `--strict` refuses the file instead. An `armature.toml`
 //! beside the URDF is applied (it enters the torques as `armature * a`) unless
 //! `--no-armature` is given.
 
@@ -18,7 +21,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use model::posture::{Armature, Posture};
-use model::urdf::RootJoint;
+use model::urdf::{LoadOptions, LoadWarning, RootJoint};
 use model::{Data, FrameKind, JointKind, Model};
 use nalgebra::{DVector, Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize, Serializer};
@@ -49,6 +52,9 @@ struct LoadArgs {
     /// Ignore an `armature.toml` beside the URDF.
     #[arg(long)]
     no_armature: bool,
+    /// Refuse the URDF on anything the loader would warn about.
+    #[arg(long)]
+    strict: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -80,22 +86,27 @@ pub fn run(args: Args) -> Result<()> {
     }
 }
 
-/// The model of `args.file`, with the armature beside it unless disabled.
-fn load_model(args: &LoadArgs) -> Result<Model> {
+/// The model of `args.file`, with the armature beside it unless disabled, and the loader's
+/// warnings (also printed on standard error).
+fn load_model(args: &LoadArgs) -> Result<(Model, Vec<LoadWarning>)> {
     let root = if args.fixed_base {
         RootJoint::Fixed
     } else {
         RootJoint::FreeFlyer
     };
-    let mut model = Model::from_urdf_file(&args.file, root)
+    let options = LoadOptions::new(root).strict(args.strict);
+    let (mut model, warnings) = Model::from_urdf_file_with_options(&args.file, &options)
         .with_context(|| format!("loading URDF {}", args.file.display()))?;
+    for w in &warnings {
+        eprintln!("warning: {}: {w}", args.file.display());
+    }
     let arm = sidecar(&args.file, "armature.toml");
     if !args.no_armature && arm.is_file() {
         Armature::from_file(&arm)
             .and_then(|a| a.apply(&mut model))
             .with_context(|| format!("applying armature {}", arm.display()))?;
     }
-    Ok(model)
+    Ok((model, warnings))
 }
 
 fn sidecar(urdf: &Path, name: &str) -> PathBuf {
@@ -171,6 +182,12 @@ struct PostureReport {
 }
 
 #[derive(Serialize)]
+struct WarningRow {
+    element: String,
+    message: String,
+}
+
+#[derive(Serialize)]
 struct InspectReport {
     file: String,
     name: String,
@@ -184,6 +201,8 @@ struct InspectReport {
     joints: Vec<JointRow>,
     frames: Vec<FrameRow>,
     geometries: usize,
+    /// What the loader accepted but questions.
+    warnings: Vec<WarningRow>,
 }
 
 fn finite_or_none(x: f64) -> Option<f64> {
@@ -228,7 +247,7 @@ fn posture_report(model: &Model, posture: &Posture) -> Result<PostureReport> {
 }
 
 fn inspect_report(args: &InspectArgs) -> Result<InspectReport> {
-    let model = load_model(&args.load)?;
+    let (model, warnings) = load_model(&args.load)?;
     let mut data = Data::new(&model);
     let q0 = model.neutral();
     let com0 = model::center_of_mass(&model, &mut data, &q0);
@@ -305,6 +324,13 @@ fn inspect_report(args: &InspectArgs) -> Result<InspectReport> {
         joints,
         frames,
         geometries: model.geometries.len(),
+        warnings: warnings
+            .into_iter()
+            .map(|w| WarningRow {
+                element: w.element,
+                message: w.message,
+            })
+            .collect(),
     })
 }
 
@@ -343,6 +369,10 @@ fn inspect_text(r: &InspectReport) -> String {
         }
     }
     let _ = writeln!(s, "geometries {}", r.geometries);
+    let _ = writeln!(s, "warnings   {}", r.warnings.len());
+    for w in &r.warnings {
+        let _ = writeln!(s, "           {}: {}", w.element, w.message);
+    }
     let _ = writeln!(s, "\njoints");
     let _ = writeln!(
         s,
@@ -463,6 +493,32 @@ struct StateOut {
     /// the world origin): for a free-flyer the contact wrench, for a fixed base the mount's
     /// reaction (including the weight of the links welded to it).
     base_wrench: [f64; 6],
+    /// The joint-space inertia matrix (CRBA, armature included), rows and columns by
+    /// velocity coordinate name (see [`velocity_names`]).
+    mass_matrix: Ordered<Ordered<f64>>,
+    /// Forward dynamics (ABA) with zero joint torques and no external force: the
+    /// acceleration of every velocity coordinate (the free-flyer's as the derivative of its
+    /// local velocity). `null` when the mass matrix is singular (no Cholesky factor).
+    passive_acceleration: Option<Ordered<f64>>,
+}
+
+/// A name per velocity coordinate: the joint name, or `root_joint.vx` ... `root_joint.wz`
+/// for the free-flyer's six.
+fn velocity_names(model: &Model) -> Vec<String> {
+    let mut names = vec![String::new(); model.nv];
+    for j in 1..model.njoints {
+        let iv = model.idx_v[j];
+        match model.kinds[j] {
+            JointKind::FreeFlyer => {
+                for (k, c) in ["vx", "vy", "vz", "wx", "wy", "wz"].iter().enumerate() {
+                    names[iv + k] = format!("{}.{c}", model.names[j]);
+                }
+            }
+            JointKind::Universe => {}
+            _ => names[iv] = model.names[j].clone(),
+        }
+    }
+    names
 }
 
 fn check_finite(state: usize, what: &str, vals: &[f64]) -> Result<()> {
@@ -611,6 +667,33 @@ fn eval_state(model: &Model, data: &mut Data, m: &Motion3) -> StateOut {
     }
     let zmp = model::zmp_of_wrench(&w, 0.0).map(|p| [p.x, p.y]);
     let wv = w.to_vector();
+    let names = velocity_names(model);
+    let mm = model::crba(model, data, &m.q).clone();
+    let mass_matrix = Ordered(
+        names
+            .iter()
+            .enumerate()
+            .map(|(r, rn)| {
+                let row = names
+                    .iter()
+                    .enumerate()
+                    .map(|(c, cn)| (cn.clone(), mm[(r, c)]))
+                    .collect();
+                (rn.clone(), Ordered(row))
+            })
+            .collect(),
+    );
+    let passive_acceleration = mm.cholesky().map(|_| {
+        let tau = DVector::zeros(model.nv);
+        let ddq = model::aba(model, data, &m.q, &m.v, &tau, None);
+        Ordered(
+            names
+                .iter()
+                .enumerate()
+                .map(|(k, n)| (n.clone(), ddq[k]))
+                .collect(),
+        )
+    });
     StateOut {
         mass: model.total_mass(),
         com: v3(&com),
@@ -619,11 +702,13 @@ fn eval_state(model: &Model, data: &mut Data, m: &Motion3) -> StateOut {
         joint_torques: Ordered(joint_torques),
         zmp,
         base_wrench: [wv[0], wv[1], wv[2], wv[3], wv[4], wv[5]],
+        mass_matrix,
+        passive_acceleration,
     }
 }
 
 fn eval(args: &EvalArgs) -> Result<()> {
-    let model = load_model(&args.load)?;
+    let (model, _) = load_model(&args.load)?;
     let text = std::fs::read_to_string(&args.states)
         .with_context(|| format!("reading states {}", args.states.display()))?;
     let states: Vec<StateIn> = serde_json::from_str(&text)
