@@ -33,6 +33,17 @@ pub enum SimError {
     /// An error of the robot model (URDF, posture, armature).
     #[error("robot model: {0}")]
     Model(#[from] model::ModelError),
+    /// The robot's joint-space inertia is singular, so its forward dynamics is undefined
+    /// (e.g. a massless link without rotational inertia on a movable joint).
+    #[error("robot model: link '{link}' (moved by joint '{joint}'): {message}")]
+    SingularInertia {
+        /// The link moved by the joint whose pivot vanishes.
+        link: String,
+        /// That joint.
+        joint: String,
+        /// What is wrong and how to fix it.
+        message: String,
+    },
     /// A name (joint, frame, link, object) was not found.
     #[error("unknown {what} '{name}'")]
     UnknownName {

@@ -46,7 +46,7 @@ pub use body::RigidBody;
 pub use camera::{Camera, CameraSpec, RobotCamera};
 pub use contact::{ContactLaw, ContactState, Feature, Penetration, Pose, Shape};
 pub use error::SimError;
-pub use robot::{LinkShape, Robot, RobotFeature, SelfPair};
+pub use robot::{LinkShape, Robot, RobotFeature, SelfPair, check_integrable};
 pub use scene::Scene;
 pub use sensors::{FtReading, FtSensor, ImuReading, NoiseModel, SensorReadings};
 pub use world::{Push, Simulator, Target, TargetKind};

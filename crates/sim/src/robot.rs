@@ -186,6 +186,8 @@ impl Robot {
     /// Build around a model, with servo groups and the contact links.
     ///
     /// # Errors
+    /// [`SimError::SingularInertia`] naming the link when the joint-space inertia (armature
+    /// included) is singular at the neutral configuration (see [`check_integrable`]),
     /// [`SimError::UnknownName`] for a contact link that is not in the model.
     pub fn new(
         model: Model,
@@ -193,7 +195,8 @@ impl Robot {
         contact_links: &[String],
         rim_points: usize,
     ) -> Result<Robot, SimError> {
-        let data = Data::new(&model);
+        let mut data = Data::new(&model);
+        check_integrable(&model, &mut data)?;
         let (nv, nj) = (model.nv, model.njoints);
         let mut kp = DVector::zeros(nv);
         let mut kd = DVector::zeros(nv);
@@ -778,4 +781,62 @@ fn shape_points(
         ModelShape::Mesh { .. } => {}
     }
     pts
+}
+
+/// Check that the forward dynamics of `model` is defined: its joint-space inertia `M`
+/// (CRBA at the neutral configuration, armature included) must be positive definite. A
+/// Cholesky factorisation runs through the velocity coordinates in order; the first pivot
+/// that is not positive (relative to the largest diagonal entry, tolerance 1e-12) names its
+/// joint and the link that joint moves. Typical cause: a link without `<inertial>` (or with
+/// a zero mass and inertia) at the end of a movable joint, which the articulated-body
+/// algorithm would divide by zero for.
+///
+/// # Errors
+/// [`SimError::SingularInertia`] naming the link and the joint.
+pub fn check_integrable(model: &Model, data: &mut Data) -> Result<(), SimError> {
+    let q = model.neutral();
+    let m = model::crba(model, data, &q).clone();
+    let n = model.nv;
+    let scale = (0..n).map(|k| m[(k, k)].abs()).fold(0.0, f64::max);
+    let tol = 1e-12 * scale.max(f64::MIN_POSITIVE);
+    let mut l = nalgebra::DMatrix::<f64>::zeros(n, n);
+    for k in 0..n {
+        let mut d = m[(k, k)];
+        for c in 0..k {
+            d -= l[(k, c)] * l[(k, c)];
+        }
+        if d.is_nan() || d <= tol {
+            let j = (1..model.njoints)
+                .find(|&j| {
+                    let iv = model.idx_v[j];
+                    (iv..iv + model.kinds[j].nv()).contains(&k)
+                })
+                .unwrap_or(0);
+            let subtree: f64 = (j..=model.subtree_last[j])
+                .map(|i| model.inertias[i].mass)
+                .sum();
+            let message = if m[(k, k)] <= tol {
+                format!(
+                    "the joint-space inertia is singular: the bodies moved by this joint (mass {subtree} kg) have no inertia about its axis; give the link an <inertial> with a rotational inertia, add an armature, or make the joint fixed"
+                )
+            } else {
+                "the joint-space inertia is singular: this joint's motion is a combination of its ancestors' (no inertia of its own)".to_string()
+            };
+            return Err(SimError::SingularInertia {
+                link: model.body_names[j].clone(),
+                joint: model.names[j].clone(),
+                message,
+            });
+        }
+        let d = d.sqrt();
+        l[(k, k)] = d;
+        for r in k + 1..n {
+            let mut s = m[(r, k)];
+            for c in 0..k {
+                s -= l[(r, c)] * l[(k, c)];
+            }
+            l[(r, k)] = s / d;
+        }
+    }
+    Ok(())
 }
