@@ -12,6 +12,15 @@ Modes:
           [--fixed-base] [--no-armature] [--tol 1e-8]
       Run `walkvision model eval` and this script's `eval` on the same states and report the
       largest absolute difference per quantity. Exit status 1 if one exceeds --tol.
+  collection [DIR] [--walkvision BIN] [--count N] [--seed S] [--tol 1e-8] [--fixed-base-too]
+      Every *.urdf under DIR (default: the robots directory of the pip-installed
+      `example-robot-data`): does Pinocchio load it, does `walkvision model inspect` (and
+      with how many warnings), and the largest absolute difference of FK (link poses), RNEA
+      (joint torques and base wrench/ZMP), CRBA (mass matrix), ABA (passive accelerations)
+      and CoM (mass, CoM, CoM velocity) over N random states, with a free-flyer root (what
+      walkvision gives every URDF by default), and with --fixed-base-too also welded (what
+      `--fixed-base` gives a fixed-base arm). Prints a table and exits 1 if a file that
+      Pinocchio loads fails to load in walkvision or differs by more than --tol.
 
 Conventions (those of walkvision, see ARCHITECTURE.md): quaternions (w, x, y, z) in the
 files; the base quantities are those of the root link's origin in the world frame, the
@@ -33,12 +42,18 @@ Differences from Pinocchio's own conventions, handled explicitly here:
   * the armature (from armature.toml beside the URDF) enters the torques as armature * a,
     added here explicitly (Pinocchio's own model.armature is left at zero);
   * Pinocchio orders sibling joints by name (urdfdom), walkvision in file order: everything
-    is compared by name.
+    is compared by name (the mass matrix and accelerations by velocity-coordinate name:
+    the joint name, `root_joint.vx` ... `root_joint.wz` for the free-flyer);
+  * Pinocchio's crba fills the upper triangle only: it is symmetrised here;
+  * passive_acceleration is ABA with zero joint torques; `null` on both sides when the mass
+    matrix has no Cholesky factor (a singular model: a massless leaf on a movable joint).
 
 Requires `pip install pin numpy` (Python >= 3.11 for tomllib).
 """
 
 import argparse
+import glob
+import importlib.metadata
 import json
 import math
 import os
@@ -46,6 +61,7 @@ import random
 import subprocess
 import sys
 import tempfile
+import time
 import tomllib
 import xml.etree.ElementTree as ET
 
@@ -134,6 +150,18 @@ def state_to_pin(model, state):
     return q, v, a, world
 
 
+def velocity_names(model):
+    names = [""] * model.nv
+    for jid in range(1, model.njoints):
+        jm = model.joints[jid]
+        if jm.nv == 6:
+            for k, c in enumerate(["vx", "vy", "vz", "wx", "wy", "wz"]):
+                names[jm.idx_v + k] = f"{model.names[jid]}.{c}"
+        else:
+            names[jm.idx_v] = model.names[jid]
+    return names
+
+
 def quat_wxyz(R):
     qq = pin.Quaternion(R)
     qq.normalize()
@@ -147,6 +175,7 @@ def evaluate(urdf, states, fixed_base=False, armature=True, check_conversion=Tru
     links, _ = urdf_links_and_joints(urdf)
     arm = armature_of(urdf, model, armature)
     i0 = model.inertias[0]
+    vnames = velocity_names(model)
     out = []
     max_conv = 0.0
     for state in states:
@@ -202,6 +231,21 @@ def evaluate(urdf, states, fixed_base=False, armature=True, check_conversion=Tru
             # Moment about p = (px, py, z0): n - p x f; its x, y parts vanish at
             # px = (z0 fx - ny) / fz, py = (nx + z0 fy) / fz.
             zmp = [(z0 * f[0] - n[1]) / f[2], (n[0] + z0 * f[1]) / f[2]]
+        # Joint-space inertia (upper triangle from Pinocchio, symmetrised), armature added.
+        M = np.array(pin.crba(model, data, q))
+        M = np.triu(M) + np.triu(M, 1).T + np.diag(arm)
+        mass_matrix = {
+            rn: {cn: float(M[r, c]) for c, cn in enumerate(vnames)} for r, rn in enumerate(vnames)
+        }
+        try:
+            np.linalg.cholesky(M)
+            saved = model.armature.copy()
+            model.armature = arm
+            ddq = pin.aba(model, data, q, v, np.zeros(model.nv)).copy()
+            model.armature = saved
+            passive = {n: float(ddq[k]) for k, n in enumerate(vnames)}
+        except np.linalg.LinAlgError:
+            passive = None
         out.append(
             {
                 "mass": float(mass),
@@ -211,6 +255,8 @@ def evaluate(urdf, states, fixed_base=False, armature=True, check_conversion=Tru
                 "joint_torques": torques,
                 "zmp": zmp,
                 "base_wrench": np.concatenate([f, n]).tolist(),
+                "mass_matrix": mass_matrix,
+                "passive_acceleration": passive,
             }
         )
     if check_conversion and max_conv > 1e-9:
@@ -277,13 +323,12 @@ def flatten(x, prefix, out):
         out[prefix] = x
 
 
-def compare(ours, theirs, tol):
+def differences(ours, theirs):
+    """({quantity: (max abs error, where)}, keys present on one side only)."""
     a, b = {}, {}
     flatten(ours, "", a)
     flatten(theirs, "", b)
     missing = sorted(set(a) ^ set(b))
-    if missing:
-        print(f"keys present on one side only ({len(missing)}): {missing[:10]}")
     worst = {}
     for k in sorted(set(a) & set(b)):
         x, y = a[k], b[k]
@@ -291,6 +336,8 @@ def compare(ours, theirs, tol):
             err = 0.0 if x is None and y is None else math.inf
         else:
             err = abs(float(x) - float(y))
+            if math.isnan(err):
+                err = math.inf
         # Group by quantity (state index and link/joint names dropped).
         parts = k.split("/")
         group = parts[1].split("[")[0]
@@ -298,14 +345,146 @@ def compare(ours, theirs, tol):
             group += "/" + parts[3].split("[")[0]
         if group not in worst or err > worst[group][0]:
             worst[group] = (err, k)
+    return worst, missing, len(a)
+
+
+def compare(ours, theirs, tol):
+    worst, missing, count = differences(ours, theirs)
+    if missing:
+        print(f"keys present on one side only ({len(missing)}): {missing[:10]}")
     ok = not missing
-    print(f"{'quantity':<16} {'max abs error':>14}  where")
+    print(f"{'quantity':<20} {'max abs error':>14}  where")
     for g, (err, k) in sorted(worst.items()):
-        print(f"{g:<16} {err:>14.3e}  {k}")
+        print(f"{g:<20} {err:>14.3e}  {k}")
         ok = ok and err <= tol
     overall = max((e for e, _ in worst.values()), default=0.0)
-    print(f"overall max abs error {overall:.3e} over {len(a)} numbers (tolerance {tol:g})")
+    print(f"overall max abs error {overall:.3e} over {count} numbers (tolerance {tol:g})")
     return ok
+
+
+# The table's columns: quantity groups of `differences`.
+COLUMNS = {
+    "FK": ["links/position", "links/quaternion"],
+    "RNEA": ["joint_torques", "base_wrench", "zmp"],
+    "CRBA": ["mass_matrix"],
+    "ABA": ["passive_acceleration"],
+    "CoM": ["mass", "com", "com_velocity"],
+}
+
+
+def collection_dir():
+    """The robots directory of the pip-installed example-robot-data."""
+    try:
+        files = importlib.metadata.files("example-robot-data") or []
+    except importlib.metadata.PackageNotFoundError:
+        raise SystemExit("example-robot-data is not installed (pip install example-robot-data)")
+    for f in files:
+        p = str(f)
+        if p.endswith(".urdf") and "/robots/" in p:
+            full = str(f.locate())
+            return full[: full.index("/robots/") + len("/robots")]
+    raise SystemExit("example-robot-data has no robots/*.urdf")
+
+
+def run_collection(args):
+    root = args.dir or collection_dir()
+    files = sorted(glob.glob(os.path.join(root, "**", "*.urdf"), recursive=True))
+    if not files:
+        raise SystemExit(f"no .urdf under {root}")
+    modes = [False, True] if args.fixed_base_too else [False]
+    t0 = time.time()
+    rows = []
+    failures = []
+    for urdf in files:
+        rel = os.path.relpath(urdf, root)
+        robot = rel.split(os.sep)[0].removesuffix("_description").removesuffix("_data")
+        for fixed in modes:
+            row = {"robot": robot, "file": os.path.basename(urdf), "root": "fixed" if fixed else "free"}
+            try:
+                build(urdf, fixed)
+                row["pin"] = "yes"
+            except Exception as e:  # noqa: BLE001 (Pinocchio raises plain exceptions)
+                row["pin"] = "no"
+                row["pin_error"] = str(e).strip().splitlines()[0][:80]
+            cmd = [args.walkvision, "model", "inspect", urdf, "--json"]
+            if fixed:
+                cmd.append("--fixed-base")
+            res = subprocess.run(cmd, capture_output=True, text=True)
+            if res.returncode == 0:
+                row["wv"] = "yes"
+                row["warnings"] = len(json.loads(res.stdout)["warnings"])
+            else:
+                row["wv"] = "no"
+                row["wv_error"] = res.stderr.strip().splitlines()[-1][:120] if res.stderr else "?"
+            if row["pin"] == "yes" and row["wv"] == "no":
+                failures.append(f"{rel}: Pinocchio loads it, walkvision does not: {row['wv_error']}")
+            if row["pin"] == "yes" and row["wv"] == "yes":
+                states = random_states(urdf, args.count, args.seed, fixed)
+                with tempfile.TemporaryDirectory() as tmp:
+                    spath = os.path.join(tmp, "states.json")
+                    with open(spath, "w") as f:
+                        json.dump(states, f)
+                    cmd = [args.walkvision, "model", "eval", urdf, "--states", spath]
+                    if fixed:
+                        cmd.append("--fixed-base")
+                    res = subprocess.run(cmd, capture_output=True, text=True)
+                if res.returncode != 0:
+                    failures.append(f"{rel}: model eval failed: {res.stderr.strip()[-200:]}")
+                    row["errors"] = {c: math.inf for c in COLUMNS}
+                else:
+                    ours = json.loads(res.stdout)
+                    theirs, _ = evaluate(urdf, states, fixed, True)
+                    worst, missing, _ = differences(ours, theirs)
+                    if missing:
+                        failures.append(f"{rel}: keys on one side only: {missing[:5]}")
+                    row["errors"] = {
+                        c: max((worst[g][0] for g in gs if g in worst), default=0.0)
+                        for c, gs in COLUMNS.items()
+                    }
+                    row["aba"] = "singular" if theirs[0]["passive_acceleration"] is None else ""
+                    for c, e in row["errors"].items():
+                        if not e <= args.tol:
+                            where = [worst[g][1] for g in COLUMNS[c] if g in worst and worst[g][0] == e]
+                            failures.append(f"{rel} ({row['root']}): {c} error {e:.3e} at {where[:1]}")
+            rows.append(row)
+    # Table.
+    head = f"{'robot':<22} {'file':<36} {'root':<5} {'pin':<4} {'wv':<4} {'warn':>4}"
+    head += "".join(f" {c:>9}" for c in COLUMNS)
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        line = f"{r['robot'][:22]:<22} {r['file'][:36]:<36} {r['root']:<5} {r['pin']:<4} {r['wv']:<4} "
+        line += f"{r.get('warnings', '-'):>4}"
+        errs = r.get("errors")
+        for c in COLUMNS:
+            line += f" {errs[c]:>9.1e}" if errs else f" {'-':>9}"
+        if r.get("aba"):
+            line += "  (ABA: singular M on both sides)"
+        if r["pin"] == "no":
+            line += f"  pinocchio: {r['pin_error']}"
+        if r["wv"] == "no":
+            line += f"  walkvision: {r['wv_error']}"
+        print(line)
+    n_files = len(files)
+    free = [r for r in rows if r["root"] == "free"]
+    pin_ok = sum(r["pin"] == "yes" for r in free)
+    wv_ok = sum(r["wv"] == "yes" for r in free)
+    both = [r for r in rows if "errors" in r]
+    overall = max((max(r["errors"].values()) for r in both), default=0.0)
+    per_col = {c: max((r["errors"][c] for r in both), default=0.0) for c in COLUMNS}
+    print()
+    print(f"{n_files} URDF files under {root}")
+    print(f"Pinocchio loads {pin_ok}, walkvision loads {wv_ok}; compared {len(both)} "
+          f"(file, root) pairs, {args.count} random states each, in {time.time() - t0:.0f} s")
+    print("max abs error: " + ", ".join(f"{c} {e:.1e}" for c, e in per_col.items())
+          + f"; overall {overall:.1e} (tolerance {args.tol:g})")
+    if failures:
+        print(f"\n{len(failures)} failure(s):")
+        for f in failures:
+            print(f"  {f}")
+        return False
+    print("all files Pinocchio loads load in walkvision and agree")
+    return True
 
 
 def main():
@@ -326,12 +505,21 @@ def main():
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--walkvision", default="target/release/walkvision")
     c.add_argument("--tol", type=float, default=1e-8)
+    k = sub.add_parser("collection")
+    k.add_argument("dir", nargs="?")
+    k.add_argument("--walkvision", default="target/release/walkvision")
+    k.add_argument("--count", type=int, default=5)
+    k.add_argument("--seed", type=int, default=0)
+    k.add_argument("--tol", type=float, default=1e-8)
+    k.add_argument("--fixed-base-too", action="store_true")
     for p in (e, r, c):
         p.add_argument("--fixed-base", action="store_true")
     for p in (e, c):
         p.add_argument("--no-armature", action="store_true")
     args = ap.parse_args()
 
+    if args.mode == "collection":
+        sys.exit(0 if run_collection(args) else 1)
     if args.mode == "eval":
         with open(args.states) as f:
             states = json.load(f)
