@@ -46,7 +46,8 @@ Differences from Pinocchio's own conventions, handled explicitly here:
     the joint name, `root_joint.vx` ... `root_joint.wz` for the free-flyer);
   * Pinocchio's crba fills the upper triangle only: it is symmetrised here;
   * passive_acceleration is ABA with zero joint torques; `null` on both sides when the mass
-    matrix has no Cholesky factor (a singular model: a massless leaf on a movable joint).
+    matrix has no Cholesky factor (a singular model: a massless leaf on a movable joint);
+    its error is |ours - theirs| / max(1, |theirs|) (absolute below 1, relative above).
 
 Requires `pip install pin numpy` (Python >= 3.11 for tomllib).
 """
@@ -336,6 +337,10 @@ def differences(ours, theirs):
             err = 0.0 if x is None and y is None else math.inf
         else:
             err = abs(float(x) - float(y))
+            if k.split("/")[1] == "passive_acceleration":
+                # Relative beyond 1: near-singular models (iCub's 1e-20 kg m^2 links) have
+                # accelerations of 1e5 and more, where 1e-8 absolute is below rounding.
+                err /= max(1.0, abs(float(y)))
             if math.isnan(err):
                 err = math.inf
         # Group by quantity (state index and link/joint names dropped).
