@@ -48,4 +48,4 @@ pub use spatial::{Force, Inertia, Motion, Se3};
 pub mod ik;
 pub mod posture;
 pub mod urdf;
-pub use urdf::RootJoint;
+pub use urdf::{LoadOptions, LoadWarning, RootJoint};
