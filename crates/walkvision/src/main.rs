@@ -10,6 +10,7 @@ mod cmd_run;
 mod cmd_serve;
 mod cmd_sim;
 mod cmd_step_over;
+mod cmd_vision;
 mod cmd_walk;
 mod paths;
 mod plot;
@@ -35,6 +36,8 @@ enum Command {
     StepOver(cmd_step_over::Args),
     /// Run a scenario end to end (in one process by default).
     Run(cmd_run::Args),
+    /// Low-level vision on image files: disparity, edges, colour blobs and the ball.
+    Vision(cmd_vision::Args),
     /// Serve one component over Zenoh.
     Serve(Box<cmd_serve::Args>),
 }
@@ -48,6 +51,7 @@ fn main() -> std::process::ExitCode {
         Command::StepOver(a) => cmd_step_over::run(a),
         Command::Run(a) => cmd_run::run(a),
         Command::Serve(a) => cmd_serve::run(*a),
+        Command::Vision(a) => cmd_vision::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,732 @@
+//! Semi-global matching (Hirschmüller, "Stereo Processing by Semiglobal Matching and
+//! Mutual Information", PAMI 2008) on a rectified grey pair.
+//!
+//! - **Cost**: the Hamming distance of 9x7 census transforms (62 bits per pixel, the
+//!   centre excluded), `C(p, d) = popcount(census_l(x, y) ^ census_r(x - d, y))`, 0..62.
+//! - **Aggregation** along `r` paths:
+//!   `L_r(p, d) = C(p, d) + min(L_r(p-r, d), L_r(p-r, d±1) + P1, min_k L_r(p-r, k) + P2)
+//!   - min_k L_r(p-r, k)`, summed into `S(p, d)`. [`Paths::Four`] runs the four paths that
+//!   come from above and the left (→, ↓, ↘, ↙) in one top-to-bottom sweep with two rows of
+//!   path state and no cost volume; [`Paths::Eight`] adds the four opposite paths in a
+//!   bottom-to-top sweep over a stored `S` volume (`i16`, `W H D`).
+//! - **Selection**: winner-takes-all over `S`; **uniqueness**: the best must beat the best
+//!   outside `d±1` by `uniqueness_percent`; **sub-pixel**: the parabola through `S(d-1),
+//!   S(d), S(d+1)`; **left-right check**: the right image's winner along the same `S`
+//!   diagonal (`d_R(x - d) = argmin_k S(x - d + k, k)`) must agree within
+//!   `lr_max_diff`; **speckles**: 4-connected regions of disparities within
+//!   `speckle_range` of each other smaller than `speckle_size` pixels are invalidated.
+//! - Invalid pixels are `f32::INFINITY` (the Middlebury convention).
+//!
+//! ## Layout and speed
+//! Costs and path values are `i16` with the disparity innermost, processed as
+//! `[i16; 16]` chunks so that LLVM vectorises the recurrences with SSE2 (whose signed
+//! 16-bit `pminsw` is why the type is signed; no `unsafe`, no intrinsics). The number of
+//! disparities is padded to a multiple of 16 internally. Path values stay below
+//! `63 + P2`, sums below `8 (63 + P2)`, far inside `i16`.
+//!
+//! ## Threads
+//! The image is cut into [`SgmParams::bands`] horizontal bands computed in parallel with
+//! rayon; each band starts its vertical paths `band_overlap` rows above (below) its
+//! first (last) row so the paths arrive warmed up. The result depends on the band count,
+//! never on the number of threads that run them: same input and parameters give
+//! bit-identical output.
+
+use crate::error::{VisionError, same_size};
+use camera::{GrayImage, Image};
+use rayon::prelude::*;
+
+/// Disparity chunk: the vector width the inner loops are written for.
+const CH: usize = 16;
+/// Guard value around each pixel's path vector (so `guard + P1` cannot overflow).
+const GUARD: i16 = i16::MAX / 4;
+/// Cost given to disparities that look outside the right image (`x - d < 0`) and to the
+/// padding disparities.
+const OUTSIDE_COST: i16 = 64;
+
+/// Which aggregation paths run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Paths {
+    /// Left-to-right, top-to-bottom and the two downward diagonals: one sweep, no cost
+    /// volume (the fast default; OpenCV's `MODE_SGBM` uses five).
+    Four,
+    /// The four above plus their opposites (Hirschmüller's recommended eight), with a
+    /// stored aggregated volume: about twice the time and `2 W H D` bytes.
+    Eight,
+}
+
+/// Parameters of [`Sgm`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct SgmParams {
+    /// Number of disparity levels: disparities `0..num_disparities` (>= 2).
+    pub num_disparities: usize,
+    /// Small-change penalty (census units, 0..62 per pixel).
+    pub p1: i16,
+    /// Large-change penalty (> `p1`).
+    pub p2: i16,
+    /// Aggregation paths.
+    pub paths: Paths,
+    /// Uniqueness margin in percent (0 disables): the best cost must be below
+    /// `(100 - u) / 100` times the best cost outside `d ± 1`.
+    pub uniqueness_percent: u32,
+    /// Maximum left-right disagreement in pixels (negative disables the check).
+    pub lr_max_diff: i32,
+    /// Speckle regions smaller than this are invalidated (0 disables).
+    pub speckle_size: usize,
+    /// Disparity difference (pixels) within which neighbours belong to one region.
+    pub speckle_range: f32,
+    /// Horizontal bands processed in parallel (>= 1; 1 is exact).
+    pub bands: usize,
+    /// Rows each band's vertical paths start before the band (when `bands > 1`).
+    pub band_overlap: usize,
+}
+
+impl Default for SgmParams {
+    fn default() -> Self {
+        Self {
+            num_disparities: 128,
+            p1: 7,
+            p2: 100,
+            paths: Paths::Four,
+            uniqueness_percent: 5,
+            lr_max_diff: 1,
+            speckle_size: 100,
+            speckle_range: 2.0,
+            bands: 1,
+            band_overlap: 32,
+        }
+    }
+}
+
+impl SgmParams {
+    /// Check the ranges.
+    ///
+    /// # Errors
+    /// [`VisionError::Parameter`] naming the culprit.
+    pub fn validate(&self) -> Result<(), VisionError> {
+        let bad = |name, value: f64, reason| {
+            Err(VisionError::Parameter {
+                name,
+                value,
+                reason,
+            })
+        };
+        if self.num_disparities < 2 || self.num_disparities > 1024 {
+            return bad(
+                "num_disparities",
+                self.num_disparities as f64,
+                "must be in 2..=1024",
+            );
+        }
+        if self.p1 < 0 || self.p1 > 1000 {
+            return bad("p1", f64::from(self.p1), "must be in 0..=1000");
+        }
+        if self.p2 <= self.p1 || self.p2 > 3000 {
+            return bad("p2", f64::from(self.p2), "must be in (p1, 3000]");
+        }
+        if self.uniqueness_percent >= 100 {
+            return bad(
+                "uniqueness_percent",
+                f64::from(self.uniqueness_percent),
+                "must be below 100",
+            );
+        }
+        if !(self.speckle_range.is_finite() && self.speckle_range >= 0.0) {
+            return bad(
+                "speckle_range",
+                f64::from(self.speckle_range),
+                "must be finite and >= 0",
+            );
+        }
+        if self.bands == 0 {
+            return bad("bands", 0.0, "must be at least 1");
+        }
+        Ok(())
+    }
+
+    fn padded_disparities(&self) -> usize {
+        self.num_disparities.div_ceil(CH) * CH
+    }
+}
+
+/// A band's path state and row buffers (sized once).
+#[derive(Debug)]
+struct BandWork {
+    cost: Vec<i16>,
+    sum: Vec<i16>,
+    /// Previous/current rows of the three vertical-ish paths, `(D + 2)` per pixel.
+    prev: [Vec<i16>; 3],
+    cur: [Vec<i16>; 3],
+    prev_min: [Vec<i16>; 3],
+    cur_min: [Vec<i16>; 3],
+    /// The horizontal path at the previous and current pixel.
+    h_prev: Vec<i16>,
+    h_cur: Vec<i16>,
+    /// Right-image winners along the diagonals, indexed `W - 1 - x_r + d`.
+    right_best: Vec<i16>,
+    right_arg: Vec<i16>,
+    right_disp: Vec<i16>,
+    /// Aggregated volume of the band (eight paths only).
+    volume: Vec<i16>,
+}
+
+impl BandWork {
+    fn new(width: usize, dp: usize, volume_rows: usize) -> Self {
+        let stride = dp + 2;
+        let path = || {
+            vec![GUARD; width * stride]
+        };
+        Self {
+            cost: vec![0; width * dp],
+            sum: vec![0; width * dp],
+            prev: [path(), path(), path()],
+            cur: [path(), path(), path()],
+            prev_min: [vec![0; width], vec![0; width], vec![0; width]],
+            cur_min: [vec![0; width], vec![0; width], vec![0; width]],
+            h_prev: vec![GUARD; stride],
+            h_cur: vec![GUARD; stride],
+            right_best: vec![0; width + dp],
+            right_arg: vec![0; width + dp],
+            right_disp: vec![0; width],
+            volume: vec![0; volume_rows * width * dp],
+        }
+    }
+}
+
+/// Semi-global matcher: parameters plus a workspace sized for one image size.
+#[derive(Debug)]
+pub struct Sgm {
+    params: SgmParams,
+    width: usize,
+    height: usize,
+    census_l: Vec<u64>,
+    /// Right census, each row reversed and padded by `D` copies of its first pixel.
+    census_r_rev: Vec<u64>,
+    bands: Vec<BandWork>,
+    speckle: SpeckleWork,
+}
+
+impl Sgm {
+    /// A matcher for `width x height` pairs.
+    ///
+    /// # Errors
+    /// Invalid parameters or an image smaller than the census window.
+    pub fn new(params: SgmParams, width: usize, height: usize) -> Result<Self, VisionError> {
+        params.validate()?;
+        if width < 9 || height < 7 {
+            return Err(VisionError::Parameter {
+                name: "image size",
+                value: (width.min(height)) as f64,
+                reason: "SGM needs at least 9x7 pixels",
+            });
+        }
+        let dp = params.padded_disparities();
+        let nb = params.bands.min(height);
+        let rows_per = height.div_ceil(nb);
+        let vol_rows = match params.paths {
+            Paths::Four => 0,
+            Paths::Eight => rows_per + 2 * params.band_overlap,
+        };
+        let bands = (0..nb)
+            .map(|_| BandWork::new(width, dp, vol_rows))
+            .collect();
+        Ok(Self {
+            width,
+            height,
+            census_l: vec![0; width * height],
+            census_r_rev: vec![0; (width + dp) * height],
+            bands,
+            speckle: SpeckleWork::new(width * height),
+            params,
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &SgmParams {
+        &self.params
+    }
+
+    /// Left-image disparity of a rectified pair into `out` (`f32::INFINITY` = invalid).
+    /// Allocation-free.
+    ///
+    /// # Errors
+    /// [`VisionError::SizeMismatch`] if the images or `out` differ from the workspace.
+    pub fn compute(
+        &mut self,
+        left: &GrayImage,
+        right: &GrayImage,
+        out: &mut Image<f32>,
+    ) -> Result<(), VisionError> {
+        let dims = (self.width, self.height);
+        same_size("SGM left image vs workspace", left.dims(), dims)?;
+        same_size("SGM right image vs left", right.dims(), dims)?;
+        same_size("SGM output vs left", out.dims(), dims)?;
+        let (w, h) = dims;
+        let dp = self.params.padded_disparities();
+        census_transform(right, &mut self.census_l);
+        reverse_rows(&self.census_l, w, h, dp, &mut self.census_r_rev);
+        census_transform(left, &mut self.census_l);
+        let nb = self.bands.len();
+        let rows_per = h.div_ceil(nb);
+        let params = &self.params;
+        let census_l = &self.census_l;
+        let census_r = &self.census_r_rev;
+        let out_data = out.data_mut();
+        out_data
+            .par_chunks_mut(rows_per * w)
+            .zip(self.bands.par_iter_mut())
+            .enumerate()
+            .for_each(|(b, (out_band, work))| {
+                let y0 = b * rows_per;
+                let y1 = (y0 + rows_per).min(h);
+                let ctx = Ctx {
+                    params,
+                    w,
+                    h,
+                    dp,
+                    census_l,
+                    census_r,
+                };
+                ctx.band(work, y0, y1, out_band);
+            });
+        if self.params.speckle_size > 0 {
+            filter_speckles(
+                out,
+                self.params.speckle_size,
+                self.params.speckle_range,
+                &mut self.speckle,
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Read-only context of a band's computation.
+struct Ctx<'a> {
+    params: &'a SgmParams,
+    w: usize,
+    h: usize,
+    dp: usize,
+    census_l: &'a [u64],
+    census_r: &'a [u64],
+}
+
+impl Ctx<'_> {
+    fn band(&self, work: &mut BandWork, y0: usize, y1: usize, out: &mut [f32]) {
+        let overlap = if self.params.bands > 1 {
+            self.params.band_overlap
+        } else {
+            0
+        };
+        let start = y0.saturating_sub(overlap);
+        match self.params.paths {
+            Paths::Four => {
+                for y in start..y1 {
+                    self.cost_row(work, y);
+                    work.sum.fill(0);
+                    self.forward_row(work, y, y == start);
+                    if y >= y0 {
+                        let row = &mut out[(y - y0) * self.w..(y - y0 + 1) * self.w];
+                        self.select_row(work, row);
+                    }
+                }
+            }
+            Paths::Eight => {
+                let end = (y1 + overlap).min(self.h);
+                let n = self.w * self.dp;
+                for y in start..end {
+                    self.cost_row(work, y);
+                    work.sum.fill(0);
+                    self.forward_row(work, y, y == start);
+                    let k = y - start;
+                    work.volume[k * n..(k + 1) * n].copy_from_slice(&work.sum);
+                }
+                for y in (start..end).rev() {
+                    self.cost_row(work, y);
+                    let k = y - start;
+                    work.sum.copy_from_slice(&work.volume[k * n..(k + 1) * n]);
+                    self.backward_row(work, y, y + 1 == end);
+                    if y >= y0 && y < y1 {
+                        let row = &mut out[(y - y0) * self.w..(y - y0 + 1) * self.w];
+                        self.select_row(work, row);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Census Hamming costs of row `y` into `work.cost` (`x`-major, `d` innermost).
+    fn cost_row(&self, work: &mut BandWork, y: usize) {
+        let (w, dp) = (self.w, self.dp);
+        let nd = self.params.num_disparities;
+        let cl = &self.census_l[y * w..(y + 1) * w];
+        let cr = &self.census_r[y * (w + dp)..(y + 1) * (w + dp)];
+        for (x, c) in work.cost.chunks_exact_mut(dp).enumerate() {
+            let a = cl[x];
+            // cr[w - 1 - x + d] is the right census at x - d.
+            let r = &cr[w - 1 - x..w - 1 - x + dp];
+            let (cc, _) = c.as_chunks_mut::<CH>();
+            let (rc, _) = r.as_chunks::<CH>();
+            for (cch, rch) in cc.iter_mut().zip(rc) {
+                for l in 0..CH {
+                    cch[l] = (a ^ rch[l]).count_ones() as i16;
+                }
+            }
+            let lim = (x + 1).min(nd);
+            c[lim..].fill(OUTSIDE_COST);
+        }
+    }
+
+    /// The four paths from the previous row and the left pixel, summed into `work.sum`.
+    fn forward_row(&self, work: &mut BandWork, y: usize, first: bool) {
+        self.sweep_row(work, y, first, false);
+    }
+
+    /// The four opposite paths (from the next row and the right pixel), added to
+    /// `work.sum`.
+    fn backward_row(&self, work: &mut BandWork, y: usize, first: bool) {
+        self.sweep_row(work, y, first, true);
+    }
+
+    fn sweep_row(&self, work: &mut BandWork, _y: usize, first: bool, reverse: bool) {
+        let (w, dp) = (self.w, self.dp);
+        let s = dp + 2;
+        let (p1, p2) = (self.params.p1, self.params.p2);
+        let BandWork {
+            cost,
+            sum,
+            prev,
+            cur,
+            prev_min,
+            cur_min,
+            h_prev,
+            h_cur,
+            ..
+        } = work;
+        let mut h_min = 0i16;
+        for i in 0..w {
+            let x = if reverse { w - 1 - i } else { i };
+            let c = &cost[x * dp..(x + 1) * dp];
+            let sm = &mut sum[x * dp..(x + 1) * dp];
+            // Horizontal path: from x-1 (forward) or x+1 (reverse).
+            h_min = if i == 0 {
+                start_path(c, &mut h_cur[..], sm)
+            } else {
+                step(c, &h_prev[..], h_min, p1, p2, &mut h_cur[..], sm)
+            };
+            std::mem::swap(h_prev, h_cur);
+            // Vertical (k = 0) and the two diagonals: k = 1 comes from x-1 (forward) /
+            // x+1 (reverse), k = 2 from x+1 / x-1.
+            for k in 0..3 {
+                let src = match k {
+                    0 => Some(x),
+                    1 => {
+                        if reverse {
+                            (x + 1 < w).then_some(x + 1)
+                        } else {
+                            x.checked_sub(1)
+                        }
+                    }
+                    _ => {
+                        if reverse {
+                            x.checked_sub(1)
+                        } else {
+                            (x + 1 < w).then_some(x + 1)
+                        }
+                    }
+                };
+                let out = &mut cur[k][x * s..(x + 1) * s];
+                let m = match src {
+                    Some(sx) if !first => {
+                        let pv = &prev[k][sx * s..(sx + 1) * s];
+                        step(c, pv, prev_min[k][sx], p1, p2, out, sm)
+                    }
+                    _ => start_path(c, out, sm),
+                };
+                cur_min[k][x] = m;
+            }
+        }
+        for k in 0..3 {
+            std::mem::swap(&mut prev[k], &mut cur[k]);
+            std::mem::swap(&mut prev_min[k], &mut cur_min[k]);
+        }
+    }
+
+    /// Winner-takes-all with uniqueness, sub-pixel refinement and the left-right check
+    /// for the row in `work.sum`.
+    fn select_row(&self, work: &mut BandWork, out: &mut [f32]) {
+        let (w, dp) = (self.w, self.dp);
+        let nd = self.params.num_disparities;
+        let sum = &work.sum;
+        // Right winners: right_best[w - 1 - xr + d] over the row.
+        work.right_best.fill(i16::MAX);
+        work.right_arg.fill(0);
+        let mut dvec = [0i16; CH];
+        for (x, sx) in sum.chunks_exact(dp).enumerate() {
+            let base = w - 1 - x;
+            let rb = &mut work.right_best[base..base + dp];
+            let ra = &mut work.right_arg[base..base + dp];
+            let (rbc, _) = rb.as_chunks_mut::<CH>();
+            let (rac, _) = ra.as_chunks_mut::<CH>();
+            let (sc, _) = sx.as_chunks::<CH>();
+            for (j, ((b, a), s)) in rbc.iter_mut().zip(rac.iter_mut()).zip(sc).enumerate() {
+                for l in 0..CH {
+                    dvec[l] = (j * CH + l) as i16;
+                    let better = s[l] < b[l] && (dvec[l] as usize) < nd;
+                    b[l] = if better { s[l] } else { b[l] };
+                    a[l] = if better { dvec[l] } else { a[l] };
+                }
+            }
+        }
+        for xr in 0..w {
+            work.right_disp[xr] = work.right_arg[w - 1 - xr];
+        }
+        let ratio = 100 - self.params.uniqueness_percent as i32;
+        for (x, sx) in sum.chunks_exact(dp).enumerate() {
+            let lim = (x + 1).min(nd);
+            let (best_d, best) = argmin(sx);
+            let best_d = best_d.min(lim - 1);
+            let mut valid = best_d < lim;
+            if self.params.uniqueness_percent > 0 {
+                let second = min_outside(sx, best_d, lim);
+                if i32::from(best) * 100 > ratio * i32::from(second) {
+                    valid = false;
+                }
+            }
+            if valid && self.params.lr_max_diff >= 0 {
+                let xr = x - best_d;
+                let dr = i32::from(work.right_disp[xr]);
+                if (dr - best_d as i32).abs() > self.params.lr_max_diff {
+                    valid = false;
+                }
+            }
+            out[x] = if !valid {
+                f32::INFINITY
+            } else if best_d > 0 && best_d + 1 < lim {
+                let a = f32::from(sx[best_d - 1]);
+                let b = f32::from(sx[best_d]);
+                let c = f32::from(sx[best_d + 1]);
+                let den = a - 2.0 * b + c;
+                let off = if den > 0.0 {
+                    ((a - c) / (2.0 * den)).clamp(-0.5, 0.5)
+                } else {
+                    0.0
+                };
+                best_d as f32 + off
+            } else {
+                best_d as f32
+            };
+        }
+    }
+}
+
+/// Path start: `L = C`; returns `min L`.
+#[inline]
+fn start_path(c: &[i16], out: &mut [i16], sum: &mut [i16]) -> i16 {
+    let dp = c.len();
+    let o = &mut out[1..dp + 1];
+    let mut mn = [i16::MAX; CH];
+    let (oc, _) = o.as_chunks_mut::<CH>();
+    let (cc, _) = c.as_chunks::<CH>();
+    let (sc, _) = sum.as_chunks_mut::<CH>();
+    for ((o, c), s) in oc.iter_mut().zip(cc).zip(sc.iter_mut()) {
+        for l in 0..CH {
+            o[l] = c[l];
+            s[l] += c[l];
+            mn[l] = mn[l].min(c[l]);
+        }
+    }
+    hmin(&mn)
+}
+
+/// One step of the SGM recurrence for one pixel: `out[1 + d] = L(p, d)` from `prev[1 + d]
+/// = L(p - r, d)` (guards at 0 and `D + 1`); adds `L` to `sum` and returns `min_d L`.
+#[inline]
+fn step(c: &[i16], prev: &[i16], prev_min: i16, p1: i16, p2: i16, out: &mut [i16], sum: &mut [i16]) -> i16 {
+    let dp = c.len();
+    let lo = &prev[0..dp];
+    let mid = &prev[1..dp + 1];
+    let hi = &prev[2..dp + 2];
+    let o = &mut out[1..dp + 1];
+    let jump = prev_min + p2;
+    let mut mn = [i16::MAX; CH];
+    let (oc, _) = o.as_chunks_mut::<CH>();
+    let (cc, _) = c.as_chunks::<CH>();
+    let (sc, _) = sum.as_chunks_mut::<CH>();
+    let (lc, _) = lo.as_chunks::<CH>();
+    let (mc, _) = mid.as_chunks::<CH>();
+    let (hc, _) = hi.as_chunks::<CH>();
+    for (((((o, c), s), l), m), hh) in oc
+        .iter_mut()
+        .zip(cc)
+        .zip(sc.iter_mut())
+        .zip(lc)
+        .zip(mc)
+        .zip(hc)
+    {
+        for k in 0..CH {
+            let side = l[k].min(hh[k]) + p1;
+            let v = c[k] + m[k].min(side).min(jump) - prev_min;
+            o[k] = v;
+            s[k] += v;
+            mn[k] = mn[k].min(v);
+        }
+    }
+    hmin(&mn)
+}
+
+#[inline]
+fn hmin(v: &[i16; CH]) -> i16 {
+    let mut m = v[0];
+    for &x in &v[1..] {
+        m = m.min(x);
+    }
+    m
+}
+
+/// Index and value of the smallest entry (the first one on ties).
+fn argmin(s: &[i16]) -> (usize, i16) {
+    let mut best = [i16::MAX; CH];
+    let mut arg = [0i16; CH];
+    let (sc, _) = s.as_chunks::<CH>();
+    for (j, ch) in sc.iter().enumerate() {
+        for l in 0..CH {
+            let better = ch[l] < best[l];
+            best[l] = if better { ch[l] } else { best[l] };
+            arg[l] = if better { (j * CH + l) as i16 } else { arg[l] };
+        }
+    }
+    let mut bv = best[0];
+    let mut bi = arg[0];
+    for l in 1..CH {
+        if best[l] < bv || (best[l] == bv && arg[l] < bi) {
+            bv = best[l];
+            bi = arg[l];
+        }
+    }
+    (bi as usize, bv)
+}
+
+/// Smallest entry of `s[..lim]` with `|d - best| > 1`.
+fn min_outside(s: &[i16], best: usize, lim: usize) -> i16 {
+    let mut m = i16::MAX;
+    for (d, &v) in s[..lim].iter().enumerate() {
+        if d + 1 < best || d > best + 1 {
+            m = m.min(v);
+        }
+    }
+    m
+}
+
+/// 9x7 census of `img` into `out` (`W H`), borders replicated. Bit `k` is set when the
+/// `k`-th window pixel (row-major, centre skipped) is darker than the centre.
+pub fn census_transform(img: &GrayImage, out: &mut [u64]) {
+    let (w, h) = img.dims();
+    let data = img.data();
+    for y in 0..h {
+        let o = &mut out[y * w..(y + 1) * w];
+        o.fill(0);
+        let centre = &data[y * w..(y + 1) * w];
+        let mut bit = 0u32;
+        for dy in -3i32..=3 {
+            let yy = (y as i32 + dy).clamp(0, h as i32 - 1) as usize;
+            let row = &data[yy * w..(yy + 1) * w];
+            for dx in -4i32..=4 {
+                if dx == 0 && dy == 0 {
+                    continue;
+                }
+                let b = bit;
+                bit += 1;
+                // Interior: contiguous shifted slices (vectorises); the border columns
+                // clamp.
+                let lo = dx.unsigned_abs() as usize;
+                for x in 0..w {
+                    let xx = if x < lo || x + lo >= w {
+                        (x as i32 + dx).clamp(0, w as i32 - 1) as usize
+                    } else {
+                        (x as i32 + dx) as usize
+                    };
+                    o[x] |= u64::from(row[xx] < centre[x]) << b;
+                }
+            }
+        }
+    }
+}
+
+/// Spread a plain census (`W H`) into reversed, padded rows: `out[y (W + D) + W - 1 - x]
+/// = census(x, y)`, and the `D` entries after a row repeat its pixel 0.
+fn reverse_rows(plain: &[u64], w: usize, h: usize, dp: usize, out: &mut [u64]) {
+    for y in 0..h {
+        let src = &plain[y * w..(y + 1) * w];
+        let dst = &mut out[y * (w + dp)..(y + 1) * (w + dp)];
+        for (d, s) in dst[..w].iter_mut().zip(src.iter().rev()) {
+            *d = *s;
+        }
+        dst[w..].fill(src[0]);
+    }
+}
+
+/// Workspace of the speckle filter.
+#[derive(Debug)]
+struct SpeckleWork {
+    label: Vec<u32>,
+    stack: Vec<u32>,
+    members: Vec<u32>,
+}
+
+impl SpeckleWork {
+    fn new(n: usize) -> Self {
+        Self {
+            label: vec![0; n],
+            stack: Vec::with_capacity(n),
+            members: Vec::with_capacity(n),
+        }
+    }
+}
+
+/// Invalidate (set to infinity) 4-connected regions of finite disparities, neighbours
+/// within `range` of each other, of fewer than `max_size` pixels.
+fn filter_speckles(disp: &mut Image<f32>, max_size: usize, range: f32, work: &mut SpeckleWork) {
+    let (w, h) = disp.dims();
+    let d = disp.data_mut();
+    work.label.fill(0);
+    let mut next = 1u32;
+    for start in 0..w * h {
+        if work.label[start] != 0 || !d[start].is_finite() {
+            continue;
+        }
+        work.stack.clear();
+        work.members.clear();
+        work.stack.push(start as u32);
+        work.label[start] = next;
+        while let Some(p) = work.stack.pop() {
+            let p = p as usize;
+            work.members.push(p as u32);
+            let (x, y) = (p % w, p / w);
+            let dv = d[p];
+            let mut visit = |q: usize, stack: &mut Vec<u32>| {
+                if work.label[q] == 0 && d[q].is_finite() && (d[q] - dv).abs() <= range {
+                    work.label[q] = next;
+                    stack.push(q as u32);
+                }
+            };
+            if x > 0 {
+                visit(p - 1, &mut work.stack);
+            }
+            if x + 1 < w {
+                visit(p + 1, &mut work.stack);
+            }
+            if y > 0 {
+                visit(p - w, &mut work.stack);
+            }
+            if y + 1 < h {
+                visit(p + w, &mut work.stack);
+            }
+        }
+        if work.members.len() < max_size {
+            for &m in &work.members {
+                d[m as usize] = f32::INFINITY;
+            }
+        }
+        next = next.wrapping_add(1).max(1);
+    }
+}
