@@ -580,7 +580,7 @@ mod tests {
     fn sphere_centre_inverts_the_silhouette_of_an_off_axis_sphere() {
         // A sphere of radius 0.1 at (0.6, 0.3, 1.0): its tangent cone seen from the origin.
         let (fx, cx, cy) = (500.0, 320.0, 240.0);
-        let c = nalgebra::Vector3::new(0.6, 0.3, 1.0);
+        let c = nalgebra::Vector3::<f64>::new(0.6, 0.3, 1.0);
         let dist = c.norm();
         let alpha = (0.1 / dist).asin();
         let theta = (c.xy().norm() / c.z).atan();

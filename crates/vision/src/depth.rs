@@ -220,9 +220,12 @@ mod tests {
     }
 
     #[test]
-    fn turbo_runs_from_dark_blue_to_dark_red() {
+    fn turbo_runs_from_dark_through_green_to_red() {
         let lo = turbo(0.0);
+        let mid = turbo(0.5);
         let hi = turbo(1.0);
-        assert!(lo[2] > lo[0] && hi[0] > hi[2], "{lo:?} {hi:?}");
+        assert!(lo.iter().map(|&c| u32::from(c)).sum::<u32>() < 120, "{lo:?}");
+        assert!(mid[1] > mid[0] && mid[1] > mid[2], "{mid:?}");
+        assert!(hi[0] > 100 && hi[0] > 4 * hi[2], "{hi:?}");
     }
 }

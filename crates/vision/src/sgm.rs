@@ -201,6 +201,7 @@ pub struct Sgm {
     census_l: Vec<u64>,
     /// Right census, each row reversed and padded by `D` copies of its first pixel.
     census_r_rev: Vec<u64>,
+    census_scratch: Vec<u8>,
     bands: Vec<BandWork>,
     speckle: SpeckleWork,
 }
@@ -234,6 +235,7 @@ impl Sgm {
             height,
             census_l: vec![0; width * height],
             census_r_rev: vec![0; (width + dp) * height],
+            census_scratch: vec![0; 8 * width],
             bands,
             speckle: SpeckleWork::new(width * height),
             params,
@@ -262,9 +264,9 @@ impl Sgm {
         same_size("SGM output vs left", out.dims(), dims)?;
         let (w, h) = dims;
         let dp = self.params.padded_disparities();
-        census_transform(right, &mut self.census_l);
+        census_transform(right, &mut self.census_l, &mut self.census_scratch);
         reverse_rows(&self.census_l, w, h, dp, &mut self.census_r_rev);
-        census_transform(left, &mut self.census_l);
+        census_transform(left, &mut self.census_l, &mut self.census_scratch);
         let nb = self.bands.len();
         let rows_per = h.div_ceil(nb);
         let params = &self.params;
@@ -460,7 +462,6 @@ impl Ctx<'_> {
         // Right winners: right_best[w - 1 - xr + d] over the row.
         work.right_best.fill(i16::MAX);
         work.right_arg.fill(0);
-        let mut dvec = [0i16; CH];
         for (x, sx) in sum.chunks_exact(dp).enumerate() {
             let base = w - 1 - x;
             let rb = &mut work.right_best[base..base + dp];
@@ -469,11 +470,11 @@ impl Ctx<'_> {
             let (rac, _) = ra.as_chunks_mut::<CH>();
             let (sc, _) = sx.as_chunks::<CH>();
             for (j, ((b, a), s)) in rbc.iter_mut().zip(rac.iter_mut()).zip(sc).enumerate() {
+                let base_d = (j * CH) as i16;
                 for l in 0..CH {
-                    dvec[l] = (j * CH + l) as i16;
-                    let better = s[l] < b[l] && (dvec[l] as usize) < nd;
+                    let better = s[l] < b[l];
                     b[l] = if better { s[l] } else { b[l] };
-                    a[l] = if better { dvec[l] } else { a[l] };
+                    a[l] = if better { base_d + l as i16 } else { a[l] };
                 }
             }
         }
@@ -495,7 +496,8 @@ impl Ctx<'_> {
             if valid && self.params.lr_max_diff >= 0 {
                 let xr = x - best_d;
                 let dr = i32::from(work.right_disp[xr]);
-                if (dr - best_d as i32).abs() > self.params.lr_max_diff {
+                // A right winner among the padding disparities fails the check.
+                if dr as usize >= nd || (dr - best_d as i32).abs() > self.params.lr_max_diff {
                     valid = false;
                 }
             }
@@ -608,25 +610,29 @@ fn argmin(s: &[i16]) -> (usize, i16) {
 
 /// Smallest entry of `s[..lim]` with `|d - best| > 1`.
 fn min_outside(s: &[i16], best: usize, lim: usize) -> i16 {
-    let mut m = i16::MAX;
-    for (d, &v) in s[..lim].iter().enumerate() {
-        if d + 1 < best || d > best + 1 {
-            m = m.min(v);
-        }
-    }
-    m
+    let below = s[..best.saturating_sub(1)].iter().copied().min().unwrap_or(i16::MAX);
+    let above = s
+        .get(best + 2..lim)
+        .and_then(|t| t.iter().copied().min())
+        .unwrap_or(i16::MAX);
+    below.min(above)
 }
 
 /// 9x7 census of `img` into `out` (`W H`), borders replicated. Bit `k` is set when the
-/// `k`-th window pixel (row-major, centre skipped) is darker than the centre.
-pub fn census_transform(img: &GrayImage, out: &mut [u64]) {
+/// `k`-th window pixel (row-major, centre skipped) is darker than the centre. `scratch`
+/// holds `8 W` bytes: the bits are gathered eight offsets at a time in byte planes (16
+/// lanes per SSE2 vector) and then packed into the `u64`s.
+///
+/// # Panics
+/// If `out.len() != W H` or `scratch.len() < 8 W` (caller's sizing error).
+pub fn census_transform(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
     let (w, h) = img.dims();
     let data = img.data();
+    let planes = &mut scratch[..8 * w];
     for y in 0..h {
-        let o = &mut out[y * w..(y + 1) * w];
-        o.fill(0);
+        planes.fill(0);
         let centre = &data[y * w..(y + 1) * w];
-        let mut bit = 0u32;
+        let mut k = 0usize;
         for dy in -3i32..=3 {
             let yy = (y as i32 + dy).clamp(0, h as i32 - 1) as usize;
             let row = &data[yy * w..(yy + 1) * w];
@@ -634,20 +640,35 @@ pub fn census_transform(img: &GrayImage, out: &mut [u64]) {
                 if dx == 0 && dy == 0 {
                     continue;
                 }
-                let b = bit;
-                bit += 1;
-                // Interior: contiguous shifted slices (vectorises); the border columns
-                // clamp.
-                let lo = dx.unsigned_abs() as usize;
-                for x in 0..w {
-                    let xx = if x < lo || x + lo >= w {
-                        (x as i32 + dx).clamp(0, w as i32 - 1) as usize
-                    } else {
-                        (x as i32 + dx) as usize
-                    };
-                    o[x] |= u64::from(row[xx] < centre[x]) << b;
+                let plane = &mut planes[(k / 8) * w..(k / 8 + 1) * w];
+                let bit = (k % 8) as u32;
+                k += 1;
+                // Interior columns 4..w-4: shifted contiguous slices (vectorises).
+                if w > 8 {
+                    let src = &row[(4 + dx) as usize..(w as i32 - 4 + dx) as usize];
+                    for ((p, &c), &n) in plane[4..w - 4].iter_mut().zip(&centre[4..w - 4]).zip(src) {
+                        *p |= u8::from(n < c) << bit;
+                    }
+                }
+                // Border columns, clamped.
+                for x in (0..4.min(w)).chain(w.saturating_sub(4).max(4.min(w))..w) {
+                    let xx = (x as i32 + dx).clamp(0, w as i32 - 1) as usize;
+                    plane[x] |= u8::from(row[xx] < centre[x]) << bit;
                 }
             }
+        }
+        let o = &mut out[y * w..(y + 1) * w];
+        for (x, ov) in o.iter_mut().enumerate() {
+            *ov = u64::from_le_bytes([
+                planes[x],
+                planes[w + x],
+                planes[2 * w + x],
+                planes[3 * w + x],
+                planes[4 * w + x],
+                planes[5 * w + x],
+                planes[6 * w + x],
+                planes[7 * w + x],
+            ]);
         }
     }
 }

@@ -152,13 +152,13 @@ fn lattice(ix: i32, iy: i32, iz: i32, seed: u32) -> f64 {
 }
 
 /// Solid value noise in `[0, 1]`: trilinear interpolation (smoothstep weights) of
-/// hashed lattice values, three octaves.
+/// hashed lattice values, five octaves (detail down to 1/16 of the base period).
 pub fn value_noise(p: [f64; 3], seed: u32) -> f64 {
     let mut total = 0.0;
     let mut amp = 0.5;
     let mut norm = 0.0;
     let mut freq = 1.0;
-    for o in 0..3 {
+    for o in 0..5 {
         let q = [p[0] * freq, p[1] * freq, p[2] * freq];
         let i = [q[0].floor(), q[1].floor(), q[2].floor()];
         let f = [q[0] - i[0], q[1] - i[1], q[2] - i[2]];
@@ -399,21 +399,21 @@ pub fn textured_scene(variant: u32) -> Scene {
                 normal: [0.0, -1.0, 0.0],
                 offset: -0.6,
             },
-            material: mat([0.6, 0.55, 0.5], 0.9, 5.0, 1 + variant),
+            material: mat([0.6, 0.55, 0.5], 0.9, 15.0, 1 + variant),
         },
         Object {
             shape: Shape::Plane {
                 normal: [0.0, 0.0, -1.0],
                 offset: -4.5,
             },
-            material: mat([0.5, 0.6, 0.7], 0.9, 4.0, 2 + variant),
+            material: mat([0.5, 0.6, 0.7], 0.9, 12.0, 2 + variant),
         },
         Object {
             shape: Shape::Plane {
                 normal: [0.8, 0.0, -0.6],
                 offset: -2.6 - 0.2 * v.sin(),
             },
-            material: mat([0.7, 0.65, 0.4], 0.9, 6.0, 3 + variant),
+            material: mat([0.7, 0.65, 0.4], 0.9, 18.0, 3 + variant),
         },
     ];
     for k in 0..4u32 {
@@ -424,7 +424,7 @@ pub fn textured_scene(variant: u32) -> Scene {
                 min: [x, 0.1 - 0.2 * jitter(k + 20), z],
                 max: [x + 0.35, 0.6, z + 0.3],
             },
-            material: mat([0.4 + 0.1 * f64::from(k), 0.5, 0.45], 0.9, 9.0, 10 + k + variant),
+            material: mat([0.4 + 0.1 * f64::from(k), 0.5, 0.45], 0.9, 27.0, 10 + k + variant),
         });
     }
     for k in 0..3u32 {
@@ -437,7 +437,7 @@ pub fn textured_scene(variant: u32) -> Scene {
                 ],
                 radius: 0.12 + 0.03 * f64::from(k),
             },
-            material: mat([0.55, 0.6, 0.5], 0.9, 12.0, 20 + k + variant),
+            material: mat([0.55, 0.6, 0.5], 0.9, 36.0, 20 + k + variant),
         });
     }
     Scene {
