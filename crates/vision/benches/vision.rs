@@ -26,7 +26,10 @@ fn sgm(c: &mut Criterion) {
         ("640x480_d128_8paths_1thread", 1, 1, Paths::Eight),
         ("640x480_d128_8paths_2threads", 2, 2, Paths::Eight),
     ] {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         let params = SgmParams {
             num_disparities: 128,
             bands,
@@ -56,7 +59,10 @@ fn ball(c: &mut Criterion) {
     };
     let mut det = BallDetector::new(BallParams::default(), rig.width, rig.height);
     c.bench_function("ball/detect_3d_640x480_pair", |b| {
-        b.iter(|| det.detect(black_box(&pair.left.rgb), black_box(&pair.right.rgb), &geom).unwrap())
+        b.iter(|| {
+            det.detect(black_box(&pair.left.rgb), black_box(&pair.right.rgb), &geom)
+                .unwrap()
+        })
     });
 }
 
@@ -66,7 +72,9 @@ fn filters(c: &mut Criterion) {
     let gray = view.rgb.to_gray();
     let mut canny = Canny::new(CannyParams::default(), rig.width, rig.height).unwrap();
     let mut edges = camera::GrayImage::new(rig.width, rig.height, 0);
-    c.bench_function("canny/640x480", |b| b.iter(|| canny.detect(black_box(&gray), &mut edges).unwrap()));
+    c.bench_function("canny/640x480", |b| {
+        b.iter(|| canny.detect(black_box(&gray), &mut edges).unwrap())
+    });
     let cam = PinholeCamera::new(640, 480, 500.0, 500.0, 319.5, 239.5)
         .unwrap()
         .with_distortion(Distortion::from_coefficients(&[-0.25, 0.08, 0.0, 0.0, 0.0]));

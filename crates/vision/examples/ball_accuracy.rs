@@ -47,8 +47,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 rows.push((case.centre[2], err, case.occluded, true));
             }
             Detection::NotFound(why) => {
-                writeln!(csv, "{i},{:.4},{},0,,,,,", case.centre[2], u8::from(case.occluded))?;
-                eprintln!("case {i} (z {:.2}, occluded {}): {}", case.centre[2], case.occluded, why.describe());
+                writeln!(
+                    csv,
+                    "{i},{:.4},{},0,,,,,",
+                    case.centre[2],
+                    u8::from(case.occluded)
+                )?;
+                eprintln!(
+                    "case {i} (z {:.2}, occluded {}): {}",
+                    case.centre[2],
+                    case.occluded,
+                    why.describe()
+                );
                 rows.push((case.centre[2], f64::NAN, case.occluded, false));
             }
         }
@@ -83,23 +93,59 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let ymin: f64 = 1e-4;
     let ymax: f64 = 0.2;
     let px = |z: f64| m + (z - 0.5) / 2.5 * (w - 2.0 * m);
-    let py = |e: f64| h - m - (e.max(ymin).ln() - ymin.ln()) / (ymax.ln() - ymin.ln()) * (h - 2.0 * m);
+    let py =
+        |e: f64| h - m - (e.max(ymin).ln() - ymin.ln()) / (ymax.ln() - ymin.ln()) * (h - 2.0 * m);
     let mut svg = format!(
         "<svg xmlns='http://www.w3.org/2000/svg' width='{w}' height='{h}' font-family='sans-serif' font-size='12'>\n<rect width='100%' height='100%' fill='white'/>\n<text x='{}' y='20' text-anchor='middle'>Ball 3-D error against distance ({n} seeded cases, 640x480, B = 0.12 m)</text>\n",
         w / 2.0
     );
     for e in [1e-4, 1e-3, 1e-2, 1e-1] {
-        writeln!(svg, "<line x1='{m}' x2='{}' y1='{y}' y2='{y}' stroke='#ddd'/><text x='{}' y='{}' text-anchor='end'>{} mm</text>", w - m, m - 5.0, py(e) + 4.0, e * 1e3, y = py(e))?;
+        writeln!(
+            svg,
+            "<line x1='{m}' x2='{}' y1='{y}' y2='{y}' stroke='#ddd'/><text x='{}' y='{}' text-anchor='end'>{} mm</text>",
+            w - m,
+            m - 5.0,
+            py(e) + 4.0,
+            e * 1e3,
+            y = py(e)
+        )?;
     }
     for z in [0.5, 1.0, 1.5, 2.0, 2.5, 3.0] {
-        writeln!(svg, "<line x1='{x}' x2='{x}' y1='{m}' y2='{}' stroke='#ddd'/><text x='{x}' y='{}' text-anchor='middle'>{z} m</text>", h - m, h - m + 18.0, x = px(z))?;
+        writeln!(
+            svg,
+            "<line x1='{x}' x2='{x}' y1='{m}' y2='{}' stroke='#ddd'/><text x='{x}' y='{}' text-anchor='middle'>{z} m</text>",
+            h - m,
+            h - m + 18.0,
+            x = px(z)
+        )?;
     }
-    writeln!(svg, "<line x1='{m}' x2='{}' y1='{y}' y2='{y}' stroke='red' stroke-dasharray='4'/><text x='{}' y='{}' fill='red'>1 cm goal</text>", w - m, w - m - 60.0, py(0.01) - 4.0, y = py(0.01))?;
+    writeln!(
+        svg,
+        "<line x1='{m}' x2='{}' y1='{y}' y2='{y}' stroke='red' stroke-dasharray='4'/><text x='{}' y='{}' fill='red'>1 cm goal</text>",
+        w - m,
+        w - m - 60.0,
+        py(0.01) - 4.0,
+        y = py(0.01)
+    )?;
     for r in rows.iter().filter(|r| r.3) {
         let c = if r.2 { "#e67e22" } else { "#2471a3" };
-        writeln!(svg, "<circle cx='{:.1}' cy='{:.1}' r='3' fill='{c}'/>", px(r.0), py(r.1))?;
+        writeln!(
+            svg,
+            "<circle cx='{:.1}' cy='{:.1}' r='3' fill='{c}'/>",
+            px(r.0),
+            py(r.1)
+        )?;
     }
-    writeln!(svg, "<text x='{}' y='{}' text-anchor='middle'>true depth</text><circle cx='{}' cy='40' r='4' fill='#2471a3'/><text x='{}' y='44'>clear</text><circle cx='{}' cy='40' r='4' fill='#e67e22'/><text x='{}' y='44'>partly occluded</text></svg>", w / 2.0, h - 15.0, m + 10.0, m + 18.0, m + 80.0, m + 88.0)?;
+    writeln!(
+        svg,
+        "<text x='{}' y='{}' text-anchor='middle'>true depth</text><circle cx='{}' cy='40' r='4' fill='#2471a3'/><text x='{}' y='44'>clear</text><circle cx='{}' cy='40' r='4' fill='#e67e22'/><text x='{}' y='44'>partly occluded</text></svg>",
+        w / 2.0,
+        h - 15.0,
+        m + 10.0,
+        m + 18.0,
+        m + 80.0,
+        m + 88.0
+    )?;
     std::fs::write(out.join("ball_error.svg"), svg)?;
     Ok(())
 }

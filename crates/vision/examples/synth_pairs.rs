@@ -24,7 +24,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         std::fs::write(dir.join("im0.png"), encode_png_rgb(&pair.left.rgb)?)?;
         std::fs::write(dir.join("im1.png"), encode_png_rgb(&pair.right.rgb)?)?;
         std::fs::write(dir.join("disp0GT.pfm"), encode_pfm(&pair.disparity))?;
-        std::fs::write(dir.join("mask0nocc.png"), encode_png_gray(&pair.nonoccluded)?)?;
+        std::fs::write(
+            dir.join("mask0nocc.png"),
+            encode_png_gray(&pair.nonoccluded)?,
+        )?;
         std::fs::write(
             dir.join("calib.txt"),
             format!(
@@ -37,9 +40,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 h = rig.height
             ),
         )?;
-        sgm.compute(&pair.left.rgb.to_gray(), &pair.right.rgb.to_gray(), &mut disp)?;
+        sgm.compute(
+            &pair.left.rgb.to_gray(),
+            &pair.right.rgb.to_gray(),
+            &mut disp,
+        )?;
         let (mut n, mut bad, mut inv) = (0, 0, 0);
-        for ((&d, &g), &m) in disp.data().iter().zip(pair.disparity.data()).zip(pair.nonoccluded.data()) {
+        for ((&d, &g), &m) in disp
+            .data()
+            .iter()
+            .zip(pair.disparity.data())
+            .zip(pair.nonoccluded.data())
+        {
             if m == 255 && g.is_finite() {
                 n += 1;
                 if !d.is_finite() {

@@ -132,6 +132,8 @@ impl NotFound {
 }
 
 /// Result of a stereo detection.
+// Not boxed: a detection per frame must not allocate, and 400 bytes copy cheaply.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Detection {
     /// A ball.
@@ -364,11 +366,15 @@ fn refit(
     }
     // The boundary pixels' centres lie half a pixel inside the edge on average.
     let radius = circle[2] + 0.5;
-    if !(radius > 1.0) || blob.area as f64 > 1.6 * std::f64::consts::PI * radius * radius {
+    if radius.is_nan() || radius <= 1.0 || blob.area as f64 > 1.6 * std::f64::consts::PI * radius * radius {
         return None;
     }
     // Mostly outside the image: the centre is not in it.
-    if circle[0] < 0.0 || circle[1] < 0.0 || circle[0] > (w - 1) as f64 || circle[1] > (h - 1) as f64 {
+    if circle[0] < 0.0
+        || circle[1] < 0.0
+        || circle[0] > (w - 1) as f64
+        || circle[1] > (h - 1) as f64
+    {
         return None;
     }
     let partial = force_partial.unwrap_or(frac < 0.9 || border > 0);
@@ -444,7 +450,9 @@ fn ransac_circle(points: &[[f64; 2]], inliers: &mut Vec<[f64; 2]>) -> Option<([f
     let mut best_n = count(&best);
     let mut state = 0x9e37_79b9_7f4a_7c15u64 ^ n as u64;
     let mut next = |m: usize| {
-        state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
         ((state >> 33) as usize) % m
     };
     if best_n < n * 95 / 100 {
@@ -591,7 +599,10 @@ mod tests {
         let sil = [cx + e.x * mid * fx, cy + e.y * mid * fx];
         let got = sphere_centre(sil, semi, cx, cy, fx, fx);
         let want = [cx + c.x / c.z * fx, cy + c.y / c.z * fx];
-        assert!((got[0] - want[0]).abs() < 1e-9 && (got[1] - want[1]).abs() < 1e-9, "{got:?} {want:?}");
+        assert!(
+            (got[0] - want[0]).abs() < 1e-9 && (got[1] - want[1]).abs() < 1e-9,
+            "{got:?} {want:?}"
+        );
         // The correction is not negligible here.
         assert!((sil[0] - want[0]).abs() > 0.5);
     }

@@ -52,7 +52,10 @@ impl HsvRange {
         let mx = r.max(g).max(b);
         let mn = r.min(g).min(b);
         let delta = mx - mn;
-        if (mx as f32) < self.val_min * 255.0 || (delta as f32) < self.sat_min * mx as f32 || delta == 0 {
+        if (mx as f32) < self.val_min * 255.0
+            || (delta as f32) < self.sat_min * mx as f32
+            || delta == 0
+        {
             return false;
         }
         let h = hue(r, g, b, mx, delta);
@@ -128,12 +131,18 @@ impl Blob {
         let [a, b, c] = self.moments;
         let tr = 0.5 * (a + c);
         let disc = (0.25 * (a - c) * (a - c) + b * b).sqrt();
-        (2.0 * (tr + disc).max(0.0).sqrt(), 2.0 * (tr - disc).max(0.0).sqrt())
+        (
+            2.0 * (tr + disc).max(0.0).sqrt(),
+            2.0 * (tr - disc).max(0.0).sqrt(),
+        )
     }
 
     /// Whether the bounding box touches the image border.
     pub fn touches_border(&self, width: usize, height: usize) -> bool {
-        self.bbox[0] == 0 || self.bbox[1] == 0 || self.bbox[2] + 1 >= width || self.bbox[3] + 1 >= height
+        self.bbox[0] == 0
+            || self.bbox[1] == 0
+            || self.bbox[2] + 1 >= width
+            || self.bbox[3] + 1 >= height
     }
 }
 
@@ -330,7 +339,10 @@ mod tests {
         let pink = HsvRange::preset("pink").unwrap();
         assert!(pink.contains([255, 105, 180]));
         assert!(pink.contains([120, 50, 85]));
-        assert!(!pink.contains([200, 190, 195]), "pale grey-pink is not saturated");
+        assert!(
+            !pink.contains([200, 190, 195]),
+            "pale grey-pink is not saturated"
+        );
         assert!(!pink.contains([255, 0, 0]));
         // Red wraps through 0.
         let red = HsvRange::preset("red").unwrap();
@@ -357,7 +369,14 @@ mod tests {
         assert!((blobs[0].centroid[0] - 2.0).abs() < 1e-12);
         assert_eq!(blobs[1].area, 4);
         assert!((blobs[1].centroid[0] - 7.5).abs() < 1e-12);
-        assert!(c.labels().data().iter().filter(|&&l| l == blobs[1].label).count() == 4);
+        assert!(
+            c.labels()
+                .data()
+                .iter()
+                .filter(|&&l| l == blobs[1].label)
+                .count()
+                == 4
+        );
         // Minimum area filters.
         assert_eq!(c.label(&m, 5).unwrap().len(), 1);
     }
@@ -377,7 +396,10 @@ mod tests {
         let mut c = Components::new(w, h);
         let b = c.label(&m, 1).unwrap()[0];
         let (a, bb) = b.ellipse_axes();
-        assert!((a - 20.0).abs() < 0.3 && (bb - 20.0).abs() < 0.3, "{a} {bb}");
+        assert!(
+            (a - 20.0).abs() < 0.3 && (bb - 20.0).abs() < 0.3,
+            "{a} {bb}"
+        );
         assert!((b.equivalent_radius() - 20.0).abs() < 0.2);
         assert!((b.centroid[0] - 40.0).abs() < 1e-9 && (b.centroid[1] - 38.0).abs() < 1e-9);
     }

@@ -122,7 +122,11 @@ pub enum PlyFormat {
 ///
 /// # Errors
 /// The writer's I/O error.
-pub fn write_ply(points: &[CloudPoint], format: PlyFormat, w: &mut impl Write) -> std::io::Result<()> {
+pub fn write_ply(
+    points: &[CloudPoint],
+    format: PlyFormat,
+    w: &mut impl Write,
+) -> std::io::Result<()> {
     let fmt = match format {
         PlyFormat::Ascii => "ascii",
         PlyFormat::BinaryLittleEndian => "binary_little_endian",
@@ -155,9 +159,30 @@ pub fn write_ply(points: &[CloudPoint], format: PlyFormat, w: &mut impl Write) -
 pub fn turbo(t: f32) -> [u8; 3] {
     let x = f64::from(t.clamp(0.0, 1.0));
     let poly = |c: [f64; 6]| c[0] + x * (c[1] + x * (c[2] + x * (c[3] + x * (c[4] + x * c[5]))));
-    let r = poly([0.135_721_38, 4.615_392_60, -42.660_322_58, 132.131_082_34, -152.942_393_96, 59.286_379_43]);
-    let g = poly([0.091_402_61, 2.194_188_39, 4.842_966_58, -14.185_033_33, 4.277_298_57, 2.829_566_04]);
-    let b = poly([0.106_673_30, 12.641_946_08, -60.582_048_36, 110.362_767_71, -89.903_109_12, 27.348_249_73]);
+    let r = poly([
+        0.135_721_38,
+        4.615_392_60,
+        -42.660_322_58,
+        132.131_082_34,
+        -152.942_393_96,
+        59.286_379_43,
+    ]);
+    let g = poly([
+        0.091_402_61,
+        2.194_188_39,
+        4.842_966_58,
+        -14.185_033_33,
+        4.277_298_57,
+        2.829_566_04,
+    ]);
+    let b = poly([
+        0.106_673_30,
+        12.641_946_08,
+        -60.582_048_36,
+        110.362_767_71,
+        -89.903_109_12,
+        27.348_249_73,
+    ]);
     let q = |v: f64| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
     [q(r), q(g), q(b)]
 }
@@ -204,7 +229,10 @@ mod tests {
     #[test]
     fn ply_headers_and_sizes() {
         let pts = vec![
-            CloudPoint { xyz: [1.0, 2.0, 3.0], rgb: [4, 5, 6] };
+            CloudPoint {
+                xyz: [1.0, 2.0, 3.0],
+                rgb: [4, 5, 6]
+            };
             3
         ];
         let mut b = Vec::new();
@@ -224,7 +252,10 @@ mod tests {
         let lo = turbo(0.0);
         let mid = turbo(0.5);
         let hi = turbo(1.0);
-        assert!(lo.iter().map(|&c| u32::from(c)).sum::<u32>() < 120, "{lo:?}");
+        assert!(
+            lo.iter().map(|&c| u32::from(c)).sum::<u32>() < 120,
+            "{lo:?}"
+        );
         assert!(mid[1] > mid[0] && mid[1] > mid[2], "{mid:?}");
         assert!(hi[0] > 100 && hi[0] > 4 * hi[2], "{hi:?}");
     }

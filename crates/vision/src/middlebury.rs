@@ -46,7 +46,10 @@ fn matrix(key: &str, s: &str) -> Result<Matrix3<f64>, VisionError> {
         })
         .collect::<Result<_, _>>()?;
     if vals.len() != 9 {
-        return Err(calib_err(format!("{key}: {} numbers, expected 9", vals.len())));
+        return Err(calib_err(format!(
+            "{key}: {} numbers, expected 9",
+            vals.len()
+        )));
     }
     Ok(Matrix3::from_row_slice(&vals))
 }
@@ -93,8 +96,10 @@ impl MiddleburyCalib {
             }
         };
         let baseline_mm = get("baseline")?;
-        if !(baseline_mm > 0.0) {
-            return Err(calib_err(format!("baseline = {baseline_mm} must be positive")));
+        if baseline_mm.is_nan() || baseline_mm <= 0.0 {
+            return Err(calib_err(format!(
+                "baseline = {baseline_mm} must be positive"
+            )));
         }
         Ok(Self {
             doffs: num

@@ -81,7 +81,12 @@ impl RectifyMap {
     ///
     /// # Errors
     /// Size mismatch with the calibration.
-    pub fn apply_gray(&self, raw: &GrayImage, fill: u8, out: &mut GrayImage) -> Result<(), VisionError> {
+    pub fn apply_gray(
+        &self,
+        raw: &GrayImage,
+        fill: u8,
+        out: &mut GrayImage,
+    ) -> Result<(), VisionError> {
         self.apply(raw, fill, out, |a, b, c, d, fx, fy| {
             let top = f32::from(a) + (f32::from(b) - f32::from(a)) * fx;
             let bot = f32::from(c) + (f32::from(d) - f32::from(c)) * fx;
@@ -93,7 +98,12 @@ impl RectifyMap {
     ///
     /// # Errors
     /// Size mismatch with the calibration.
-    pub fn apply_rgb(&self, raw: &RgbImage, fill: [u8; 3], out: &mut RgbImage) -> Result<(), VisionError> {
+    pub fn apply_rgb(
+        &self,
+        raw: &RgbImage,
+        fill: [u8; 3],
+        out: &mut RgbImage,
+    ) -> Result<(), VisionError> {
         self.apply(raw, fill, out, |a, b, c, d, fx, fy| {
             let mut o = [0u8; 3];
             for k in 0..3 {
@@ -112,7 +122,11 @@ impl RectifyMap {
         out: &mut Image<T>,
         lerp: impl Fn(T, T, T, T, f32, f32) -> T,
     ) -> Result<(), VisionError> {
-        same_size("rectify input", raw.dims(), (self.src_width, self.src_height))?;
+        same_size(
+            "rectify input",
+            raw.dims(),
+            (self.src_width, self.src_height),
+        )?;
         same_size("rectify output", out.dims(), (self.width, self.height))?;
         let (w, h) = (self.src_width, self.src_height);
         let src = raw.data();
@@ -150,7 +164,8 @@ mod tests {
         let info = CameraInfo::from_camera("c", &cam);
         let m = RectifyMap::new(&info).unwrap();
         assert!(m.is_identity(1e-4));
-        let im = GrayImage::from_vec(64, 48, (0..64 * 48).map(|i| (i % 251) as u8).collect()).unwrap();
+        let im =
+            GrayImage::from_vec(64, 48, (0..64 * 48).map(|i| (i % 251) as u8).collect()).unwrap();
         let mut out = GrayImage::new(64, 48, 0);
         m.apply_gray(&im, 0, &mut out).unwrap();
         assert_eq!(out, im);
@@ -160,7 +175,9 @@ mod tests {
     fn a_distorted_point_is_rectified_to_its_ideal_projection() {
         let cam = PinholeCamera::new(200, 150, 120.0, 120.0, 100.0, 75.0)
             .unwrap()
-            .with_distortion(Distortion::from_coefficients(&[-0.2, 0.05, 0.001, -0.001, 0.0]));
+            .with_distortion(Distortion::from_coefficients(&[
+                -0.2, 0.05, 0.001, -0.001, 0.0,
+            ]));
         let info = CameraInfo::from_camera("c", &cam);
         let m = RectifyMap::new(&info).unwrap();
         let p = Vector3::new(0.3, -0.2, 1.5);
@@ -169,12 +186,13 @@ mod tests {
         let (u, v) = (ideal.x.round() as usize, ideal.y.round() as usize);
         // The map at the ideal pixel points to the distorted pixel (up to the rounding).
         let s = m.source(u, v).unwrap();
-        let back = cam.project(&Vector3::new(
-            (u as f64 - 100.0) / 120.0,
-            (v as f64 - 75.0) / 120.0,
-            1.0,
-        ))
-        .unwrap();
+        let back = cam
+            .project(&Vector3::new(
+                (u as f64 - 100.0) / 120.0,
+                (v as f64 - 75.0) / 120.0,
+                1.0,
+            ))
+            .unwrap();
         assert!((f64::from(s[0]) - back.x).abs() < 1e-3 && (f64::from(s[1]) - back.y).abs() < 1e-3);
         assert!((raw_px - back).norm() < 2.0);
     }

@@ -161,10 +161,8 @@ struct BandWork {
     /// The horizontal path at the previous and current pixel.
     h_prev: Vec<i16>,
     h_cur: Vec<i16>,
-    /// Right-image winners along the diagonals, indexed `W - 1 - x_r + d`.
+    /// Right-image minima along the diagonals, indexed `W - 1 - x_r + d`.
     right_best: Vec<i16>,
-    right_arg: Vec<i16>,
-    right_disp: Vec<i16>,
     /// Aggregated volume of the band (eight paths only).
     volume: Vec<i16>,
 }
@@ -172,9 +170,7 @@ struct BandWork {
 impl BandWork {
     fn new(width: usize, dp: usize, volume_rows: usize) -> Self {
         let stride = dp + 2;
-        let path = || {
-            vec![GUARD; width * stride]
-        };
+        let path = || vec![GUARD; width * stride];
         Self {
             cost: vec![0; width * dp],
             sum: vec![0; width * dp],
@@ -185,8 +181,6 @@ impl BandWork {
             h_prev: vec![GUARD; stride],
             h_cur: vec![GUARD; stride],
             right_best: vec![0; width + dp],
-            right_arg: vec![0; width + dp],
-            right_disp: vec![0; width],
             volume: vec![0; volume_rows * width * dp],
         }
     }
@@ -459,27 +453,20 @@ impl Ctx<'_> {
         let (w, dp) = (self.w, self.dp);
         let nd = self.params.num_disparities;
         let sum = &work.sum;
-        // Right winners: right_best[w - 1 - xr + d] over the row.
+        // Right image: right_best[w - 1 - xr + d] = min over the diagonal S(xr + d, d).
+        // The left-right check then asks whether that minimum is attained within
+        // `lr_max_diff` of the left winner (the argmin test without storing argmins).
         work.right_best.fill(i16::MAX);
-        work.right_arg.fill(0);
         for (x, sx) in sum.chunks_exact(dp).enumerate() {
             let base = w - 1 - x;
             let rb = &mut work.right_best[base..base + dp];
-            let ra = &mut work.right_arg[base..base + dp];
             let (rbc, _) = rb.as_chunks_mut::<CH>();
-            let (rac, _) = ra.as_chunks_mut::<CH>();
             let (sc, _) = sx.as_chunks::<CH>();
-            for (j, ((b, a), s)) in rbc.iter_mut().zip(rac.iter_mut()).zip(sc).enumerate() {
-                let base_d = (j * CH) as i16;
+            for (b, s) in rbc.iter_mut().zip(sc) {
                 for l in 0..CH {
-                    let better = s[l] < b[l];
-                    b[l] = if better { s[l] } else { b[l] };
-                    a[l] = if better { base_d + l as i16 } else { a[l] };
+                    b[l] = b[l].min(s[l]);
                 }
             }
-        }
-        for xr in 0..w {
-            work.right_disp[xr] = work.right_arg[w - 1 - xr];
         }
         let ratio = 100 - self.params.uniqueness_percent as i32;
         for (x, sx) in sum.chunks_exact(dp).enumerate() {
@@ -495,9 +482,16 @@ impl Ctx<'_> {
             }
             if valid && self.params.lr_max_diff >= 0 {
                 let xr = x - best_d;
-                let dr = i32::from(work.right_disp[xr]);
-                // A right winner among the padding disparities fails the check.
-                if dr as usize >= nd || (dr - best_d as i32).abs() > self.params.lr_max_diff {
+                let r = self.params.lr_max_diff as usize;
+                let right_min = work.right_best[w - 1 - xr];
+                // S(xr + k, k) for k within r of best_d (and inside the row).
+                let lo = best_d.saturating_sub(r);
+                let hi = (best_d + r).min(nd - 1).min(w - 1 - xr);
+                let near = (lo..=hi)
+                    .map(|k| sum[(xr + k) * dp + k])
+                    .min()
+                    .unwrap_or(i16::MAX);
+                if near > right_min {
                     valid = false;
                 }
             }
@@ -543,7 +537,15 @@ fn start_path(c: &[i16], out: &mut [i16], sum: &mut [i16]) -> i16 {
 /// One step of the SGM recurrence for one pixel: `out[1 + d] = L(p, d)` from `prev[1 + d]
 /// = L(p - r, d)` (guards at 0 and `D + 1`); adds `L` to `sum` and returns `min_d L`.
 #[inline]
-fn step(c: &[i16], prev: &[i16], prev_min: i16, p1: i16, p2: i16, out: &mut [i16], sum: &mut [i16]) -> i16 {
+fn step(
+    c: &[i16],
+    prev: &[i16],
+    prev_min: i16,
+    p1: i16,
+    p2: i16,
+    out: &mut [i16],
+    sum: &mut [i16],
+) -> i16 {
     let dp = c.len();
     let lo = &prev[0..dp];
     let mid = &prev[1..dp + 1];
@@ -610,7 +612,11 @@ fn argmin(s: &[i16]) -> (usize, i16) {
 
 /// Smallest entry of `s[..lim]` with `|d - best| > 1`.
 fn min_outside(s: &[i16], best: usize, lim: usize) -> i16 {
-    let below = s[..best.saturating_sub(1)].iter().copied().min().unwrap_or(i16::MAX);
+    let below = s[..best.saturating_sub(1)]
+        .iter()
+        .copied()
+        .min()
+        .unwrap_or(i16::MAX);
     let above = s
         .get(best + 2..lim)
         .and_then(|t| t.iter().copied().min())
@@ -646,7 +652,8 @@ pub fn census_transform(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
                 // Interior columns 4..w-4: shifted contiguous slices (vectorises).
                 if w > 8 {
                     let src = &row[(4 + dx) as usize..(w as i32 - 4 + dx) as usize];
-                    for ((p, &c), &n) in plane[4..w - 4].iter_mut().zip(&centre[4..w - 4]).zip(src) {
+                    for ((p, &c), &n) in plane[4..w - 4].iter_mut().zip(&centre[4..w - 4]).zip(src)
+                    {
                         *p |= u8::from(n < c) << bit;
                     }
                 }

@@ -183,7 +183,11 @@ pub fn value_noise(p: [f64; 3], seed: u32) -> f64 {
 
 impl Scene {
     /// First hit of the ray `o + t dir` (t > 1e-9): `(t, object index, normal)`.
-    pub fn intersect(&self, o: &Vector3<f64>, dir: &Vector3<f64>) -> Option<(f64, usize, Vector3<f64>)> {
+    pub fn intersect(
+        &self,
+        o: &Vector3<f64>,
+        dir: &Vector3<f64>,
+    ) -> Option<(f64, usize, Vector3<f64>)> {
         let mut best: Option<(f64, usize, Vector3<f64>)> = None;
         for (k, obj) in self.objects.iter().enumerate() {
             let hit = match obj.shape {
@@ -269,7 +273,10 @@ impl Scene {
         };
         let lam = n.dot(&Vector3::from(self.light)).max(0.0);
         let s = self.ambient + (1.0 - self.ambient) * lam;
-        (m.colour.map(|c| (c * tex * s).clamp(0.0, 1.0)), Some((t, k)))
+        (
+            m.colour.map(|c| (c * tex * s).clamp(0.0, 1.0)),
+            Some((t, k)),
+        )
     }
 
     /// Render the view of a camera at `origin` (orientation of the left camera).
@@ -328,7 +335,8 @@ impl Scene {
                     // Approximately Gaussian noise: the sum of 4 uniforms, centred.
                     let mut n = 0.0;
                     for j in 0..4u32 {
-                        n += f64::from(hash((k as u32).wrapping_mul(4).wrapping_add(j) ^ seed)) / f64::from(u32::MAX);
+                        n += f64::from(hash((k as u32).wrapping_mul(4).wrapping_add(j) ^ seed))
+                            / f64::from(u32::MAX);
                     }
                     let noise = (n - 2.0) * self.noise * 3.0f64.sqrt();
                     c.map(|x| (x * 255.0 + noise).round().clamp(0.0, 255.0) as u8)
@@ -355,7 +363,11 @@ impl Scene {
                 }
                 let d = rig.f * rig.baseline / z;
                 disparity.data_mut()[v * w + u] = d as f32;
-                let p = Vector3::new((u as f64 - rig.cx) / rig.f * z, (v as f64 - rig.cy) / rig.f * z, z);
+                let p = Vector3::new(
+                    (u as f64 - rig.cx) / rig.f * z,
+                    (v as f64 - rig.cy) / rig.f * z,
+                    z,
+                );
                 let ur = u as f64 - d;
                 if ur < 0.0 {
                     continue;
@@ -424,7 +436,12 @@ pub fn textured_scene(variant: u32) -> Scene {
                 min: [x, 0.1 - 0.2 * jitter(k + 20), z],
                 max: [x + 0.35, 0.6, z + 0.3],
             },
-            material: mat([0.4 + 0.1 * f64::from(k), 0.5, 0.45], 0.9, 27.0, 10 + k + variant),
+            material: mat(
+                [0.4 + 0.1 * f64::from(k), 0.5, 0.45],
+                0.9,
+                27.0,
+                10 + k + variant,
+            ),
         });
     }
     for k in 0..3u32 {
@@ -523,7 +540,11 @@ pub fn ball_case(seed: u64, index: u64, rig: &Rig) -> BallCase {
         let zb = z - radius - rng.range(0.05, 0.3).min(z - radius - 0.2).max(0.02);
         let scale = zb / z;
         let edge = (centre[0] + side * (radius - cover)) * scale;
-        let (x0, x1) = if side > 0.0 { (edge, edge + 1.0) } else { (edge - 1.0, edge) };
+        let (x0, x1) = if side > 0.0 {
+            (edge, edge + 1.0)
+        } else {
+            (edge - 1.0, edge)
+        };
         scene.objects.push(Object {
             shape: Shape::Cuboid {
                 min: [x0, centre[1] * scale - 0.5, zb - 0.02],
@@ -568,8 +589,19 @@ mod tests {
             noise_seed: 0,
         };
         let pair = scene.render_pair(&rig);
-        assert!(pair.left.depth.data().iter().all(|&z| (z - 2.0).abs() < 1e-6));
-        assert!(pair.disparity.data().iter().all(|&d| (d - 2.5).abs() < 1e-5));
+        assert!(
+            pair.left
+                .depth
+                .data()
+                .iter()
+                .all(|&z| (z - 2.0).abs() < 1e-6)
+        );
+        assert!(
+            pair.disparity
+                .data()
+                .iter()
+                .all(|&d| (d - 2.5).abs() < 1e-5)
+        );
         // The first 3 columns look outside the right image.
         assert_eq!(pair.nonoccluded.data()[0], 0);
         assert_eq!(pair.nonoccluded.data()[10], 255);

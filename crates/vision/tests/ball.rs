@@ -2,7 +2,7 @@
 
 use vision::ball::{BallDetector, BallParams, Detection, NotFound};
 use vision::depth::StereoGeometry;
-use vision::synthetic::{Object, Rig, Shape, ball_case, textured_scene, Material, PINK};
+use vision::synthetic::{Material, Object, PINK, Rig, Shape, ball_case, textured_scene};
 
 fn geom(rig: &Rig) -> StereoGeometry {
     StereoGeometry {
@@ -29,16 +29,32 @@ fn balls_near_one_metre_are_located_within_a_centimetre() {
         }
         checked += 1;
         let pair = case.scene.render_pair(&rig);
-        let Detection::Found(b) = det.detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig)).unwrap() else {
+        let Detection::Found(b) = det
+            .detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig))
+            .unwrap()
+        else {
             panic!("case {index}: not found");
         };
-        let e: f64 = (0..3).map(|i| (b.position[i] - case.centre[i]).powi(2)).sum::<f64>().sqrt();
-        eprintln!("z {:.2} occluded {} error {:.2} mm", case.centre[2], case.occluded, e * 1e3);
+        let e: f64 = (0..3)
+            .map(|i| (b.position[i] - case.centre[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        eprintln!(
+            "z {:.2} occluded {} error {:.2} mm",
+            case.centre[2],
+            case.occluded,
+            e * 1e3
+        );
         assert!(e < 0.01, "case {index}: error {e} m");
         // The covariance is a proper one whose depth sigma is of the order of the error.
         let sz = b.covariance[(2, 2)].sqrt();
         assert!(sz > 0.0 && sz < 0.02, "sigma_z {sz}");
-        assert!(b.covariance.symmetric_eigenvalues().iter().all(|&l| l >= -1e-15));
+        assert!(
+            b.covariance
+                .symmetric_eigenvalues()
+                .iter()
+                .all(|&l| l >= -1e-15)
+        );
     }
 }
 
@@ -48,8 +64,14 @@ fn a_ball_free_scene_gives_no_detection() {
     let mut det = BallDetector::new(BallParams::default(), rig.width, rig.height);
     for variant in 0..2 {
         let pair = textured_scene(variant).render_pair(&rig);
-        let r = det.detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig)).unwrap();
-        assert_eq!(r, Detection::NotFound(NotFound::NoBlob), "variant {variant}");
+        let r = det
+            .detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig))
+            .unwrap();
+        assert_eq!(
+            r,
+            Detection::NotFound(NotFound::NoBlob),
+            "variant {variant}"
+        );
     }
 }
 
@@ -61,7 +83,10 @@ fn a_ball_seen_by_one_camera_only_or_outside_is_reported_as_such() {
         let mut s = textured_scene(3);
         s.objects.truncate(2);
         s.objects.push(Object {
-            shape: Shape::Sphere { centre, radius: 0.06 },
+            shape: Shape::Sphere {
+                centre,
+                radius: 0.06,
+            },
             material: Material {
                 colour: PINK,
                 contrast: 0.1,
@@ -76,16 +101,28 @@ fn a_ball_seen_by_one_camera_only_or_outside_is_reported_as_such() {
     let z = 1.0;
     let u = 20.0;
     let pair = ball([(u - rig.cx) / rig.f * z, 0.0, z]);
-    let r = det.detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig)).unwrap();
+    let r = det
+        .detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig))
+        .unwrap();
     assert_eq!(r, Detection::NotFound(NotFound::OnlyLeft));
     // Far outside both images.
     let pair = ball([-3.0, 0.0, 1.0]);
-    let r = det.detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig)).unwrap();
+    let r = det
+        .detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig))
+        .unwrap();
     assert_eq!(r, Detection::NotFound(NotFound::NoBlob));
     // Mostly outside: only a sliver at the left border of the left image.
     let pair = ball([(-8.0 - rig.cx) / rig.f * z, 0.0, z]);
-    let r = det.detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig)).unwrap();
-    assert!(matches!(r, Detection::NotFound(NotFound::OutsideImage | NotFound::NoBlob)), "{r:?}");
+    let r = det
+        .detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig))
+        .unwrap();
+    assert!(
+        matches!(
+            r,
+            Detection::NotFound(NotFound::OutsideImage | NotFound::NoBlob)
+        ),
+        "{r:?}"
+    );
 }
 
 #[test]
@@ -94,8 +131,12 @@ fn detection_is_deterministic_and_checks_sizes() {
     let case = ball_case(3, 1, &rig);
     let pair = case.scene.render_pair(&rig);
     let mut det = BallDetector::new(BallParams::default(), rig.width, rig.height);
-    let a = det.detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig)).unwrap();
-    let b = det.detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig)).unwrap();
+    let a = det
+        .detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig))
+        .unwrap();
+    let b = det
+        .detect(&pair.left.rgb, &pair.right.rgb, &geom(&rig))
+        .unwrap();
     assert_eq!(a, b);
     let small = camera::RgbImage::new(10, 10, [0; 3]);
     assert!(det.detect(&small, &pair.right.rgb, &geom(&rig)).is_err());

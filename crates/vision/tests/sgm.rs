@@ -48,7 +48,11 @@ fn sgm_recovers_the_disparity_of_a_textured_scene() {
         let mut out = Image::new(rig.width, rig.height, 0.0f32);
         sgm.compute(&l, &r, &mut out).unwrap();
         let (bad, invalid) = bad2(&out, &pair.disparity, &pair.nonoccluded);
-        eprintln!("{paths:?}: bad-2px {:.2} %, invalid {:.2} %", 100.0 * bad, 100.0 * invalid);
+        eprintln!(
+            "{paths:?}: bad-2px {:.2} %, invalid {:.2} %",
+            100.0 * bad,
+            100.0 * invalid
+        );
         assert!(bad < 0.08, "{paths:?}: bad-2px {bad}");
         // Sub-pixel: the median error of the good pixels is well below a pixel.
         let mut errs: Vec<f32> = out
@@ -83,7 +87,12 @@ fn bands_are_deterministic_and_close_to_one_band() {
     };
     let a = run(2);
     let b = run(2);
-    assert!(a.data().iter().zip(b.data()).all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert!(
+        a.data()
+            .iter()
+            .zip(b.data())
+            .all(|(x, y)| x.to_bits() == y.to_bits())
+    );
     let one = run(1);
     let (ba, _) = bad2(&a, &pair.disparity, &pair.nonoccluded);
     let (bo, _) = bad2(&one, &pair.disparity, &pair.nonoccluded);
@@ -102,6 +111,11 @@ fn mismatched_sizes_and_bad_parameters_are_errors() {
         p2: 3,
         ..SgmParams::default()
     };
-    assert!(Sgm::new(bad, 64, 48).unwrap_err().to_string().contains("p2"));
+    assert!(
+        Sgm::new(bad, 64, 48)
+            .unwrap_err()
+            .to_string()
+            .contains("p2")
+    );
     assert!(Sgm::new(SgmParams::default(), 4, 4).is_err());
 }

@@ -20,12 +20,16 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use camera::formats::{decode_pfm, decode_png, encode_pfm, encode_png_gray, encode_png_gray16, encode_png_rgb};
+use camera::formats::{
+    decode_pfm, decode_png, encode_pfm, encode_png_gray, encode_png_gray16, encode_png_rgb,
+};
 use camera::{CameraInfo, GrayImage, Image, RgbImage, StereoCalibration};
 use serde_json::json;
 use vision::ball::{BallDetector, BallParams, Detection, ImageCircle};
 use vision::color::{Blob, HsvRange};
-use vision::depth::{PlyFormat, StereoGeometry, colorize, disparity_to_depth, point_cloud, write_ply};
+use vision::depth::{
+    PlyFormat, StereoGeometry, colorize, disparity_to_depth, point_cloud, write_ply,
+};
 use vision::filter::{Canny, CannyParams, magnitude, sobel, to_f32};
 use vision::middlebury::MiddleburyCalib;
 use vision::rectify::RectifyMap;
@@ -165,13 +169,17 @@ struct Calib {
 
 fn read_calib(path: &Path) -> Result<Calib> {
     let read_info = |p: &Path| -> Result<CameraInfo> {
-        let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+        let text =
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
         CameraInfo::from_yaml(&text).with_context(|| format!("parsing {}", p.display()))
     };
     let pair = |l: &Path, r: &Path| -> Result<Calib> {
         let stereo = StereoCalibration::new(read_info(l)?, read_info(r)?)
             .with_context(|| format!("stereo calibration {} + {}", l.display(), r.display()))?;
-        Ok(Calib { stereo, ndisp: None })
+        Ok(Calib {
+            stereo,
+            ndisp: None,
+        })
     };
     let s = path.to_string_lossy();
     if let Some((l, r)) = s.split_once(',') {
@@ -191,9 +199,11 @@ fn read_calib(path: &Path) -> Result<Calib> {
             path.display()
         );
     }
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     if text.contains("cam0") && text.contains("cam1") {
-        let m = MiddleburyCalib::parse(&text).with_context(|| format!("parsing {}", path.display()))?;
+        let m =
+            MiddleburyCalib::parse(&text).with_context(|| format!("parsing {}", path.display()))?;
         Ok(Calib {
             stereo: m.stereo()?,
             ndisp: m.ndisp,
@@ -207,7 +217,11 @@ fn read_calib(path: &Path) -> Result<Calib> {
 }
 
 /// Rectify the pair if the calibration says so; checks the sizes.
-fn rectify_pair(calib: &StereoCalibration, l: RgbImage, r: RgbImage) -> Result<(RgbImage, RgbImage)> {
+fn rectify_pair(
+    calib: &StereoCalibration,
+    l: RgbImage,
+    r: RgbImage,
+) -> Result<(RgbImage, RgbImage)> {
     let want = (calib.left.width, calib.left.height);
     if l.dims() != want {
         bail!(
@@ -245,7 +259,13 @@ fn bad2(disp: &Image<f32>, gt: &Image<f32>, mask: Option<&GrayImage>) -> (f64, u
             bad += 1;
         }
     }
-    let pct = |k: usize| if n == 0 { f64::NAN } else { 100.0 * k as f64 / n as f64 };
+    let pct = |k: usize| {
+        if n == 0 {
+            f64::NAN
+        } else {
+            100.0 * k as f64 / n as f64
+        }
+    };
     (pct(bad), n, pct(invalid))
 }
 
@@ -276,7 +296,11 @@ fn disparity(a: DisparityArgs) -> Result<()> {
         num_disparities: nd,
         p1: a.p1,
         p2: a.p2,
-        paths: if a.eight_paths { Paths::Eight } else { Paths::Four },
+        paths: if a.eight_paths {
+            Paths::Eight
+        } else {
+            Paths::Four
+        },
         uniqueness_percent: a.uniqueness,
         speckle_size: a.speckle_size,
         bands: a.bands,
@@ -309,7 +333,12 @@ fn disparity(a: DisparityArgs) -> Result<()> {
         let geom = StereoGeometry::from_calibration(&c.stereo);
         let mut depth = Image::new(w, h, f32::INFINITY);
         disparity_to_depth(&disp, &geom, &mut depth)?;
-        let mut finite: Vec<f32> = depth.data().iter().copied().filter(|z| z.is_finite()).collect();
+        let mut finite: Vec<f32> = depth
+            .data()
+            .iter()
+            .copied()
+            .filter(|z| z.is_finite())
+            .collect();
         finite.sort_by(f32::total_cmp);
         let (lo, hi) = if finite.is_empty() {
             (0.0, 1.0)
@@ -317,8 +346,17 @@ fn disparity(a: DisparityArgs) -> Result<()> {
             (finite[finite.len() / 50], finite[finite.len() * 49 / 50])
         };
         // Near = red: colour-map the inverse.
-        let inv = depth.map(|&z| if z.is_finite() { hi + lo - z } else { f32::INFINITY });
-        write(&a.out.join("depth.png"), &encode_png_rgb(&colorize(&inv, lo, hi))?)?;
+        let inv = depth.map(|&z| {
+            if z.is_finite() {
+                hi + lo - z
+            } else {
+                f32::INFINITY
+            }
+        });
+        write(
+            &a.out.join("depth.png"),
+            &encode_png_rgb(&colorize(&inv, lo, hi))?,
+        )?;
         let mm = depth.map(|&z| {
             if z.is_finite() {
                 (f64::from(z) * 1000.0).round().clamp(0.0, 65535.0) as u16
@@ -335,7 +373,8 @@ fn disparity(a: DisparityArgs) -> Result<()> {
         report["cloud_points"] = json!(cloud.len());
     }
     if let Some(gt_path) = &a.gt {
-        let bytes = std::fs::read(gt_path).with_context(|| format!("reading {}", gt_path.display()))?;
+        let bytes =
+            std::fs::read(gt_path).with_context(|| format!("reading {}", gt_path.display()))?;
         let gt = decode_pfm(&bytes).with_context(|| format!("decoding {}", gt_path.display()))?;
         if gt.dims() != disp.dims() {
             bail!(
@@ -346,13 +385,20 @@ fn disparity(a: DisparityArgs) -> Result<()> {
             );
         }
         let (all, n_all, inv_all) = bad2(&disp, &gt, None);
-        println!("bad-2px (all pixels with ground truth, n = {n_all}): {all:.2} % ({inv_all:.2} % invalid)");
+        println!(
+            "bad-2px (all pixels with ground truth, n = {n_all}): {all:.2} % ({inv_all:.2} % invalid)"
+        );
         report["bad2_all"] = json!(all);
         report["invalid_all"] = json!(inv_all);
         if let Some(mp) = &a.mask {
             let m = read_rgb(mp)?.to_gray();
             if m.dims() != disp.dims() {
-                bail!("mask {} is {}x{}, the pair {w}x{h}", mp.display(), m.width(), m.height());
+                bail!(
+                    "mask {} is {}x{}, the pair {w}x{h}",
+                    mp.display(),
+                    m.width(),
+                    m.height()
+                );
             }
             let (nocc, n, inv) = bad2(&disp, &gt, Some(&m));
             println!("bad-2px (non-occluded, n = {n}): {nocc:.2} % ({inv:.2} % invalid)");
@@ -360,7 +406,10 @@ fn disparity(a: DisparityArgs) -> Result<()> {
             report["invalid_nonoccluded"] = json!(inv);
         }
     }
-    write(&a.out.join("disparity.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    write(
+        &a.out.join("disparity.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
     Ok(())
 }
 
@@ -386,7 +435,10 @@ fn edges(a: EdgesArgs) -> Result<()> {
     write(&a.out.join("sobel.png"), &encode_png_gray(&m8)?)?;
     write(&a.out.join("canny.png"), &encode_png_gray(&e)?)?;
     let n = e.data().iter().filter(|&&v| v == 255).count();
-    println!("{w}x{h}: {n} edge pixels ({:.2} %)", 100.0 * n as f64 / (w * h) as f64);
+    println!(
+        "{w}x{h}: {n} edge pixels ({:.2} %)",
+        100.0 * n as f64 / (w * h) as f64
+    );
     Ok(())
 }
 
@@ -512,7 +564,13 @@ fn detect(a: DetectArgs) -> Result<()> {
                     draw_circle(&mut img, b.left.centre, b.left.radius, [0, 255, 255]);
                     draw_cross(&mut img, b.left.sphere_centre, 8, [255, 255, 0]);
                     let cov: Vec<[f64; 3]> = (0..3)
-                        .map(|i| [b.covariance[(i, 0)], b.covariance[(i, 1)], b.covariance[(i, 2)]])
+                        .map(|i| {
+                            [
+                                b.covariance[(i, 0)],
+                                b.covariance[(i, 1)],
+                                b.covariance[(i, 2)],
+                            ]
+                        })
                         .collect();
                     println!(
                         "ball at ({:.4}, {:.4}, {:.4}) m (left rectified optical frame), sigma_z {:.4} m",
@@ -539,7 +597,10 @@ fn detect(a: DetectArgs) -> Result<()> {
             (report, img)
         }
     };
-    write(&a.out.join("blobs.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    write(
+        &a.out.join("blobs.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
     write(&a.out.join("detect.png"), &encode_png_rgb(&annotated)?)?;
     Ok(())
 }
