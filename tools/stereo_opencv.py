@@ -69,7 +69,10 @@ def sgbm(im0, im1, ndisp, block, mode):
 
 
 def ours(binary, pair, ndisp, bands, out):
-    cmd = [binary, "vision", "disparity", os.path.join(pair, "im0.png"), os.path.join(pair, "im1.png"),
+    # The walkvision binary takes `vision disparity ...`; the crate's `disparity` example the
+    # same arguments without the subcommand.
+    prefix = [] if os.path.basename(binary).startswith("disparity") else ["vision", "disparity"]
+    cmd = [binary] + prefix + [ os.path.join(pair, "im0.png"), os.path.join(pair, "im1.png"),
            "--max-disp", str(ndisp), "--out", out, "--bands", str(bands)]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
@@ -116,13 +119,22 @@ def main():
                 t_2.append(ms2)
         b_cv, i_cv, n = bad2(d_cv, gt, mask)
         b_us, i_us, _ = bad2(d_us, gt, mask)
+        # SGBM leaves the left max-disp columns invalid by design; the same figure without them.
+        cut = np.zeros_like(gt, dtype=bool)
+        cut[:, :nd] = True
+        gt_c = gt.copy()
+        gt_c[cut] = np.inf
+        b_cv_c, _, _ = bad2(d_cv, gt_c, mask)
+        b_us_c, _, _ = bad2(d_us, gt_c, mask)
         r = dict(pair=pair, size=f"{im0.shape[1]}x{im0.shape[0]}", ndisp=nd, n_pixels=n,
                  bad2_ours=b_us, invalid_ours=i_us, bad2_sgbm=b_cv, invalid_sgbm=i_cv,
+                 bad2_ours_without_left_band=b_us_c, bad2_sgbm_without_left_band=b_cv_c,
                  sgbm_ms_1thread=float(np.median(t_cv)), ours_ms_1thread=float(np.median(t_1)),
                  ours_ms_2threads=float(np.median(t_2)))
         results.append(r)
         print(f"{pair} {r['size']} ndisp {nd}: bad-2px ours {b_us:.2f} % (invalid {i_us:.2f} %), "
               f"SGBM({a.mode}, block {a.block}) {b_cv:.2f} % (invalid {i_cv:.2f} %); "
+              f"without the left {nd} columns: ours {b_us_c:.2f} %, SGBM {b_cv_c:.2f} %; "
               f"median ms: SGBM 1 thread {r['sgbm_ms_1thread']:.1f}, ours 1 thread {r['ours_ms_1thread']:.1f} "
               f"({r['ours_ms_1thread'] / r['sgbm_ms_1thread']:.2f}x), ours 2 threads {r['ours_ms_2threads']:.1f}")
     if a.json:

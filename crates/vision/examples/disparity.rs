@@ -1,0 +1,45 @@
+//! The SGM of `walkvision vision disparity` without the rest of the binary (for quick
+//! cross-checks): `disparity LEFT.png RIGHT.png --max-disp N --out DIR [--bands B]`
+//! writes `DIR/disparity.pfm` and `DIR/disparity.json` (`sgm_ms`, image I/O excluded).
+
+use camera::Image;
+use camera::formats::{decode_png, encode_pfm};
+use std::time::Instant;
+use vision::sgm::{Sgm, SgmParams};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let opt = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1).cloned())
+    };
+    let pos: Vec<&String> = args
+        .iter()
+        .enumerate()
+        .filter(|(i, a)| !a.starts_with("--") && (*i == 0 || !args[i - 1].starts_with("--")))
+        .map(|(_, a)| a)
+        .collect();
+    if pos.len() < 2 {
+        return Err("usage: disparity LEFT.png RIGHT.png --max-disp N --out DIR [--bands B]".into());
+    }
+    let l = decode_png(&std::fs::read(pos[0])?)?.to_gray();
+    let r = decode_png(&std::fs::read(pos[1])?)?.to_gray();
+    let nd: usize = opt("--max-disp").ok_or("--max-disp N")?.parse()?;
+    let bands: usize = opt("--bands").map(|s| s.parse()).transpose()?.unwrap_or(1);
+    let out = std::path::PathBuf::from(opt("--out").ok_or("--out DIR")?);
+    let params = SgmParams {
+        num_disparities: nd,
+        bands,
+        ..SgmParams::default()
+    };
+    let mut sgm = Sgm::new(params, l.width(), l.height())?;
+    let mut disp = Image::new(l.width(), l.height(), 0.0f32);
+    let t0 = Instant::now();
+    sgm.compute(&l, &r, &mut disp)?;
+    let ms = t0.elapsed().as_secs_f64() * 1e3;
+    std::fs::create_dir_all(&out)?;
+    std::fs::write(out.join("disparity.pfm"), encode_pfm(&disp))?;
+    std::fs::write(out.join("disparity.json"), format!("{{\"sgm_ms\": {ms}}}\n"))?;
+    Ok(())
+}
