@@ -21,7 +21,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(|(_, a)| a)
         .collect();
     if pos.len() < 2 {
-        return Err("usage: disparity LEFT.png RIGHT.png --max-disp N --out DIR [--bands B]".into());
+        return Err(
+            "usage: disparity LEFT.png RIGHT.png --max-disp N --out DIR [--bands B]".into(),
+        );
     }
     let l = decode_png(&std::fs::read(pos[0])?)?.to_gray();
     let r = decode_png(&std::fs::read(pos[1])?)?.to_gray();
@@ -40,6 +42,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     std::fs::create_dir_all(&out)?;
     std::fs::write(out.join("disparity.pfm"), encode_pfm(&disp))?;
-    std::fs::write(out.join("disparity.json"), format!("{{\"sgm_ms\": {ms}}}\n"))?;
+    std::fs::write(
+        out.join("disparity.json"),
+        format!("{{\"sgm_ms\": {ms}}}\n"),
+    )?;
     Ok(())
 }

@@ -366,7 +366,10 @@ fn refit(
     }
     // The boundary pixels' centres lie half a pixel inside the edge on average.
     let radius = circle[2] + 0.5;
-    if radius.is_nan() || radius <= 1.0 || blob.area as f64 > 1.6 * std::f64::consts::PI * radius * radius {
+    if radius.is_nan()
+        || radius <= 1.0
+        || blob.area as f64 > 1.6 * std::f64::consts::PI * radius * radius
+    {
         return None;
     }
     // Mostly outside the image: the centre is not in it.
