@@ -1,11 +1,11 @@
-//! Cameras: the interface is designed now, rendering comes in a later issue.
+//! Cameras: specification and pose; the images are drawn by [`crate::render`].
 //!
 //! A [`CameraSpec`] (from the scene) names the robot frame carrying the camera, the
 //! pinhole intrinsics (`fx, fy, cx, cy`, image `width x height`) and the frame rate. A
 //! [`RobotCamera`] resolves the frame once and gives the camera's pose in the world at the
 //! simulator's current time, in the URDF body convention (x along the optical axis, y
 //! left, z up) and in the optical convention (z forward, x right, y down) that image
-//! pipelines use. No pixels are produced here: there is deliberately no stub renderer.
+//! pipelines use.
 
 use model::Se3;
 use nalgebra::{Matrix3, Vector3};

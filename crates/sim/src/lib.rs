@@ -16,7 +16,10 @@
 //! - [`robot`]: the robot: ABA forward dynamics, implicit PD servos, contact features,
 //!   true F/T and IMU values.
 //! - [`sensors`]: encoders, F/T, IMU with seeded noise.
-//! - [`camera`]: camera specification and pose (rendering is a later issue).
+//! - [`camera`]: camera specification and pose.
+//! - [`render`]: the cameras' images: a z-buffer rasteriser (RGB, metric depth, object
+//!   ids), procedural and image textures, distortion, noise (why a rasteriser, and the
+//!   conventions, are in its docs).
 //! - [`world`]: the [`Simulator`] stepping it all.
 //!
 //! ## Time stepping
@@ -37,6 +40,7 @@ pub mod body;
 pub mod camera;
 pub mod contact;
 pub mod error;
+pub mod render;
 pub mod robot;
 pub mod scene;
 pub mod sensors;
@@ -46,6 +50,7 @@ pub use body::RigidBody;
 pub use camera::{Camera, CameraSpec, RobotCamera};
 pub use contact::{ContactLaw, ContactState, Feature, Penetration, Pose, Shape};
 pub use error::SimError;
+pub use render::{Frame, Renderer, StereoExtrinsics, View};
 pub use robot::{LinkShape, Robot, RobotFeature, SelfPair};
 pub use scene::Scene;
 pub use sensors::{FtReading, FtSensor, ImuReading, NoiseModel, SensorReadings};

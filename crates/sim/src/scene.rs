@@ -96,7 +96,7 @@ pub struct Scene {
     /// Sensor noise models.
     #[serde(default)]
     pub sensors: SensorSettings,
-    /// Cameras (poses and intrinsics; rendering comes later).
+    /// Cameras (poses, intrinsics, distortion, noise), rendered by [`crate::render`].
     #[serde(default, rename = "camera")]
     pub cameras: Vec<CameraSpec>,
 }
@@ -129,19 +129,35 @@ impl Default for SimulationSettings {
     }
 }
 
-/// Surface appearance kept for cameras (unused by the dynamics).
+/// Surface appearance, used by the renderer ([`crate::render`]; unused by the dynamics).
+///
+/// The surface colour is `color` times the texture. Textures are tiled: one tile spans
+/// `texture_scale` metres along each of the surface's two texture axes (a box face's
+/// in-plane axes, the ground's world x and y, a cylinder's circumference and length).
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Appearance {
-    /// RGBA colour in [0, 1].
+    /// RGBA colour in [0, 1] (alpha is kept but not rendered); default grey
+    /// `[0.7, 0.7, 0.7, 1]`. It multiplies the texture: use white to show an image
+    /// texture unchanged.
     #[serde(default = "default_grey")]
     pub color: [f64; 4],
-    /// Texture name (e.g. `plain`, `checker`, `noise`, `wood`).
+    /// Procedural texture, one of [`TEXTURE_NAMES`] (`plain`, `checker`, `noise`,
+    /// `speckle`, `wood`, `plaster`, `bricks`); default `plain`. Ignored when
+    /// `texture_image` is given.
     #[serde(default = "default_texture")]
     pub texture: String,
-    /// Seed of a procedural texture.
+    /// Seed of a procedural texture (default 0).
     #[serde(default)]
     pub texture_seed: u64,
+    /// Metres per texture tile (default 1 m; > 0).
+    #[serde(default = "default_texture_scale")]
+    pub texture_scale: f64,
+    /// An image file (PNG) used as the texture instead of the procedural one, one image per
+    /// tile; a relative path is resolved against the scene file's directory by
+    /// [`Scene::from_file`]. Default none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub texture_image: Option<PathBuf>,
 }
 impl Default for Appearance {
     fn default() -> Self {
@@ -149,8 +165,19 @@ impl Default for Appearance {
             color: default_grey(),
             texture: default_texture(),
             texture_seed: 0,
+            texture_scale: default_texture_scale(),
+            texture_image: None,
         }
     }
+}
+
+/// The names of the procedural textures (see [`crate::render::texture`]).
+pub const TEXTURE_NAMES: [&str; 7] = [
+    "plain", "checker", "noise", "speckle", "wood", "plaster", "bricks",
+];
+
+fn default_texture_scale() -> f64 {
+    1.0
 }
 
 /// The ground plane.
@@ -725,7 +752,7 @@ impl Default for SensorSettings {
 
 /// A camera: pose from a robot frame, pinhole intrinsics, frame rate. The camera frame
 /// follows the URDF's body convention (x along the optical axis, y left, z up); see
-/// [`crate::camera`] for the optical-frame conversion. Rendering is a later issue.
+/// [`crate::camera`] for the optical-frame conversion, [`crate::render`] for the images.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct CameraSpec {
@@ -747,6 +774,29 @@ pub struct CameraSpec {
     pub height: u32,
     /// Frame rate (Hz).
     pub rate: f64,
+    /// Lens distortion, ROS `plumb_bob` order `[k1, k2, p1, p2, k3]`; default none. The
+    /// renderer draws a distorted image (see [`crate::render`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<[f64; 5]>,
+    /// Standard deviation of the additive Gaussian pixel noise, in 8-bit grey levels
+    /// (default 0: none); seeded by the sensor seed and the camera's index.
+    #[serde(default)]
+    pub noise_std: f64,
+    /// Near clipping distance along the optical axis (m), default 0.02.
+    #[serde(default = "CameraSpec::default_near")]
+    pub near: f64,
+    /// Far distance (m): nothing farther is drawn (depth = infinity), default 100.
+    #[serde(default = "CameraSpec::default_far")]
+    pub far: f64,
+}
+
+impl CameraSpec {
+    fn default_near() -> f64 {
+        0.02
+    }
+    fn default_far() -> f64 {
+        100.0
+    }
 }
 
 impl Scene {
@@ -793,7 +843,24 @@ impl Scene {
                 fix(a);
             }
         }
+        for a in scene.appearances_mut() {
+            if let Some(p) = a.texture_image.as_mut()
+                && p.is_relative()
+            {
+                *p = dir.join(&*p);
+            }
+        }
         Ok(scene)
+    }
+
+    /// Every appearance of the scene (ground, boxes, spheres, cylinders, walls, objects).
+    fn appearances_mut(&mut self) -> impl Iterator<Item = &mut Appearance> {
+        std::iter::once(&mut self.ground.appearance)
+            .chain(self.boxes.iter_mut().map(|b| &mut b.appearance))
+            .chain(self.spheres.iter_mut().map(|b| &mut b.appearance))
+            .chain(self.cylinders.iter_mut().map(|b| &mut b.appearance))
+            .chain(self.walls.iter_mut().map(|b| &mut b.appearance))
+            .chain(self.objects.iter_mut().map(|b| &mut b.appearance))
     }
 
     /// All static boxes: the `[[box]]` tables followed by the walls' boxes.
@@ -961,6 +1028,20 @@ impl Scene {
                 return Err(invalid(format!("{k}.width"), "image size must be > 0"));
             }
             positive(&format!("{k}.rate"), c.rate)?;
+            if let Some(d) = &c.distortion {
+                for v in d {
+                    finite(&format!("{k}.distortion"), *v)?;
+                }
+            }
+            non_negative(&format!("{k}.noise_std"), c.noise_std)?;
+            positive(&format!("{k}.near"), c.near)?;
+            positive(&format!("{k}.far"), c.far)?;
+            if c.far <= c.near {
+                return Err(invalid(
+                    format!("{k}.far"),
+                    format!("{} must be greater than near = {}", c.far, c.near),
+                ));
+            }
         }
         Ok(())
     }
@@ -1026,11 +1107,25 @@ fn appearance(prefix: &str, a: &Appearance) -> Result<(), SimError> {
     for c in a.color {
         if !(0.0..=1.0).contains(&c) {
             return Err(invalid(
-                format!("{prefix}.color"),
+                format!("{prefix}.appearance.color"),
                 format!("{c} must be in [0, 1]"),
             ));
         }
     }
+    if a.texture_image.is_none() && !TEXTURE_NAMES.contains(&a.texture.as_str()) {
+        return Err(invalid(
+            format!("{prefix}.appearance.texture"),
+            format!(
+                "unknown texture '{}'; known: {}",
+                a.texture,
+                TEXTURE_NAMES.join(", ")
+            ),
+        ));
+    }
+    positive(
+        &format!("{prefix}.appearance.texture_scale"),
+        a.texture_scale,
+    )?;
     Ok(())
 }
 

@@ -1,0 +1,412 @@
+//! The z-buffer rasteriser.
+//!
+//! Per camera and frame:
+//! 1. **Setup** (one thread, in scene order): each instance's vertices go to the optical
+//!    frame; instances whose bounding sphere is outside the frustum are skipped;
+//!    back-facing triangles (`n . p0 >= 0` for the outward normal `n` and a vertex `p0`,
+//!    the camera at the origin) are dropped; the rest are clipped (Sutherland–Hodgman)
+//!    against `z = near` and four side planes a guard band of [`GUARD`] px outside the
+//!    image (so the fixed-point screen coordinates stay small), projected, snapped to
+//!    1/256 px and split into a fan. Per triangle the attributes are set up as affine
+//!    functions of the pixel `(u, v)`: `1/z` from the triangle's plane (`n . p = d` gives
+//!    `1/z = n . ((u - cx)/fx, (v - cy)/fy, 1) / d`, exact in f64 for planar triangles),
+//!    and `a/z` for the texture coordinates and the shading intensity (perspective
+//!    correct: `a = g . p + h` on the plane, so `a/z = g . dir + h / z`).
+//! 2. **Rasterisation** on horizontal bands of [`BAND_ROWS`] rows, in parallel (rayon):
+//!    each band walks the whole triangle list in order with integer edge functions at
+//!    pixel centres (exact, so a pixel's coverage does not depend on where the band
+//!    starts) and the top-left fill rule (a pixel exactly on an edge belongs to the
+//!    triangle for which that edge is a top or a left edge, so a shared edge draws every
+//!    pixel once); the depth test keeps the larger `1/z` (strictly: the first triangle in
+//!    scene order wins a tie), and only the triangle index is stored.
+//! 3. **Shading** (deferred, same band): per pixel of the surviving triangle: depth `z`,
+//!    texture coordinates, mip level from their analytic derivatives, texture colour,
+//!    Lambert intensity (interpolated from the vertices), id.
+//!
+//! The output is bit-identical for any number of threads: every pixel is computed by the
+//! same operations in the same order whatever band carries it.
+
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+
+use super::mesh::Mesh;
+use super::texture::Texture;
+
+/// Rows per band of parallel work.
+pub const BAND_ROWS: usize = 16;
+/// Guard band of the side clipping planes (px).
+pub const GUARD: f64 = 16.0;
+/// Sub-pixel bits of the snapped screen coordinates.
+const SUB: i64 = 256;
+/// No triangle at a pixel.
+const NONE: u32 = u32::MAX;
+
+/// The pinhole geometry the rasteriser draws with (no distortion).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Intrinsics {
+    /// Focal length x (px).
+    pub fx: f64,
+    /// Focal length y (px).
+    pub fy: f64,
+    /// Principal point x (px).
+    pub cx: f64,
+    /// Principal point y (px).
+    pub cy: f64,
+    /// Width (px).
+    pub width: usize,
+    /// Height (px).
+    pub height: usize,
+    /// Near distance (m).
+    pub near: f64,
+    /// Far distance (m).
+    pub far: f64,
+}
+
+/// A posed, textured mesh.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Instance {
+    pub mesh: usize,
+    pub rot: Matrix3<f64>,
+    pub trans: Vector3<f64>,
+    pub color: [f32; 3],
+    pub texture: u32,
+    pub id: u32,
+    /// Radius of the mesh's bounding sphere about its origin.
+    pub bound: f64,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Setup {
+    s: [f64; 3],
+    t: [f64; 3],
+    i: [f64; 3],
+    w: [f64; 3],
+    color: [f32; 3],
+    texture: u32,
+    id: u32,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct RasterTri {
+    /// Per edge `A, B, C` of `E = A x + B y + C` (fixed point), minus the fill-rule bias.
+    edge: [[i64; 3]; 3],
+    w: [f64; 3],
+    x0: i64,
+    x1: i64,
+    y0: i64,
+    y1: i64,
+    setup: u32,
+}
+
+/// The rasteriser's buffers, sized on first use and reused.
+#[derive(Clone, Debug, Default)]
+pub struct Workspace {
+    cam: Vec<Vector3<f64>>,
+    inten: Vec<f64>,
+    setups: Vec<Setup>,
+    tris: Vec<RasterTri>,
+    wbuf: Vec<f64>,
+    sid: Vec<u32>,
+    poly: Vec<Vector3<f64>>,
+    tmp: Vec<Vector3<f64>>,
+}
+
+impl Workspace {
+    /// Number of triangles rasterised in the last frame (after culling and clipping).
+    pub fn triangles(&self) -> usize {
+        self.tris.len()
+    }
+}
+
+/// Clip a convex polygon (camera frame) against `plane . (x, y, z) + off >= 0`.
+fn clip(src: &[Vector3<f64>], dst: &mut Vec<Vector3<f64>>, plane: &Vector3<f64>, off: f64) {
+    dst.clear();
+    let n = src.len();
+    for k in 0..n {
+        let a = src[k];
+        let b = src[(k + 1) % n];
+        let da = plane.dot(&a) + off;
+        let db = plane.dot(&b) + off;
+        if da >= 0.0 {
+            dst.push(a);
+        }
+        if (da >= 0.0) != (db >= 0.0) {
+            let t = da / (da - db);
+            dst.push(a + (b - a) * t);
+        }
+    }
+}
+
+/// The clipping planes `(normal, offset)` of a camera: near, then the four sides with the
+/// guard band.
+fn planes(c: &Intrinsics) -> [(Vector3<f64>, f64); 5] {
+    let (w, h) = ((c.width - 1) as f64, (c.height - 1) as f64);
+    [
+        (Vector3::new(0.0, 0.0, 1.0), -c.near),
+        (Vector3::new(c.fx, 0.0, c.cx + GUARD), 0.0),
+        (Vector3::new(-c.fx, 0.0, w + GUARD - c.cx), 0.0),
+        (Vector3::new(0.0, c.fy, c.cy + GUARD), 0.0),
+        (Vector3::new(0.0, -c.fy, h + GUARD - c.cy), 0.0),
+    ]
+}
+
+/// Build the triangle list of one view. `cam_rot`, `cam_trans`: the optical frame's pose
+/// in the world; `light`: unit vector towards the light (world).
+pub(crate) fn setup(
+    ws: &mut Workspace,
+    meshes: &[Mesh],
+    instances: &[Instance],
+    cam_rot: &Matrix3<f64>,
+    cam_trans: &Vector3<f64>,
+    c: &Intrinsics,
+    light: &Vector3<f64>,
+    ambient: f64,
+) {
+    ws.setups.clear();
+    ws.tris.clear();
+    let planes = planes(c);
+    let mut poly = std::mem::take(&mut ws.poly);
+    let mut tmp = std::mem::take(&mut ws.tmp);
+    let rt = cam_rot.transpose();
+    for inst in instances {
+        let mesh = &meshes[inst.mesh];
+        let rc = rt * inst.rot;
+        let tc = rt * (inst.trans - cam_trans);
+        // Frustum culling of the bounding sphere.
+        if inst.bound.is_finite() {
+            let culled = planes
+                .iter()
+                .any(|(n, off)| (n.dot(&tc) + off) / n.norm() < -inst.bound)
+                || tc.z - inst.bound > c.far;
+            if culled {
+                continue;
+            }
+        }
+        ws.cam.clear();
+        ws.inten.clear();
+        for (p, n) in mesh.positions.iter().zip(&mesh.normals) {
+            ws.cam.push(rc * p + tc);
+            let nw = inst.rot * n;
+            ws.inten
+                .push(ambient + (1.0 - ambient) * nw.dot(light).max(0.0));
+        }
+        for tri in &mesh.triangles {
+            let [i0, i1, i2] = tri.map(|i| i as usize);
+            let (p0, p1, p2) = (ws.cam[i0], ws.cam[i1], ws.cam[i2]);
+            let e1 = p1 - p0;
+            let e2 = p2 - p0;
+            let n = e1.cross(&e2);
+            let d = n.dot(&p0);
+            // Front-facing iff the camera (origin) is on the outer side: n . (0 - p0) > 0.
+            if !(d < 0.0) {
+                continue;
+            }
+            // Trivial reject / accept against the planes.
+            let mut all_in = true;
+            let mut out = false;
+            for (pn, off) in &planes {
+                let ins = [p0, p1, p2].map(|p| pn.dot(&p) + off >= 0.0);
+                if !ins[0] && !ins[1] && !ins[2] {
+                    out = true;
+                    break;
+                }
+                all_in &= ins[0] && ins[1] && ins[2];
+            }
+            if out {
+                continue;
+            }
+            poly.clear();
+            poly.extend_from_slice(&[p0, p1, p2]);
+            if !all_in {
+                for (pn, off) in &planes {
+                    clip(&poly, &mut tmp, pn, *off);
+                    std::mem::swap(&mut poly, &mut tmp);
+                    if poly.len() < 3 {
+                        break;
+                    }
+                }
+                if poly.len() < 3 {
+                    continue;
+                }
+            }
+            // Affine attribute functions of the pixel (u, v).
+            let wu = n.x / (c.fx * d);
+            let wv = n.y / (c.fy * d);
+            let wc = (n.z - n.x * c.cx / c.fx - n.y * c.cy / c.fy) / d;
+            let w = [wu, wv, wc];
+            let nn = n.dot(&n);
+            let b1 = e2.cross(&n) / nn;
+            let b2 = n.cross(&e1) / nn;
+            let affine = |a0: f64, a1: f64, a2: f64| -> [f64; 3] {
+                let g = b1 * (a1 - a0) + b2 * (a2 - a0);
+                let h = a0 - g.dot(&p0);
+                [
+                    g.x / c.fx + h * wu,
+                    g.y / c.fy + h * wv,
+                    g.z - g.x * c.cx / c.fx - g.y * c.cy / c.fy + h * wc,
+                ]
+            };
+            let (st0, st1, st2) = (mesh.st[i0], mesh.st[i1], mesh.st[i2]);
+            let setup_index = ws.setups.len() as u32;
+            ws.setups.push(Setup {
+                s: affine(st0[0], st1[0], st2[0]),
+                t: affine(st0[1], st1[1], st2[1]),
+                i: affine(ws.inten[i0], ws.inten[i1], ws.inten[i2]),
+                w,
+                color: inst.color,
+                texture: inst.texture,
+                id: inst.id,
+            });
+            // Project and snap, then fan.
+            let snap = |p: &Vector3<f64>| -> (i64, i64) {
+                let u = c.fx * p.x / p.z + c.cx;
+                let v = c.fy * p.y / p.z + c.cy;
+                (
+                    (u * SUB as f64).round() as i64,
+                    (v * SUB as f64).round() as i64,
+                )
+            };
+            let q0 = snap(&poly[0]);
+            for k in 1..poly.len() - 1 {
+                let (mut q1, mut q2) = (snap(&poly[k]), snap(&poly[k + 1]));
+                let area = (q1.0 - q0.0) * (q2.1 - q0.1) - (q1.1 - q0.1) * (q2.0 - q0.0);
+                if area == 0 {
+                    continue;
+                }
+                if area < 0 {
+                    std::mem::swap(&mut q1, &mut q2);
+                }
+                let vs = [q0, q1, q2];
+                let mut edge = [[0i64; 3]; 3];
+                for e in 0..3 {
+                    let (a, b) = (vs[e], vs[(e + 1) % 3]);
+                    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+                    // E(p) = dx (py - ay) - dy (px - ax), > 0 inside.
+                    let top_left = dy < 0 || (dy == 0 && dx > 0);
+                    edge[e] = [-dy, dx, dy * a.0 - dx * a.1 - if top_left { 0 } else { 1 }];
+                }
+                let minx = q0.0.min(q1.0).min(q2.0);
+                let maxx = q0.0.max(q1.0).max(q2.0);
+                let miny = q0.1.min(q1.1).min(q2.1);
+                let maxy = q0.1.max(q1.1).max(q2.1);
+                let x0 = (minx + SUB - 1).div_euclid(SUB).max(0);
+                let x1 = maxx.div_euclid(SUB).min(c.width as i64 - 1);
+                let y0 = (miny + SUB - 1).div_euclid(SUB).max(0);
+                let y1 = maxy.div_euclid(SUB).min(c.height as i64 - 1);
+                if x0 > x1 || y0 > y1 {
+                    continue;
+                }
+                ws.tris.push(RasterTri {
+                    edge,
+                    w,
+                    x0,
+                    x1,
+                    y0,
+                    y1,
+                    setup: setup_index,
+                });
+            }
+        }
+    }
+    ws.poly = poly;
+    ws.tmp = tmp;
+}
+
+/// Rasterise and shade the triangle list of [`setup`] into the images (row-major,
+/// `width * height` each). Pixels without a surface get `background`, depth `inf`, id 0.
+pub(crate) fn rasterise(
+    ws: &mut Workspace,
+    c: &Intrinsics,
+    textures: &[Texture],
+    background: [u8; 3],
+    rgb: &mut [[u8; 3]],
+    depth: &mut [f32],
+    ids: &mut [u32],
+) {
+    let n = c.width * c.height;
+    ws.wbuf.resize(n, 0.0);
+    ws.sid.resize(n, NONE);
+    let tris = &ws.tris;
+    let setups = &ws.setups;
+    let width = c.width;
+    let chunk = BAND_ROWS * width;
+    let w_far = 1.0 / c.far;
+    rgb.par_chunks_mut(chunk)
+        .zip(depth.par_chunks_mut(chunk))
+        .zip(ids.par_chunks_mut(chunk))
+        .zip(ws.wbuf.par_chunks_mut(chunk))
+        .zip(ws.sid.par_chunks_mut(chunk))
+        .enumerate()
+        .for_each(|(band, ((((rgb, depth), ids), wb), sb))| {
+            let ys = (band * BAND_ROWS) as i64;
+            let ye = ys + (sb.len() / width) as i64 - 1;
+            wb.fill(0.0);
+            sb.fill(NONE);
+            for tri in tris {
+                if tri.y1 < ys || tri.y0 > ye {
+                    continue;
+                }
+                let [e0, e1, e2] = tri.edge;
+                let px0 = tri.x0 * SUB;
+                for y in tri.y0.max(ys)..=tri.y1.min(ye) {
+                    let py = y * SUB;
+                    let mut a = e0[0] * px0 + e0[1] * py + e0[2];
+                    let mut b = e1[0] * px0 + e1[1] * py + e1[2];
+                    let mut d = e2[0] * px0 + e2[1] * py + e2[2];
+                    let (sa, sb_, sd) = (e0[0] * SUB, e1[0] * SUB, e2[0] * SUB);
+                    let row = (y - ys) as usize * width;
+                    let wy = tri.w[1] * y as f64 + tri.w[2];
+                    for x in tri.x0..=tri.x1 {
+                        if (a | b | d) >= 0 {
+                            let wv = tri.w[0] * x as f64 + wy;
+                            let k = row + x as usize;
+                            if wv > wb[k] && wv >= w_far {
+                                wb[k] = wv;
+                                sb[k] = tri.setup;
+                            }
+                        }
+                        a += sa;
+                        b += sb_;
+                        d += sd;
+                    }
+                }
+            }
+            // Deferred shading.
+            for (k, &s) in sb.iter().enumerate() {
+                if s == NONE {
+                    rgb[k] = background;
+                    depth[k] = f32::INFINITY;
+                    ids[k] = 0;
+                    continue;
+                }
+                let st = &setups[s as usize];
+                let x = (k % width) as f64;
+                let y = (ys as usize + k / width) as f64;
+                let w = st.w[0] * x + st.w[1] * y + st.w[2];
+                let inv = 1.0 / w;
+                let ss = (st.s[0] * x + st.s[1] * y + st.s[2]) * inv;
+                let tt = (st.t[0] * x + st.t[1] * y + st.t[2]) * inv;
+                let tex = &textures[st.texture as usize];
+                let texel = if tex.size() == 1 {
+                    tex.sample(0.0, 0.0, 0.0)
+                } else {
+                    // d(S/W)/du = (S_u - s W_u) / W.
+                    let dsu = (st.s[0] - ss * st.w[0]) * inv;
+                    let dsv = (st.s[1] - ss * st.w[1]) * inv;
+                    let dtu = (st.t[0] - tt * st.w[0]) * inv;
+                    let dtv = (st.t[1] - tt * st.w[1]) * inv;
+                    let fp = (dsu * dsu + dtu * dtu).max(dsv * dsv + dtv * dtv).sqrt();
+                    tex.sample(ss, tt, fp)
+                };
+                let inten = ((st.i[0] * x + st.i[1] * y + st.i[2]) * inv) as f32;
+                let mut out = [0u8; 3];
+                for ch in 0..3 {
+                    let v = st.color[ch] * texel[ch] * inten * 255.0;
+                    out[ch] = (v + 0.5).clamp(0.0, 255.0) as u8;
+                }
+                rgb[k] = out;
+                depth[k] = inv as f32;
+                ids[k] = st.id;
+            }
+        });
+}
