@@ -1,4 +1,5 @@
-//! `walkvision sim`: run a footstep plan on the simulated robot.
+//! `walkvision sim`: run a footstep plan on the simulated robot (`walkvision sim render`:
+//! the cameras' images, see `cmd_sim_render`).
 //!
 //! The pattern generator (`walk`) plans the walk from the robot's initial posture in the
 //! scene; the stabilizer closes the loop on the simulated F/T sensors and IMU (unless
@@ -35,9 +36,20 @@ use walk::{PlanSpec, WalkParams};
 
 use crate::plot::{Panel, Series, stacked_plots};
 
+/// Subcommands of `walkvision sim`.
+#[derive(clap::Subcommand, Debug)]
+pub enum SimCommand {
+    /// Render the scene's cameras (RGB, depth, ids, calibration) at one simulated time.
+    Render(crate::cmd_sim_render::Args),
+}
+
 /// Arguments of `walkvision sim`.
 #[derive(clap::Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct Args {
+    /// `render`: the cameras' images instead of a walk.
+    #[command(subcommand)]
+    command: Option<SimCommand>,
     /// Scene file.
     #[arg(
         long,
@@ -181,6 +193,9 @@ fn bisect(
 
 /// Run `walkvision sim`.
 pub fn run(a: Args) -> Result<()> {
+    if let Some(SimCommand::Render(r)) = a.command {
+        return crate::cmd_sim_render::run(r);
+    }
     let (scene, plan, params, seed) = load(&a)?;
     let mut cfg = ClosedLoopConfig {
         plan,

@@ -9,6 +9,7 @@ mod cmd_model;
 mod cmd_run;
 mod cmd_serve;
 mod cmd_sim;
+mod cmd_sim_render;
 mod cmd_step_over;
 mod cmd_walk;
 mod paths;

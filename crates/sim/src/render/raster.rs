@@ -373,6 +373,7 @@ pub(crate) fn rasterise(
             }
             // Deferred shading.
             for (k, &s) in sb.iter().enumerate() {
+                let (row, col) = (k / width, k - (k / width) * width);
                 if s == NONE {
                     rgb[k] = background;
                     depth[k] = f32::INFINITY;
@@ -380,8 +381,8 @@ pub(crate) fn rasterise(
                     continue;
                 }
                 let st = &setups[s as usize];
-                let x = (k % width) as f64;
-                let y = (ys as usize + k / width) as f64;
+                let x = col as f64;
+                let y = (ys as usize + row) as f64;
                 let w = st.w[0] * x + st.w[1] * y + st.w[2];
                 let inv = 1.0 / w;
                 let ss = (st.s[0] * x + st.s[1] * y + st.s[2]) * inv;

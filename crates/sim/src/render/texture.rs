@@ -193,8 +193,8 @@ impl Texture {
         let n = self.size >> level;
         let data = &self.levels[level];
         let mask = n - 1;
-        let x = s.rem_euclid(1.0) * n as f64 - 0.5;
-        let y = t.rem_euclid(1.0) * n as f64 - 0.5;
+        let x = (s - s.floor()) * n as f64 - 0.5;
+        let y = (t - t.floor()) * n as f64 - 0.5;
         let (xf, yf) = (x.floor(), y.floor());
         let (fx, fy) = ((x - xf) as f32, (y - yf) as f32);
         let x0 = (xf as i64 as usize).wrapping_add(n) & mask;
