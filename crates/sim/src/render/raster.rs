@@ -150,6 +150,7 @@ fn planes(c: &Intrinsics) -> [(Vector3<f64>, f64); 5] {
     ]
 }
 
+#[allow(clippy::too_many_arguments)]
 /// Build the triangle list of one view. `cam_rot`, `cam_trans`: the optical frame's pose
 /// in the world; `light`: unit vector towards the light (world).
 pub(crate) fn setup(
@@ -198,7 +199,7 @@ pub(crate) fn setup(
             let n = e1.cross(&e2);
             let d = n.dot(&p0);
             // Front-facing iff the camera (origin) is on the outer side: n . (0 - p0) > 0.
-            if !(d < 0.0) {
+            if d.is_nan() || d >= 0.0 {
                 continue;
             }
             // Trivial reject / accept against the planes.

@@ -299,7 +299,7 @@ fn wood(s: f64, t: f64, seed: u64) -> f64 {
     let u = (s + offset).rem_euclid(1.0);
     let tone = 0.85 + 0.3 * ((h >> 16) & 0xffff) as f64 / 65536.0;
     // Dark gaps between planks and at the (staggered) plank ends.
-    if v < 0.012 || v > 0.988 || !(0.003..=0.997).contains(&u) {
+    if !(0.012..=0.988).contains(&v) || !(0.003..=0.997).contains(&u) {
         return 0.3;
     }
     let warp = fbm(s, t, 4, 3, seed ^ 0x77);
