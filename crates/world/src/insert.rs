@@ -1,0 +1,677 @@
+//! Ray insertion: depth images and point clouds, 3-D DDA, per-frame key deduplication.
+
+use std::collections::HashMap;
+use std::ops::ControlFlow;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use rayon::prelude::*;
+
+use crate::map::{BLOCK_BITS, BLOCK_VOXELS, KEY_MAX, KEY_MIN, OccupancyMap, VoxelKey};
+use crate::WorldError;
+
+/// Pinhole intrinsics of a depth camera (pixels; the pixel `(u, v)` has its centre at
+/// integer coordinates, as in OpenCV and ROS `camera_info`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PinholeIntrinsics {
+    /// Focal length along the image x axis [px].
+    pub fx: f64,
+    /// Focal length along the image y axis [px].
+    pub fy: f64,
+    /// Principal point x [px].
+    pub cx: f64,
+    /// Principal point y [px].
+    pub cy: f64,
+}
+
+impl PinholeIntrinsics {
+    /// Checks that the focal lengths are finite and positive and the principal point finite.
+    pub fn validate(&self) -> Result<(), WorldError> {
+        for (name, value, positive) in [
+            ("fx", self.fx, true),
+            ("fy", self.fy, true),
+            ("cx", self.cx, false),
+            ("cy", self.cy, false),
+        ] {
+            if !value.is_finite() || (positive && value <= 0.0) {
+                return Err(WorldError::InvalidParameter { name, value });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A depth image: `depth[v * width + u]` is the z coordinate [m] of the point seen by pixel
+/// `(u, v)` in the camera's optical frame (x right, y down, z forward), the convention of TUM
+/// RGB-D and ROS depth images.
+///
+/// `0` and `±inf` mean "no reading" (ROS REP 117 uses `+inf` for no return and `-inf` for too
+/// close; neither says where a surface is). A `NaN` or a negative depth is a producer error and
+/// is refused with the pixel named: a 16-bit PNG cannot contain one, so it can only come from a
+/// broken float pipeline, and silently dropping it would hide the fault.
+#[derive(Clone, Copy, Debug)]
+pub struct DepthImage<'a> {
+    width: usize,
+    height: usize,
+    depth: &'a [f32],
+}
+
+impl<'a> DepthImage<'a> {
+    /// A depth image view; fails when `depth.len() != width * height`.
+    pub fn new(width: usize, height: usize, depth: &'a [f32]) -> Result<Self, WorldError> {
+        if width.checked_mul(height) != Some(depth.len()) {
+            return Err(WorldError::DepthSize {
+                width,
+                height,
+                len: depth.len(),
+            });
+        }
+        Ok(Self {
+            width,
+            height,
+            depth,
+        })
+    }
+
+    /// Width [px].
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Height [px].
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// The depth values, row-major.
+    pub fn data(&self) -> &'a [f32] {
+        self.depth
+    }
+}
+
+/// Options of one insertion.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InsertOptions {
+    /// Rays longer than this [m] are free up to this range and mark no occupied voxel
+    /// (OctoMap's `maxrange`); `None` = unlimited.
+    pub max_range: Option<f64>,
+}
+
+impl Default for InsertOptions {
+    fn default() -> Self {
+        Self {
+            max_range: Some(5.0),
+        }
+    }
+}
+
+/// What one insertion did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct InsertStats {
+    /// Rays cast (valid readings).
+    pub rays: usize,
+    /// Pixels without a reading (0 or infinite depth).
+    pub no_reading: usize,
+    /// Rays cut at the maximum range.
+    pub clipped: usize,
+    /// Distinct voxels updated as free.
+    pub free_voxels: usize,
+    /// Distinct voxels updated as occupied.
+    pub occupied_voxels: usize,
+    /// Whether the dense per-frame scratch was used (else the hashed one).
+    pub dense: bool,
+}
+
+/// Walks the voxels of the segment `from -> to` (in voxel units, i.e. metres divided by the
+/// resolution) with the 3-D DDA of Amanatides and Woo (1987), calling `visit(key, is_last)`
+/// for the start voxel and every voxel stepped into, the last being the end voxel. When the
+/// start and end voxels coincide, only `visit(start, true)` is called.
+///
+/// The number of steps along each axis is exactly `|end_key - start_key|` on that axis (an
+/// axis whose end key is reached is never stepped again), so the walk always ends in the end
+/// voxel, whatever the rounding of the crossing parameters.
+#[inline]
+pub(crate) fn walk_voxels<B>(
+    from: [f64; 3],
+    to: [f64; 3],
+    mut visit: impl FnMut([i32; 3], bool) -> ControlFlow<B>,
+) -> ControlFlow<B> {
+    let mut key = [0i32; 3];
+    let mut end = [0i32; 3];
+    let mut step = [0i32; 3];
+    let mut t_max = [f64::INFINITY; 3];
+    let mut t_delta = [f64::INFINITY; 3];
+    let mut remaining = 0u32;
+    for a in 0..3 {
+        key[a] = from[a].floor() as i32;
+        end[a] = to[a].floor() as i32;
+        let d = to[a] - from[a];
+        remaining += key[a].abs_diff(end[a]);
+        if end[a] > key[a] {
+            step[a] = 1;
+            t_delta[a] = 1.0 / d;
+            t_max[a] = (f64::from(key[a]) + 1.0 - from[a]) / d;
+        } else if end[a] < key[a] {
+            step[a] = -1;
+            t_delta[a] = -1.0 / d;
+            t_max[a] = (f64::from(key[a]) - from[a]) / d;
+        }
+    }
+    if remaining == 0 {
+        return visit(key, true);
+    }
+    visit(key, false)?;
+    while remaining > 0 {
+        let a = if t_max[0] <= t_max[1] {
+            if t_max[0] <= t_max[2] { 0 } else { 2 }
+        } else if t_max[1] <= t_max[2] {
+            1
+        } else {
+            2
+        };
+        key[a] += step[a];
+        t_max[a] = if key[a] == end[a] {
+            f64::INFINITY
+        } else {
+            t_max[a] + t_delta[a]
+        };
+        remaining -= 1;
+        visit(key, remaining == 0)?;
+    }
+    ControlFlow::Continue(())
+}
+
+/// One ray of a frame in voxel units: its end point and whether it was cut at the max range.
+#[derive(Clone, Copy, Debug)]
+struct Ray {
+    end: [f64; 3],
+    clipped: bool,
+}
+
+/// Workspace of insertions (the "data" of the model/data split): ray buffer and per-frame
+/// deduplication sets, sized by the first frames and reused.
+///
+/// Each frame's rays are cast in parallel (rayon) into a dense bit set over the frame's key
+/// bounding box (one "free" and one "occupied" bit per voxel, set with atomic operations).
+/// Because set union does not depend on order, the set and thus the map are the same whatever
+/// the number of threads. The bits are then applied block by block: occupied where the
+/// occupied bit is set (occupied wins, as in OctoMap's `computeUpdate`), free elsewhere, each
+/// voxel updated once per frame. When the bounding box exceeds the scratch limit (very long
+/// rays), a hashed key set is used instead, with the same result.
+#[derive(Debug)]
+pub struct Inserter {
+    rays: Vec<Ray>,
+    free_bits: Vec<AtomicU64>,
+    occ_bits: Vec<AtomicU64>,
+    scratch_limit: usize,
+    hashed: HashMap<VoxelKey, bool>,
+}
+
+impl Default for Inserter {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Default scratch limit: 2^27 voxels (2 x 16 MiB of bits), a 5 m ray range at 2.5 cm fits.
+const DEFAULT_SCRATCH_LIMIT: usize = 1 << 27;
+
+impl Inserter {
+    /// An empty workspace with the default scratch limit.
+    pub fn new() -> Self {
+        Self::with_scratch_limit(DEFAULT_SCRATCH_LIMIT)
+    }
+
+    /// A workspace whose dense scratch covers at most `voxels` voxels (0 = always hashed).
+    pub fn with_scratch_limit(voxels: usize) -> Self {
+        Self {
+            rays: Vec::new(),
+            free_bits: Vec::new(),
+            occ_bits: Vec::new(),
+            scratch_limit: voxels,
+            hashed: HashMap::new(),
+        }
+    }
+
+    /// Inserts a depth image seen from `world_from_camera` (the pose of the optical frame:
+    /// x right, y down, z forward).
+    pub fn insert_depth(
+        &mut self,
+        map: &mut OccupancyMap,
+        depth: &DepthImage<'_>,
+        intrinsics: &PinholeIntrinsics,
+        world_from_camera: &Isometry3<f64>,
+        options: &InsertOptions,
+    ) -> Result<InsertStats, WorldError> {
+        intrinsics.validate()?;
+        check_pose(world_from_camera)?;
+        let max_range = check_range(options)?;
+        if let Some(i) = depth.depth.iter().position(|d| d.is_nan() || *d < 0.0) {
+            return Err(WorldError::InvalidDepth {
+                u: i % depth.width,
+                v: i / depth.width,
+                value: depth.depth[i],
+            });
+        }
+        let inv = 1.0 / map.resolution();
+        let origin = world_from_camera.translation.vector;
+        let rot = *world_from_camera.rotation.to_rotation_matrix().matrix();
+        let w = depth.width;
+        let mut rays = std::mem::take(&mut self.rays);
+        rays.clear();
+        let no_reading = depth
+            .depth
+            .iter()
+            .filter(|d| **d == 0.0 || d.is_infinite())
+            .count();
+        rays.reserve(depth.depth.len() - no_reading);
+        for (i, &d) in depth.depth.iter().enumerate() {
+            if d == 0.0 || d.is_infinite() {
+                continue;
+            }
+            let d = f64::from(d);
+            let (u, v) = ((i % w) as f64, (i / w) as f64);
+            let p_cam = Vector3::new(
+                (u - intrinsics.cx) / intrinsics.fx * d,
+                (v - intrinsics.cy) / intrinsics.fy * d,
+                d,
+            );
+            rays.push(make_ray(&(rot * p_cam), &origin, max_range, inv));
+        }
+        let result = self.cast(map, &origin, &rays, no_reading);
+        self.rays = rays;
+        result
+    }
+
+    /// Inserts a point cloud given in the sensor frame, the sensor at `world_from_sensor`.
+    /// A non-finite coordinate is refused with the point's index.
+    pub fn insert_points(
+        &mut self,
+        map: &mut OccupancyMap,
+        points_sensor: &[Point3<f64>],
+        world_from_sensor: &Isometry3<f64>,
+        options: &InsertOptions,
+    ) -> Result<InsertStats, WorldError> {
+        check_pose(world_from_sensor)?;
+        let max_range = check_range(options)?;
+        if let Some(i) = points_sensor
+            .iter()
+            .position(|p| !p.coords.iter().all(|c| c.is_finite()))
+        {
+            return Err(WorldError::InvalidPoint {
+                index: i,
+                point: [points_sensor[i].x, points_sensor[i].y, points_sensor[i].z],
+            });
+        }
+        let inv = 1.0 / map.resolution();
+        let origin = world_from_sensor.translation.vector;
+        let rot = *world_from_sensor.rotation.to_rotation_matrix().matrix();
+        let mut rays = std::mem::take(&mut self.rays);
+        rays.clear();
+        rays.extend(
+            points_sensor
+                .iter()
+                .map(|p| make_ray(&(rot * p.coords), &origin, max_range, inv)),
+        );
+        let result = self.cast(map, &origin, &rays, 0);
+        self.rays = rays;
+        result
+    }
+
+    fn cast(
+        &mut self,
+        map: &mut OccupancyMap,
+        origin: &Vector3<f64>,
+        rays: &[Ray],
+        no_reading: usize,
+    ) -> Result<InsertStats, WorldError> {
+        let inv = 1.0 / map.resolution();
+        let o = [origin.x * inv, origin.y * inv, origin.z * inv];
+        // Key bounds of the frame (origin and every end point).
+        let mut lo = o.map(|c| c.floor());
+        let mut hi = lo;
+        for r in rays {
+            for a in 0..3 {
+                let k = r.end[a].floor();
+                lo[a] = lo[a].min(k);
+                hi[a] = hi[a].max(k);
+            }
+        }
+        for a in 0..3 {
+            if lo[a] < f64::from(KEY_MIN) || hi[a] > f64::from(KEY_MAX) {
+                return Err(WorldError::OutOfRange {
+                    coordinate: if lo[a] < f64::from(KEY_MIN) { lo[a] } else { hi[a] }
+                        * map.resolution(),
+                });
+            }
+        }
+        let mut stats = InsertStats {
+            rays: rays.len(),
+            no_reading,
+            clipped: rays.iter().filter(|r| r.clipped).count(),
+            ..InsertStats::default()
+        };
+        if rays.is_empty() {
+            return Ok(stats);
+        }
+        // Dense scratch over whole blocks.
+        let b_lo = lo.map(|c| (c as i32) >> BLOCK_BITS);
+        let b_hi = hi.map(|c| (c as i32) >> BLOCK_BITS);
+        let nb = [0, 1, 2].map(|a| (b_hi[a] - b_lo[a] + 1) as usize);
+        let voxels = nb[0]
+            .checked_mul(nb[1])
+            .and_then(|n| n.checked_mul(nb[2]))
+            .and_then(|n| n.checked_mul(BLOCK_VOXELS));
+        match voxels {
+            Some(n) if n <= self.scratch_limit => {
+                stats.dense = true;
+                let grid = ScratchGrid {
+                    b_lo,
+                    nb,
+                };
+                self.cast_dense(map, o, rays, &grid, n, &mut stats);
+            }
+            _ => self.cast_hashed(map, o, rays, &mut stats),
+        }
+        Ok(stats)
+    }
+
+    fn cast_dense(
+        &mut self,
+        map: &mut OccupancyMap,
+        o: [f64; 3],
+        rays: &[Ray],
+        grid: &ScratchGrid,
+        voxels: usize,
+        stats: &mut InsertStats,
+    ) {
+        let words = voxels / 64;
+        if self.free_bits.len() < words {
+            self.free_bits.resize_with(words, || AtomicU64::new(0));
+            self.occ_bits.resize_with(words, || AtomicU64::new(0));
+        }
+        let free = &self.free_bits[..words];
+        let occ = &self.occ_bits[..words];
+        rays.par_chunks(2048).for_each(|chunk| {
+            for r in chunk {
+                let _ = walk_voxels::<()>(o, r.end, |k, last| {
+                    let i = grid.index(k);
+                    let (w, bit) = (i / 64, 1u64 << (i % 64));
+                    let set = if last && !r.clipped { &occ[w] } else { &free[w] };
+                    if !(last && r.clipped) && set.load(Ordering::Relaxed) & bit == 0 {
+                        set.fetch_or(bit, Ordering::Relaxed);
+                    }
+                    ControlFlow::Continue(())
+                });
+            }
+        });
+        // Apply block by block (8 words per block), clearing the scratch as we go.
+        let words_per_block = BLOCK_VOXELS / 64;
+        let model = map.model;
+        for blk in 0..words / words_per_block {
+            let ws = blk * words_per_block..(blk + 1) * words_per_block;
+            let any = ws.clone().any(|w| {
+                free[w].load(Ordering::Relaxed) | occ[w].load(Ordering::Relaxed) != 0
+            });
+            if !any {
+                continue;
+            }
+            let bi = map.block_mut_index(grid.block_coord(blk));
+            let block = &mut map.blocks[bi];
+            for (j, w) in ws.enumerate() {
+                let f = free[w].swap(0, Ordering::Relaxed);
+                let oc = occ[w].swap(0, Ordering::Relaxed);
+                let mut bits = f | oc;
+                while bits != 0 {
+                    let t = bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    let occupied = oc & (1 << t) != 0;
+                    let v = &mut block[j * 64 + t];
+                    *v = model.update(*v, occupied);
+                    if occupied {
+                        stats.occupied_voxels += 1;
+                    } else {
+                        stats.free_voxels += 1;
+                    }
+                }
+            }
+        }
+    }
+
+    fn cast_hashed(
+        &mut self,
+        map: &mut OccupancyMap,
+        o: [f64; 3],
+        rays: &[Ray],
+        stats: &mut InsertStats,
+    ) {
+        let set = &mut self.hashed;
+        set.clear();
+        for r in rays {
+            let _ = walk_voxels::<()>(o, r.end, |k, last| {
+                let key = VoxelKey::new(k[0], k[1], k[2]);
+                if last && !r.clipped {
+                    set.insert(key, true);
+                } else if !last {
+                    set.entry(key).or_insert(false);
+                }
+                ControlFlow::Continue(())
+            });
+        }
+        for (&k, &occupied) in set.iter() {
+            map.update(k, occupied);
+            if occupied {
+                stats.occupied_voxels += 1;
+            } else {
+                stats.free_voxels += 1;
+            }
+        }
+        set.clear();
+    }
+}
+
+/// Block-major layout of the dense scratch: `index = block * 512 + in-block index`.
+struct ScratchGrid {
+    b_lo: [i32; 3],
+    nb: [usize; 3],
+}
+
+impl ScratchGrid {
+    #[inline]
+    fn index(&self, k: [i32; 3]) -> usize {
+        let m = (1 << BLOCK_BITS) - 1;
+        let bx = ((k[0] >> BLOCK_BITS) - self.b_lo[0]) as usize;
+        let by = ((k[1] >> BLOCK_BITS) - self.b_lo[1]) as usize;
+        let bz = ((k[2] >> BLOCK_BITS) - self.b_lo[2]) as usize;
+        let b = bx + self.nb[0] * (by + self.nb[1] * bz);
+        (b << (3 * BLOCK_BITS))
+            | (k[0] & m) as usize
+            | (((k[1] & m) as usize) << BLOCK_BITS)
+            | (((k[2] & m) as usize) << (2 * BLOCK_BITS))
+    }
+
+    #[inline]
+    fn block_coord(&self, b: usize) -> [i32; 3] {
+        let bx = b % self.nb[0];
+        let by = (b / self.nb[0]) % self.nb[1];
+        let bz = b / (self.nb[0] * self.nb[1]);
+        [
+            self.b_lo[0] + bx as i32,
+            self.b_lo[1] + by as i32,
+            self.b_lo[2] + bz as i32,
+        ]
+    }
+}
+
+fn make_ray(
+    ray_world: &Vector3<f64>,
+    origin: &Vector3<f64>,
+    max_range: Option<f64>,
+    inv: f64,
+) -> Ray {
+    let len = ray_world.norm();
+    let (v, clipped) = match max_range {
+        Some(r) if len > r => (ray_world * (r / len), true),
+        _ => (*ray_world, false),
+    };
+    let end = origin + v;
+    Ray {
+        end: [end.x * inv, end.y * inv, end.z * inv],
+        clipped,
+    }
+}
+
+fn check_pose(pose: &Isometry3<f64>) -> Result<(), WorldError> {
+    let t = pose.translation.vector;
+    let q = pose.rotation.coords;
+    if t.iter().chain(q.iter()).all(|c| c.is_finite()) {
+        Ok(())
+    } else {
+        Err(WorldError::InvalidPose {
+            translation: [t.x, t.y, t.z],
+        })
+    }
+}
+
+fn check_range(options: &InsertOptions) -> Result<Option<f64>, WorldError> {
+    match options.max_range {
+        Some(r) if !(r.is_finite() && r > 0.0) => Err(WorldError::InvalidParameter {
+            name: "max_range",
+            value: r,
+        }),
+        r => Ok(r),
+    }
+}
+
+/// The voxel keys of the segment `from -> to` [m] in traversal order, end voxel included.
+pub fn ray_keys(map: &OccupancyMap, from: &Point3<f64>, to: &Point3<f64>) -> Vec<VoxelKey> {
+    let inv = 1.0 / map.resolution();
+    let mut keys = Vec::new();
+    let _ = walk_voxels::<()>(
+        [from.x * inv, from.y * inv, from.z * inv],
+        [to.x * inv, to.y * inv, to.z * inv],
+        |k, _| {
+            keys.push(VoxelKey::new(k[0], k[1], k[2]));
+            ControlFlow::Continue(())
+        },
+    );
+    keys
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::map::{MapParams, Occupancy};
+    use proptest::prelude::*;
+
+    fn keys(from: [f64; 3], to: [f64; 3]) -> Vec<[i32; 3]> {
+        let mut v = Vec::new();
+        let _ = walk_voxels::<()>(from, to, |k, _| {
+            v.push(k);
+            ControlFlow::Continue(())
+        });
+        v
+    }
+
+    #[test]
+    fn axis_ray_visits_each_voxel_once() {
+        let k = keys([0.5, 0.5, 0.5], [4.5, 0.5, 0.5]);
+        assert_eq!(k, (0..=4).map(|x| [x, 0, 0]).collect::<Vec<_>>());
+        let k = keys([0.5, 0.5, 0.5], [-2.5, 0.5, 0.5]);
+        assert_eq!(k, (-3..=0).rev().map(|x| [x, 0, 0]).collect::<Vec<_>>());
+        assert_eq!(keys([0.2, 0.3, 0.4], [0.7, 0.1, 0.9]), vec![[0, 0, 0]]);
+    }
+
+    proptest! {
+        /// Consecutive voxels are face neighbours, the walk ends in the end voxel, and every
+        /// voxel visited is crossed by the segment (its slab intervals overlap).
+        #[test]
+        fn dda_is_a_connected_exact_cover(
+            a in proptest::array::uniform3(-20.0f64..20.0),
+            b in proptest::array::uniform3(-20.0f64..20.0),
+        ) {
+            let k = keys(a, b);
+            prop_assert_eq!(k[0], a.map(|c| c.floor() as i32));
+            prop_assert_eq!(*k.last().unwrap(), b.map(|c| c.floor() as i32));
+            for w in k.windows(2) {
+                let d: i32 = (0..3).map(|i| (w[1][i] - w[0][i]).abs()).sum();
+                prop_assert_eq!(d, 1);
+            }
+            for v in &k {
+                let (mut t0, mut t1) = (0.0f64, 1.0f64);
+                for i in 0..3 {
+                    let d = b[i] - a[i];
+                    let (lo, hi) = (f64::from(v[i]), f64::from(v[i]) + 1.0);
+                    if d.abs() < 1e-12 {
+                        prop_assert!(a[i] >= lo - 1e-9 && a[i] <= hi + 1e-9);
+                    } else {
+                        let (s0, s1) = ((lo - a[i]) / d, (hi - a[i]) / d);
+                        t0 = t0.max(s0.min(s1));
+                        t1 = t1.min(s0.max(s1));
+                    }
+                }
+                prop_assert!(t0 <= t1 + 1e-9, "voxel {:?} not on segment", v);
+            }
+        }
+    }
+
+    #[test]
+    fn occupied_wins_over_free_within_a_frame() {
+        // Two rays: one ends in voxel V, the other passes through V further on.
+        let mut map = OccupancyMap::new(MapParams::with_resolution(0.1)).unwrap();
+        let pts = [Point3::new(0.55, 0.05, 0.05), Point3::new(1.05, 0.05, 0.05)];
+        let pose = Isometry3::translation(0.05, 0.0, 0.0);
+        let mut ins = Inserter::new();
+        let s = ins
+            .insert_points(&mut map, &pts, &pose, &InsertOptions::default())
+            .unwrap();
+        assert_eq!(s.occupied_voxels, 2);
+        let k = map.key_of(&Point3::new(0.65, 0.05, 0.05)).unwrap();
+        assert_eq!(map.state(k), Occupancy::Occupied);
+        assert_eq!(map.log_odds(k), Some(map.model.hit));
+        let f = map.key_of(&Point3::new(0.45, 0.05, 0.05)).unwrap();
+        assert_eq!(map.log_odds(f), Some(map.model.miss));
+    }
+
+    #[test]
+    fn clipped_rays_are_free_only() {
+        let mut map = OccupancyMap::new(MapParams::with_resolution(0.1)).unwrap();
+        let pts = [Point3::new(10.0, 0.05, 0.05)];
+        let mut ins = Inserter::new();
+        let opts = InsertOptions {
+            max_range: Some(1.0),
+        };
+        let s = ins
+            .insert_points(&mut map, &pts, &Isometry3::identity(), &opts)
+            .unwrap();
+        assert_eq!((s.clipped, s.occupied_voxels), (1, 0));
+        assert_eq!(map.state_at(&Point3::new(0.55, 0.05, 0.05)), Occupancy::Free);
+        assert_eq!(map.state_at(&Point3::new(1.5, 0.05, 0.05)), Occupancy::Unknown);
+    }
+
+    #[test]
+    fn nan_depth_is_refused_with_its_pixel() {
+        let mut map = OccupancyMap::new(MapParams::default()).unwrap();
+        let mut d = vec![1.0f32; 12];
+        d[7] = f32::NAN;
+        let img = DepthImage::new(4, 3, &d).unwrap();
+        let k = PinholeIntrinsics {
+            fx: 10.0,
+            fy: 10.0,
+            cx: 2.0,
+            cy: 1.5,
+        };
+        let e = Inserter::new()
+            .insert_depth(
+                &mut map,
+                &img,
+                &k,
+                &Isometry3::identity(),
+                &InsertOptions::default(),
+            )
+            .unwrap_err();
+        assert!(e.to_string().contains("(3, 1)"), "{e}");
+        assert!(map.is_empty());
+        assert!(DepthImage::new(4, 4, &d).is_err());
+    }
+}
