@@ -161,22 +161,25 @@ pub(crate) fn walk_voxels<B>(
         return visit(key, true);
     }
     visit(key, false)?;
+    // The state in locals (not arrays indexed by the axis) keeps it in registers.
+    let [mut kx, mut ky, mut kz] = key;
+    let [mut tx, mut ty, mut tz] = t_max;
+    let [ex, ey, ez] = end;
+    let [sx, sy, sz] = step;
+    let [dx, dy, dz] = t_delta;
     while remaining > 0 {
-        let a = if t_max[0] <= t_max[1] {
-            if t_max[0] <= t_max[2] { 0 } else { 2 }
-        } else if t_max[1] <= t_max[2] {
-            1
+        if tx <= ty && tx <= tz {
+            kx += sx;
+            tx = if kx == ex { f64::INFINITY } else { tx + dx };
+        } else if ty <= tz {
+            ky += sy;
+            ty = if ky == ey { f64::INFINITY } else { ty + dy };
         } else {
-            2
-        };
-        key[a] += step[a];
-        t_max[a] = if key[a] == end[a] {
-            f64::INFINITY
-        } else {
-            t_max[a] + t_delta[a]
-        };
+            kz += sz;
+            tz = if kz == ez { f64::INFINITY } else { tz + dz };
+        }
         remaining -= 1;
-        visit(key, remaining == 0)?;
+        visit([kx, ky, kz], remaining == 0)?;
     }
     ControlFlow::Continue(())
 }
@@ -394,15 +397,7 @@ impl Inserter {
         let occ = &self.occ_bits[..words];
         rays.par_chunks(2048).for_each(|chunk| {
             for r in chunk {
-                let _ = walk_voxels::<()>(o, r.end, |k, last| {
-                    let i = grid.index(k);
-                    let (w, bit) = (i / 64, 1u64 << (i % 64));
-                    let set = if last && !r.clipped { &occ[w] } else { &free[w] };
-                    if !(last && r.clipped) && set.load(Ordering::Relaxed) & bit == 0 {
-                        set.fetch_or(bit, Ordering::Relaxed);
-                    }
-                    ControlFlow::Continue(())
-                });
+                mark_ray(o, r, grid, free, occ);
             }
         });
         // Apply block by block (8 words per block), clearing the scratch as we go.
@@ -470,6 +465,82 @@ impl Inserter {
     }
 }
 
+/// Sets the scratch bits of one ray: the same walk as [`walk_voxels`] (the dedup tests
+/// compare the two paths), specialised so that the scratch index is updated per axis.
+#[inline]
+fn mark_ray(o: [f64; 3], r: &Ray, grid: &ScratchGrid, free: &[AtomicU64], occ: &[AtomicU64]) {
+    #[inline(always)]
+    fn set(bits: &[AtomicU64], i: usize) {
+        let (w, bit) = (i >> 6, 1u64 << (i & 63));
+        if bits[w].load(Ordering::Relaxed) & bit == 0 {
+            bits[w].fetch_or(bit, Ordering::Relaxed);
+        }
+    }
+    let mut key = [0i32; 3];
+    let mut end = [0i32; 3];
+    let mut step = [0i32; 3];
+    let mut t_max = [f64::INFINITY; 3];
+    let mut t_delta = [f64::INFINITY; 3];
+    let mut remaining = 0u32;
+    for a in 0..3 {
+        key[a] = o[a].floor() as i32;
+        end[a] = r.end[a].floor() as i32;
+        let d = r.end[a] - o[a];
+        remaining += key[a].abs_diff(end[a]);
+        if end[a] > key[a] {
+            step[a] = 1;
+            t_delta[a] = 1.0 / d;
+            t_max[a] = (f64::from(key[a]) + 1.0 - o[a]) / d;
+        } else if end[a] < key[a] {
+            step[a] = -1;
+            t_delta[a] = -1.0 / d;
+            t_max[a] = (f64::from(key[a]) - o[a]) / d;
+        }
+    }
+    let last = |i: usize| {
+        if !r.clipped {
+            set(occ, i);
+        }
+    };
+    if remaining == 0 {
+        last(grid.index(key));
+        return;
+    }
+    set(free, grid.index(key));
+    let [mut kx, mut ky, mut kz] = key;
+    let [mut tx, mut ty, mut tz] = t_max;
+    let [ex, ey, ez] = end;
+    let [sx, sy, sz] = step;
+    let [dx, dy, dz] = t_delta;
+    let (mut ox, mut oy, mut oz) = (grid.off_x(kx), grid.off_y(ky), grid.off_z(kz));
+    while remaining > 1 {
+        if tx <= ty && tx <= tz {
+            kx += sx;
+            tx = if kx == ex { f64::INFINITY } else { tx + dx };
+            ox = grid.off_x(kx);
+        } else if ty <= tz {
+            ky += sy;
+            ty = if ky == ey { f64::INFINITY } else { ty + dy };
+            oy = grid.off_y(ky);
+        } else {
+            kz += sz;
+            tz = if kz == ez { f64::INFINITY } else { tz + dz };
+            oz = grid.off_z(kz);
+        }
+        remaining -= 1;
+        set(free, ox + oy + oz);
+    }
+    // The last step enters the end voxel.
+    if tx <= ty && tx <= tz {
+        kx += sx;
+    } else if ty <= tz {
+        ky += sy;
+    } else {
+        kz += sz;
+    }
+    last(grid.index([kx, ky, kz]));
+}
+
 /// Block-major layout of the dense scratch: `index = block * 512 + in-block index`.
 struct ScratchGrid {
     b_lo: [i32; 3],
@@ -488,6 +559,27 @@ impl ScratchGrid {
             | (k[0] & m) as usize
             | (((k[1] & m) as usize) << BLOCK_BITS)
             | (((k[2] & m) as usize) << (2 * BLOCK_BITS))
+    }
+
+    /// The x part of [`Self::index`].
+    #[inline(always)]
+    fn off_x(&self, k: i32) -> usize {
+        ((((k >> BLOCK_BITS) - self.b_lo[0]) as usize) << (3 * BLOCK_BITS)) | (k & 7) as usize
+    }
+
+    /// The y part of [`Self::index`].
+    #[inline(always)]
+    fn off_y(&self, k: i32) -> usize {
+        ((((k >> BLOCK_BITS) - self.b_lo[1]) as usize * self.nb[0]) << (3 * BLOCK_BITS))
+            | (((k & 7) as usize) << BLOCK_BITS)
+    }
+
+    /// The z part of [`Self::index`].
+    #[inline(always)]
+    fn off_z(&self, k: i32) -> usize {
+        ((((k >> BLOCK_BITS) - self.b_lo[2]) as usize * self.nb[0] * self.nb[1])
+            << (3 * BLOCK_BITS))
+            | (((k & 7) as usize) << (2 * BLOCK_BITS))
     }
 
     #[inline]
