@@ -2,7 +2,7 @@
 //! with the dense per-frame bit set (default) and with the hashed key set; and writing the
 //! resulting map as a `.bt`.
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use world::{DepthImage, InsertOptions, Inserter, MapParams, OccupancyMap};
 
@@ -27,21 +27,34 @@ fn bench(c: &mut Criterion) {
     g.bench_function("dense_bitset", |b| {
         b.iter(|| {
             let mut map = OccupancyMap::new(MapParams::default()).expect("map");
-            black_box(ins.insert_depth(&mut map, &img, &k, &pose, &opts).expect("insert"))
+            black_box(
+                ins.insert_depth(&mut map, &img, &k, &pose, &opts)
+                    .expect("insert"),
+            )
         })
     });
     // Second frame into an existing map (blocks already allocated).
     let mut map = OccupancyMap::new(MapParams::default()).expect("map");
-    ins.insert_depth(&mut map, &img, &k, &pose, &opts).expect("insert");
+    ins.insert_depth(&mut map, &img, &k, &pose, &opts)
+        .expect("insert");
     g.bench_function("dense_bitset_existing_map", |b| {
-        b.iter(|| black_box(ins.insert_depth(&mut map, &img, &k, &pose, &opts).expect("insert")))
+        b.iter(|| {
+            black_box(
+                ins.insert_depth(&mut map, &img, &k, &pose, &opts)
+                    .expect("insert"),
+            )
+        })
     });
     let mut hashed = Inserter::with_scratch_limit(0);
     g.sample_size(10);
     g.bench_function("hashed_keyset", |b| {
         b.iter(|| {
             let mut map = OccupancyMap::new(MapParams::default()).expect("map");
-            black_box(hashed.insert_depth(&mut map, &img, &k, &pose, &opts).expect("insert"))
+            black_box(
+                hashed
+                    .insert_depth(&mut map, &img, &k, &pose, &opts)
+                    .expect("insert"),
+            )
         })
     });
     g.finish();

@@ -29,7 +29,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Points in the camera frame, for the point-cloud path (same rays as the depth image).
     let mut points_cam = Vec::with_capacity(depth.len());
     for (i, &d) in depth.iter().enumerate() {
-        let (u, v, d) = ((i % room_scene::W) as f64, (i / room_scene::W) as f64, f64::from(d));
+        let (u, v, d) = (
+            (i % room_scene::W) as f64,
+            (i / room_scene::W) as f64,
+            f64::from(d),
+        );
         points_cam.push(Point3::new((u - k.cx) / k.fx * d, (v - k.cy) / k.fy * d, d));
     }
     let within: Vec<Point3<f64>> = points_cam
@@ -72,7 +76,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     f.flush()?;
-    world::write_bt(&cloud_map, std::io::BufWriter::new(std::fs::File::create(out.join("ours.bt"))?))?;
+    world::write_bt(
+        &cloud_map,
+        std::io::BufWriter::new(std::fs::File::create(out.join("ours.bt"))?),
+    )?;
     world::write_ply(
         &cloud_map,
         world::PlyFormat::Ascii,

@@ -24,8 +24,8 @@
 
 use std::io::{BufRead, Write};
 
-use crate::map::{MapParams, Occupancy, OccupancyMap, VoxelKey, KEY_MIN};
 use crate::WorldError;
+use crate::map::{KEY_MIN, MapParams, Occupancy, OccupancyMap, VoxelKey};
 
 /// The first line of every `.bt` file.
 pub const BT_HEADER: &str = "# Octomap OcTree binary file";
@@ -101,9 +101,8 @@ fn encode(voxels: &[(u64, bool)], level: u32, out: &mut Vec<u8>, stats: &mut Tre
             rest = &rest[n..];
         }
     }
-    let uniform = kinds[0] != Child::None
-        && kinds[0] != Child::Inner
-        && kinds.iter().all(|k| *k == kinds[0]);
+    let uniform =
+        kinds[0] != Child::None && kinds[0] != Child::Inner && kinds.iter().all(|k| *k == kinds[0]);
     if uniform && level < TREE_DEPTH {
         // Prune: the eight equal leaves become one leaf (they wrote no bytes).
         out.truncate(at);
@@ -176,18 +175,22 @@ pub fn read_bt(mut r: impl BufRead, max_voxels: usize) -> Result<OccupancyMap, W
             Some("id") => id = tokens.next().map(str::to_owned),
             Some("size") => {
                 let s = tokens.next().unwrap_or("");
-                size = Some(s.parse::<usize>().map_err(|_| {
-                    WorldError::BadBt(format!("size {s:?} is not a node count"))
-                })?);
+                size =
+                    Some(s.parse::<usize>().map_err(|_| {
+                        WorldError::BadBt(format!("size {s:?} is not a node count"))
+                    })?);
             }
             Some("res") => {
                 let s = tokens.next().unwrap_or("");
-                res = Some(s.parse::<f64>().map_err(|_| {
-                    WorldError::BadBt(format!("res {s:?} is not a number"))
-                })?);
+                res = Some(
+                    s.parse::<f64>()
+                        .map_err(|_| WorldError::BadBt(format!("res {s:?} is not a number")))?,
+                );
             }
             Some(other) => {
-                return Err(WorldError::BadBt(format!("unknown header keyword {other:?}")));
+                return Err(WorldError::BadBt(format!(
+                    "unknown header keyword {other:?}"
+                )));
             }
         }
     }
@@ -240,7 +243,12 @@ struct NodeReader<'a> {
 
 impl NodeReader<'_> {
     /// Reads the node at `depth` whose keys (OctoMap's, unsigned) start at `base`.
-    fn node(&mut self, map: &mut OccupancyMap, base: [u32; 3], depth: u32) -> Result<(), WorldError> {
+    fn node(
+        &mut self,
+        map: &mut OccupancyMap,
+        base: [u32; 3],
+        depth: u32,
+    ) -> Result<(), WorldError> {
         if depth >= TREE_DEPTH {
             return Err(WorldError::BadBt(format!(
                 "inner node at depth {depth}, below the 16 levels of a tree"
@@ -273,7 +281,11 @@ impl NodeReader<'_> {
                             self.max_voxels
                         )));
                     }
-                    let v = if occupied { map.model.max } else { map.model.min };
+                    let v = if occupied {
+                        map.model.max
+                    } else {
+                        map.model.min
+                    };
                     for z in 0..half {
                         for y in 0..half {
                             for x in 0..half {
@@ -319,7 +331,13 @@ mod tests {
         let m = map_with(&[(VoxelKey::new(0, 0, 0), true)]);
         let mut buf = Vec::new();
         let s = write_bt(&m, &mut buf).unwrap();
-        assert_eq!(s, TreeStats { nodes: 17, leaves: 1 });
+        assert_eq!(
+            s,
+            TreeStats {
+                nodes: 17,
+                leaves: 1
+            }
+        );
         let text = String::from_utf8_lossy(&buf);
         assert!(text.starts_with(BT_HEADER));
         assert!(text.contains("size 17\nres 0.1\ndata\n"));
@@ -339,12 +357,24 @@ mod tests {
         }
         let m = map_with(&v);
         let s = tree_stats(&m);
-        assert_eq!(s, TreeStats { nodes: 16, leaves: 1 });
+        assert_eq!(
+            s,
+            TreeStats {
+                nodes: 16,
+                leaves: 1
+            }
+        );
         // One different sibling: no pruning.
         let mut v2 = v.clone();
         v2[3].1 = true;
         let m2 = map_with(&v2);
-        assert_eq!(tree_stats(&m2), TreeStats { nodes: 24, leaves: 8 });
+        assert_eq!(
+            tree_stats(&m2),
+            TreeStats {
+                nodes: 24,
+                leaves: 8
+            }
+        );
         let mut buf = Vec::new();
         write_bt(&m, &mut buf).unwrap();
         let back = read_bt(&buf[..], DEFAULT_MAX_READ_VOXELS).unwrap();
@@ -362,11 +392,21 @@ mod tests {
         assert!(e.to_string().contains("truncated"), "{e}");
         let mut extra = buf.clone();
         extra.push(0);
-        assert!(read_bt(&extra[..], 1000).unwrap_err().to_string().contains("after"));
+        assert!(
+            read_bt(&extra[..], 1000)
+                .unwrap_err()
+                .to_string()
+                .contains("after")
+        );
         let mut renamed = buf.clone();
         let at = renamed.windows(9).position(|w| w == b"id OcTree").unwrap();
         renamed.splice(at..at + 9, b"id Foo".iter().copied());
-        assert!(read_bt(&renamed[..], 1000).unwrap_err().to_string().contains("Foo"));
+        assert!(
+            read_bt(&renamed[..], 1000)
+                .unwrap_err()
+                .to_string()
+                .contains("Foo")
+        );
         assert!(read_bt(&b"hello\n"[..], 1000).is_err());
     }
 }

@@ -2,9 +2,9 @@
 
 use std::io::Write;
 
+use crate::WorldError;
 use crate::map::{Occupancy, OccupancyMap};
 use crate::query::Grid2d;
-use crate::WorldError;
 
 /// PLY encoding.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -25,9 +25,9 @@ pub fn write_ply(
     mut w: impl Write,
 ) -> Result<usize, WorldError> {
     let keys = map.occupied_keys();
-    let (zlo, zhi) = keys
-        .iter()
-        .fold((i32::MAX, i32::MIN), |(lo, hi), k| (lo.min(k.z), hi.max(k.z)));
+    let (zlo, zhi) = keys.iter().fold((i32::MAX, i32::MIN), |(lo, hi), k| {
+        (lo.min(k.z), hi.max(k.z))
+    });
     let fmt = match format {
         PlyFormat::Ascii => "ascii",
         PlyFormat::BinaryLittleEndian => "binary_little_endian",
@@ -106,7 +106,9 @@ pub fn grid_png(grid: &Grid2d) -> Result<Vec<u8>, WorldError> {
         let mut enc = png::Encoder::new(&mut out, w, h);
         enc.set_color(png::ColorType::Grayscale);
         enc.set_depth(png::BitDepth::Eight);
-        let mut writer = enc.write_header().map_err(|e| WorldError::Png(e.to_string()))?;
+        let mut writer = enc
+            .write_header()
+            .map_err(|e| WorldError::Png(e.to_string()))?;
         writer
             .write_image_data(&pixels)
             .map_err(|e| WorldError::Png(e.to_string()))?;
@@ -129,7 +131,10 @@ mod tests {
         assert_eq!(write_ply(&m, PlyFormat::Ascii, false, &mut buf).unwrap(), 2);
         let text = String::from_utf8(buf).unwrap();
         assert!(text.contains("element vertex 2\n"));
-        assert!(text.ends_with("end_header\n0.25 0.25 0.25\n0.75 0.25 1.25\n"), "{text}");
+        assert!(
+            text.ends_with("end_header\n0.25 0.25 0.25\n0.75 0.25 1.25\n"),
+            "{text}"
+        );
         let mut bin = Vec::new();
         write_ply(&m, PlyFormat::BinaryLittleEndian, true, &mut bin).unwrap();
         let body = &bin[bin.windows(11).position(|w| w == b"end_header\n").unwrap() + 11..];

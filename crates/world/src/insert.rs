@@ -7,20 +7,20 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use nalgebra::{Isometry3, Point3, Vector3};
 use rayon::prelude::*;
 
-use crate::map::{BLOCK_BITS, BLOCK_VOXELS, KEY_MAX, KEY_MIN, OccupancyMap, VoxelKey};
 use crate::WorldError;
+use crate::map::{BLOCK_BITS, BLOCK_VOXELS, KEY_MAX, KEY_MIN, OccupancyMap, VoxelKey};
 
 /// Pinhole intrinsics of a depth camera (pixels; the pixel `(u, v)` has its centre at
 /// integer coordinates, as in OpenCV and ROS `camera_info`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PinholeIntrinsics {
-    /// Focal length along the image x axis [px].
+    /// Focal length along the image x axis (px).
     pub fx: f64,
-    /// Focal length along the image y axis [px].
+    /// Focal length along the image y axis (px).
     pub fy: f64,
-    /// Principal point x [px].
+    /// Principal point x (px).
     pub cx: f64,
-    /// Principal point y [px].
+    /// Principal point y (px).
     pub cy: f64,
 }
 
@@ -41,7 +41,7 @@ impl PinholeIntrinsics {
     }
 }
 
-/// A depth image: `depth[v * width + u]` is the z coordinate [m] of the point seen by pixel
+/// A depth image: `depth[v * width + u]` is the z coordinate (m) of the point seen by pixel
 /// `(u, v)` in the camera's optical frame (x right, y down, z forward), the convention of TUM
 /// RGB-D and ROS depth images.
 ///
@@ -73,12 +73,12 @@ impl<'a> DepthImage<'a> {
         })
     }
 
-    /// Width [px].
+    /// Width (px).
     pub fn width(&self) -> usize {
         self.width
     }
 
-    /// Height [px].
+    /// Height (px).
     pub fn height(&self) -> usize {
         self.height
     }
@@ -92,7 +92,7 @@ impl<'a> DepthImage<'a> {
 /// Options of one insertion.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct InsertOptions {
-    /// Rays longer than this [m] are free up to this range and mark no occupied voxel
+    /// Rays longer than this (m) are free up to this range and mark no occupied voxel
     /// (OctoMap's `maxrange`); `None` = unlimited.
     pub max_range: Option<f64>,
 }
@@ -343,8 +343,11 @@ impl Inserter {
         for a in 0..3 {
             if lo[a] < f64::from(KEY_MIN) || hi[a] > f64::from(KEY_MAX) {
                 return Err(WorldError::OutOfRange {
-                    coordinate: if lo[a] < f64::from(KEY_MIN) { lo[a] } else { hi[a] }
-                        * map.resolution(),
+                    coordinate: if lo[a] < f64::from(KEY_MIN) {
+                        lo[a]
+                    } else {
+                        hi[a]
+                    } * map.resolution(),
                 });
             }
         }
@@ -368,10 +371,7 @@ impl Inserter {
         match voxels {
             Some(n) if n <= self.scratch_limit => {
                 stats.dense = true;
-                let grid = ScratchGrid {
-                    b_lo,
-                    nb,
-                };
+                let grid = ScratchGrid { b_lo, nb };
                 self.cast_dense(map, o, rays, &grid, n, &mut stats);
             }
             _ => self.cast_hashed(map, o, rays, &mut stats),
@@ -405,9 +405,9 @@ impl Inserter {
         let model = map.model;
         for blk in 0..words / words_per_block {
             let ws = blk * words_per_block..(blk + 1) * words_per_block;
-            let any = ws.clone().any(|w| {
-                free[w].load(Ordering::Relaxed) | occ[w].load(Ordering::Relaxed) != 0
-            });
+            let any = ws
+                .clone()
+                .any(|w| free[w].load(Ordering::Relaxed) | occ[w].load(Ordering::Relaxed) != 0);
             if !any {
                 continue;
             }
@@ -635,7 +635,7 @@ fn check_range(options: &InsertOptions) -> Result<Option<f64>, WorldError> {
     }
 }
 
-/// The voxel keys of the segment `from -> to` [m] in traversal order, end voxel included.
+/// The voxel keys of the segment `from -> to` (m) in traversal order, end voxel included.
 pub fn ray_keys(map: &OccupancyMap, from: &Point3<f64>, to: &Point3<f64>) -> Vec<VoxelKey> {
     let inv = 1.0 / map.resolution();
     let mut keys = Vec::new();
@@ -737,8 +737,14 @@ mod tests {
             .insert_points(&mut map, &pts, &Isometry3::identity(), &opts)
             .unwrap();
         assert_eq!((s.clipped, s.occupied_voxels), (1, 0));
-        assert_eq!(map.state_at(&Point3::new(0.55, 0.05, 0.05)), Occupancy::Free);
-        assert_eq!(map.state_at(&Point3::new(1.5, 0.05, 0.05)), Occupancy::Unknown);
+        assert_eq!(
+            map.state_at(&Point3::new(0.55, 0.05, 0.05)),
+            Occupancy::Free
+        );
+        assert_eq!(
+            map.state_at(&Point3::new(1.5, 0.05, 0.05)),
+            Occupancy::Unknown
+        );
     }
 
     #[test]

@@ -67,12 +67,12 @@ mod insert;
 mod map;
 mod query;
 
-pub use bt::{read_bt, tree_stats, write_bt, TreeStats, BT_HEADER, DEFAULT_MAX_READ_VOXELS};
-pub use export::{grid_png, write_ply, PlyFormat};
-pub use insert::{ray_keys, DepthImage, InsertOptions, InsertStats, Inserter, PinholeIntrinsics};
+pub use bt::{BT_HEADER, DEFAULT_MAX_READ_VOXELS, TreeStats, read_bt, tree_stats, write_bt};
+pub use export::{PlyFormat, grid_png, write_ply};
+pub use insert::{DepthImage, InsertOptions, InsertStats, Inserter, PinholeIntrinsics, ray_keys};
 pub use map::{
-    log_odds, probability, MapParams, Occupancy, OccupancyMap, VoxelCounts, VoxelKey,
-    BLOCK_EDGE, KEY_MAX, KEY_MIN,
+    BLOCK_EDGE, KEY_MAX, KEY_MIN, MapParams, Occupancy, OccupancyMap, VoxelCounts, VoxelKey,
+    log_odds, probability,
 };
 pub use query::{Frustum, FrustumVoxels, Grid2d, RayHit};
 
@@ -91,9 +91,9 @@ pub enum WorldError {
     /// The depth buffer does not match the image size.
     #[error("depth image {width} x {height} needs {} values, got {len}", width * height)]
     DepthSize {
-        /// Width [px].
+        /// Width (px).
         width: usize,
-        /// Height [px].
+        /// Height (px).
         height: usize,
         /// Values given.
         len: usize,
@@ -133,7 +133,7 @@ pub enum WorldError {
     /// A coordinate beyond the 16-bit key range of the map.
     #[error("coordinate {coordinate} m is outside the map's key range (±32768 voxels)")]
     OutOfRange {
-        /// The coordinate [m].
+        /// The coordinate (m).
         coordinate: f64,
     },
     /// The map has no known voxel.

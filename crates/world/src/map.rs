@@ -80,7 +80,7 @@ pub enum Occupancy {
 /// Defaults are OctoMap's (`AbstractOccupancyOcTree`'s constructor) and a 2.5 cm resolution.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MapParams {
-    /// Voxel edge length [m].
+    /// Voxel edge length (m).
     pub resolution: f64,
     /// Probability that a voxel containing a ray's end point is occupied.
     pub prob_hit: f64,
@@ -262,7 +262,7 @@ pub struct OccupancyMap {
     inv_resolution: f64,
     pub(crate) index: BlockIndex,
     pub(crate) coords: Vec<[i32; 3]>,
-    pub(crate) blocks: Vec<Box<[f32; BLOCK_VOXELS]>>,
+    pub(crate) blocks: Vec<[f32; BLOCK_VOXELS]>,
 }
 
 impl OccupancyMap {
@@ -284,7 +284,7 @@ impl OccupancyMap {
         &self.params
     }
 
-    /// Voxel edge length [m].
+    /// Voxel edge length (m).
     pub fn resolution(&self) -> f64 {
         self.params.resolution
     }
@@ -299,7 +299,7 @@ impl OccupancyMap {
         Some(VoxelKey::new(f(p.x)?, f(p.y)?, f(p.z)?))
     }
 
-    /// The centre of a voxel [m].
+    /// The centre of a voxel (m).
     pub fn center_of(&self, k: VoxelKey) -> Point3<f64> {
         let r = self.params.resolution;
         Point3::new(
@@ -342,7 +342,7 @@ impl OccupancyMap {
             return i as usize;
         }
         let i = self.blocks.len();
-        self.blocks.push(Box::new([f32::NAN; BLOCK_VOXELS]));
+        self.blocks.push([f32::NAN; BLOCK_VOXELS]);
         self.coords.push(b);
         self.index.insert(b, i as u32);
         i
@@ -430,7 +430,7 @@ impl OccupancyMap {
         })
     }
 
-    /// Axis-aligned bounding box `(min corner, max corner)` [m] of the known voxels.
+    /// Axis-aligned bounding box `(min corner, max corner)` (m) of the known voxels.
     pub fn bounding_box(&self, occupied_only: bool) -> Option<(Point3<f64>, Point3<f64>)> {
         let (lo, hi) = self.key_bounds(occupied_only)?;
         let r = self.params.resolution;
@@ -469,15 +469,16 @@ impl PartialEq for OccupancyMap {
     /// laid out in blocks does not matter.
     fn eq(&self, other: &Self) -> bool {
         let same_side = |a: &Self, b: &Self| {
-            a.coords.iter().zip(&a.blocks).all(|(c, block)| {
-                match b.index.get(c) {
+            a.coords
+                .iter()
+                .zip(&a.blocks)
+                .all(|(c, block)| match b.index.get(c) {
                     Some(&j) => block
                         .iter()
                         .zip(b.blocks[j as usize].iter())
                         .all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan())),
                     None => block.iter().all(|v| v.is_nan()),
-                }
-            })
+                })
         };
         self.params == other.params && same_side(self, other) && same_side(other, self)
     }
@@ -559,6 +560,11 @@ mod tests {
             prob_hit: 0.4,
             ..MapParams::default()
         };
-        assert!(OccupancyMap::new(p).unwrap_err().to_string().contains("prob_hit"));
+        assert!(
+            OccupancyMap::new(p)
+                .unwrap_err()
+                .to_string()
+                .contains("prob_hit")
+        );
     }
 }

@@ -4,18 +4,18 @@ use std::ops::ControlFlow;
 
 use nalgebra::{Isometry3, Point3, Vector3};
 
-use crate::insert::{walk_voxels, PinholeIntrinsics};
-use crate::map::{split_key, Occupancy, OccupancyMap, VoxelKey, BLOCK_BITS};
 use crate::WorldError;
+use crate::insert::{PinholeIntrinsics, walk_voxels};
+use crate::map::{BLOCK_BITS, Occupancy, OccupancyMap, VoxelKey, split_key};
 
 /// The first occupied voxel along a ray.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RayHit {
     /// Key of the occupied voxel.
     pub key: VoxelKey,
-    /// Its centre [m].
+    /// Its centre (m).
     pub center: Point3<f64>,
-    /// Distance from the ray origin to the voxel centre [m].
+    /// Distance from the ray origin to the voxel centre (m).
     pub distance: f64,
 }
 
@@ -24,15 +24,15 @@ pub struct RayHit {
 pub struct Frustum {
     /// Intrinsics of the camera.
     pub intrinsics: PinholeIntrinsics,
-    /// Image width [px].
+    /// Image width (px).
     pub width: usize,
-    /// Image height [px].
+    /// Image height (px).
     pub height: usize,
     /// Pose of the optical frame (x right, y down, z forward) in the world.
     pub world_from_camera: Isometry3<f64>,
-    /// Nearest depth [m].
+    /// Nearest depth (m).
     pub near: f64,
-    /// Farthest depth [m].
+    /// Farthest depth (m).
     pub far: f64,
 }
 
@@ -51,11 +51,11 @@ pub struct FrustumVoxels {
 /// covers `[x0 + i r, x0 + (i + 1) r) x [y0 + j r, y0 + (j + 1) r)`; `cells[j * width + i]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Grid2d {
-    /// World x of the grid's lower-left corner [m].
+    /// World x of the grid's lower-left corner (m).
     pub x0: f64,
-    /// World y of the grid's lower-left corner [m].
+    /// World y of the grid's lower-left corner (m).
     pub y0: f64,
-    /// Cell edge [m].
+    /// Cell edge (m).
     pub resolution: f64,
     /// Cells along x.
     pub width: usize,
@@ -94,7 +94,7 @@ impl Grid2d {
 }
 
 impl OccupancyMap {
-    /// Casts a ray from `origin` along `direction` (any non-zero length) up to `max_range` [m]
+    /// Casts a ray from `origin` along `direction` (any non-zero length) up to `max_range` (m)
     /// and returns the first occupied voxel. With `stop_at_unknown`, an unknown voxel ends the
     /// cast without a hit (the ray cannot see further), as OctoMap's `castRay` with
     /// `ignoreUnknownCells = false`.
@@ -106,7 +106,7 @@ impl OccupancyMap {
         stop_at_unknown: bool,
     ) -> Result<Option<RayHit>, WorldError> {
         let n = direction.norm();
-        if !(n.is_finite() && n > 0.0) || !origin.coords.iter().all(|c| c.is_finite()) {
+        if !(n.is_finite() && n > 0.0 && origin.coords.iter().all(|c| c.is_finite())) {
             return Err(WorldError::InvalidRay {
                 origin: [origin.x, origin.y, origin.z],
                 direction: [direction.x, direction.y, direction.z],
@@ -166,7 +166,12 @@ impl OccupancyMap {
         let mut lo = Point3::new(f64::MAX, f64::MAX, f64::MAX);
         let mut hi = Point3::new(f64::MIN, f64::MIN, f64::MIN);
         for d in [f.near, f.far] {
-            for (u, v) in [(-0.5, -0.5), (w - 0.5, -0.5), (-0.5, h - 0.5), (w - 0.5, h - 0.5)] {
+            for (u, v) in [
+                (-0.5, -0.5),
+                (w - 0.5, -0.5),
+                (-0.5, h - 0.5),
+                (w - 0.5, h - 0.5),
+            ] {
                 let p = f.world_from_camera
                     * Point3::new((u - k.cx) / k.fx * d, (v - k.cy) / k.fy * d, d);
                 lo = lo.inf(&p);
@@ -204,9 +209,8 @@ impl OccupancyMap {
                             bi
                         }
                     };
-                    let state = bi.map_or(Occupancy::Unknown, |bi| {
-                        self.classify(self.blocks[bi][i])
-                    });
+                    let state =
+                        bi.map_or(Occupancy::Unknown, |bi| self.classify(self.blocks[bi][i]));
                     match state {
                         Occupancy::Unknown => out.unknown.push(key),
                         Occupancy::Occupied => out.occupied.push(key),
@@ -254,8 +258,7 @@ impl OccupancyMap {
                 if zc < z_min || zc > z_max {
                     continue;
                 }
-                let c = &mut cells
-                    [(key.y - lo.y) as usize * width + (key.x - lo.x) as usize];
+                let c = &mut cells[(key.y - lo.y) as usize * width + (key.x - lo.x) as usize];
                 match self.classify(v) {
                     Occupancy::Occupied => *c = Occupancy::Occupied,
                     Occupancy::Free if *c == Occupancy::Unknown => *c = Occupancy::Free,

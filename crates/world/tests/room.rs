@@ -3,8 +3,8 @@
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
 use world::{
-    grid_png, read_bt, write_bt, DepthImage, Frustum, InsertOptions, Inserter, MapParams,
-    Occupancy, OccupancyMap, PinholeIntrinsics, DEFAULT_MAX_READ_VOXELS,
+    DEFAULT_MAX_READ_VOXELS, DepthImage, Frustum, InsertOptions, Inserter, MapParams, Occupancy,
+    OccupancyMap, PinholeIntrinsics, grid_png, read_bt, write_bt,
 };
 
 /// An axis-aligned box `[lo, hi]`.
@@ -89,7 +89,11 @@ impl Scene {
                 }
                 inside = inside.min((p[a] - b.lo[a]).min(b.hi[a] - p[a]));
             }
-            d = d.min(if out > 0.0 { out.sqrt() } else { inside.max(0.0) });
+            d = d.min(if out > 0.0 {
+                out.sqrt()
+            } else {
+                inside.max(0.0)
+            });
         }
         d
     }
@@ -114,10 +118,7 @@ fn camera_pose(pos: Vector3<f64>, yaw: f64, pitch: f64) -> Isometry3<f64> {
     // Optical x right = -y body, y down = -z body, z forward = x body.
     let optical = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
     let r = body.matrix() * optical;
-    Isometry3::from_parts(
-        pos.into(),
-        UnitQuaternion::from_matrix(&r),
-    )
+    Isometry3::from_parts(pos.into(), UnitQuaternion::from_matrix(&r))
 }
 
 fn render(scene: &Scene, pose: &Isometry3<f64>) -> Vec<f32> {
@@ -265,7 +266,12 @@ fn map_of_a_rendered_room_agrees_with_its_geometry() {
     assert!((hit.center.x - 6.0).abs() <= res, "{hit:?}");
     // Towards the first obstacle's face at x = 4.2.
     let hit = map
-        .cast_ray(&Point3::new(3.0, 2.5, 0.4), &Vector3::new(1.0, 0.0, 0.0), 5.0, false)
+        .cast_ray(
+            &Point3::new(3.0, 2.5, 0.4),
+            &Vector3::new(1.0, 0.0, 0.0),
+            5.0,
+            false,
+        )
         .unwrap()
         .unwrap();
     assert!((hit.center.x - 4.2).abs() <= res, "{hit:?}");
@@ -306,7 +312,10 @@ fn bt_round_trip_is_identical() {
     let back = read_bt(&bytes[..], DEFAULT_MAX_READ_VOXELS).unwrap();
     let mut ml = map.clone();
     ml.to_max_likelihood();
-    assert!(back == ml, "read-back map differs from the written (max-likelihood) map");
+    assert!(
+        back == ml,
+        "read-back map differs from the written (max-likelihood) map"
+    );
     assert_eq!(back.counts(), map.counts());
     let mut again = Vec::new();
     assert_eq!(write_bt(&back, &mut again).unwrap(), stats);
@@ -377,12 +386,19 @@ fn frustum_query_separates_seen_and_unseen() {
         .filter(|k| {
             let p = map.center_of(**k);
             let c = inv * p;
-            let t = scene.cast(&pose.translation.vector, &(p.coords - pose.translation.vector).normalize());
+            let t = scene.cast(
+                &pose.translation.vector,
+                &(p.coords - pose.translation.vector).normalize(),
+            );
             (p.coords - pose.translation.vector).norm() >= t - 0.1 || c.z < 0.25
         })
         .count();
     assert!(v.unknown.len() > 1000);
-    assert!(behind as f64 >= 0.99 * v.unknown.len() as f64, "{behind} of {}", v.unknown.len());
+    assert!(
+        behind as f64 >= 0.99 * v.unknown.len() as f64,
+        "{behind} of {}",
+        v.unknown.len()
+    );
     assert!(v.free > 10_000);
 }
 
@@ -403,9 +419,17 @@ fn bad_depth_and_out_of_range_poses_are_refused() {
     assert!(e.to_string().contains("(0, 0)"), "{e}");
     let far = Isometry3::translation(1000.0, 0.0, 0.0);
     let e = ins
-        .insert_points(&mut map, &[Point3::new(1.0, 0.0, 0.0)], &far, &InsertOptions::default())
+        .insert_points(
+            &mut map,
+            &[Point3::new(1.0, 0.0, 0.0)],
+            &far,
+            &InsertOptions::default(),
+        )
         .unwrap_err();
     assert!(e.to_string().contains("outside"), "{e}");
     assert!(map.is_empty());
-    assert!(matches!(map.project_2d(0.0, 1.0), Err(world::WorldError::EmptyMap)));
+    assert!(matches!(
+        map.project_2d(0.0, 1.0),
+        Err(world::WorldError::EmptyMap)
+    ));
 }
