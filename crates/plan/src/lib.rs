@@ -1,0 +1,678 @@
+//! Path planning on the 2-D walking projection of the world model (the paper's Path Planner
+//! Server, Stasse et al. 2008, sec. 8: "a general A* for basic displacement").
+//!
+//! # Model
+//!
+//! A [`CostMap`] is built once per map from a [`world::Grid2d`]: the exact Euclidean distance
+//! `d` of every cell centre to the nearest obstacle cell (occupied, and unknown when
+//! [`UnknownCells::Blocked`]) by the separable squared-distance transform of Felzenszwalb and
+//! Huttenlocher (2012). A cell is *blocked* when it is an obstacle or `d < robot_radius` (the
+//! obstacles inflated by the footprint's radius); otherwise stepping into it costs its step length times
+//! `1 + clearance_weight * max(0, 1 - (d - robot_radius) / clearance)` (paths keep
+//! `clearance` metres away from the inflated obstacles when it is cheap to), plus
+//! `unknown_cost` per metre on unknown cells when [`UnknownCells::Costly`].
+//!
+//! [`Planner::plan`] runs A* on the 8-connected grid (steps of `r` and `r sqrt 2`; a diagonal
+//! step needs both cells it cuts past to be free) with the octile-distance heuristic, which
+//! is admissible and consistent because every cost factor is at least 1, so the returned path
+//! is optimal. A start or goal outside the grid or in an inflated obstacle, or a goal enclosed
+//! away from the start, is refused with the reason. The planner's buffers are sized by the
+//! first map and reused.
+//!
+//! Footstep conversion (item 4's second half: smoothing and the HRP-2 step limits) is not
+//! part of this crate yet.
+
+#![warn(missing_docs)]
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+use world::{Grid2d, Occupancy};
+
+/// Errors of the planner.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[non_exhaustive]
+pub enum PlanError {
+    /// A parameter is out of its domain.
+    #[error("invalid parameter {name} = {value}")]
+    InvalidParameter {
+        /// Which parameter.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The start or goal is outside the map.
+    #[error("{which} ({x:.3}, {y:.3}) m is outside the map")]
+    OutsideMap {
+        /// "start" or "goal".
+        which: &'static str,
+        /// x (m).
+        x: f64,
+        /// y (m).
+        y: f64,
+    },
+    /// The start or goal is closer to an obstacle than the robot's radius.
+    #[error(
+        "{which} ({x:.3}, {y:.3}) m is inside an inflated obstacle: {distance:.3} m from the \
+         nearest obstacle, the robot needs {radius:.3} m"
+    )]
+    InObstacle {
+        /// "start" or "goal".
+        which: &'static str,
+        /// x (m).
+        x: f64,
+        /// y (m).
+        y: f64,
+        /// Distance to the nearest obstacle (m).
+        distance: f64,
+        /// Robot radius (m).
+        radius: f64,
+    },
+    /// No path: the goal is enclosed.
+    #[error(
+        "goal ({x:.3}, {y:.3}) m is unreachable: enclosed by obstacles (the {reachable} cells \
+         reachable from the start do not include it)"
+    )]
+    Unreachable {
+        /// x (m).
+        x: f64,
+        /// y (m).
+        y: f64,
+        /// Cells reachable from the start.
+        reachable: usize,
+    },
+}
+
+/// What unknown cells are to the planner.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum UnknownCells {
+    /// Obstacles (inflated like occupied cells): the safe choice for walking.
+    Blocked,
+    /// Traversable at an extra cost (per metre walked on them), to explore.
+    Costly(f64),
+}
+
+/// Planner parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlanParams {
+    /// Radius of the circle that covers the robot's footprint while walking (m).
+    pub robot_radius: f64,
+    /// Distance beyond the inflated obstacles over which the clearance cost decays (m).
+    pub clearance: f64,
+    /// Extra cost factor next to an inflated obstacle (0 = shortest paths).
+    pub clearance_weight: f64,
+    /// How unknown cells are treated.
+    pub unknown: UnknownCells,
+}
+
+impl Default for PlanParams {
+    fn default() -> Self {
+        Self {
+            robot_radius: 0.35,
+            clearance: 0.3,
+            clearance_weight: 2.0,
+            unknown: UnknownCells::Blocked,
+        }
+    }
+}
+
+/// The per-cell cost factors of a grid for given parameters (`INFINITY` = blocked).
+#[derive(Clone, Debug)]
+pub struct CostMap {
+    /// Grid geometry: lower-left corner x (m).
+    pub x0: f64,
+    /// Lower-left corner y (m).
+    pub y0: f64,
+    /// Cell edge (m).
+    pub resolution: f64,
+    /// Cells along x.
+    pub width: usize,
+    /// Cells along y.
+    pub height: usize,
+    /// Cost per metre of entering each cell, `>= 1`, `INFINITY` when blocked.
+    pub cost: Vec<f64>,
+    /// Distance of each cell centre to the nearest obstacle cell centre (m).
+    pub distance: Vec<f64>,
+    radius: f64,
+}
+
+/// 1-D squared Euclidean distance transform (Felzenszwalb and Huttenlocher) of `f` into `d`,
+/// with scratch `v`, `z`.
+fn dt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
+    let n = f.len();
+    let Some(q0) = f.iter().position(|x| x.is_finite()) else {
+        d[..n].fill(f64::INFINITY);
+        return;
+    };
+    let sq = |q: usize| (q * q) as f64;
+    let meet = |q: usize, p: usize| ((f[q] + sq(q)) - (f[p] + sq(p))) / (2.0 * (q - p) as f64);
+    let mut k = 0usize;
+    v[0] = q0;
+    z[0] = f64::NEG_INFINITY;
+    z[1] = f64::INFINITY;
+    for q in q0 + 1..n {
+        if !f[q].is_finite() {
+            continue;
+        }
+        let mut s = meet(q, v[k]);
+        while s <= z[k] {
+            k -= 1;
+            s = meet(q, v[k]);
+        }
+        k += 1;
+        v[k] = q;
+        z[k] = s;
+        z[k + 1] = f64::INFINITY;
+    }
+    k = 0;
+    for (q, dq) in d.iter_mut().enumerate().take(n) {
+        while z[k + 1] < q as f64 {
+            k += 1;
+        }
+        let p = v[k];
+        *dq = (q as f64 - p as f64).powi(2) + f[p];
+    }
+}
+
+impl CostMap {
+    /// Builds the cost map of a grid.
+    pub fn new(grid: &Grid2d, p: &PlanParams) -> Result<Self, PlanError> {
+        for (name, value) in [
+            ("robot_radius", p.robot_radius),
+            ("clearance", p.clearance),
+            ("clearance_weight", p.clearance_weight),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(PlanError::InvalidParameter { name, value });
+            }
+        }
+        if let UnknownCells::Costly(c) = p.unknown {
+            if !(c.is_finite() && c >= 0.0) {
+                return Err(PlanError::InvalidParameter {
+                    name: "unknown cost",
+                    value: c,
+                });
+            }
+        }
+        let (w, h) = (grid.width, grid.height);
+        let obstacle = |s: Occupancy| {
+            s == Occupancy::Occupied
+                || (s == Occupancy::Unknown && p.unknown == UnknownCells::Blocked)
+        };
+        // Squared distance in cells, columns then rows.
+        let mut sq: Vec<f64> = grid
+            .cells
+            .iter()
+            .map(|s| if obstacle(*s) { 0.0 } else { f64::INFINITY })
+            .collect();
+        let n = w.max(h);
+        let (mut f, mut d) = (vec![0.0; n], vec![0.0; n]);
+        let (mut v, mut z) = (vec![0usize; n], vec![0.0; n + 1]);
+        for i in 0..w {
+            for j in 0..h {
+                f[j] = sq[j * w + i];
+            }
+            dt_1d(&f[..h], &mut d[..h], &mut v, &mut z);
+            for j in 0..h {
+                sq[j * w + i] = d[j];
+            }
+        }
+        for j in 0..h {
+            f[..w].copy_from_slice(&sq[j * w..(j + 1) * w]);
+            dt_1d(&f[..w], &mut d[..w], &mut v, &mut z);
+            sq[j * w..(j + 1) * w].copy_from_slice(&d[..w]);
+        }
+        let r = grid.resolution;
+        let distance: Vec<f64> = sq.iter().map(|s| s.sqrt() * r).collect();
+        let cost = distance
+            .iter()
+            .zip(&grid.cells)
+            .map(|(&dist, s)| {
+                if obstacle(*s) || dist < p.robot_radius {
+                    return f64::INFINITY;
+                }
+                let near = if p.clearance > 0.0 {
+                    (1.0 - (dist - p.robot_radius) / p.clearance).max(0.0)
+                } else {
+                    0.0
+                };
+                let unknown = match (s, p.unknown) {
+                    (Occupancy::Unknown, UnknownCells::Costly(c)) => c,
+                    _ => 0.0,
+                };
+                1.0 + p.clearance_weight * near + unknown
+            })
+            .collect();
+        Ok(Self {
+            x0: grid.x0,
+            y0: grid.y0,
+            resolution: r,
+            width: w,
+            height: h,
+            cost,
+            distance,
+            radius: p.robot_radius,
+        })
+    }
+
+    /// The cell containing `(x, y)`, if inside.
+    pub fn cell_of(&self, x: f64, y: f64) -> Option<(usize, usize)> {
+        let i = ((x - self.x0) / self.resolution).floor();
+        let j = ((y - self.y0) / self.resolution).floor();
+        (i >= 0.0 && j >= 0.0 && (i as usize) < self.width && (j as usize) < self.height)
+            .then_some((i as usize, j as usize))
+    }
+
+    /// The centre of a cell (m).
+    pub fn center(&self, i: usize, j: usize) -> (f64, f64) {
+        (
+            self.x0 + (i as f64 + 0.5) * self.resolution,
+            self.y0 + (j as f64 + 0.5) * self.resolution,
+        )
+    }
+
+    /// Whether a cell is blocked (in an inflated obstacle).
+    pub fn blocked(&self, i: usize, j: usize) -> bool {
+        self.cost[j * self.width + i].is_infinite()
+    }
+}
+
+/// A planned path.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Path {
+    /// Cells from start to goal.
+    pub cells: Vec<(usize, usize)>,
+    /// Cell centres (m).
+    pub points: Vec<(f64, f64)>,
+    /// Total cost (metres weighted by the cost factors).
+    pub cost: f64,
+    /// Length (m).
+    pub length: f64,
+    /// Cells expanded by the search.
+    pub expanded: usize,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+struct Open {
+    f: f64,
+    g: f64,
+    cell: u32,
+}
+
+impl Eq for Open {}
+
+impl Ord for Open {
+    fn cmp(&self, other: &Self) -> Ordering {
+        // Min-heap on f, ties broken towards larger g (deeper), then the cell index, so the
+        // search order (and the path among equal-cost ones) is deterministic.
+        other
+            .f
+            .total_cmp(&self.f)
+            .then_with(|| self.g.total_cmp(&other.g))
+            .then_with(|| other.cell.cmp(&self.cell))
+    }
+}
+
+impl PartialOrd for Open {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+/// A* workspace, reused between queries.
+#[derive(Debug, Default)]
+pub struct Planner {
+    g: Vec<f64>,
+    parent: Vec<u32>,
+    closed: Vec<bool>,
+    heap: BinaryHeap<OpenItem>,
+}
+
+/// Heap entry (wrapper to keep `Open` private).
+#[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+struct OpenItem(Open);
+
+impl std::fmt::Debug for OpenItem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Open({}, {})", self.0.cell, self.0.f)
+    }
+}
+
+const NO_PARENT: u32 = u32::MAX;
+
+impl Planner {
+    /// An empty workspace.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The optimal path from `start` to `goal` (world x, y (m)) on the cost map.
+    pub fn plan(
+        &mut self,
+        map: &CostMap,
+        start: (f64, f64),
+        goal: (f64, f64),
+    ) -> Result<Path, PlanError> {
+        let locate = |which: &'static str, (x, y): (f64, f64)| {
+            let (i, j) = map
+                .cell_of(x, y)
+                .ok_or(PlanError::OutsideMap { which, x, y })?;
+            if map.blocked(i, j) {
+                return Err(PlanError::InObstacle {
+                    which,
+                    x,
+                    y,
+                    distance: map.distance[j * map.width + i],
+                    radius: map.radius,
+                });
+            }
+            Ok((i, j))
+        };
+        let s = locate("start", start)?;
+        let t = locate("goal", goal)?;
+        let (w, h) = (map.width, map.height);
+        let n = w * h;
+        self.g.clear();
+        self.g.resize(n, f64::INFINITY);
+        self.parent.clear();
+        self.parent.resize(n, NO_PARENT);
+        self.closed.clear();
+        self.closed.resize(n, false);
+        self.heap.clear();
+        let r = map.resolution;
+        let heuristic = |i: usize, j: usize| {
+            let dx = i.abs_diff(t.0) as f64;
+            let dy = j.abs_diff(t.1) as f64;
+            r * (dx.max(dy) + (std::f64::consts::SQRT_2 - 1.0) * dx.min(dy))
+        };
+        let si = s.1 * w + s.0;
+        let ti = t.1 * w + t.0;
+        self.g[si] = 0.0;
+        self.heap.push(OpenItem(Open {
+            f: heuristic(s.0, s.1),
+            g: 0.0,
+            cell: si as u32,
+        }));
+        let mut expanded = 0usize;
+        while let Some(OpenItem(o)) = self.heap.pop() {
+            let c = o.cell as usize;
+            if self.closed[c] {
+                continue;
+            }
+            self.closed[c] = true;
+            expanded += 1;
+            if c == ti {
+                break;
+            }
+            let (ci, cj) = ((c % w) as isize, (c / w) as isize);
+            for (di, dj) in [
+                (1isize, 0isize),
+                (-1, 0),
+                (0, 1),
+                (0, -1),
+                (1, 1),
+                (1, -1),
+                (-1, 1),
+                (-1, -1),
+            ] {
+                let (ni, nj) = (ci + di, cj + dj);
+                if ni < 0 || nj < 0 || ni >= w as isize || nj >= h as isize {
+                    continue;
+                }
+                let nc = nj as usize * w + ni as usize;
+                let cost = map.cost[nc];
+                if cost.is_infinite() || self.closed[nc] {
+                    continue;
+                }
+                let step = if di != 0 && dj != 0 {
+                    // No cutting past a blocked corner.
+                    if map.cost[cj as usize * w + ni as usize].is_infinite()
+                        || map.cost[nj as usize * w + ci as usize].is_infinite()
+                    {
+                        continue;
+                    }
+                    std::f64::consts::SQRT_2 * r
+                } else {
+                    r
+                };
+                let g = o.g + step * cost;
+                if g < self.g[nc] {
+                    self.g[nc] = g;
+                    self.parent[nc] = c as u32;
+                    self.heap.push(OpenItem(Open {
+                        f: g + heuristic(ni as usize, nj as usize),
+                        g,
+                        cell: nc as u32,
+                    }));
+                }
+            }
+        }
+        if !self.closed[ti] {
+            return Err(PlanError::Unreachable {
+                x: goal.0,
+                y: goal.1,
+                reachable: expanded,
+            });
+        }
+        let mut cells = Vec::new();
+        let mut c = ti;
+        loop {
+            cells.push((c % w, c / w));
+            if c == si {
+                break;
+            }
+            c = self.parent[c] as usize;
+        }
+        cells.reverse();
+        let points: Vec<(f64, f64)> = cells.iter().map(|&(i, j)| map.center(i, j)).collect();
+        let length = points
+            .windows(2)
+            .map(|p| (p[1].0 - p[0].0).hypot(p[1].1 - p[0].1))
+            .sum();
+        Ok(Path {
+            cells,
+            points,
+            cost: self.g[ti],
+            length,
+            expanded,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A grid from rows of text, the first row at the top (highest y): `#` occupied, `.`
+    /// free, `?` unknown.
+    fn grid(rows: &[&str]) -> Grid2d {
+        let height = rows.len();
+        let width = rows[0].len();
+        let mut cells = vec![Occupancy::Free; width * height];
+        for (r, row) in rows.iter().enumerate() {
+            let j = height - 1 - r;
+            for (i, ch) in row.chars().enumerate() {
+                cells[j * width + i] = match ch {
+                    '#' => Occupancy::Occupied,
+                    '?' => Occupancy::Unknown,
+                    _ => Occupancy::Free,
+                };
+            }
+        }
+        Grid2d {
+            x0: 0.0,
+            y0: 0.0,
+            resolution: 1.0,
+            width,
+            height,
+            cells,
+        }
+    }
+
+    fn shortest() -> PlanParams {
+        PlanParams {
+            robot_radius: 0.0,
+            clearance: 0.0,
+            clearance_weight: 0.0,
+            unknown: UnknownCells::Blocked,
+        }
+    }
+
+    #[test]
+    fn open_grid_cost_is_the_octile_distance() {
+        let g = grid(&[
+            "..........",
+            "..........",
+            "..........",
+            "..........",
+            "..........",
+        ]);
+        let m = CostMap::new(&g, &shortest()).unwrap();
+        let p = Planner::new().plan(&m, (0.5, 0.5), (9.5, 3.5)).unwrap();
+        let expect = 6.0 + 3.0 * std::f64::consts::SQRT_2;
+        assert!((p.cost - expect).abs() < 1e-12, "{}", p.cost);
+        assert_eq!(p.cells.first(), Some(&(0, 0)));
+        assert_eq!(p.cells.last(), Some(&(9, 3)));
+    }
+
+    #[test]
+    fn wall_with_a_gap_gives_the_hand_computed_cost() {
+        // Start bottom-left, goal bottom-right, a wall at column 4 open only at the top row.
+        let g = grid(&[
+            ".........",
+            "....#....",
+            "....#....",
+            "....#....",
+            "....#....",
+        ]);
+        let m = CostMap::new(&g, &shortest()).unwrap();
+        let p = Planner::new().plan(&m, (0.5, 0.5), (8.5, 0.5)).unwrap();
+        // (0,0) -> (3,3) diagonal: 3 sqrt2; (3,3)->(3,4) up: 1 (no corner cut past (4,3));
+        // (3,4)->(4,4)->(5,4): 2; (5,4)->(5,3) down 1; (5,3)->(8,0): 3 sqrt2.
+        let expect = 6.0 * std::f64::consts::SQRT_2 + 4.0;
+        assert!((p.cost - expect).abs() < 1e-12, "{} vs {expect}", p.cost);
+    }
+
+    #[test]
+    fn enclosed_goal_is_refused_with_the_reason() {
+        let g = grid(&[".......", "..###..", "..#.#..", "..###..", "......."]);
+        let m = CostMap::new(&g, &shortest()).unwrap();
+        let e = Planner::new().plan(&m, (0.5, 0.5), (3.5, 2.5)).unwrap_err();
+        assert!(matches!(e, PlanError::Unreachable { .. }), "{e}");
+        assert!(e.to_string().contains("enclosed"), "{e}");
+        let e = Planner::new().plan(&m, (0.5, 0.5), (2.5, 2.5)).unwrap_err();
+        assert!(e.to_string().contains("inside an inflated obstacle"), "{e}");
+        let e = Planner::new()
+            .plan(&m, (0.5, 0.5), (30.0, 2.5))
+            .unwrap_err();
+        assert!(e.to_string().contains("outside"), "{e}");
+    }
+
+    #[test]
+    fn inflation_and_unknown_policy() {
+        let g = grid(&[
+            ".........",
+            ".........",
+            "....#....",
+            ".........",
+            ".........",
+        ]);
+        let mut p = shortest();
+        p.robot_radius = 1.5;
+        let m = CostMap::new(&g, &p).unwrap();
+        assert!(m.blocked(4, 1) && m.blocked(3, 3) && !m.blocked(2, 2) && !m.blocked(4, 0));
+        // Exact Euclidean distances.
+        assert!((m.distance[0] - (16.0f64 + 4.0).sqrt()).abs() < 1e-12);
+        let u = grid(&["....?....", "....?....", "....?...."]);
+        let blocked = CostMap::new(&u, &shortest()).unwrap();
+        assert!(
+            Planner::new()
+                .plan(&blocked, (0.5, 1.5), (8.5, 1.5))
+                .is_err()
+        );
+        let mut costly = shortest();
+        costly.unknown = UnknownCells::Costly(2.0);
+        let m = CostMap::new(&u, &costly).unwrap();
+        let path = Planner::new().plan(&m, (0.5, 1.5), (8.5, 1.5)).unwrap();
+        assert!((path.cost - (7.0 + 3.0)).abs() < 1e-12, "{}", path.cost);
+    }
+
+    /// Dijkstra over the same graph, for comparison.
+    fn dijkstra(m: &CostMap, s: (usize, usize), t: (usize, usize)) -> f64 {
+        let (w, h) = (m.width, m.height);
+        let mut dist = vec![f64::INFINITY; w * h];
+        let mut done = vec![false; w * h];
+        dist[s.1 * w + s.0] = 0.0;
+        loop {
+            let Some(c) = (0..w * h)
+                .filter(|&c| !done[c] && dist[c].is_finite())
+                .min_by(|&a, &b| dist[a].total_cmp(&dist[b]))
+            else {
+                break;
+            };
+            done[c] = true;
+            let (ci, cj) = ((c % w) as isize, (c / w) as isize);
+            for di in -1..=1isize {
+                for dj in -1..=1isize {
+                    let (ni, nj) = (ci + di, cj + dj);
+                    if (di, dj) == (0, 0)
+                        || ni < 0
+                        || nj < 0
+                        || ni >= w as isize
+                        || nj >= h as isize
+                    {
+                        continue;
+                    }
+                    let nc = nj as usize * w + ni as usize;
+                    if m.cost[nc].is_infinite() {
+                        continue;
+                    }
+                    if di != 0
+                        && dj != 0
+                        && (m.cost[cj as usize * w + ni as usize].is_infinite()
+                            || m.cost[nj as usize * w + ci as usize].is_infinite())
+                    {
+                        continue;
+                    }
+                    let step = if di != 0 && dj != 0 {
+                        std::f64::consts::SQRT_2
+                    } else {
+                        1.0
+                    };
+                    let g = dist[c] + step * m.resolution * m.cost[nc];
+                    if g < dist[nc] {
+                        dist[nc] = g;
+                    }
+                }
+            }
+        }
+        dist[t.1 * w + t.0]
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn a_star_cost_equals_dijkstra(seed in 0u64..1000) {
+            use rand::{Rng, SeedableRng};
+            let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
+            let (w, h) = (14usize, 11usize);
+            let cells = (0..w * h)
+                .map(|_| if rng.random_bool(0.25) { Occupancy::Occupied } else { Occupancy::Free })
+                .collect();
+            let g = Grid2d { x0: 0.0, y0: 0.0, resolution: 0.5, width: w, height: h, cells };
+            let p = PlanParams { robot_radius: 0.0, clearance: 1.0, clearance_weight: 1.5, unknown: UnknownCells::Blocked };
+            let m = CostMap::new(&g, &p).unwrap();
+            let free: Vec<usize> = (0..w * h).filter(|&c| !m.cost[c].is_infinite()).collect();
+            proptest::prop_assume!(free.len() >= 2);
+            let (a, b) = (free[0], free[free.len() - 1]);
+            let (s, t) = ((a % w, a / w), (b % w, b / w));
+            let reference = dijkstra(&m, s, t);
+            let result = Planner::new().plan(&m, m.center(s.0, s.1), m.center(t.0, t.1));
+            match result {
+                Ok(path) => proptest::prop_assert!((path.cost - reference).abs() < 1e-9,
+                    "A* {} vs Dijkstra {}", path.cost, reference),
+                Err(PlanError::Unreachable { .. }) => proptest::prop_assert!(reference.is_infinite()),
+                Err(e) => proptest::prop_assert!(false, "{}", e),
+            }
+        }
+    }
+}
