@@ -150,8 +150,8 @@ fn dt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
     v[0] = q0;
     z[0] = f64::NEG_INFINITY;
     z[1] = f64::INFINITY;
-    for q in q0 + 1..n {
-        if !f[q].is_finite() {
+    for (q, fq) in f.iter().enumerate().skip(q0 + 1) {
+        if !fq.is_finite() {
             continue;
         }
         let mut s = meet(q, v[k]);
@@ -186,13 +186,13 @@ impl CostMap {
                 return Err(PlanError::InvalidParameter { name, value });
             }
         }
-        if let UnknownCells::Costly(c) = p.unknown {
-            if !(c.is_finite() && c >= 0.0) {
-                return Err(PlanError::InvalidParameter {
-                    name: "unknown cost",
-                    value: c,
-                });
-            }
+        if let UnknownCells::Costly(c) = p.unknown
+            && !(c.is_finite() && c >= 0.0)
+        {
+            return Err(PlanError::InvalidParameter {
+                name: "unknown cost",
+                value: c,
+            });
         }
         let (w, h) = (grid.width, grid.height);
         let obstacle = |s: Occupancy| {
@@ -603,13 +603,10 @@ mod tests {
         let mut dist = vec![f64::INFINITY; w * h];
         let mut done = vec![false; w * h];
         dist[s.1 * w + s.0] = 0.0;
-        loop {
-            let Some(c) = (0..w * h)
-                .filter(|&c| !done[c] && dist[c].is_finite())
-                .min_by(|&a, &b| dist[a].total_cmp(&dist[b]))
-            else {
-                break;
-            };
+        while let Some(c) = (0..w * h)
+            .filter(|&c| !done[c] && dist[c].is_finite())
+            .min_by(|&a, &b| dist[a].total_cmp(&dist[b]))
+        {
             done[c] = true;
             let (ci, cj) = ((c % w) as isize, (c / w) as isize);
             for di in -1..=1isize {
