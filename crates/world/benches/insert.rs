@@ -22,7 +22,7 @@ fn bench(c: &mut Criterion) {
         max_range: Some(4.0),
     };
     let mut g = c.benchmark_group("insert_depth_640x480_2.5cm");
-    g.sample_size(20);
+    g.sample_size(10);
     let mut ins = Inserter::new();
     g.bench_function("dense_bitset", |b| {
         b.iter(|| {

@@ -25,13 +25,21 @@
 //! frame's key bounding box, block-major so that each map block is looked up once per frame;
 //! the set union makes the result independent of the thread count. OctoMap's octree is only
 //! built when writing a `.bt` ([`write_bt`]). The choice was measured on a 640 x 480 depth
-//! frame of a 6 x 5 x 3 m room, rays 0.5-4 m, 2.5 cm (bench `insert`, 2-core shared VM):
+//! frame of a 6 x 5 x 3 m room, rays 1.1-3.8 m deep, max range 4 m, 2.5 cm, on the 2-core
+//! x86_64 VM shared with other builds (load average 15-20, so absolute times are several
+//! times those of an idle machine; `cargo bench -p walkvision-world --bench insert` and
+//! `tools/check_octomap.py rate`):
 //!
-//! | storage / dedup                                   | one frame        |
-//! |---------------------------------------------------|------------------|
-//! | hashed 8³ blocks + dense per-frame bit set (used) | see `README`     |
-//! | hashed 8³ blocks + hashed per-frame key set       | see `README`     |
-//! | OctoMap 1.10 octree (`insertPointCloud`)          | see `README`     |
+//! | storage / per-frame deduplication                      | one frame | vs OctoMap (same run) |
+//! |--------------------------------------------------------|-----------|-----------------------|
+//! | hashed 8³ blocks + dense bit set, 2 threads (used)     | 0.70-0.82 s | 8.0x                |
+//! | hashed 8³ blocks + hashed key set (`HashMap`), 1 thread | 30 s     | 0.2x                  |
+//! | OctoMap 1.10 octree, `insertPointCloud` (Python binding) | 5.7 s   | 1x                    |
+//!
+//! A per-voxel hash lookup per ray step (OctoMap's `KeySet`, or our hashed fallback) costs
+//! tens of nanoseconds; a bit test in a cache-resident dense set costs a few, and the octree
+//! descent per update that OctoMap then pays is replaced by one hash lookup per 512 voxels.
+//! On the same cloud the two maps are identical (occupied and free voxel sets, Jaccard 1.0).
 //!
 //! # Files
 //!
