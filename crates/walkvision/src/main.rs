@@ -5,6 +5,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod cmd_map;
 mod cmd_model;
 mod cmd_run;
 mod cmd_serve;
@@ -35,6 +36,8 @@ enum Command {
     StepOver(cmd_step_over::Args),
     /// Run a scenario end to end (in one process by default).
     Run(cmd_run::Args),
+    /// Build occupancy maps from depth frames and inspect OctoMap `.bt` files.
+    Map(cmd_map::Args),
     /// Serve one component over Zenoh.
     Serve(Box<cmd_serve::Args>),
 }
@@ -48,6 +51,7 @@ fn main() -> std::process::ExitCode {
         Command::StepOver(a) => cmd_step_over::run(a),
         Command::Run(a) => cmd_run::run(a),
         Command::Serve(a) => cmd_serve::run(*a),
+        Command::Map(a) => cmd_map::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
