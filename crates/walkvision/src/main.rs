@@ -5,6 +5,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod cmd_map;
 mod cmd_model;
 mod cmd_run;
 mod cmd_serve;
@@ -39,6 +40,8 @@ enum Command {
     Run(cmd_run::Args),
     /// Low-level vision on image files: disparity, edges, colour blobs and the ball.
     Vision(cmd_vision::Args),
+    /// Build occupancy maps from depth frames and inspect OctoMap `.bt` files.
+    Map(cmd_map::Args),
     /// Serve one component over Zenoh.
     Serve(Box<cmd_serve::Args>),
 }
@@ -53,6 +56,7 @@ fn main() -> std::process::ExitCode {
         Command::Run(a) => cmd_run::run(a),
         Command::Serve(a) => cmd_serve::run(*a),
         Command::Vision(a) => cmd_vision::run(a),
+        Command::Map(a) => cmd_map::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
