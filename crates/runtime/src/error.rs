@@ -96,6 +96,10 @@ pub enum RuntimeError {
         /// Why it failed.
         reason: String,
     },
+    /// A data file (scenario, scene) was not found or could not be read; the error
+    /// names it.
+    #[error(transparent)]
+    Asset(#[from] assets::AssetError),
     /// I/O error on a named file.
     #[error("{path}: {source}")]
     Io {

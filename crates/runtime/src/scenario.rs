@@ -73,6 +73,39 @@ pub struct Scenario {
 
 const SEEDED_KINDS: &[&str] = &["robot", "sim-robot"];
 
+/// Keys of component configurations whose string values are file paths (relative to the
+/// scenario file in a scenario read by [`Scenario::from_file`]).
+pub const PATH_KEYS: &[&str] = &["scene"];
+
+/// Rewrites the file paths of a component configuration read from `file` (the values of
+/// the keys in [`PATH_KEYS`], at any depth), which are relative to `file`, into paths that
+/// resolve from any working directory: absolute for a file on disk, `builtin:NAME` inside
+/// a built-in file.
+pub fn resolve_config_paths(config: &mut toml::Value, file: &assets::DataFile) {
+    match config {
+        toml::Value::Table(t) => {
+            for (k, v) in t.iter_mut() {
+                match v {
+                    toml::Value::String(p) if PATH_KEYS.contains(&k.as_str()) => {
+                        let mut q = file.join(Path::new(p.as_str()));
+                        if q.is_relative()
+                            && !p.starts_with(assets::BUILTIN_PREFIX)
+                            && !matches!(file.origin, assets::Origin::Builtin(_))
+                            && let Ok(cwd) = std::env::current_dir()
+                        {
+                            q = assets::normalise(&cwd.join(q));
+                        }
+                        *p = q.display().to_string();
+                    }
+                    other => resolve_config_paths(other, file),
+                }
+            }
+        }
+        toml::Value::Array(a) => a.iter_mut().for_each(|v| resolve_config_paths(v, file)),
+        _ => {}
+    }
+}
+
 impl Scenario {
     /// Parses a scenario from TOML text; `what` names the source in errors.
     pub fn from_toml_str(text: &str, what: &str) -> Result<Self> {
@@ -95,13 +128,20 @@ impl Scenario {
         Ok(s)
     }
 
-    /// Reads and parses a scenario file.
+    /// Reads and parses a scenario file, found by [`assets::read`] (a path on disk, else
+    /// in the data directory of `WALKVISION_DATA`, else the built-in scenario of that name,
+    /// e.g. `scenarios/walk.toml`). The file paths of the component configurations (the
+    /// values of the keys in [`PATH_KEYS`], at any depth) are relative to the scenario
+    /// file; they are rewritten to paths that resolve from any working directory (a
+    /// built-in scenario's scene is the built-in scene), so the configurations can be
+    /// handed on as they are (to the `walkvision serve` processes of a distributed run).
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| RuntimeError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        let file = assets::read(path)?;
+        let mut s = Self::from_toml_str(&file.text, &file.name())?;
+        for c in &mut s.components {
+            resolve_config_paths(&mut c.config, &file);
+        }
+        Ok(s)
     }
 
     /// The configuration table of component `i`, with the scenario seed filled in.
@@ -133,6 +173,10 @@ pub struct RunSummary {
     pub messages: Vec<(String, u64)>,
     /// Per-component summaries.
     pub components: Vec<(String, serde_json::Value)>,
+    /// First robot configuration `q` published (after the first 10 ms slice), if a robot
+    /// ran.
+    #[serde(default)]
+    pub initial_q: Vec<f64>,
     /// Last robot configuration `q`, if a robot ran.
     pub final_q: Vec<f64>,
     /// Whether the robot reported a fall.
@@ -178,17 +222,6 @@ pub fn run_in_process_until(
     let t0 = Instant::now();
     let end_ns = (scenario.duration_s * 1e9).round() as u64;
     sched.start()?;
-    // In 10 ms slices of simulated time, checking the stop flag between them.
-    let slice_ns = 10_000_000u64;
-    let mut interrupted = false;
-    while sched.now_ns() < end_ns {
-        if stop.load(Ordering::Relaxed) {
-            interrupted = true;
-            break;
-        }
-        let next = (sched.now_ns() / slice_ns + 1) * slice_ns;
-        sched.run_until(next.min(end_ns), slice_ns, |t| progress(t as f64 * 1e-9))?;
-    }
     let robot_name = scenario
         .components
         .iter()
@@ -201,6 +234,28 @@ pub fn run_in_process_until(
                 .and_then(|v| v.as_str().map(str::to_owned))
                 .or_else(|| Some("robot".to_owned()))
         });
+    let robot_q = |sched: &InProcess| -> Vec<f64> {
+        robot_name
+            .as_deref()
+            .and_then(|n| sched.io(n))
+            .map(|io| io.outbox.state.msg().q.clone())
+            .unwrap_or_default()
+    };
+    // In 10 ms slices of simulated time, checking the stop flag between them.
+    let slice_ns = 10_000_000u64;
+    let mut interrupted = false;
+    let mut initial_q = Vec::new();
+    while sched.now_ns() < end_ns {
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+        let next = (sched.now_ns() / slice_ns + 1) * slice_ns;
+        sched.run_until(next.min(end_ns), slice_ns, |t| progress(t as f64 * 1e-9))?;
+        if initial_q.is_empty() {
+            initial_q = robot_q(&sched);
+        }
+    }
     let (final_q, fallen) = robot_name
         .as_deref()
         .and_then(|n| sched.io(n))
@@ -230,6 +285,7 @@ pub fn run_in_process_until(
         realtime_factor: sim_s / wall_s.max(1e-9),
         messages,
         components,
+        initial_q,
         final_q,
         fallen,
         mcap,
@@ -244,4 +300,43 @@ pub fn run_in_process_until(
         })?;
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scene_of(s: &Scenario, i: usize, table: &str) -> String {
+        s.components[i].config[table]["scene"]
+            .as_str()
+            .unwrap()
+            .to_owned()
+    }
+
+    #[test]
+    fn scene_paths_are_relative_to_the_scenario_file() {
+        // the built-in scenario names the built-in scene
+        let s = Scenario::from_file(Path::new("builtin:scenarios/walk.toml")).unwrap();
+        assert_eq!(scene_of(&s, 0, "backend"), "builtin:scenes/empty_room.toml");
+        assert_eq!(scene_of(&s, 1, "engine"), "builtin:scenes/empty_room.toml");
+        // a scenario on disk: its scene joined to its directory, made absolute
+        let d = std::env::temp_dir().join(format!("wv-scenario-{}", std::process::id()));
+        std::fs::create_dir_all(d.join("sub")).unwrap();
+        let text = assets::builtin("scenarios/walk.toml")
+            .unwrap()
+            .replacen("../scenes/empty_room.toml", "sub/room.toml", 1)
+            .replacen("../scenes/empty_room.toml", "/abs/room.toml", 1);
+        let f = d.join("s.toml");
+        std::fs::write(&f, text).unwrap();
+        let s = Scenario::from_file(&f).unwrap();
+        assert_eq!(
+            scene_of(&s, 0, "backend"),
+            d.join("sub/room.toml").display().to_string()
+        );
+        assert_eq!(scene_of(&s, 1, "engine"), "/abs/room.toml");
+        std::fs::remove_dir_all(&d).unwrap();
+        // a missing scenario: the error names it once
+        let e = Scenario::from_file(Path::new("no/such.toml")).unwrap_err();
+        assert_eq!(e.to_string().matches("no/such.toml").count(), 1, "{e}");
+    }
 }

@@ -30,6 +30,18 @@ pub enum SimError {
         /// What is wrong with it.
         message: String,
     },
+    /// A data file (scene, URDF, posture, armature) was not found or could not be read;
+    /// the error names it.
+    #[error(transparent)]
+    Asset(#[from] assets::AssetError),
+    /// A robot file (URDF, posture, armature) is malformed.
+    #[error("{file}: {source}")]
+    RobotFile {
+        /// The file.
+        file: String,
+        /// What is wrong with it.
+        source: model::ModelError,
+    },
     /// An error of the robot model (URDF, posture, armature).
     #[error("robot model: {0}")]
     Model(#[from] model::ModelError),

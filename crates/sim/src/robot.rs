@@ -128,17 +128,28 @@ pub struct Robot {
 }
 
 impl Robot {
-    /// Load the robot of a scene (paths already resolved).
+    /// Load the robot of a scene (paths already resolved; read with [`assets::read`], so
+    /// `builtin:` names are the built-in files).
     ///
     /// # Errors
     /// URDF, posture, armature errors; unknown contact links.
     pub fn from_spec(spec: &RobotSpec, ground_height: f64) -> Result<Robot, SimError> {
-        let mut model = Model::from_urdf_file(&spec.urdf, RootJoint::FreeFlyer)?;
+        let file_err = |f: &assets::DataFile| {
+            let file = f.name();
+            move |source| SimError::RobotFile { file, source }
+        };
+        let urdf = assets::read(&spec.urdf)?;
+        let mut model =
+            Model::from_urdf_str(&urdf.text, RootJoint::FreeFlyer).map_err(file_err(&urdf))?;
         if let Some(a) = &spec.armature {
-            Armature::from_file(a)?.apply(&mut model)?;
+            let f = assets::read(a)?;
+            Armature::from_toml_str(&f.text, &f.name())
+                .and_then(|arm| arm.apply(&mut model))
+                .map_err(file_err(&f))?;
         }
-        let posture = Posture::from_file(&spec.posture)?;
-        let mut q = posture.configuration(&model)?;
+        let f = assets::read(&spec.posture)?;
+        let posture = Posture::from_toml_str(&f.text, &f.name())?;
+        let mut q = posture.configuration(&model).map_err(file_err(&f))?;
         if let Some(p) = spec.base_position {
             q[0] = p[0];
             q[1] = p[1];

@@ -769,24 +769,18 @@ impl Scene {
     }
 
     /// Read, parse and validate a scene file; relative robot paths are resolved against
-    /// the file's directory.
+    /// the file's directory. The file is found by [`assets::read`]: a path on disk
+    /// (relative to the working directory), else the data directory of
+    /// `WALKVISION_DATA`, else the built-in scene of that name (`scenes/empty_room.toml`,
+    /// or `builtin:scenes/empty_room.toml` explicitly), whose robot is the built-in HRP-2.
     ///
     /// # Errors
-    /// [`SimError::Io`], and those of [`Scene::from_toml_str`].
+    /// [`SimError::Asset`], and those of [`Scene::from_toml_str`].
     pub fn from_file(path: impl AsRef<Path>) -> Result<Scene, SimError> {
-        let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| SimError::Io {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
-        let mut scene = Self::parse(&text, &path.display().to_string())?;
-        let dir = path.parent().unwrap_or(Path::new("."));
+        let file = assets::read(path.as_ref())?;
+        let mut scene = Self::parse(&file.text, &file.name())?;
         if let Some(r) = scene.robot.as_mut() {
-            let fix = |p: &mut PathBuf| {
-                if p.is_relative() {
-                    *p = dir.join(&*p);
-                }
-            };
+            let fix = |p: &mut PathBuf| *p = file.join(p);
             fix(&mut r.urdf);
             fix(&mut r.posture);
             if let Some(a) = r.armature.as_mut() {

@@ -1,8 +1,10 @@
 //! Benchmarks of the pattern generator on the HRP-2 model:
-//! - `tick/two_stage`: one full streaming tick (reference, both preview controllers, the
-//!   whole-body realisation (leg IK + CoM refinement) of both stages, both multi-body ZMPs);
-//!   target <= 20 µs;
-//! - `tick/one_stage`: the same without the second stage;
+//! - `tick/stages_S`, S = 1 ..= 4: one full streaming tick with S preview stages
+//!   (reference, S preview controllers, the whole-body realisation (leg IK + CoM
+//!   refinement) and the multi-body ZMP of every stage); target <= 20 µs for the default
+//!   number of stages;
+//! - `zmp_error/stages_S` (printed, not timed): the default walk's largest multi-body ZMP
+//!   error against the reference, x and y, with S stages;
 //! - `gains`: the Riccati solution and the 320 preview gains; target <= 5 ms;
 //! - `batch/straight_10`: the whole default 10-step walk (14.4 s of motion) with
 //!   [`walk::generate`]; target >= 200x faster than real time (<= 72 ms).
@@ -24,10 +26,12 @@ fn hrp2() -> (model::Model, nalgebra::DVector<f64>) {
     (m, q0)
 }
 
-fn bench_tick(c: &mut Criterion, name: &str, two_stage: bool) {
+fn bench_tick(c: &mut Criterion, stages: usize) {
     let (m, q0) = hrp2();
+    let name = format!("tick/stages_{stages}");
+    let name = name.as_str();
     let p = WalkParams {
-        two_stage,
+        stages,
         step_capacity: 200_000,
         ..WalkParams::default()
     };
@@ -49,8 +53,29 @@ fn bench_tick(c: &mut Criterion, name: &str, two_stage: bool) {
 }
 
 fn benches(c: &mut Criterion) {
-    bench_tick(c, "tick/two_stage", true);
-    bench_tick(c, "tick/one_stage", false);
+    for stages in 1..=4 {
+        bench_tick(c, stages);
+    }
+    // the accuracy each number of stages buys, on the default walk
+    let (m, q0) = hrp2();
+    for stages in 1..=4 {
+        let p = WalkParams {
+            stages,
+            ..WalkParams::default()
+        };
+        let w = walk::generate(&m, &p, &PlanSpec::straight(10, 0.2, 0.21), &q0).unwrap();
+        let (mut ex, mut ey) = (0.0f64, 0.0f64);
+        for k in &w.samples {
+            let e = k.zmp - k.zmp_ref;
+            ex = ex.max(e.x.abs());
+            ey = ey.max(e.y.abs());
+        }
+        println!(
+            "zmp_error/stages_{stages}: max |multi-body ZMP - reference| x {:.2} mm, y {:.2} mm",
+            ex * 1e3,
+            ey * 1e3
+        );
+    }
     c.bench_function("gains", |b| {
         b.iter(|| {
             PreviewGains::compute(

@@ -1,28 +1,31 @@
-//! The streaming two-stage pattern generator ([`WalkGenerator`]) and the batch API
+//! The streaming multi-stage pattern generator ([`WalkGenerator`]) and the batch API
 //! ([`generate`]).
 //!
 //! ## Pipeline and lag
-//! One preallocated ring of `2 N_L + 8` slots, indexed by timeline tick. At every call of
-//! [`WalkGenerator::tick`], with `n` the input tick:
+//! One preallocated ring of `S (N_L + 1) + 6` slots (`S` = [`crate::WalkParams::stages`]),
+//! indexed by timeline tick. At every call of [`WalkGenerator::tick`], with `n` the input
+//! tick:
 //!
 //! 1. **reference**: slot `n` gets the ZMP reference (smoothed, so the raw reference is
 //!    read up to `n + h`), the sole poses and the support phase;
 //! 2. **stage 1** at `m1 = n - N_L`: the cart-table preview controller, which reads the
 //!    references `m1 + 1 ..= m1 + N_L`, gives the CoM; the whole-body layer gives `q1(m1)`;
 //! 3. **multi-body ZMP 1** at `m1 - 1` from `q1(m1 - 2 ..= m1)` (central differences for
-//!    `v` and `a`): the error `e(m1 - 1) = p_ref - p_mb1`;
-//! 4. **stage 2** at `m2 = m1 - 1 - N_L`: a second preview controller on the cart-table,
-//!    tracking `e` (it reads `e(m2 + 1 ..= m2 + N_L)`), gives the CoM correction `Δc`;
-//!    `c2 = c1 + Δc` is realised again, `q2(m2)`;
-//! 5. **multi-body ZMP 2** at `m3 = m2 - 1` from `q2(m3 - 1 ..= m3 + 1)`: tick `m3` is output.
+//!    `v` and `a`): the error `e1(m1 - 1) = p_ref - p_mb1`;
+//! 4. **stage s = 2 ..= S** at `ms = m(s-1) - 1 - N_L`: one more preview controller on the
+//!    cart-table, tracking the residual `e(s-1)` of the stage before (it reads
+//!    `e(s-1)(ms + 1 ..= ms + N_L)`), gives the CoM correction `Δcs`; `cs = c(s-1) + Δcs`
+//!    is realised again, `qs(ms)`, and its multi-body ZMP at `ms - 1` gives the residual
+//!    `es = p_ref - p_mbs` (Stasse et al. 2008, sec. 3.4, applied `S - 1` times);
+//! 5. the multi-body ZMP of the last stage at `mS - 1`: that tick is output.
 //!
-//! The output therefore lags the input by `2 N_L + 2` ticks. [`WalkGenerator::new`] primes
-//! the pipeline with that many ticks (ticks before 0 are the initial standing state), so
-//! the first call of `tick` returns tick 0. The timeline itself begins with
-//! [`crate::WalkParams::initial_stand`] (default `2 N_L T` = 3.2 s) of standing, so both
-//! preview stages see the whole first step: the robot stands in double support that long
-//! before the walk, as in the reference implementation. In one-stage mode step 4 copies
-//! stage 1 (`Δc = 0`); the lag is the same.
+//! The output therefore lags the input by `S (N_L + 1)` ticks (`2 N_L + 2` for the classic
+//! two stages). [`WalkGenerator::new`] primes the pipeline with that many ticks (ticks
+//! before 0 are the initial standing state), so the first call of `tick` returns tick 0.
+//! The timeline itself begins with [`crate::WalkParams::initial_stand`] (default
+//! `2 N_L T` = 3.2 s) of standing, so the preview stages see the whole first step: the
+//! robot stands in double support that long before the walk, as in the reference
+//! implementation. With `S = 1` the output is the stage-1 motion.
 //!
 //! ## Shaping hooks
 //! [`WalkGenerator::with_shaping`] takes a [`Shaping`]: a waist (and CoM) height offset
@@ -35,7 +38,7 @@
 
 use nalgebra::{DVector, Vector2, Vector3};
 
-use model::{Model, Se3, multibody_zmp};
+use model::{Model, Se3};
 
 use crate::error::WalkError;
 use crate::footsteps::{Foot, Footstep, PlanFrame, PlanSpec, Pose2, sole_rect};
@@ -121,9 +124,10 @@ pub struct WalkSample {
     pub t: f64,
     /// Configuration `[x y z qw qx qy qz, joints]` of the final motion.
     pub q: DVector<f64>,
-    /// Planned CoM (world, m): stage-1 CoM plus the stage-2 correction; z = ground + z_c.
+    /// Planned CoM (world, m): stage-1 CoM plus the corrections of the later stages;
+    /// z = ground + z_c.
     pub com: Vector3<f64>,
-    /// Planned CoM velocity (m/s), from the two cart-table states.
+    /// Planned CoM velocity (m/s), from the stages' cart-table states.
     pub com_vel: Vector3<f64>,
     /// Planned CoM acceleration (m/s²).
     pub com_acc: Vector3<f64>,
@@ -135,7 +139,7 @@ pub struct WalkSample {
     pub zmp_cart: Vector2<f64>,
     /// Multi-body ZMP of the stage-1 motion (m).
     pub zmp_first: Vector2<f64>,
-    /// Multi-body ZMP of the final motion (m).
+    /// Multi-body ZMP of the final motion (m), the last stage's.
     pub zmp: Vector2<f64>,
     /// Left sole.
     pub left: FootPose,
@@ -148,19 +152,28 @@ pub struct WalkSample {
     pub margin: f64,
 }
 
+/// What one stage holds for one tick.
+#[derive(Clone, Debug)]
+struct StageSlot {
+    /// Cart-table state `(c, ċ, c̈)` along x of this stage's CoM: stage 1's own plus the
+    /// corrections of stages 2 ..= s.
+    x: Vector3<f64>,
+    /// The same along y.
+    y: Vector3<f64>,
+    /// The realised configuration.
+    q: DVector<f64>,
+    /// Its multi-body ZMP.
+    zmp: Vector2<f64>,
+    /// The model's CoM at `q`.
+    com_model: Vector3<f64>,
+}
+
 #[derive(Clone, Debug)]
 struct Slot {
     r: RefSample,
-    x1: Vector3<f64>,
-    y1: Vector3<f64>,
     zmp_cart: Vector2<f64>,
-    q1: DVector<f64>,
-    zmp1: Vector2<f64>,
-    err: Vector2<f64>,
-    x2: Vector3<f64>,
-    y2: Vector3<f64>,
-    q2: DVector<f64>,
-    com2_model: Vector3<f64>,
+    /// One entry per stage.
+    st: Vec<StageSlot>,
 }
 
 /// The streaming generator. Build it with [`WalkGenerator::new`], call
@@ -172,15 +185,16 @@ pub struct WalkGenerator {
     gains: PreviewGains,
     timeline: Timeline,
     wb: WholeBody,
-    stage1: PreviewController,
-    stage2: PreviewController,
-    offset1: Vector2<f64>,
-    offset2: Vector2<f64>,
+    /// One preview controller per stage: stage 1 on the ZMP reference, the others on the
+    /// residual of the stage before.
+    ctrl: Vec<PreviewController>,
+    /// The whole-body offset of each stage (warm-started from tick to tick).
+    offsets: Vec<Vector2<f64>>,
     ring: Vec<Slot>,
-    /// Dense copies of the ZMP references and of the stage-1 errors, per ring slot, read
-    /// by the two preview controllers as (at most) two contiguous slices.
+    /// Dense copies of the ZMP references and of the residuals of stages 1 ..= S - 1, per
+    /// ring slot, read by the preview controllers as (at most) two contiguous slices.
     zref: Vec<Vector2<f64>>,
-    err: Vec<Vector2<f64>>,
+    err: Vec<Vec<Vector2<f64>>>,
     n_in: i64,
     nl: i64,
     ground_z: f64,
@@ -241,6 +255,9 @@ impl WalkGenerator {
             }));
         }
         let mut wb = WholeBody::new(model, q0, params)?;
+        // the generator holds the upper body at q0: CoMs and multi-body ZMPs on the
+        // legs-only model
+        wb.use_legs_model(model, q0)?;
         let (lf, rf) = wb.soles(model, q0);
         let ground_z = 0.5 * (lf.z + rf.z);
         let mut data = model::Data::new(model);
@@ -295,22 +312,25 @@ impl WalkGenerator {
             &mut q_stand,
             0,
         )?;
+        let stages = params.stages;
         let slot = Slot {
             r: r0,
-            x1: Vector3::new(c0.x, 0.0, 0.0),
-            y1: Vector3::new(c0.y, 0.0, 0.0),
             zmp_cart: c0,
-            q1: q_stand.clone(),
-            zmp1: c0,
-            err: Vector2::zeros(),
-            x2: Vector3::zeros(),
-            y2: Vector3::zeros(),
-            q2: q_stand.clone(),
-            com2_model: com_model,
+            st: vec![
+                StageSlot {
+                    x: Vector3::new(c0.x, 0.0, 0.0),
+                    y: Vector3::new(c0.y, 0.0, 0.0),
+                    q: q_stand.clone(),
+                    zmp: c0,
+                    com_model,
+                };
+                stages
+            ],
         };
-        let ring = vec![slot; 2 * nl + 8];
-        let zref = vec![c0; 2 * nl + 8];
-        let err = vec![Vector2::zeros(); 2 * nl + 8];
+        let len = stages * (nl + 1) + 6;
+        let ring = vec![slot; len];
+        let zref = vec![c0; len];
+        let err = vec![vec![Vector2::zeros(); len]; stages - 1];
         let out = WalkSample {
             index: 0,
             t: 0.0,
@@ -328,8 +348,8 @@ impl WalkGenerator {
             support: Support::Double,
             margin: 0.0,
         };
-        let stage1 = PreviewController::at_rest(&gains, c0);
-        let stage2 = PreviewController::at_rest(&gains, Vector2::zeros());
+        let mut ctrl = vec![PreviewController::at_rest(&gains, Vector2::zeros()); stages];
+        ctrl[0] = PreviewController::at_rest(&gains, c0);
         let waist_z0 = wb.waist_z;
         let mut g = Self {
             model: model.clone(),
@@ -337,10 +357,8 @@ impl WalkGenerator {
             gains,
             timeline,
             wb,
-            stage1,
-            stage2,
-            offset1: offset,
-            offset2: offset,
+            ctrl,
+            offsets: vec![offset; stages],
             ring,
             zref,
             err,
@@ -364,12 +382,17 @@ impl WalkGenerator {
         Ok(g)
     }
 
-    /// Output lag behind the input, in ticks: `2 N_L + 2`.
+    /// Output lag behind the input, in ticks: `S (N_L + 1)` with `S` the number of stages.
     pub fn lag(&self) -> usize {
-        (2 * self.nl + 2) as usize
+        self.stages() * (self.nl + 1) as usize
     }
 
-    /// The preview gains (shared by both stages).
+    /// Number of preview stages `S` ([`crate::WalkParams::stages`]).
+    pub fn stages(&self) -> usize {
+        self.ctrl.len()
+    }
+
+    /// The preview gains (shared by all stages).
     pub fn gains(&self) -> &PreviewGains {
         &self.gains
     }
@@ -454,40 +477,47 @@ impl WalkGenerator {
         i.rem_euclid(self.ring.len() as i64) as usize
     }
 
-    /// Multi-body ZMP at tick `k` from `q(k-1), q(k), q(k+1)` of stage `stage` (1 or 2).
-    fn mb_zmp(&mut self, k: i64, stage: u8) -> Result<Vector2<f64>, WalkError> {
+    /// Multi-body ZMP at tick `k` from `q(k-1), q(k), q(k+1)` of stage `stage` (0-based),
+    /// on the legs-only model (central differences for `v` and `a`).
+    fn mb_zmp(&mut self, k: i64, stage: usize) -> Result<Vector2<f64>, WalkError> {
         let dt = self.params.dt;
         let (i0, i1, i2) = (
             self.slot_index(k - 1),
             self.slot_index(k),
             self.slot_index(k + 1),
         );
-        fn q(s: &Slot, stage: u8) -> &DVector<f64> {
-            if stage == 1 { &s.q1 } else { &s.q2 }
-        }
-        self.model.difference(
-            q(&self.ring[i0], stage),
-            q(&self.ring[i1], stage),
-            &mut self.dv0,
-        );
-        self.model.difference(
-            q(&self.ring[i1], stage),
-            q(&self.ring[i2], stage),
-            &mut self.dv1,
-        );
-        for j in 0..self.model.nv {
-            self.v[j] = (self.dv0[j] + self.dv1[j]) / (2.0 * dt);
-            self.a[j] = (self.dv1[j] - self.dv0[j]) / (dt * dt);
-        }
-        let qk = q(&self.ring[i1], stage);
-        let r = multibody_zmp(
-            &self.model,
-            self.wb.data_mut(),
-            qk,
-            &self.v,
-            &self.a,
-            self.ground_z,
-        );
+        let r = match self.wb.legs_model_mut() {
+            Some(l) => l.multibody_zmp_of_three(
+                &self.ring[i0].st[stage].q,
+                &self.ring[i1].st[stage].q,
+                &self.ring[i2].st[stage].q,
+                dt,
+                self.ground_z,
+            ),
+            None => {
+                self.model.difference(
+                    &self.ring[i0].st[stage].q,
+                    &self.ring[i1].st[stage].q,
+                    &mut self.dv0,
+                );
+                self.model.difference(
+                    &self.ring[i1].st[stage].q,
+                    &self.ring[i2].st[stage].q,
+                    &mut self.dv1,
+                );
+                for j in 0..self.model.nv {
+                    self.v[j] = (self.dv0[j] + self.dv1[j]) / (2.0 * dt);
+                    self.a[j] = (self.dv1[j] - self.dv0[j]) / (dt * dt);
+                }
+                self.wb.multibody_zmp(
+                    &self.model,
+                    &self.ring[i1].st[stage].q,
+                    &self.v,
+                    &self.a,
+                    self.ground_z,
+                )
+            }
+        };
         r.ok_or(WalkError::ZmpUndefined(k.max(0) as usize))
     }
 
@@ -498,24 +528,23 @@ impl WalkGenerator {
         k: i64,
         slot: usize,
         com: &Vector2<f64>,
-        stage: u8,
+        stage: usize,
         q: &mut DVector<f64>,
     ) -> Result<Vector3<f64>, WalkError> {
         let r = self.ring[slot].r;
-        let offset = if stage == 1 {
-            &mut self.offset1
-        } else {
-            &mut self.offset2
-        };
+        // only the last stage's model CoM is output
+        let want = stage + 1 == self.ctrl.len();
+        let offset = &mut self.offsets[stage];
+        let k_us = k as usize;
         let Some(sh) = self.shaping.as_ref() else {
             return self
                 .wb
-                .realise(&self.model, com, &r.left, &r.right, offset, q, k as usize);
+                .realise_opt(&self.model, com, &r.left, &r.right, offset, q, k_us, want);
         };
         let t = k as f64 * self.params.dt;
         self.wb.waist_z = self.waist_z0 + sh.height_offset(t).0;
-        let res = match sh.soles(k as usize, &r) {
-            Some((l, rr, ml, mr)) => self.wb.realise_soles(
+        let res = match sh.soles(k_us, &r) {
+            Some((l, rr, ml, mr)) => self.wb.realise_soles_opt(
                 &self.model,
                 com,
                 mean_yaw(l.yaw, rr.yaw),
@@ -523,11 +552,12 @@ impl WalkGenerator {
                 &mr,
                 offset,
                 q,
-                k as usize,
+                k_us,
+                want,
             ),
             None => self
                 .wb
-                .realise(&self.model, com, &r.left, &r.right, offset, q, k as usize),
+                .realise_opt(&self.model, com, &r.left, &r.right, offset, q, k_us, want),
         };
         self.wb.waist_z = self.waist_z0;
         res
@@ -537,81 +567,56 @@ impl WalkGenerator {
     fn advance(&mut self) -> Result<(), WalkError> {
         let n = self.n_in;
         let nl = self.nl;
+        let last = self.stages() - 1;
         // 1. reference
         let r = self.timeline.sample(n as usize);
         let i = self.slot_index(n);
         self.ring[i].r = r;
         self.zref[i] = r.zmp;
-        // 2. stage 1
-        let m1 = n - nl;
-        if m1 >= 0 {
-            let i = self.slot_index(m1);
-            let x1 = self.stage1.x;
-            let y1 = self.stage1.y;
-            let zc = self.stage1.zmp(&self.gains);
-            let p_now = self.ring[i].r.zmp;
-            {
-                let (a, b) = window(&self.zref, self.slot_index(m1 + 1), nl as usize);
-                self.stage1.step_slices(&self.gains, p_now, a, b);
+        // 2.-5. the stages, oldest input first
+        let mut m = n - nl;
+        for st in 0..=last {
+            if m >= 0 {
+                let i = self.slot_index(m);
+                let start = self.slot_index(m + 1);
+                let c = &mut self.ctrl[st];
+                let (x, y) = (c.x, c.y);
+                let (x, y) = if st == 0 {
+                    self.ring[i].zmp_cart = c.zmp(&self.gains);
+                    let p_now = self.ring[i].r.zmp;
+                    let (a, b) = window(&self.zref, start, nl as usize);
+                    c.step_slices(&self.gains, p_now, a, b);
+                    (x, y)
+                } else {
+                    let e = &self.err[st - 1];
+                    let (a, b) = window(e, start, nl as usize);
+                    c.step_slices(&self.gains, e[i], a, b);
+                    let prev = &self.ring[i].st[st - 1];
+                    (prev.x + x, prev.y + y)
+                };
+                let com = Vector2::new(x[0], y[0]);
+                let mut q = std::mem::replace(&mut self.ring[i].st[st].q, DVector::zeros(0));
+                let res = self.realise(m, i, &com, st, &mut q);
+                self.ring[i].st[st].q = q;
+                let com_model = self.with_time(res, m)?;
+                let s = &mut self.ring[i].st[st];
+                s.com_model = com_model;
+                s.x = x;
+                s.y = y;
             }
-            let com = Vector2::new(x1[0], y1[0]);
-            let mut q1 = std::mem::replace(&mut self.ring[i].q1, DVector::zeros(0));
-            let res = self.realise(m1, i, &com, 1, &mut q1);
-            self.ring[i].q1 = q1;
-            self.with_time(res, m1)?;
-            let s = &mut self.ring[i];
-            s.x1 = x1;
-            s.y1 = y1;
-            s.zmp_cart = zc;
-        }
-        // 3. multi-body ZMP of stage 1
-        let k = m1 - 1;
-        if k >= 0 {
-            let z = self.mb_zmp(k, 1)?;
-            let i = self.slot_index(k);
-            self.ring[i].zmp1 = z;
-            self.ring[i].err = self.ring[i].r.zmp - z;
-            self.err[i] = self.ring[i].err;
-        }
-        // 4. stage 2
-        let m2 = k - nl;
-        if m2 >= 0 {
-            let i = self.slot_index(m2);
-            let (x2, y2) = if self.params.two_stage {
-                let x2 = self.stage2.x;
-                let y2 = self.stage2.y;
-                let e_now = self.ring[i].err;
-                let (a, b) = window(&self.err, self.slot_index(m2 + 1), nl as usize);
-                self.stage2.step_slices(&self.gains, e_now, a, b);
-                (x2, y2)
-            } else {
-                (Vector3::zeros(), Vector3::zeros())
-            };
-            let s = &self.ring[i];
-            let com = Vector2::new(s.x1[0] + x2[0], s.y1[0] + y2[0]);
-            let mut q2 = std::mem::replace(&mut self.ring[i].q2, DVector::zeros(0));
-            let res = if self.params.two_stage {
-                self.realise(m2, i, &com, 2, &mut q2)
-            } else {
-                q2.copy_from(&self.ring[i].q1);
-                Ok(Vector3::zeros())
-            };
-            self.ring[i].q2 = q2;
-            let cm = self.with_time(res, m2)?;
-            let s = &mut self.ring[i];
-            s.x2 = x2;
-            s.y2 = y2;
-            s.com2_model = if self.params.two_stage {
-                cm
-            } else {
-                Vector3::new(f64::NAN, f64::NAN, f64::NAN)
-            };
-        }
-        // 5. final multi-body ZMP and output
-        let m3 = m2 - 1;
-        if m3 >= 0 {
-            let z = self.mb_zmp(m3, 2)?;
-            self.fill_output(m3, z);
+            // the multi-body ZMP of this stage, one tick behind (central differences)
+            let k = m - 1;
+            if k >= 0 {
+                let z = self.mb_zmp(k, st)?;
+                let i = self.slot_index(k);
+                self.ring[i].st[st].zmp = z;
+                if st < last {
+                    self.err[st][i] = self.ring[i].r.zmp - z;
+                } else {
+                    self.fill_output(k);
+                }
+            }
+            m = k - nl;
         }
         self.n_in += 1;
         Ok(())
@@ -628,29 +633,27 @@ impl WalkGenerator {
         })
     }
 
-    fn fill_output(&mut self, m3: i64, zmp: Vector2<f64>) {
+    fn fill_output(&mut self, m3: i64) {
         let i = self.slot_index(m3);
         let s = &self.ring[i];
+        let fin = &s.st[s.st.len() - 1];
+        let zmp = fin.zmp;
         let o = &mut self.out;
         o.index = m3 as usize;
         o.t = m3 as f64 * self.params.dt;
-        o.q.copy_from(&s.q2);
+        o.q.copy_from(&fin.q);
         let (dz, dzv, dza) = self
             .shaping
             .as_ref()
             .map(|sh| sh.height_offset(o.t))
             .unwrap_or((0.0, 0.0, 0.0));
-        o.com = Vector3::new(
-            s.x1[0] + s.x2[0],
-            s.y1[0] + s.y2[0],
-            self.ground_z + self.zc + dz,
-        );
-        o.com_vel = Vector3::new(s.x1[1] + s.x2[1], s.y1[1] + s.y2[1], dzv);
-        o.com_acc = Vector3::new(s.x1[2] + s.x2[2], s.y1[2] + s.y2[2], dza);
-        o.com_model = s.com2_model;
+        o.com = Vector3::new(fin.x[0], fin.y[0], self.ground_z + self.zc + dz);
+        o.com_vel = Vector3::new(fin.x[1], fin.y[1], dzv);
+        o.com_acc = Vector3::new(fin.x[2], fin.y[2], dza);
+        o.com_model = fin.com_model;
         o.zmp_ref = s.r.zmp;
         o.zmp_cart = s.zmp_cart;
-        o.zmp_first = s.zmp1;
+        o.zmp_first = s.st[0].zmp;
         o.zmp = zmp;
         let (left, right) = self
             .shaping
@@ -669,9 +672,6 @@ impl WalkGenerator {
             Support::Right => ConvexPolygon::from_rect(&r),
         };
         o.margin = poly.margin(&zmp);
-        if !self.params.two_stage {
-            o.com_model = Vector3::new(f64::NAN, f64::NAN, f64::NAN);
-        }
     }
 
     /// One control period: returns the next output tick, or `None` once the whole walk

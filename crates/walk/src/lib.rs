@@ -4,7 +4,8 @@
 //! zero-moment point* (ICRA 2003), in the two-stage form used by Stasse et al. (IJHR 2008,
 //! sec. 3): footsteps → ZMP reference → CoM by preview control of the cart-table →
 //! whole body by leg IK → multi-body ZMP → second preview control on the ZMP error → CoM
-//! correction → whole body again.
+//! correction → whole body again, and the same correction once more per further stage
+//! ([`WalkParams::stages`], default 4).
 //!
 //! ## Model and units
 //! SI units throughout (m, s, rad); world frame z up, x forward, y left; configurations
@@ -35,9 +36,11 @@
 //! - [`swing`]: swing-foot polynomials;
 //! - [`preview`]: cart-table, DARE, gains, the streaming controller;
 //! - [`wholebody`]: waist from CoM, leg IK;
+//! - [`legs_model`]: the legs-only reduced model (upper body lumped into the waist) on which
+//!   the generator computes CoMs and multi-body ZMPs;
 //! - [`polygon`]: support polygons and margins;
-//! - [`generator`]: the streaming two-stage pipeline [`WalkGenerator`] and the batch
-//!   [`generate`] (see its doc for the FIFOs and the lag of `2 N_L + 2` ticks).
+//! - [`generator`]: the streaming multi-stage pipeline [`WalkGenerator`] and the batch
+//!   [`generate`] (see its doc for the FIFOs and the lag of `S (N_L + 1)` ticks).
 //!
 //! ## Second stage
 //! The multi-body ZMP `p_mb` of the stage-1 motion (`v`, `a` by central differences of the
@@ -45,7 +48,11 @@
 //! the legs' and arms' dynamics. A second controller with the same gains drives the
 //! cart-table ZMP of a correction `Δc` towards `p_ref - p_mb`; since the multi-body ZMP
 //! responds to a CoM shift like the cart-table does, the motion realised from `c + Δc`
-//! has its multi-body ZMP close to `p_ref` (Kajita 2003, sec. IV).
+//! has its multi-body ZMP close to `p_ref` (Kajita 2003, sec. IV). Close, not equal: the
+//! response is not exactly the cart-table's, so a residual remains (millimetres on the
+//! default walk). Each further stage applies the same correction to the residual of the
+//! stage before (its multi-body ZMP measured on its own realised motion), which shrinks it
+//! again; see [`WalkParams::stages`] for the cost and the README for the measured error.
 //!
 //! ## Example
 //! ```no_run
@@ -63,6 +70,7 @@
 pub mod error;
 pub mod footsteps;
 pub mod generator;
+pub mod legs_model;
 pub mod params;
 pub mod polygon;
 pub mod preview;

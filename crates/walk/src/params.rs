@@ -75,8 +75,16 @@ pub struct WalkParams {
     /// planned CoM horizontally, per tick and stage (warm-started from the previous tick).
     /// Default 1 (residual below 0.01 mm on the test walks).
     pub com_iterations: usize,
-    /// Second (multi-body) preview stage on or off. Default true.
-    pub two_stage: bool,
+    /// Number of preview stages `S` (1 ..= 8): stage 1 plans the CoM on the cart-table;
+    /// each further stage measures the multi-body ZMP of the stage before and corrects the
+    /// CoM once more with the same preview controller on the residual (Stasse et al. 2008,
+    /// sec. 3.4, repeated). 1 = the cart-table motion alone, 2 = the classic two-stage
+    /// generator. Each stage costs one whole-body realisation and one multi-body ZMP per
+    /// tick and adds `N_L + 1` ticks of lag. Default 4: the smallest number that brings
+    /// the default walk's multi-body ZMP within 1 mm of the reference (max error x / y:
+    /// 41 / 12 mm with 1 stage, 4.5 / 2.3 mm with 2, 1.3 / 1.2 mm with 3, 0.93 / 0.94 mm
+    /// with 4; `cargo bench -p walkvision-walk --bench walk` prints them).
+    pub stages: usize,
     /// Preallocated capacity of the footstep queue (steps). Default 1024.
     pub step_capacity: usize,
 }
@@ -110,7 +118,7 @@ impl Default for WalkParams {
             min_step_width: 0.14,
             max_turn: 0.6,
             com_iterations: 1,
-            two_stage: true,
+            stages: 4,
             step_capacity: 1024,
         }
     }
@@ -165,6 +173,13 @@ impl WalkParams {
         pos("gravity", self.gravity)?;
         if let Some(z) = self.com_height {
             pos("com_height", z)?;
+        }
+        if !(1..=8).contains(&self.stages) {
+            return Err(WalkError::Param {
+                name: "stages",
+                value: self.stages as f64,
+                message: "must be 1 ..= 8".into(),
+            });
         }
         pos("single_support", self.single_support)?;
         nonneg("double_support", self.double_support)?;

@@ -22,6 +22,7 @@ use model::{
 
 use crate::error::{StepConstraint, WalkError};
 use crate::footsteps::{Footstep, Pose2, wrap_angle};
+use crate::legs_model::LegsModel;
 use crate::params::WalkParams;
 use crate::timeline::FootPose;
 
@@ -63,6 +64,8 @@ pub struct WholeBody {
     jinv: Matrix2<f64>,
     iterations: usize,
     qleg: [f64; 6],
+    /// The legs-only model, when enabled ([`WholeBody::use_legs_model`]).
+    legs: Option<LegsModel>,
 }
 
 impl WholeBody {
@@ -94,6 +97,7 @@ impl WholeBody {
             jinv: Matrix2::identity(),
             iterations: params.com_iterations,
             qleg: [0.0; 6],
+            legs: None,
         };
         let (lf, rf) = wb.soles(model, q0);
         let yaw = mean_yaw(lf.yaw, rf.yaw);
@@ -138,6 +142,46 @@ impl WholeBody {
             f(&self.data.omf[self.left_frame]),
             f(&self.data.omf[self.right_frame]),
         )
+    }
+
+    /// From now on, compute the CoM (and [`WholeBody::multibody_zmp`]) on the legs-only
+    /// model of `model` at `q0` ([`LegsModel`]): the same values for every configuration
+    /// whose non-leg joints are those of `q0` (the pattern generator's), at a fraction of
+    /// the cost. Only for callers that hold the upper body at `q0`.
+    ///
+    /// # Errors
+    /// As [`LegsModel::new`].
+    pub fn use_legs_model(&mut self, model: &Model, q0: &DVector<f64>) -> Result<(), WalkError> {
+        self.legs = Some(LegsModel::new(model, q0, &[LEFT_LEG.0, RIGHT_LEG.0])?);
+        Ok(())
+    }
+
+    fn com(&mut self, model: &Model, q: &DVector<f64>) -> Vector3<f64> {
+        match self.legs.as_mut() {
+            Some(l) => l.center_of_mass(q),
+            None => center_of_mass(model, &mut self.data, q),
+        }
+    }
+
+    /// The multi-body ZMP of `(q, v, a)` on `z = ground_z` (on the legs-only model when
+    /// enabled). Never allocates.
+    pub fn multibody_zmp(
+        &mut self,
+        model: &Model,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        a: &DVector<f64>,
+        ground_z: f64,
+    ) -> Option<Vector2<f64>> {
+        match self.legs.as_mut() {
+            Some(l) => l.multibody_zmp(q, v, a, ground_z),
+            None => model::multibody_zmp(model, &mut self.data, q, v, a, ground_z),
+        }
+    }
+
+    /// The legs-only model, when enabled.
+    pub fn legs_model_mut(&mut self) -> Option<&mut LegsModel> {
+        self.legs.as_mut()
     }
 
     /// The model workspace (also used by the generator for the multi-body ZMP).
@@ -224,13 +268,35 @@ impl WholeBody {
         q: &mut DVector<f64>,
         tick: usize,
     ) -> Result<Vector3<f64>, WalkError> {
+        self.realise_soles_opt(model, com_xy, yaw, left, right, offset, q, tick, true)
+    }
+
+    /// [`WholeBody::realise_soles`]; with `final_com` false the model's CoM of the final
+    /// `q` is not computed (NaN is returned): one kinematics pass less, for a caller that
+    /// does not need it. `q` and `offset` are the same either way.
+    #[allow(clippy::too_many_arguments)]
+    pub fn realise_soles_opt(
+        &mut self,
+        model: &Model,
+        com_xy: &Vector2<f64>,
+        yaw: f64,
+        left: &Se3,
+        right: &Se3,
+        offset: &mut Vector2<f64>,
+        q: &mut DVector<f64>,
+        tick: usize,
+        final_com: bool,
+    ) -> Result<Vector3<f64>, WalkError> {
         let (s, c) = yaw.sin_cos();
-        let mut com = Vector3::zeros();
+        let mut com = Vector3::repeat(f64::NAN);
         for it in 0..=self.iterations {
             let o = Vector2::new(c * offset.x - s * offset.y, s * offset.x + c * offset.y);
             let waist = com_xy + o;
             self.place_soles(&waist, yaw, left, right, q, tick)?;
-            com = center_of_mass(model, &mut self.data, q);
+            if it == self.iterations && !final_com {
+                break;
+            }
+            com = self.com(model, q);
             if it < self.iterations {
                 let e = com_xy - Vector2::new(com.x, com.y);
                 let el = Vector2::new(c * e.x + s * e.y, -s * e.x + c * e.y);
@@ -255,14 +321,35 @@ impl WholeBody {
         q: &mut DVector<f64>,
         tick: usize,
     ) -> Result<Vector3<f64>, WalkError> {
+        self.realise_opt(model, com_xy, left, right, offset, q, tick, true)
+    }
+
+    /// [`WholeBody::realise`]; with `final_com` false the model's CoM of the final `q` is
+    /// not computed (NaN is returned): one kinematics pass less, for a caller that does not
+    /// need it. `q` and `offset` are the same either way.
+    #[allow(clippy::too_many_arguments)]
+    pub fn realise_opt(
+        &mut self,
+        model: &Model,
+        com_xy: &Vector2<f64>,
+        left: &FootPose,
+        right: &FootPose,
+        offset: &mut Vector2<f64>,
+        q: &mut DVector<f64>,
+        tick: usize,
+        final_com: bool,
+    ) -> Result<Vector3<f64>, WalkError> {
         let yaw = mean_yaw(left.yaw, right.yaw);
         let (s, c) = yaw.sin_cos();
-        let mut com = Vector3::zeros();
+        let mut com = Vector3::repeat(f64::NAN);
         for it in 0..=self.iterations {
             let o = Vector2::new(c * offset.x - s * offset.y, s * offset.x + c * offset.y);
             let waist = com_xy + o;
             self.place(model, &waist, yaw, left, right, q, tick)?;
-            com = center_of_mass(model, &mut self.data, q);
+            if it == self.iterations && !final_com {
+                break;
+            }
+            com = self.com(model, q);
             if it < self.iterations {
                 let e = com_xy - Vector2::new(com.x, com.y);
                 let el = Vector2::new(c * e.x + s * e.y, -s * e.x + c * e.y);

@@ -53,9 +53,9 @@ fn counted<T>(f: impl FnOnce() -> T) -> (T, usize) {
 #[test]
 fn ticks_appends_and_stops_do_not_allocate() {
     let (m, q0) = common::hrp2();
-    for two_stage in [true, false] {
+    for stages in [1, 2, 3, 4] {
         let p = WalkParams {
-            two_stage,
+            stages,
             ..WalkParams::default()
         };
         let mut g = WalkGenerator::new(&m, &p, &PlanSpec::straight(3, 0.2, 0.21), &q0).unwrap();
@@ -86,7 +86,7 @@ fn ticks_appends_and_stops_do_not_allocate() {
         assert!(ticks > 2000);
         assert_eq!(
             n, 0,
-            "{n} allocations over {ticks} ticks (two_stage = {two_stage})"
+            "{n} allocations over {ticks} ticks (stages = {stages})"
         );
     }
 }

@@ -3,7 +3,7 @@
 
 mod common;
 
-use walk::{Foot, PlanFrame, PlanSpec, Pose2, StepSpec, WalkParams, generate};
+use walk::{Foot, PlanFrame, PlanSpec, Pose2, StepSpec, WalkGenerator, WalkParams, generate};
 
 fn relative_plan(first: Foot, steps: &[(f64, f64, f64)]) -> PlanSpec {
     PlanSpec {
@@ -17,22 +17,23 @@ fn relative_plan(first: Foot, steps: &[(f64, f64, f64)]) -> PlanSpec {
 }
 
 #[test]
-fn default_walk_second_stage_tracks_reference() {
+fn default_walk_tracks_the_reference_to_a_millimetre() {
     let (m, q0) = common::hrp2();
     let p = WalkParams::default();
     let w = generate(&m, &p, &PlanSpec::straight(10, 0.2, 0.21), &q0).unwrap();
     let margin = common::check_walk("straight 10", &m, &w, &p);
     let (ex, ey) = common::max_err(&w.samples, |k| k.zmp);
     assert!(
-        ex <= 0.012 && ey <= 0.004,
-        "two-stage multi-body ZMP error ({ex}, {ey})"
+        ex <= 1e-3 && ey <= 1e-3,
+        "{}-stage multi-body ZMP error ({ex}, {ey})",
+        p.stages
     );
     assert!(margin >= 0.02, "margin {margin}");
-    // the second stage is what brings it there
+    // the correction stages are what bring it there
     let (fx, fy) = common::max_err(&w.samples, |k| k.zmp_first);
     assert!(
-        fx > 3.0 * ex && fy > 2.0 * ey,
-        "first stage ({fx}, {fy}) vs second ({ex}, {ey})"
+        fx > 30.0 * ex && fy > 10.0 * ey,
+        "first stage ({fx}, {fy}) vs last ({ex}, {ey})"
     );
     // walked 9 x 0.2 m
     let last = w.samples.last().unwrap();
@@ -40,10 +41,45 @@ fn default_walk_second_stage_tracks_reference() {
 }
 
 #[test]
+fn each_stage_shrinks_the_multibody_zmp_error() {
+    let (m, q0) = common::hrp2();
+    let plan = PlanSpec::straight(4, 0.2, 0.21);
+    let mut prev = (f64::INFINITY, f64::INFINITY);
+    for stages in 1..=4 {
+        let p = WalkParams {
+            stages,
+            ..WalkParams::default()
+        };
+        let w = generate(&m, &p, &plan, &q0).unwrap();
+        assert_eq!(
+            WalkGenerator::new(&m, &p, &plan, &q0).unwrap().lag(),
+            stages * (p.preview_len() + 1)
+        );
+        let (ex, ey) = common::max_err(&w.samples, |k| k.zmp);
+        eprintln!("{stages} stages: ({:.3}, {:.3}) mm", ex * 1e3, ey * 1e3);
+        assert!(
+            ex < prev.0 && ey < prev.1,
+            "{stages} stages: ({ex}, {ey}) vs {prev:?}"
+        );
+        prev = (ex, ey);
+    }
+    assert!(prev.0 <= 1e-3 && prev.1 <= 1e-3, "{prev:?}");
+    // out of range
+    for stages in [0, 9] {
+        let p = WalkParams {
+            stages,
+            ..WalkParams::default()
+        };
+        let e = WalkGenerator::new(&m, &p, &plan, &q0).unwrap_err();
+        assert!(e.to_string().contains("stages"), "{e}");
+    }
+}
+
+#[test]
 fn one_stage_mode_outputs_the_first_stage() {
     let (m, q0) = common::hrp2();
     let p = WalkParams {
-        two_stage: false,
+        stages: 1,
         ..WalkParams::default()
     };
     let w = generate(&m, &p, &PlanSpec::straight(4, 0.2, 0.21), &q0).unwrap();

@@ -19,7 +19,8 @@ use runtime::scenario::{Scenario, run_in_process_until};
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Scenario file (TOML); the default is the main job, the 10-step walk of the
-    /// simulated HRP-2 driven by the motion generator.
+    /// simulated HRP-2 driven by the motion generator (built in: works from any directory;
+    /// a `scenarios/walk.toml` in the working directory takes precedence).
     #[arg(default_value = "scenarios/walk.toml")]
     pub scenario: PathBuf,
     /// Output directory: MCAP log(s) and summary.json.
@@ -54,8 +55,7 @@ fn bar(len: u64, quiet: bool) -> ProgressBar {
 
 /// Run `walkvision run`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut sc = Scenario::from_file(&args.scenario)
-        .with_context(|| format!("loading scenario {}", args.scenario.display()))?;
+    let mut sc = Scenario::from_file(&args.scenario).context("loading the scenario")?;
     if let Some(d) = args.duration {
         anyhow::ensure!(d.is_finite() && d > 0.0, "--duration {d} must be > 0");
         sc.duration_s = d;
@@ -75,31 +75,99 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let s = run_in_process_until(&sc, Some(out), |t| pb.set_position((t * 1e3) as u64), &stop)
             .with_context(|| format!("running scenario {}", sc.name))?;
         pb.finish_and_clear();
-        println!(
-            "scenario {}: {:.2} s simulated in {:.3} s wall ({:.0}x real time){}",
-            s.scenario,
-            s.sim_s,
-            s.wall_s,
-            s.realtime_factor,
-            if s.interrupted { ", interrupted" } else { "" }
-        );
-        for (topic, n) in &s.messages {
-            println!("  {topic:<14} {n:>8} messages");
-        }
-        for (name, summary) in &s.components {
-            println!("  {name}: {summary}");
-        }
-        if s.final_q.len() >= 3 {
-            println!(
-                "  final waist ({:.3}, {:.3}, {:.3}) m, fallen: {}",
-                s.final_q[0], s.final_q[1], s.final_q[2], s.fallen
-            );
-        }
-        if let Some(p) = &s.mcap {
-            println!("  log: {}", p.display());
-        }
+        print_summary(&s, out);
         Ok(())
     }
+}
+
+/// Yaw (rad) of a unit quaternion `(w, x, y, z)`.
+fn yaw(q: &[f64]) -> f64 {
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+/// What a person reads after a run; the raw data (configurations, per-component
+/// summaries, message counts) is in `summary.json` and the log.
+fn print_summary(s: &runtime::scenario::RunSummary, out: &Path) {
+    println!(
+        "scenario {}: {:.2} s simulated in {:.2} s wall ({:.1}x real time){}",
+        s.scenario,
+        s.sim_s,
+        s.wall_s,
+        s.realtime_factor,
+        if s.interrupted { ", interrupted" } else { "" }
+    );
+    // the motion generator's summary (the component that reports the steps it walked)
+    let mg = s
+        .components
+        .iter()
+        .map(|(_, v)| v)
+        .find(|v| v.get("steps_done").is_some());
+    let num = |v: &serde_json::Value, k: &str| v.get(k).and_then(|x| x.as_f64());
+    let arr = |v: &serde_json::Value, k: &str| -> Option<Vec<f64>> {
+        v.get(k)?
+            .as_array()?
+            .iter()
+            .map(|x| x.as_f64())
+            .collect::<Option<Vec<f64>>>()
+    };
+    let fell = s.fallen
+        || mg
+            .and_then(|v| v.get("fell"))
+            .and_then(|v| v.as_bool())
+            .unwrap_or(false);
+    if let Some(v) = mg {
+        let done = num(v, "steps_done").unwrap_or(0.0);
+        match num(v, "steps_in_last_plan") {
+            Some(p) => println!("  steps walked: {done:.0} (last plan: {p:.0} steps)"),
+            None => println!("  steps walked: {done:.0}"),
+        }
+    }
+    let (q0, q1) = (&s.initial_q, &s.final_q);
+    if q0.len() >= 7 && q1.len() >= 7 {
+        let d = (q1[0] - q0[0]).hypot(q1[1] - q0[1]);
+        println!(
+            "  walked {d:.3} m: waist from ({:.3}, {:.3}) to ({:.3}, {:.3}) m, yaw {:.1} -> {:.1} deg",
+            q0[0],
+            q0[1],
+            q1[0],
+            q1[1],
+            yaw(&q0[3..7]).to_degrees(),
+            yaw(&q1[3..7]).to_degrees()
+        );
+        if let Some(v) = mg
+            && let Some(p) = arr(v, "waist_planned")
+            && p.len() >= 2
+        {
+            let e = (q1[0] - p[0]).hypot(q1[1] - p[1]);
+            let yaw_err = arr(v, "waist_planned_quat")
+                .filter(|pq| pq.len() == 4)
+                .map(|pq| {
+                    let d = yaw(&q1[3..7]) - yaw(&pq);
+                    d.sin().atan2(d.cos()).to_degrees()
+                });
+            match yaw_err {
+                Some(y) => println!(
+                    "  final waist off the plan by {:.1} mm (x {:+.1}, y {:+.1} mm), yaw {y:+.2} deg",
+                    e * 1e3,
+                    (q1[0] - p[0]) * 1e3,
+                    (q1[1] - p[1]) * 1e3
+                ),
+                None => println!("  final waist off the plan by {:.1} mm", e * 1e3),
+            }
+        }
+    }
+    println!("  fell: {}", if fell { "YES" } else { "no" });
+    let total: u64 = s.messages.iter().map(|(_, n)| n).sum();
+    println!(
+        "  {total} messages on {} topics; details in {}{}",
+        s.messages.len(),
+        out.join("summary.json").display(),
+        s.mcap
+            .as_ref()
+            .map(|p| format!(", log {}", p.display()))
+            .unwrap_or_default()
+    );
 }
 
 fn free_port() -> anyhow::Result<u16> {

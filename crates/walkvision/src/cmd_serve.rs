@@ -17,6 +17,7 @@ pub struct Args {
     pub kind: String,
     /// Component configuration (TOML: the component's config table; an optional `[zenoh]`
     /// table holds connection options and credentials, overridden by the flags below).
+    /// File paths in it (`scene`) are relative to the file.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Robot name: the `<robot>` chunk of every key expression.
@@ -77,10 +78,15 @@ fn read_config(path: Option<&PathBuf>) -> anyhow::Result<(toml::Value, ZenohOpti
             ZenohOptions::default(),
         ));
     };
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut table: toml::Table =
-        toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    let file = crate::paths::read(path)?;
+    let mut value: toml::Value = toml::Value::Table(
+        toml::from_str(&file.text).with_context(|| format!("parsing {}", file.name()))?,
+    );
+    // file paths in the configuration (`scene`) are relative to it
+    runtime::scenario::resolve_config_paths(&mut value, &file);
+    let toml::Value::Table(mut table) = value else {
+        anyhow::bail!("{}: not a table", file.name());
+    };
     let zenoh = match table.remove("zenoh") {
         Some(v) => v
             .try_into()

@@ -33,6 +33,7 @@ use stabilizer::StabilizerParams;
 use stabilizer::closed_loop::{ClosedLoopConfig, ClosedLoopRun, Row, run as run_loop};
 use walk::{PlanSpec, WalkParams};
 
+use crate::paths::{read, read_toml};
 use crate::plot::{Panel, Series, stacked_plots};
 
 /// Arguments of `walkvision sim`.
@@ -91,10 +92,7 @@ fn stabilizer_params(a: &Args) -> Result<Option<StabilizerParams>> {
     }
     let p = match &a.stabilizer {
         Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            let sp = toml::from_str::<StabilizerParams>(&text)
-                .with_context(|| format!("parsing {}", p.display()))?;
+            let sp = read_toml::<StabilizerParams>(p)?;
             sp.validate()
                 .with_context(|| format!("checking {}", p.display()))?;
             sp
@@ -105,21 +103,16 @@ fn stabilizer_params(a: &Args) -> Result<Option<StabilizerParams>> {
 }
 
 fn load(a: &Args) -> Result<(Scene, PlanSpec, WalkParams, u64)> {
-    let scene =
-        Scene::from_file(&a.scene).with_context(|| format!("loading {}", a.scene.display()))?;
+    let scene = Scene::from_file(&a.scene)?;
     let plan = match &a.steps {
         Some(p) => {
-            PlanSpec::from_toml_file(p).with_context(|| format!("loading {}", p.display()))?
+            let f = read(p)?;
+            PlanSpec::from_toml_str(&f.text, &f.name())?
         }
         None => PlanSpec::straight(10, 0.2, 0.21),
     };
     let mut params = match &a.params {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str::<WalkParams>(&text)
-                .with_context(|| format!("parsing {}", p.display()))?
-        }
+        Some(p) => read_toml::<WalkParams>(p)?,
         None => WalkParams::default(),
     };
     if let Some(ss) = a.single_support {

@@ -99,7 +99,7 @@ fn default_length() -> f64 {
     0.6
 }
 
-use crate::paths::resolve;
+use crate::paths::read;
 
 fn parse_size(s: &str) -> Result<(f64, f64, Option<f64>)> {
     let v: Vec<f64> = s
@@ -163,25 +163,12 @@ struct PlanSummary {
 
 /// Run `walkvision step-over`.
 pub fn run(a: Args) -> Result<()> {
-    let urdf = resolve(&a.urdf);
-    let mut model = Model::from_urdf_file(&urdf, RootJoint::FreeFlyer)
-        .with_context(|| format!("loading {}", urdf.display()))?;
-    let arm = urdf.with_file_name("armature.toml");
-    if arm.is_file() {
-        Armature::from_file(&arm)
-            .and_then(|a| a.apply(&mut model))
-            .with_context(|| format!("armature {}", arm.display()))?;
-    }
-    let posture_path = match &a.posture {
-        Some(p) => resolve(p),
-        None => urdf.with_file_name("half_sitting.toml"),
-    };
-    let q0 = Posture::from_file(&posture_path)
-        .and_then(|p| p.configuration(&model))
-        .with_context(|| format!("posture {}", posture_path.display()))?;
+    let robot = crate::paths::load_robot(&a.urdf, a.posture.as_deref(), true)?;
+    let (model, q0) = (robot.model, robot.q0);
     let (size, distance, sp, wp) = match &a.scenario {
         Some(f) => {
-            let s = StepOverScenario::from_file(&resolve(f))?;
+            let f = read(f)?;
+            let s = StepOverScenario::from_toml_str(&f.text, &f.name())?;
             let o = s.obstacle;
             (
                 (o.width, o.height, o.length, o.margin),
@@ -327,9 +314,7 @@ fn run_sim(
     sp: StepOverParams,
     wp: WalkParams,
 ) -> Result<()> {
-    let scene_path = resolve(&a.scene);
-    let scene = Scene::from_file(&scene_path)
-        .with_context(|| format!("loading {}", scene_path.display()))?;
+    let scene = Scene::from_file(&a.scene)?;
     let seed = a.seed.unwrap_or(scene.sensors.seed);
     let cfg = StepOverSimConfig {
         obstacle: size,
@@ -391,7 +376,7 @@ fn run_sim(
         plan: Some(plan_summary(s)),
         planning_ms: elapsed_ms - r.run.summary.wall_time * 1e3,
         sim: Some(SimSummary {
-            scene: scene_path.display().to_string(),
+            scene: a.scene.display().to_string(),
             seed,
             run: r.run.summary.clone(),
             obstacle: r.obstacle.clone(),
@@ -572,5 +557,5 @@ fn write_side_view(
         "step over {:.2} x {:.2} m ({what}): CoM lowered {:.3} m, min clearance {dmin:.3} m",
         o.width, o.height, s.plan.lowering
     );
-    plot::xy_plot_equal_aspect(path, &title, &series, &polys)
+    plot::xz_plot_equal_aspect(path, &title, &series, &polys)
 }

@@ -1,7 +1,7 @@
-//! `walkvision walk ...`: the walking pattern generator (Kajita preview control, two
-//! stages) on the HRP-2 model.
+//! `walkvision walk ...`: the walking pattern generator (Kajita preview control, with
+//! multi-body correction stages) on the HRP-2 model.
 //!
-//! - `walkvision walk [--steps FILE.toml] [--out DIR] [--one-stage]`: generate a walk (default:
+//! - `walkvision walk [--steps FILE.toml] [--out DIR] [--stages N]`: generate a walk (default:
 //!   a 10-step straight walk of 0.2 m steps) from the half-sitting posture and write
 //!   `trajectory.csv` (one row per 5 ms tick: time, base pose, joints by URDF name, planned
 //!   CoM, ZMP reference, multi-body ZMP of the final motion, support phase),
@@ -10,9 +10,10 @@
 //! - `walkvision walk gains [--zc M] [--dt S] [--preview S] [--json]`: print the preview
 //!   gains `G_i`, `G_x`, `G_p(j)`.
 //!
-//! Relative paths (`--urdf`, `--posture`, `--steps`, `--params`) are looked up in the
-//! current directory first, then in the workspace root (so `robots/hrp2/hrp2.urdf` works
-//! from anywhere inside a checkout).
+//! Files (`--urdf`, `--posture`, `--steps`, `--params`) are found as every subcommand
+//! finds them (see `paths`): relative to the working directory, else in
+//! `WALKVISION_DATA`, else built in (the default `robots/hrp2/hrp2.urdf` is the built-in
+//! HRP-2 unless the working directory has one).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -52,8 +53,13 @@ struct GenerateArgs {
     /// Output directory.
     #[arg(long, value_name = "DIR", default_value = "out/walk")]
     out: PathBuf,
-    /// First stage only (no multi-body correction).
-    #[arg(long)]
+    /// Number of preview stages (1 = the cart-table motion alone, 2 = the classic two
+    /// stages, each further one corrects the residual multi-body ZMP once more); default:
+    /// the parameters' (3 unless `--params` says otherwise).
+    #[arg(long, value_name = "N")]
+    stages: Option<usize>,
+    /// First stage only (no multi-body correction): `--stages 1`.
+    #[arg(long, conflicts_with = "stages")]
     one_stage: bool,
     /// Robot model.
     #[arg(long, value_name = "FILE", default_value = "robots/hrp2/hrp2.urdf")]
@@ -100,7 +106,7 @@ pub fn run(args: Args) -> Result<()> {
     }
 }
 
-use crate::paths::resolve;
+use crate::paths::{read, read_toml};
 
 #[derive(Serialize)]
 struct GainsJson {
@@ -207,14 +213,15 @@ struct Timings {
 struct ZmpErrors {
     cart_table: AxisStats,
     multibody_first_stage: AxisStats,
-    multibody_second_stage: Option<AxisStats>,
+    /// The final motion's (the last stage's); absent with one stage.
+    multibody_final_stage: Option<AxisStats>,
 }
 
 #[derive(Serialize)]
 struct Summary {
     urdf: String,
     steps_file: Option<String>,
-    two_stage: bool,
+    stages: usize,
     ticks: usize,
     duration_s: f64,
     dt: f64,
@@ -230,34 +237,22 @@ struct Summary {
 }
 
 fn run_generate(a: &GenerateArgs) -> Result<()> {
-    let urdf = resolve(&a.urdf);
-    let model = Model::from_urdf_file(&urdf, RootJoint::FreeFlyer)
-        .with_context(|| format!("loading {}", urdf.display()))?;
-    let posture_path = match &a.posture {
-        Some(p) => resolve(p),
-        None => urdf.with_file_name("half_sitting.toml"),
-    };
-    let q0 = Posture::from_file(&posture_path)
-        .and_then(|p| p.configuration(&model))
-        .with_context(|| format!("initial posture {}", posture_path.display()))?;
+    let robot = crate::paths::load_robot(&a.urdf, a.posture.as_deref(), false)?;
+    let (model, q0) = (robot.model, robot.q0);
     let mut params = match &a.params {
-        Some(p) => {
-            let p = resolve(p);
-            let text =
-                std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str::<WalkParams>(&text)
-                .with_context(|| format!("parsing {}", p.display()))?
-        }
+        Some(p) => read_toml::<WalkParams>(p)?,
         None => WalkParams::default(),
     };
     if a.one_stage {
-        params.two_stage = false;
+        params.stages = 1;
+    }
+    if let Some(n) = a.stages {
+        params.stages = n;
     }
     let plan = match &a.steps {
         Some(p) => {
-            let p = resolve(p);
-            PlanSpec::from_toml_file(&p)
-                .with_context(|| format!("footstep plan {}", p.display()))?
+            let f = read(p)?;
+            PlanSpec::from_toml_str(&f.text, &f.name())?
         }
         None => PlanSpec::straight(10, 0.2, 0.21),
     };
@@ -284,9 +279,9 @@ fn run_generate(a: &GenerateArgs) -> Result<()> {
     let min_of = |it: &mut dyn Iterator<Item = f64>| it.fold(f64::INFINITY, f64::min);
     let duration = s.len() as f64 * params.dt;
     let summary = Summary {
-        urdf: urdf.display().to_string(),
+        urdf: robot.urdf.name(),
         steps_file: a.steps.as_ref().map(|p| p.display().to_string()),
-        two_stage: params.two_stage,
+        stages: params.stages,
         ticks: s.len(),
         duration_s: duration,
         dt: params.dt,
@@ -296,12 +291,12 @@ fn run_generate(a: &GenerateArgs) -> Result<()> {
             min_of(&mut s.iter().map(|k| k.q[2])),
             -min_of(&mut s.iter().map(|k| -k.q[2])),
         ],
-        pipeline_lag_ticks: 2 * params.preview_len() + 2,
+        pipeline_lag_ticks: params.stages * (params.preview_len() + 1),
         footsteps: walk.footsteps.len(),
         zmp_error_m: ZmpErrors {
             cart_table: stats(s, |k| k.zmp_cart),
             multibody_first_stage: stats(s, |k| k.zmp_first),
-            multibody_second_stage: params.two_stage.then(|| stats(s, |k| k.zmp)),
+            multibody_final_stage: (params.stages > 1).then(|| stats(s, |k| k.zmp)),
         },
         support_margin_m: Margins {
             min: min_of(&mut s.iter().map(|k| k.margin)),
@@ -394,9 +389,9 @@ fn write_plots(out: &Path, w: &WalkTrajectory, p: &WalkParams) -> Result<()> {
                 2,
             ),
         ];
-        if p.two_stage {
+        if p.stages > 1 {
             series.push(Series::line(
-                "multi-body ZMP, 2nd stage",
+                format!("multi-body ZMP, stage {}", p.stages),
                 t.clone(),
                 col(&|k| k.zmp[axis]),
                 3,
@@ -420,15 +415,15 @@ fn write_plots(out: &Path, w: &WalkTrajectory, p: &WalkParams) -> Result<()> {
         col(&|k| k.zmp_first.y - k.zmp_ref.y),
         5,
     ));
-    if p.two_stage {
+    if p.stages > 1 {
         err.push(Series::line(
-            "2nd stage x",
+            format!("stage {} x", p.stages),
             t.clone(),
             col(&|k| k.zmp.x - k.zmp_ref.x),
             3,
         ));
         err.push(Series::line(
-            "2nd stage y",
+            format!("stage {} y", p.stages),
             t.clone(),
             col(&|k| k.zmp.y - k.zmp_ref.y),
             6,

@@ -51,10 +51,7 @@ pub const STACKED_PANEL_HEIGHT: u32 = 220;
 pub const TITLE_HEIGHT: u32 = 40;
 
 /// The embedded font (DejaVu Sans, Bitstream Vera licence).
-static FONT_TTF: &[u8] = include_bytes!(concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../../assets/fonts/DejaVuSans.ttf"
-));
+static FONT_TTF: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
 
 /// Fixed colour palette (Tableau 10), indexed modulo its length.
 const PALETTE: [RGBColor; 10] = [
@@ -311,10 +308,29 @@ pub fn xy_plot_equal_aspect_sized(
 ) -> Result<()> {
     let fig = Figure::TopView {
         title,
+        axes: ("x [m]", "y [m]"),
         series,
         polygons,
     };
     render(path, size, &fig)
+}
+
+/// A side view with equal scale on both axes: `polygons` (e.g. leg outlines, an obstacle)
+/// under `series` (e.g. sole paths), x forward, z up, [`DEFAULT_SIZE`]. Axis descriptions
+/// are `x [m]` and `z [m]`.
+pub fn xz_plot_equal_aspect(
+    path: &Path,
+    title: &str,
+    series: &[Series],
+    polygons: &[Polygon],
+) -> Result<()> {
+    let fig = Figure::TopView {
+        title,
+        axes: ("x [m]", "z [m]"),
+        series,
+        polygons,
+    };
+    render(path, DEFAULT_SIZE, &fig)
 }
 
 /// What to draw; independent of the backend.
@@ -330,8 +346,11 @@ enum Figure<'a> {
         x_label: &'a str,
         panels: &'a [Panel],
     },
+    /// An equal-aspect view (top or side).
     TopView {
         title: &'a str,
+        /// Horizontal and vertical axis descriptions.
+        axes: (&'a str, &'a str),
         series: &'a [Series],
         polygons: &'a [Polygon],
     },
@@ -408,6 +427,7 @@ impl Figure<'_> {
             }
             Figure::TopView {
                 title,
+                axes,
                 series,
                 polygons,
             } => {
@@ -434,7 +454,7 @@ impl Figure<'_> {
                     .dim_in_pixel();
                 let (xr, yr) = equal_aspect_ranges(xr, yr, w, h);
                 let mut chart = builder.build_cartesian_2d(xr, yr).map_err(de)?;
-                mesh(&mut chart, "x [m]", "y [m]")?;
+                mesh(&mut chart, axes.0, axes.1)?;
                 draw_polygons(&mut chart, &drawable)?;
                 draw_series(&mut chart, series)?;
                 let any_label = series.iter().any(|s| !s.label.is_empty())
@@ -878,6 +898,29 @@ mod tests {
         let png = d.join("top.png");
         xy_plot_equal_aspect(&png, "Top view test", &series, &feet).unwrap();
         assert_png(&png);
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn side_view_labels_its_vertical_axis_z() {
+        let d = temp_dir("side");
+        let obstacle = vec![Polygon::rectangle(
+            "obstacle",
+            (0.3, 0.025),
+            (0.05, 0.025),
+            0.0,
+            3,
+        )];
+        let sole = vec![Series::line(
+            "sole",
+            vec![0.0, 0.3, 0.6],
+            vec![0.0, 0.1, 0.0],
+            0,
+        )];
+        let svg = d.join("side.svg");
+        xz_plot_equal_aspect(&svg, "Side view test", &sole, &obstacle).unwrap();
+        assert_svg(&svg, &["Side view test", "x [m]", "z [m]", "obstacle"]);
+        assert!(!std::fs::read_to_string(&svg).unwrap().contains("y [m]"));
         std::fs::remove_dir_all(&d).unwrap();
     }
 

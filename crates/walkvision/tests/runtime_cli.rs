@@ -62,6 +62,16 @@ fn run_in_process_is_deterministic_and_walks_ten_steps() {
         );
         let text = String::from_utf8_lossy(&out.stdout);
         assert!(text.contains("real time"), "{text}");
+        // what a person reads: steps, distance, error against the plan, falls; not the
+        // raw configuration (that is in summary.json)
+        assert!(text.contains("steps walked: 10"), "{text}");
+        assert!(
+            text.contains("walked 1.") && text.contains("off the plan by"),
+            "{text}"
+        );
+        assert!(text.contains("fell: no"), "{text}");
+        assert!(text.lines().count() <= 8, "{text}");
+        assert!(text.lines().all(|l| l.len() < 120), "{text}");
     }
     let s = summary(&a);
     assert_eq!(component(&s, "motion_generator")["steps_done"], 10);

@@ -26,7 +26,10 @@ use crate::msg::{RobotState, SensorReading};
 #[derive(Deserialize, Clone, Debug)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimRobotConfig {
-    /// Scene file (TOML, `sim` crate format), relative to the working directory.
+    /// Scene file (TOML, `sim` crate format): found as [`sim::Scene::from_file`] finds it
+    /// (relative to the working directory, else `WALKVISION_DATA`, else built in); in a
+    /// scenario file, relative to the scenario file. Default `scenes/empty_room.toml`
+    /// (the built-in scene unless the working directory has one).
     pub scene: String,
     /// Waist height (m) below which the robot counts as fallen.
     pub fallen_waist_height: f64,
@@ -122,7 +125,7 @@ impl RobotBackend for SimRobot {
     type Config = SimRobotConfig;
 
     fn new(cfg: SimRobotConfig, seed: u64) -> Result<Self> {
-        let scene = Scene::from_file(&cfg.scene).map_err(|e| cfg_err(&cfg.scene, e))?;
+        let scene = Scene::from_file(&cfg.scene).map_err(|e| cfg_err("sim-robot scene", e))?;
         let sim = Simulator::new(&scene, seed).map_err(|e| cfg_err(&cfg.scene, e))?;
         let r = sim
             .robot

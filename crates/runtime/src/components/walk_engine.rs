@@ -18,8 +18,8 @@
 //!   as its plan. A request the generator refuses (infeasible step, too late to append,
 //!   replace while walking) is dropped and counted ([`MotionEngine::requests_rejected`]).
 //! - **Generator builds** never run on the control thread. Building a generator computes
-//!   the preview gains and primes the two preview stages (`2 N_L + 2` internal ticks, 642
-//!   at the default 1.6 s preview: tens of ms, far more than a 5 ms period). The build runs
+//!   the preview gains and primes the preview stages (`S (N_L + 1)` internal ticks, 1284
+//!   with the default 4 stages and 1.6 s preview: tens of ms, far more than a 5 ms period). The build runs
 //!   on a background thread while the engine keeps commanding the current posture (the
 //!   standing generator's output, or the first settle blend after a reset); the new
 //!   generator takes over `start_delay_s` (0.1 s) after the request, or after the first
@@ -61,8 +61,9 @@ use crate::msg::{
 #[derive(Deserialize, Clone, Debug)]
 #[serde(deny_unknown_fields, default)]
 pub struct WalkEngineConfig {
-    /// Scene file whose robot (URDF, posture) is the model used (relative to the working
-    /// directory); the same file as the robot's.
+    /// Scene file whose robot (URDF, posture) is the model used, found as
+    /// [`sim::Scene::from_file`] finds it (in a scenario file, relative to the scenario
+    /// file); the same file as the robot's.
     pub scene: String,
     /// Pattern-generator parameters. Default: [`WalkParams::default`] with a 1.4 s single
     /// support and a 0.1 s double support (the simulated HRP-2 falls at the default 0.78 s,
@@ -439,7 +440,7 @@ impl MotionEngine for WalkEngine {
             });
         }
         let scene = sim::Scene::from_file(&cfg.scene).map_err(|e| RuntimeError::Config {
-            what: cfg.scene.clone(),
+            what: "walk engine scene".into(),
             reason: e.to_string(),
         })?;
         let sim = sim::Simulator::new(&scene, 0).map_err(|e| RuntimeError::Config {
@@ -535,15 +536,23 @@ impl MotionEngine for WalkEngine {
 
     fn summary(&self) -> serde_json::Value {
         let m = &self.q_meas;
-        let (planned, steps_planned) = self.pg.as_ref().map_or(([0.0; 3], 0), |g| {
-            let q = &g.last().q;
-            ([q[0], q[1], q[2]], g.timeline().steps().len())
-        });
+        let (planned, planned_quat, steps_planned) =
+            self.pg
+                .as_ref()
+                .map_or(([0.0; 3], [1.0, 0.0, 0.0, 0.0], 0), |g| {
+                    let q = &g.last().q;
+                    (
+                        [q[0], q[1], q[2]],
+                        [q[3], q[4], q[5], q[6]],
+                        g.timeline().steps().len(),
+                    )
+                });
         let off = [m[0] - planned[0], m[1] - planned[1], m[2] - planned[2]];
         serde_json::json!({
             "fell": self.fallen,
             "waist_measured": [m[0], m[1], m[2]],
             "waist_planned": planned,
+            "waist_planned_quat": planned_quat,
             "waist_error_xy": off[0].hypot(off[1]),
             "steps_done": self.done_base + self.done_gen,
             "steps_in_last_plan": steps_planned,

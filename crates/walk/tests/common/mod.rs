@@ -114,8 +114,8 @@ pub fn check_walk(
             }
         }
     }
-    // the model's CoM equals the planned CoM horizontally (two-stage mode)
-    if params.two_stage {
+    // the model's CoM equals the planned CoM horizontally (every stage realises its CoM)
+    {
         let worst = s
             .iter()
             .map(|k| ((k.com_model - k.com).xy()).norm())
