@@ -58,7 +58,8 @@ fn ticks_appends_and_stops_do_not_allocate() {
             stages,
             ..WalkParams::default()
         };
-        let mut g = WalkGenerator::new(&m, &p, &PlanSpec::straight(3, 0.2, 0.21), &q0).unwrap();
+        // long enough that the deepest pipeline (4 stages) can still append after 200 ticks
+        let mut g = WalkGenerator::new(&m, &p, &PlanSpec::straight(7, 0.2, 0.21), &q0).unwrap();
         // the counter works
         let (_, n) = counted(|| vec![1.0f64; 8]);
         assert_eq!(n, 1);

@@ -52,9 +52,14 @@ fn neutral_shaping_is_the_plain_generator() {
 fn shaped_stream_agrees_with_the_batch_realisation() {
     let (m, q0) = common::hrp2();
     let sp = StepOverParams::default();
-    let wp = walk::step_over::walk_params_for(&WalkParams::default(), &sp);
+    // the batch realisation has two stages: the stream too
+    let base = WalkParams {
+        stages: 2,
+        ..WalkParams::default()
+    };
+    let wp = walk::step_over::walk_params_for(&base, &sp);
     let o = Obstacle::new(0.6, 0.10, 0.10);
-    let s = plan_step_over(&m, &WalkParams::default(), &sp, &q0, &o).expect("10 x 10 cm");
+    let s = plan_step_over(&m, &base, &sp, &q0, &o).expect("10 x 10 cm");
     let mut rl = Realiser::new(&m, &wp, &q0).expect("realiser");
     let r = rl.reference(&s.plan.plan).expect("reference");
     let col = LegCollision::new(&m, &["RLEG_JOINT0", "LLEG_JOINT0"]).expect("legs");
