@@ -838,10 +838,8 @@ impl Scene {
             }
         }
         for a in scene.appearances_mut() {
-            if let Some(p) = a.texture_image.as_mut()
-                && p.is_relative()
-            {
-                *p = dir.join(&*p);
+            if let Some(p) = a.texture_image.as_mut() {
+                *p = file.join(p);
             }
         }
         Ok(scene)

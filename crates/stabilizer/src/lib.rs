@@ -65,8 +65,7 @@
 //! [`closed_loop`] runs a footstep plan through the pattern generator (`walk`), this
 //! stabilizer and the simulator (`sim`), and records planned and measured motion, contact
 //! forces and a summary (fall, waist error, foot slip, ZMP margin, pushes): the engine of
-//! `walkvision sim` (source `crates/walkvision/src/cmd_sim.rs`, also built as this
-//! crate's `sim_cli` example).
+//! `walkvision sim` (source `crates/walkvision/src/cmd_sim.rs`).
 
 #![warn(missing_docs)]
 
