@@ -1,0 +1,1016 @@
+//! The MonoSLAM extended Kalman filter (eq. 5-6): state, covariance and the per-frame step.
+
+use camera::{GrayImage, PinholeCamera};
+use nalgebra::{
+    DMatrix, DVector, Matrix2, Matrix3, Matrix4, SMatrix, SVector, Vector2, Vector3, Vector4,
+};
+
+use crate::error::SlamError;
+use crate::feature::{self, InverseDepth};
+use crate::motion::{self, CameraState, MotionIncrement, Q, V, W, XV};
+use crate::quat;
+use crate::vision;
+
+/// Parameters of the filter (immutable once the filter is built).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SlamParams {
+    /// The calibrated camera (images must have its size).
+    pub camera: PinholeCamera,
+    /// Standard deviation of the linear acceleration of the smooth-motion model, m/s^2.
+    pub sigma_linear_acceleration: f64,
+    /// Standard deviation of the angular acceleration of the smooth-motion model, rad/s^2.
+    pub sigma_angular_acceleration: f64,
+    /// Standard deviation of a feature measurement, pixels.
+    pub sigma_pixel: f64,
+    /// Initial inverse depth of a new feature, 1/m (Civera: 0.1 to 1).
+    pub rho0: f64,
+    /// Its standard deviation, 1/m; `rho0 - 1.96 sigma_rho <= 0` so that the 95 % region
+    /// reaches infinity (checked).
+    pub sigma_rho: f64,
+    /// Capacity of the map (the covariance is preallocated for this many inverse-depth
+    /// features).
+    pub max_features: usize,
+    /// At most this many features are measured per frame (the most informative ones).
+    pub max_measured: usize,
+    /// Half-size of the stored patches (5 gives 11x11).
+    pub patch_half: usize,
+    /// Minimum normalised correlation of a match.
+    pub zncc_threshold: f32,
+    /// Minimum Shi-Tomasi score (smaller structure-tensor eigenvalue over a 5x5 window,
+    /// grey levels^2) of a new feature.
+    pub min_corner_score: f32,
+    /// Detection grid (columns, rows): new features go in cells where none is predicted.
+    pub grid: (usize, usize),
+    /// New features are initialised while fewer than this many are visible.
+    pub target_visible: usize,
+    /// At most this many new features per frame.
+    pub max_new_per_frame: usize,
+    /// Inverse-depth features are converted to XYZ below this linearity index.
+    pub linearity_threshold: f64,
+    /// After this many measurement attempts, a feature matched in fewer than half of them is
+    /// deleted.
+    pub delete_after_attempts: u32,
+    /// Features are initialised only while the estimated camera speed exceeds this, m/s.
+    pub min_speed_for_init: f64,
+    /// The active search is bounded to this many pixels from the prediction.
+    pub max_search_radius: f64,
+    /// Standard deviation of a gyro reading, rad/s.
+    pub sigma_gyro: f64,
+    /// Initial orientation `q^{WR}` `(w, x, y, z)` of the camera's optical frame in the world.
+    pub initial_orientation: [f64; 4],
+    /// Standard deviation of the initial linear velocity, m/s.
+    pub sigma_initial_velocity: f64,
+    /// Standard deviation of the initial angular velocity, rad/s.
+    pub sigma_initial_angular_velocity: f64,
+}
+
+/// The orientation of an optical frame looking along world +x with world z up
+/// (optical x = world -y, optical y = world -z, optical z = world x).
+pub fn level_camera_orientation() -> [f64; 4] {
+    let m = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+    let q = quat::from_matrix(&m);
+    [q[0], q[1], q[2], q[3]]
+}
+
+impl SlamParams {
+    /// Defaults for a 320x240 wide-angle camera at 30 Hz on a walking robot.
+    pub fn new(camera: PinholeCamera) -> Self {
+        Self {
+            camera,
+            sigma_linear_acceleration: 1.0,
+            sigma_angular_acceleration: 2.0,
+            sigma_pixel: 1.0,
+            rho0: 0.4,
+            sigma_rho: 0.25,
+            max_features: 100,
+            max_measured: 14,
+            patch_half: 5,
+            zncc_threshold: 0.8,
+            min_corner_score: 20.0,
+            grid: (4, 3),
+            target_visible: 14,
+            max_new_per_frame: 2,
+            linearity_threshold: 0.1,
+            delete_after_attempts: 10,
+            min_speed_for_init: 0.02,
+            max_search_radius: 25.0,
+            sigma_gyro: 0.01,
+            initial_orientation: level_camera_orientation(),
+            sigma_initial_velocity: 0.05,
+            sigma_initial_angular_velocity: 0.05,
+        }
+    }
+
+    /// Check the parameters.
+    ///
+    /// # Errors
+    /// [`SlamError::Parameter`] naming the first bad one, or the camera's own error.
+    pub fn validate(&self) -> Result<(), SlamError> {
+        self.camera.validate()?;
+        let positive = [
+            ("sigma_linear_acceleration", self.sigma_linear_acceleration),
+            (
+                "sigma_angular_acceleration",
+                self.sigma_angular_acceleration,
+            ),
+            ("sigma_pixel", self.sigma_pixel),
+            ("rho0", self.rho0),
+            ("sigma_rho", self.sigma_rho),
+            ("linearity_threshold", self.linearity_threshold),
+            ("max_search_radius", self.max_search_radius),
+            ("sigma_gyro", self.sigma_gyro),
+            ("sigma_initial_velocity", self.sigma_initial_velocity),
+            (
+                "sigma_initial_angular_velocity",
+                self.sigma_initial_angular_velocity,
+            ),
+        ];
+        for (name, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(SlamError::Parameter {
+                    name,
+                    value,
+                    reason: "must be finite and positive",
+                });
+            }
+        }
+        if self.rho0 - 1.96 * self.sigma_rho > 0.0 {
+            return Err(SlamError::Parameter {
+                name: "sigma_rho",
+                value: self.sigma_rho,
+                reason: "the 95 % region of the inverse depth must reach 0 (infinity)",
+            });
+        }
+        let counts = [
+            ("max_features", self.max_features),
+            ("max_measured", self.max_measured),
+            ("patch_half", self.patch_half),
+            ("grid columns", self.grid.0),
+            ("grid rows", self.grid.1),
+        ];
+        for (name, value) in counts {
+            if value == 0 {
+                return Err(SlamError::Parameter {
+                    name,
+                    value: 0.0,
+                    reason: "must be at least 1",
+                });
+            }
+        }
+        if !(self.zncc_threshold.is_finite()
+            && self.zncc_threshold > 0.0
+            && self.zncc_threshold < 1.0)
+        {
+            return Err(SlamError::Parameter {
+                name: "zncc_threshold",
+                value: self.zncc_threshold as f64,
+                reason: "must lie in (0, 1)",
+            });
+        }
+        let q = self.initial_orientation;
+        let nq = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if !((nq - 1.0).abs() < 1e-6) {
+            return Err(SlamError::Parameter {
+                name: "initial_orientation",
+                value: nq,
+                reason: "must be a unit quaternion (w, x, y, z); the value is its norm",
+            });
+        }
+        let need = 2 * (self.patch_half + 2) + 1;
+        if self.camera.width < need || self.camera.height < need {
+            return Err(SlamError::Parameter {
+                name: "patch_half",
+                value: self.patch_half as f64,
+                reason: "patches do not fit in the image",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A map feature as the caller sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Landmark {
+    /// Stable id (in order of creation).
+    pub id: u64,
+    /// World position, metres (for an inverse-depth feature, `anchor + m / rho`).
+    pub position: Vector3<f64>,
+    /// Whether it is still in inverse-depth form.
+    pub inverse_depth: bool,
+    /// Measurement attempts.
+    pub attempts: u32,
+    /// Successful matches.
+    pub matches: u32,
+}
+
+/// What happened in one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FrameReport {
+    /// Features predicted inside the image.
+    pub visible: usize,
+    /// Features searched for (selected by information).
+    pub searched: usize,
+    /// Features matched and used in the update.
+    pub matched: usize,
+    /// New features.
+    pub initialised: usize,
+    /// Features converted from inverse depth to XYZ.
+    pub converted: usize,
+    /// Features deleted by map management.
+    pub deleted: usize,
+    /// Features in the map after the frame.
+    pub features: usize,
+    /// Whether the innovation covariance failed to factorise (update skipped).
+    pub update_failed: bool,
+}
+
+#[derive(Clone, Debug)]
+struct Feature {
+    id: u64,
+    xyz: bool,
+    offset: usize,
+    slot: usize,
+    norm: f32,
+    attempts: u32,
+    matches: u32,
+    visible: bool,
+    selected: bool,
+    found: bool,
+    h: Vector2<f64>,
+    z: Vector2<f64>,
+    /// d h / d [r, q, y] (2 x (7 + dim)), zero-padded to 13 columns.
+    hcat: SMatrix<f64, 2, 13>,
+    s: Matrix2<f64>,
+}
+
+impl Feature {
+    fn dim(&self) -> usize {
+        if self.xyz { 3 } else { 6 }
+    }
+    fn index(&self, k: usize) -> usize {
+        if k < 7 { k } else { self.offset + k - 7 }
+    }
+}
+
+/// The filter: parameters, state, covariance, map and preallocated workspace.
+#[derive(Clone, Debug)]
+pub struct Slam {
+    params: SlamParams,
+    n: usize,
+    x: DVector<f64>,
+    p: DMatrix<f64>,
+    features: Vec<Feature>,
+    patches: Vec<f32>,
+    free_slots: Vec<usize>,
+    pht: DMatrix<f64>,
+    wbuf: DMatrix<f64>,
+    s: DMatrix<f64>,
+    nu: DVector<f64>,
+    tmp: DMatrix<f64>,
+    order: Vec<(f64, usize)>,
+    cells: Vec<u32>,
+    next_id: u64,
+    frame: u64,
+}
+
+fn cholesky_in_place(a: &mut DMatrix<f64>, n: usize) -> bool {
+    for j in 0..n {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= a[(j, k)] * a[(j, k)];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        let l = d.sqrt();
+        a[(j, j)] = l;
+        for i in j + 1..n {
+            let mut s = a[(i, j)];
+            for k in 0..j {
+                s -= a[(i, k)] * a[(j, k)];
+            }
+            a[(i, j)] = s / l;
+        }
+    }
+    true
+}
+
+fn cholesky_solve(l: &DMatrix<f64>, n: usize, b: &mut [f64]) {
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[(i, k)] * b[k];
+        }
+        b[i] = s / l[(i, i)];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= l[(k, i)] * b[k];
+        }
+        b[i] = s / l[(i, i)];
+    }
+}
+
+impl Slam {
+    /// A filter at the origin with the parameters' initial orientation, zero velocity and
+    /// no landmark. All buffers are sized here for `max_features` inverse-depth features.
+    ///
+    /// # Errors
+    /// As [`SlamParams::validate`].
+    pub fn new(params: SlamParams) -> Result<Self, SlamError> {
+        params.validate()?;
+        let max_dim = XV + 6 * params.max_features;
+        let rows = (2 * params.max_measured).max(3);
+        let area = (2 * params.patch_half + 1) * (2 * params.patch_half + 1);
+        let mut x = DVector::zeros(max_dim);
+        for k in 0..4 {
+            x[Q + k] = params.initial_orientation[k];
+        }
+        let mut p = DMatrix::zeros(max_dim, max_dim);
+        for k in 0..7 {
+            p[(k, k)] = 1e-12;
+        }
+        for k in 0..3 {
+            p[(V + k, V + k)] = params.sigma_initial_velocity.powi(2);
+            p[(W + k, W + k)] = params.sigma_initial_angular_velocity.powi(2);
+        }
+        let cells = params.grid.0 * params.grid.1;
+        Ok(Self {
+            n: XV,
+            x,
+            p,
+            features: Vec::with_capacity(params.max_features),
+            patches: vec![0.0; area * params.max_features],
+            free_slots: (0..params.max_features).rev().collect(),
+            pht: DMatrix::zeros(max_dim, rows),
+            wbuf: DMatrix::zeros(rows, max_dim),
+            s: DMatrix::zeros(rows, rows),
+            nu: DVector::zeros(rows),
+            tmp: DMatrix::zeros(4, max_dim),
+            order: Vec::with_capacity(params.max_features),
+            cells: vec![0; cells],
+            next_id: 0,
+            frame: 0,
+            params,
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &SlamParams {
+        &self.params
+    }
+
+    /// Set the velocity estimate (world-frame linear, camera-frame angular), e.g. from the
+    /// generator's first planned motion, keeping the covariance.
+    pub fn set_velocity(&mut self, v_world: Vector3<f64>, omega_camera: Vector3<f64>) {
+        for k in 0..3 {
+            self.x[V + k] = v_world[k];
+            self.x[W + k] = omega_camera[k];
+        }
+    }
+
+    /// Camera position `r^W`, metres.
+    pub fn position(&self) -> Vector3<f64> {
+        Vector3::new(self.x[0], self.x[1], self.x[2])
+    }
+
+    /// Camera orientation `q^{WR}` `(w, x, y, z)` (optical frame to world).
+    pub fn orientation(&self) -> Vector4<f64> {
+        Vector4::new(self.x[Q], self.x[Q + 1], self.x[Q + 2], self.x[Q + 3])
+    }
+
+    /// Camera linear velocity, world frame, m/s.
+    pub fn velocity(&self) -> Vector3<f64> {
+        Vector3::new(self.x[V], self.x[V + 1], self.x[V + 2])
+    }
+
+    /// Dimension of the state (13 + 6 per inverse-depth + 3 per XYZ feature).
+    pub fn state_dim(&self) -> usize {
+        self.n
+    }
+
+    /// The state vector.
+    pub fn state(&self) -> nalgebra::DVectorView<'_, f64> {
+        self.x.rows(0, self.n)
+    }
+
+    /// The covariance (the used `state_dim()` square).
+    pub fn covariance(&self) -> nalgebra::DMatrixView<'_, f64> {
+        self.p.view((0, 0), (self.n, self.n))
+    }
+
+    /// Number of map features.
+    pub fn feature_count(&self) -> usize {
+        self.features.len()
+    }
+
+    /// The map.
+    pub fn landmarks(&self) -> impl Iterator<Item = Landmark> + '_ {
+        self.features.iter().map(|f| {
+            let o = f.offset;
+            let position = if f.xyz {
+                Vector3::new(self.x[o], self.x[o + 1], self.x[o + 2])
+            } else {
+                feature::inverse_depth_to_point(&self.inverse_depth(o))
+            };
+            Landmark {
+                id: f.id,
+                position,
+                inverse_depth: !f.xyz,
+                attempts: f.attempts,
+                matches: f.matches,
+            }
+        })
+    }
+
+    fn inverse_depth(&self, o: usize) -> InverseDepth {
+        InverseDepth::from_fn(|i, _| self.x[o + i])
+    }
+
+    fn camera_state(&self) -> CameraState {
+        CameraState::from_fn(|i, _| self.x[i])
+    }
+
+    /// One frame: predict (with the generator's motion increment when given, constant
+    /// velocity otherwise), update with the gyro when given (camera-frame angular velocity,
+    /// rad/s), measure the most informative predicted features by active search, convert,
+    /// delete and initialise features (new ones only while the camera moves).
+    ///
+    /// # Errors
+    /// [`SlamError::ImageSize`] for an image of the wrong size, [`SlamError::Parameter`] for
+    /// a non-positive `dt`, [`SlamError::NonFinite`] for a NaN input. The filter is unchanged
+    /// on error.
+    pub fn step(
+        &mut self,
+        image: &GrayImage,
+        dt: f64,
+        control: Option<&MotionIncrement>,
+        gyro: Option<Vector3<f64>>,
+    ) -> Result<FrameReport, SlamError> {
+        let cam = &self.params.camera;
+        if image.width() != cam.width || image.height() != cam.height {
+            return Err(SlamError::ImageSize {
+                width: cam.width,
+                height: cam.height,
+                got_width: image.width(),
+                got_height: image.height(),
+            });
+        }
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(SlamError::Parameter {
+                name: "dt",
+                value: dt,
+                reason: "the frame interval must be finite and positive",
+            });
+        }
+        if control.is_some_and(|c| !c.is_finite()) {
+            return Err(SlamError::NonFinite { name: "control" });
+        }
+        if gyro.is_some_and(|g| !g.iter().all(|x| x.is_finite())) {
+            return Err(SlamError::NonFinite { name: "gyro" });
+        }
+        self.frame += 1;
+        let mut report = FrameReport::default();
+        self.predict(dt, control);
+        if let Some(g) = gyro {
+            report.update_failed |= !self.update_gyro(&g);
+        }
+        self.normalise_quaternion();
+        self.measure(image, &mut report);
+        self.normalise_quaternion();
+        report.converted = self.convert_features();
+        report.deleted = self.manage_map();
+        if self.velocity().norm() > self.params.min_speed_for_init {
+            report.initialised = self.initialise_features(image, report.visible);
+        }
+        self.symmetrise();
+        report.features = self.features.len();
+        Ok(report)
+    }
+
+    fn predict(&mut self, dt: f64, control: Option<&MotionIncrement>) {
+        let xv = self.camera_state();
+        let (new, f, g, nq) = match control {
+            Some(c) => {
+                let mut u = SVector::<f64, 6>::zeros();
+                u.fixed_rows_mut::<3>(0).copy_from(&c.delta_position);
+                u.fixed_rows_mut::<3>(3).copy_from(&c.delta_rotation);
+                let (x, f, g) = motion::control(&xv, &u, dt);
+                (x, f, g, c.covariance)
+            }
+            None => {
+                let (x, f, g) = motion::constant_velocity(&xv, &SVector::zeros(), dt);
+                let mut nq = SMatrix::<f64, 6, 6>::zeros();
+                let (sa, sw) = (
+                    self.params.sigma_linear_acceleration * dt,
+                    self.params.sigma_angular_acceleration * dt,
+                );
+                for i in 0..3 {
+                    nq[(i, i)] = sa * sa;
+                    nq[(i + 3, i + 3)] = sw * sw;
+                }
+                (x, f, g, nq)
+            }
+        };
+        for i in 0..XV {
+            self.x[i] = new[i];
+        }
+        let pxx = SMatrix::<f64, XV, XV>::from_fn(|i, j| self.p[(i, j)]);
+        let pxx = f * pxx * f.transpose() + g * nq * g.transpose();
+        for j in 0..XV {
+            for i in 0..XV {
+                self.p[(i, j)] = pxx[(i, j)];
+            }
+        }
+        for c in XV..self.n {
+            let col = SVector::<f64, XV>::from_fn(|i, _| self.p[(i, c)]);
+            let nc = f * col;
+            for i in 0..XV {
+                self.p[(i, c)] = nc[i];
+                self.p[(c, i)] = nc[i];
+            }
+        }
+    }
+
+    fn update_gyro(&mut self, g: &Vector3<f64>) -> bool {
+        let n = self.n;
+        for j in 0..n {
+            for k in 0..3 {
+                self.pht[(j, k)] = self.p[(j, W + k)];
+            }
+        }
+        let var = self.params.sigma_gyro * self.params.sigma_gyro;
+        for a in 0..3 {
+            for b in 0..3 {
+                self.s[(a, b)] = self.p[(W + a, W + b)] + if a == b { var } else { 0.0 };
+            }
+            self.nu[a] = g[a] - self.x[W + a];
+        }
+        self.apply_update(3)
+    }
+
+    /// The EKF update with `pht = P H^T` (n x rows), `s = H P H^T + R` and `nu` filled:
+    /// `x += K nu`, `P -= (P H^T) S^-1 (H P)` (dense, through the BLAS-like gemm).
+    fn apply_update(&mut self, rows: usize) -> bool {
+        let n = self.n;
+        if !cholesky_in_place(&mut self.s, rows) {
+            return false;
+        }
+        let ld = self.wbuf.nrows();
+        {
+            let (s, pht, wbuf) = (&self.s, &self.pht, self.wbuf.as_mut_slice());
+            for j in 0..n {
+                let col = &mut wbuf[j * ld..j * ld + rows];
+                for (k, c) in col.iter_mut().enumerate() {
+                    *c = pht[(j, k)];
+                }
+                cholesky_solve(s, rows, col);
+            }
+        }
+        for j in 0..n {
+            let mut dx = 0.0;
+            for k in 0..rows {
+                dx += self.wbuf[(k, j)] * self.nu[k];
+            }
+            self.x[j] += dx;
+        }
+        let (p, pht, w) = (&mut self.p, &self.pht, &self.wbuf);
+        p.view_mut((0, 0), (n, n)).gemm(
+            -1.0,
+            &pht.view((0, 0), (n, rows)),
+            &w.view((0, 0), (rows, n)),
+            1.0,
+        );
+        true
+    }
+
+    fn predict_feature(&mut self, i: usize) {
+        let cam = self.params.camera;
+        let r = Vector3::new(self.x[0], self.x[1], self.x[2]);
+        let q = self.orientation();
+        let f = &self.features[i];
+        let o = f.offset;
+        let mut hcat = SMatrix::<f64, 2, 13>::zeros();
+        let proj = if f.xyz {
+            let p = Vector3::new(self.x[o], self.x[o + 1], self.x[o + 2]);
+            let (pc, dr, dq, dy) = feature::camera_point_xyz(&r, &q, &p);
+            feature::project(&cam, &pc).map(|(h, j)| {
+                hcat.fixed_view_mut::<2, 3>(0, 0).copy_from(&(j * dr));
+                hcat.fixed_view_mut::<2, 4>(0, 3).copy_from(&(j * dq));
+                hcat.fixed_view_mut::<2, 3>(0, 7).copy_from(&(j * dy));
+                h
+            })
+        } else {
+            let y = self.inverse_depth(o);
+            let (pc, dr, dq, dy) = feature::camera_point_inverse_depth(&r, &q, &y);
+            feature::project(&cam, &pc).map(|(h, j)| {
+                hcat.fixed_view_mut::<2, 3>(0, 0).copy_from(&(j * dr));
+                hcat.fixed_view_mut::<2, 4>(0, 3).copy_from(&(j * dq));
+                hcat.fixed_view_mut::<2, 6>(0, 7).copy_from(&(j * dy));
+                h
+            })
+        };
+        let m = (self.params.patch_half + 2) as f64;
+        let inside = |h: &Vector2<f64>| {
+            h.x >= m && h.y >= m && h.x < cam.width as f64 - m && h.y < cam.height as f64 - m
+        };
+        let f = &self.features[i];
+        let (visible, h, s) = match proj {
+            Some(h) if inside(&h) => {
+                let d = 7 + f.dim();
+                let psub = SMatrix::<f64, 13, 13>::from_fn(|a, b| {
+                    if a < d && b < d {
+                        self.p[(f.index(a), f.index(b))]
+                    } else {
+                        0.0
+                    }
+                });
+                let var = self.params.sigma_pixel * self.params.sigma_pixel;
+                let s = hcat * psub * hcat.transpose() + Matrix2::identity() * var;
+                (s.iter().all(|x| x.is_finite()), h, s)
+            }
+            _ => (false, Vector2::zeros(), Matrix2::identity()),
+        };
+        let f = &mut self.features[i];
+        f.visible = visible;
+        f.h = h;
+        f.s = s;
+        f.hcat = hcat;
+        f.selected = false;
+        f.found = false;
+    }
+
+    fn search(&mut self, image: &GrayImage, i: usize) {
+        let half = self.params.patch_half;
+        let area = (2 * half + 1) * (2 * half + 1);
+        let f = &self.features[i];
+        let Some(sinv) = f.s.try_inverse() else {
+            return;
+        };
+        let rmax = self.params.max_search_radius;
+        let bx = (3.0 * f.s[(0, 0)].sqrt()).min(rmax);
+        let by = (3.0 * f.s[(1, 1)].sqrt()).min(rmax);
+        let m = (half + 1) as f64;
+        let (w, h) = (image.width() as f64, image.height() as f64);
+        let u0 = (f.h.x - bx).ceil().max(m) as usize;
+        let u1 = (f.h.x + bx).floor().min(w - 1.0 - m) as usize;
+        let v0 = (f.h.y - by).ceil().max(m) as usize;
+        let v1 = (f.h.y + by).floor().min(h - 1.0 - m) as usize;
+        let patch = &self.patches[f.slot * area..(f.slot + 1) * area];
+        let mut best = (f32::NEG_INFINITY, 0usize, 0usize);
+        for v in v0..=v1 {
+            for u in u0..=u1 {
+                let d = Vector2::new(u as f64 - f.h.x, v as f64 - f.h.y);
+                if (d.transpose() * sinv * d)[0] > 9.0 {
+                    continue;
+                }
+                let c = vision::zncc(image, u, v, half, patch, f.norm);
+                if c > best.0 {
+                    best = (c, u, v);
+                }
+            }
+        }
+        let (c, u, v) = best;
+        let found = c >= self.params.zncc_threshold;
+        let mut z = Vector2::new(u as f64, v as f64);
+        if found {
+            let sub = |cm: f32, c0: f32, cp: f32| {
+                let den = cm - 2.0 * c0 + cp;
+                if den < 0.0 {
+                    (0.5 * (cm - cp) / den).clamp(-0.5, 0.5) as f64
+                } else {
+                    0.0
+                }
+            };
+            let zn = |uu: usize, vv: usize| vision::zncc(image, uu, vv, half, patch, f.norm);
+            z.x += sub(zn(u - 1, v), c, zn(u + 1, v));
+            z.y += sub(zn(u, v - 1), c, zn(u, v + 1));
+        }
+        let f = &mut self.features[i];
+        f.attempts += 1;
+        if found {
+            f.matches += 1;
+            f.found = true;
+            f.z = z;
+        }
+    }
+
+    fn measure(&mut self, image: &GrayImage, report: &mut FrameReport) {
+        self.order.clear();
+        for i in 0..self.features.len() {
+            self.predict_feature(i);
+            if self.features[i].visible {
+                self.order.push((self.features[i].s.determinant(), i));
+            }
+        }
+        report.visible = self.order.len();
+        self.order
+            .sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let take = self.order.len().min(self.params.max_measured);
+        for k in 0..take {
+            let i = self.order[k].1;
+            self.features[i].selected = true;
+            self.search(image, i);
+        }
+        report.searched = take;
+        // Batch update over the matched features.
+        let n = self.n;
+        let mut rows = 0;
+        for fi in 0..self.features.len() {
+            if !self.features[fi].found {
+                continue;
+            }
+            let f = &self.features[fi];
+            let d = 7 + f.dim();
+            for j in 0..n {
+                for a in 0..2 {
+                    let mut s = 0.0;
+                    for k in 0..d {
+                        s += self.p[(j, f.index(k))] * f.hcat[(a, k)];
+                    }
+                    self.pht[(j, rows + a)] = s;
+                }
+            }
+            self.nu[rows] = f.z.x - f.h.x;
+            self.nu[rows + 1] = f.z.y - f.h.y;
+            rows += 2;
+        }
+        report.matched = rows / 2;
+        if rows == 0 {
+            return;
+        }
+        let var = self.params.sigma_pixel * self.params.sigma_pixel;
+        let mut r0 = 0;
+        for fi in 0..self.features.len() {
+            let f = &self.features[fi];
+            if !f.found {
+                continue;
+            }
+            let d = 7 + f.dim();
+            for a in 0..2 {
+                for c in 0..rows {
+                    let mut s = 0.0;
+                    for k in 0..d {
+                        s += f.hcat[(a, k)] * self.pht[(f.index(k), c)];
+                    }
+                    self.s[(r0 + a, c)] = s + if r0 + a == c { var } else { 0.0 };
+                }
+            }
+            r0 += 2;
+        }
+        report.update_failed |= !self.apply_update(rows);
+    }
+
+    fn normalise_quaternion(&mut self) {
+        let q = self.orientation();
+        let nq = q.norm();
+        if !(nq > 0.0 && nq.is_finite()) {
+            return;
+        }
+        let qn = q / nq;
+        let j = (Matrix4::identity() - qn * qn.transpose()) / nq;
+        let n = self.n;
+        for c in 0..n {
+            let col = Vector4::new(
+                self.p[(Q, c)],
+                self.p[(Q + 1, c)],
+                self.p[(Q + 2, c)],
+                self.p[(Q + 3, c)],
+            );
+            let v = j * col;
+            for k in 0..4 {
+                self.p[(Q + k, c)] = v[k];
+            }
+        }
+        for r in 0..n {
+            let row = Vector4::new(
+                self.p[(r, Q)],
+                self.p[(r, Q + 1)],
+                self.p[(r, Q + 2)],
+                self.p[(r, Q + 3)],
+            );
+            let v = j * row;
+            for k in 0..4 {
+                self.p[(r, Q + k)] = v[k];
+            }
+        }
+        for k in 0..4 {
+            self.x[Q + k] = qn[k];
+        }
+    }
+
+    fn symmetrise(&mut self) {
+        let n = self.n;
+        for j in 0..n {
+            for i in j + 1..n {
+                let m = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
+                self.p[(i, j)] = m;
+                self.p[(j, i)] = m;
+            }
+        }
+    }
+
+    /// Remove `len` state entries from `start`, shifting the rest (in place).
+    fn remove_block(&mut self, start: usize, len: usize) {
+        let n = self.n;
+        let src = |k: usize| if k < start { k } else { k + len };
+        let m = n - len;
+        for j in 0..m {
+            let sj = src(j);
+            for i in 0..m {
+                self.p[(i, j)] = self.p[(src(i), sj)];
+            }
+        }
+        for i in 0..m {
+            self.x[i] = self.x[src(i)];
+        }
+        for f in &mut self.features {
+            if f.offset > start {
+                f.offset -= len;
+            }
+        }
+        self.n = m;
+    }
+
+    fn convert_features(&mut self) -> usize {
+        let r = self.position();
+        let mut converted = 0;
+        for fi in 0..self.features.len() {
+            if self.features[fi].xyz {
+                continue;
+            }
+            let o = self.features[fi].offset;
+            let y = self.inverse_depth(o);
+            let sr = self.p[(o + 5, o + 5)].max(0.0).sqrt();
+            if !(y[5] > 0.0)
+                || feature::linearity_index(&y, &r, sr) >= self.params.linearity_threshold
+            {
+                continue;
+            }
+            let (pt, j) = feature::to_xyz(&y);
+            let n = self.n;
+            for c in 0..n {
+                for a in 0..3 {
+                    let mut s = 0.0;
+                    for k in 0..6 {
+                        s += j[(a, k)] * self.p[(o + k, c)];
+                    }
+                    self.tmp[(a, c)] = s;
+                }
+            }
+            let mut block = Matrix3::zeros();
+            for a in 0..3 {
+                for b in 0..3 {
+                    let mut s = 0.0;
+                    for k in 0..6 {
+                        s += self.tmp[(a, o + k)] * j[(b, k)];
+                    }
+                    block[(a, b)] = s;
+                }
+            }
+            for c in (0..n).filter(|c| *c < o || *c >= o + 6) {
+                for a in 0..3 {
+                    self.p[(o + a, c)] = self.tmp[(a, c)];
+                    self.p[(c, o + a)] = self.tmp[(a, c)];
+                }
+            }
+            for a in 0..3 {
+                for b in 0..3 {
+                    self.p[(o + a, o + b)] = block[(a, b)];
+                }
+                self.x[o + a] = pt[a];
+            }
+            self.remove_block(o + 3, 3);
+            self.features[fi].xyz = true;
+            converted += 1;
+        }
+        converted
+    }
+
+    fn manage_map(&mut self) -> usize {
+        let mut deleted = 0;
+        let mut i = 0;
+        while i < self.features.len() {
+            let f = &self.features[i];
+            if f.attempts >= self.params.delete_after_attempts && 2 * f.matches < f.attempts {
+                let (o, d, slot) = (f.offset, f.dim(), f.slot);
+                self.features.remove(i);
+                self.remove_block(o, d);
+                self.free_slots.push(slot);
+                deleted += 1;
+            } else {
+                i += 1;
+            }
+        }
+        deleted
+    }
+
+    fn initialise_features(&mut self, image: &GrayImage, visible: usize) -> usize {
+        let (gc, gr) = self.params.grid;
+        let cam = self.params.camera;
+        self.cells.fill(0);
+        let (cw, ch) = (cam.width.div_ceil(gc), cam.height.div_ceil(gr));
+        for f in &self.features {
+            if f.visible {
+                let c = (f.h.x as usize / cw).min(gc - 1);
+                let r = (f.h.y as usize / ch).min(gr - 1);
+                self.cells[r * gc + c] += 1;
+            }
+        }
+        let ncell = gc * gr;
+        let start = (self.frame as usize * 7) % ncell;
+        let mut added = 0;
+        let mut visible = visible;
+        for k in 0..ncell {
+            if added >= self.params.max_new_per_frame
+                || visible >= self.params.target_visible
+                || self.features.len() >= self.params.max_features
+            {
+                break;
+            }
+            let cell = (start + k) % ncell;
+            if self.cells[cell] != 0 {
+                continue;
+            }
+            let (c, r) = (cell % gc, cell / gc);
+            let rect = (c * cw, r * ch, (c + 1) * cw, (r + 1) * ch);
+            let margin = self.params.patch_half + 3;
+            let Some((u, v, score)) = vision::best_corner(image, rect, 2, margin, 2) else {
+                continue;
+            };
+            if score < self.params.min_corner_score {
+                continue;
+            }
+            if self.add_feature(image, u, v) {
+                self.cells[cell] += 1;
+                added += 1;
+                visible += 1;
+            }
+        }
+        added
+    }
+
+    fn add_feature(&mut self, image: &GrayImage, u: usize, v: usize) -> bool {
+        let cam = self.params.camera;
+        let r = self.position();
+        let q = self.orientation();
+        let px = Vector2::new(u as f64, v as f64);
+        let Some((y, dr, dq, dpx)) = feature::initialise(&cam, &r, &q, px, self.params.rho0) else {
+            return false;
+        };
+        let Some(slot) = self.free_slots.pop() else {
+            return false;
+        };
+        let half = self.params.patch_half;
+        let area = (2 * half + 1) * (2 * half + 1);
+        let norm = vision::store_patch(
+            image,
+            u,
+            v,
+            half,
+            &mut self.patches[slot * area..(slot + 1) * area],
+        );
+        let mut jx = SMatrix::<f64, 6, 7>::zeros();
+        jx.fixed_view_mut::<6, 3>(0, 0).copy_from(&dr);
+        jx.fixed_view_mut::<6, 4>(0, 3).copy_from(&dq);
+        let o = self.n;
+        for c in 0..o {
+            let col = SVector::<f64, 7>::from_fn(|k, _| self.p[(k, c)]);
+            let v = jx * col;
+            for a in 0..6 {
+                self.p[(o + a, c)] = v[a];
+                self.p[(c, o + a)] = v[a];
+            }
+        }
+        let pcc = SMatrix::<f64, 7, 7>::from_fn(|a, b| self.p[(a, b)]);
+        let var = self.params.sigma_pixel * self.params.sigma_pixel;
+        let mut block = jx * pcc * jx.transpose() + dpx * dpx.transpose() * var;
+        block[(5, 5)] += self.params.sigma_rho * self.params.sigma_rho;
+        for a in 0..6 {
+            for b in 0..6 {
+                self.p[(o + a, o + b)] = block[(a, b)];
+            }
+            self.x[o + a] = y[a];
+        }
+        self.n += 6;
+        self.features.push(Feature {
+            id: self.next_id,
+            xyz: false,
+            offset: o,
+            slot,
+            norm,
+            attempts: 0,
+            matches: 0,
+            visible: false,
+            selected: false,
+            found: false,
+            h: px,
+            z: px,
+            hcat: SMatrix::zeros(),
+            s: Matrix2::identity(),
+        });
+        self.next_id += 1;
+        true
+    }
+}
