@@ -551,7 +551,7 @@ impl Slam {
     }
 
     /// The EKF update with `pht = P H^T` (n x rows), `s = H P H^T + R` and `nu` filled:
-    /// `x += K nu`, `P -= (P H^T) S^-1 (H P)` (dense, through the BLAS-like gemm).
+    /// `x += K nu`, `P -= (P H^T) S^-1 (H P)` (dense lower triangle, mirrored).
     fn apply_update(&mut self, rows: usize) -> bool {
         let n = self.n;
         if !cholesky_in_place(&mut self.s, rows) {
@@ -575,13 +575,29 @@ impl Slam {
             }
             self.x[j] += dx;
         }
-        let (p, pht, w) = (&mut self.p, &self.pht, &self.wbuf);
-        p.view_mut((0, 0), (n, n)).gemm(
-            -1.0,
-            &pht.view((0, 0), (n, rows)),
-            &w.view((0, 0), (rows, n)),
-            1.0,
-        );
+        // Lower triangle of P -= (P H^T) W, column by column (contiguous axpys), then
+        // mirrored: half the flops of the full product and no allocation.
+        let ldp = self.p.nrows();
+        let ldh = self.pht.nrows();
+        let (p, pht, w) = (self.p.as_mut_slice(), self.pht.as_slice(), &self.wbuf);
+        for j in 0..n {
+            let pcol = &mut p[j * ldp + j..j * ldp + n];
+            for k in 0..rows {
+                let wkj = w[(k, j)];
+                if wkj == 0.0 {
+                    continue;
+                }
+                let hcol = &pht[k * ldh + j..k * ldh + n];
+                for (pi, hi) in pcol.iter_mut().zip(hcol) {
+                    *pi -= hi * wkj;
+                }
+            }
+        }
+        for j in 0..n {
+            for i in j + 1..n {
+                p[i * ldp + j] = p[j * ldp + i];
+            }
+        }
         true
     }
 
@@ -723,13 +739,21 @@ impl Slam {
             }
             let f = &self.features[fi];
             let d = 7 + f.dim();
-            for j in 0..n {
-                for a in 0..2 {
-                    let mut s = 0.0;
-                    for k in 0..d {
-                        s += self.p[(j, f.index(k))] * f.hcat[(a, k)];
+            let ldp = self.p.nrows();
+            let ldh = self.pht.nrows();
+            let (p, pht) = (self.p.as_slice(), self.pht.as_mut_slice());
+            for a in 0..2 {
+                let out = &mut pht[(rows + a) * ldh..(rows + a) * ldh + n];
+                out.fill(0.0);
+                for k in 0..d {
+                    let h = f.hcat[(a, k)];
+                    if h == 0.0 {
+                        continue;
                     }
-                    self.pht[(j, rows + a)] = s;
+                    let c = f.index(k);
+                    for (o, pv) in out.iter_mut().zip(&p[c * ldp..c * ldp + n]) {
+                        *o += pv * h;
+                    }
                 }
             }
             self.nu[rows] = f.z.x - f.h.x;

@@ -21,7 +21,7 @@
 //!   **active search**: ZNCC matching inside the 3-sigma innovation ellipse of the most
 //!   informative predicted features (largest `det S`), then one batch EKF update
 //!   `P -= (P H^T) S^-1 (H P)` with `P H^T` built from the sparse rows of `H` and the dense
-//!   rank-`2m` downdate done by a gemm;
+//!   rank-`2m` downdate written as contiguous column updates of the lower triangle;
 //! - map management (features matched in fewer than half of their attempts deleted after
 //!   10 attempts), quaternion normalisation with its covariance Jacobian, symmetric
 //!   covariance.

@@ -1,0 +1,142 @@
+//! The filter on rendered sequences of a textured room.
+
+mod common;
+
+use common::*;
+use nalgebra::{DMatrix, Vector3};
+use slam::{SlamError, quat};
+
+fn truth(poses: &[Pose]) -> Vec<Vector3<f64>> {
+    poses.iter().map(|p| p.pos - poses[0].pos).collect()
+}
+
+fn assert_spd(slam: &slam::Slam, frame: usize) {
+    let p = slam.covariance().into_owned();
+    let asym = (&p - p.transpose()).amax();
+    assert!(asym <= 1e-12 * (1.0 + p.amax()), "frame {frame}: asymmetry {asym}");
+    assert!(
+        DMatrix::cholesky(p.clone()).is_some(),
+        "frame {frame}: covariance of dim {} is not positive definite",
+        p.nrows()
+    );
+}
+
+/// With the generator's (noisy, biased) motion as control input the trajectory is accurate,
+/// and better than constant velocity alone; the covariance stays symmetric positive
+/// definite all along, and the map is built without any initial landmark.
+#[test]
+fn circle_walk_with_control_beats_constant_velocity() {
+    let poses = walk(90, 0.75, 0.25);
+    let images = render_all(&poses);
+    let inc = increments(&poses, 0.001, 0.002, 0.0005, 7);
+    let gt = truth(&poses);
+
+    let mut slam = filter(&poses[0]);
+    assert_eq!(slam.feature_count(), 0);
+    let mut frame = 0;
+    let mut max_features = 0;
+    let est = run(&mut slam, &images, Some(&inc), &mut |s| {
+        frame += 1;
+        max_features = max_features.max(s.feature_count());
+        if frame % 3 == 0 {
+            assert_spd(s, frame);
+        }
+    });
+    let ate_control = ate(&est, &gt);
+
+    // Dead reckoning of the same increments.
+    let mut r = nalgebra::Matrix3::<f64>::identity();
+    let mut p = Vector3::zeros();
+    let mut dr = vec![p];
+    for i in &inc {
+        p += r * i.delta_position;
+        r *= quat::rot(&quat::from_rotvec(&i.delta_rotation));
+        dr.push(p);
+    }
+    let ate_dead = ate(&dr, &gt);
+
+    let mut cv = filter(&poses[0]);
+    let v0 = (poses[1].pos - poses[0].pos) * 30.0;
+    cv.set_velocity(v0, Vector3::zeros());
+    let est_cv = run(&mut cv, &images, None, &mut |_| {});
+    let ate_cv = ate(&est_cv, &gt);
+    eprintln!(
+        "ATE (SE(3)-aligned, 91 frames, 0.75 m circle): control {:.4} m, constant velocity {:.4} m, \
+         dead reckoning {:.4} m; features {} (max {}), converted to XYZ {}",
+        ate_control,
+        ate_cv,
+        ate_dead,
+        slam.feature_count(),
+        max_features,
+        slam.landmarks().filter(|l| !l.inverse_depth).count()
+    );
+    assert!(max_features >= 8, "features {max_features}");
+    assert!(ate_control < 0.02, "ATE with control {ate_control}");
+    assert!(ate_control < ate_cv, "control {ate_control} vs constant velocity {ate_cv}");
+}
+
+/// A static camera initialises no landmark, with or without a (zero) control input.
+#[test]
+fn static_camera_initialises_no_landmark() {
+    let poses = walk(30, 0.75, 0.0);
+    let images = render_all(&poses[..16]);
+    let inc = increments(&poses, 0.0, 0.0, 0.0, 1);
+    for control in [None, Some(&inc[..])] {
+        let mut slam = filter(&poses[0]);
+        run(&mut slam, &images, control, &mut |s| {
+            assert_eq!(s.feature_count(), 0, "a landmark was initialised while static")
+        });
+        assert!(slam.position().norm() < 1e-6);
+    }
+}
+
+/// Bad frames are errors naming the culprit, and leave the filter as it was; the same
+/// input twice gives bit-identical states.
+#[test]
+fn bad_input_and_determinism() {
+    let poses = walk(12, 0.75, 0.25);
+    let images = render_all(&poses);
+    let inc = increments(&poses, 0.001, 0.002, 0.0, 3);
+    let mut a = filter(&poses[0]);
+    let small = camera::GrayImage::new(100, 80, 0);
+    assert!(matches!(a.step(&small, 1.0 / 30.0, None, None), Err(SlamError::ImageSize { got_width: 100, .. })));
+    assert!(matches!(a.step(&images[1], f64::NAN, None, None), Err(SlamError::Parameter { name: "dt", .. })));
+    let mut bad = inc[0];
+    bad.delta_position.x = f64::NAN;
+    assert!(matches!(a.step(&images[1], 1.0 / 30.0, Some(&bad), None), Err(SlamError::NonFinite { name: "control" })));
+    assert!(matches!(
+        a.step(&images[1], 1.0 / 30.0, None, Some(Vector3::new(0.0, f64::INFINITY, 0.0))),
+        Err(SlamError::NonFinite { name: "gyro" })
+    ));
+    assert_eq!(a.state_dim(), 13);
+    let black = camera::GrayImage::new(320, 240, 0);
+    a.step(&black, 1.0 / 30.0, Some(&inc[0]), None).expect("a black frame is a frame");
+    assert_eq!(a.feature_count(), 0, "no corner in a black frame");
+
+    let mut b = filter(&poses[0]);
+    let mut c = filter(&poses[0]);
+    run(&mut b, &images, Some(&inc), &mut |_| {});
+    run(&mut c, &images, Some(&inc), &mut |_| {});
+    assert!(b.feature_count() > 0);
+    assert_eq!(b.state().as_slice(), c.state().as_slice());
+    assert_eq!(b.covariance().iter().map(|x| x.to_bits()).collect::<Vec<_>>(), c.covariance().iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+
+    let mut params = slam::SlamParams::new(camera());
+    params.sigma_rho = 0.1;
+    assert!(matches!(slam::Slam::new(params), Err(SlamError::Parameter { name: "sigma_rho", .. })));
+}
+
+/// The gyro update pulls the angular velocity to the reading.
+#[test]
+fn gyro_measurement_updates_angular_velocity() {
+    let poses = walk(2, 0.75, 0.0);
+    let images = render_all(&poses);
+    let mut s = filter(&poses[0]);
+    let g = Vector3::new(0.0, -0.3, 0.0);
+    for _ in 0..5 {
+        s.step(&images[1], 1.0 / 30.0, None, Some(g)).expect("frame");
+    }
+    let w = Vector3::new(s.state()[10], s.state()[11], s.state()[12]);
+    assert!((w - g).norm() < 0.02, "omega {w}");
+    assert_spd(&s, 5);
+}
