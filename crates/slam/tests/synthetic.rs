@@ -3,7 +3,7 @@
 mod common;
 
 use common::*;
-use nalgebra::{DMatrix, Vector3};
+use nalgebra::Vector3;
 use slam::{SlamError, quat};
 
 fn truth(poses: &[Pose]) -> Vec<Vector3<f64>> {
@@ -13,10 +13,19 @@ fn truth(poses: &[Pose]) -> Vec<Vector3<f64>> {
 fn assert_spd(slam: &slam::Slam, frame: usize) {
     let p = slam.covariance().into_owned();
     let asym = (&p - p.transpose()).amax();
-    assert!(asym <= 1e-12 * (1.0 + p.amax()), "frame {frame}: asymmetry {asym}");
     assert!(
-        DMatrix::cholesky(p.clone()).is_some(),
-        "frame {frame}: covariance of dim {} is not positive definite",
+        asym <= 1e-12 * (1.0 + p.amax()),
+        "frame {frame}: asymmetry {asym}"
+    );
+    // Exact null directions are legitimate: the quaternion normalisation projects out the
+    // quaternion's norm, and a feature's anchor equals the camera position on the frame it
+    // is initialised. So the check is positive semi-definiteness up to rounding.
+    let eig = p.clone().symmetric_eigen().eigenvalues;
+    let max = eig.max();
+    let min = eig.min();
+    assert!(
+        min > -1e-10 * max,
+        "frame {frame}: eigenvalue {min} (max {max}, dim {})",
         p.nrows()
     );
 }
@@ -72,7 +81,10 @@ fn circle_walk_with_control_beats_constant_velocity() {
     );
     assert!(max_features >= 8, "features {max_features}");
     assert!(ate_control < 0.02, "ATE with control {ate_control}");
-    assert!(ate_control < ate_cv, "control {ate_control} vs constant velocity {ate_cv}");
+    assert!(
+        ate_control < ate_cv,
+        "control {ate_control} vs constant velocity {ate_cv}"
+    );
 }
 
 /// A static camera initialises no landmark, with or without a (zero) control input.
@@ -84,7 +96,11 @@ fn static_camera_initialises_no_landmark() {
     for control in [None, Some(&inc[..])] {
         let mut slam = filter(&poses[0]);
         run(&mut slam, &images, control, &mut |s| {
-            assert_eq!(s.feature_count(), 0, "a landmark was initialised while static")
+            assert_eq!(
+                s.feature_count(),
+                0,
+                "a landmark was initialised while static"
+            )
         });
         assert!(slam.position().norm() < 1e-6);
     }
@@ -99,18 +115,33 @@ fn bad_input_and_determinism() {
     let inc = increments(&poses, 0.001, 0.002, 0.0, 3);
     let mut a = filter(&poses[0]);
     let small = camera::GrayImage::new(100, 80, 0);
-    assert!(matches!(a.step(&small, 1.0 / 30.0, None, None), Err(SlamError::ImageSize { got_width: 100, .. })));
-    assert!(matches!(a.step(&images[1], f64::NAN, None, None), Err(SlamError::Parameter { name: "dt", .. })));
+    assert!(matches!(
+        a.step(&small, 1.0 / 30.0, None, None),
+        Err(SlamError::ImageSize { got_width: 100, .. })
+    ));
+    assert!(matches!(
+        a.step(&images[1], f64::NAN, None, None),
+        Err(SlamError::Parameter { name: "dt", .. })
+    ));
     let mut bad = inc[0];
     bad.delta_position.x = f64::NAN;
-    assert!(matches!(a.step(&images[1], 1.0 / 30.0, Some(&bad), None), Err(SlamError::NonFinite { name: "control" })));
     assert!(matches!(
-        a.step(&images[1], 1.0 / 30.0, None, Some(Vector3::new(0.0, f64::INFINITY, 0.0))),
+        a.step(&images[1], 1.0 / 30.0, Some(&bad), None),
+        Err(SlamError::NonFinite { name: "control" })
+    ));
+    assert!(matches!(
+        a.step(
+            &images[1],
+            1.0 / 30.0,
+            None,
+            Some(Vector3::new(0.0, f64::INFINITY, 0.0))
+        ),
         Err(SlamError::NonFinite { name: "gyro" })
     ));
     assert_eq!(a.state_dim(), 13);
     let black = camera::GrayImage::new(320, 240, 0);
-    a.step(&black, 1.0 / 30.0, Some(&inc[0]), None).expect("a black frame is a frame");
+    a.step(&black, 1.0 / 30.0, Some(&inc[0]), None)
+        .expect("a black frame is a frame");
     assert_eq!(a.feature_count(), 0, "no corner in a black frame");
 
     let mut b = filter(&poses[0]);
@@ -119,11 +150,26 @@ fn bad_input_and_determinism() {
     run(&mut c, &images, Some(&inc), &mut |_| {});
     assert!(b.feature_count() > 0);
     assert_eq!(b.state().as_slice(), c.state().as_slice());
-    assert_eq!(b.covariance().iter().map(|x| x.to_bits()).collect::<Vec<_>>(), c.covariance().iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+    assert_eq!(
+        b.covariance()
+            .iter()
+            .map(|x| x.to_bits())
+            .collect::<Vec<_>>(),
+        c.covariance()
+            .iter()
+            .map(|x| x.to_bits())
+            .collect::<Vec<_>>()
+    );
 
     let mut params = slam::SlamParams::new(camera());
     params.sigma_rho = 0.1;
-    assert!(matches!(slam::Slam::new(params), Err(SlamError::Parameter { name: "sigma_rho", .. })));
+    assert!(matches!(
+        slam::Slam::new(params),
+        Err(SlamError::Parameter {
+            name: "sigma_rho",
+            ..
+        })
+    ));
 }
 
 /// The gyro update pulls the angular velocity to the reading.
@@ -134,7 +180,8 @@ fn gyro_measurement_updates_angular_velocity() {
     let mut s = filter(&poses[0]);
     let g = Vector3::new(0.0, -0.3, 0.0);
     for _ in 0..5 {
-        s.step(&images[1], 1.0 / 30.0, None, Some(g)).expect("frame");
+        s.step(&images[1], 1.0 / 30.0, None, Some(g))
+            .expect("frame");
     }
     let w = Vector3::new(s.state()[10], s.state()[11], s.state()[12]);
     assert!((w - g).norm() < 0.02, "omega {w}");

@@ -40,7 +40,8 @@ pub struct Room;
 
 impl Room {
     fn texture(&self, u: f64, v: f64, face: u64) -> f64 {
-        let n = 0.6 * value_noise(u / 0.16, v / 0.16, face) + 0.4 * value_noise(u / 0.06, v / 0.06, face + 17);
+        let n = 0.6 * value_noise(u / 0.16, v / 0.16, face)
+            + 0.4 * value_noise(u / 0.06, v / 0.06, face + 17);
         (n * 1.6 - 0.3).clamp(0.0, 1.0) * 235.0 + 10.0
     }
 
@@ -51,7 +52,11 @@ impl Room {
         let mut best = (f64::INFINITY, 0usize);
         for k in 0..3 {
             if d[k].abs() > 1e-12 {
-                let t = if d[k] > 0.0 { (hi[k] - o[k]) / d[k] } else { (lo[k] - o[k]) / d[k] };
+                let t = if d[k] > 0.0 {
+                    (hi[k] - o[k]) / d[k]
+                } else {
+                    (lo[k] - o[k]) / d[k]
+                };
                 if t > 0.0 && t < best.0 {
                     best = (t, 2 * k + usize::from(d[k] > 0.0));
                 }
@@ -68,14 +73,22 @@ impl Room {
 
     /// Render the camera at `(r_world_camera, position)`, with a little deterministic pixel
     /// noise.
-    pub fn render(&self, cam: &PinholeCamera, rot: &Matrix3<f64>, pos: &Vector3<f64>, img: &mut GrayImage, seed: u64) {
+    pub fn render(
+        &self,
+        cam: &PinholeCamera,
+        rot: &Matrix3<f64>,
+        pos: &Vector3<f64>,
+        img: &mut GrayImage,
+        seed: u64,
+    ) {
         let w = cam.width;
         for v in 0..cam.height {
             for u in 0..w {
                 let n = cam.pixel_to_normalised(nalgebra::Vector2::new(u as f64, v as f64));
                 let d = rot * Vector3::new(n.x, n.y, 1.0);
                 let noise = (hash(u as i64, v as i64, seed) - 0.5) * 3.0;
-                img.data_mut()[v * w + u] = (self.shade(pos, &d) + noise).round().clamp(0.0, 255.0) as u8;
+                img.data_mut()[v * w + u] =
+                    (self.shade(pos, &d) + noise).round().clamp(0.0, 255.0) as u8;
             }
         }
     }
@@ -111,7 +124,10 @@ pub fn walk(frames: usize, radius: f64, speed: f64) -> Vec<Pose> {
             let centre = Vector3::new(radius * s.sin(), radius * (1.0 - s.cos()), 1.2 + bob);
             let left = Vector3::new(-s.sin(), s.cos(), 0.0);
             let pitch = moving * 0.03 * (std::f64::consts::TAU * 2.0 * t).cos();
-            Pose { rot: level(s, pitch, 0.0), pos: centre + left * sway - Vector3::new(1.0, 0.3, 0.0) }
+            Pose {
+                rot: level(s, pitch, 0.0),
+                pos: centre + left * sway - Vector3::new(1.0, 0.3, 0.0),
+            }
         })
         .collect()
 }
@@ -138,7 +154,12 @@ pub fn increments(poses: &[Pose], sp: f64, sr: f64, bias: f64, seed: u64) -> Vec
             let nr = Vector3::new(gauss(&mut rng), gauss(&mut rng), gauss(&mut rng)) * sr;
             // Yaw about world z is about optical -y.
             let b = Vector3::new(0.0, -bias, 0.0);
-            MotionIncrement::isotropic(dp + np, dth + nr + b, sp * 1.5, (sr * sr + bias * bias).sqrt() * 1.5)
+            MotionIncrement::isotropic(
+                dp + np,
+                dth + nr + b,
+                sp * 1.5,
+                (sr * sr + bias * bias).sqrt() * 1.5,
+            )
         })
         .collect()
 }
@@ -159,7 +180,11 @@ pub fn ate(est: &[Vector3<f64>], truth: &[Vector3<f64>]) -> f64 {
         d[(2, 2)] = -1.0;
     }
     let r = vt.transpose() * d * u.transpose();
-    let sq: f64 = est.iter().zip(truth).map(|(e, t)| (r * (e - ce) + ct - t).norm_squared()).sum();
+    let sq: f64 = est
+        .iter()
+        .zip(truth)
+        .map(|(e, t)| (r * (e - ce) + ct - t).norm_squared())
+        .sum();
     (sq / n).sqrt()
 }
 
@@ -196,7 +221,8 @@ pub fn run(
     let mut out = vec![slam.position()];
     for k in 1..images.len() {
         let c = control.map(|c| &c[k - 1]);
-        slam.step(&images[k], 1.0 / 30.0, c, None).expect("valid frame");
+        slam.step(&images[k], 1.0 / 30.0, c, None)
+            .expect("valid frame");
         check(slam);
         out.push(slam.position());
     }
