@@ -62,7 +62,7 @@ pub fn linearity_index(y: &InverseDepth, r: &Vector3<f64>, sigma_rho: f64) -> f6
     let p = inverse_depth_to_point(y);
     let h = p - r;
     let d = h.norm();
-    if !(d > 0.0) {
+    if d.is_nan() || d <= 0.0 {
         return f64::INFINITY;
     }
     let cos_a = m.dot(&h) / d;
@@ -111,7 +111,7 @@ pub fn camera_point_xyz(
 /// The (distorted) pixel of a camera-frame point and `d pixel / d point` (2x3); `None`
 /// behind the camera.
 pub fn project(cam: &PinholeCamera, pc: &Vector3<f64>) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
-    if !(pc.z > 1e-9) || !pc.iter().all(|x| x.is_finite()) {
+    if pc.z.is_nan() || pc.z <= 1e-9 || !pc.iter().all(|x| x.is_finite()) {
         return None;
     }
     let iz = 1.0 / pc.z;

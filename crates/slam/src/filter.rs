@@ -169,7 +169,7 @@ impl SlamParams {
         }
         let q = self.initial_orientation;
         let nq = q.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if !((nq - 1.0).abs() < 1e-6) {
+        if nq.is_nan() || (nq - 1.0).abs() >= 1e-6 {
             return Err(SlamError::Parameter {
                 name: "initial_orientation",
                 value: nq,
@@ -867,7 +867,8 @@ impl Slam {
             let o = self.features[fi].offset;
             let y = self.inverse_depth(o);
             let sr = self.p[(o + 5, o + 5)].max(0.0).sqrt();
-            if !(y[5] > 0.0)
+            if y[5].is_nan()
+                || y[5] <= 0.0
                 || feature::linearity_index(&y, &r, sr) >= self.params.linearity_threshold
             {
                 continue;
