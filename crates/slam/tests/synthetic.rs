@@ -187,3 +187,35 @@ fn gyro_measurement_updates_angular_velocity() {
     assert!((w - g).norm() < 0.02, "omega {w}");
     assert_spd(&s, 5);
 }
+
+/// Over a longer (straight) walk, features gain parallax and are converted to XYZ (the covariance
+/// staying positive semi-definite through the conversions) and the estimate stays accurate.
+#[test]
+fn long_walk_converts_features_to_xyz() {
+    // A nearly straight walk of 1.6 m: the side walls give the parallax.
+    let poses = walk(120, 50.0, 0.4);
+    let images = render_all(&poses);
+    let inc = increments(&poses, 0.001, 0.002, 0.0005, 11);
+    let mut slam = filter(&poses[0]);
+    let (mut converted, mut deleted, mut frame) = (0, 0, 0);
+    let mut est = vec![slam.position()];
+    for k in 1..images.len() {
+        let r = slam
+            .step(&images[k], 1.0 / 30.0, Some(&inc[k - 1]), None)
+            .expect("frame");
+        converted += r.converted;
+        deleted += r.deleted;
+        frame += 1;
+        if r.converted > 0 || r.deleted > 0 {
+            assert_spd(&slam, frame);
+        }
+        est.push(slam.position());
+    }
+    let err = ate(&est, &truth(&poses));
+    eprintln!(
+        "121 frames, straight 1.6 m: ATE {err:.4} m, converted {converted}, deleted {deleted}, features {}",
+        slam.feature_count()
+    );
+    assert!(converted > 0, "no feature converted");
+    assert!(err < 0.02, "ATE {err}");
+}
