@@ -372,7 +372,6 @@ fn build(a: BuildArgs) -> Result<()> {
         let bytes = world::grid_png(&grid)?;
         write_atomically(p, |w| Ok(w.write_all(&bytes)?))?;
     }
-    let c = map.counts();
     println!(
         "{} frames: {used} inserted, {skipped} skipped (no ground-truth pose within {} s)",
         frames.len(),

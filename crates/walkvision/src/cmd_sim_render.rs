@@ -27,7 +27,6 @@ use stabilizer::StabilizerParams;
 use stabilizer::closed_loop::{ClosedLoopConfig, run as run_loop};
 use walk::{PlanSpec, WalkParams};
 
-use crate::paths::resolve;
 
 /// Arguments of `walkvision sim render`.
 #[derive(clap::Args, Debug)]
@@ -75,9 +74,8 @@ pub fn run(a: Args) -> Result<()> {
     if !(a.at.is_finite() && a.at >= 0.0) {
         bail!("--at must be a time >= 0 s, got {}", a.at);
     }
-    let scene_path = resolve(&a.scene);
-    let scene = Scene::from_file(&scene_path)
-        .with_context(|| format!("loading {}", scene_path.display()))?;
+    let scene_path = a.scene.clone();
+    let scene = Scene::from_file(&scene_path)?;
     if scene.cameras.is_empty() {
         bail!("scene {} declares no [[camera]]", scene_path.display());
     }

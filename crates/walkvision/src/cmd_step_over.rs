@@ -34,8 +34,6 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use model::Model;
-use model::posture::{Armature, Posture};
-use model::urdf::RootJoint;
 use serde::Serialize;
 use walk::WalkParams;
 use walk::step_over::{

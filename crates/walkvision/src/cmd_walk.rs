@@ -21,8 +21,6 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use model::Model;
-use model::posture::Posture;
-use model::urdf::RootJoint;
 use serde::Serialize;
 use walk::{CartTable, PlanSpec, PreviewGains, WalkParams, WalkSample, WalkTrajectory};
 

@@ -662,7 +662,7 @@ mod tests {
     mod ids {
         use super::super::*;
         use crate::components::test_gait::{TestGait, TestGaitConfig};
-        use crate::msg::{Foot, Footstep};
+        use crate::msg::{Foot, Footstep, WalkingStatus};
         use crate::topic::{Mailbox, Topic};
 
         fn step(id: u64) -> Footstep {
