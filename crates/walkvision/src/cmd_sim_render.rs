@@ -27,7 +27,6 @@ use stabilizer::StabilizerParams;
 use stabilizer::closed_loop::{ClosedLoopConfig, run as run_loop};
 use walk::{PlanSpec, WalkParams};
 
-
 /// Arguments of `walkvision sim render`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
