@@ -57,6 +57,10 @@ static BUILTIN: &[(&str, &str)] = &[
         include_str!("../../../scenes/empty_room.toml"),
     ),
     (
+        "scenes/furnished_room.toml",
+        include_str!("../../../scenes/furnished_room.toml"),
+    ),
+    (
         "scenarios/step_over_10x10.toml",
         include_str!("../../../scenarios/step_over_10x10.toml"),
     ),

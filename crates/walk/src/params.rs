@@ -80,10 +80,13 @@ pub struct WalkParams {
     /// CoM once more with the same preview controller on the residual (Stasse et al. 2008,
     /// sec. 3.4, repeated). 1 = the cart-table motion alone, 2 = the classic two-stage
     /// generator. Each stage costs one whole-body realisation and one multi-body ZMP per
-    /// tick and adds `N_L + 1` ticks of lag. Default 4: the smallest number that brings
-    /// the default walk's multi-body ZMP within 1 mm of the reference (max error x / y:
-    /// 41 / 12 mm with 1 stage, 4.5 / 2.3 mm with 2, 1.3 / 1.2 mm with 3, 0.93 / 0.94 mm
-    /// with 4; `cargo bench -p walkvision-walk --bench walk` prints them).
+    /// tick and adds `N_L + 1` ticks of lag. Default 2, the paper's: 4 is the smallest
+    /// number that brings the default walk's multi-body ZMP within 1 mm of the reference
+    /// (max error x / y: 41 / 12 mm with 1 stage, 4.5 / 2.3 mm with 2, 1.3 / 1.2 mm with
+    /// 3, 0.93 / 0.94 mm with 4; `cargo bench -p walkvision-walk --bench walk` prints
+    /// them), but its 3 x (N_L + 1) ticks of lag (4.8 s) are not yet validated in the
+    /// closed loop (stabilizer, runtime footstep appends); use `--stages 4` (or `stages`
+    /// in the walk parameters) to get it.
     pub stages: usize,
     /// Preallocated capacity of the footstep queue (steps). Default 1024.
     pub step_capacity: usize,
@@ -118,7 +121,7 @@ impl Default for WalkParams {
             min_step_width: 0.14,
             max_turn: 0.6,
             com_iterations: 1,
-            stages: 4,
+            stages: 2,
             step_capacity: 1024,
         }
     }

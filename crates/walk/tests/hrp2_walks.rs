@@ -17,9 +17,12 @@ fn relative_plan(first: Foot, steps: &[(f64, f64, f64)]) -> PlanSpec {
 }
 
 #[test]
-fn default_walk_tracks_the_reference_to_a_millimetre() {
+fn four_stages_track_the_reference_to_a_millimetre() {
     let (m, q0) = common::hrp2();
-    let p = WalkParams::default();
+    let p = WalkParams {
+        stages: 4,
+        ..WalkParams::default()
+    };
     let w = generate(&m, &p, &PlanSpec::straight(10, 0.2, 0.21), &q0).unwrap();
     let margin = common::check_walk("straight 10", &m, &w, &p);
     let (ex, ey) = common::max_err(&w.samples, |k| k.zmp);

@@ -135,7 +135,9 @@ fn print_summary(s: &runtime::scenario::RunSummary, out: &Path) {
             yaw(&q0[3..7]).to_degrees(),
             yaw(&q1[3..7]).to_degrees()
         );
-        if let Some(v) = mg
+        // the walking engine's figures sit under "engine" in the motion generator's summary
+        let engine = mg.map(|v| v.get("engine").unwrap_or(v));
+        if let Some(v) = engine
             && let Some(p) = arr(v, "waist_planned")
             && p.len() >= 2
         {

@@ -18,7 +18,7 @@
 //! # Conventions
 //! - The camera frame is *optical*: z forward along the optical axis, x right, y down
 //!   (the URDF camera frames are x forward, y left, z up: see
-//!   [`body_from_optical`](crate::camera::body_from_optical)).
+//!   [`crate::camera::body_from_optical`]).
 //! - Pixel `(u, v)` has its centre at integer coordinates (`u` along a row, `v` down);
 //!   pixel `(u, v)` shows the point on the ray `((u - cx) / fx, (v - cy) / fy, 1)` of the
 //!   undistorted camera. Coverage is sampled at pixel centres only (no anti-aliasing), so
