@@ -72,7 +72,7 @@ use rayon::prelude::*;
 
 use crate::camera::body_from_optical;
 use crate::error::{SimError, invalid};
-use crate::scene::{Appearance, CameraSpec, Scene};
+use crate::scene::{Appearance, CameraSpec, Scene, StaticBox};
 use crate::world::Simulator;
 use mesh::Mesh;
 use raster::{Instance, Intrinsics, Workspace};
@@ -437,6 +437,26 @@ struct Builder {
 }
 
 impl Builder {
+    /// A static box (of the scene or of a wall) as a textured cuboid.
+    fn add_box(
+        &mut self,
+        sb: &StaticBox,
+        key: &str,
+        name: String,
+        tc: &mut TextureCache,
+    ) -> Result<(), SimError> {
+        let half = Vector3::from(sb.size) * 0.5;
+        self.add(
+            Mesh::cuboid(&half, sb.appearance.texture_scale),
+            rot_rpy(&sb.rpy),
+            Vector3::from(sb.position),
+            &sb.appearance,
+            key,
+            name,
+            tc,
+        )
+    }
+
     #[allow(clippy::too_many_arguments)]
     fn add(
         &mut self,
@@ -530,25 +550,12 @@ impl Renderer {
             }
         };
         for (i, sb) in scene.boxes.iter().enumerate() {
-            let half = Vector3::from(sb.size) * 0.5;
-            b.add(
-                Mesh::cuboid(&half, sb.appearance.texture_scale),
-                rot_rpy(&sb.rpy),
-                Vector3::from(sb.position),
-                &sb.appearance,
-                &format!("box[{i}]"),
-                label("box", &sb.name, i),
-                &mut tc,
-            )?;
+            b.add_box(sb, &format!("box[{i}]"), label("box", &sb.name, i), &mut tc)?;
         }
         for (i, w) in scene.walls.iter().enumerate() {
             for sb in w.boxes() {
-                let half = Vector3::from(sb.size) * 0.5;
-                b.add(
-                    Mesh::cuboid(&half, sb.appearance.texture_scale),
-                    rot_rpy(&sb.rpy),
-                    Vector3::from(sb.position),
-                    &sb.appearance,
+                b.add_box(
+                    &sb,
                     &format!("wall[{i}]"),
                     label("wall", &sb.name, i),
                     &mut tc,
