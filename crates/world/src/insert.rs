@@ -122,6 +122,48 @@ pub struct InsertStats {
     pub dense: bool,
 }
 
+/// The start of an Amanatides-Woo voxel walk from `from` to `to` (voxel units): start and
+/// end keys, step direction, the ray parameter of the first crossing and between
+/// crossings per axis, and the number of steps left (`|end - key|` summed over the axes).
+struct Dda {
+    key: [i32; 3],
+    end: [i32; 3],
+    step: [i32; 3],
+    t_max: [f64; 3],
+    t_delta: [f64; 3],
+    remaining: u32,
+}
+
+impl Dda {
+    #[inline(always)]
+    fn new(from: [f64; 3], to: [f64; 3]) -> Self {
+        let mut w = Dda {
+            key: [0; 3],
+            end: [0; 3],
+            step: [0; 3],
+            t_max: [f64::INFINITY; 3],
+            t_delta: [f64::INFINITY; 3],
+            remaining: 0,
+        };
+        for a in 0..3 {
+            w.key[a] = from[a].floor() as i32;
+            w.end[a] = to[a].floor() as i32;
+            let d = to[a] - from[a];
+            w.remaining += w.key[a].abs_diff(w.end[a]);
+            if w.end[a] > w.key[a] {
+                w.step[a] = 1;
+                w.t_delta[a] = 1.0 / d;
+                w.t_max[a] = (f64::from(w.key[a]) + 1.0 - from[a]) / d;
+            } else if w.end[a] < w.key[a] {
+                w.step[a] = -1;
+                w.t_delta[a] = -1.0 / d;
+                w.t_max[a] = (f64::from(w.key[a]) - from[a]) / d;
+            }
+        }
+        w
+    }
+}
+
 /// Walks the voxels of the segment `from -> to` (in voxel units, i.e. metres divided by the
 /// resolution) with the 3-D DDA of Amanatides and Woo (1987), calling `visit(key, is_last)`
 /// for the start voxel and every voxel stepped into, the last being the end voxel. When the
@@ -136,27 +178,14 @@ pub(crate) fn walk_voxels<B>(
     to: [f64; 3],
     mut visit: impl FnMut([i32; 3], bool) -> ControlFlow<B>,
 ) -> ControlFlow<B> {
-    let mut key = [0i32; 3];
-    let mut end = [0i32; 3];
-    let mut step = [0i32; 3];
-    let mut t_max = [f64::INFINITY; 3];
-    let mut t_delta = [f64::INFINITY; 3];
-    let mut remaining = 0u32;
-    for a in 0..3 {
-        key[a] = from[a].floor() as i32;
-        end[a] = to[a].floor() as i32;
-        let d = to[a] - from[a];
-        remaining += key[a].abs_diff(end[a]);
-        if end[a] > key[a] {
-            step[a] = 1;
-            t_delta[a] = 1.0 / d;
-            t_max[a] = (f64::from(key[a]) + 1.0 - from[a]) / d;
-        } else if end[a] < key[a] {
-            step[a] = -1;
-            t_delta[a] = -1.0 / d;
-            t_max[a] = (f64::from(key[a]) - from[a]) / d;
-        }
-    }
+    let Dda {
+        key,
+        end,
+        step,
+        t_max,
+        t_delta,
+        mut remaining,
+    } = Dda::new(from, to);
     if remaining == 0 {
         return visit(key, true);
     }
@@ -476,27 +505,14 @@ fn mark_ray(o: [f64; 3], r: &Ray, grid: &ScratchGrid, free: &[AtomicU64], occ: &
             bits[w].fetch_or(bit, Ordering::Relaxed);
         }
     }
-    let mut key = [0i32; 3];
-    let mut end = [0i32; 3];
-    let mut step = [0i32; 3];
-    let mut t_max = [f64::INFINITY; 3];
-    let mut t_delta = [f64::INFINITY; 3];
-    let mut remaining = 0u32;
-    for a in 0..3 {
-        key[a] = o[a].floor() as i32;
-        end[a] = r.end[a].floor() as i32;
-        let d = r.end[a] - o[a];
-        remaining += key[a].abs_diff(end[a]);
-        if end[a] > key[a] {
-            step[a] = 1;
-            t_delta[a] = 1.0 / d;
-            t_max[a] = (f64::from(key[a]) + 1.0 - o[a]) / d;
-        } else if end[a] < key[a] {
-            step[a] = -1;
-            t_delta[a] = -1.0 / d;
-            t_max[a] = (f64::from(key[a]) - o[a]) / d;
-        }
-    }
+    let Dda {
+        key,
+        end,
+        step,
+        t_max,
+        t_delta,
+        mut remaining,
+    } = Dda::new(o, r.end);
     let last = |i: usize| {
         if !r.clipped {
             set(occ, i);
