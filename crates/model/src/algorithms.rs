@@ -54,6 +54,15 @@ fn unit_axis(a: &Vector3<f64>) -> u8 {
     }
 }
 
+/// `rot * axis`: for a unit axis (most URDF joints) a column of `rot`, no product.
+#[inline(always)]
+fn world_axis(rot: &Matrix3<f64>, axis: &Vector3<f64>) -> Vector3<f64> {
+    match unit_axis(axis) {
+        k @ 0..=2 => rot.column(k as usize).into_owned(),
+        _ => rot * axis,
+    }
+}
+
 /// `m0 * R(axis, theta)`, with the product written out for the unit axes (most URDF joints):
 /// a rotation about `x`, `y` or `z` mixes only two columns of `m0`.
 #[inline(always)]
@@ -69,7 +78,10 @@ fn rotate_about(m0: &Matrix3<f64>, axis: &Vector3<f64>, theta: f64) -> Matrix3<f
 }
 
 /// The placement of joint `j` relative to its parent for configuration `q`.
-#[inline]
+///
+/// Always inlined: returned through memory from an out-of-line call, the 12 numbers cost a
+/// store and a reload per joint on every tree pass (measured on the frame Jacobian).
+#[inline(always)]
 fn joint_placement(model: &Model, j: usize, q: &DVector<f64>) -> Se3 {
     let iq = model.idx_q[j];
     let m0 = &model.placements[j];
@@ -78,6 +90,35 @@ fn joint_placement(model: &Model, j: usize, q: &DVector<f64>) -> Se3 {
         JointKind::Prismatic { axis } => Se3::new(m0.rot, m0.trans + m0.rot * (axis * q[iq])),
         JointKind::FreeFlyer => m0.mul(&free_flyer_placement(q, iq)),
         JointKind::Universe => Se3::identity(),
+    }
+}
+
+/// The placement of joint `j` in its parent (`liMi`) and in the world (`oMi`) from the
+/// parent's world placement `omp`.
+///
+/// For a revolute joint `oMi.rot = (oMp.rot m0.rot) R(axis, q)`: when the joint's origin
+/// carries no rotation (most URDF joints, every HRP-2 joint) the product with `m0.rot` is
+/// skipped and the joint rotation mixes two columns of the parent's rotation (12 products
+/// instead of the 39 of building `liMi` and multiplying it out).
+#[inline(always)]
+fn joint_placements(model: &Model, j: usize, q: &DVector<f64>, omp: &Se3) -> (Se3, Se3) {
+    let m0 = &model.placements[j];
+    match model.kinds[j] {
+        JointKind::Revolute { axis } => {
+            let theta = q[model.idx_q[j]];
+            let identity = m0.rot == Matrix3::identity();
+            let li_rot = rotate_about(&m0.rot, &axis, theta);
+            let base = if identity { omp.rot } else { omp.rot * m0.rot };
+            let o_rot = rotate_about(&base, &axis, theta);
+            (
+                Se3::new(li_rot, m0.trans),
+                Se3::new(o_rot, omp.rot * m0.trans + omp.trans),
+            )
+        }
+        _ => {
+            let li = joint_placement(model, j, q);
+            (li, omp.mul(&li))
+        }
     }
 }
 
@@ -119,8 +160,7 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &DVector<f64>) {
     debug_assert_eq!(q.len(), model.nq);
     for j in 1..model.njoints {
         let p = model.parents[j];
-        data.limi[j] = joint_placement(model, j, q);
-        data.omi[j] = data.omi[p].mul(&data.limi[j]);
+        (data.limi[j], data.omi[j]) = joint_placements(model, j, q, &data.omi[p]);
     }
 }
 
@@ -130,8 +170,7 @@ pub fn forward_kinematics_v(model: &Model, data: &mut Data, q: &DVector<f64>, v:
     data.v[0] = Motion::zero();
     for j in 1..model.njoints {
         let p = model.parents[j];
-        data.limi[j] = joint_placement(model, j, q);
-        data.omi[j] = data.omi[p].mul(&data.limi[j]);
+        (data.limi[j], data.omi[j]) = joint_placements(model, j, q, &data.omi[p]);
         let vj = joint_motion(model, j, v);
         let vp = data.limi[j].act_inv_motion(&data.v[p]);
         data.v[j] = vp + vj;
@@ -153,8 +192,7 @@ pub fn forward_kinematics_va(
     data.a[0] = Motion::zero();
     for j in 1..model.njoints {
         let p = model.parents[j];
-        data.limi[j] = joint_placement(model, j, q);
-        data.omi[j] = data.omi[p].mul(&data.limi[j]);
+        (data.limi[j], data.omi[j]) = joint_placements(model, j, q, &data.omi[p]);
         let vj = joint_motion(model, j, v);
         let vp = data.limi[j].act_inv_motion(&data.v[p]);
         data.v[j] = vp + vj;
@@ -375,9 +413,9 @@ fn rnea_impl(
     data.a_gf[0] = Motion::new(-model.gravity, Vector3::zeros());
     for j in 1..model.njoints {
         let p = model.parents[j];
-        let x = joint_placement(model, j, q);
+        let (x, o) = joint_placements(model, j, q, &data.omi[p]);
         data.limi[j] = x;
-        data.omi[j] = data.omi[p].mul(&x);
+        data.omi[j] = o;
         let vp = x.act_inv_motion(&data.v[p]);
         let ap = x.act_inv_motion(&data.a_gf[p]);
         let (vj, aj) = match model.kinds[j] {
@@ -524,8 +562,7 @@ pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &DVector<f64>) -> &'a nalg
     data.oyc[0] = InertiaAtOrigin::from_body(&model.inertias[0], &Se3::identity());
     for i in 1..n {
         let p = model.parents[i];
-        data.limi[i] = joint_placement(model, i, q);
-        data.omi[i] = data.omi[p].mul(&data.limi[i]);
+        (data.limi[i], data.omi[i]) = joint_placements(model, i, q, &data.omi[p]);
         let o = data.omi[i];
         data.oyc[i] = InertiaAtOrigin::from_body(&model.inertias[i], &o);
         let iv = model.idx_v[i];
@@ -535,7 +572,7 @@ pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &DVector<f64>) -> &'a nalg
         };
         match model.kinds[i] {
             JointKind::Revolute { axis } => {
-                let w = o.rot * axis;
+                let w = world_axis(&o.rot, &axis);
                 put(iv, o.trans.cross(&w), w);
             }
             JointKind::Prismatic { axis } => put(iv, o.rot * axis, Vector3::zeros()),
@@ -554,20 +591,26 @@ pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &DVector<f64>) -> &'a nalg
         let y = data.oyc[i];
         data.oyc[p].add_assign(&y);
     }
-    let s = data.j.as_slice();
+    let (s, _) = data.j.as_slice().as_chunks::<6>();
     let m = data.m.as_mut_slice();
     // The structural zeros (pairs of DOFs of which neither supports the other) are never
     // written: `Data::new` zeroes `data.m` and no algorithm writes into it but this one
     // (as in Pinocchio; a caller that writes into `data.m` must zero it again).
-    let dot6 = |a: &[f64; 6], c: usize| -> f64 {
-        let b = &s[6 * c..6 * c + 6];
+    let dot6 = |a: &[f64; 6], b: &[f64; 6]| -> f64 {
         a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
     };
+    // With a free-flyer root (DOFs 0..6), its six world-frame columns are (r_j, 0) and
+    // (p x r_j, r_j) (r_j the base's rotation columns, p its position): the six entries of
+    // every other column against them are R^T f_lin and R^T (f_ang - p x f_lin), 24
+    // products instead of six 6-vector dot products (and over half of the chain steps).
+    let ff = n > 1 && model.parents[1] == 0 && matches!(model.kinds[1], JointKind::FreeFlyer);
+    let base = data.omi[if ff { 1 } else { 0 }];
+    let first_non_ff = if ff { 6 } else { 0 };
     for i in 1..n {
         let iv = model.idx_v[i];
         let y = &data.oyc[i];
         for k in iv..iv + model.kinds[i].nv() {
-            let sk = &s[6 * k..6 * k + 6];
+            let sk = &s[k];
             let f = y.mul_motion(
                 &Vector3::new(sk[0], sk[1], sk[2]),
                 &Vector3::new(sk[3], sk[4], sk[5]),
@@ -576,11 +619,23 @@ pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &DVector<f64>) -> &'a nalg
             // chain of k): M is filled completely (both triangles); the entries of
             // non-ancestor pairs are zero.
             let mut c = k;
-            while c != usize::MAX {
-                let val = dot6(&f, c);
-                m[c * nv + k] = val;
+            while c != usize::MAX && c >= first_non_ff {
+                let val = dot6(&f, &s[c]);
                 m[k * nv + c] = val;
+                m[c * nv + k] = val;
                 c = model.dof_parent[c];
+            }
+            if c != usize::MAX {
+                // The free-flyer's block (k is below it, or one of its own DOFs).
+                let fl = Vector3::new(f[0], f[1], f[2]);
+                let g = Vector3::new(f[3], f[4], f[5]) - base.trans.cross(&fl);
+                let rt = base.rot.transpose();
+                let (a, b) = (rt * fl, rt * g);
+                let vals = [a.x, a.y, a.z, b.x, b.y, b.z];
+                for (j, &val) in vals.iter().enumerate().take(c + 1) {
+                    m[k * nv + j] = val;
+                    m[j * nv + k] = val;
+                }
             }
         }
     }
@@ -665,8 +720,7 @@ pub fn aba_with_diagonal<'a>(
     data.v[0] = Motion::zero();
     for j in 1..model.njoints {
         let p = model.parents[j];
-        data.limi[j] = joint_placement(model, j, q);
-        data.omi[j] = data.omi[p].mul(&data.limi[j]);
+        (data.limi[j], data.omi[j]) = joint_placements(model, j, q, &data.omi[p]);
         let vj = joint_motion(model, j, v);
         data.v[j] = data.limi[j].act_inv_motion(&data.v[p]) + vj;
         data.c[j] = data.v[j].cross_motion(&vj);
@@ -933,54 +987,53 @@ pub fn compute_frame_jacobian(
     for i in 1..=leaf {
         if model.subtree_last[i] >= leaf {
             let p = model.parents[i];
-            data.limi[i] = joint_placement(model, i, q);
-            data.omi[i] = data.omi[p].mul(&data.limi[i]);
+            (data.limi[i], data.omi[i]) = joint_placements(model, i, q, &data.omi[p]);
         }
     }
     let omf = data.omi[leaf].mul(&f.placement);
-    let cols = out.as_mut_slice();
-    let put = |cols: &mut [f64], k: usize, m: &Motion| {
-        let m = match rf {
-            ReferenceFrame::World => *m,
-            ReferenceFrame::LocalWorldAligned => {
-                Motion::new(m.lin + m.ang.cross(&omf.trans), m.ang)
-            }
-            ReferenceFrame::Local => omf.act_inv_motion(m),
+    let p_f = omf.trans;
+    let rt = omf.rot.transpose();
+    // Every column starts at zero (one contiguous fill, cheaper than a pass over the
+    // joints); the support chain's columns are then written in place.
+    let (cols, _) = out.as_mut_slice().as_chunks_mut::<6>();
+    cols.fill([0.0; 6]);
+    // One column from the world-frame motion `(lin, ang)` of a unit joint velocity,
+    // the linear part taken at the world origin.
+    let column = |lin: Vector3<f64>, ang: Vector3<f64>| -> [f64; 6] {
+        let (l, a) = match rf {
+            ReferenceFrame::World => (lin, ang),
+            ReferenceFrame::LocalWorldAligned => (lin + ang.cross(&p_f), ang),
+            ReferenceFrame::Local => (rt * (lin - p_f.cross(&ang)), rt * ang),
         };
-        let c = &mut cols[6 * k..6 * k + 6];
-        c[0] = m.lin.x;
-        c[1] = m.lin.y;
-        c[2] = m.lin.z;
-        c[3] = m.ang.x;
-        c[4] = m.ang.y;
-        c[5] = m.ang.z;
+        [l.x, l.y, l.z, a.x, a.y, a.z]
     };
-    for i in 1..model.njoints {
+    let mut i = leaf;
+    while i != 0 {
         let iv = model.idx_v[i];
-        if i > leaf || model.subtree_last[i] < leaf {
-            // Not a support of the frame: a zero column (written here rather than by a
-            // fill of the whole matrix, which would write the chain's columns twice).
-            let nv = model.kinds[i].nv();
-            cols[6 * iv..6 * (iv + nv)].fill(0.0);
-            continue;
-        }
         let o = &data.omi[i];
         match model.kinds[i] {
             JointKind::Revolute { axis } => {
-                let w = o.rot * axis;
-                put(cols, iv, &Motion::new(o.trans.cross(&w), w));
+                let w = world_axis(&o.rot, &axis);
+                // For the world-aligned frame the linear part is w x (p_f - p_i): one
+                // cross product instead of two.
+                cols[iv] = match rf {
+                    ReferenceFrame::LocalWorldAligned => {
+                        let l = w.cross(&(p_f - o.trans));
+                        [l.x, l.y, l.z, w.x, w.y, w.z]
+                    }
+                    _ => column(o.trans.cross(&w), w),
+                };
             }
-            JointKind::Prismatic { axis } => {
-                put(cols, iv, &Motion::new(o.rot * axis, Vector3::zeros()));
-            }
+            JointKind::Prismatic { axis } => cols[iv] = column(o.rot * axis, Vector3::zeros()),
             JointKind::FreeFlyer => {
                 for k in 0..3 {
                     let r = o.rot.column(k).into_owned();
-                    put(cols, iv + k, &Motion::new(r, Vector3::zeros()));
-                    put(cols, iv + 3 + k, &Motion::new(o.trans.cross(&r), r));
+                    cols[iv + k] = column(r, Vector3::zeros());
+                    cols[iv + 3 + k] = column(o.trans.cross(&r), r);
                 }
             }
             JointKind::Universe => {}
         }
+        i = model.parents[i];
     }
 }

@@ -104,15 +104,28 @@ impl InertiaAtOrigin {
     #[inline]
     pub(crate) fn from_body(inertia: &Inertia, m: &Se3) -> Self {
         let c = m.act_point(&inertia.lever);
-        let ic = m.rot * inertia.inertia_com * m.rot.transpose();
+        let r = &m.rot;
+        // R I_c R^T is symmetric: A = R I_c, then the six entries A R^T above the diagonal.
+        let a = r * inertia.inertia_com;
         let mass = inertia.mass;
         let mc = c * mass;
         // I_O = I_c + m (|c|^2 1 - c c^T)
-        let mut i = ic - mc * c.transpose();
         let d = mc.dot(&c);
-        i[(0, 0)] += d;
-        i[(1, 1)] += d;
-        i[(2, 2)] += d;
+        let e = |p: usize, q: usize| {
+            a[(p, 0)] * r[(q, 0)] + a[(p, 1)] * r[(q, 1)] + a[(p, 2)] * r[(q, 2)] - mc[p] * c[q]
+        };
+        let (i01, i02, i12) = (e(0, 1), e(0, 2), e(1, 2));
+        let i = Matrix3::new(
+            e(0, 0) + d,
+            i01,
+            i02,
+            i01,
+            e(1, 1) + d,
+            i12,
+            i02,
+            i12,
+            e(2, 2) + d,
+        );
         Self { m: mass, h: mc, i }
     }
 
