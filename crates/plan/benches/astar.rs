@@ -8,7 +8,7 @@ use plan::{CostMap, PlanParams, Planner};
 use std::hint::black_box;
 use world::{Grid2d, Occupancy};
 
-fn room() -> Grid2d {
+pub fn room() -> Grid2d {
     let n = 400usize;
     let mut cells = vec![Occupancy::Free; n * n];
     let mut fill = |x0: f64, y0: f64, x1: f64, y1: f64| {

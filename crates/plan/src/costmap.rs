@@ -401,6 +401,15 @@ impl CostMap {
         self.params.robot_radius
     }
 
+    /// An upper bound of every finite cost factor: `1 + clearance_weight + unknown cost`.
+    pub fn max_cost_factor(&self) -> f64 {
+        let unknown = match self.params.unknown {
+            UnknownCells::Costly(k) => k,
+            UnknownCells::Blocked => 0.0,
+        };
+        1.0 + self.params.clearance_weight + unknown
+    }
+
     /// The parameters the map was built with.
     pub fn params(&self) -> &PlanParams {
         &self.params

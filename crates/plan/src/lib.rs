@@ -20,8 +20,9 @@
 //! is admissible and consistent because every cost factor is at least 1, so the returned path
 //! is optimal. A start or goal outside the grid or in an inflated obstacle, or a goal enclosed
 //! away from the start, is refused with the reason. The planner's buffers (one node per
-//! cell with a generation stamp, so nothing is cleared per query; a binary heap of packed
-//! `u128` keys with lazy deletion) are sized by the first map and reused.
+//! cell with a generation stamp, so nothing is cleared per query; a circular bucket queue on
+//! `f` with lazy deletion, O(1) per push and pop, label correcting so that the result stays
+//! exactly optimal) are sized by the first map and reused.
 //!
 //! [`smooth()`] turns the A* path into a polyline by line-of-sight shortcuts on the inflated
 //! grid that cost no more than the stretch they replace (so the clearance A* chose is kept),
@@ -36,9 +37,6 @@
 mod costmap;
 pub mod footsteps;
 mod smooth;
-
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
 
 use walk::{Pose2, WalkParams};
 
@@ -182,26 +180,23 @@ pub struct Planner {
     /// Per cell: cost so far, stamp, parent (one cache line holds four cells).
     nodes: Vec<Node>,
     generation: u32,
-    /// Min-heap of `(f bits) << 64 | (tie-break) << 32 | cell` (lazy deletion).
-    heap: BinaryHeap<Reverse<u128>>,
+    /// The open list: a circular array of buckets of width `delta` on `f` (Dial's queue),
+    /// each a stack of cell indices; stale entries are skipped when popped.
+    buckets: Vec<Vec<u32>>,
 }
 
 /// A* state of one cell.
 #[derive(Clone, Copy, Debug, Default)]
 struct Node {
     g: f64,
-    /// `generation` = reached this query, `generation + 1` = closed; older = untouched.
+    /// `generation` = reached this query, `generation + 1` = expanded with its current `g`;
+    /// older = untouched.
     stamp: u32,
     parent: u32,
 }
 
-/// Heap key: `f` first (non-negative `f64` bits order as the values), then larger `g` first
-/// (the upper half of its bits, a tie-break only), then the cell index: deterministic.
-#[inline]
-fn key(f: f64, g: f64, cell: usize) -> u128 {
-    let tie = u32::MAX - (g.to_bits() >> 32) as u32;
-    (u128::from(f.to_bits()) << 64) | (u128::from(tie) << 32) | cell as u128
-}
+/// Most buckets of the circular open list (bounds its memory whatever the cost factors).
+const MAX_BUCKETS: usize = 4096;
 
 impl Planner {
     /// An empty workspace.
@@ -210,6 +205,12 @@ impl Planner {
     }
 
     /// The optimal path from `start` to `goal` (world x, y (m)) on the cost map.
+    ///
+    /// The open list is a bucket queue on `f = g + h` (buckets `delta` wide, at most an
+    /// eighth of a cell): popping is O(1), but within a bucket the order is not exact, so a
+    /// cell may be reached again with a smaller `g` after its expansion; it is then reopened
+    /// (label correcting), and the search stops only once every open entry has
+    /// `f >= g(goal)`. With the admissible heuristic this returns an optimal path exactly.
     pub fn plan(
         &mut self,
         map: &CostMap,
@@ -241,7 +242,6 @@ impl Planner {
         }
         self.generation += 2;
         let (open, closed) = (self.generation, self.generation + 1);
-        self.heap.clear();
         let r = map.resolution;
         let (ti, tj) = (t.0 as i64, t.1 as i64);
         let diag = std::f64::consts::SQRT_2 - 1.0;
@@ -253,6 +253,7 @@ impl Planner {
         let wi = w as isize;
         let mut offset = [0isize; 8];
         let mut step = [0.0f64; 8];
+        let mut dh = [(0i64, 0i64); 8];
         for (k, &(di, dj)) in MOVES.iter().enumerate() {
             offset[k] = di as isize + dj as isize * wi;
             step[k] = if k < 4 {
@@ -260,60 +261,90 @@ impl Planner {
             } else {
                 std::f64::consts::SQRT_2 * r
             };
+            dh[k] = (i64::from(di), i64::from(dj));
+        }
+        // Bucket width and count: along an edge `f` grows by at most the step times the
+        // largest cost factor plus the step (the heuristic is 1-Lipschitz), so every open
+        // entry lies within that span above the current bucket.
+        let max_rise = std::f64::consts::SQRT_2 * r * (map.max_cost_factor() + 1.0);
+        let delta = (r / 8.0).max(max_rise / (MAX_BUCKETS - 3) as f64);
+        let nb = ((max_rise / delta).ceil() as usize + 3).min(MAX_BUCKETS);
+        if self.buckets.len() < nb {
+            self.buckets.resize_with(nb, Vec::new);
+        }
+        let buckets = &mut self.buckets[..nb];
+        for b in buckets.iter_mut() {
+            b.clear();
         }
         let cost = map.cost();
         let moves = map.moves();
         let si = s.1 * w + s.0;
         let target = t.1 * w + t.0;
+        let f0 = heuristic(s.0 as i64, s.1 as i64);
+        // Absolute bucket of an `f` (never below the start's: `f` does not decrease along
+        // edges with a consistent heuristic; the `max` guards rounding).
+        let inv_delta = 1.0 / delta;
+        let bucket_of = |f: f64| ((f - f0) * inv_delta).max(0.0) as usize;
         self.nodes[si] = Node {
             g: 0.0,
             stamp: open,
             parent: u32::MAX,
         };
-        self.heap
-            .push(Reverse(key(heuristic(s.0 as i64, s.1 as i64), 0.0, si)));
+        buckets[0].push(si as u32);
+        let mut live = 1usize;
+        let mut cur = 0usize;
         let mut expanded = 0usize;
-        let mut found = false;
-        while let Some(Reverse(k)) = self.heap.pop() {
-            let c = (k as u32) as usize;
-            if self.nodes[c].stamp == closed {
+        let mut g_goal = f64::INFINITY;
+        while live > 0 {
+            // The lowest non-empty bucket; every open entry has `f >= f0 + cur * delta`.
+            while buckets[cur % nb].is_empty() {
+                cur += 1;
+            }
+            if f0 + cur as f64 * delta >= g_goal {
+                break;
+            }
+            let c = buckets[cur % nb].pop().expect("non-empty bucket") as usize;
+            live -= 1;
+            let node = self.nodes[c];
+            if node.stamp == closed {
+                continue;
+            }
+            let gc = node.g;
+            let (ci, cj) = ((c % w) as i64, (c / w) as i64);
+            if gc + heuristic(ci, cj) >= g_goal {
                 continue;
             }
             self.nodes[c].stamp = closed;
             expanded += 1;
             if c == target {
-                found = true;
-                break;
+                g_goal = gc;
+                continue;
             }
-            let gc = self.nodes[c].g;
-            let (ci, cj) = ((c % w) as i64, (c / w) as i64);
             let mut bits = moves[c];
             while bits != 0 {
                 let m = bits.trailing_zeros() as usize;
                 bits &= bits - 1;
                 let nc = (c as isize + offset[m]) as usize;
-                let node = &mut self.nodes[nc];
-                if node.stamp == closed {
-                    continue;
-                }
                 let ng = gc + step[m] * cost[nc];
-                if node.stamp != open || ng < node.g {
+                let node = &mut self.nodes[nc];
+                if node.stamp < open || ng < node.g {
                     *node = Node {
                         g: ng,
                         stamp: open,
                         parent: c as u32,
                     };
-                    let (di, dj) = MOVES[m];
-                    let f = ng + heuristic(ci + i64::from(di), cj + i64::from(dj));
-                    self.heap.push(Reverse(key(f, ng, nc)));
+                    let f = ng + heuristic(ci + dh[m].0, cj + dh[m].1);
+                    let b = bucket_of(f).max(cur);
+                    buckets[b % nb].push(nc as u32);
+                    live += 1;
                 }
             }
         }
-        if !found {
+        if g_goal.is_infinite() {
             return Err(PlanError::Unreachable {
                 x: goal.0,
                 y: goal.1,
-                reachable: expanded,
+                reachable: self.nodes.iter().filter(|n| n.stamp == closed).count(),
             });
         }
         let mut cells = Vec::new();
