@@ -45,6 +45,24 @@ fn bench(c: &mut Criterion) {
             )
         })
     });
+    // The projective mode on the same frame, and its agreement with the ray mode.
+    let mut proj_map = OccupancyMap::new(MapParams::default()).expect("map");
+    let mut ray_map = OccupancyMap::new(MapParams::default()).expect("map");
+    ins.insert_depth(&mut ray_map, &img, &k, &pose, &opts)
+        .expect("insert");
+    ins.insert_depth_projected(&mut proj_map, &img, &k, &pose, &opts)
+        .expect("insert");
+    let a = room_scene::agreement(&ray_map, &proj_map);
+    eprintln!("projective vs ray mode: {a}");
+    g.bench_function("projective", |b| {
+        b.iter(|| {
+            let mut map = OccupancyMap::new(MapParams::default()).expect("map");
+            black_box(
+                ins.insert_depth_projected(&mut map, &img, &k, &pose, &opts)
+                    .expect("insert"),
+            )
+        })
+    });
     let mut hashed = Inserter::with_scratch_limit(0);
     g.sample_size(10);
     g.bench_function("hashed_keyset", |b| {

@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
-use world::PinholeIntrinsics;
+use world::{Occupancy, OccupancyMap, PinholeIntrinsics};
 
 /// Image size of the benchmark frame (VGA, as a Kinect / TUM RGB-D frame).
 pub const W: usize = 640;
@@ -96,4 +96,75 @@ pub fn render() -> Vec<f32> {
         }
     }
     depth
+}
+
+/// How two maps of the same frame agree: over the voxels known in either, the fraction with
+/// the same state, and the same for the occupied and the free voxels of `a`.
+pub struct Agreement {
+    /// Voxels known in either map.
+    pub union: usize,
+    /// Voxels with the same state in both.
+    pub same: usize,
+    /// Occupied voxels of `a`, and how many of them are occupied in `b`.
+    pub occupied: (usize, usize),
+    /// Free voxels of `a`, and how many of them are free in `b`.
+    pub free: (usize, usize),
+    /// Occupied voxels of `b`, and how many of them are occupied in `a`.
+    pub occupied_b: (usize, usize),
+}
+
+impl std::fmt::Display for Agreement {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "same state {:.2} % of {} voxels known in either; occupied of A in B {:.2} % of {}, \
+             of B in A {:.2} % of {}; free of A in B {:.2} % of {}",
+            100.0 * self.same as f64 / self.union.max(1) as f64,
+            self.union,
+            100.0 * self.occupied.1 as f64 / self.occupied.0.max(1) as f64,
+            self.occupied.0,
+            100.0 * self.occupied_b.1 as f64 / self.occupied_b.0.max(1) as f64,
+            self.occupied_b.0,
+            100.0 * self.free.1 as f64 / self.free.0.max(1) as f64,
+            self.free.0,
+        )
+    }
+}
+
+/// The agreement of map `b` with map `a`.
+pub fn agreement(a: &OccupancyMap, b: &OccupancyMap) -> Agreement {
+    let mut r = Agreement {
+        union: 0,
+        same: 0,
+        occupied: (0, 0),
+        free: (0, 0),
+        occupied_b: (0, 0),
+    };
+    a.for_each_known(|k, _| {
+        let (sa, sb) = (a.state(k), b.state(k));
+        r.union += 1;
+        r.same += usize::from(sa == sb);
+        match sa {
+            Occupancy::Occupied => {
+                r.occupied.0 += 1;
+                r.occupied.1 += usize::from(sb == Occupancy::Occupied);
+            }
+            Occupancy::Free => {
+                r.free.0 += 1;
+                r.free.1 += usize::from(sb == Occupancy::Free);
+            }
+            Occupancy::Unknown => {}
+        }
+    });
+    b.for_each_known(|k, _| {
+        let sa = a.state(k);
+        if sa == Occupancy::Unknown {
+            r.union += 1;
+        }
+        if b.state(k) == Occupancy::Occupied {
+            r.occupied_b.0 += 1;
+            r.occupied_b.1 += usize::from(sa == Occupancy::Occupied);
+        }
+    });
+    r
 }

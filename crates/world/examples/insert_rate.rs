@@ -52,6 +52,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
+    // The projective mode on the same frame, and its agreement with the ray mode.
+    let mut proj_times = Vec::new();
+    let mut proj_map = OccupancyMap::new(MapParams::default())?;
+    for _ in 0..repeats {
+        proj_map = OccupancyMap::new(MapParams::default())?;
+        let t = Instant::now();
+        ins.insert_depth_projected(&mut proj_map, &img, &k, &pose, &opts)?;
+        proj_times.push(t.elapsed().as_secs_f64());
+    }
+    proj_times.sort_by(f64::total_cmp);
+    let proj_median = proj_times[proj_times.len() / 2];
+    let mut ray_map = OccupancyMap::new(MapParams::default())?;
+    ins.insert_depth(&mut ray_map, &img, &k, &pose, &opts)?;
+    let agreement = room_scene::agreement(&ray_map, &proj_map);
     // The same rays as a cloud (only those within range, as given to OctoMap).
     let mut cloud_times = Vec::new();
     let mut cloud_map = OccupancyMap::new(MapParams::default())?;
@@ -88,7 +102,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     let c = cloud_map.counts();
     println!(
-        "{{\"threads\": {}, \"rays\": {}, \"rays_within_4m\": {}, \"depth_frame_s\": {median:.6}, \"depth_points_per_s\": {:.0}, \"cloud_s\": {cloud_median:.6}, \"cloud_points_per_s\": {:.0}, \"occupied\": {}, \"free\": {}}}",
+        "{{\"threads\": {}, \"rays\": {}, \"rays_within_4m\": {}, \"depth_frame_s\": {median:.6}, \"depth_points_per_s\": {:.0}, \"cloud_s\": {cloud_median:.6}, \"cloud_points_per_s\": {:.0}, \"occupied\": {}, \"free\": {}, \"projective_s\": {proj_median:.6}, \"projective_vs_ray\": \"{agreement}\"}}",
         rayon::current_num_threads(),
         depth.len(),
         within.len(),

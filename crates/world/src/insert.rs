@@ -237,6 +237,10 @@ pub struct Inserter {
     occ_bits: Vec<AtomicU64>,
     scratch_limit: usize,
     hashed: HashMap<VoxelKey, bool>,
+    /// Block updates of the projective mode ([`Inserter::insert_depth_projected`]).
+    pub(crate) projected: Vec<crate::project::BlockUpdate>,
+    /// Depth tiles of the projective mode.
+    pub(crate) tiles: Vec<crate::project::Tile>,
 }
 
 impl Default for Inserter {
@@ -262,6 +266,8 @@ impl Inserter {
             occ_bits: Vec::new(),
             scratch_limit: voxels,
             hashed: HashMap::new(),
+            projected: Vec::new(),
+            tiles: Vec::new(),
         }
     }
 
@@ -275,16 +281,7 @@ impl Inserter {
         world_from_camera: &Isometry3<f64>,
         options: &InsertOptions,
     ) -> Result<InsertStats, WorldError> {
-        intrinsics.validate()?;
-        check_pose(world_from_camera)?;
-        let max_range = check_range(options)?;
-        if let Some(i) = depth.depth.iter().position(|d| d.is_nan() || *d < 0.0) {
-            return Err(WorldError::InvalidDepth {
-                u: i % depth.width,
-                v: i / depth.width,
-                value: depth.depth[i],
-            });
-        }
+        let max_range = self.validate_depth(depth, intrinsics, world_from_camera, options)?;
         let inv = 1.0 / map.resolution();
         let origin = world_from_camera.translation.vector;
         let rot = *world_from_camera.rotation.to_rotation_matrix().matrix();
@@ -313,6 +310,28 @@ impl Inserter {
         let result = self.cast(map, &origin, &rays, no_reading);
         self.rays = rays;
         result
+    }
+
+    /// The checks of a depth insertion (intrinsics, pose, range, no `NaN` or negative depth);
+    /// the maximum range.
+    pub(crate) fn validate_depth(
+        &self,
+        depth: &DepthImage<'_>,
+        intrinsics: &PinholeIntrinsics,
+        world_from_camera: &Isometry3<f64>,
+        options: &InsertOptions,
+    ) -> Result<Option<f64>, WorldError> {
+        intrinsics.validate()?;
+        check_pose(world_from_camera)?;
+        let max_range = check_range(options)?;
+        if let Some(i) = depth.depth.iter().position(|d| d.is_nan() || *d < 0.0) {
+            return Err(WorldError::InvalidDepth {
+                u: i % depth.width,
+                v: i / depth.width,
+                value: depth.depth[i],
+            });
+        }
+        Ok(max_range)
     }
 
     /// Inserts a point cloud given in the sensor frame, the sensor at `world_from_sensor`.

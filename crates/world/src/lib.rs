@@ -73,6 +73,7 @@ mod bt;
 mod export;
 mod insert;
 mod map;
+pub mod project;
 mod query;
 
 pub use bt::{BT_HEADER, DEFAULT_MAX_READ_VOXELS, TreeStats, read_bt, tree_stats, write_bt};
