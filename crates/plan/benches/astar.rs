@@ -8,6 +8,7 @@ use plan::{CostMap, PlanParams, Planner};
 use std::hint::black_box;
 use world::{Grid2d, Occupancy};
 
+/// The 10 x 10 m room: outer walls, an inner wall with a door, boxes.
 pub fn room() -> Grid2d {
     let n = 400usize;
     let mut cells = vec![Occupancy::Free; n * n];
@@ -37,12 +38,26 @@ pub fn room() -> Grid2d {
     }
 }
 
+/// Start and goal of the benchmark query (m): either side of the inner wall.
+pub const QUERY: ((f64, f64), (f64, f64)) = ((1.0, 1.0), (9.0, 1.0));
+
+/// The room with a new obstacle on the path (0.5 x 1.5 m next to the door).
+pub fn changed(grid: &Grid2d) -> Grid2d {
+    let mut changed = grid.clone();
+    for j in 300..320 {
+        for i in 200..260 {
+            changed.cells[j * 400 + i] = Occupancy::Occupied;
+        }
+    }
+    changed
+}
+
 fn bench(c: &mut Criterion) {
     let grid = room();
     let params = PlanParams::default();
     let map = CostMap::new(&grid, &params).expect("cost map");
     let mut planner = Planner::new();
-    let (start, goal) = ((1.0, 1.0), (9.0, 1.0));
+    let (start, goal) = QUERY;
     let p = planner.plan(&map, start, goal).expect("path");
     eprintln!(
         "path length {:.2} m, cost {:.2}, {} cells expanded",
@@ -54,12 +69,7 @@ fn bench(c: &mut Criterion) {
     c.bench_function("cost_map_10x10m_2.5cm", |b| {
         b.iter(|| black_box(CostMap::new(&grid, &params).expect("cost map")))
     });
-    let mut changed = grid.clone();
-    for j in 300..320 {
-        for i in 200..260 {
-            changed.cells[j * 400 + i] = Occupancy::Occupied;
-        }
-    }
+    let changed = changed(&grid);
     let mut probe = map.clone();
     let stats = probe.update(&changed).expect("update");
     let p = planner.plan(&probe, start, goal).expect("path");

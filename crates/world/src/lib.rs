@@ -41,6 +41,22 @@
 //! descent per update that OctoMap then pays is replaced by one hash lookup per 512 voxels.
 //! On the same cloud the two maps are identical (occupied and free voxel sets, Jaccard 1.0).
 //!
+//! # Two update modes
+//!
+//! The ray mode above ([`Inserter::insert_depth`], [`Inserter::insert_points`]) is OctoMap's
+//! and equals it voxel for voxel. It walks every ray, so one VGA frame costs some 60 M DDA
+//! steps, most of them in voxels near the camera that tens of rays cross: about 0.2 s of CPU
+//! (both threads) on the benchmark frame. [`Inserter::insert_depth_projected`] is the update
+//! the paper describes, "comparing the voxels in the field of view with the range map": each
+//! voxel of the frustum is projected into the depth image, free in front of the reading,
+//! occupied when the pixel's measured point is in it, and whole 8³ blocks are judged at once
+//! from the depth bounds of 8 x 8-pixel tiles ([`project`]). On the benchmark frame it takes
+//! 16-18 ms of CPU for both threads (47-90 ms wall with the machine's load average at 12)
+//! and gives 96.1 % of the voxels known in either map the same state as the ray mode (every
+//! voxel it calls occupied is occupied in the ray mode, which has 6 % more occupied voxels:
+//! end voxels of pixels other than the voxel's own). Use the ray mode where the map must be
+//! OctoMap's, the projective mode where the frame rate matters.
+//!
 //! # Files
 //!
 //! [`write_bt`] / [`read_bt`]: OctoMap binary trees, read by octovis, `octomap_server`, RViz

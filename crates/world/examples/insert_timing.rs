@@ -1,0 +1,52 @@
+//! Wall-clock and process CPU time of one depth-frame insertion (the benchmark frame, 2.5 cm,
+//! max range 4 m) in the ray mode and the projective mode: on a loaded machine criterion's
+//! wall-clock figures include the time other processes hold the cores, the CPU time of both
+//! threads does not.
+//!
+//! `cargo run --release -p walkvision-world --example insert_timing [N]`
+
+use world::{DepthImage, InsertOptions, Inserter, MapParams, OccupancyMap};
+
+#[path = "../benches/room_scene.rs"]
+mod room_scene;
+
+#[path = "cpu_time/mod.rs"]
+mod cpu_time;
+use cpu_time::cpu_seconds;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let n: usize = std::env::args()
+        .nth(1)
+        .and_then(|x| x.parse().ok())
+        .unwrap_or(40);
+    let depth = room_scene::render();
+    let img = DepthImage::new(room_scene::W, room_scene::H, &depth)?;
+    let (k, pose) = (room_scene::intrinsics(), room_scene::pose());
+    let opts = InsertOptions {
+        max_range: Some(4.0),
+    };
+    let mut ins = Inserter::new();
+    for projective in [true, false] {
+        // Rays are ~10x slower: fewer frames.
+        let frames = if projective { n } else { n.div_ceil(8) };
+        let mut maps = (0..frames)
+            .map(|_| OccupancyMap::new(MapParams::default()))
+            .collect::<Result<Vec<_>, _>>()?;
+        let (t0, c0) = (std::time::Instant::now(), cpu_seconds());
+        for m in &mut maps {
+            if projective {
+                ins.insert_depth_projected(m, &img, &k, &pose, &opts)?;
+            } else {
+                ins.insert_depth(m, &img, &k, &pose, &opts)?;
+            }
+        }
+        let wall = t0.elapsed().as_secs_f64() / frames as f64 * 1e3;
+        let cpu = (cpu_seconds() - c0) / frames as f64 * 1e3;
+        println!(
+            "{}: wall {wall:.1} ms, CPU {cpu:.1} ms per frame ({} threads, {frames} frames)",
+            if projective { "projective" } else { "rays" },
+            rayon::current_num_threads()
+        );
+    }
+    Ok(())
+}
