@@ -12,7 +12,7 @@ mod bench;
 
 #[path = "../../world/examples/cpu_time/mod.rs"]
 mod cpu_time;
-use cpu_time::cpu_seconds;
+use cpu_time::{cpu_seconds, median_min_ms, thread_cpu_seconds};
 
 fn main() -> Result<(), plan::PlanError> {
     let n: usize = std::env::args()
@@ -31,6 +31,19 @@ fn main() -> Result<(), plan::PlanError> {
     let wall = t0.elapsed().as_secs_f64() / n as f64 * 1e3;
     let cpu = (cpu_seconds() - c0) / n as f64 * 1e3;
     println!("A*: wall {wall:.2} ms, CPU {cpu:.2} ms per query");
+    // Thread CPU time of batches of 10 queries (the clock advances by scheduler ticks): the
+    // median and the minimum are less disturbed by other processes than the mean.
+    let mut each: Vec<f64> = (0..n.div_ceil(10))
+        .map(|_| {
+            let c0 = thread_cpu_seconds();
+            for _ in 0..10 {
+                std::hint::black_box(planner.plan(&map, start, goal).map(|p| p.cost).ok());
+            }
+            (thread_cpu_seconds() - c0) / 10.0
+        })
+        .collect();
+    let (med, min) = median_min_ms(&mut each);
+    println!("A*: thread CPU median {med:.2} ms, min {min:.2} ms per query (batches of 10)");
     // Replanning: the map before the change (copies made untimed, ~3.5 MB each), update, A*.
     let copies = n.min(40);
     let mut maps = vec![map; copies];
@@ -42,5 +55,30 @@ fn main() -> Result<(), plan::PlanError> {
     let wall = t0.elapsed().as_secs_f64() / copies as f64 * 1e3;
     let cpu = (cpu_seconds() - c0) / copies as f64 * 1e3;
     println!("update + A*: wall {wall:.2} ms, CPU {cpu:.2} ms per replan");
+    // The same in batches of 5 replans (update alone, then update + A*).
+    let mut maps = vec![CostMap::new(&grid, &PlanParams::default())?; copies];
+    let (mut up, mut total) = (Vec::new(), Vec::new());
+    for batch in maps.chunks_mut(5) {
+        let c0 = thread_cpu_seconds();
+        for m in batch.iter_mut() {
+            m.update(&changed)?;
+        }
+        up.push((thread_cpu_seconds() - c0) / batch.len() as f64);
+    }
+    let mut maps = vec![CostMap::new(&grid, &PlanParams::default())?; copies];
+    for batch in maps.chunks_mut(5) {
+        let c0 = thread_cpu_seconds();
+        for m in batch.iter_mut() {
+            m.update(&changed)?;
+            std::hint::black_box(planner.plan(m, start, goal)?);
+        }
+        total.push((thread_cpu_seconds() - c0) / batch.len() as f64);
+    }
+    let (um, un) = median_min_ms(&mut up);
+    let (tm, tn) = median_min_ms(&mut total);
+    println!(
+        "update: thread CPU median {um:.2} ms, min {un:.2} ms; update + A*: median {tm:.2} ms, \
+         min {tn:.2} ms per replan (batches of 5)"
+    );
     Ok(())
 }

@@ -2,6 +2,8 @@
 //! 2000, in integer cell units), the inflated obstacles, the clearance cost and the moves
 //! A* may take from each cell; rebuilt incrementally where the grid changed.
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use world::{Grid2d, Occupancy};
 
 use crate::{PlanError, PlanParams, UnknownCells};
@@ -34,8 +36,11 @@ pub struct CostMap {
     params: PlanParams,
     /// Cell states as last built from.
     cells: Vec<Occupancy>,
-    /// Cost per metre of entering each cell, `>= 1`, `INFINITY` when blocked.
+    /// Cost per metre of entering each cell, `>= 1`, `INFINITY` when blocked; every value is
+    /// an `f32` widened, so that [`CostMap::cost32`] holds the same numbers in half the memory.
     cost: Vec<f64>,
+    /// `cost` as `f32` (exactly): what A* reads, half the cache footprint.
+    cost32: Vec<f32>,
     /// Distance of each cell centre to the nearest obstacle cell centre (m).
     distance: Vec<f64>,
     /// Vertical distance (cells) to the nearest obstacle in the column, row-major like the
@@ -44,7 +49,16 @@ pub struct CostMap {
     /// Bit `k` set when [`MOVES`]`[k]` from the cell is allowed (in the grid, into a free
     /// cell, a diagonal not cutting past a blocked cell).
     moves: Vec<u8>,
+    /// Changes whenever the contents change (see [`CostMap::id`]).
+    id: u64,
     scratch: Scratch,
+}
+
+/// The next [`CostMap::id`].
+static NEXT_ID: AtomicU64 = AtomicU64::new(1);
+
+fn next_id() -> u64 {
+    NEXT_ID.fetch_add(1, Ordering::Relaxed)
 }
 
 /// Buffers of the row pass, reused.
@@ -91,9 +105,11 @@ impl CostMap {
             params: *p,
             cells: grid.cells.clone(),
             cost: vec![f64::INFINITY; w * h],
+            cost32: vec![f32::INFINITY; w * h],
             distance: vec![f64::INFINITY; w * h],
             column: vec![0; w * h],
             moves: vec![0; w * h],
+            id: next_id(),
             scratch: Scratch::default(),
         };
         m.all_columns();
@@ -154,6 +170,7 @@ impl CostMap {
             return Ok(stats);
         }
         self.cells.copy_from_slice(&grid.cells);
+        self.id = next_id();
         cols.sort_unstable();
         cols.dedup();
         stats.columns = cols.len();
@@ -301,6 +318,7 @@ impl CostMap {
         let r = self.resolution;
         let p = self.params;
         let blocked_unknown = p.unknown == UnknownCells::Blocked;
+        let inv_clearance = 1.0 / p.clearance;
         for (i, &sqi) in sq.iter().enumerate().take(w) {
             let c = j * w + i;
             let dist = if sqi >= inf * inf {
@@ -311,11 +329,11 @@ impl CostMap {
             self.distance[c] = dist;
             let s = self.cells[c];
             let obstacle = s == Occupancy::Occupied || (s == Occupancy::Unknown && blocked_unknown);
-            self.cost[c] = if obstacle || dist < p.robot_radius {
+            let cost = if obstacle || dist < p.robot_radius {
                 f64::INFINITY
             } else {
                 let near = if p.clearance > 0.0 {
-                    (1.0 - (dist - p.robot_radius) / p.clearance).max(0.0)
+                    (1.0 - (dist - p.robot_radius) * inv_clearance).max(0.0)
                 } else {
                     0.0
                 };
@@ -325,6 +343,9 @@ impl CostMap {
                 };
                 1.0 + p.clearance_weight * near + unknown
             };
+            let cost = cost as f32;
+            self.cost32[c] = cost;
+            self.cost[c] = f64::from(cost);
         }
     }
 
@@ -410,6 +431,14 @@ impl CostMap {
         1.0 + self.params.clearance_weight + unknown
     }
 
+    /// An identifier of the map's contents, unique in the process: a new one for each
+    /// [`CostMap::new`] and for each [`CostMap::update`] that changes something, kept by a
+    /// clone (which has the same contents). The planner copies the costs and moves it reads
+    /// into its own cache-friendly nodes only when this changes.
+    pub fn id(&self) -> u64 {
+        self.id
+    }
+
     /// The parameters the map was built with.
     pub fn params(&self) -> &PlanParams {
         &self.params
@@ -419,6 +448,11 @@ impl CostMap {
     /// `INFINITY` when blocked.
     pub fn cost(&self) -> &[f64] {
         &self.cost
+    }
+
+    /// [`CostMap::cost`] as `f32` (the same values: every cost is rounded to `f32`).
+    pub fn cost32(&self) -> &[f32] {
+        &self.cost32
     }
 
     /// Distance of each cell centre to the nearest obstacle cell centre (m), exact
@@ -484,6 +518,9 @@ mod tests {
         }
         for (x, y) in a.cost.iter().zip(&b.cost) {
             prop_assert_eq!(x.to_bits(), y.to_bits());
+        }
+        for (x, y) in a.cost32.iter().zip(&a.cost) {
+            prop_assert_eq!(f64::from(*x).to_bits(), y.to_bits());
         }
         prop_assert_eq!(&a.moves, &b.moves);
         Ok(())

@@ -19,8 +19,10 @@
 //! step needs both cells it cuts past to be free) with the octile-distance heuristic, which
 //! is admissible and consistent because every cost factor is at least 1, so the returned path
 //! is optimal. A start or goal outside the grid or in an inflated obstacle, or a goal enclosed
-//! away from the start, is refused with the reason. The planner's buffers (one node per
-//! cell with a generation stamp, so nothing is cleared per query; a circular bucket queue on
+//! away from the start, is refused with the reason. The planner's buffers (one 16-byte node
+//! per cell holding `g`, a generation stamp, and the cell's cost factor and moves copied from
+//! the map whenever [`CostMap::id`] changes, so relaxing an edge reads one cache line and
+//! nothing is cleared per query; a circular bucket queue of a power-of-two size on
 //! `f` with lazy deletion, O(1) per push and pop, label correcting so that the result stays
 //! exactly optimal) are sized by the first map and reused.
 //!
@@ -177,25 +179,50 @@ pub struct Path {
 /// none per query once sized by the first map.
 #[derive(Debug, Default)]
 pub struct Planner {
-    /// Per cell: cost so far, stamp, parent (one cache line holds four cells).
+    /// Per cell: cost so far, the map's cost factor and moves, stamp (one cache line holds
+    /// four cells: relaxing an edge reads one line, not one per array).
     nodes: Vec<Node>,
+    /// Per cell: the move (index in `MOVES`) by which it was last reached.
+    parent: Vec<u8>,
     generation: u32,
+    /// [`CostMap::id`] of the map the nodes' costs and moves were copied from.
+    map_id: u64,
     /// The open list: a circular array of buckets of width `delta` on `f` (Dial's queue),
     /// each a stack of cell indices; stale entries are skipped when popped.
     buckets: Vec<Vec<u32>>,
 }
 
-/// A* state of one cell.
+/// A* state of one cell, with the map's data for it.
 #[derive(Clone, Copy, Debug, Default)]
 struct Node {
     g: f64,
+    /// The cost factor of entering the cell ([`CostMap::cost32`]).
+    cost: f32,
+    /// Bits 0..8: the cell's allowed moves; bits 8..32: the stamp below.
     /// `generation` = reached this query, `generation + 1` = expanded with its current `g`;
     /// older = untouched.
-    stamp: u32,
-    parent: u32,
+    stamp_moves: u32,
 }
 
-/// Most buckets of the circular open list (bounds its memory whatever the cost factors).
+impl Node {
+    fn stamp(self) -> u32 {
+        self.stamp_moves >> 8
+    }
+
+    fn moves(self) -> u8 {
+        self.stamp_moves as u8
+    }
+
+    fn set_stamp(&mut self, stamp: u32) {
+        self.stamp_moves = stamp << 8 | (self.stamp_moves & 0xff);
+    }
+}
+
+/// Largest stamp (24 bits).
+const MAX_STAMP: u32 = (1 << 24) - 1;
+
+/// Most buckets of the circular open list (bounds its memory whatever the cost factors); a
+/// power of two.
 const MAX_BUCKETS: usize = 4096;
 
 impl Planner {
@@ -235,9 +262,26 @@ impl Planner {
         let s = locate("start", start)?;
         let t = locate("goal", goal)?;
         let (w, n) = (map.width, map.width * map.height);
-        if self.nodes.len() != n || self.generation >= u32::MAX - 2 {
+        if self.nodes.len() != n || self.map_id != map.id() {
             self.nodes.clear();
-            self.nodes.resize(n, Node::default());
+            self.nodes.extend(
+                map.cost32()
+                    .iter()
+                    .zip(map.moves())
+                    .map(|(&cost, &moves)| Node {
+                        g: 0.0,
+                        cost,
+                        stamp_moves: u32::from(moves),
+                    }),
+            );
+            self.parent.clear();
+            self.parent.resize(n, 0);
+            self.map_id = map.id();
+            self.generation = 0;
+        } else if self.generation >= MAX_STAMP - 2 {
+            for node in &mut self.nodes {
+                node.set_stamp(0);
+            }
             self.generation = 0;
         }
         self.generation += 2;
@@ -268,7 +312,11 @@ impl Planner {
         // entry lies within that span above the current bucket.
         let max_rise = std::f64::consts::SQRT_2 * r * (map.max_cost_factor() + 1.0);
         let delta = (r / 8.0).max(max_rise / (MAX_BUCKETS - 3) as f64);
-        let nb = ((max_rise / delta).ceil() as usize + 3).min(MAX_BUCKETS);
+        // A power of two, so that the circular index is a mask (not a division).
+        let nb = ((max_rise / delta).ceil() as usize + 3)
+            .next_power_of_two()
+            .min(MAX_BUCKETS);
+        let mask = nb - 1;
         if self.buckets.len() < nb {
             self.buckets.resize_with(nb, Vec::new);
         }
@@ -276,8 +324,9 @@ impl Planner {
         for b in buckets.iter_mut() {
             b.clear();
         }
-        let cost = map.cost();
-        let moves = map.moves();
+        // Row and column of a cell index without an integer division: `(c + 1/2) / w` is at
+        // least `1 / (2w)` away from an integer, far more than its rounding error.
+        let inv_w = 1.0 / w as f64;
         let si = s.1 * w + s.0;
         let target = t.1 * w + t.0;
         let f0 = heuristic(s.0 as i64, s.1 as i64);
@@ -285,11 +334,8 @@ impl Planner {
         // edges with a consistent heuristic; the `max` guards rounding).
         let inv_delta = 1.0 / delta;
         let bucket_of = |f: f64| ((f - f0) * inv_delta).max(0.0) as usize;
-        self.nodes[si] = Node {
-            g: 0.0,
-            stamp: open,
-            parent: u32::MAX,
-        };
+        self.nodes[si].g = 0.0;
+        self.nodes[si].set_stamp(open);
         buckets[0].push(si as u32);
         let mut live = 1usize;
         let mut cur = 0usize;
@@ -297,45 +343,44 @@ impl Planner {
         let mut g_goal = f64::INFINITY;
         while live > 0 {
             // The lowest non-empty bucket; every open entry has `f >= f0 + cur * delta`.
-            while buckets[cur % nb].is_empty() {
+            while buckets[cur & mask].is_empty() {
                 cur += 1;
             }
             if f0 + cur as f64 * delta >= g_goal {
                 break;
             }
-            let c = buckets[cur % nb].pop().expect("non-empty bucket") as usize;
+            let c = buckets[cur & mask].pop().expect("non-empty bucket") as usize;
             live -= 1;
             let node = self.nodes[c];
-            if node.stamp == closed {
+            if node.stamp() == closed {
                 continue;
             }
             let gc = node.g;
-            let (ci, cj) = ((c % w) as i64, (c / w) as i64);
+            let cj = ((c as f64 + 0.5) * inv_w) as usize;
+            let (ci, cj) = ((c - cj * w) as i64, cj as i64);
             if gc + heuristic(ci, cj) >= g_goal {
                 continue;
             }
-            self.nodes[c].stamp = closed;
+            self.nodes[c].set_stamp(closed);
             expanded += 1;
             if c == target {
                 g_goal = gc;
                 continue;
             }
-            let mut bits = moves[c];
+            let mut bits = node.moves();
             while bits != 0 {
                 let m = bits.trailing_zeros() as usize;
                 bits &= bits - 1;
                 let nc = (c as isize + offset[m]) as usize;
-                let ng = gc + step[m] * cost[nc];
                 let node = &mut self.nodes[nc];
-                if node.stamp < open || ng < node.g {
-                    *node = Node {
-                        g: ng,
-                        stamp: open,
-                        parent: c as u32,
-                    };
+                let ng = gc + step[m] * f64::from(node.cost);
+                if node.stamp() < open || ng < node.g {
+                    node.g = ng;
+                    node.set_stamp(open);
+                    self.parent[nc] = m as u8;
                     let f = ng + heuristic(ci + dh[m].0, cj + dh[m].1);
                     let b = bucket_of(f).max(cur);
-                    buckets[b % nb].push(nc as u32);
+                    buckets[b & mask].push(nc as u32);
                     live += 1;
                 }
             }
@@ -344,7 +389,7 @@ impl Planner {
             return Err(PlanError::Unreachable {
                 x: goal.0,
                 y: goal.1,
-                reachable: self.nodes.iter().filter(|n| n.stamp == closed).count(),
+                reachable: self.nodes.iter().filter(|n| n.stamp() == closed).count(),
             });
         }
         let mut cells = Vec::new();
@@ -354,7 +399,7 @@ impl Planner {
             if c == si {
                 break;
             }
-            c = self.nodes[c].parent as usize;
+            c = (c as isize - offset[usize::from(self.parent[c])]) as usize;
         }
         cells.reverse();
         let points: Vec<(f64, f64)> = cells.iter().map(|&(i, j)| map.center(i, j)).collect();
@@ -557,6 +602,49 @@ mod tests {
             }
         }
         dist[t.1 * w + t.0]
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn replanning_after_a_change_is_optimal(
+            seed in 0u64..1000,
+            changes in proptest::collection::vec((0usize..14, 0usize..11, proptest::bool::ANY), 1..25),
+        ) {
+            use rand::{Rng, SeedableRng};
+            let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
+            let (w, h) = (14usize, 11usize);
+            let cells = (0..w * h)
+                .map(|_| if rng.random_bool(0.2) { Occupancy::Occupied } else { Occupancy::Free })
+                .collect();
+            let g0 = Grid2d { x0: 0.0, y0: 0.0, resolution: 0.5, width: w, height: h, cells };
+            let p = PlanParams { robot_radius: 0.0, clearance: 1.0, clearance_weight: 1.5, unknown: UnknownCells::Blocked };
+            let mut m = CostMap::new(&g0, &p).unwrap();
+            let mut planner = Planner::new();
+            let (s, t) = ((0usize, 0usize), (w - 1, h - 1));
+            // A first query on the old map fills the planner's nodes.
+            let _ = planner.plan(&m, m.center(s.0, s.1), m.center(t.0, t.1));
+            let mut g1 = g0.clone();
+            for &(i, j, occupied) in &changes {
+                if (i, j) != s && (i, j) != t {
+                    g1.cells[j * w + i] = if occupied { Occupancy::Occupied } else { Occupancy::Free };
+                }
+            }
+            m.update(&g1).unwrap();
+            let (a, b) = (m.center(s.0, s.1), m.center(t.0, t.1));
+            let again = planner.plan(&m, a, b);
+            let fresh = Planner::new().plan(&CostMap::new(&g1, &p).unwrap(), a, b);
+            proptest::prop_assert_eq!(&again, &fresh);
+            match again {
+                Ok(path) => {
+                    let reference = dijkstra(&m, s, t);
+                    proptest::prop_assert!((path.cost - reference).abs() < 1e-9,
+                        "replanned {} vs Dijkstra {}", path.cost, reference);
+                }
+                Err(PlanError::Unreachable { .. }) => proptest::prop_assert!(dijkstra(&m, s, t).is_infinite()),
+                Err(PlanError::InObstacle { .. }) => proptest::prop_assert!(m.blocked(s.0, s.1) || m.blocked(t.0, t.1)),
+                Err(e) => proptest::prop_assert!(false, "{}", e),
+            }
+        }
     }
 
     proptest::proptest! {

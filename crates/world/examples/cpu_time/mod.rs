@@ -9,3 +9,20 @@ pub fn cpu_seconds() -> f64 {
     let field = |i: usize| f.get(i).and_then(|x| x.parse::<f64>().ok()).unwrap_or(0.0);
     (field(11) + field(12)) / 100.0 // USER_HZ
 }
+
+/// CPU time of the calling thread in seconds at nanosecond resolution, from
+/// /proc/thread-self/schedstat (Linux; 0 elsewhere): fine enough to time one call.
+#[allow(dead_code)]
+pub fn thread_cpu_seconds() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse::<f64>().ok())
+        .map_or(0.0, |ns| ns * 1e-9)
+}
+
+/// Median and minimum of a sample (ms from seconds), the sample sorted in place.
+#[allow(dead_code)]
+pub fn median_min_ms(x: &mut [f64]) -> (f64, f64) {
+    x.sort_by(f64::total_cmp);
+    (x[x.len() / 2] * 1e3, x[0] * 1e3)
+}
