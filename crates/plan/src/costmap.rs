@@ -43,6 +43,8 @@ pub struct CostMap {
     cost32: Vec<f32>,
     /// Distance of each cell centre to the nearest obstacle cell centre (m).
     distance: Vec<f64>,
+    /// The same squared, in cells (exact integers).
+    squared: Vec<u64>,
     /// Vertical distance (cells) to the nearest obstacle in the column, row-major like the
     /// cells; `INF` when the column has none.
     column: Vec<u32>,
@@ -69,7 +71,9 @@ struct Scratch {
     sq: Vec<u64>,
     col: Vec<u32>,
     g2: Vec<u64>,
+    envelope: Vec<(i64, i64, f64)>,
     rows: Vec<bool>,
+    grew: Vec<bool>,
 }
 
 /// What [`CostMap::update`] recomputed.
@@ -107,6 +111,7 @@ impl CostMap {
             cost: vec![f64::INFINITY; w * h],
             cost32: vec![f32::INFINITY; w * h],
             distance: vec![f64::INFINITY; w * h],
+            squared: vec![0; w * h],
             column: vec![0; w * h],
             moves: vec![0; w * h],
             id: next_id(),
@@ -175,23 +180,33 @@ impl CostMap {
         cols.dedup();
         stats.columns = cols.len();
         let mut old = std::mem::take(&mut self.scratch.col);
+        let mut grew = std::mem::take(&mut self.scratch.grew);
+        grew.clear();
+        grew.resize(h, false);
         for &i in &cols {
             old.clear();
             old.extend((0..h).map(|j| self.column[j * w + i]));
             self.column_pass(i);
             for (j, o) in old.iter().enumerate() {
-                if *o != self.column[j * w + i] {
+                let new = self.column[j * w + i];
+                if *o != new {
                     rows[j] = true;
+                    grew[j] |= new > *o;
                 }
             }
         }
         self.scratch.col = old;
         for (j, &changed) in rows.iter().enumerate() {
             if changed {
-                self.row_pass(j);
+                if grew[j] {
+                    self.row_pass(j);
+                } else {
+                    self.row_added(j, &cols);
+                }
                 stats.rows += 1;
             }
         }
+        self.scratch.grew = grew;
         // Moves depend on the costs of the cell and its neighbours.
         for j in 0..h {
             let near = rows[j] || (j > 0 && rows[j - 1]) || (j + 1 < h && rows[j + 1]);
@@ -266,7 +281,6 @@ impl CostMap {
     /// parabolas), then the metric distance and the cost of each cell of the row.
     fn row_pass(&mut self, j: usize) {
         let w = self.width;
-        let inf = u64::from(self.inf());
         let Scratch { s, t, sq, g2, .. } = &mut self.scratch;
         s.resize(w, 0);
         t.resize(w, 0);
@@ -315,38 +329,108 @@ impl CostMap {
                 q -= 1;
             }
         }
-        let r = self.resolution;
-        let p = self.params;
-        let blocked_unknown = p.unknown == UnknownCells::Blocked;
-        let inv_clearance = 1.0 / p.clearance;
         for (i, &sqi) in sq.iter().enumerate().take(w) {
-            let c = j * w + i;
-            let dist = if sqi >= inf * inf {
-                f64::INFINITY
-            } else {
-                (sqi as f64).sqrt() * r
-            };
-            self.distance[c] = dist;
-            let s = self.cells[c];
-            let obstacle = s == Occupancy::Occupied || (s == Occupancy::Unknown && blocked_unknown);
-            let cost = if obstacle || dist < p.robot_radius {
-                f64::INFINITY
-            } else {
-                let near = if p.clearance > 0.0 {
-                    (1.0 - (dist - p.robot_radius) * inv_clearance).max(0.0)
-                } else {
-                    0.0
-                };
-                let unknown = match (s, p.unknown) {
-                    (Occupancy::Unknown, UnknownCells::Costly(k)) => k,
-                    _ => 0.0,
-                };
-                1.0 + p.clearance_weight * near + unknown
-            };
-            let cost = cost as f32;
-            self.cost32[c] = cost;
-            self.cost[c] = f64::from(cost);
+            self.squared[j * w + i] = sqi;
         }
+        for i in 0..w {
+            self.finish(j * w + i);
+        }
+    }
+
+    /// The distance and cost of cell `c` from its squared distance and state.
+    fn finish(&mut self, c: usize) {
+        let inf = u64::from(self.inf());
+        let sqi = self.squared[c];
+        let p = &self.params;
+        let dist = if sqi >= inf * inf {
+            f64::INFINITY
+        } else {
+            (sqi as f64).sqrt() * self.resolution
+        };
+        self.distance[c] = dist;
+        let s = self.cells[c];
+        let obstacle = s == Occupancy::Occupied
+            || (s == Occupancy::Unknown && p.unknown == UnknownCells::Blocked);
+        let cost = if obstacle || dist < p.robot_radius {
+            f64::INFINITY
+        } else {
+            let near = if p.clearance > 0.0 {
+                (1.0 - (dist - p.robot_radius) / p.clearance).max(0.0)
+            } else {
+                0.0
+            };
+            let unknown = match (s, p.unknown) {
+                (Occupancy::Unknown, UnknownCells::Costly(k)) => k,
+                _ => 0.0,
+            };
+            1.0 + p.clearance_weight * near + unknown
+        };
+        let cost = cost as f32;
+        self.cost32[c] = cost;
+        self.cost[c] = f64::from(cost);
+    }
+
+    /// Row `j` after obstacles were only added in the columns `cols` (sorted; no column
+    /// distance of the row grew): each squared distance is the smaller of the old one and the
+    /// lower envelope of the parabolas of those columns alone, which is exact because the
+    /// other columns' parabolas are unchanged. Cells whose distance dropped, and the cells of
+    /// `cols` (their state may have changed), get their distance and cost recomputed.
+    fn row_added(&mut self, j: usize, cols: &[usize]) {
+        let w = self.width;
+        let inf = self.inf();
+        let mut env = std::mem::take(&mut self.scratch.envelope);
+        env.clear();
+        // Lower envelope (Felzenszwalb and Huttenlocher): parabola `env[k]` (apex column,
+        // squared height, first x) is the lowest from its x on; where two are equal at an
+        // integer either gives the same value.
+        for &u in cols {
+            let g = self.column[j * w + u];
+            if g >= inf {
+                continue;
+            }
+            let (hu, uu) = (i64::from(g) * i64::from(g), u as i64);
+            loop {
+                let Some(&(vv, hv, from)) = env.last() else {
+                    env.push((uu, hu, f64::NEG_INFINITY));
+                    break;
+                };
+                let x = ((hu + uu * uu) - (hv + vv * vv)) as f64 / (2 * (uu - vv)) as f64;
+                if x <= from {
+                    env.pop();
+                } else {
+                    env.push((uu, hu, x));
+                    break;
+                }
+            }
+        }
+        let mut k = 0;
+        let mut next = cols.iter().peekable();
+        for x in 0..w {
+            let c = j * w + x;
+            let in_cols = next.peek() == Some(&&x);
+            if in_cols {
+                next.next();
+            }
+            let lower = if env.is_empty() {
+                false
+            } else {
+                while k + 1 < env.len() && env[k + 1].2 <= x as f64 {
+                    k += 1;
+                }
+                let (v, hv, _) = env[k];
+                let d = (x as i64 - v).unsigned_abs();
+                let e = d * d + hv as u64;
+                let lower = e < self.squared[c];
+                if lower {
+                    self.squared[c] = e;
+                }
+                lower
+            };
+            if lower || in_cols {
+                self.finish(c);
+            }
+        }
+        self.scratch.envelope = env;
     }
 
     /// The allowed moves of the cells of row `j`.
@@ -523,6 +607,7 @@ mod tests {
             prop_assert_eq!(f64::from(*x).to_bits(), y.to_bits());
         }
         prop_assert_eq!(&a.moves, &b.moves);
+        prop_assert_eq!(&a.squared, &b.squared);
         Ok(())
     }
 
