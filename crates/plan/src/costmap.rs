@@ -74,6 +74,7 @@ struct Scratch {
     envelope: Vec<(i64, i64, f64)>,
     rows: Vec<bool>,
     grew: Vec<bool>,
+    spans: Vec<(usize, usize)>,
 }
 
 /// What [`CostMap::update`] recomputed.
@@ -122,7 +123,7 @@ impl CostMap {
             m.row_pass(j);
         }
         for j in 0..h {
-            m.moves_row(j);
+            m.moves_row(j, 0, w);
         }
         Ok(m)
     }
@@ -183,37 +184,53 @@ impl CostMap {
         let mut grew = std::mem::take(&mut self.scratch.grew);
         grew.clear();
         grew.resize(h, false);
-        for &i in &cols {
-            old.clear();
-            old.extend((0..h).map(|j| self.column[j * w + i]));
-            self.column_pass(i);
-            for (j, o) in old.iter().enumerate() {
+        // The vertical distances of the changed columns, row by row (contiguous accesses when
+        // the columns are), the old values kept row-major to compare.
+        let nc = cols.len();
+        old.clear();
+        for j in 0..h {
+            old.extend(cols.iter().map(|&i| self.column[j * w + i]));
+        }
+        self.column_passes(&cols);
+        for (j, o) in old.chunks_exact(nc).enumerate() {
+            for (&i, &o) in cols.iter().zip(o) {
                 let new = self.column[j * w + i];
-                if *o != new {
+                if o != new {
                     rows[j] = true;
-                    grew[j] |= new > *o;
+                    grew[j] |= new > o;
                 }
             }
         }
         self.scratch.col = old;
+        // Per row, the columns whose cost may have changed (`lo..hi`, empty when lo >= hi).
+        let mut spans = std::mem::take(&mut self.scratch.spans);
+        spans.clear();
+        spans.resize(h, (w, 0));
         for (j, &changed) in rows.iter().enumerate() {
             if changed {
-                if grew[j] {
+                spans[j] = if grew[j] {
                     self.row_pass(j);
+                    (0, w)
                 } else {
-                    self.row_added(j, &cols);
-                }
+                    self.row_added(j, &cols)
+                };
                 stats.rows += 1;
             }
         }
         self.scratch.grew = grew;
-        // Moves depend on the costs of the cell and its neighbours.
+        // Moves depend on the costs of the cell and its eight neighbours.
         for j in 0..h {
-            let near = rows[j] || (j > 0 && rows[j - 1]) || (j + 1 < h && rows[j + 1]);
-            if near {
-                self.moves_row(j);
+            let (mut lo, mut hi) = spans[j];
+            for n in [j.wrapping_sub(1), j + 1] {
+                if let Some(&(a, b)) = spans.get(n) {
+                    (lo, hi) = (lo.min(a), hi.max(b));
+                }
+            }
+            if lo < hi {
+                self.moves_row(j, lo.saturating_sub(1), (hi + 1).min(w));
             }
         }
+        self.scratch.spans = spans;
         self.scratch.rows = rows;
         Ok(stats)
     }
@@ -228,22 +245,28 @@ impl CostMap {
         (self.width + self.height) as u32
     }
 
-    /// Vertical distances of column `i` (two scans).
-    fn column_pass(&mut self, i: usize) {
+    /// Vertical distances of the columns `cols` (two scans, row by row).
+    fn column_passes(&mut self, cols: &[usize]) {
         let (w, h, inf) = (self.width, self.height, self.inf());
-        let mut d = inf;
         for j in 0..h {
-            d = if self.obstacle(self.cells[j * w + i]) {
-                0
-            } else {
-                (d + 1).min(inf)
-            };
-            self.column[j * w + i] = d;
+            for &i in cols {
+                let c = j * w + i;
+                self.column[c] = if self.obstacle(self.cells[c]) {
+                    0
+                } else if j == 0 {
+                    inf
+                } else {
+                    (self.column[c - w] + 1).min(inf)
+                };
+            }
         }
         for j in (0..h.saturating_sub(1)).rev() {
-            let below = self.column[(j + 1) * w + i] + 1;
-            if below < self.column[j * w + i] {
-                self.column[j * w + i] = below;
+            for &i in cols {
+                let c = j * w + i;
+                let below = self.column[c + w] + 1;
+                if below < self.column[c] {
+                    self.column[c] = below;
+                }
             }
         }
     }
@@ -374,8 +397,9 @@ impl CostMap {
     /// distance of the row grew): each squared distance is the smaller of the old one and the
     /// lower envelope of the parabolas of those columns alone, which is exact because the
     /// other columns' parabolas are unchanged. Cells whose distance dropped, and the cells of
-    /// `cols` (their state may have changed), get their distance and cost recomputed.
-    fn row_added(&mut self, j: usize, cols: &[usize]) {
+    /// `cols` (their state may have changed), get their distance and cost recomputed; returns
+    /// the span of columns recomputed (`lo..hi`, empty when none).
+    fn row_added(&mut self, j: usize, cols: &[usize]) -> (usize, usize) {
         let w = self.width;
         let inf = self.inf();
         let mut env = std::mem::take(&mut self.scratch.envelope);
@@ -404,6 +428,7 @@ impl CostMap {
             }
         }
         let mut k = 0;
+        let mut span = (w, 0);
         let mut next = cols.iter().peekable();
         for x in 0..w {
             let c = j * w + x;
@@ -428,13 +453,15 @@ impl CostMap {
             };
             if lower || in_cols {
                 self.finish(c);
+                span = (span.0.min(x), x + 1);
             }
         }
         self.scratch.envelope = env;
+        span
     }
 
-    /// The allowed moves of the cells of row `j`.
-    fn moves_row(&mut self, j: usize) {
+    /// The allowed moves of the cells `lo..hi` of row `j`.
+    fn moves_row(&mut self, j: usize, lo: usize, hi: usize) {
         let (w, h) = (self.width, self.height);
         let row = |j: usize| &self.cost[j * w..(j + 1) * w];
         let here = row(j);
@@ -442,7 +469,7 @@ impl CostMap {
         let above = (j + 1 < h).then(|| row(j + 1));
         let free = |r: Option<&[f64]>, i: usize| r.is_some_and(|r| r[i].is_finite());
         let out = &mut self.moves[j * w..(j + 1) * w];
-        for i in 0..w {
+        for i in lo..hi {
             if !here[i].is_finite() {
                 out[i] = 0;
                 continue;
