@@ -13,7 +13,10 @@
 //! `clearance` metres away from the inflated obstacles when it is cheap to), plus
 //! `unknown_cost` per metre on unknown cells when [`UnknownCells::Costly`].
 //! [`CostMap::update`] brings it up to date after a map change by recomputing only the
-//! columns with a changed cell and the rows whose distances changed (equal to a rebuild).
+//! columns with a changed cell and the rows whose distances changed; in a row where obstacles
+//! were only added, only the cells the new obstacles came nearer to (from the lower envelope
+//! of the changed columns alone), and the moves only over the columns whose cost changed
+//! (equal to a rebuild, tested bit for bit).
 //!
 //! [`Planner::plan`] runs A* on the 8-connected grid (steps of `r` and `r sqrt 2`; a diagonal
 //! step needs both cells it cuts past to be free) with the octile-distance heuristic, which
