@@ -2,6 +2,8 @@
 //! 2000, in integer cell units), the inflated obstacles, the clearance cost and the moves
 //! A* may take from each cell; rebuilt incrementally where the grid changed.
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use world::{Grid2d, Occupancy};
 
 use crate::{PlanError, PlanParams, UnknownCells};
@@ -34,17 +36,31 @@ pub struct CostMap {
     params: PlanParams,
     /// Cell states as last built from.
     cells: Vec<Occupancy>,
-    /// Cost per metre of entering each cell, `>= 1`, `INFINITY` when blocked.
+    /// Cost per metre of entering each cell, `>= 1`, `INFINITY` when blocked; every value is
+    /// an `f32` widened, so that [`CostMap::cost32`] holds the same numbers in half the memory.
     cost: Vec<f64>,
+    /// `cost` as `f32` (exactly): what A* reads, half the cache footprint.
+    cost32: Vec<f32>,
     /// Distance of each cell centre to the nearest obstacle cell centre (m).
     distance: Vec<f64>,
+    /// The same squared, in cells (exact integers).
+    squared: Vec<u64>,
     /// Vertical distance (cells) to the nearest obstacle in the column, row-major like the
     /// cells; `INF` when the column has none.
     column: Vec<u32>,
     /// Bit `k` set when [`MOVES`]`[k]` from the cell is allowed (in the grid, into a free
     /// cell, a diagonal not cutting past a blocked cell).
     moves: Vec<u8>,
+    /// Changes whenever the contents change (see [`CostMap::id`]).
+    id: u64,
     scratch: Scratch,
+}
+
+/// The next [`CostMap::id`].
+static NEXT_ID: AtomicU64 = AtomicU64::new(1);
+
+fn next_id() -> u64 {
+    NEXT_ID.fetch_add(1, Ordering::Relaxed)
 }
 
 /// Buffers of the row pass, reused.
@@ -55,7 +71,10 @@ struct Scratch {
     sq: Vec<u64>,
     col: Vec<u32>,
     g2: Vec<u64>,
+    envelope: Vec<(i64, i64, f64)>,
     rows: Vec<bool>,
+    grew: Vec<bool>,
+    spans: Vec<(usize, usize)>,
 }
 
 /// What [`CostMap::update`] recomputed.
@@ -91,9 +110,12 @@ impl CostMap {
             params: *p,
             cells: grid.cells.clone(),
             cost: vec![f64::INFINITY; w * h],
+            cost32: vec![f32::INFINITY; w * h],
             distance: vec![f64::INFINITY; w * h],
+            squared: vec![0; w * h],
             column: vec![0; w * h],
             moves: vec![0; w * h],
+            id: next_id(),
             scratch: Scratch::default(),
         };
         m.all_columns();
@@ -101,7 +123,7 @@ impl CostMap {
             m.row_pass(j);
         }
         for j in 0..h {
-            m.moves_row(j);
+            m.moves_row(j, 0, w);
         }
         Ok(m)
     }
@@ -154,34 +176,61 @@ impl CostMap {
             return Ok(stats);
         }
         self.cells.copy_from_slice(&grid.cells);
+        self.id = next_id();
         cols.sort_unstable();
         cols.dedup();
         stats.columns = cols.len();
         let mut old = std::mem::take(&mut self.scratch.col);
-        for &i in &cols {
-            old.clear();
-            old.extend((0..h).map(|j| self.column[j * w + i]));
-            self.column_pass(i);
-            for (j, o) in old.iter().enumerate() {
-                if *o != self.column[j * w + i] {
+        let mut grew = std::mem::take(&mut self.scratch.grew);
+        grew.clear();
+        grew.resize(h, false);
+        // The vertical distances of the changed columns, row by row (contiguous accesses when
+        // the columns are), the old values kept row-major to compare.
+        let nc = cols.len();
+        old.clear();
+        for j in 0..h {
+            old.extend(cols.iter().map(|&i| self.column[j * w + i]));
+        }
+        self.column_passes(&cols);
+        for (j, o) in old.chunks_exact(nc).enumerate() {
+            for (&i, &o) in cols.iter().zip(o) {
+                let new = self.column[j * w + i];
+                if o != new {
                     rows[j] = true;
+                    grew[j] |= new > o;
                 }
             }
         }
         self.scratch.col = old;
+        // Per row, the columns whose cost may have changed (`lo..hi`, empty when lo >= hi).
+        let mut spans = std::mem::take(&mut self.scratch.spans);
+        spans.clear();
+        spans.resize(h, (w, 0));
         for (j, &changed) in rows.iter().enumerate() {
             if changed {
-                self.row_pass(j);
+                spans[j] = if grew[j] {
+                    self.row_pass(j);
+                    (0, w)
+                } else {
+                    self.row_added(j, &cols)
+                };
                 stats.rows += 1;
             }
         }
-        // Moves depend on the costs of the cell and its neighbours.
+        self.scratch.grew = grew;
+        // Moves depend on the costs of the cell and its eight neighbours.
         for j in 0..h {
-            let near = rows[j] || (j > 0 && rows[j - 1]) || (j + 1 < h && rows[j + 1]);
-            if near {
-                self.moves_row(j);
+            let (mut lo, mut hi) = spans[j];
+            for n in [j.wrapping_sub(1), j + 1] {
+                if let Some(&(a, b)) = spans.get(n) {
+                    (lo, hi) = (lo.min(a), hi.max(b));
+                }
+            }
+            if lo < hi {
+                self.moves_row(j, lo.saturating_sub(1), (hi + 1).min(w));
             }
         }
+        self.scratch.spans = spans;
         self.scratch.rows = rows;
         Ok(stats)
     }
@@ -196,22 +245,28 @@ impl CostMap {
         (self.width + self.height) as u32
     }
 
-    /// Vertical distances of column `i` (two scans).
-    fn column_pass(&mut self, i: usize) {
+    /// Vertical distances of the columns `cols` (two scans, row by row).
+    fn column_passes(&mut self, cols: &[usize]) {
         let (w, h, inf) = (self.width, self.height, self.inf());
-        let mut d = inf;
         for j in 0..h {
-            d = if self.obstacle(self.cells[j * w + i]) {
-                0
-            } else {
-                (d + 1).min(inf)
-            };
-            self.column[j * w + i] = d;
+            for &i in cols {
+                let c = j * w + i;
+                self.column[c] = if self.obstacle(self.cells[c]) {
+                    0
+                } else if j == 0 {
+                    inf
+                } else {
+                    (self.column[c - w] + 1).min(inf)
+                };
+            }
         }
         for j in (0..h.saturating_sub(1)).rev() {
-            let below = self.column[(j + 1) * w + i] + 1;
-            if below < self.column[j * w + i] {
-                self.column[j * w + i] = below;
+            for &i in cols {
+                let c = j * w + i;
+                let below = self.column[c + w] + 1;
+                if below < self.column[c] {
+                    self.column[c] = below;
+                }
             }
         }
     }
@@ -249,7 +304,6 @@ impl CostMap {
     /// parabolas), then the metric distance and the cost of each cell of the row.
     fn row_pass(&mut self, j: usize) {
         let w = self.width;
-        let inf = u64::from(self.inf());
         let Scratch { s, t, sq, g2, .. } = &mut self.scratch;
         s.resize(w, 0);
         t.resize(w, 0);
@@ -298,38 +352,116 @@ impl CostMap {
                 q -= 1;
             }
         }
-        let r = self.resolution;
-        let p = self.params;
-        let blocked_unknown = p.unknown == UnknownCells::Blocked;
         for (i, &sqi) in sq.iter().enumerate().take(w) {
-            let c = j * w + i;
-            let dist = if sqi >= inf * inf {
-                f64::INFINITY
-            } else {
-                (sqi as f64).sqrt() * r
-            };
-            self.distance[c] = dist;
-            let s = self.cells[c];
-            let obstacle = s == Occupancy::Occupied || (s == Occupancy::Unknown && blocked_unknown);
-            self.cost[c] = if obstacle || dist < p.robot_radius {
-                f64::INFINITY
-            } else {
-                let near = if p.clearance > 0.0 {
-                    (1.0 - (dist - p.robot_radius) / p.clearance).max(0.0)
-                } else {
-                    0.0
-                };
-                let unknown = match (s, p.unknown) {
-                    (Occupancy::Unknown, UnknownCells::Costly(k)) => k,
-                    _ => 0.0,
-                };
-                1.0 + p.clearance_weight * near + unknown
-            };
+            self.squared[j * w + i] = sqi;
+        }
+        for i in 0..w {
+            self.finish(j * w + i);
         }
     }
 
-    /// The allowed moves of the cells of row `j`.
-    fn moves_row(&mut self, j: usize) {
+    /// The distance and cost of cell `c` from its squared distance and state.
+    fn finish(&mut self, c: usize) {
+        let inf = u64::from(self.inf());
+        let sqi = self.squared[c];
+        let p = &self.params;
+        let dist = if sqi >= inf * inf {
+            f64::INFINITY
+        } else {
+            (sqi as f64).sqrt() * self.resolution
+        };
+        self.distance[c] = dist;
+        let s = self.cells[c];
+        let obstacle = s == Occupancy::Occupied
+            || (s == Occupancy::Unknown && p.unknown == UnknownCells::Blocked);
+        let cost = if obstacle || dist < p.robot_radius {
+            f64::INFINITY
+        } else {
+            let near = if p.clearance > 0.0 {
+                (1.0 - (dist - p.robot_radius) / p.clearance).max(0.0)
+            } else {
+                0.0
+            };
+            let unknown = match (s, p.unknown) {
+                (Occupancy::Unknown, UnknownCells::Costly(k)) => k,
+                _ => 0.0,
+            };
+            1.0 + p.clearance_weight * near + unknown
+        };
+        let cost = cost as f32;
+        self.cost32[c] = cost;
+        self.cost[c] = f64::from(cost);
+    }
+
+    /// Row `j` after obstacles were only added in the columns `cols` (sorted; no column
+    /// distance of the row grew): each squared distance is the smaller of the old one and the
+    /// lower envelope of the parabolas of those columns alone, which is exact because the
+    /// other columns' parabolas are unchanged. Cells whose distance dropped, and the cells of
+    /// `cols` (their state may have changed), get their distance and cost recomputed; returns
+    /// the span of columns recomputed (`lo..hi`, empty when none).
+    fn row_added(&mut self, j: usize, cols: &[usize]) -> (usize, usize) {
+        let w = self.width;
+        let inf = self.inf();
+        let mut env = std::mem::take(&mut self.scratch.envelope);
+        env.clear();
+        // Lower envelope (Felzenszwalb and Huttenlocher): parabola `env[k]` (apex column,
+        // squared height, first x) is the lowest from its x on; where two are equal at an
+        // integer either gives the same value.
+        for &u in cols {
+            let g = self.column[j * w + u];
+            if g >= inf {
+                continue;
+            }
+            let (hu, uu) = (i64::from(g) * i64::from(g), u as i64);
+            loop {
+                let Some(&(vv, hv, from)) = env.last() else {
+                    env.push((uu, hu, f64::NEG_INFINITY));
+                    break;
+                };
+                let x = ((hu + uu * uu) - (hv + vv * vv)) as f64 / (2 * (uu - vv)) as f64;
+                if x <= from {
+                    env.pop();
+                } else {
+                    env.push((uu, hu, x));
+                    break;
+                }
+            }
+        }
+        let mut k = 0;
+        let mut span = (w, 0);
+        let mut next = cols.iter().peekable();
+        for x in 0..w {
+            let c = j * w + x;
+            let in_cols = next.peek() == Some(&&x);
+            if in_cols {
+                next.next();
+            }
+            let lower = if env.is_empty() {
+                false
+            } else {
+                while k + 1 < env.len() && env[k + 1].2 <= x as f64 {
+                    k += 1;
+                }
+                let (v, hv, _) = env[k];
+                let d = (x as i64 - v).unsigned_abs();
+                let e = d * d + hv as u64;
+                let lower = e < self.squared[c];
+                if lower {
+                    self.squared[c] = e;
+                }
+                lower
+            };
+            if lower || in_cols {
+                self.finish(c);
+                span = (span.0.min(x), x + 1);
+            }
+        }
+        self.scratch.envelope = env;
+        span
+    }
+
+    /// The allowed moves of the cells `lo..hi` of row `j`.
+    fn moves_row(&mut self, j: usize, lo: usize, hi: usize) {
         let (w, h) = (self.width, self.height);
         let row = |j: usize| &self.cost[j * w..(j + 1) * w];
         let here = row(j);
@@ -337,7 +469,7 @@ impl CostMap {
         let above = (j + 1 < h).then(|| row(j + 1));
         let free = |r: Option<&[f64]>, i: usize| r.is_some_and(|r| r[i].is_finite());
         let out = &mut self.moves[j * w..(j + 1) * w];
-        for i in 0..w {
+        for i in lo..hi {
             if !here[i].is_finite() {
                 out[i] = 0;
                 continue;
@@ -410,6 +542,14 @@ impl CostMap {
         1.0 + self.params.clearance_weight + unknown
     }
 
+    /// An identifier of the map's contents, unique in the process: a new one for each
+    /// [`CostMap::new`] and for each [`CostMap::update`] that changes something, kept by a
+    /// clone (which has the same contents). The planner copies the costs and moves it reads
+    /// into its own cache-friendly nodes only when this changes.
+    pub fn id(&self) -> u64 {
+        self.id
+    }
+
     /// The parameters the map was built with.
     pub fn params(&self) -> &PlanParams {
         &self.params
@@ -419,6 +559,11 @@ impl CostMap {
     /// `INFINITY` when blocked.
     pub fn cost(&self) -> &[f64] {
         &self.cost
+    }
+
+    /// [`CostMap::cost`] as `f32` (the same values: every cost is rounded to `f32`).
+    pub fn cost32(&self) -> &[f32] {
+        &self.cost32
     }
 
     /// Distance of each cell centre to the nearest obstacle cell centre (m), exact
@@ -485,7 +630,11 @@ mod tests {
         for (x, y) in a.cost.iter().zip(&b.cost) {
             prop_assert_eq!(x.to_bits(), y.to_bits());
         }
+        for (x, y) in a.cost32.iter().zip(&a.cost) {
+            prop_assert_eq!(f64::from(*x).to_bits(), y.to_bits());
+        }
         prop_assert_eq!(&a.moves, &b.moves);
+        prop_assert_eq!(&a.squared, &b.squared);
         Ok(())
     }
 
