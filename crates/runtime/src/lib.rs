@@ -30,6 +30,7 @@ pub mod inprocess;
 pub mod msg;
 pub mod node;
 pub mod record;
+pub mod room;
 pub mod scenario;
 pub mod topic;
 

@@ -735,6 +735,229 @@ impl Message for DepthSummary {
     }
 }
 
+// ---------------------------------------------------------------------------------------
+// World model and path planner (`components::world_model`, `components::planner`).
+
+/// Largest number of cells carried by one [`MapUpdate`] (a 1024 x 1024 window).
+pub const MAX_MAP_CELLS: usize = 1 << 20;
+
+/// Cell states of [`MapUpdate::cells`].
+pub mod map_cell {
+    /// Not observed.
+    pub const UNKNOWN: u8 = 0;
+    /// Observed free.
+    pub const FREE: u8 = 1;
+    /// Occupied (an obstacle between the floor and the robot's height).
+    pub const OCCUPIED: u8 = 2;
+}
+
+reuse_clone!(MapUpdate {
+    header,
+    capture_ns,
+    frames,
+    resolution,
+    x0,
+    y0,
+    width,
+    height,
+    full,
+    window,
+    cells,
+    occupied,
+    free
+});
+reuse_clone!(NavGoal {
+    header,
+    id,
+    x,
+    y,
+    yaw
+});
+reuse_clone!(NavStatus {
+    header,
+    goal_id,
+    state,
+    reason,
+    plans,
+    replans,
+    last_plan_ms,
+    steps_sent,
+    distance_to_goal
+});
+
+/// An update of the world model's 2-D walking map (the projection of the occupancy map
+/// between the floor and the robot's height), published after each range map inserted
+/// that changed it. Only the changed window of cells is carried (`full` = the whole grid):
+/// a receiver keeps its own copy of the grid and patches it.
+#[derive(Serialize, Deserialize, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MapUpdate {
+    /// Header.
+    pub header: Header,
+    /// Capture time of the latest range map inserted (ns).
+    pub capture_ns: u64,
+    /// Range maps inserted so far.
+    pub frames: u64,
+    /// Cell edge (m).
+    pub resolution: f64,
+    /// World x of the grid's lower-left corner (m).
+    pub x0: f64,
+    /// World y of the grid's lower-left corner (m).
+    pub y0: f64,
+    /// Cells of the whole grid along x.
+    pub width: u32,
+    /// Cells of the whole grid along y.
+    pub height: u32,
+    /// Whether `cells` is the whole grid (else a window of a grid of the same origin and
+    /// size as the previous update's).
+    pub full: bool,
+    /// The window carried: first column, first row, columns, rows.
+    pub window: [u32; 4],
+    /// Window cells, row-major from the lowest y ([`map_cell`] values); base64 in JSON.
+    #[serde(with = "base64_bytes")]
+    pub cells: Vec<u8>,
+    /// Occupied cells of the whole grid.
+    pub occupied: u32,
+    /// Free cells of the whole grid.
+    pub free: u32,
+}
+
+impl Message for MapUpdate {
+    const SCHEMA: &'static str = "walkvision.MapUpdate";
+    const JSON_SCHEMA: &'static str = json_schema!(
+        "walkvision.MapUpdate",
+        r#""capture_ns":{"type":"integer"},"frames":{"type":"integer"},"resolution":{"type":"number"},"x0":{"type":"number"},"y0":{"type":"number"},"width":{"type":"integer"},"height":{"type":"integer"},"full":{"type":"boolean"},"window":{"type":"array","items":{"type":"integer"},"minItems":4,"maxItems":4},"cells":{"type":"string","contentEncoding":"base64"},"occupied":{"type":"integer"},"free":{"type":"integer"}"#,
+        r#""capture_ns","frames","resolution","x0","y0","width","height","full","window","cells","occupied","free""#
+    );
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn check_body(&self, topic: &'static str) -> Result<()> {
+        finite(topic, "x0", &[self.x0, self.y0, self.resolution])?;
+        max_len(topic, "cells", self.cells.len(), MAX_MAP_CELLS)?;
+        let [i0, j0, w, h] = self.window.map(|v| v as usize);
+        let (gw, gh) = (self.width as usize, self.height as usize);
+        if i0 + w > gw || j0 + h > gh || (self.full && (i0, j0, w, h) != (0, 0, gw, gh)) {
+            return Err(RuntimeError::Malformed {
+                topic,
+                reason: format!("window {:?} outside the {gw} x {gh} grid", self.window),
+            });
+        }
+        if self.cells.len() != w * h {
+            return Err(RuntimeError::BadLength {
+                topic,
+                field: "cells",
+                expected: w * h,
+                found: self.cells.len(),
+            });
+        }
+        if let Some(c) = self.cells.iter().find(|&&c| c > map_cell::OCCUPIED) {
+            return Err(RuntimeError::Malformed {
+                topic,
+                reason: format!("cell value {c} (0 unknown, 1 free, 2 occupied)"),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A navigation goal for the path planner: a body pose on the floor (world frame).
+#[derive(Serialize, Deserialize, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct NavGoal {
+    /// Header.
+    pub header: Header,
+    /// Goal id chosen by the client (> 0; a new id is a new goal), echoed in
+    /// [`NavStatus::goal_id`].
+    pub id: u64,
+    /// Goal x (m).
+    pub x: f64,
+    /// Goal y (m).
+    pub y: f64,
+    /// Goal heading (rad).
+    pub yaw: f64,
+}
+
+impl Message for NavGoal {
+    const SCHEMA: &'static str = "walkvision.NavGoal";
+    const JSON_SCHEMA: &'static str = json_schema!(
+        "walkvision.NavGoal",
+        r#""id":{"type":"integer"},"x":{"type":"number"},"y":{"type":"number"},"yaw":{"type":"number"}"#,
+        r#""id","x","y","yaw""#
+    );
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn check_body(&self, topic: &'static str) -> Result<()> {
+        finite(topic, "goal", &[self.x, self.y, self.yaw])
+    }
+}
+
+/// What the path planner is doing ([`NavStatus::state`]).
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum NavState {
+    /// No goal.
+    #[default]
+    Idle,
+    /// A goal, waiting for a map or for the robot to stand.
+    Waiting,
+    /// Walking a segment of the plan.
+    Walking,
+    /// Goal reached (the robot stands at it).
+    Reached,
+    /// Goal refused (`reason` says why): unreachable, inside an obstacle, off the map.
+    Refused,
+}
+
+/// Status of the path planner, published at its rate.
+#[derive(Serialize, Deserialize, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct NavStatus {
+    /// Header.
+    pub header: Header,
+    /// Id of the current goal (0: none).
+    pub goal_id: u64,
+    /// State.
+    pub state: NavState,
+    /// Why the goal was refused (empty otherwise).
+    pub reason: String,
+    /// Plans made (A*, smoothing, footsteps) for this goal.
+    pub plans: u32,
+    /// Of which replans, made because the map changed along the remaining path.
+    pub replans: u32,
+    /// Wall time of the latest plan (ms).
+    pub last_plan_ms: f64,
+    /// Footsteps sent to the motion generator for this goal.
+    pub steps_sent: u32,
+    /// Distance from the robot's waist to the goal in the floor plane (m).
+    pub distance_to_goal: f64,
+}
+
+impl Message for NavStatus {
+    const SCHEMA: &'static str = "walkvision.NavStatus";
+    const JSON_SCHEMA: &'static str = json_schema!(
+        "walkvision.NavStatus",
+        r#""goal_id":{"type":"integer"},"state":{"type":"string","enum":["idle","waiting","walking","reached","refused"]},"reason":{"type":"string"},"plans":{"type":"integer"},"replans":{"type":"integer"},"last_plan_ms":{"type":"number"},"steps_sent":{"type":"integer"},"distance_to_goal":{"type":"number"}"#,
+        r#""goal_id","state","reason","plans","replans","last_plan_ms","steps_sent","distance_to_goal""#
+    );
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn check_body(&self, topic: &'static str) -> Result<()> {
+        finite(topic, "last_plan_ms", &[self.last_plan_ms, self.distance_to_goal])
+    }
+}
+
 /// A time stamp as Foxglove's schemas write it: seconds and nanoseconds.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq, Eq)]
 #[serde(deny_unknown_fields)]

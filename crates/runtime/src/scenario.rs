@@ -69,6 +69,10 @@ pub struct Scenario {
     /// Distributed-mode settings.
     #[serde(default)]
     pub distributed: DistributedConfig,
+    /// A seeded room ([`crate::room`]): generated from the scenario seed at the start of an
+    /// in-process run and given to every component whose `scene` is the room's base scene.
+    #[serde(default)]
+    pub room: Option<crate::room::RoomSpec>,
 }
 
 const SEEDED_KINDS: &[&str] = &["robot", "sim-robot"];
@@ -102,6 +106,21 @@ pub fn resolve_config_paths(config: &mut toml::Value, file: &assets::DataFile) {
             }
         }
         toml::Value::Array(a) => a.iter_mut().for_each(|v| resolve_config_paths(v, file)),
+        _ => {}
+    }
+}
+
+fn replace_scene(v: &mut toml::Value, old: &str, new: &str) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, x) in t.iter_mut() {
+                match x {
+                    toml::Value::String(p) if k == "scene" && p == old => *p = new.to_owned(),
+                    other => replace_scene(other, old, new),
+                }
+            }
+        }
+        toml::Value::Array(a) => a.iter_mut().for_each(|x| replace_scene(x, old, new)),
         _ => {}
     }
 }
@@ -141,7 +160,47 @@ impl Scenario {
         for c in &mut s.components {
             resolve_config_paths(&mut c.config, &file);
         }
+        if let Some(r) = s.room.as_mut() {
+            let mut v = toml::Value::Table(toml::map::Map::from_iter([(
+                "scene".to_owned(),
+                toml::Value::String(r.scene.clone()),
+            )]));
+            resolve_config_paths(&mut v, &file);
+            if let Some(p) = v.get("scene").and_then(|p| p.as_str()) {
+                r.scene = p.to_owned();
+            }
+        }
         Ok(s)
+    }
+
+    /// With a `[room]`: generates the room of the scenario seed, writes it to
+    /// `dir/room.toml` and returns the scenario whose components read it instead of the
+    /// base scene. Without one, the scenario as it is.
+    pub fn with_generated_room(&self, dir: &Path) -> Result<Scenario> {
+        let Some(spec) = &self.room else {
+            return Ok(self.clone());
+        };
+        let file = assets::read(Path::new(&spec.scene))?;
+        let text = crate::room::generate(spec, &file.text, &file, self.seed)?;
+        let path = dir.join("room.toml");
+        std::fs::write(&path, text).map_err(|source| RuntimeError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let path = if path.is_relative() {
+            std::env::current_dir()
+                .map(|c| assets::normalise(&c.join(&path)))
+                .unwrap_or(path)
+        } else {
+            path
+        };
+        let mut out = self.clone();
+        out.room = None;
+        let new = path.display().to_string();
+        for c in &mut out.components {
+            replace_scene(&mut c.config, &spec.scene, &new);
+        }
+        Ok(out)
     }
 
     /// The configuration table of component `i`, with the scenario seed filled in.
@@ -215,6 +274,21 @@ pub fn run_in_process_until(
     mut progress: impl FnMut(f64),
     stop: &AtomicBool,
 ) -> Result<RunSummary> {
+    let generated;
+    let scenario = if scenario.room.is_some() {
+        let dir = match out_dir {
+            Some(d) => d.to_path_buf(),
+            None => std::env::temp_dir().join(format!("walkvision-room-{}", std::process::id())),
+        };
+        std::fs::create_dir_all(&dir).map_err(|source| RuntimeError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
+        generated = scenario.with_generated_room(&dir)?;
+        &generated
+    } else {
+        scenario
+    };
     let mut sched = build_in_process(scenario)?;
     if let Some(d) = out_dir {
         sched.record_to(&d.join(format!("{}.mcap", scenario.name)))?;

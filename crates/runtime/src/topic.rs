@@ -8,7 +8,8 @@
 use crate::error::Result;
 use crate::msg::{
     BallDetection, CameraCalibration, CameraImage, DepthSummary, FootstepRequest, JointCommand,
-    Message, Ping, RobotState, SensorReading, WalkingStatus, decode, encode_into,
+    MapUpdate, Message, NavGoal, NavStatus, Ping, RobotState, SensorReading, WalkingStatus,
+    decode, encode_into,
 };
 
 /// One message slot, preallocated and reused: receiving copies into it with `clone_from`
@@ -217,6 +218,12 @@ topics! {
     calibration_right: CameraCalibration => CalibrationRight, "calibration_right";
     /// Wide-angle camera calibration.
     calibration_wide: CameraCalibration => CalibrationWide, "calibration_wide";
+    /// Changes of the 2-D walking map, world model -> planner and everyone.
+    map: MapUpdate => Map, "map";
+    /// Navigation goals, clients -> path planner.
+    nav_goal: NavGoal => NavGoal, "nav_goal";
+    /// Path planner status, planner -> everyone.
+    nav_status: NavStatus => NavStatus, "nav_status";
 }
 
 /// Key expression of `topic` for `robot`: `walkvision/<robot>/<topic>`.

@@ -76,8 +76,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .with_context(|| format!("running scenario {}", sc.name))?;
         pb.finish_and_clear();
         print_summary(&s, out);
-        Ok(())
+        navigation_report(&s, out)
     }
+}
+
+/// With a nav monitor in the run: the `navigation` section of `summary.json` and
+/// `navigate.svg` ([`crate::nav_report`]).
+fn navigation_report(s: &runtime::scenario::RunSummary, out: &Path) -> anyhow::Result<()> {
+    let Some(nav) = crate::nav_report::section(s) else {
+        return Ok(());
+    };
+    let p = out.join("summary.json");
+    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+    let mut v: serde_json::Value = serde_json::from_str(&text)?;
+    v["navigation"] = nav.clone();
+    std::fs::write(&p, serde_json::to_string_pretty(&v)?)
+        .with_context(|| format!("writing {}", p.display()))?;
+    let room = out.join("room.toml");
+    crate::nav_report::draw(s, room.exists().then_some(room.as_path()), out)?;
+    println!(
+        "  navigation: {}; goal {} m away, closest obstacle {} m, contacts {}, plans {}, replans {} ({})",
+        if nav["success"].as_bool().unwrap_or(false) { "success" } else { "FAILED" },
+        nav["distance_to_goal_m"],
+        nav["min_distance_to_obstacles_m"],
+        nav["contacts"],
+        nav["plans"],
+        nav["replans"],
+        out.join("navigate.svg").display()
+    );
+    Ok(())
 }
 
 /// Yaw (rad) of a unit quaternion `(w, x, y, z)`.

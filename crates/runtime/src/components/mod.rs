@@ -5,6 +5,8 @@
 
 pub mod llvs;
 pub mod motion;
+pub mod nav_monitor;
+pub mod planner;
 pub mod robot;
 pub mod script;
 pub mod servo;
@@ -12,6 +14,7 @@ pub mod sim_robot;
 pub mod test_gait;
 pub mod testing;
 pub mod walk_engine;
+pub mod world_model;
 
 use crate::component::{Task, build};
 use crate::error::{Result, RuntimeError};
@@ -24,6 +27,9 @@ pub const KINDS: &[&str] = &[
     "test-motion-generator",
     "footstep-script",
     "llvs",
+    "world-model",
+    "planner",
+    "nav-monitor",
     "counter",
     "echo",
 ];
@@ -41,6 +47,11 @@ pub const KINDS: &[&str] = &[
 /// - `footstep-script`: [`script::FootstepScript`], timed footstep requests;
 /// - `llvs`: [`llvs::Llvs`], the low-level vision server (renders the stereo pair in
 ///   simulation, ball detection, disparity, images for the logs);
+/// - `world-model`: [`world_model::WorldModel`], range maps + poses into the occupancy
+///   map, 2-D map updates;
+/// - `planner`: [`planner::PathPlanner`], goals to footstep plans, replanning;
+/// - `nav-monitor`: [`nav_monitor::NavMonitor`], the referee of a navigation scenario
+///   (distances to the true room);
 /// - `counter`, `echo`: [`testing::Counter`], [`testing::Echo`].
 pub fn build_component(kind: &str, config: toml::Value) -> Result<Box<dyn Task>> {
     match kind {
@@ -54,6 +65,9 @@ pub fn build_component(kind: &str, config: toml::Value) -> Result<Box<dyn Task>>
         }
         "footstep-script" | "footstep_script" => build::<script::FootstepScript>(config),
         "llvs" => build::<llvs::Llvs>(config),
+        "world-model" | "world_model" => build::<world_model::WorldModel>(config),
+        "planner" => build::<planner::PathPlanner>(config),
+        "nav-monitor" | "nav_monitor" => build::<nav_monitor::NavMonitor>(config),
         "counter" => build::<testing::Counter>(config),
         "echo" => build::<testing::Echo>(config),
         other => Err(RuntimeError::Config {

@@ -90,6 +90,39 @@ pub struct WalkEngineConfig {
     pub done_tolerance_m: f64,
     /// ... and within this yaw (rad). Default 0.1.
     pub done_tolerance_rad: f64,
+    /// Head scan added to the commands of the head joints (off by default).
+    pub head: HeadScan,
+}
+
+/// A head scan: a sinusoidal pan sweep and a constant tilt added to the head joints'
+/// commands, so the cameras look around while the legs stand or walk (the paper's robot
+/// turns its head to see the room). Ramped in over the first `period_s / 4` after the
+/// engine starts. Off (all zero) by default, which leaves every command unchanged.
+#[derive(Deserialize, Clone, Debug)]
+#[serde(deny_unknown_fields, default)]
+pub struct HeadScan {
+    /// Pan joint (yaw, rotation about z).
+    pub pan_joint: String,
+    /// Tilt joint (pitch; positive looks down on HRP-2).
+    pub tilt_joint: String,
+    /// Pan amplitude (rad); 0 = no pan.
+    pub pan_amplitude: f64,
+    /// Pan period (s).
+    pub period_s: f64,
+    /// Tilt added (rad).
+    pub tilt: f64,
+}
+
+impl Default for HeadScan {
+    fn default() -> Self {
+        Self {
+            pan_joint: "HEAD_JOINT0".into(),
+            tilt_joint: "HEAD_JOINT1".into(),
+            pan_amplitude: 0.0,
+            period_s: 8.0,
+            tilt: 0.0,
+        }
+    }
 }
 
 impl Default for WalkEngineConfig {
@@ -107,8 +140,38 @@ impl Default for WalkEngineConfig {
             start_delay_s: 0.1,
             done_tolerance_m: 0.03,
             done_tolerance_rad: 0.1,
+            head: HeadScan::default(),
         }
     }
+}
+
+/// The command indices of the head scan's joints, `None` when the scan is off.
+fn head_indices(h: &HeadScan, model: &Model, actuated: &[usize]) -> Result<Option<(usize, usize)>> {
+    let bad = |reason: String| RuntimeError::Config {
+        what: "walk engine head".into(),
+        reason,
+    };
+    for (name, v) in [("pan_amplitude", h.pan_amplitude), ("tilt", h.tilt)] {
+        if !(v.is_finite() && v.abs() <= 1.0) {
+            return Err(bad(format!("{name} {v} must be finite, |{name}| <= 1 rad")));
+        }
+    }
+    if h.pan_amplitude == 0.0 && h.tilt == 0.0 {
+        return Ok(None);
+    }
+    if !(h.period_s.is_finite() && h.period_s > 0.0) {
+        return Err(bad(format!("period_s {} must be > 0", h.period_s)));
+    }
+    let index = |name: &str| -> Result<usize> {
+        let j = model
+            .joint_id(name)
+            .ok_or_else(|| bad(format!("no joint {name:?} in the model")))?;
+        actuated
+            .iter()
+            .position(|&a| a == j)
+            .ok_or_else(|| bad(format!("joint {name:?} is not actuated")))
+    };
+    Ok(Some((index(&h.pan_joint)?, index(&h.tilt_joint)?)))
 }
 
 /// What a background generator build is for.
@@ -163,6 +226,8 @@ pub struct WalkEngine {
     model: Arc<Model>,
     /// `idx_q` of the actuated joints, in command order.
     idx_q: Vec<usize>,
+    /// Command indices of the head scan's pan and tilt joints (when the scan is on).
+    head_idx: Option<(usize, usize)>,
     pg: Option<WalkGenerator>,
     stab: Stabilizer,
     /// Latest measured configuration (nq), from the robot state.
@@ -541,6 +606,7 @@ impl MotionEngine for WalkEngine {
         })?;
         let model = Arc::new(robot.model.clone());
         let idx_q: Vec<usize> = robot.actuated.iter().map(|&j| model.idx_q[j]).collect();
+        let head_idx = head_indices(&cfg.head, &model, &robot.actuated)?;
         let q0 = robot.q.clone();
         let mut p = cfg.stabilizer.clone();
         p.dt = cfg.walk.dt;
@@ -578,6 +644,7 @@ impl MotionEngine for WalkEngine {
             com_offset,
             model,
             idx_q,
+            head_idx,
             pg: None,
             stab,
             q_settle: q0.clone(),
@@ -895,6 +962,14 @@ impl MotionEngine for WalkEngine {
                     0.0
                 };
             }
+        }
+        if let Some((pan, tilt)) = self.head_idx {
+            let h = &self.cfg.head;
+            let t = self.ticks as f64 * dt;
+            let ramp = (t / (0.25 * h.period_s)).min(1.0);
+            let phase = std::f64::consts::TAU * t / h.period_s;
+            cmd.position[pan] += ramp * h.pan_amplitude * phase.sin();
+            cmd.position[tilt] += ramp * h.tilt;
         }
         cmd.torque.fill(0.0);
         self.q_prev.copy_from(&sample.q);
