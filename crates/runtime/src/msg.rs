@@ -954,7 +954,11 @@ impl Message for NavStatus {
         &mut self.header
     }
     fn check_body(&self, topic: &'static str) -> Result<()> {
-        finite(topic, "last_plan_ms", &[self.last_plan_ms, self.distance_to_goal])
+        finite(
+            topic,
+            "last_plan_ms",
+            &[self.last_plan_ms, self.distance_to_goal],
+        )
     }
 }
 

@@ -110,7 +110,12 @@ const APPEARANCE: [(&str, [f64; 3]); 4] = [
 
 /// Generates the room of `seed` from `spec`, the base scene's text being `base_text` and
 /// its file `base_file` (robot paths are made absolute). Returns the scene TOML text.
-pub fn generate(spec: &RoomSpec, base_text: &str, base_file: &assets::DataFile, seed: u64) -> Result<String> {
+pub fn generate(
+    spec: &RoomSpec,
+    base_text: &str,
+    base_file: &assets::DataFile,
+    seed: u64,
+) -> Result<String> {
     let mut doc: toml::Value =
         toml::from_str(base_text).map_err(|e| bad(format!("base scene {}: {e}", spec.scene)))?;
     let base = Scene::from_toml_str(base_text).map_err(|e| bad(format!("base scene: {e}")))?;
@@ -127,15 +132,21 @@ pub fn generate(spec: &RoomSpec, base_text: &str, base_file: &assets::DataFile, 
         .collect();
     let [ax0, ay0, ax1, ay1] = spec.area;
     if !(ax1 > ax0 && ay1 > ay0) || spec.obstacles == 0 || spec.obstacles > 20 {
-        return Err(bad("area must be [x_min, y_min, x_max, y_max], obstacles 1..=20"));
+        return Err(bad(
+            "area must be [x_min, y_min, x_max, y_max], obstacles 1..=20",
+        ));
     }
-    let bounds = walls.iter().fold(
-        [ax0 - 1.0, ay0 - 1.0, ax1 + 1.0, ay1 + 1.0],
-        |b, w| {
+    let bounds = walls
+        .iter()
+        .fold([ax0 - 1.0, ay0 - 1.0, ax1 + 1.0, ay1 + 1.0], |b, w| {
             let r = 0.5 * w.size[0].hypot(w.size[1]);
-            [b[0].min(w.x - r), b[1].min(w.y - r), b[2].max(w.x + r), b[3].max(w.y + r)]
-        },
-    );
+            [
+                b[0].min(w.x - r),
+                b[1].min(w.y - r),
+                b[2].max(w.x + r),
+                b[3].max(w.y + r),
+            ]
+        });
     let (s, g) = (spec.start, spec.goal);
     let mut rng = SmallRng::seed_from_u64(seed ^ 0x6e61_7672_6f6f_6d00);
     let params = PlanParams {
@@ -159,7 +170,10 @@ pub fn generate(spec: &RoomSpec, base_text: &str, base_file: &assets::DataFile, 
                 // Across the straight line (its centre within 0.1 m of it, and it holds a
                 // disc of 0.15 m), in the line's middle.
                 let t = rng.random_range(0.35..0.65);
-                (s[0] + t * (g[0] - s[0]), s[1] + t * (g[1] - s[1]) + rng.random_range(-0.1..0.1))
+                (
+                    s[0] + t * (g[0] - s[0]),
+                    s[1] + t * (g[1] - s[1]) + rng.random_range(-0.1..0.1),
+                )
             } else {
                 (rng.random_range(ax0..ax1), rng.random_range(ay0..ay1))
             };
@@ -186,7 +200,8 @@ pub fn generate(spec: &RoomSpec, base_text: &str, base_file: &assets::DataFile, 
             break;
         }
     }
-    let boxes = chosen.ok_or_else(|| bad(format!("no passable room in 200 draws of seed {seed}")))?;
+    let boxes =
+        chosen.ok_or_else(|| bad(format!("no passable room in 200 draws of seed {seed}")))?;
     let t = doc
         .as_table_mut()
         .ok_or_else(|| bad("base scene is not a table"))?;

@@ -8,8 +8,8 @@
 use crate::error::Result;
 use crate::msg::{
     BallDetection, CameraCalibration, CameraImage, DepthSummary, FootstepRequest, JointCommand,
-    MapUpdate, Message, NavGoal, NavStatus, Ping, RobotState, SensorReading, WalkingStatus,
-    decode, encode_into,
+    MapUpdate, Message, NavGoal, NavStatus, Ping, RobotState, SensorReading, WalkingStatus, decode,
+    encode_into,
 };
 
 /// One message slot, preallocated and reused: receiving copies into it with `clone_from`

@@ -96,7 +96,11 @@ fn navigation_report(s: &runtime::scenario::RunSummary, out: &Path) -> anyhow::R
     crate::nav_report::draw(s, room.exists().then_some(room.as_path()), out)?;
     println!(
         "  navigation: {}; goal {} m away, closest obstacle {} m, contacts {}, plans {}, replans {} ({})",
-        if nav["success"].as_bool().unwrap_or(false) { "success" } else { "FAILED" },
+        if nav["success"].as_bool().unwrap_or(false) {
+            "success"
+        } else {
+            "FAILED"
+        },
         nav["distance_to_goal_m"],
         nav["min_distance_to_obstacles_m"],
         nav["contacts"],

@@ -129,7 +129,11 @@ pub fn draw(s: &RunSummary, room: Option<&Path>, out: &Path) -> Result<()> {
     let (wx, wy) = xy(mon.get("path"));
     let (px, py) = xy(component(s, "replans").and_then(|p| p.get("path")));
     let goal = mon.get("goal").and_then(Value::as_array);
-    let g = |k: usize| goal.and_then(|a| a.get(k)).and_then(Value::as_f64).unwrap_or(0.0);
+    let g = |k: usize| {
+        goal.and_then(|a| a.get(k))
+            .and_then(Value::as_f64)
+            .unwrap_or(0.0)
+    };
     let series = [
         Series::line("last path planned", px, py, 8).dashed(),
         Series::line("waist path walked", wx, wy, 0),
@@ -139,7 +143,9 @@ pub fn draw(s: &RunSummary, room: Option<&Path>, out: &Path) -> Result<()> {
     let title = format!(
         "navigate: goal {:.3} m away, closest {:.3} m, {} replans",
         nav["distance_to_goal_m"].as_f64().unwrap_or(f64::NAN),
-        nav["min_distance_to_obstacles_m"].as_f64().unwrap_or(f64::NAN),
+        nav["min_distance_to_obstacles_m"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
         nav["replans"].as_f64().unwrap_or(0.0)
     );
     plot::xy_plot_with_cells(

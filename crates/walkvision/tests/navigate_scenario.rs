@@ -15,25 +15,34 @@ fn component<'a>(s: &'a runtime::scenario::RunSummary, name: &str) -> &'a serde_
 
 #[test]
 fn the_robot_walks_through_a_room_it_does_not_know_to_the_goal() {
-    let file =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/navigate.toml");
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/navigate.toml");
     let mut sc = Scenario::from_file(&file).unwrap();
     sc.seed = 1;
-    let out = std::env::temp_dir().join(format!("wv-navigate-{}", std::process::id()));
-    std::fs::create_dir_all(&out).unwrap();
-    let s = run_in_process(&sc, Some(&out), |_| {}).unwrap();
+    // No output directory: no MCAP log (it would be ~0.7 GB); the room goes to a temp dir.
+    let s = run_in_process(&sc, None, |_| {}).unwrap();
     let mon = component(&s, "nav_monitor");
     let planner = component(&s, "planner");
     let wm = component(&s, "world_model");
-    eprintln!("monitor: {mon:#}\nplanner: {planner}\nworld model: {wm}");
-    assert!(out.join("room.toml").exists());
-    assert!(wm["frames"].as_u64().unwrap() > 10, "{wm}");
-    assert_eq!(planner["state"], "reached", "{planner}");
+    let brief = |v: &serde_json::Value| {
+        let mut v = v.clone();
+        if let Some(o) = v.as_object_mut() {
+            o.remove("path");
+            o.remove("grid");
+        }
+        v
+    };
+    eprintln!(
+        "monitor: {}\nplanner: {}\nworld model: {}",
+        brief(mon),
+        brief(planner),
+        brief(wm)
+    );
+    assert!(wm["frames"].as_u64().unwrap() > 10, "{}", brief(wm));
+    assert_eq!(planner["state"], "reached", "{}", brief(planner));
     let d = mon["distance_to_goal"].as_f64().unwrap();
     assert!(d <= 0.10, "{d} m from the goal");
     assert_eq!(mon["checks_in_contact"], 0);
     let c = mon["min_distance_to_obstacles"].as_f64().unwrap();
     assert!(c >= 0.05, "closest {c} m to {}", mon["closest_obstacle"]);
     assert!(!s.fallen);
-    std::fs::remove_dir_all(&out).ok();
 }

@@ -111,7 +111,10 @@ impl Component for NavMonitor {
             )));
         }
         if !(cfg.path_every_s.is_finite() && cfg.path_every_s > 0.0) {
-            return Err(bad(format!("path_every_s = {} must be > 0", cfg.path_every_s)));
+            return Err(bad(format!(
+                "path_every_s = {} must be > 0",
+                cfg.path_every_s
+            )));
         }
         if !cfg.goal.iter().all(|v| v.is_finite()) {
             return Err(bad(format!("goal {:?} is not finite", cfg.goal)));

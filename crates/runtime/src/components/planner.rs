@@ -266,7 +266,9 @@ impl PathPlanner {
                 let m = self.cfg.margin;
                 let xs = [r.x0, r.x0 + r.width as f64 * res, self.pose.x, goal.x];
                 let ys = [r.y0, r.y0 + r.height as f64 * res, self.pose.y, goal.y];
-                let lo = |v: &[f64]| ((v.iter().copied().fold(f64::INFINITY, f64::min) - m) / res).floor() * res;
+                let lo = |v: &[f64]| {
+                    ((v.iter().copied().fold(f64::INFINITY, f64::min) - m) / res).floor() * res
+                };
                 let hi = |v: &[f64]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max) + m;
                 let (x0, y0) = (lo(&xs), lo(&ys));
                 let w = ((hi(&xs) - x0) / res).ceil() as usize;
@@ -514,10 +516,17 @@ impl Component for PathPlanner {
         if cfg.segment_steps == 0 || cfg.segment_steps + 4 > MAX_FOOTSTEPS {
             return Err(cfg_err(
                 &name,
-                format!("segment_steps = {} must be in 1..={}", cfg.segment_steps, MAX_FOOTSTEPS - 4),
+                format!(
+                    "segment_steps = {} must be in 1..={}",
+                    cfg.segment_steps,
+                    MAX_FOOTSTEPS - 4
+                ),
             ));
         }
-        for (key, v) in [("margin", cfg.margin), ("goal_tolerance", cfg.goal_tolerance)] {
+        for (key, v) in [
+            ("margin", cfg.margin),
+            ("goal_tolerance", cfg.goal_tolerance),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(cfg_err(&name, format!("{key} = {v} must be > 0")));
             }
@@ -612,11 +621,16 @@ impl Component for PathPlanner {
                 _ => Phase::Ready,
             };
         }
-        let status = io
-            .inbox
-            .walk_status
-            .latest()
-            .map(|s| (s.phase, s.steps_remaining, s.sensors_ok, s.last_step_done, s.request_result, s.request_id));
+        let status = io.inbox.walk_status.latest().map(|s| {
+            (
+                s.phase,
+                s.steps_remaining,
+                s.sensors_ok,
+                s.last_step_done,
+                s.request_result,
+                s.request_id,
+            )
+        });
         let standing = status.is_some_and(|(phase, remaining, ok, ..)| {
             phase == WalkPhase::Standing && remaining == 0 && ok
         });
@@ -785,7 +799,10 @@ mod tests {
         assert_eq!(req.steps[0].id, 1);
         let (a, b) = (req.steps[7], req.steps[8]);
         assert_ne!(a.foot, b.foot);
-        assert!(((a.x - b.x).hypot(a.y - b.y) - 0.19).abs() < 1e-6, "{a:?} {b:?}");
+        assert!(
+            ((a.x - b.x).hypot(a.y - b.y) - 0.19).abs() < 1e-6,
+            "{a:?} {b:?}"
+        );
         assert_eq!(p.plans, 1);
         assert_eq!(p.replans, 0);
         // the path goes round the wall's open end
@@ -797,7 +814,8 @@ mod tests {
         for (goal, occupied, expect) in [
             (
                 [2.5, 0.0, 0.0],
-                Box::new(|x: f64, y: f64| (x - 2.5).hypot(y) < 0.2) as Box<dyn Fn(f64, f64) -> bool>,
+                Box::new(|x: f64, y: f64| (x - 2.5).hypot(y) < 0.2)
+                    as Box<dyn Fn(f64, f64) -> bool>,
                 "inside an inflated obstacle",
             ),
             (

@@ -407,7 +407,10 @@ impl Component for WorldModel {
             .ok_or_else(|| {
                 cfg_err(
                     &name,
-                    format!("camera = {:?}: no such [[camera]] in {}", cfg.camera, cfg.scene),
+                    format!(
+                        "camera = {:?}: no such [[camera]] in {}",
+                        cfg.camera, cfg.scene
+                    ),
                 )
             })?;
         let sim = Simulator::new(&scene, 0).map_err(|e| cfg_err(&cfg.scene, e))?;
