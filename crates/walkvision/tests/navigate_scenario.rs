@@ -3,7 +3,8 @@
 //! mapping and replanning, and stops at the goal; the referee (the nav monitor, which alone
 //! reads the true room) finds it within 10 cm of the goal, never in contact, >= 5 cm from
 //! every box and wall. Heavy (a ~2-minute simulated walk with rendering and SGM): run it
-//! with `cargo test --release --workspace --test navigate_scenario`.
+//! with `cargo test --workspace --test navigate_scenario` (the test profile optimises);
+//! `NAVIGATE_SEED=N` runs room N instead of room 1.
 
 use std::path::Path;
 
@@ -17,7 +18,11 @@ fn component<'a>(s: &'a runtime::scenario::RunSummary, name: &str) -> &'a serde_
 fn the_robot_walks_through_a_room_it_does_not_know_to_the_goal() {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/navigate.toml");
     let mut sc = Scenario::from_file(&file).unwrap();
-    sc.seed = 1;
+    // One seed (1 by default; NAVIGATE_SEED=N picks another room).
+    sc.seed = std::env::var("NAVIGATE_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1);
     // No output directory: no MCAP log (it would be ~0.7 GB); the room goes to a temp dir.
     let s = run_in_process(&sc, None, |_| {}).unwrap();
     let mon = component(&s, "nav_monitor");

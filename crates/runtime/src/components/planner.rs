@@ -77,6 +77,8 @@ pub struct PlannerConfig {
     pub goal_tolerance: f64,
     /// Id of the first footstep sent.
     pub first_step_id: u64,
+    /// Cells within this distance of the waist are free (the robot stands on them) (m).
+    pub stand_radius: f64,
 }
 
 impl Default for PlannerConfig {
@@ -98,6 +100,7 @@ impl Default for PlannerConfig {
             walk: WalkParams::default(),
             goal_tolerance: 0.1,
             first_step_id: 1,
+            stand_radius: 0.15,
         }
     }
 }
@@ -285,9 +288,10 @@ impl PathPlanner {
             height: h,
             cells: vec![Occupancy::Unknown; w * h],
         });
-        // The robot stands on the cells under it: free, whatever the map says (its own
-        // body seen by its cameras, or stereo noise at its feet).
-        let under = self.cfg.robot_radius;
+        // The robot stands on the cells under its feet: free, whatever the map says (stereo
+        // noise at its feet). Only `stand_radius`: a larger disc would erase obstacles the
+        // robot is about to pass.
+        let under = self.cfg.stand_radius;
         for j in 0..h {
             for i in 0..w {
                 let (cx, cy) = (x0 + (i as f64 + 0.5) * res, y0 + (j as f64 + 0.5) * res);
