@@ -32,6 +32,8 @@ pub mod filter;
 pub mod middlebury;
 pub mod rectify;
 pub mod sgm;
+#[cfg(target_arch = "x86_64")]
+mod sgm_avx2;
 pub mod synthetic;
 
 pub use error::VisionError;

@@ -217,6 +217,8 @@ struct BandWork {
     right_best: Vec<i16>,
     /// Aggregated volume of the band (eight paths only).
     volume: Vec<i16>,
+    /// The right census row as byte planes (the AVX2 sweep's scratch, `8 (W + D)`).
+    planes: Vec<u8>,
 }
 
 impl BandWork {
@@ -235,6 +237,7 @@ impl BandWork {
             h_cur: vec![GUARD; stride],
             right_best: vec![0; width + dp],
             volume: vec![0; volume_rows * width * dp],
+            planes: vec![0; 8 * (width + dp)],
         }
     }
 }
@@ -396,18 +399,24 @@ impl Ctx<'_> {
             };
             return;
         }
-        self.band_body(work, y0, y1, out);
+        self.band_body::<false>(work, y0, y1, out);
     }
 
     /// [`Self::band_body`] compiled for AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,popcnt")]
     fn band_avx2(&self, work: &mut BandWork, y0: usize, y1: usize, out: &mut [f32]) {
-        self.band_body(work, y0, y1, out);
+        self.band_body::<true>(work, y0, y1, out);
     }
 
     #[inline(always)]
-    fn band_body(&self, work: &mut BandWork, y0: usize, y1: usize, out: &mut [f32]) {
+    fn band_body<const AVX: bool>(
+        &self,
+        work: &mut BandWork,
+        y0: usize,
+        y1: usize,
+        out: &mut [f32],
+    ) {
         let overlap = if self.params.bands > 1 {
             self.params.band_overlap
         } else {
@@ -417,10 +426,10 @@ impl Ctx<'_> {
         match self.params.paths {
             Paths::Four => {
                 for y in start..y1 {
-                    self.sweep_row(work, y, y == start, false, false);
+                    self.sweep_row::<AVX>(work, y, y == start, false, false);
                     if y >= y0 {
                         let row = &mut out[(y - y0) * self.w..(y - y0 + 1) * self.w];
-                        self.select_row(work, y, row);
+                        self.select_row::<AVX>(work, y, row);
                     }
                 }
             }
@@ -428,17 +437,17 @@ impl Ctx<'_> {
                 let end = (y1 + overlap).min(self.h);
                 let n = self.w * self.dp;
                 for y in start..end {
-                    self.sweep_row(work, y, y == start, false, false);
+                    self.sweep_row::<AVX>(work, y, y == start, false, false);
                     let k = y - start;
                     work.volume[k * n..(k + 1) * n].copy_from_slice(&work.sum);
                 }
                 for y in (start..end).rev() {
                     let k = y - start;
                     work.sum.copy_from_slice(&work.volume[k * n..(k + 1) * n]);
-                    self.sweep_row(work, y, y + 1 == end, true, true);
+                    self.sweep_row::<AVX>(work, y, y + 1 == end, true, true);
                     if y >= y0 && y < y1 {
                         let row = &mut out[(y - y0) * self.w..(y - y0 + 1) * self.w];
-                        self.select_row(work, y, row);
+                        self.select_row::<AVX>(work, y, row);
                     }
                 }
             }
@@ -451,7 +460,14 @@ impl Ctx<'_> {
     /// the four recurrences in `u8`, their sum in `i16`, all in the first-level cache;
     /// the three paths from the previous row are updated in place.
     #[inline(always)]
-    fn sweep_row(&self, work: &mut BandWork, y: usize, first: bool, reverse: bool, add: bool) {
+    fn sweep_row<const AVX: bool>(
+        &self,
+        work: &mut BandWork,
+        y: usize,
+        first: bool,
+        reverse: bool,
+        add: bool,
+    ) {
         let (w, dp) = (self.w, self.dp);
         let s = dp + 2;
         let nd = self.params.num_disparities;
@@ -469,6 +485,41 @@ impl Ctx<'_> {
         let p2_of = |a: u8, b: u8| table[usize::from(a.abs_diff(b))];
         let cl = &self.census_l[y * w..(y + 1) * w];
         let cr = &self.census_r[y * (w + dp)..(y + 1) * (w + dp)];
+        #[cfg(target_arch = "x86_64")]
+        if AVX && dp <= 4 * LANES {
+            use crate::sgm_avx2::{Row, sweep_row};
+            let [v0, v1, v2] = &mut work.vert;
+            let [m0, m1, m2] = &mut work.vert_min;
+            let row = Row {
+                cl,
+                cr,
+                planes: &mut work.planes,
+                g,
+                gp,
+                table,
+                p1,
+                nd,
+                outside: OUTSIDE_COST,
+                first,
+                reverse,
+                add,
+                sum: &mut work.sum,
+                v: [v0, v1, v2],
+                m: [m0, m1, m2],
+            };
+            // SAFETY: `AVX` is true only inside `Ctx::band_avx2`, which runs after
+            // `is_x86_feature_detected!("avx2")`.
+            #[allow(unsafe_code)]
+            unsafe {
+                match dp / LANES {
+                    1 => sweep_row::<1>(row),
+                    2 => sweep_row::<2>(row),
+                    3 => sweep_row::<3>(row),
+                    _ => sweep_row::<4>(row),
+                }
+            }
+            return;
+        }
         let BandWork {
             cost,
             acc,
@@ -560,7 +611,7 @@ impl Ctx<'_> {
     /// Winner-takes-all with uniqueness, sub-pixel refinement and the left-right check
     /// for the row in `work.sum`.
     #[inline(always)]
-    fn select_row(&self, work: &mut BandWork, y: usize, out: &mut [f32]) {
+    fn select_row<const AVX: bool>(&self, work: &mut BandWork, y: usize, out: &mut [f32]) {
         let (w, dp) = (self.w, self.dp);
         let nd = self.params.num_disparities;
         let sum = &work.sum;
@@ -570,26 +621,20 @@ impl Ctx<'_> {
         work.right_best.fill(i16::MAX);
         for (x, sx) in sum.chunks_exact(dp).enumerate() {
             let base = w - 1 - x;
-            let rb = &mut work.right_best[base..base + dp];
-            let (rbc, _) = rb.as_chunks_mut::<CH>();
-            let (sc, _) = sx.as_chunks::<CH>();
-            for (b, s) in rbc.iter_mut().zip(sc) {
-                for l in 0..CH {
-                    b[l] = b[l].min(s[l]);
-                }
-            }
+            k_min_into::<AVX>(&mut work.right_best[base..base + dp], sx);
         }
         let ratio = 100 - self.params.uniqueness_percent as i32;
         let tex_min = self.params.texture_threshold;
         let tex = &self.texture[y * w..(y + 1) * w];
         for (x, sx) in sum.chunks_exact(dp).enumerate() {
             let lim = (x + 1).min(nd);
-            let (best_d, best) = argmin(sx);
-            let best_d = best_d.min(lim - 1);
-            let mut valid = best_d < lim;
+            let (best_d, best) = k_argmin::<AVX>(&sx[..lim]);
+            let mut valid = true;
             if self.params.uniqueness_percent > 0 {
-                let second = min_outside(sx, best_d, lim);
-                if i32::from(best) * 100 > ratio * i32::from(second) {
+                // best * 100 > ratio * v for some v outside best ± 1, i.e. v < t:
+                let t =
+                    ((i32::from(best) * 100 + ratio - 1) / ratio).min(i32::from(i16::MAX)) as i16;
+                if k_any_below_outside::<AVX>(&sx[..lim], best_d, t) {
                     valid = false;
                 }
             }
@@ -724,43 +769,128 @@ fn hmin(v: &[u8; LANES]) -> u8 {
     m
 }
 
-/// Index and value of the smallest entry (the first one on ties).
+/// Index and value of the smallest entry (the first one on ties): the minimum over
+/// 16-lane chunks, then the first chunk holding it.
 #[inline(always)]
 fn argmin(s: &[i16]) -> (usize, i16) {
-    let mut best = [i16::MAX; CH];
-    let mut arg = [0i16; CH];
-    let (sc, _) = s.as_chunks::<CH>();
+    let (sc, rest) = s.as_chunks::<CH>();
+    let mut acc = [i16::MAX; CH];
+    for ch in sc {
+        min_into(&mut acc, ch);
+    }
+    let m = rest.iter().fold(hmin16(&acc), |a, &v| a.min(v));
     for (j, ch) in sc.iter().enumerate() {
-        for l in 0..CH {
-            let better = ch[l] < best[l];
-            best[l] = if better { ch[l] } else { best[l] };
-            arg[l] = if better { (j * CH + l) as i16 } else { arg[l] };
+        let mask = eq_mask(ch, m);
+        if mask != 0 {
+            return (j * CH + mask.trailing_zeros() as usize, m);
         }
     }
-    let mut bv = best[0];
-    let mut bi = arg[0];
-    for l in 1..CH {
-        if best[l] < bv || (best[l] == bv && arg[l] < bi) {
-            bv = best[l];
-            bi = arg[l];
-        }
-    }
-    (bi as usize, bv)
+    let l = rest.iter().position(|&v| v == m).unwrap_or(0);
+    (sc.len() * CH + l, m)
 }
 
-/// Smallest entry of `s[..lim]` with `|d - best| > 1`.
+/// `b = min(b, s)` lane by lane (a function of two references, so that the compiler
+/// knows they do not alias and vectorises it).
 #[inline(always)]
-fn min_outside(s: &[i16], best: usize, lim: usize) -> i16 {
-    let below = s[..best.saturating_sub(1)]
+fn min_into(b: &mut [i16; CH], s: &[i16; CH]) {
+    for l in 0..CH {
+        b[l] = b[l].min(s[l]);
+    }
+}
+
+/// `acc += (s < t)` lane by lane.
+#[inline(always)]
+fn count_below(acc: &mut [i16; CH], s: &[i16; CH], t: i16) {
+    for l in 0..CH {
+        acc[l] += i16::from(s[l] < t);
+    }
+}
+
+/// Bit `l` set where `s[l] == m`.
+#[inline(always)]
+fn eq_mask(s: &[i16; CH], m: i16) -> u32 {
+    let mut eq = [0u8; CH];
+    for l in 0..CH {
+        eq[l] = u8::from(s[l] == m);
+    }
+    (0..CH).fold(0u32, |a, l| a | (u32::from(eq[l]) << l))
+}
+
+#[inline(always)]
+fn hmin16(v: &[i16; CH]) -> i16 {
+    let mut m = v[0];
+    for &x in &v[1..] {
+        m = m.min(x);
+    }
+    m
+}
+
+/// [`argmin`], with the AVX2 kernel when `AVX` (whole chunks only).
+#[inline(always)]
+fn k_argmin<const AVX: bool>(s: &[i16]) -> (usize, i16) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX && !s.is_empty() && s.len().is_multiple_of(CH) {
+        // SAFETY: `AVX` is true only inside `Ctx::band_avx2`, which runs after
+        // `is_x86_feature_detected!("avx2")`.
+        #[allow(unsafe_code)]
+        return unsafe { crate::sgm_avx2::argmin(s) };
+    }
+    argmin(s)
+}
+
+/// `b = min(b, s)` over whole chunks, with the AVX2 kernel when `AVX`.
+#[inline(always)]
+fn k_min_into<const AVX: bool>(b: &mut [i16], s: &[i16]) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX {
+        // SAFETY: as in `k_argmin`.
+        #[allow(unsafe_code)]
+        unsafe {
+            crate::sgm_avx2::min_into(b, s)
+        };
+        return;
+    }
+    let (bc, _) = b.as_chunks_mut::<CH>();
+    let (sc, _) = s.as_chunks::<CH>();
+    for (b, s) in bc.iter_mut().zip(sc) {
+        min_into(b, s);
+    }
+}
+
+/// [`any_below_outside`], with the AVX2 kernel when `AVX` (whole chunks only).
+#[inline(always)]
+fn k_any_below_outside<const AVX: bool>(s: &[i16], best: usize, t: i16) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if AVX && s.len().is_multiple_of(CH) {
+        // SAFETY: as in `k_argmin`.
+        #[allow(unsafe_code)]
+        let all = unsafe { crate::sgm_avx2::count_below(s, t) };
+        return all > count_near(s, best, t);
+    }
+    any_below_outside(s, best, t)
+}
+
+/// Entries within `best ± 1` below `t`.
+#[inline(always)]
+fn count_near(s: &[i16], best: usize, t: i16) -> u32 {
+    s[best.saturating_sub(1)..(best + 2).min(s.len())]
         .iter()
-        .copied()
-        .min()
-        .unwrap_or(i16::MAX);
-    let above = s
-        .get(best + 2..lim)
-        .and_then(|t| t.iter().copied().min())
-        .unwrap_or(i16::MAX);
-    below.min(above)
+        .map(|&v| u32::from(v < t))
+        .sum()
+}
+
+/// Whether an entry of `s` with `|d - best| > 1` is below `t`: all entries below `t`
+/// counted over 16-lane chunks, minus those within `best ± 1`.
+#[inline(always)]
+fn any_below_outside(s: &[i16], best: usize, t: i16) -> bool {
+    let (sc, rest) = s.as_chunks::<CH>();
+    let mut acc = [0i16; CH];
+    for ch in sc {
+        count_below(&mut acc, ch, t);
+    }
+    let all: u32 = acc.iter().map(|&c| c as u32).sum::<u32>()
+        + rest.iter().map(|&v| u32::from(v < t)).sum::<u32>();
+    all > count_near(s, best, t)
 }
 
 /// Per pixel, the sum over the 9x7 census window (borders clamped) of the horizontal
@@ -769,27 +899,31 @@ fn min_outside(s: &[i16], best: usize, lim: usize) -> i16 {
 fn texture_sums(img: &GrayImage, out: &mut [u16], col: &mut [u16]) {
     let (w, h) = img.dims();
     let data = img.data();
-    // Horizontal 9-sums of the differences per row, then vertical 7-sums.
-    let grad = |x: usize, y: usize| {
-        let row = &data[y * w..(y + 1) * w];
+    // Horizontal 9-sums of the differences per row (running sums over the clamped
+    // row), then vertical 7-sums (running sums over the clamped column).
+    let grad = |row: &[u8], x: usize| {
         u16::from(row[(x + 1).min(w - 1)].abs_diff(row[x.saturating_sub(1)]))
     };
+    let clamp = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
     for y in 0..h {
+        let row = &data[y * w..(y + 1) * w];
         let o = &mut out[y * w..(y + 1) * w];
+        let mut acc: u16 = (-4..=4).map(|i| grad(row, clamp(i, w))).sum();
         for (x, v) in o.iter_mut().enumerate() {
-            *v = (x as i32 - 4..=x as i32 + 4)
-                .map(|xx| grad(xx.clamp(0, w as i32 - 1) as usize, y))
-                .sum();
+            *v = acc;
+            let xi = x as isize;
+            acc = acc + grad(row, clamp(xi + 5, w)) - grad(row, clamp(xi - 4, w));
         }
     }
     for x in 0..w {
         for (y, c) in col.iter_mut().enumerate() {
             *c = out[y * w + x];
         }
+        let mut acc: u16 = (-3..=3).map(|i| col[clamp(i, h)]).sum();
         for y in 0..h {
-            out[y * w + x] = (y as i32 - 3..=y as i32 + 3)
-                .map(|yy| col[yy.clamp(0, h as i32 - 1) as usize])
-                .sum();
+            out[y * w + x] = acc;
+            let yi = y as isize;
+            acc = acc + col[clamp(yi + 4, h)] - col[clamp(yi - 3, h)];
         }
     }
 }

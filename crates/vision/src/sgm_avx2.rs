@@ -1,0 +1,403 @@
+//! AVX2 kernels of the SGM selection, written with `std::arch` intrinsics (the portable
+//! versions in [`crate::sgm`] compute the same integers; a unit test compares the two).
+//! Every function requires AVX2: callers run them only after
+//! `is_x86_feature_detected!("avx2")`.
+
+#![allow(unsafe_code)]
+
+use std::arch::x86_64::*;
+
+/// 16 lanes of `i16` per register.
+const L: usize = 16;
+
+#[inline]
+#[target_feature(enable = "avx2")]
+fn load(s: &[i16]) -> __m256i {
+    let s = &s[..L];
+    // SAFETY: `s` holds 16 readable `i16` (32 bytes); unaligned loads are allowed.
+    unsafe { _mm256_loadu_si256(s.as_ptr().cast()) }
+}
+
+#[inline]
+#[target_feature(enable = "avx2")]
+fn store(d: &mut [i16], v: __m256i) {
+    let d = &mut d[..L];
+    // SAFETY: `d` holds 16 writable `i16` (32 bytes); unaligned stores are allowed.
+    unsafe { _mm256_storeu_si256(d.as_mut_ptr().cast(), v) }
+}
+
+/// `b = min(b, s)` lane by lane; both lengths a multiple of 16 and equal.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn min_into(b: &mut [i16], s: &[i16]) {
+    for (bc, sc) in b.chunks_exact_mut(L).zip(s.chunks_exact(L)) {
+        let v = _mm256_min_epi16(load(bc), load(sc));
+        store(bc, v);
+    }
+}
+
+/// Index and value of the smallest entry of `s` (the first one on ties); the length a
+/// non-zero multiple of 16 and the entries non-negative.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn argmin(s: &[i16]) -> (usize, i16) {
+    let mut acc = _mm256_set1_epi16(i16::MAX);
+    for c in s.chunks_exact(L) {
+        acc = _mm256_min_epi16(acc, load(c));
+    }
+    // Non-negative values: the unsigned minimum of the two halves, then `phminposuw`.
+    let half = _mm_min_epu16(
+        _mm256_castsi256_si128(acc),
+        _mm256_extracti128_si256::<1>(acc),
+    );
+    let m = (_mm_cvtsi128_si32(_mm_minpos_epu16(half)) & 0xffff) as i16;
+    let mv = _mm256_set1_epi16(m);
+    for (j, c) in s.chunks_exact(L).enumerate() {
+        let mask = _mm256_movemask_epi8(_mm256_cmpeq_epi16(load(c), mv)) as u32;
+        if mask != 0 {
+            return (j * L + mask.trailing_zeros() as usize / 2, m);
+        }
+    }
+    (0, m)
+}
+
+/// Number of entries of `s` below `t`; the length a multiple of 16.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn count_below(s: &[i16], t: i16) -> u32 {
+    let tv = _mm256_set1_epi16(t);
+    s.chunks_exact(L)
+        .map(|c| (_mm256_movemask_epi8(_mm256_cmpgt_epi16(tv, load(c))) as u32).count_ones() / 2)
+        .sum()
+}
+
+/// Bytes per `u8` register.
+const B: usize = 32;
+
+#[inline]
+#[target_feature(enable = "avx2")]
+fn load8(s: &[u8]) -> __m256i {
+    let s = &s[..B];
+    // SAFETY: `s` holds 32 readable bytes; unaligned loads are allowed.
+    unsafe { _mm256_loadu_si256(s.as_ptr().cast()) }
+}
+
+#[inline]
+#[target_feature(enable = "avx2")]
+fn store8(d: &mut [u8], v: __m256i) {
+    let d = &mut d[..B];
+    // SAFETY: `d` holds 32 writable bytes; unaligned stores are allowed.
+    unsafe { _mm256_storeu_si256(d.as_mut_ptr().cast(), v) }
+}
+
+/// Smallest of the 32 bytes.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn hmin8(v: __m256i) -> u8 {
+    let x = _mm_min_epu8(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+    let x = _mm_min_epu8(x, _mm_srli_epi16::<8>(x));
+    let x = _mm_and_si128(x, _mm_set1_epi16(0xff));
+    (_mm_cvtsi128_si32(_mm_minpos_epu16(x)) & 0xff) as u8
+}
+
+/// `cur` moved up one byte (`L(d - 1)`), byte 0 from the top byte of `prev`.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn shift_up(cur: __m256i, prev: __m256i) -> __m256i {
+    _mm256_alignr_epi8::<15>(cur, _mm256_permute2x128_si256::<0x21>(prev, cur))
+}
+
+/// `cur` moved down one byte (`L(d + 1)`), byte 31 from byte 0 of `next`.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn shift_down(cur: __m256i, next: __m256i) -> __m256i {
+    _mm256_alignr_epi8::<1>(_mm256_permute2x128_si256::<0x21>(cur, next), cur)
+}
+
+/// The SGM recurrence on 32 disparities (as `sgm::step`): `min(mid, min(lo, hi) + P1,
+/// jump) - prev_min + C`, saturating.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn rec(
+    c: __m256i,
+    lo: __m256i,
+    mid: __m256i,
+    hi: __m256i,
+    p1: __m256i,
+    jump: __m256i,
+    pmin: __m256i,
+) -> __m256i {
+    let side = _mm256_adds_epu8(_mm256_min_epu8(lo, hi), p1);
+    let m = _mm256_min_epu8(_mm256_min_epu8(mid, side), jump);
+    _mm256_adds_epu8(_mm256_sub_epi8(m, pmin), c)
+}
+
+/// Inputs and outputs of [`sweep_row`]: one image row of the four-path sweep (see
+/// `Ctx::sweep_row` in [`crate::sgm`], whose portable code computes the same integers).
+pub(crate) struct Row<'a> {
+    /// Left census of the row (`W`).
+    pub cl: &'a [u64],
+    /// Right census of the row, reversed and padded (`W + D`).
+    pub cr: &'a [u64],
+    /// Scratch: the right census as 8 byte planes (`8 (W + D)`).
+    pub planes: &'a mut [u8],
+    /// Grey levels of the row and of the row the vertical paths come from.
+    pub g: &'a [u8],
+    pub gp: &'a [u8],
+    /// `P2` by intensity difference.
+    pub table: &'a [u8; 256],
+    pub p1: u8,
+    /// Number of disparities (the rest of `D` is padding).
+    pub nd: usize,
+    /// Cost of disparities that look outside the right image.
+    pub outside: u8,
+    /// First row of the sweep, right-to-left order, add into `sum`.
+    pub first: bool,
+    pub reverse: bool,
+    pub add: bool,
+    /// The row's sums (`W D`).
+    pub sum: &'a mut [i16],
+    /// Vertical path, behind diagonal, ahead diagonal: `W (D + 2)` each, and their
+    /// minima (`W`).
+    pub v: [&'a mut [u8]; 3],
+    pub m: [&'a mut [u8]; 3],
+}
+
+/// One row of the four-path sweep with `NC` chunks of 32 disparities (`D = 32 NC`).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
+    let dp = NC * B;
+    let s = dp + 2;
+    let w = a.cl.len();
+    let n = w + dp;
+    for (i, &c) in a.cr[..n].iter().enumerate() {
+        for b in 0..8 {
+            a.planes[b * n + i] = (c >> (8 * b)) as u8;
+        }
+    }
+    let planes: &[u8] = a.planes;
+    let zero = _mm256_setzero_si256();
+    let guard = _mm256_set1_epi8(-1);
+    let p1 = _mm256_set1_epi8(a.p1 as i8);
+    let nib = _mm256_set1_epi8(0x0f);
+    let pop = _mm256_setr_epi8(
+        0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4, 0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3,
+        3, 4,
+    );
+    let outside = _mm256_set1_epi8(a.outside as i8);
+    let iota = _mm256_setr_epi8(
+        0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24,
+        25, 26, 27, 28, 29, 30, 31,
+    );
+    let [v0, v1, v2] = a.v;
+    let [m0, m1, m2] = a.m;
+    let p2_of = |x: u8, y: u8| a.table[usize::from(x.abs_diff(y))];
+    let mut h = [guard; NC];
+    let mut h_min = 0u8;
+    // The behind diagonal's source: the previous row's values at the pixel behind.
+    let mut d1 = [guard; NC];
+    let mut d1_min = 0u8;
+    for i in 0..w {
+        let x = if a.reverse { w - 1 - i } else { i };
+        let base = w - 1 - x;
+        let lim = (x + 1).min(a.nd);
+        // Census costs: per byte plane, XOR with the left byte and nibble popcounts.
+        let mut c = [zero; NC];
+        let al = a.cl[x];
+        for b in 0..8 {
+            let ab = _mm256_set1_epi8((al >> (8 * b)) as u8 as i8);
+            let pl = &planes[b * n + base..b * n + base + dp];
+            for (k, ck) in c.iter_mut().enumerate() {
+                let v = _mm256_xor_si256(load8(&pl[k * B..]), ab);
+                let lo = _mm256_shuffle_epi8(pop, _mm256_and_si256(v, nib));
+                let hi = _mm256_shuffle_epi8(pop, _mm256_and_si256(_mm256_srli_epi16::<4>(v), nib));
+                *ck = _mm256_add_epi8(*ck, _mm256_add_epi8(lo, hi));
+            }
+        }
+        if lim < dp {
+            for (k, ck) in c.iter_mut().enumerate() {
+                let t = lim as i32 - (k * B) as i32;
+                if t <= 0 {
+                    *ck = outside;
+                } else if t < B as i32 {
+                    let mask = _mm256_cmpgt_epi8(iota, _mm256_set1_epi8((t - 1) as i8));
+                    *ck = _mm256_blendv_epi8(*ck, outside, mask);
+                }
+            }
+        }
+        let c_min = hmin8(c.iter().fold(guard, |m, &v| _mm256_min_epu8(m, v)));
+        let gx = a.g[x];
+        let behind = if a.reverse { x + 1 } else { x.wrapping_sub(1) };
+        let ahead = if a.reverse {
+            x.checked_sub(1)
+        } else {
+            (x + 1 < w).then_some(x + 1)
+        };
+        let mut acc = [[zero; 2]; NC];
+        let mut add = |k: usize, v: __m256i| {
+            acc[k][0] =
+                _mm256_add_epi16(acc[k][0], _mm256_cvtepu8_epi16(_mm256_castsi256_si128(v)));
+            acc[k][1] = _mm256_add_epi16(
+                acc[k][1],
+                _mm256_cvtepu8_epi16(_mm256_extracti128_si256::<1>(v)),
+            );
+        };
+        // Horizontal path, in registers.
+        if i == 0 {
+            h = c;
+            h_min = c_min;
+        } else {
+            let pm = _mm256_set1_epi8(h_min as i8);
+            let jump = _mm256_set1_epi8(h_min.saturating_add(p2_of(gx, a.g[behind])) as i8);
+            let old = h;
+            let mut mn = guard;
+            for k in 0..NC {
+                let prev = if k == 0 { guard } else { old[k - 1] };
+                let next = if k + 1 == NC { guard } else { old[k + 1] };
+                let v = rec(
+                    c[k],
+                    shift_up(old[k], prev),
+                    old[k],
+                    shift_down(old[k], next),
+                    p1,
+                    jump,
+                    pm,
+                );
+                h[k] = v;
+                mn = _mm256_min_epu8(mn, v);
+            }
+            h_min = hmin8(mn);
+        }
+        for (k, &v) in h.iter().enumerate() {
+            add(k, v);
+        }
+        // Vertical path, in place in this pixel's slot.
+        let slot = &mut v0[x * s..(x + 1) * s];
+        if a.first {
+            for (k, &ck) in c.iter().enumerate() {
+                store8(&mut slot[1 + k * B..], ck);
+                add(k, ck);
+            }
+            m0[x] = c_min;
+        } else {
+            let pmin = m0[x];
+            let pm = _mm256_set1_epi8(pmin as i8);
+            let jump = _mm256_set1_epi8(pmin.saturating_add(p2_of(gx, a.gp[x])) as i8);
+            let mut lo = load8(&slot[0..]);
+            let mut mn = guard;
+            for (k, &ck) in c.iter().enumerate() {
+                let mid = load8(&slot[1 + k * B..]);
+                let hi = load8(&slot[2 + k * B..]);
+                let next_lo = if k + 1 < NC {
+                    load8(&slot[(k + 1) * B..])
+                } else {
+                    guard
+                };
+                let v = rec(ck, lo, mid, hi, p1, jump, pm);
+                store8(&mut slot[1 + k * B..], v);
+                add(k, v);
+                mn = _mm256_min_epu8(mn, v);
+                lo = next_lo;
+            }
+            m0[x] = hmin8(mn);
+        }
+        // Diagonal from the pixel behind: its source is in `d1`; keep this slot's old
+        // values for the next pixel.
+        let slot = &mut v1[x * s..(x + 1) * s];
+        let mut old = [guard; NC];
+        for (k, o) in old.iter_mut().enumerate() {
+            *o = load8(&slot[1 + k * B..]);
+        }
+        let old_min = m1[x];
+        if a.first || i == 0 {
+            for (k, &ck) in c.iter().enumerate() {
+                store8(&mut slot[1 + k * B..], ck);
+                add(k, ck);
+            }
+            m1[x] = c_min;
+        } else {
+            let pm = _mm256_set1_epi8(d1_min as i8);
+            let jump = _mm256_set1_epi8(d1_min.saturating_add(p2_of(gx, a.gp[behind])) as i8);
+            let mut mn = guard;
+            for k in 0..NC {
+                let prev = if k == 0 { guard } else { d1[k - 1] };
+                let next = if k + 1 == NC { guard } else { d1[k + 1] };
+                let v = rec(
+                    c[k],
+                    shift_up(d1[k], prev),
+                    d1[k],
+                    shift_down(d1[k], next),
+                    p1,
+                    jump,
+                    pm,
+                );
+                store8(&mut slot[1 + k * B..], v);
+                add(k, v);
+                mn = _mm256_min_epu8(mn, v);
+            }
+            m1[x] = hmin8(mn);
+        }
+        d1 = old;
+        d1_min = old_min;
+        // Diagonal from the pixel ahead: its slot still holds the previous row.
+        match ahead {
+            Some(ax) if !a.first => {
+                let (dst, src) = if a.reverse {
+                    let (p, q) = v2.split_at_mut(x * s);
+                    (&mut q[..s], &p[ax * s..(ax + 1) * s])
+                } else {
+                    let (p, q) = v2.split_at_mut(ax * s);
+                    (&mut p[x * s..(x + 1) * s], &q[..s])
+                };
+                let pmin = m2[ax];
+                let pm = _mm256_set1_epi8(pmin as i8);
+                let jump = _mm256_set1_epi8(pmin.saturating_add(p2_of(gx, a.gp[ax])) as i8);
+                let mut mn = guard;
+                for (k, &ck) in c.iter().enumerate() {
+                    let v = rec(
+                        ck,
+                        load8(&src[k * B..]),
+                        load8(&src[1 + k * B..]),
+                        load8(&src[2 + k * B..]),
+                        p1,
+                        jump,
+                        pm,
+                    );
+                    store8(&mut dst[1 + k * B..], v);
+                    add(k, v);
+                    mn = _mm256_min_epu8(mn, v);
+                }
+                m2[x] = hmin8(mn);
+            }
+            _ => {
+                let slot = &mut v2[x * s..(x + 1) * s];
+                for (k, &ck) in c.iter().enumerate() {
+                    store8(&mut slot[1 + k * B..], ck);
+                    add(k, ck);
+                }
+                m2[x] = c_min;
+            }
+        }
+        let out = &mut a.sum[x * dp..(x + 1) * dp];
+        for (k, pair) in acc.iter().enumerate() {
+            for (j, &v) in pair.iter().enumerate() {
+                let o = &mut out[(2 * k + j) * L..];
+                let v = if a.add {
+                    _mm256_add_epi16(load(o), v)
+                } else {
+                    v
+                };
+                store(o, v);
+            }
+        }
+    }
+}
