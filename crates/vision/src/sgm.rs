@@ -217,7 +217,7 @@ struct BandWork {
     right_best: Vec<i16>,
     /// Aggregated volume of the band (eight paths only).
     volume: Vec<i16>,
-    /// The right census row as byte planes (the AVX2 sweep's scratch, `8 (W + D)`).
+    /// The right census row as nibble planes (the AVX2 sweep's scratch, `16 (W + D)`).
     planes: Vec<u8>,
 }
 
@@ -237,7 +237,7 @@ impl BandWork {
             h_cur: vec![GUARD; stride],
             right_best: vec![0; width + dp],
             volume: vec![0; volume_rows * width * dp],
-            planes: vec![0; 8 * (width + dp)],
+            planes: vec![0; 16 * (width + dp)],
         }
     }
 }
@@ -255,6 +255,8 @@ pub struct Sgm {
     /// Per pixel: the texture sum of [`SgmParams::texture_threshold`].
     texture: Vec<u16>,
     texture_col: Vec<u16>,
+    /// [`Ctx::unique_t`] for every possible sum (`0..=8 x 255`).
+    unique_t: Vec<i16>,
     bands: Vec<BandWork>,
     speckle: SpeckleWork,
     /// Whether the AVX2 build of the kernels may run (tests compare it with the baseline).
@@ -293,6 +295,12 @@ impl Sgm {
             census_scratch: vec![0; 8 * width],
             texture: vec![0; width * height],
             texture_col: vec![0; height],
+            unique_t: (0..=8 * i32::from(u8::MAX))
+                .map(|b| {
+                    let ratio = 100 - params.uniqueness_percent as i32;
+                    ((b * 100 + ratio - 1) / ratio).min(i32::from(i16::MAX)) as i16
+                })
+                .collect(),
             bands,
             speckle: SpeckleWork::new(width * height),
             params,
@@ -329,6 +337,7 @@ impl Sgm {
             texture_sums(left, &mut self.texture, &mut self.texture_col);
         }
         let texture = &self.texture;
+        let unique_t = &self.unique_t;
         let nb = self.bands.len();
         let rows_per = h.div_ceil(nb);
         let params = &self.params;
@@ -356,6 +365,7 @@ impl Sgm {
                     grey,
                     p2_table: &p2_table,
                     texture,
+                    unique_t,
                 };
                 ctx.band(work, y0, y1, out_band);
             });
@@ -382,6 +392,9 @@ struct Ctx<'a> {
     grey: &'a [u8],
     p2_table: &'a [u8; 256],
     texture: &'a [u16],
+    /// By best cost `b`: the smallest cost `t` with `(100 - u) t >= 100 b` (a pixel is
+    /// ambiguous if a cost outside `best ± 1` is below it).
+    unique_t: &'a [i16],
     census_r: &'a [u64],
     simd: bool,
 }
@@ -619,11 +632,7 @@ impl Ctx<'_> {
         // The left-right check then asks whether that minimum is attained within
         // `lr_max_diff` of the left winner (the argmin test without storing argmins).
         work.right_best.fill(i16::MAX);
-        for (x, sx) in sum.chunks_exact(dp).enumerate() {
-            let base = w - 1 - x;
-            k_min_into::<AVX>(&mut work.right_best[base..base + dp], sx);
-        }
-        let ratio = 100 - self.params.uniqueness_percent as i32;
+        k_diagonal_minima::<AVX>(sum, w, dp, &mut work.right_best);
         let tex_min = self.params.texture_threshold;
         let tex = &self.texture[y * w..(y + 1) * w];
         for (x, sx) in sum.chunks_exact(dp).enumerate() {
@@ -632,8 +641,7 @@ impl Ctx<'_> {
             let mut valid = true;
             if self.params.uniqueness_percent > 0 {
                 // best * 100 > ratio * v for some v outside best ± 1, i.e. v < t:
-                let t =
-                    ((i32::from(best) * 100 + ratio - 1) / ratio).min(i32::from(i16::MAX)) as i16;
+                let t = self.unique_t[best.max(0) as usize];
                 if k_any_below_outside::<AVX>(&sx[..lim], best_d, t) {
                     valid = false;
                 }
@@ -838,22 +846,32 @@ fn k_argmin<const AVX: bool>(s: &[i16]) -> (usize, i16) {
     argmin(s)
 }
 
-/// `b = min(b, s)` over whole chunks, with the AVX2 kernel when `AVX`.
+/// `rb[w - 1 - x + d] = min(rb[..], S(x, d))` over the row's sums, with the AVX2 kernel
+/// when `AVX` (up to 128 disparities).
 #[inline(always)]
-fn k_min_into<const AVX: bool>(b: &mut [i16], s: &[i16]) {
+fn k_diagonal_minima<const AVX: bool>(sum: &[i16], w: usize, dp: usize, rb: &mut [i16]) {
     #[cfg(target_arch = "x86_64")]
-    if AVX {
+    if AVX && dp <= 8 * CH {
+        use crate::sgm_avx2::diagonal_minima;
         // SAFETY: as in `k_argmin`.
         #[allow(unsafe_code)]
         unsafe {
-            crate::sgm_avx2::min_into(b, s)
+            match dp / CH {
+                2 => diagonal_minima::<2>(sum, rb),
+                4 => diagonal_minima::<4>(sum, rb),
+                6 => diagonal_minima::<6>(sum, rb),
+                _ => diagonal_minima::<8>(sum, rb),
+            }
         };
         return;
     }
-    let (bc, _) = b.as_chunks_mut::<CH>();
-    let (sc, _) = s.as_chunks::<CH>();
-    for (b, s) in bc.iter_mut().zip(sc) {
-        min_into(b, s);
+    for (x, sx) in sum.chunks_exact(dp).enumerate() {
+        let base = w - 1 - x;
+        let (bc, _) = rb[base..base + dp].as_chunks_mut::<CH>();
+        let (sc, _) = sx.as_chunks::<CH>();
+        for (b, s) in bc.iter_mut().zip(sc) {
+            min_into(b, s);
+        }
     }
 }
 

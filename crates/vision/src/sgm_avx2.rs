@@ -26,18 +26,6 @@ fn store(d: &mut [i16], v: __m256i) {
     unsafe { _mm256_storeu_si256(d.as_mut_ptr().cast(), v) }
 }
 
-/// `b = min(b, s)` lane by lane; both lengths a multiple of 16 and equal.
-///
-/// # Safety
-/// The CPU must support AVX2.
-#[target_feature(enable = "avx2")]
-pub(crate) unsafe fn min_into(b: &mut [i16], s: &[i16]) {
-    for (bc, sc) in b.chunks_exact_mut(L).zip(s.chunks_exact(L)) {
-        let v = _mm256_min_epi16(load(bc), load(sc));
-        store(bc, v);
-    }
-}
-
 /// Index and value of the smallest entry of `s` (the first one on ties); the length a
 /// non-zero multiple of 16 and the entries non-negative.
 ///
@@ -138,6 +126,22 @@ fn rec(
     _mm256_adds_epu8(_mm256_sub_epi8(m, pmin), c)
 }
 
+/// `NIBBLE_POPCOUNT[v][i] = popcount(v ^ (i % 16))`: the census cost of a nibble, as
+/// `vpshufb` tables (both 128-bit lanes alike).
+static NIBBLE_POPCOUNT: [[u8; 32]; 16] = {
+    let mut t = [[0u8; 32]; 16];
+    let mut v = 0;
+    while v < 16 {
+        let mut i = 0;
+        while i < 32 {
+            t[v][i] = ((v ^ (i % 16)) as u8).count_ones() as u8;
+            i += 1;
+        }
+        v += 1;
+    }
+    t
+};
+
 /// Inputs and outputs of [`sweep_row`]: one image row of the four-path sweep (see
 /// `Ctx::sweep_row` in [`crate::sgm`], whose portable code computes the same integers).
 pub(crate) struct Row<'a> {
@@ -145,7 +149,7 @@ pub(crate) struct Row<'a> {
     pub cl: &'a [u64],
     /// Right census of the row, reversed and padded (`W + D`).
     pub cr: &'a [u64],
-    /// Scratch: the right census as 8 byte planes (`8 (W + D)`).
+    /// Scratch: the right census as 16 nibble planes (`16 (W + D)`).
     pub planes: &'a mut [u8],
     /// Grey levels of the row and of the row the vertical paths come from.
     pub g: &'a [u8],
@@ -179,20 +183,15 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
     let s = dp + 2;
     let w = a.cl.len();
     let n = w + dp;
-    for (i, &c) in a.cr[..n].iter().enumerate() {
-        for b in 0..8 {
-            a.planes[b * n + i] = (c >> (8 * b)) as u8;
+    for (p, plane) in a.planes.chunks_exact_mut(n).enumerate() {
+        for (o, &c) in plane.iter_mut().zip(&a.cr[..n]) {
+            *o = ((c >> (4 * p)) & 15) as u8;
         }
     }
     let planes: &[u8] = a.planes;
     let zero = _mm256_setzero_si256();
     let guard = _mm256_set1_epi8(-1);
     let p1 = _mm256_set1_epi8(a.p1 as i8);
-    let nib = _mm256_set1_epi8(0x0f);
-    let pop = _mm256_setr_epi8(
-        0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4, 0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3,
-        3, 4,
-    );
     let outside = _mm256_set1_epi8(a.outside as i8);
     let iota = _mm256_setr_epi8(
         0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24,
@@ -210,17 +209,15 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         let x = if a.reverse { w - 1 - i } else { i };
         let base = w - 1 - x;
         let lim = (x + 1).min(a.nd);
-        // Census costs: per byte plane, XOR with the left byte and nibble popcounts.
+        // Census costs: per nibble plane, the table of `popcount(left nibble ^ i)` looked
+        // up by the right nibbles.
         let mut c = [zero; NC];
         let al = a.cl[x];
-        for b in 0..8 {
-            let ab = _mm256_set1_epi8((al >> (8 * b)) as u8 as i8);
-            let pl = &planes[b * n + base..b * n + base + dp];
+        for p in 0..16 {
+            let t = load8(&NIBBLE_POPCOUNT[((al >> (4 * p)) & 15) as usize]);
+            let pl = &planes[p * n + base..p * n + base + dp];
             for (k, ck) in c.iter_mut().enumerate() {
-                let v = _mm256_xor_si256(load8(&pl[k * B..]), ab);
-                let lo = _mm256_shuffle_epi8(pop, _mm256_and_si256(v, nib));
-                let hi = _mm256_shuffle_epi8(pop, _mm256_and_si256(_mm256_srli_epi16::<4>(v), nib));
-                *ck = _mm256_add_epi8(*ck, _mm256_add_epi8(lo, hi));
+                *ck = _mm256_add_epi8(*ck, _mm256_shuffle_epi8(t, load8(&pl[k * B..])));
             }
         }
         if lim < dp {
@@ -399,5 +396,40 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
                 store(o, v);
             }
         }
+    }
+}
+
+/// `rb[W - 1 - x + d] = min(rb[..], S(x, d))` over the row's sums `sum` (`W D`, `D = 16
+/// NC`): the minima along the diagonals, for the left-right check. A register per 16
+/// disparities slides one lane per pixel, so that no load overlaps the previous pixel's
+/// stores (the direct loop stalls on store forwarding); the lane that leaves the window is
+/// final for that chunk and is folded into `rb` with a scalar minimum.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn diagonal_minima<const NC: usize>(sum: &[i16], rb: &mut [i16]) {
+    let dp = NC * L;
+    let w = sum.len() / dp;
+    let max = _mm256_set1_epi16(i16::MAX);
+    let mut win = [max; NC];
+    for (x, sx) in sum.chunks_exact(dp).enumerate() {
+        for (j, wj) in win.iter_mut().enumerate() {
+            if x > 0 {
+                // Lane 15 holds index (W - 1 - (x - 1)) + 16 j + 15.
+                let e = _mm256_extract_epi16::<15>(*wj) as i16;
+                let i = w + L * j + 15 - x;
+                rb[i] = rb[i].min(e);
+                // Lane l moves to l + 1 (the index stays), lane 0 starts at the maximum.
+                *wj = _mm256_alignr_epi8::<14>(*wj, _mm256_permute2x128_si256::<0x21>(max, *wj));
+            }
+            *wj = _mm256_min_epi16(*wj, load(&sx[j * L..]));
+        }
+    }
+    // The windows of the last pixel (x = W - 1): indices 16 j + l.
+    for (j, wj) in win.iter().enumerate() {
+        let o = &mut rb[j * L..];
+        let v = _mm256_min_epi16(load(o), *wj);
+        store(o, v);
     }
 }
