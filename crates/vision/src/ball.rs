@@ -24,7 +24,7 @@
 //! boundary points (floor `min_sigma_px`), and the 3x3 covariance is `J diag(s^2) J^T`
 //! with `J = d(x, y, z) / d(u_l, v_l, u_r, v_r)` ([`triangulation_jacobian`]).
 
-use crate::color::{Blob, Components, HsvRange, segment};
+use crate::color::{Blob, Components, HsvClassifier, HsvRange, segment_roi};
 use crate::depth::StereoGeometry;
 use crate::error::{VisionError, same_size};
 use camera::{GrayImage, RgbImage};
@@ -147,6 +147,8 @@ pub enum Detection {
 pub struct BallDetector {
     params: BallParams,
     mask: GrayImage,
+    /// The colour test of `params.color` as tables.
+    classifier: HsvClassifier,
     comps_l: Components,
     comps_r: Components,
     points: Vec<[f64; 2]>,
@@ -162,6 +164,7 @@ impl BallDetector {
     /// A detector for `width x height` images.
     pub fn new(params: BallParams, width: usize, height: usize) -> Self {
         Self {
+            classifier: HsvClassifier::new(params.color),
             params,
             mask: GrayImage::new(width, height, 0),
             comps_l: Components::new(width, height),
@@ -186,6 +189,7 @@ impl BallDetector {
         same_size("ball image", img.dims(), self.mask.dims())?;
         let Self {
             params,
+            classifier,
             mask,
             comps_l,
             points,
@@ -193,7 +197,9 @@ impl BallDetector {
             circles_l,
             ..
         } = self;
-        candidates(params, img, mask, comps_l, points, inliers, circles_l)?;
+        candidates(
+            params, classifier, img, mask, comps_l, points, inliers, circles_l,
+        )?;
         Ok(&self.circles_l)
     }
 
@@ -211,6 +217,7 @@ impl BallDetector {
         same_size("ball right image", right.dims(), self.mask.dims())?;
         let Self {
             params,
+            classifier,
             mask,
             comps_l,
             comps_r,
@@ -219,8 +226,12 @@ impl BallDetector {
             circles_l,
             circles_r,
         } = self;
-        let nl = candidates(params, left, mask, comps_l, points, inliers, circles_l)?;
-        let nr = candidates(params, right, mask, comps_r, points, inliers, circles_r)?;
+        let nl = candidates(
+            params, classifier, left, mask, comps_l, points, inliers, circles_l,
+        )?;
+        let nr = candidates(
+            params, classifier, right, mask, comps_r, points, inliers, circles_r,
+        )?;
         match (circles_l.is_empty(), circles_r.is_empty()) {
             (true, true) => {
                 return Ok(Detection::NotFound(if nl + nr > 0 {
@@ -294,9 +305,20 @@ impl BallDetector {
     }
 }
 
+/// Step (pixels) of the coarse colour search: the grid finds every blob that contains a
+/// 3x3 square (a disc of radius 2.2 px or more, about the default 12-pixel
+/// [`BallParams::min_area`]).
+const COARSE_STEP: usize = 3;
+
 /// Candidates of one image into `out`; returns how many blobs were seen at all.
+///
+/// Coarse to fine: the colour test on a `COARSE_STEP` grid, then segmentation and
+/// labelling at full resolution only in the box around the grid's hits (grown by two
+/// steps, so the blobs' pixels between and beyond the samples are inside it).
+#[allow(clippy::too_many_arguments)]
 fn candidates(
     params: &BallParams,
+    classifier: &HsvClassifier,
     img: &RgbImage,
     mask: &mut GrayImage,
     comps: &mut Components,
@@ -304,9 +326,29 @@ fn candidates(
     inliers: &mut Vec<[f64; 2]>,
     out: &mut Vec<ImageCircle>,
 ) -> Result<usize, VisionError> {
-    segment(img, &params.color, mask)?;
-    let n = comps.label(mask, params.min_area)?.len();
     out.clear();
+    let (w, h) = img.dims();
+    let px = img.data();
+    let s = COARSE_STEP;
+    let mut hit = [usize::MAX, usize::MAX, 0, 0];
+    for v in (s / 2..h).step_by(s) {
+        for u in (s / 2..w).step_by(s) {
+            if classifier.contains(px[v * w + u]) {
+                hit = [hit[0].min(u), hit[1].min(v), hit[2].max(u), hit[3].max(v)];
+            }
+        }
+    }
+    if hit[0] == usize::MAX {
+        return Ok(0);
+    }
+    let roi = [
+        hit[0].saturating_sub(2 * s),
+        hit[1].saturating_sub(2 * s),
+        (hit[2] + 2 * s + 1).min(w),
+        (hit[3] + 2 * s + 1).min(h),
+    ];
+    segment_roi(img, classifier, roi, mask)?;
+    let n = comps.label_roi(mask, roi, params.min_area)?.len();
     for k in 0..n.min(MAX_CANDIDATES) {
         let blob = comps.blobs()[k];
         if let Some(c) = refit(params, img, comps, blob, points, inliers, None) {

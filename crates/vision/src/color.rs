@@ -104,6 +104,99 @@ pub fn segment(img: &RgbImage, range: &HsvRange, mask: &mut GrayImage) -> Result
     Ok(())
 }
 
+/// [`HsvRange::contains`] with its value and saturation tests as integer tables: the same
+/// answer for every pixel, the hue (floating point) computed only for the pixels that
+/// pass them.
+#[derive(Clone, Debug)]
+pub struct HsvClassifier {
+    range: HsvRange,
+    /// Per `max(R, G, B)`: whether the value test passes, and the smallest
+    /// `max - min` that passes the saturation test (256 = none).
+    delta_min: [u16; 256],
+}
+
+impl HsvClassifier {
+    /// The tables of `range`.
+    pub fn new(range: HsvRange) -> Self {
+        let delta_min = std::array::from_fn(|mx| {
+            let v_ok = (mx as f32) >= range.val_min * 255.0;
+            // The smallest delta in 1..=mx with !(delta < sat_min * mx), as in `contains`.
+            let d = (1..=mx as u16)
+                .find(|&d| f32::from(d) >= range.sat_min * mx as f32)
+                .unwrap_or(256);
+            if v_ok { d } else { 256 }
+        });
+        Self { range, delta_min }
+    }
+
+    /// The range.
+    pub fn range(&self) -> &HsvRange {
+        &self.range
+    }
+
+    /// Whether a pixel is inside (equal to [`HsvRange::contains`]).
+    #[inline]
+    pub fn contains(&self, p: [u8; 3]) -> bool {
+        let mx = p[0].max(p[1]).max(p[2]);
+        let mn = p[0].min(p[1]).min(p[2]);
+        if u16::from(mx - mn) < self.delta_min[usize::from(mx)] {
+            return false;
+        }
+        let (r, g, b) = (i32::from(p[0]), i32::from(p[1]), i32::from(p[2]));
+        let h = hue(r, g, b, i32::from(mx), i32::from(mx - mn));
+        let range = &self.range;
+        if range.hue_min <= range.hue_max {
+            h >= range.hue_min && h <= range.hue_max
+        } else {
+            h >= range.hue_min || h <= range.hue_max
+        }
+    }
+}
+
+/// The mask of an image inside `roi = [u0, v0, u1, v1)` only (the rest of `mask` is left
+/// as it is). The ROI's outermost ring is set to 0 where it is not the image border, so
+/// that components labelled inside the ROI never reach its edge.
+///
+/// # Errors
+/// Size mismatch, or a ROI outside the image.
+pub fn segment_roi(
+    img: &RgbImage,
+    classifier: &HsvClassifier,
+    roi: [usize; 4],
+    mask: &mut GrayImage,
+) -> Result<(), VisionError> {
+    same_size("segment mask", mask.dims(), img.dims())?;
+    let (w, h) = img.dims();
+    let [u0, v0, u1, v1] = check_roi(roi, w, h)?;
+    let px = img.data();
+    let m = mask.data_mut();
+    for v in v0..v1 {
+        let ring_row = (v == v0 && v0 > 0) || (v + 1 == v1 && v1 < h);
+        for u in u0..u1 {
+            let ring = ring_row || (u == u0 && u0 > 0) || (u + 1 == u1 && u1 < w);
+            let k = v * w + u;
+            m[k] = if !ring && classifier.contains(px[k]) {
+                255
+            } else {
+                0
+            };
+        }
+    }
+    Ok(())
+}
+
+fn check_roi(roi: [usize; 4], w: usize, h: usize) -> Result<[usize; 4], VisionError> {
+    let [u0, v0, u1, v1] = roi;
+    if u0 >= u1 || v0 >= v1 || u1 > w || v1 > h {
+        return Err(VisionError::Parameter {
+            name: "region of interest",
+            value: u1.max(v1) as f64,
+            reason: "must be a non-empty box inside the image",
+        });
+    }
+    Ok(roi)
+}
+
 /// Statistics of one connected component.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Blob {
@@ -205,14 +298,30 @@ impl Components {
     /// # Errors
     /// Size mismatch.
     pub fn label(&mut self, mask: &GrayImage, min_area: usize) -> Result<&[Blob], VisionError> {
+        let (w, h) = mask.dims();
+        self.label_roi(mask, [0, 0, w, h], min_area)
+    }
+
+    /// [`Components::label`] inside `roi = [u0, v0, u1, v1)` only: the label image
+    /// outside the ROI is left as it is (stale), components are cut at the ROI's edge.
+    ///
+    /// # Errors
+    /// Size mismatch, or a ROI outside the image.
+    pub fn label_roi(
+        &mut self,
+        mask: &GrayImage,
+        roi: [usize; 4],
+        min_area: usize,
+    ) -> Result<&[Blob], VisionError> {
         same_size("components mask", mask.dims(), self.labels.dims())?;
         let (w, h) = mask.dims();
+        let [x0, y0, x1, y1] = check_roi(roi, w, h)?;
         self.parent.clear();
         self.parent.push(0);
         let m = mask.data();
         let lab = self.labels.data_mut();
-        for y in 0..h {
-            for x in 0..w {
+        for y in y0..y1 {
+            for x in x0..x1 {
                 let k = y * w + x;
                 if m[k] == 0 {
                     lab[k] = 0;
@@ -221,15 +330,15 @@ impl Components {
                 // Already-labelled neighbours: W, NW, N, NE.
                 let mut best = 0u32;
                 let mut nb = [0u32; 4];
-                if x > 0 {
+                if x > x0 {
                     nb[0] = lab[k - 1];
                 }
-                if y > 0 {
+                if y > y0 {
                     nb[2] = lab[k - w];
-                    if x > 0 {
+                    if x > x0 {
                         nb[1] = lab[k - w - 1];
                     }
-                    if x + 1 < w {
+                    if x + 1 < x1 {
                         nb[3] = lab[k - w + 1];
                     }
                 }
@@ -278,8 +387,8 @@ impl Components {
                 ..Acc::default()
             },
         );
-        for y in 0..h {
-            for x in 0..w {
+        for y in y0..y1 {
+            for x in x0..x1 {
                 let k = y * w + x;
                 if lab[k] == 0 {
                     continue;
@@ -328,6 +437,51 @@ impl Components {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The table-driven classifier answers as `HsvRange::contains` on a dense RGB grid,
+    /// for every preset (wrapping and not).
+    #[test]
+    fn classifier_equals_the_range_test() {
+        for name in ["pink", "red", "orange", "yellow", "green", "blue"] {
+            let range = HsvRange::preset(name).unwrap();
+            let c = HsvClassifier::new(range);
+            for r in (0..=255u8).step_by(3) {
+                for g in (0..=255u8).step_by(3) {
+                    for b in 0..=255u8 {
+                        let p = [r, g, b];
+                        assert_eq!(c.contains(p), range.contains(p), "{name} {p:?}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// Labelling inside a ROI gives the blobs of the whole-image labelling that lie inside.
+    #[test]
+    fn roi_labelling_matches_the_full_image_inside() {
+        let (w, h) = (40, 30);
+        let mut mask = GrayImage::new(w, h, 0);
+        for (x, y) in [
+            (5, 5),
+            (6, 5),
+            (6, 6),
+            (20, 12),
+            (21, 13),
+            (22, 14),
+            (35, 25),
+        ] {
+            mask.data_mut()[y * w + x] = 255;
+        }
+        let mut full = Components::new(w, h);
+        let all: Vec<Blob> = full.label(&mask, 1).unwrap().to_vec();
+        let mut part = Components::new(w, h);
+        let inside = part.label_roi(&mask, [2, 2, 30, 20], 1).unwrap();
+        assert_eq!(inside.len(), 2);
+        for b in inside {
+            assert!(all.iter().any(|a| a.area == b.area && a.bbox == b.bbox));
+        }
+        assert!(part.label_roi(&mask, [0, 0, 41, 30], 1).is_err());
+    }
 
     #[test]
     fn hsv_of_primaries_and_pink() {
