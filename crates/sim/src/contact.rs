@@ -59,6 +59,12 @@
 //! then independent of its mass. Static friction is exact (a body under a tangential load
 //! below `μ f_n` settles at a fixed displacement `Δ_t = l f_t / f_n` and does not creep),
 //! which a regularised viscous Coulomb law `f_t = -μ f_n v_t / max(|v_t|, ε)` cannot give.
+//!
+//! For the pairs with a free object the spring's displacement is the integrated slip of
+//! the two material points (`Δ_t += v_t h`) rather than the geometric point's distance
+//! from the anchor: a spinning ball's geometric contact point stays put, so only the
+//! material slip makes the spring and the damper one conservative law plus a dissipation
+//! (see [`ContactLaw::force_limited`], `tests/contact_energy.rs`).
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -337,7 +343,8 @@ pub struct ContactState {
     pub active: bool,
     /// Whether it was sliding (on the friction cone) at the last evaluation.
     pub sliding: bool,
-    /// Stick anchor in the target's frame (m).
+    /// Stick anchor in the target's frame (m); for a pair with a [`PairLimit`] (a free
+    /// object involved) the stick displacement instead (see [`ContactLaw::force_limited`]).
     pub anchor: Vector3<f64>,
     /// Hunt–Crossley dissipation fixed at the onset (s/m).
     pub dissipation: f64,
@@ -378,6 +385,19 @@ impl ContactLaw {
     /// [`ContactLaw::force`] with the damping and the tangential stiffness bounded for a
     /// pair of effective mass `limit.mass` integrated explicitly with the step `limit.step`
     /// (see [`PairLimit`]); `None` is [`ContactLaw::force`].
+    ///
+    /// With a limit (a free object in the pair) the stick spring measures the *material*
+    /// slip: its displacement is the integral of the tangential relative velocity of the
+    /// two bodies' material points at the contact, `Δ_t += v_t h` (kept in the target's
+    /// frame, projected on the tangent plane each step), instead of the geometric contact
+    /// point's distance from an anchor. A ball's geometric contact point does not move
+    /// when the ball spins in place, so with the anchor the spring ignored the spin that
+    /// the damper (on the material velocity) saw: the two forces were not the gradient and
+    /// the dissipation of one potential, and a pinched ball spun up to ~300 rad/s from
+    /// nothing (`tests/gripper_holds_ball.rs`). With the material slip the spring's work is
+    /// exactly `-f_t . v_t h`, rolling without slip leaves it untouched, and the contact
+    /// creates no energy. Robot-ground and robot-static pairs (points of radius 0, whose
+    /// geometric point is material) keep the anchor.
     #[inline]
     #[allow(clippy::too_many_arguments)]
     pub fn force_limited(
@@ -398,7 +418,11 @@ impl ContactLaw {
         let depth_rate = -vn;
         if !state.active {
             state.active = true;
-            state.anchor = target.apply_inv(&pen.point);
+            state.anchor = if limit.is_some() {
+                Vector3::zeros()
+            } else {
+                target.apply_inv(&pen.point)
+            };
             state.dissipation = self.dissipation(e, depth_rate);
         }
         let fe = self.stiffness * pen.depth * pen.depth.sqrt();
@@ -409,10 +433,13 @@ impl ContactLaw {
         };
         state.normal_force = fnorm;
         // Tangential part.
+        let vt = v_rel - n * vn;
+        if let Some(l) = limit {
+            return n * fnorm + self.material_slip_force(state, &n, &vt, target, fnorm, mu, l);
+        }
         let anchor_w = target.apply(&state.anchor);
         let mut disp = pen.point - anchor_w;
         disp -= n * disp.dot(&n);
-        let vt = v_rel - n * vn;
         let kt = (fnorm / self.stick_length).min(k_max);
         let ct = (fnorm * self.tangential_damping).min(c_max);
         let mut ft = -disp * kt - vt * ct;
@@ -431,6 +458,42 @@ impl ContactLaw {
             }
         }
         n * fnorm + ft
+    }
+}
+
+impl ContactLaw {
+    /// The tangential force of a limited pair from the integrated material slip (see
+    /// [`ContactLaw::force_limited`]); `state.anchor` holds the slip in the target's frame.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn material_slip_force(
+        &self,
+        state: &mut ContactState,
+        n: &Vector3<f64>,
+        vt: &Vector3<f64>,
+        target: &Pose,
+        fnorm: f64,
+        mu: f64,
+        l: PairLimit,
+    ) -> Vector3<f64> {
+        let c_max = 0.5 * l.mass / l.step;
+        let k_max = 0.5 * l.mass / (l.step * l.step);
+        let mut disp = target.rot * state.anchor + vt * l.step;
+        disp -= n * disp.dot(n);
+        let kt = (fnorm / self.stick_length).min(k_max);
+        let ct = (fnorm * self.tangential_damping).min(c_max);
+        let mut ft = -disp * kt - vt * ct;
+        let cone = mu * fnorm;
+        let mag = ft.norm();
+        state.sliding = false;
+        if mag > cone {
+            state.sliding = true;
+            ft *= cone / mag;
+            // The spring alone gives the cone force.
+            disp = if kt > 0.0 { -ft / kt } else { Vector3::zeros() };
+        }
+        state.anchor = target.rot.tr_mul(&disp);
+        ft
     }
 }
 

@@ -170,10 +170,20 @@ fn the_closed_gripper_holds_a_light_ball_through_an_arm_swing() {
         "finger torque {}",
         held.finger_torque
     );
-    // Known defect, not asserted: the pinched ball, its top on the wrist box's back edge,
-    // spins at up to ~300 rad/s in the still hand (relative speed of its centre ~4 cm/s):
-    // the stick spring measures the geometric contact point, not the material one, and
-    // the two contacts exchange energy through the spin. It stays in the grasp.
+    // The still hand's ball creates no energy: with the stick spring on the geometric
+    // contact point (not the material one) it spun at ~300 rad/s (0.12 J); with the
+    // material slip (`sim::contact`, measured: 1 rad/s, 2.6 cm/s).
+    let inertia = 0.4 * mass * radius * radius;
+    let kinetic = 0.5 * mass * held.jitter * held.jitter + 0.5 * inertia * held.spin * held.spin;
+    assert!(
+        held.spin < 10.0,
+        "the held ball spins at {} rad/s",
+        held.spin
+    );
+    assert!(
+        kinetic < 1e-4,
+        "the held ball's kinetic energy in the hand is {kinetic} J"
+    );
     assert!(
         dropped.drop > 0.5,
         "the ball should fall from the open hand"
