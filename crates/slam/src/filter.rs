@@ -76,6 +76,10 @@ pub struct SlamParams {
     pub wide_search_after: u32,
     /// Search bound for features lost for a while, pixels.
     pub wide_search_radius: f64,
+    /// At most this many wide searches per frame (each costs up to a
+    /// `(2 wide_search_radius)^2` window of correlations); the others search the usual
+    /// window this frame.
+    pub max_wide_searches: usize,
 }
 
 /// The orientation of an optical frame looking along world +x with world z up
@@ -117,6 +121,7 @@ impl SlamParams {
             ransac_max_hypotheses: 50,
             wide_search_after: 30,
             wide_search_radius: 60.0,
+            max_wide_searches: 2,
         }
     }
 
@@ -225,6 +230,21 @@ pub struct Landmark {
     pub matches: u32,
 }
 
+/// One map feature's part in the last frame ([`Slam::observations`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observation {
+    /// The feature's id ([`Landmark::id`]).
+    pub id: u64,
+    /// The pixel predicted from the state before the update (for a new feature, the pixel
+    /// it was initialised at).
+    pub predicted: Vector2<f64>,
+    /// The matched pixel (sub-pixel), when the feature was searched, matched and kept by
+    /// the outlier rejection; `None` otherwise.
+    pub measured: Option<Vector2<f64>>,
+    /// Whether the feature was initialised in this frame.
+    pub new: bool,
+}
+
 /// What happened in one frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct FrameReport {
@@ -305,6 +325,8 @@ pub struct Slam {
     cells: Vec<u32>,
     next_id: u64,
     frame: u64,
+    /// Features deleted to make room in the last frame.
+    made_room: usize,
 }
 
 fn cholesky_in_place(a: &mut DMatrix<f64>, n: usize) -> bool {
@@ -423,6 +445,7 @@ impl Slam {
             cells: vec![0; cells],
             next_id: 0,
             frame: 0,
+            made_room: 0,
             params,
         })
     }
@@ -495,6 +518,21 @@ impl Slam {
         })
     }
 
+    /// The features searched, matched or initialised in the last [`Slam::step`], in map
+    /// order: what the image measured, for audits against ground truth and for display.
+    pub fn observations(&self) -> impl Iterator<Item = Observation> + '_ {
+        let frame = self.frame;
+        self.features
+            .iter()
+            .filter(move |f| f.selected || f.found || (f.attempts == 0 && f.last_matched == frame))
+            .map(move |f| Observation {
+                id: f.id,
+                predicted: f.h,
+                measured: f.found.then_some(f.z),
+                new: f.attempts == 0 && f.last_matched == frame,
+            })
+    }
+
     fn inverse_depth(&self, o: usize) -> InverseDepth {
         InverseDepth::from_fn(|i, _| self.x[o + i])
     }
@@ -554,6 +592,7 @@ impl Slam {
         report.deleted = self.manage_map();
         if self.velocity().norm() > self.params.min_speed_for_init {
             report.initialised = self.initialise_features(image, report.visible);
+            report.deleted += self.made_room;
         }
         self.symmetrise();
         report.features = self.features.len();
@@ -706,16 +745,17 @@ impl Slam {
         f.hcat = hcat;
     }
 
-    /// Search feature `i`; whether the wide window was used.
-    fn search(&mut self, image: &GrayImage, i: usize) -> bool {
+    /// Search feature `i` (in the wide window if it has been lost for a while and
+    /// `allow_wide`); whether the wide window was used.
+    fn search(&mut self, image: &GrayImage, i: usize, allow_wide: bool) -> bool {
         let half = self.params.patch_half;
         let area = (2 * half + 1) * (2 * half + 1);
         let f = &self.features[i];
         let Some(sinv) = f.s.try_inverse() else {
             return false;
         };
-        let wide =
-            self.frame.saturating_sub(f.last_matched) > u64::from(self.params.wide_search_after);
+        let wide = allow_wide
+            && self.frame.saturating_sub(f.last_matched) > u64::from(self.params.wide_search_after);
         let rmax = if wide {
             self.params
                 .wide_search_radius
@@ -793,7 +833,8 @@ impl Slam {
         for k in 0..take {
             let i = self.order[k].1;
             self.features[i].selected = true;
-            if self.search(image, i) {
+            let allow_wide = report.wide_searches < self.params.max_wide_searches;
+            if self.search(image, i, allow_wide) {
                 report.wide_searches += 1;
             }
         }
@@ -1157,13 +1198,14 @@ impl Slam {
         }
         let ncell = gc * gr;
         let start = (self.frame as usize * 7) % ncell;
+        self.made_room = 0;
         let mut added = 0;
         let mut visible = visible;
         for k in 0..ncell {
-            if added >= self.params.max_new_per_frame
-                || visible >= self.params.target_visible
-                || self.features.len() >= self.params.max_features
-            {
+            if added >= self.params.max_new_per_frame || visible >= self.params.target_visible {
+                break;
+            }
+            if self.features.len() >= self.params.max_features && !self.make_room() {
                 break;
             }
             let cell = (start + k) % ncell;
@@ -1186,6 +1228,28 @@ impl Slam {
             }
         }
         added
+    }
+
+    /// The map is full and the camera sees too few features: delete the feature not
+    /// predicted in the image that was matched the fewest times (the least recently
+    /// matched among equals), so that the view can be mapped. Well-matched features stay
+    /// for loop closure; `false` if every feature is visible.
+    fn make_room(&mut self) -> bool {
+        let victim = self
+            .features
+            .iter()
+            .enumerate()
+            .filter(|(_, f)| !f.visible)
+            .min_by_key(|(_, f)| (f.matches, f.last_matched))
+            .map(|(i, _)| i);
+        let Some(i) = victim else {
+            return false;
+        };
+        let f = self.features.remove(i);
+        self.remove_block(f.offset, f.dim());
+        self.free_slots.push(f.slot);
+        self.made_room += 1;
+        true
     }
 
     fn add_feature(&mut self, image: &GrayImage, u: usize, v: usize) -> bool {

@@ -45,5 +45,5 @@ pub mod quat;
 pub mod vision;
 
 pub use error::SlamError;
-pub use filter::{FrameReport, Landmark, Slam, SlamParams, level_camera_orientation};
+pub use filter::{FrameReport, Landmark, Observation, Slam, SlamParams, level_camera_orientation};
 pub use motion::MotionIncrement;

@@ -30,6 +30,9 @@
 //! - `summary.json`: frames, tracked fraction, resets, the ATE after SE(3) and Sim(3)
 //!   alignment (Horn/Umeyama, `slam::eval`) against the ground truth when there is one,
 //!   and the ATE of the odometry alone;
+//! - `measurements.csv` and the summary's `measurement_audit`, when the dataset also has
+//!   `depth.txt` (see [`crate::slam_audit`]): every match against the projection of the
+//!   feature's true point with the true pose;
 //! - `top_view.svg` (estimate and odometry aligned onto the truth, landmarks),
 //!   `features.svg` (features per frame), `frame_time.svg`, unless `--no-plots`.
 
@@ -43,6 +46,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector4};
 use serde_json::json;
 use slam::{FrameReport, MotionIncrement, Slam, SlamParams, eval};
 
+use crate::slam_audit::Audit;
 use crate::plot::{Panel, Series, line_plot, stacked_plots, xy_plot_equal_aspect};
 use crate::tum::{self, FrameEntry, TimedPose};
 
@@ -107,6 +111,8 @@ struct Dataset {
     camera: PinholeCamera,
     odometry: Option<Vec<TimedPose>>,
     groundtruth: Option<Vec<TimedPose>>,
+    /// `depth.txt` (TUM RGB-D), for the measurement audit only.
+    depth: Option<Vec<FrameEntry>>,
 }
 
 fn read_text(path: &Path) -> Result<String> {
@@ -178,12 +184,22 @@ impl Dataset {
                 first.height()
             );
         }
+        let depth_list = dir.join("depth.txt");
+        let depth = if depth_list.is_file() {
+            Some(tum::parse_frames(
+                &read_text(&depth_list)?,
+                &depth_list.display().to_string(),
+            )?)
+        } else {
+            None
+        };
         Ok(Self {
             dir: dir.to_path_buf(),
             frames,
             camera,
             odometry: read_poses(dir, "odometry.txt")?,
             groundtruth: read_poses(dir, "groundtruth.txt")?,
+            depth,
         })
     }
 
@@ -236,6 +252,7 @@ struct Tracking {
     landmarks: Vec<MapPoint>,
     resets: usize,
     frames_without_odometry: usize,
+    audit: Option<Audit>,
 }
 
 /// One filter of the run (a reset starts a new one) with the world position of its origin.
@@ -328,7 +345,16 @@ fn track(ds: &Dataset, a: &Args) -> Result<Tracking> {
         landmarks: Vec::new(),
         resets: 0,
         frames_without_odometry: 0,
+        audit: match (&ds.depth, &ds.groundtruth) {
+            (Some(d), Some(_)) => Some(Audit::new(
+                ds.camera,
+                seg.slam.params().patch_half,
+                d.clone(),
+            )),
+            _ => None,
+        },
     };
+    let gt_idx = ds.associate(ds.groundtruth.as_deref(), a.max_difference);
     let (mut lost_run, mut has_tracked) = (0usize, false);
     let progress = indicatif::ProgressBar::new(ds.frames.len() as u64);
     progress.set_style(
@@ -369,6 +395,17 @@ fn track(ds: &Dataset, a: &Args) -> Result<Tracking> {
             .step(&img, dt, control.as_ref(), None)
             .with_context(|| format!("frame {k} ({})", tum::image_path(&ds.dir, f).display()))?;
         let ms = t0.elapsed().as_secs_f64() * 1e3;
+        if let (Some(audit), Some(gt)) = (out.audit.as_mut(), ds.groundtruth.as_deref()) {
+            audit.frame(
+                &ds.dir,
+                k,
+                f.time,
+                a.max_difference,
+                seg.index,
+                gt_idx[k].map(|i| &gt[i]),
+                seg.slam.observations(),
+            )?;
+        }
         let lost = report.matched < a.min_matched;
         out.poses.push(seg.pose(f.time));
         out.rows.push(Row {
@@ -709,6 +746,7 @@ pub fn run(mut a: Args) -> Result<()> {
         "min_matched": a.min_matched,
         "max_features": a.max_features,
         "ransac": a.ransac,
+        "measurement_audit": t.audit.as_ref().map(Audit::summary),
     });
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     write(
@@ -720,6 +758,9 @@ pub fn run(mut a: Args) -> Result<()> {
         .as_bytes(),
     )?;
     write(&a.out.join("frames.csv"), frames_csv(&ds, &t).as_bytes())?;
+    if let Some(audit) = &t.audit {
+        write(&a.out.join("measurements.csv"), audit.csv().as_bytes())?;
+    }
     write(
         &a.out.join("landmarks.ply"),
         landmarks_ply(&t.landmarks).as_bytes(),

@@ -7,6 +7,9 @@
 //! from the simulated state. Writes, in `--out`:
 //!
 //! - `rgb/TIME.png` and `rgb.txt`: the frames (timestamps = simulated time, s);
+//! - `depth/TIME.png` and `depth.txt`: the rendered depth along the optical axis, 16-bit
+//!   PNG with 5000 units per metre and 0 for no reading (the TUM RGB-D convention); not
+//!   read by the filter, only by the measurement audit of `walkvision slam`;
 //! - `camera.yaml`: the camera's ROS `camera_info`;
 //! - `groundtruth.txt`: the true pose of the camera's optical frame (simulated state);
 //! - `odometry.txt`: the pose the pattern generator planned for it at the same instants
@@ -20,7 +23,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use camera::formats::encode_png_rgb;
+use camera::formats::{depth_to_u16, encode_png_gray16, encode_png_rgb};
 use model::{Data, Se3};
 use nalgebra::{Rotation3, UnitQuaternion};
 use serde_json::json;
@@ -78,6 +81,7 @@ fn to_pose(time: f64, m: &Se3) -> TimedPose {
 struct Shot {
     time: f64,
     png: Vec<u8>,
+    depth_png: Vec<u8>,
     truth: TimedPose,
     planned: TimedPose,
 }
@@ -183,10 +187,12 @@ pub fn run(a: Args) -> Result<()> {
             renderer.pose(s);
             let truth = to_pose(s.time, &renderer.cameras[cam].pose);
             renderer.render_camera(cam, s.time, &mut frame);
-            match encode_png_rgb(&frame.rgb) {
-                Ok(png) => shots.push(Shot {
+            let depth = encode_png_gray16(&depth_to_u16(&frame.depth, tum::DEPTH_SCALE));
+            match encode_png_rgb(&frame.rgb).and_then(|png| Ok((png, depth?))) {
+                Ok((png, depth_png)) => shots.push(Shot {
                     time: s.time,
                     png,
+                    depth_png,
                     truth,
                     planned: planned_at(s.time, &mut data),
                 }),
@@ -210,8 +216,10 @@ pub fn run(a: Args) -> Result<()> {
     if shots.len() < 2 {
         bail!("the walk lasted less than two frames");
     }
-    std::fs::create_dir_all(a.out.join("rgb"))
-        .with_context(|| format!("creating {}", a.out.join("rgb").display()))?;
+    for sub in ["rgb", "depth"] {
+        std::fs::create_dir_all(a.out.join(sub))
+            .with_context(|| format!("creating {}", a.out.join(sub).display()))?;
+    }
     let mut rgb = format!(
         "# color images: camera '{}' of {} walking {}\n# timestamp filename\n",
         a.camera,
@@ -220,17 +228,24 @@ pub fn run(a: Args) -> Result<()> {
             .as_ref()
             .map_or("10 straight steps".to_string(), |p| p.display().to_string())
     );
+    let mut depth = format!(
+        "# depth maps (along the optical axis, {} units per metre, 0 = none)\n# timestamp filename\n",
+        tum::DEPTH_SCALE
+    );
     for s in &shots {
-        let name = format!("rgb/{:.6}.png", s.time);
-        let p = a.out.join(&name);
-        std::fs::write(&p, &s.png).with_context(|| format!("writing {}", p.display()))?;
-        let _ = writeln!(rgb, "{:.6} {name}", s.time);
+        for (dir, bytes, list) in [("rgb", &s.png, &mut rgb), ("depth", &s.depth_png, &mut depth)] {
+            let name = format!("{dir}/{:.6}.png", s.time);
+            let p = a.out.join(&name);
+            std::fs::write(&p, bytes).with_context(|| format!("writing {}", p.display()))?;
+            let _ = writeln!(list, "{:.6} {name}", s.time);
+        }
     }
     let write = |name: &str, text: String| -> Result<()> {
         let p = a.out.join(name);
         std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
     };
     write("rgb.txt", rgb)?;
+    write("depth.txt", depth)?;
     let info = renderer.cameras[cam].view.camera_info(&a.camera);
     write("camera.yaml", info.to_yaml())?;
     let truth: Vec<TimedPose> = shots.iter().map(|s| s.truth).collect();

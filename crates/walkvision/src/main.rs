@@ -19,6 +19,7 @@ mod cmd_vision;
 mod cmd_walk;
 mod paths;
 mod plot;
+mod slam_audit;
 mod trajectory_csv;
 mod tum;
 

@@ -21,7 +21,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Result, bail};
 use nalgebra::{UnitQuaternion, Vector3};
 
-/// One frame of `rgb.txt`.
+/// Units per metre of the 16-bit depth PNGs (`depth.txt`), the TUM RGB-D convention.
+pub const DEPTH_SCALE: f64 = 5000.0;
+
+/// One frame of `rgb.txt` (or `depth.txt`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameEntry {
     /// Timestamp, s.
