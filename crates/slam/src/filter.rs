@@ -80,6 +80,13 @@ pub struct SlamParams {
     /// `(2 wide_search_radius)^2` window of correlations); the others search the usual
     /// window this frame.
     pub max_wide_searches: usize,
+    /// Warp each stored patch to its predicted appearance before matching (Davison et al.
+    /// 2007): the patch is taken as a small plane facing the camera that first saw it, and
+    /// the affine map of the predicted view (the homography's linearisation at the
+    /// feature) resamples a larger stored window of the first image. Without it, a fixed
+    /// template is correlated with a view that foreshortening and rotation have changed,
+    /// and the peak slides with the texture.
+    pub warp_patches: bool,
 }
 
 /// The orientation of an optical frame looking along world +x with world z up
@@ -122,6 +129,7 @@ impl SlamParams {
             wide_search_after: 30,
             wide_search_radius: 60.0,
             max_wide_searches: 2,
+            warp_patches: true,
         }
     }
 
@@ -287,6 +295,11 @@ struct Feature {
     inlier: bool,
     /// Frame of the last match (or of the initialisation).
     last_matched: u64,
+    /// The pixel, camera position and orientation of the first observation (the warp's
+    /// reference view).
+    first_pixel: Vector2<f64>,
+    first_position: Vector3<f64>,
+    first_orientation: Vector4<f64>,
     h: Vector2<f64>,
     z: Vector2<f64>,
     /// d h / d [r, q, y] (2 x (7 + dim)), zero-padded to 13 columns.
@@ -312,6 +325,11 @@ pub struct Slam {
     p: DMatrix<f64>,
     features: Vec<Feature>,
     patches: Vec<f32>,
+    /// Per slot, the first image's window of half-size `2 patch_half` (raw grey levels),
+    /// resampled by the warp.
+    windows: Vec<f32>,
+    /// The warped zero-mean patch of the feature being searched.
+    warped: Vec<f32>,
     free_slots: Vec<usize>,
     pht: DMatrix<f64>,
     wbuf: DMatrix<f64>,
@@ -433,6 +451,8 @@ impl Slam {
             p,
             features: Vec::with_capacity(params.max_features),
             patches: vec![0.0; area * params.max_features],
+            windows: vec![0.0; (4 * params.patch_half + 1).pow(2) * params.max_features],
+            warped: vec![0.0; area],
             free_slots: (0..params.max_features).rev().collect(),
             pht: DMatrix::zeros(max_dim, rows),
             wbuf: DMatrix::zeros(rows, max_dim),
@@ -711,6 +731,75 @@ impl Slam {
         true
     }
 
+    /// Fill `warped` with feature `i`'s patch as the predicted view should see it and
+    /// return its norm; `None` (use the stored patch) when the feature has no finite point,
+    /// the affine map is degenerate, or the warped patch would need pixels outside the
+    /// stored window (the view changed by more than a factor 2).
+    fn warp(&mut self, i: usize) -> Option<f32> {
+        let cam = self.params.camera;
+        let f = &self.features[i];
+        let o = f.offset;
+        let point = if f.xyz {
+            Vector3::new(self.x[o], self.x[o + 1], self.x[o + 2])
+        } else {
+            let y = self.inverse_depth(o);
+            if !(y[5] > 1e-6) {
+                return None;
+            }
+            feature::inverse_depth_to_point(&y)
+        };
+        let normal = (point - f.first_position).try_normalize(1e-9)?;
+        let r = self.position();
+        let q = self.orientation();
+        let rt = quat::rot(&q).transpose();
+        let r0 = quat::rot(&f.first_orientation);
+        let view = |px: Vector2<f64>| -> Option<Vector2<f64>> {
+            let n = cam.undistort(px)?;
+            let d = r0 * Vector3::new(n.x, n.y, 1.0);
+            let den = normal.dot(&d);
+            if den <= 1e-9 {
+                return None;
+            }
+            let p = f.first_position + d * (normal.dot(&(point - f.first_position)) / den);
+            feature::project(&cam, &(rt * (p - r))).map(|(h, _)| h)
+        };
+        let c = view(f.first_pixel)?;
+        let a0 = view(f.first_pixel + Vector2::new(1.0, 0.0))? - c;
+        let a1 = view(f.first_pixel + Vector2::new(0.0, 1.0))? - c;
+        let b = Matrix2::from_columns(&[a0, a1]).try_inverse()?;
+        let half = self.params.patch_half;
+        let big = 2 * half;
+        let side = 2 * big + 1;
+        let window = &self.windows[f.slot * side * side..(f.slot + 1) * side * side];
+        let lim = (big - 1) as f64;
+        let mut k = 0;
+        let mut sum = 0.0f32;
+        for dy in -(half as i32)..=half as i32 {
+            for dx in -(half as i32)..=half as i32 {
+                let s = b * Vector2::new(f64::from(dx), f64::from(dy));
+                if !(s.x.abs() <= lim && s.y.abs() <= lim) {
+                    return None;
+                }
+                let (x, y) = (s.x + big as f64, s.y + big as f64);
+                let (x0, y0) = (x.floor(), y.floor());
+                let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
+                let j = y0 as usize * side + x0 as usize;
+                let v = (1.0 - fy) * ((1.0 - fx) * window[j] + fx * window[j + 1])
+                    + fy * ((1.0 - fx) * window[j + side] + fx * window[j + side + 1]);
+                self.warped[k] = v;
+                sum += v;
+                k += 1;
+            }
+        }
+        let mean = sum / k as f32;
+        let mut n2 = 0.0f32;
+        for p in self.warped[..k].iter_mut() {
+            *p -= mean;
+            n2 += *p * *p;
+        }
+        Some(n2.sqrt())
+    }
+
     fn predict_feature(&mut self, i: usize) {
         let cam = self.params.camera;
         let (proj, hcat) = match project_feature(&cam, &self.x, &self.features[i]) {
@@ -748,6 +837,11 @@ impl Slam {
     /// Search feature `i` (in the wide window if it has been lost for a while and
     /// `allow_wide`); whether the wide window was used.
     fn search(&mut self, image: &GrayImage, i: usize, allow_wide: bool) -> bool {
+        let warped = if self.params.warp_patches {
+            self.warp(i)
+        } else {
+            None
+        };
         let half = self.params.patch_half;
         let area = (2 * half + 1) * (2 * half + 1);
         let f = &self.features[i];
@@ -771,7 +865,10 @@ impl Slam {
         let u1 = (f.h.x + bx).floor().min(w - 1.0 - m) as usize;
         let v0 = (f.h.y - by).ceil().max(m) as usize;
         let v1 = (f.h.y + by).floor().min(h - 1.0 - m) as usize;
-        let patch = &self.patches[f.slot * area..(f.slot + 1) * area];
+        let (patch, norm) = match warped {
+            Some(norm) => (&self.warped[..], norm),
+            None => (&self.patches[f.slot * area..(f.slot + 1) * area], f.norm),
+        };
         let mut best = (f32::NEG_INFINITY, 0usize, 0usize);
         for v in v0..=v1 {
             for u in u0..=u1 {
@@ -779,7 +876,7 @@ impl Slam {
                 if (d.transpose() * sinv * d)[0] > 9.0 {
                     continue;
                 }
-                let c = vision::zncc(image, u, v, half, patch, f.norm);
+                let c = vision::zncc(image, u, v, half, patch, norm);
                 if c > best.0 {
                     best = (c, u, v);
                 }
@@ -797,7 +894,7 @@ impl Slam {
                     0.0
                 }
             };
-            let zn = |uu: usize, vv: usize| vision::zncc(image, uu, vv, half, patch, f.norm);
+            let zn = |uu: usize, vv: usize| vision::zncc(image, uu, vv, half, patch, norm);
             z.x += sub(zn(u - 1, v), c, zn(u + 1, v));
             z.y += sub(zn(u, v - 1), c, zn(u, v + 1));
         }
@@ -1272,6 +1369,15 @@ impl Slam {
             half,
             &mut self.patches[slot * area..(slot + 1) * area],
         );
+        let big = 2 * half;
+        let side = 2 * big + 1;
+        let window = &mut self.windows[slot * side * side..(slot + 1) * side * side];
+        let (w, h) = image.dims();
+        for (k, out) in window.iter_mut().enumerate() {
+            let x = (u + k % side).saturating_sub(big).min(w - 1);
+            let y = (v + k / side).saturating_sub(big).min(h - 1);
+            *out = image.data()[y * w + x] as f32;
+        }
         let mut jx = SMatrix::<f64, 6, 7>::zeros();
         jx.fixed_view_mut::<6, 3>(0, 0).copy_from(&dr);
         jx.fixed_view_mut::<6, 4>(0, 3).copy_from(&dq);
@@ -1308,6 +1414,9 @@ impl Slam {
             found: false,
             inlier: false,
             last_matched: self.frame,
+            first_pixel: px,
+            first_position: r,
+            first_orientation: q,
             h: px,
             z: px,
             hcat: SMatrix::zeros(),
