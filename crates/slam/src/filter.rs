@@ -87,6 +87,11 @@ pub struct SlamParams {
     /// template is correlated with a view that foreshortening and rotation have changed,
     /// and the peak slides with the texture.
     pub warp_patches: bool,
+    /// A new feature's whole patch must constrain both image directions: the smaller
+    /// eigenvalue of its structure tensor (over the patch) at least this fraction of the
+    /// larger. Patches dominated by one edge (a wall's top against the background, a
+    /// table's rim) slide along it when matched.
+    pub min_patch_isotropy: f32,
 }
 
 /// The orientation of an optical frame looking along world +x with world z up
@@ -130,6 +135,7 @@ impl SlamParams {
             wide_search_radius: 60.0,
             max_wide_searches: 2,
             warp_patches: true,
+            min_patch_isotropy: 0.2,
         }
     }
 
@@ -200,6 +206,13 @@ impl SlamParams {
                 name: "zncc_threshold",
                 value: self.zncc_threshold as f64,
                 reason: "must lie in (0, 1)",
+            });
+        }
+        if !(self.min_patch_isotropy >= 0.0 && self.min_patch_isotropy < 1.0) {
+            return Err(SlamError::Parameter {
+                name: "min_patch_isotropy",
+                value: f64::from(self.min_patch_isotropy),
+                reason: "must lie in [0, 1)",
             });
         }
         let q = self.initial_orientation;
@@ -1316,6 +1329,10 @@ impl Slam {
                 continue;
             };
             if score < self.params.min_corner_score {
+                continue;
+            }
+            let (lo, hi) = vision::structure_eigenvalues(image, u, v, self.params.patch_half);
+            if !(lo >= self.params.min_patch_isotropy * hi) {
                 continue;
             }
             if self.add_feature(image, u, v) {

@@ -7,6 +7,13 @@ use camera::GrayImage;
 /// gradients (grey levels per pixel, so the score is in grey levels squared per pixel^2
 /// summed over the window). The caller keeps the window and its gradients inside the image.
 pub fn shi_tomasi(img: &GrayImage, u: usize, v: usize, half: usize) -> f32 {
+    structure_eigenvalues(img, u, v, half).0
+}
+
+/// The eigenvalues `(smaller, larger)` of the structure tensor at `(u, v)` over a
+/// `(2 half + 1)^2` window (see [`shi_tomasi`]). A patch whose smaller eigenvalue is a
+/// small fraction of the larger is an edge: it locates the image along one direction only.
+pub fn structure_eigenvalues(img: &GrayImage, u: usize, v: usize, half: usize) -> (f32, f32) {
     let w = img.width();
     let d = img.data();
     let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
@@ -22,7 +29,7 @@ pub fn shi_tomasi(img: &GrayImage, u: usize, v: usize, half: usize) -> f32 {
     }
     let m = 0.5 * (a + c);
     let r = (0.25 * (a - c) * (a - c) + b * b).sqrt();
-    m - r
+    (m - r, m + r)
 }
 
 /// The strongest Shi-Tomasi corner in the pixel rectangle `[u0, u1) x [v0, v1)` (clipped so

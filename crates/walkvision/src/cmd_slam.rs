@@ -99,6 +99,12 @@ pub struct Args {
     /// Reject outlier matches with 1-point RANSAC.
     #[arg(long)]
     ransac: bool,
+    /// Smallest ratio of a new patch's structure-tensor eigenvalues (edges are refused).
+    #[arg(long, value_name = "R", default_value_t = 0.2)]
+    min_patch_isotropy: f32,
+    /// Match the stored patches as they are (no warp to the predicted view).
+    #[arg(long)]
+    no_warp: bool,
     /// Do not write plots.
     #[arg(long)]
     no_plots: bool,
@@ -291,6 +297,8 @@ fn new_filter(
     params.initial_orientation = wxyz(rotation);
     params.max_features = a.max_features;
     params.ransac = a.ransac;
+    params.min_patch_isotropy = a.min_patch_isotropy;
+    params.warp_patches = !a.no_warp;
     if !metric {
         params.min_speed_for_init = 0.0;
     }
@@ -345,14 +353,13 @@ fn track(ds: &Dataset, a: &Args) -> Result<Tracking> {
         landmarks: Vec::new(),
         resets: 0,
         frames_without_odometry: 0,
-        audit: match (&ds.depth, &ds.groundtruth) {
-            (Some(d), Some(_)) => Some(Audit::new(
+        audit: ds.groundtruth.as_ref().map(|_| {
+            Audit::new(
                 ds.camera,
                 seg.slam.params().patch_half,
-                d.clone(),
-            )),
-            _ => None,
-        },
+                ds.depth.clone().unwrap_or_default(),
+            )
+        }),
     };
     let gt_idx = ds.associate(ds.groundtruth.as_deref(), a.max_difference);
     let (mut lost_run, mut has_tracked) = (0usize, false);

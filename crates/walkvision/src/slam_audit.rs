@@ -38,6 +38,7 @@ struct Row {
     map: usize,
     id: u64,
     measured: Vector2<f64>,
+    /// The true point's projection (NaN without depth maps).
     truth: Vector2<f64>,
     predicted: Vector2<f64>,
     edge: bool,
@@ -108,7 +109,7 @@ impl Audit {
         };
         let obs: Vec<Observation> = obs.collect();
         let mut depth = None;
-        if obs.iter().any(|o| o.new) {
+        if !self.depth.is_empty() && obs.iter().any(|o| o.new) {
             depth = self.depth_at(dir, time, tol)?;
         }
         for o in &obs {
@@ -120,13 +121,17 @@ impl Audit {
                 self.truth.insert((map, o.id), t);
                 continue;
             }
-            let (Some(z), Some(Some(t))) = (o.measured, self.truth.get(&(map, o.id))) else {
+            let Some(z) = o.measured else {
                 continue;
             };
-            let pc = gt.rotation.inverse() * (t.point - gt.position);
-            let Some(h) = self.camera.project(&pc) else {
-                continue;
-            };
+            let t = self.truth.get(&(map, o.id)).and_then(|t| t.as_ref());
+            let h = t
+                .and_then(|t| {
+                    self.camera
+                        .project(&(gt.rotation.inverse() * (t.point - gt.position)))
+                })
+                .unwrap_or(Vector2::new(f64::NAN, f64::NAN));
+            let edge = t.is_some_and(|t| t.edge);
             self.rows.push(Row {
                 frame,
                 map,
@@ -134,7 +139,7 @@ impl Audit {
                 measured: z,
                 truth: h,
                 predicted: o.predicted,
-                edge: t.edge,
+                edge,
             });
         }
         Ok(())
@@ -206,7 +211,7 @@ impl Audit {
             let e: Vec<Vector2<f64>> = self
                 .rows
                 .iter()
-                .filter(|r| edge.is_none_or(|x| r.edge == x))
+                .filter(|r| r.truth.x.is_finite() && edge.is_none_or(|x| r.edge == x))
                 .map(|r| r.measured - r.truth)
                 .collect();
             if e.is_empty() {
