@@ -46,8 +46,8 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector4};
 use serde_json::json;
 use slam::{FrameReport, MotionIncrement, Slam, SlamParams, eval};
 
-use crate::slam_audit::Audit;
 use crate::plot::{Panel, Series, line_plot, stacked_plots, xy_plot_equal_aspect};
+use crate::slam_audit::Audit;
 use crate::tum::{self, FrameEntry, TimedPose};
 
 /// Subcommands of `walkvision slam`.
@@ -84,8 +84,13 @@ pub struct Args {
     /// Standard deviation of the odometry's translation per frame and axis (m).
     #[arg(long, value_name = "M", default_value_t = 0.002)]
     sigma_odometry_position: f64,
-    /// Standard deviation of the odometry's rotation per frame and axis (rad).
-    #[arg(long, value_name = "RAD", default_value_t = 0.004)]
+    /// Standard deviation of the odometry's rotation per frame and axis (rad). The
+    /// defaults are measured, not tuned: on the recorded circle and out-and-back walks the
+    /// generator's per-frame increments differ from the true ones by at most 0.96 mm and
+    /// 0.76 mrad (std per axis), correlated over a few frames, so that their sum over 100
+    /// frames has a std of at most 20 mm and 13 mrad, i.e. 2 mm and 1.3 mrad per frame as
+    /// a random walk.
+    #[arg(long, value_name = "RAD", default_value_t = 0.0015)]
     sigma_odometry_rotation: f64,
     /// A frame with fewer matched features is lost.
     #[arg(long, value_name = "N", default_value_t = 3)]

@@ -233,7 +233,10 @@ pub fn run(a: Args) -> Result<()> {
         tum::DEPTH_SCALE
     );
     for s in &shots {
-        for (dir, bytes, list) in [("rgb", &s.png, &mut rgb), ("depth", &s.depth_png, &mut depth)] {
+        for (dir, bytes, list) in [
+            ("rgb", &s.png, &mut rgb),
+            ("depth", &s.depth_png, &mut depth),
+        ] {
             let name = format!("{dir}/{:.6}.png", s.time);
             let p = a.out.join(&name);
             std::fs::write(&p, bytes).with_context(|| format!("writing {}", p.display()))?;

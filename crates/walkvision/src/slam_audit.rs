@@ -114,7 +114,9 @@ impl Audit {
         }
         for o in &obs {
             if o.new {
-                let t = depth.as_ref().and_then(|d| self.back_project(d, gt, o.predicted));
+                let t = depth
+                    .as_ref()
+                    .and_then(|d| self.back_project(d, gt, o.predicted));
                 if t.is_none() {
                     self.no_depth += 1;
                 }
