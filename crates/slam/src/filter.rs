@@ -756,7 +756,7 @@ impl Slam {
             Vector3::new(self.x[o], self.x[o + 1], self.x[o + 2])
         } else {
             let y = self.inverse_depth(o);
-            if !(y[5] > 1e-6) {
+            if y[5].is_nan() || y[5] <= 1e-6 {
                 return None;
             }
             feature::inverse_depth_to_point(&y)
@@ -1332,7 +1332,7 @@ impl Slam {
                 continue;
             }
             let (lo, hi) = vision::structure_eigenvalues(image, u, v, self.params.patch_half);
-            if !(lo >= self.params.min_patch_isotropy * hi) {
+            if lo.is_nan() || lo < self.params.min_patch_isotropy * hi {
                 continue;
             }
             if self.add_feature(image, u, v) {
