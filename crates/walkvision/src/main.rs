@@ -20,6 +20,7 @@ mod cmd_walk;
 mod nav_report;
 mod paths;
 mod plot;
+mod slam_audit;
 mod trajectory_csv;
 mod tum;
 
