@@ -20,6 +20,8 @@ pub const SCHEMA_VERSION: u32 = 2;
 
 /// Largest joint array accepted in any message (HRP-2 has 30 actuated joints).
 pub const MAX_JOINTS: usize = 64;
+/// Largest number of free-object poses in a [`RobotState`].
+pub const MAX_OBJECTS: usize = 256;
 
 /// Largest number of footsteps accepted in one [`FootstepRequest`].
 pub const MAX_FOOTSTEPS: usize = 64;
@@ -67,7 +69,8 @@ reuse_clone!(RobotState {
     q,
     v,
     com,
-    fallen
+    fallen,
+    objects
 });
 reuse_clone!(FootstepRequest {
     header,
@@ -313,13 +316,19 @@ pub struct RobotState {
     pub com: [f64; 3],
     /// True once the robot is considered fallen (waist too low or tilted).
     pub fallen: bool,
+    /// Simulation only: the poses of the scene's free objects (`[[object]]`, in the
+    /// scene's order), `[x, y, z, qw, qx, qy, qz]` (centre in the world, orientation
+    /// world <- body), so that a camera renderer draws them where they are. Empty (and
+    /// absent from the JSON) from a real robot.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub objects: Vec<[f64; 7]>,
 }
 
 impl Message for RobotState {
     const SCHEMA: &'static str = "walkvision.RobotState";
     const JSON_SCHEMA: &'static str = json_schema!(
         "walkvision.RobotState",
-        r#""q":{"type":"array","items":{"type":"number"}},"v":{"type":"array","items":{"type":"number"}},"com":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"fallen":{"type":"boolean"}"#,
+        r#""q":{"type":"array","items":{"type":"number"}},"v":{"type":"array","items":{"type":"number"}},"com":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"fallen":{"type":"boolean"},"objects":{"type":"array","items":{"type":"array","items":{"type":"number"},"minItems":7,"maxItems":7}}"#,
         r#""q","v","com","fallen""#
     );
     fn header(&self) -> &Header {
@@ -333,6 +342,8 @@ impl Message for RobotState {
         max_len(topic, "v", self.v.len(), MAX_JOINTS + 6)?;
         finite(topic, "q", &self.q)?;
         finite(topic, "v", &self.v)?;
+        max_len(topic, "objects", self.objects.len(), MAX_OBJECTS)?;
+        finite(topic, "objects", self.objects.as_flattened())?;
         finite(topic, "com", &self.com)
     }
 }

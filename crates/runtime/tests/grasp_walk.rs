@@ -127,7 +127,9 @@ fn run(seed: u64) -> Outcome {
     let frame_period = 1.0 / 30.0;
     let mut next_capture = 0.0;
     // (delivery time, capture time, frame, position, covariance)
-    let mut pending: Option<(f64, f64, u64, Vector3<f64>, nalgebra::Matrix3<f64>)> = None;
+    // A detection in flight: (delivery time, capture time, frame, position, covariance).
+    type Pending = (f64, f64, u64, Vector3<f64>, nalgebra::Matrix3<f64>);
+    let mut pending: Option<Pending> = None;
     let mut released = false;
     let mut out = Outcome {
         phases: vec![(0.0, GraspPhase::Searching)],

@@ -251,3 +251,44 @@ fn llvs_rejects_bad_configurations_with_clear_errors() {
     let e = config_error(&format!("scene = {:?}\n", missing.display().to_string()));
     assert!(e.contains("no_such_scene.toml"), "{e}");
 }
+
+/// A free pink ball thrown across the view is drawn, and detected, where it is at each
+/// capture (the robot state carries the free objects' poses): the 3-D error against its
+/// current pose stays small while it travels 0.4 m sideways and 0.2 m up and down (drawn
+/// at its initial pose, the error would grow to 0.4 m).
+#[test]
+fn llvs_sees_a_moving_ball_where_it_is() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let text = std::fs::read_to_string(EMPTY)
+        .unwrap()
+        .replace("\"../robots/", &format!("\"{root}/robots/"));
+    let scene = format!(
+        "{text}\n[[object]]\nname = \"thrown_ball\"\nshape = {{ type = \"sphere\", radius = 0.1 }}\n\
+         mass = 0.5\nposition = [1.5, -0.2, 0.82]\nvelocity = [0.0, 1.0, 2.0]\n\
+         appearance = {{ color = [1.00, 0.41, 0.71, 1.0], texture = \"plain\", texture_seed = 0 }}\n"
+    );
+    let dir = std::env::temp_dir().join(format!("wv-llvs-moving-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("thrown_ball.toml");
+    std::fs::write(&path, scene).unwrap();
+    let path = path.display().to_string();
+    let cfg = format!("scene = {path:?}\nimage_scale = 0.5\ntruth_sphere = \"thrown_ball\"\n");
+    let mut s = scheduler(&path, &cfg);
+    // 0.4 s of flight: y from -0.2 to 0.2 m, z up to 1.02 m and back to 0.82 m.
+    s.run_until(400_000_000, u64::MAX, |_| {}).unwrap();
+    let summary = s.summary("llvs").unwrap();
+    s.stop().unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    eprintln!("{summary}");
+    assert!(
+        summary["frames_processed"].as_u64().unwrap() >= 12,
+        "{summary}"
+    );
+    let rate = summary["detection_rate"].as_f64().unwrap();
+    assert!(rate >= 0.9, "detection rate {rate}: {summary}");
+    let max = summary["ball_error_m"]["max"].as_f64().unwrap();
+    assert!(
+        max < 0.03,
+        "3-D error against the moving ball {max} m: {summary}"
+    );
+}

@@ -164,3 +164,45 @@ fn test_gait_scenario_steps_do_not_allocate() {
     let n = allocations_after(&sc, 1_500_000_000, 3000);
     assert_eq!(n, 0, "{n} allocations in 3000 steps (3 s of walking)");
 }
+
+static LLVS_ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+/// The low-level vision server's per-frame processing (render the stereo pair and the
+/// wide frame, detect the ball, SGM and the depth summary, images for the log) does not
+/// allocate once every stage has run once.
+#[test]
+fn llvs_frames_do_not_allocate() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    COUNTING.with(|c| c.set(true));
+    let path = PathBuf::from(ROOT).join("scenarios/look_at_ball.toml");
+    let mut sc = Scenario::from_file(&path).unwrap();
+    // Quarter-size images keep the test quick; every stage still runs.
+    sc.components[1].config["image_scale"] = toml::Value::Float(0.25);
+    sc.components[1].config["max_disparity"] = toml::Value::Integer(32);
+    let mut s = InProcess::new(&sc.robot);
+    for (i, e) in sc.components.iter().enumerate() {
+        let task = build_component(&e.kind, sc.component_config(i)).unwrap();
+        if e.kind == "llvs" {
+            s.add(Box::new(Counted {
+                inner: task,
+                allocs: &LLVS_ALLOCS,
+            }))
+            .unwrap();
+        } else {
+            s.add(task).unwrap();
+        }
+    }
+    s.start().unwrap();
+    // Past the first capture, disparity map and image log (all due at t = 0).
+    s.run_until(300_000_000, u64::MAX, |_| {}).unwrap();
+    let before = s.summary("llvs").unwrap();
+    LLVS_ALLOCS.store(0, Ordering::Relaxed);
+    // 0.7 s: 21 captures, 3-4 disparity maps, 7 image logs.
+    s.run_until(1_000_000_000, u64::MAX, |_| {}).unwrap();
+    let after = s.summary("llvs").unwrap();
+    let frames =
+        after["frames_processed"].as_u64().unwrap() - before["frames_processed"].as_u64().unwrap();
+    assert!(frames >= 20, "{frames} frames");
+    let n = LLVS_ALLOCS.load(Ordering::Relaxed);
+    assert_eq!(n, 0, "{n} allocations in {frames} LLVS frames");
+}

@@ -8,7 +8,6 @@ use camera::{CameraInfo, Distortion, Image, PinholeCamera};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use vision::ball::{BallDetector, BallParams};
-use vision::depth::StereoGeometry;
 use vision::filter::{Canny, CannyParams};
 use vision::rectify::RectifyMap;
 use vision::sgm::{Paths, Sgm, SgmParams};
@@ -49,14 +48,7 @@ fn ball(c: &mut Criterion) {
     let rig = Rig::vga();
     let case = ball_case(7, 0, &rig);
     let pair = case.scene.render_pair(&rig);
-    let geom = StereoGeometry {
-        fx: rig.f,
-        fy: rig.f,
-        cx: rig.cx,
-        cy: rig.cy,
-        baseline: rig.baseline,
-        doffs: 0.0,
-    };
+    let geom = rig.geometry();
     let mut det = BallDetector::new(BallParams::default(), rig.width, rig.height);
     c.bench_function("ball/detect_3d_640x480_pair", |b| {
         b.iter(|| {

@@ -7,7 +7,6 @@
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use vision::ball::{BallDetector, BallParams, Detection};
-use vision::depth::StereoGeometry;
 use vision::synthetic::{Rig, ball_case};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -16,14 +15,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = PathBuf::from(args.next().unwrap_or_else(|| "out/ball".into()));
     std::fs::create_dir_all(&out)?;
     let rig = Rig::vga();
-    let geom = StereoGeometry {
-        fx: rig.f,
-        fy: rig.f,
-        cx: rig.cx,
-        cy: rig.cy,
-        baseline: rig.baseline,
-        doffs: 0.0,
-    };
+    let geom = rig.geometry();
     let mut det = BallDetector::new(BallParams::default(), rig.width, rig.height);
     let mut csv = String::from("index,z_true,occluded,found,error_m,sigma_z_m,ex,ey,ez\n");
     let mut rows = Vec::new();

@@ -9,7 +9,6 @@
 use camera::Image;
 use std::time::Instant;
 use vision::ball::{BallDetector, BallParams};
-use vision::depth::StereoGeometry;
 use vision::sgm::{Sgm, SgmParams};
 use vision::synthetic::{Rig, ball_case, textured_scene};
 
@@ -56,14 +55,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let case = ball_case(7, 0, &rig);
     let pair = case.scene.render_pair(&rig);
-    let geom = StereoGeometry {
-        fx: rig.f,
-        fy: rig.f,
-        cx: rig.cx,
-        cy: rig.cy,
-        baseline: rig.baseline,
-        doffs: 0.0,
-    };
+    let geom = rig.geometry();
     let mut det = BallDetector::new(BallParams::default(), rig.width, rig.height);
     let (min, med) = time(n * 10, || {
         std::hint::black_box(

@@ -131,6 +131,18 @@ impl Rig {
             baseline: 0.12,
         }
     }
+
+    /// The rig's rectified stereo geometry (no disparity offset).
+    pub fn geometry(&self) -> crate::depth::StereoGeometry {
+        crate::depth::StereoGeometry {
+            fx: self.f,
+            fy: self.f,
+            cx: self.cx,
+            cy: self.cy,
+            baseline: self.baseline,
+            doffs: 0.0,
+        }
+    }
 }
 
 fn hash(mut x: u32) -> u32 {

@@ -5,14 +5,7 @@ use vision::depth::StereoGeometry;
 use vision::synthetic::{Material, Object, PINK, Rig, Shape, ball_case, textured_scene};
 
 fn geom(rig: &Rig) -> StereoGeometry {
-    StereoGeometry {
-        fx: rig.f,
-        fy: rig.f,
-        cx: rig.cx,
-        cy: rig.cy,
-        baseline: rig.baseline,
-        doffs: 0.0,
-    }
+    rig.geometry()
 }
 
 #[test]

@@ -10,9 +10,11 @@
 //! (`rate_hz` of the node clock, 30 Hz by default) the left and right cameras (and the
 //! wide-angle one when configured) are posed by the forward kinematics of that one `q` and
 //! rendered, so the pair is synchronised. The capture time stamp is the `stamp_ns` of that
-//! state message. Free objects of the scene are drawn at their initial poses (the state
-//! message carries the robot only); static scene objects, the robot's own links and the
-//! pixel noise are as the simulator's renderer draws them.
+//! state message. Free objects of the scene are drawn at the poses that message carries
+//! (`objects`, filled by `sim-robot`), so a ball that rolls or falls is seen where it is;
+//! a state without them (a real robot) leaves them at their initial poses. Static scene
+//! objects, the robot's own links and the pixel noise are as the simulator's renderer
+//! draws them.
 //!
 //! The component ticks at `tick_hz` (1 kHz by default, the robot's rate, so that the
 //! in-process scheduler keeps its 1 ms base step) and captures at the first tick at or
@@ -33,12 +35,13 @@
 //! All buffers (frames, rectified images, detector, SGM workspace, message bodies) are
 //! sized in `new`/`start`; `tick` allocates nothing. The summary reports the frames
 //! processed, the detection rate, the per-frame wall time of rendering and processing
-//! and, with `truth_sphere`, the 3-D error against the scene's sphere of that name.
+//! and, with `truth_sphere`, the 3-D error against the scene's sphere (or free object)
+//! of that name, at its pose of the capture.
 
 use std::time::Instant;
 
 use camera::{GrayImage, Image, RgbImage, StereoCalibration};
-use nalgebra::Vector3;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::Deserialize;
 use sim::render::{Frame, Renderer};
 use sim::{Scene, Simulator};
@@ -115,8 +118,8 @@ pub struct LlvsConfig {
     pub cloud_max_depth: f64,
     /// Rate of the images logged on `image_*` / `calibration_*` (Hz); none = no images.
     pub log_images_hz: Option<f64>,
-    /// Name of the scene's `[[sphere]]` that is the ball, for the 3-D error in the
-    /// summary (evaluation only: the detector never reads it).
+    /// Name of the scene's `[[sphere]]` or free `[[object]]` that is the ball, for the
+    /// 3-D error in the summary (evaluation only: the detector never reads it).
     pub truth_sphere: Option<String>,
 }
 
@@ -142,6 +145,15 @@ impl Default for LlvsConfig {
             truth_sphere: None,
         }
     }
+}
+
+/// Where the ball truly is (evaluation only).
+#[derive(Clone, Copy, Debug)]
+enum Truth {
+    /// A static `[[sphere]]`'s centre.
+    Fixed(Vector3<f64>),
+    /// A free `[[object]]` (index in the scene's objects), at its pose of the capture.
+    Object(usize),
 }
 
 fn cfg_err(what: impl Into<String>, reason: impl std::fmt::Display) -> RuntimeError {
@@ -265,7 +277,7 @@ pub struct Llvs {
     geom: StereoGeometry,
     detector: BallDetector,
     disparity: Option<Disparity>,
-    truth: Option<Vector3<f64>>,
+    truth: Option<Truth>,
     nq: usize,
     // counters and statistics
     frames_processed: u64,
@@ -494,6 +506,14 @@ impl Llvs {
                 .as_mut_slice()
                 .copy_from_slice(&io.inbox.state.msg().q);
         }
+        let objects = &io.inbox.state.msg().objects;
+        if objects.len() == self.sim.objects.len() {
+            for (b, o) in self.sim.objects.iter_mut().zip(objects) {
+                b.position = Vector3::new(o[0], o[1], o[2]);
+                b.orientation =
+                    UnitQuaternion::from_quaternion(Quaternion::new(o[3], o[4], o[5], o[6]));
+            }
+        }
         self.sim.time = capture_ns as f64 * 1e-9;
         // One state for every camera: the pair is synchronised.
         self.renderer.pose(&self.sim);
@@ -539,7 +559,11 @@ impl Llvs {
                 self.found += 1;
                 let p = Vector3::from(b.position);
                 let pw = pose.act_point(&p);
-                if let Some(truth) = self.truth {
+                let truth = self.truth.map(|t| match t {
+                    Truth::Fixed(p) => p,
+                    Truth::Object(i) => self.sim.objects[i].position,
+                });
+                if let Some(truth) = truth {
                     let t_cam = pose.act_inv_point(&truth);
                     self.error_m.add((p - t_cam).norm());
                 }
@@ -640,11 +664,20 @@ impl Component for Llvs {
                     .spheres
                     .iter()
                     .find(|x| &x.name == s)
-                    .map(|x| Vector3::from(x.position))
+                    .map(|x| Truth::Fixed(Vector3::from(x.position)))
+                    .or_else(|| {
+                        scene
+                            .objects
+                            .iter()
+                            .position(|o| &o.name == s)
+                            .map(Truth::Object)
+                    })
                     .ok_or_else(|| {
                         cfg_err(
                             &name,
-                            format!("truth_sphere = {s:?}: no [[sphere]] of that name"),
+                            format!(
+                                "truth_sphere = {s:?}: no [[sphere]] or [[object]] of that name"
+                            ),
                         )
                     })?,
             ),

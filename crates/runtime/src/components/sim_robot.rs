@@ -245,5 +245,10 @@ impl RobotBackend for SimRobot {
             self.fallen = true;
         }
         out.fallen = self.fallen;
+        out.objects.resize(self.sim.objects.len(), [0.0; 7]);
+        for (o, b) in out.objects.iter_mut().zip(&self.sim.objects) {
+            let (p, r) = (b.position, b.orientation);
+            *o = [p.x, p.y, p.z, r.w, r.i, r.j, r.k];
+        }
     }
 }
