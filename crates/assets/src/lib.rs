@@ -77,6 +77,10 @@ static BUILTIN: &[(&str, &str)] = &[
         include_str!("../../../scenarios/look_at_ball.toml"),
     ),
     (
+        "scenarios/navigate.toml",
+        include_str!("../../../scenarios/navigate.toml"),
+    ),
+    (
         "scenarios/step_over_10x10.toml",
         include_str!("../../../scenarios/step_over_10x10.toml"),
     ),

@@ -4,9 +4,9 @@
 //! motion generator on `footsteps`.
 //!
 //! ## Goals
-//! A goal comes on `nav_goal` ([`NavGoal`], a new id is a new goal) or from the
+//! A goal comes on `nav_goal` ([`NavGoal`](crate::msg::NavGoal), a new id is a new goal) or from the
 //! configuration (`goal`, sent to itself at `goal_at_s`). A goal is refused, with the
-//! reason on `nav_status` ([`NavStatus::reason`]) and before any step is sent, when the
+//! reason on `nav_status` ([`NavStatus::reason`](crate::msg::NavStatus::reason)) and before any step is sent, when the
 //! planner finds it inside an (inflated) obstacle, enclosed, or without feasible
 //! footsteps; a non-finite goal never passes the transport's validation.
 //!

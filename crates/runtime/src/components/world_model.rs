@@ -2,7 +2,7 @@
 //! component. It "receives an estimation of the vision system position and an associated
 //! range map" and updates the occupancy map of the `world` crate; after every range map
 //! that changed the 2-D walking map it publishes the changed window of that map on `map`
-//! ([`MapUpdate`]).
+//! ([`MapUpdate`](crate::msg::MapUpdate)).
 //!
 //! ## Range maps and poses
 //! - **Range maps**: the point clouds of the low-level vision server's disparity maps
