@@ -15,7 +15,7 @@ fn component<'a>(s: &'a runtime::scenario::RunSummary, name: &str) -> &'a serde_
 }
 
 #[test]
-#[ignore = "heavy (~600 s wall on the loaded 2-core VM) and not yet passing (seed 1 brushes a box, issue 11): run with `cargo test --workspace --test navigate_scenario -- --ignored`; the 10-seed sweep is tools/navigate_sweep.sh"]
+#[ignore = "heavy (53 s quiet, ~600 s on the loaded 2-core VM) and not yet passing (seed 1 reaches the goal without contact but passes 5.2 mm from a box: the 5 cm clearance of issue 11 is not kept): run with `cargo test --workspace --test navigate_scenario -- --ignored`; the 10-seed sweep is tools/navigate_sweep.sh"]
 fn the_robot_walks_through_a_room_it_does_not_know_to_the_goal() {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/navigate.toml");
     let mut sc = Scenario::from_file(&file).unwrap();
