@@ -21,10 +21,9 @@ pub enum ReferenceFrame {
     World,
 }
 
-/// Rotation about the unit axis `a` by `theta` (Rodrigues).
+/// Rotation about the unit axis `a` by the angle whose `(sin, cos)` is given (Rodrigues).
 #[inline]
-fn axis_rotation(a: &Vector3<f64>, theta: f64) -> Matrix3<f64> {
-    let (s, c) = theta.sin_cos();
+fn axis_rotation(a: &Vector3<f64>, (s, c): (f64, f64)) -> Matrix3<f64> {
     let t = 1.0 - c;
     let (x, y, z) = (a.x, a.y, a.z);
     Matrix3::new(
@@ -63,17 +62,17 @@ fn world_axis(rot: &Matrix3<f64>, axis: &Vector3<f64>) -> Vector3<f64> {
     }
 }
 
-/// `m0 * R(axis, theta)`, with the product written out for the unit axes (most URDF joints):
-/// a rotation about `x`, `y` or `z` mixes only two columns of `m0`.
+/// `m0 * R(axis, theta)` given `(sin theta, cos theta)`, with the product written out for
+/// the unit axes (most URDF joints): a rotation about `x`, `y` or `z` mixes only two columns
+/// of `m0`.
 #[inline(always)]
-fn rotate_about(m0: &Matrix3<f64>, axis: &Vector3<f64>, theta: f64) -> Matrix3<f64> {
-    let (s, c) = theta.sin_cos();
+fn rotate_about(m0: &Matrix3<f64>, axis: &Vector3<f64>, (s, c): (f64, f64)) -> Matrix3<f64> {
     let (c0, c1, c2) = (m0.column(0), m0.column(1), m0.column(2));
     match unit_axis(axis) {
         0 => Matrix3::from_columns(&[c0.into_owned(), c1 * c + c2 * s, c2 * c - c1 * s]),
         1 => Matrix3::from_columns(&[c0 * c - c2 * s, c1.into_owned(), c0 * s + c2 * c]),
         2 => Matrix3::from_columns(&[c0 * c + c1 * s, c1 * c - c0 * s, c2.into_owned()]),
-        _ => m0 * axis_rotation(axis, theta),
+        _ => m0 * axis_rotation(axis, (s, c)),
     }
 }
 
@@ -86,7 +85,9 @@ fn joint_placement(model: &Model, j: usize, q: &DVector<f64>) -> Se3 {
     let iq = model.idx_q[j];
     let m0 = &model.placements[j];
     match model.kinds[j] {
-        JointKind::Revolute { axis } => Se3::new(rotate_about(&m0.rot, &axis, q[iq]), m0.trans),
+        JointKind::Revolute { axis } => {
+            Se3::new(rotate_about(&m0.rot, &axis, q[iq].sin_cos()), m0.trans)
+        }
         JointKind::Prismatic { axis } => Se3::new(m0.rot, m0.trans + m0.rot * (axis * q[iq])),
         JointKind::FreeFlyer => m0.mul(&free_flyer_placement(q, iq)),
         JointKind::Universe => Se3::identity(),
@@ -105,11 +106,12 @@ fn joint_placements(model: &Model, j: usize, q: &DVector<f64>, omp: &Se3) -> (Se
     let m0 = &model.placements[j];
     match model.kinds[j] {
         JointKind::Revolute { axis } => {
-            let theta = q[model.idx_q[j]];
+            // One sine and cosine for both rotations.
+            let sc = q[model.idx_q[j]].sin_cos();
             let identity = m0.rot == Matrix3::identity();
-            let li_rot = rotate_about(&m0.rot, &axis, theta);
+            let li_rot = rotate_about(&m0.rot, &axis, sc);
             let base = if identity { omp.rot } else { omp.rot * m0.rot };
-            let o_rot = rotate_about(&base, &axis, theta);
+            let o_rot = rotate_about(&base, &axis, sc);
             (
                 Se3::new(li_rot, m0.trans),
                 Se3::new(o_rot, omp.rot * m0.trans + omp.trans),

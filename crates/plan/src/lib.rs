@@ -607,20 +607,46 @@ mod tests {
         dist[t.1 * w + t.0]
     }
 
+    /// A seeded 14 x 11 grid of 0.5 m cells, each occupied with probability `occupied`, and
+    /// the planning parameters of the property tests (no inflation, 1 m clearance cost).
+    fn random_grid(seed: u64, occupied: f64) -> (Grid2d, PlanParams) {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
+        let (w, h) = (14usize, 11usize);
+        let cells = (0..w * h)
+            .map(|_| {
+                if rng.random_bool(occupied) {
+                    Occupancy::Occupied
+                } else {
+                    Occupancy::Free
+                }
+            })
+            .collect();
+        let g = Grid2d {
+            x0: 0.0,
+            y0: 0.0,
+            resolution: 0.5,
+            width: w,
+            height: h,
+            cells,
+        };
+        let p = PlanParams {
+            robot_radius: 0.0,
+            clearance: 1.0,
+            clearance_weight: 1.5,
+            unknown: UnknownCells::Blocked,
+        };
+        (g, p)
+    }
+
     proptest::proptest! {
         #[test]
         fn replanning_after_a_change_is_optimal(
             seed in 0u64..1000,
             changes in proptest::collection::vec((0usize..14, 0usize..11, proptest::bool::ANY), 1..25),
         ) {
-            use rand::{Rng, SeedableRng};
-            let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
-            let (w, h) = (14usize, 11usize);
-            let cells = (0..w * h)
-                .map(|_| if rng.random_bool(0.2) { Occupancy::Occupied } else { Occupancy::Free })
-                .collect();
-            let g0 = Grid2d { x0: 0.0, y0: 0.0, resolution: 0.5, width: w, height: h, cells };
-            let p = PlanParams { robot_radius: 0.0, clearance: 1.0, clearance_weight: 1.5, unknown: UnknownCells::Blocked };
+            let (g0, p) = random_grid(seed, 0.2);
+            let (w, h) = (g0.width, g0.height);
             let mut m = CostMap::new(&g0, &p).unwrap();
             let mut planner = Planner::new();
             let (s, t) = ((0usize, 0usize), (w - 1, h - 1));
@@ -653,14 +679,8 @@ mod tests {
     proptest::proptest! {
         #[test]
         fn a_star_cost_equals_dijkstra(seed in 0u64..1000) {
-            use rand::{Rng, SeedableRng};
-            let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
-            let (w, h) = (14usize, 11usize);
-            let cells = (0..w * h)
-                .map(|_| if rng.random_bool(0.25) { Occupancy::Occupied } else { Occupancy::Free })
-                .collect();
-            let g = Grid2d { x0: 0.0, y0: 0.0, resolution: 0.5, width: w, height: h, cells };
-            let p = PlanParams { robot_radius: 0.0, clearance: 1.0, clearance_weight: 1.5, unknown: UnknownCells::Blocked };
+            let (g, p) = random_grid(seed, 0.25);
+            let (w, h) = (g.width, g.height);
             let m = CostMap::new(&g, &p).unwrap();
             let free: Vec<usize> = (0..w * h).filter(|&c| !m.cost()[c].is_infinite()).collect();
             proptest::prop_assume!(free.len() >= 2);

@@ -320,14 +320,7 @@ pub fn xy_plot_equal_aspect_sized(
     series: &[Series],
     polygons: &[Polygon],
 ) -> Result<()> {
-    let fig = Figure::TopView {
-        title,
-        axes: ("x [m]", "y [m]"),
-        cells: &[],
-        series,
-        polygons,
-    };
-    render(path, size, &fig)
+    xy_plot_with_cells(path, size, title, &[], series, polygons)
 }
 
 /// [`xy_plot_equal_aspect_sized`] with filled `cells` layers (in order) under everything
