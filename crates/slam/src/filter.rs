@@ -92,7 +92,24 @@ pub struct SlamParams {
     /// larger. Patches dominated by one edge (a wall's top against the background, a
     /// table's rim) slide along it when matched.
     pub min_patch_isotropy: f32,
+    /// The innovation-sequence test against features on occlusion boundaries: over the
+    /// last this many matches of a feature (at most [`INNOVATION_WINDOW_MAX`]; 0 turns the
+    /// test off), the whitened innovations `L^-1 (z - h)` (`S = L L^T`, before the update)
+    /// of a fixed scene point are independent standard normal, so their mean times
+    /// `sqrt(window)` is standard normal in 2-D. A corner formed by a foreground edge and
+    /// the background behind it is no fixed point: it slides as the view changes, and the
+    /// filter, which takes it for one, lags behind it, so that its innovations keep one
+    /// direction. Only image measurements enter the test.
+    pub innovation_window: usize,
+    /// A feature whose `window |mean whitened innovation|^2` exceeds this (chi-square, 2
+    /// degrees of freedom; 13.8 is the 99.9 % quantile) is retired: the match is not used
+    /// and the feature is deleted.
+    pub innovation_bias_chi2: f64,
 }
+
+/// The largest [`SlamParams::innovation_window`] (the per-feature ring of innovations is
+/// stored inline).
+pub const INNOVATION_WINDOW_MAX: usize = 32;
 
 /// The orientation of an optical frame looking along world +x with world z up
 /// (optical x = world -y, optical y = world -z, optical z = world x).
@@ -136,6 +153,8 @@ impl SlamParams {
             max_wide_searches: 2,
             warp_patches: true,
             min_patch_isotropy: 0.2,
+            innovation_window: 10,
+            innovation_bias_chi2: 13.8,
         }
     }
 
@@ -159,6 +178,7 @@ impl SlamParams {
             ("wide_search_radius", self.wide_search_radius),
             ("ransac_threshold", self.ransac_threshold),
             ("sigma_gyro", self.sigma_gyro),
+            ("innovation_bias_chi2", self.innovation_bias_chi2),
             ("sigma_initial_velocity", self.sigma_initial_velocity),
             (
                 "sigma_initial_angular_velocity",
@@ -213,6 +233,13 @@ impl SlamParams {
                 name: "min_patch_isotropy",
                 value: f64::from(self.min_patch_isotropy),
                 reason: "must lie in [0, 1)",
+            });
+        }
+        if self.innovation_window > INNOVATION_WINDOW_MAX {
+            return Err(SlamError::Parameter {
+                name: "innovation_window",
+                value: self.innovation_window as f64,
+                reason: "must be at most INNOVATION_WINDOW_MAX (32)",
             });
         }
         let q = self.initial_orientation;
@@ -283,8 +310,11 @@ pub struct FrameReport {
     pub initialised: usize,
     /// Features converted from inverse depth to XYZ.
     pub converted: usize,
-    /// Features deleted by map management.
+    /// Features deleted by map management (including the retired ones).
     pub deleted: usize,
+    /// Features retired by the innovation-sequence test
+    /// ([`SlamParams::innovation_window`]).
+    pub retired: usize,
     /// Features in the map after the frame.
     pub features: usize,
     /// Whether the innovation covariance failed to factorise (update skipped).
@@ -315,6 +345,12 @@ struct Feature {
     first_orientation: Vector4<f64>,
     h: Vector2<f64>,
     z: Vector2<f64>,
+    /// The last whitened innovations (a ring), how many are stored and the next slot.
+    innovations: [Vector2<f64>; INNOVATION_WINDOW_MAX],
+    innovation_count: usize,
+    innovation_next: usize,
+    /// Failed the innovation-sequence test: deleted by map management.
+    retire: bool,
     /// d h / d [r, q, y] (2 x (7 + dim)), zero-padded to 13 columns.
     hcat: SMatrix<f64, 2, 13>,
     s: Matrix2<f64>,
@@ -358,6 +394,8 @@ pub struct Slam {
     frame: u64,
     /// Features deleted to make room in the last frame.
     made_room: usize,
+    /// Ids of the features retired in the last frame.
+    retired: Vec<u64>,
 }
 
 fn cholesky_in_place(a: &mut DMatrix<f64>, n: usize) -> bool {
@@ -479,6 +517,7 @@ impl Slam {
             next_id: 0,
             frame: 0,
             made_room: 0,
+            retired: Vec::with_capacity(params.max_features),
             params,
         })
     }
@@ -949,6 +988,7 @@ impl Slam {
             }
         }
         report.searched = take;
+        report.retired = self.innovation_test();
         let found = self.features.iter().filter(|f| f.found).count();
         if !(self.params.ransac && found >= 3) {
             report.matched = self.batch_update(report);
@@ -983,6 +1023,49 @@ impl Slam {
         if rescued > 0 {
             report.matched += self.batch_update(report);
         }
+    }
+
+    /// The innovation-sequence test ([`SlamParams::innovation_window`]) on this frame's
+    /// matches: each match's whitened innovation joins its feature's ring; a feature whose
+    /// full window is biased is flagged `retire` and its match dropped. The number retired.
+    fn innovation_test(&mut self) -> usize {
+        let window = self.params.innovation_window;
+        if window == 0 {
+            return 0;
+        }
+        let mut retired = 0;
+        for f in self.features.iter_mut().filter(|f| f.found) {
+            let nu = f.z - f.h;
+            let a = f.s[(0, 0)].sqrt();
+            let b = f.s[(1, 0)] / a;
+            let c = (f.s[(1, 1)] - b * b).sqrt();
+            let w0 = nu.x / a;
+            let w = Vector2::new(w0, (nu.y - b * w0) / c);
+            if !w.iter().all(|x| x.is_finite()) {
+                continue;
+            }
+            f.innovations[f.innovation_next] = w;
+            f.innovation_next = (f.innovation_next + 1) % window;
+            f.innovation_count = (f.innovation_count + 1).min(window);
+            if f.innovation_count < window {
+                continue;
+            }
+            let sum: Vector2<f64> = f.innovations[..window].iter().sum();
+            if sum.norm_squared() / window as f64 > self.params.innovation_bias_chi2 {
+                f.retire = true;
+                f.found = false;
+                f.inlier = false;
+                f.matches -= 1;
+                retired += 1;
+            }
+        }
+        retired
+    }
+
+    /// Ids of the features retired by the innovation-sequence test in the last
+    /// [`Slam::step`] (deleted from the map).
+    pub fn retired(&self) -> &[u64] {
+        &self.retired
     }
 
     /// A xorshift64* draw (the filter's own seeded generator: runs are reproducible).
@@ -1277,11 +1360,17 @@ impl Slam {
     }
 
     fn manage_map(&mut self) -> usize {
+        self.retired.clear();
         let mut deleted = 0;
         let mut i = 0;
         while i < self.features.len() {
             let f = &self.features[i];
-            if f.attempts >= self.params.delete_after_attempts && 2 * f.matches < f.attempts {
+            if f.retire
+                || (f.attempts >= self.params.delete_after_attempts && 2 * f.matches < f.attempts)
+            {
+                if f.retire {
+                    self.retired.push(f.id);
+                }
                 let (o, d, slot) = (f.offset, f.dim(), f.slot);
                 self.features.remove(i);
                 self.remove_block(o, d);
@@ -1436,6 +1525,10 @@ impl Slam {
             first_orientation: q,
             h: px,
             z: px,
+            innovations: [Vector2::zeros(); INNOVATION_WINDOW_MAX],
+            innovation_count: 0,
+            innovation_next: 0,
+            retire: false,
             hcat: SMatrix::zeros(),
             s: Matrix2::identity(),
         });

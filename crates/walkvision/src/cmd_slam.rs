@@ -107,6 +107,13 @@ pub struct Args {
     /// Smallest ratio of a new patch's structure-tensor eigenvalues (edges are refused).
     #[arg(long, value_name = "R", default_value_t = 0.2)]
     min_patch_isotropy: f32,
+    /// Innovation-sequence test: retire a feature whose last N whitened innovations are
+    /// biased (0: off).
+    #[arg(long, value_name = "N", default_value_t = 10)]
+    innovation_window: usize,
+    /// Chi-square (2 dof) threshold of that test (13.8: 99.9 %).
+    #[arg(long, value_name = "X", default_value_t = 13.8)]
+    innovation_bias_chi2: f64,
     /// Match the stored patches as they are (no warp to the predicted view).
     #[arg(long)]
     no_warp: bool,
@@ -304,6 +311,8 @@ fn new_filter(
     params.ransac = a.ransac;
     params.min_patch_isotropy = a.min_patch_isotropy;
     params.warp_patches = !a.no_warp;
+    params.innovation_window = a.innovation_window;
+    params.innovation_bias_chi2 = a.innovation_bias_chi2;
     if !metric {
         params.min_speed_for_init = 0.0;
     }
@@ -417,6 +426,7 @@ fn track(ds: &Dataset, a: &Args) -> Result<Tracking> {
                 gt_idx[k].map(|i| &gt[i]),
                 seg.slam.observations(),
             )?;
+            audit.retired(seg.index, seg.slam.retired());
         }
         let lost = report.matched < a.min_matched;
         out.poses.push(seg.pose(f.time));
@@ -500,13 +510,13 @@ fn write(path: &Path, bytes: &[u8]) -> Result<()> {
 fn frames_csv(ds: &Dataset, t: &Tracking) -> String {
     let mut s = String::from(
         "frame,timestamp,time_ms,visible,searched,matched,initialised,converted,deleted,\
-         features,odometry,blank,update_failed,lost\n",
+         retired,features,odometry,blank,update_failed,lost\n",
     );
     for (k, (f, r)) in ds.frames.iter().zip(&t.rows).enumerate() {
         let p = &r.report;
         let _ = writeln!(
             s,
-            "{k},{:.6},{:.4},{},{},{},{},{},{},{},{},{},{},{}",
+            "{k},{:.6},{:.4},{},{},{},{},{},{},{},{},{},{},{},{}",
             f.time,
             r.ms,
             p.visible,
@@ -515,6 +525,7 @@ fn frames_csv(ds: &Dataset, t: &Tracking) -> String {
             p.initialised,
             p.converted,
             p.deleted,
+            p.retired,
             p.features,
             u8::from(r.odometry),
             u8::from(r.blank),

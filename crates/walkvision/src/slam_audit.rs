@@ -52,6 +52,8 @@ pub struct Audit {
     truth: HashMap<(usize, u64), Option<Truth>>,
     rows: Vec<Row>,
     no_depth: usize,
+    /// Features retired by the filter's innovation-sequence test.
+    retired: Vec<(usize, u64)>,
 }
 
 impl Audit {
@@ -64,6 +66,7 @@ impl Audit {
             truth: HashMap::new(),
             rows: Vec::new(),
             no_depth: 0,
+            retired: Vec::new(),
         }
     }
 
@@ -145,6 +148,11 @@ impl Audit {
             });
         }
         Ok(())
+    }
+
+    /// Record the features of map `map` that the filter retired (`Slam::retired`).
+    pub fn retired(&mut self, map: usize, ids: &[u64]) {
+        self.retired.extend(ids.iter().map(|&id| (map, id)));
     }
 
     fn back_project(
@@ -240,9 +248,20 @@ impl Audit {
             .values()
             .filter(|t| t.as_ref().is_some_and(|t| t.edge))
             .count();
+        let retired_edge = self
+            .retired
+            .iter()
+            .filter(|k| {
+                self.truth
+                    .get(k)
+                    .is_some_and(|t| t.as_ref().is_some_and(|t| t.edge))
+            })
+            .count();
         json!({
             "features": features,
             "features_on_occlusion_edges": edge,
+            "retired": self.retired.len(),
+            "retired_on_occlusion_edges": retired_edge,
             "features_without_depth": self.no_depth,
             "all": stats(None),
             "off_edges": stats(Some(false)),
