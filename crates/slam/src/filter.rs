@@ -50,7 +50,8 @@ pub struct SlamParams {
     /// After this many measurement attempts, a feature matched in fewer than half of them is
     /// deleted.
     pub delete_after_attempts: u32,
-    /// Features are initialised only while the estimated camera speed exceeds this, m/s.
+    /// Features are initialised only while the estimated camera speed is at least this,
+    /// m/s (0: from the first frame, static or not).
     pub min_speed_for_init: f64,
     /// The active search is bounded to this many pixels from the prediction.
     pub max_search_radius: f64,
@@ -662,7 +663,7 @@ impl Slam {
         self.normalise_quaternion();
         report.converted = self.convert_features();
         report.deleted = self.manage_map();
-        if self.velocity().norm() > self.params.min_speed_for_init {
+        if self.velocity().norm() >= self.params.min_speed_for_init {
             report.initialised = self.initialise_features(image, report.visible);
             report.deleted += self.made_room;
         }

@@ -114,6 +114,12 @@ pub struct Args {
     /// Chi-square (2 dof) threshold of that test (13.8: 99.9 %).
     #[arg(long, value_name = "X", default_value_t = 13.8)]
     innovation_bias_chi2: f64,
+    /// Initialise features whatever the estimated speed (Davison's MonoSLAM without a
+    /// motion input: with `--no-odometry` on a walk that starts standing, the velocity
+    /// estimate stays 0 and no feature is ever initialised otherwise; the scale is then the
+    /// prior inverse depth's, compare the Sim(3) ATE).
+    #[arg(long)]
+    init_static: bool,
     /// Match the stored patches as they are (no warp to the predicted view).
     #[arg(long)]
     no_warp: bool,
@@ -313,7 +319,7 @@ fn new_filter(
     params.warp_patches = !a.no_warp;
     params.innovation_window = a.innovation_window;
     params.innovation_bias_chi2 = a.innovation_bias_chi2;
-    if !metric {
+    if !metric || a.init_static {
         params.min_speed_for_init = 0.0;
     }
     Slam::new(params).context("building the filter")
