@@ -101,9 +101,11 @@ pub struct Args {
     /// Capacity of the map (the filter's covariance is sized for it).
     #[arg(long, value_name = "N", default_value_t = 100)]
     max_features: usize,
-    /// Reject outlier matches with 1-point RANSAC.
+    /// Do not reject outlier matches with 1-point RANSAC (on by default: on the recorded
+    /// circle it takes the ATE from 24.2 to 17.3 mm, on the synthesised walk of the CLI
+    /// test from 8.6 to 8.0 mm, and leaves the out-and-back's at 35.7 mm).
     #[arg(long)]
-    ransac: bool,
+    no_ransac: bool,
     /// Smallest ratio of a new patch's structure-tensor eigenvalues (edges are refused).
     #[arg(long, value_name = "R", default_value_t = 0.2)]
     min_patch_isotropy: f32,
@@ -314,7 +316,7 @@ fn new_filter(
     let mut params = SlamParams::new(ds.camera);
     params.initial_orientation = wxyz(rotation);
     params.max_features = a.max_features;
-    params.ransac = a.ransac;
+    params.ransac = !a.no_ransac;
     params.min_patch_isotropy = a.min_patch_isotropy;
     params.warp_patches = !a.no_warp;
     params.innovation_window = a.innovation_window;
@@ -516,7 +518,7 @@ fn write(path: &Path, bytes: &[u8]) -> Result<()> {
 fn frames_csv(ds: &Dataset, t: &Tracking) -> String {
     let mut s = String::from(
         "frame,timestamp,time_ms,visible,searched,matched,initialised,converted,deleted,\
-         retired,features,odometry,blank,update_failed,lost\n",
+         features,odometry,blank,update_failed,lost,retired\n",
     );
     for (k, (f, r)) in ds.frames.iter().zip(&t.rows).enumerate() {
         let p = &r.report;
@@ -531,12 +533,12 @@ fn frames_csv(ds: &Dataset, t: &Tracking) -> String {
             p.initialised,
             p.converted,
             p.deleted,
-            p.retired,
             p.features,
             u8::from(r.odometry),
             u8::from(r.blank),
             u8::from(p.update_failed),
-            u8::from(r.lost)
+            u8::from(r.lost),
+            p.retired
         );
     }
     s
@@ -774,7 +776,7 @@ pub fn run(mut a: Args) -> Result<()> {
         "groundtruth_frames": gt_idx.iter().flatten().count(),
         "min_matched": a.min_matched,
         "max_features": a.max_features,
-        "ransac": a.ransac,
+        "ransac": !a.no_ransac,
         "measurement_audit": t.audit.as_ref().map(Audit::summary),
     });
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
