@@ -9,19 +9,6 @@ mod common;
 use common::*;
 use slam::{Slam, SlamParams, quat};
 
-/// Shift the content of a rectangle `shift` pixels to the right (steady drift).
-fn drift(img: &mut camera::GrayImage, shift: usize) {
-    let w = img.width();
-    let (u0, u1, v0, v1): (usize, usize, usize, usize) = (170, 310, 10, 130);
-    let src = img.clone();
-    for v in v0..v1 {
-        for u in u0..u1 {
-            let su = u.saturating_sub(shift).max(u0 - 60);
-            img.data_mut()[v * w + u] = src.data()[v * w + su];
-        }
-    }
-}
-
 fn run_with(
     window: usize,
     images: &[camera::GrayImage],
@@ -53,7 +40,7 @@ fn drifting_matches_are_retired() {
     let mut images = clean.clone();
     for (k, img) in images.iter_mut().enumerate().skip(20) {
         // 0.5 px per frame: inside the search window, never a jump.
-        drift(img, (k - 20) / 2);
+        shift_region(img, (k - 20) / 2);
     }
     let inc = increments(&poses, 0.001, 0.002, 0.0005, 7);
     let gt: Vec<_> = poses.iter().map(|p| p.pos - poses[0].pos).collect();

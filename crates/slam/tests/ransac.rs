@@ -7,20 +7,6 @@ mod common;
 use common::*;
 use slam::{Slam, SlamParams, quat};
 
-/// Slide the content of a rectangle `shift` pixels to the right (a distractor moving in
-/// the image).
-fn slide(img: &mut camera::GrayImage, shift: usize) {
-    let w = img.width();
-    let (u0, u1, v0, v1): (usize, usize, usize, usize) = (170, 310, 10, 130);
-    let src = img.clone();
-    for v in v0..v1 {
-        for u in u0..u1 {
-            let su = u.saturating_sub(shift).max(u0 - 60);
-            img.data_mut()[v * w + u] = src.data()[v * w + su];
-        }
-    }
-}
-
 fn run_with(
     ransac: bool,
     images: &[camera::GrayImage],
@@ -50,7 +36,7 @@ fn outlier_matches_are_rejected() {
     let poses = walk(90, 0.75, 0.25);
     let mut images = render_all(&poses);
     for (k, img) in images.iter_mut().enumerate().skip(20) {
-        slide(img, if k % 2 == 1 { 6 } else { 0 });
+        shift_region(img, if k % 2 == 1 { 6 } else { 0 });
     }
     let inc = increments(&poses, 0.001, 0.002, 0.0005, 7);
     let gt: Vec<_> = poses.iter().map(|p| p.pos - poses[0].pos).collect();

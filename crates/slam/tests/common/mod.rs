@@ -231,3 +231,17 @@ pub fn out_and_back(frames: usize, length: f64) -> Vec<Pose> {
         })
         .collect()
 }
+
+/// Shift the content of the rectangle `u 170..310, v 10..130` `shift` pixels to the right
+/// (a part of the image that moves against the scene).
+pub fn shift_region(img: &mut GrayImage, shift: usize) {
+    let w = img.width();
+    let (u0, u1, v0, v1): (usize, usize, usize, usize) = (170, 310, 10, 130);
+    let src = img.clone();
+    for v in v0..v1 {
+        for u in u0..u1 {
+            let su = u.saturating_sub(shift).max(u0 - 60);
+            img.data_mut()[v * w + u] = src.data()[v * w + su];
+        }
+    }
+}
