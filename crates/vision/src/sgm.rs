@@ -635,6 +635,31 @@ impl Ctx<'_> {
         k_diagonal_minima::<AVX>(sum, w, dp, &mut work.right_best);
         let tex_min = self.params.texture_threshold;
         let tex = &self.texture[y * w..(y + 1) * w];
+        #[cfg(target_arch = "x86_64")]
+        if AVX && dp <= 8 * CH {
+            use crate::sgm_avx2::{Select, select_row};
+            let a = Select {
+                sum,
+                right_best: &work.right_best,
+                unique_t: (self.params.uniqueness_percent > 0).then_some(self.unique_t),
+                lr_max_diff: self.params.lr_max_diff,
+                nd,
+                tex,
+                tex_min,
+                out,
+            };
+            // SAFETY: as in `k_argmin`.
+            #[allow(unsafe_code)]
+            unsafe {
+                match dp / CH {
+                    2 => select_row::<2>(a),
+                    4 => select_row::<4>(a),
+                    6 => select_row::<6>(a),
+                    _ => select_row::<8>(a),
+                }
+            };
+            return;
+        }
         for (x, sx) in sum.chunks_exact(dp).enumerate() {
             let lim = (x + 1).min(nd);
             let (best_d, best) = k_argmin::<AVX>(&sx[..lim]);
@@ -666,21 +691,30 @@ impl Ctx<'_> {
             }
             out[x] = if !valid {
                 f32::INFINITY
-            } else if best_d > 0 && best_d + 1 < lim {
-                let a = f32::from(sx[best_d - 1]);
-                let b = f32::from(sx[best_d]);
-                let c = f32::from(sx[best_d + 1]);
-                let den = a - 2.0 * b + c;
-                let off = if den > 0.0 {
-                    ((a - c) / (2.0 * den)).clamp(-0.5, 0.5)
-                } else {
-                    0.0
-                };
-                best_d as f32 + off
             } else {
-                best_d as f32
+                subpixel(sx, best_d, lim)
             };
         }
+    }
+}
+
+/// Sub-pixel disparity: the vertex of the parabola through `S(d-1), S(d), S(d+1)` around
+/// the winner `d` (`d` itself at the ends of the candidates `0..lim`).
+#[inline(always)]
+pub(crate) fn subpixel(sx: &[i16], best_d: usize, lim: usize) -> f32 {
+    if best_d > 0 && best_d + 1 < lim {
+        let a = f32::from(sx[best_d - 1]);
+        let b = f32::from(sx[best_d]);
+        let c = f32::from(sx[best_d + 1]);
+        let den = a - 2.0 * b + c;
+        let off = if den > 0.0 {
+            ((a - c) / (2.0 * den)).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
+        best_d as f32 + off
+    } else {
+        best_d as f32
     }
 }
 
@@ -1166,9 +1200,15 @@ mod tests {
         let rig = tiny_rig();
         let pair = textured_scene(2).render_pair(&rig);
         let (l, r) = (pair.left.rgb.to_gray(), pair.right.rgb.to_gray());
-        for paths in [Paths::Four, Paths::Eight] {
+        // 48 and 100: padded disparities (masked lanes); 128: eight 16-lane chunks.
+        for (paths, num_disparities) in [
+            (Paths::Four, 48),
+            (Paths::Eight, 48),
+            (Paths::Four, 100),
+            (Paths::Four, 128),
+        ] {
             let params = SgmParams {
-                num_disparities: 48,
+                num_disparities,
                 paths,
                 ..SgmParams::default()
             };
@@ -1186,7 +1226,7 @@ mod tests {
                     .iter()
                     .zip(b.data())
                     .all(|(x, y)| x.to_bits() == y.to_bits()),
-                "{paths:?}"
+                "{paths:?} {num_disparities}"
             );
         }
     }

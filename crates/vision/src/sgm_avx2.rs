@@ -433,3 +433,169 @@ pub(crate) unsafe fn diagonal_minima<const NC: usize>(sum: &[i16], rb: &mut [i16
         store(o, v);
     }
 }
+
+/// Inputs and outputs of [`select_row`]: winner-takes-all, uniqueness, the left-right
+/// check and sub-pixel refinement of one row (as `Ctx::select_row` in [`crate::sgm`],
+/// whose portable code computes the same values).
+pub(crate) struct Select<'a> {
+    /// The row's sums (`W D`).
+    pub sum: &'a [i16],
+    /// Right-image minima along the diagonals, indexed `W - 1 - x_r + d`.
+    pub right_best: &'a [i16],
+    /// Uniqueness threshold by best sum (`None`: no uniqueness test).
+    pub unique_t: Option<&'a [i16]>,
+    /// Maximum left-right disagreement (negative: no check).
+    pub lr_max_diff: i32,
+    /// Number of disparities (the rest of `D` is padding).
+    pub nd: usize,
+    /// Texture sums of the row and their threshold (0: no test).
+    pub tex: &'a [u16],
+    pub tex_min: u16,
+    /// The row's disparities.
+    pub out: &'a mut [f32],
+}
+
+/// 32 disparities' `i16` comparison results (two registers) as one bit per disparity,
+/// in disparity order.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn bits32(a: __m256i, b: __m256i) -> u32 {
+    // `packs` interleaves the 128-bit halves: qwords (a0-7, b0-7, a8-15, b8-15); the
+    // permutation restores the order.
+    let p = _mm256_permute4x64_epi64::<0xD8>(_mm256_packs_epi16(a, b));
+    _mm256_movemask_epi8(p) as u32
+}
+
+/// Selection of one row with `NC` chunks of 16 disparities (`D = 16 NC <= 128`, `NC`
+/// even). Per pixel the sums stay in registers: the minimum, the first disparity that
+/// attains it and the disparities below the uniqueness threshold are bit masks, without
+/// branches on the data. The sub-pixel parabolas of a block of pixels are then solved
+/// eight at a time (one vector division instead of a scalar one per pixel; the same IEEE
+/// operations on the same exact integers as `sgm::subpixel`).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
+    /// Pixels per block of the sub-pixel pass.
+    const PB: usize = 32;
+    let dp = NC * L;
+    let w = a.out.len();
+    let max = _mm256_set1_epi16(i16::MAX);
+    let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    // Per pixel of a block: `S(d-1) - S(d+1)`, `2 (S(d-1) - 2 S(d) + S(d+1))` (both 0 at the
+    // ends of the candidates), the winner and -1 if valid.
+    let mut num = [0i32; PB];
+    let mut den = [0i32; PB];
+    let mut win = [0i32; PB];
+    let mut ok = [0i32; PB];
+    let mut res = [0f32; PB];
+    for x0 in (0..w).step_by(PB) {
+        let n = (w - x0).min(PB);
+        for i in 0..n {
+            let x = x0 + i;
+            let sx = &a.sum[x * dp..(x + 1) * dp];
+            let lim = (x + 1).min(a.nd);
+            let mut v = [max; NC];
+            for (j, vj) in v.iter_mut().enumerate() {
+                *vj = load(&sx[j * L..]);
+            }
+            if lim < dp {
+                // Disparities from `lim` on are not candidates.
+                let lv = _mm256_set1_epi16(lim as i16 - 1);
+                for (j, vj) in v.iter_mut().enumerate() {
+                    let d = _mm256_add_epi16(iota, _mm256_set1_epi16((j * L) as i16));
+                    *vj = _mm256_blendv_epi8(*vj, max, _mm256_cmpgt_epi16(d, lv));
+                }
+            }
+            let mn = v.iter().fold(max, |m, &x| _mm256_min_epi16(m, x));
+            // Non-negative values: the unsigned minimum of the halves, then `phminposuw`.
+            let half = _mm_min_epu16(
+                _mm256_castsi256_si128(mn),
+                _mm256_extracti128_si256::<1>(mn),
+            );
+            let best = (_mm_cvtsi128_si32(_mm_minpos_epu16(half)) & 0xffff) as i16;
+            let bv = _mm256_set1_epi16(best);
+            let mut eq = 0u128;
+            for j in (0..NC).step_by(2) {
+                let m = bits32(
+                    _mm256_cmpeq_epi16(v[j], bv),
+                    _mm256_cmpeq_epi16(v[j + 1], bv),
+                );
+                eq |= u128::from(m) << (j * L);
+            }
+            let best_d = eq.trailing_zeros() as usize;
+            let mut valid = true;
+            if let Some(ut) = a.unique_t {
+                let tv = _mm256_set1_epi16(ut[best.max(0) as usize]);
+                let mut below = 0u128;
+                for j in (0..NC).step_by(2) {
+                    let m = bits32(
+                        _mm256_cmpgt_epi16(tv, v[j]),
+                        _mm256_cmpgt_epi16(tv, v[j + 1]),
+                    );
+                    below |= u128::from(m) << (j * L);
+                }
+                // Not counting `best_d ± 1`.
+                let near = (3u128 << best_d) | ((1u128 << best_d) >> 1);
+                valid = below & !near == 0;
+            }
+            if a.tex_min > 0 && a.tex[x] < a.tex_min {
+                valid = false;
+            }
+            let (p, q, r) = if best_d > 0 && best_d + 1 < lim {
+                (
+                    i32::from(sx[best_d - 1]),
+                    i32::from(sx[best_d]),
+                    i32::from(sx[best_d + 1]),
+                )
+            } else {
+                (0, 0, 0)
+            };
+            num[i] = p - r;
+            den[i] = 2 * (p - 2 * q + r);
+            win[i] = best_d as i32;
+            ok[i] = -i32::from(valid);
+        }
+        if a.lr_max_diff >= 0 {
+            // Left-right check, a second pass over the block so that its loads (along
+            // the diagonals, up to `D` pixels back) do not wait on each other: the
+            // minimum of `S(x_r + k, k)` for `k` within `r` of the winner (clamped to the
+            // row; repeated entries do not change a minimum) against the diagonal's.
+            let r = a.lr_max_diff as usize;
+            for i in 0..n {
+                let x = x0 + i;
+                let best_d = win[i] as usize;
+                let xr = x - best_d;
+                let right_min = a.right_best[w - 1 - xr];
+                let lo = best_d.saturating_sub(r);
+                let hi = (best_d + r).min(a.nd - 1).min(w - 1 - xr);
+                let mut near = i16::MAX;
+                for o in 0..=2 * r {
+                    let k = (lo + o).min(hi);
+                    near = near.min(a.sum[(xr + k) * dp + k]);
+                }
+                ok[i] &= -i32::from(near <= right_min);
+            }
+        }
+        let zero = _mm256_setzero_ps();
+        let (lo, hi) = (_mm256_set1_ps(-0.5), _mm256_set1_ps(0.5));
+        let inf = _mm256_set1_ps(f32::INFINITY);
+        let ld = |s: &[i32; PB], g: usize| {
+            // SAFETY: `g < PB / 8`: eight readable `i32` at `8 g`.
+            unsafe { _mm256_loadu_si256(s[8 * g..8 * g + 8].as_ptr().cast()) }
+        };
+        for g in 0..n.div_ceil(8) {
+            let nv = _mm256_cvtepi32_ps(ld(&num, g));
+            let dv = _mm256_cvtepi32_ps(ld(&den, g));
+            // `den > 0`: the offset of the vertex, clamped; otherwise 0.
+            let off = _mm256_min_ps(_mm256_max_ps(_mm256_div_ps(nv, dv), lo), hi);
+            let off = _mm256_and_ps(off, _mm256_cmp_ps::<_CMP_GT_OQ>(dv, zero));
+            let d = _mm256_add_ps(_mm256_cvtepi32_ps(ld(&win, g)), off);
+            let d = _mm256_blendv_ps(inf, d, _mm256_castsi256_ps(ld(&ok, g)));
+            // SAFETY: eight writable `f32` at `8 g < PB`.
+            unsafe { _mm256_storeu_ps(res[8 * g..8 * g + 8].as_mut_ptr(), d) };
+        }
+        a.out[x0..x0 + n].copy_from_slice(&res[..n]);
+    }
+}
