@@ -254,7 +254,8 @@ pub struct Sgm {
     census_scratch: Vec<u8>,
     /// Per pixel: the texture sum of [`SgmParams::texture_threshold`].
     texture: Vec<u16>,
-    texture_col: Vec<u16>,
+    /// The horizontal 9-sums of the texture (`W H`).
+    texture_rows: Vec<u16>,
     /// [`Ctx::unique_t`] for every possible sum (`0..=8 x 255`).
     unique_t: Vec<i16>,
     bands: Vec<BandWork>,
@@ -292,9 +293,9 @@ impl Sgm {
             height,
             census_l: vec![0; width * height],
             census_r_rev: vec![0; (width + dp) * height],
-            census_scratch: vec![0; 8 * width],
+            census_scratch: vec![0; census_scratch_len(width)],
             texture: vec![0; width * height],
-            texture_col: vec![0; height],
+            texture_rows: vec![0; width * height],
             unique_t: (0..=8 * i32::from(u8::MAX))
                 .map(|b| {
                     let ratio = 100 - params.uniqueness_percent as i32;
@@ -334,7 +335,7 @@ impl Sgm {
         reverse_rows(&self.census_l, w, h, dp, &mut self.census_r_rev);
         census_transform(left, &mut self.census_l, &mut self.census_scratch);
         if self.params.texture_threshold > 0 {
-            texture_sums(left, &mut self.texture, &mut self.texture_col);
+            texture_sums(left, &mut self.texture, &mut self.texture_rows);
         }
         let texture = &self.texture;
         let unique_t = &self.unique_t;
@@ -947,19 +948,20 @@ fn any_below_outside(s: &[i16], best: usize, t: i16) -> bool {
 
 /// Per pixel, the sum over the 9x7 census window (borders clamped) of the horizontal
 /// grey-level differences `|I(x+1, y) - I(x-1, y)|` (at most 255 x 63, fits a `u16`).
-/// `col` holds `H` values of scratch.
-fn texture_sums(img: &GrayImage, out: &mut [u16], col: &mut [u16]) {
+/// `rows` holds `W H` values of scratch (the horizontal sums).
+fn texture_sums(img: &GrayImage, out: &mut [u16], rows: &mut [u16]) {
     let (w, h) = img.dims();
     let data = img.data();
     // Horizontal 9-sums of the differences per row (running sums over the clamped
-    // row), then vertical 7-sums (running sums over the clamped column).
+    // row), then vertical 7-sums of whole rows (running sums over the clamped rows,
+    // row-wise so that they vectorise).
     let grad = |row: &[u8], x: usize| {
         u16::from(row[(x + 1).min(w - 1)].abs_diff(row[x.saturating_sub(1)]))
     };
     let clamp = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
     for y in 0..h {
         let row = &data[y * w..(y + 1) * w];
-        let o = &mut out[y * w..(y + 1) * w];
+        let o = &mut rows[y * w..(y + 1) * w];
         let mut acc: u16 = (-4..=4).map(|i| grad(row, clamp(i, w))).sum();
         for (x, v) in o.iter_mut().enumerate() {
             *v = acc;
@@ -967,26 +969,34 @@ fn texture_sums(img: &GrayImage, out: &mut [u16], col: &mut [u16]) {
             acc = acc + grad(row, clamp(xi + 5, w)) - grad(row, clamp(xi - 4, w));
         }
     }
-    for x in 0..w {
-        for (y, c) in col.iter_mut().enumerate() {
-            *c = out[y * w + x];
+    let row = |y: isize| &rows[clamp(y, h) * w..(clamp(y, h) + 1) * w];
+    let (first, rest) = out.split_at_mut(w);
+    first.fill(0);
+    for dy in -3..=3 {
+        for (o, &v) in first.iter_mut().zip(row(dy)) {
+            *o += v;
         }
-        let mut acc: u16 = (-3..=3).map(|i| col[clamp(i, h)]).sum();
-        for y in 0..h {
-            out[y * w + x] = acc;
-            let yi = y as isize;
-            acc = acc + col[clamp(yi + 4, h)] - col[clamp(yi - 3, h)];
+    }
+    let mut prev = &*first;
+    for (y, o) in rest.chunks_exact_mut(w).enumerate() {
+        // Row y + 1 from row y: add row y + 5 - 1 = y + 4, drop row y - 3.
+        let yi = y as isize;
+        for (((o, &p), &a), &d) in o.iter_mut().zip(prev).zip(row(yi + 4)).zip(row(yi - 3)) {
+            *o = p + a - d;
         }
+        prev = o;
     }
 }
 
 /// 9x7 census of `img` into `out` (`W H`), borders replicated. Bit `k` is set when the
 /// `k`-th window pixel (row-major, centre skipped) is darker than the centre. `scratch`
-/// holds `8 W` bytes: the bits are gathered eight offsets at a time in byte planes (16
-/// lanes per SSE2 vector) and then packed into the `u64`s.
+/// holds [`census_scratch_len`] bytes: the bits are gathered eight offsets at a time in
+/// byte planes (16 lanes per SSE2 vector) and then packed into the `u64`s; each window
+/// row is first copied with its border pixels replicated 4 times on both sides, so
+/// that every column is a shifted contiguous slice.
 ///
 /// # Panics
-/// If `out.len() != W H` or `scratch.len() < 8 W` (caller's sizing error).
+/// If `out.len() != W H` or `scratch` is shorter (caller's sizing error).
 pub fn census_transform(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
@@ -1007,11 +1017,16 @@ fn census_avx2(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
     census_body(img, out, scratch);
 }
 
+/// Scratch bytes of [`census_transform`] for images `w` wide.
+pub fn census_scratch_len(w: usize) -> usize {
+    9 * w + 8
+}
+
 #[inline(always)]
 fn census_body(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
     let (w, h) = img.dims();
     let data = img.data();
-    let planes = &mut scratch[..8 * w];
+    let (planes, padded) = scratch[..census_scratch_len(w)].split_at_mut(8 * w);
     for y in 0..h {
         planes.fill(0);
         let centre = &data[y * w..(y + 1) * w];
@@ -1019,6 +1034,9 @@ fn census_body(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
         for dy in -3i32..=3 {
             let yy = (y as i32 + dy).clamp(0, h as i32 - 1) as usize;
             let row = &data[yy * w..(yy + 1) * w];
+            padded[..4].fill(row[0]);
+            padded[4..w + 4].copy_from_slice(row);
+            padded[w + 4..].fill(row[w - 1]);
             for dx in -4i32..=4 {
                 if dx == 0 && dy == 0 {
                     continue;
@@ -1026,18 +1044,9 @@ fn census_body(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
                 let plane = &mut planes[(k / 8) * w..(k / 8 + 1) * w];
                 let bit = (k % 8) as u32;
                 k += 1;
-                // Interior columns 4..w-4: shifted contiguous slices (vectorises).
-                if w > 8 {
-                    let src = &row[(4 + dx) as usize..(w as i32 - 4 + dx) as usize];
-                    for ((p, &c), &n) in plane[4..w - 4].iter_mut().zip(&centre[4..w - 4]).zip(src)
-                    {
-                        *p |= u8::from(n < c) << bit;
-                    }
-                }
-                // Border columns, clamped.
-                for x in (0..4.min(w)).chain(w.saturating_sub(4).max(4.min(w))..w) {
-                    let xx = (x as i32 + dx).clamp(0, w as i32 - 1) as usize;
-                    plane[x] |= u8::from(row[xx] < centre[x]) << bit;
+                let src = &padded[(4 + dx) as usize..(4 + dx) as usize + w];
+                for ((p, &c), &n) in plane.iter_mut().zip(centre).zip(src) {
+                    *p |= u8::from(n < c) << bit;
                 }
             }
         }

@@ -400,10 +400,11 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
 }
 
 /// `rb[W - 1 - x + d] = min(rb[..], S(x, d))` over the row's sums `sum` (`W D`, `D = 16
-/// NC`): the minima along the diagonals, for the left-right check. A register per 16
-/// disparities slides one lane per pixel, so that no load overlaps the previous pixel's
-/// stores (the direct loop stalls on store forwarding); the lane that leaves the window is
-/// final for that chunk and is folded into `rb` with a scalar minimum.
+/// NC`): the minima along the diagonals, for the left-right check. The `NC` registers
+/// hold one window of `D` running minima, indices `W - 1 - x .. W - 1 - x + D`; from one
+/// pixel to the next the whole window slides one lane up (so that no load overlaps the
+/// previous pixel's stores), and the lane that leaves it at the top is final: no later
+/// pixel reaches that index. Only `rb`'s entries `0..W - 1 + D` are written.
 ///
 /// # Safety
 /// The CPU must support AVX2.
@@ -414,23 +415,26 @@ pub(crate) unsafe fn diagonal_minima<const NC: usize>(sum: &[i16], rb: &mut [i16
     let max = _mm256_set1_epi16(i16::MAX);
     let mut win = [max; NC];
     for (x, sx) in sum.chunks_exact(dp).enumerate() {
-        for (j, wj) in win.iter_mut().enumerate() {
-            if x > 0 {
-                // Lane 15 holds index (W - 1 - (x - 1)) + 16 j + 15.
-                let e = _mm256_extract_epi16::<15>(*wj) as i16;
-                let i = w + L * j + 15 - x;
-                rb[i] = rb[i].min(e);
-                // Lane l moves to l + 1 (the index stays), lane 0 starts at the maximum.
-                *wj = _mm256_alignr_epi8::<14>(*wj, _mm256_permute2x128_si256::<0x21>(max, *wj));
+        if x > 0 {
+            // The top lane holds index (W - 1 - (x - 1)) + D - 1.
+            rb[w + dp - 1 - x] = _mm256_extract_epi16::<15>(win[NC - 1]) as i16;
+            // Lane l of chunk j moves to l + 1 (lane 15 to lane 0 of chunk j + 1), the
+            // bottom lane starts at the maximum.
+            for j in (0..NC).rev() {
+                let below = if j == 0 { max } else { win[j - 1] };
+                win[j] = _mm256_alignr_epi8::<14>(
+                    win[j],
+                    _mm256_permute2x128_si256::<0x21>(below, win[j]),
+                );
             }
+        }
+        for (j, wj) in win.iter_mut().enumerate() {
             *wj = _mm256_min_epi16(*wj, load(&sx[j * L..]));
         }
     }
-    // The windows of the last pixel (x = W - 1): indices 16 j + l.
+    // The window of the last pixel (x = W - 1): indices 16 j + l.
     for (j, wj) in win.iter().enumerate() {
-        let o = &mut rb[j * L..];
-        let v = _mm256_min_epi16(load(o), *wj);
-        store(o, v);
+        store(&mut rb[j * L..], *wj);
     }
 }
 
