@@ -12,6 +12,7 @@ thread) and --bands 2 (two threads).
   pip install opencv-python-headless numpy
   cargo run --release -p walkvision-vision --example synth_pairs -- out/synth 4
   python3 tools/stereo_opencv.py --bin target/release/walkvision out/synth/pair*
+  python3 tools/stereo_opencv.py --bin target/release/examples/disparity --calls 5 out/synth/pair*
 
 SGBM settings (documented choice): blockSize 5, P1 = 8*3*5^2, P2 = 32*3*5^2 (OpenCV's
 recommended values for 3-channel input), disp12MaxDiff 1, uniquenessRatio 10,
@@ -68,12 +69,14 @@ def sgbm(im0, im1, ndisp, block, mode):
     return d, ms
 
 
-def ours(binary, pair, ndisp, bands, out):
+def ours(binary, pair, ndisp, bands, out, calls):
     # The walkvision binary takes `vision disparity ...`; the crate's `disparity` example the
     # same arguments without the subcommand.
     prefix = [] if os.path.basename(binary).startswith("disparity") else ["vision", "disparity"]
     cmd = [binary] + prefix + [ os.path.join(pair, "im0.png"), os.path.join(pair, "im1.png"),
            "--max-disp", str(ndisp), "--out", out, "--bands", str(bands)]
+    if calls > 1:
+        cmd += ["--repeat", str(calls)]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     wall = 1e3 * (time.perf_counter() - t0)
@@ -90,6 +93,10 @@ def main():
     ap.add_argument("--mode", choices=["sgbm", "hh"], default="sgbm")
     ap.add_argument("--rounds", type=int, default=5, help="alternating timing rounds per pair")
     ap.add_argument("--json", default=None, help="write the results here")
+    ap.add_argument("--calls", type=int, default=1,
+                    help="calls of our matcher per process (the disparity example's --repeat): "
+                         "sgm_ms is then its median call, the steady state of a matcher reused "
+                         "frame after frame, as SGBM's calls in this process are")
     a = ap.parse_args()
     cv2.setNumThreads(1)
     results = []
@@ -113,9 +120,9 @@ def main():
             for _ in range(a.rounds):
                 d_cv, ms = sgbm(im0, im1, nd, a.block, a.mode)
                 t_cv.append(ms)
-                d_us, ms1, _ = ours(a.bin, pair, nd, 1, tmp)
+                d_us, ms1, _ = ours(a.bin, pair, nd, 1, tmp, a.calls)
                 t_1.append(ms1)
-                _, ms2, _ = ours(a.bin, pair, nd, 2, os.path.join(tmp, "b2"))
+                _, ms2, _ = ours(a.bin, pair, nd, 2, os.path.join(tmp, "b2"), a.calls)
                 t_2.append(ms2)
         b_cv, i_cv, n = bad2(d_cv, gt, mask)
         b_us, i_us, _ = bad2(d_us, gt, mask)

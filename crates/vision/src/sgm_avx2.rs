@@ -231,7 +231,8 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
                 }
             }
         }
-        let c_min = hmin8(c.iter().fold(guard, |m, &v| _mm256_min_epu8(m, v)));
+        // Only path starts need it (the first row, the row's first pixel).
+        let c_min = || hmin8(c.iter().fold(guard, |m, &v| _mm256_min_epu8(m, v)));
         let gx = a.g[x];
         let behind = if a.reverse { x + 1 } else { x.wrapping_sub(1) };
         let ahead = if a.reverse {
@@ -239,19 +240,10 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         } else {
             (x + 1 < w).then_some(x + 1)
         };
-        let mut acc = [[zero; 2]; NC];
-        let mut add = |k: usize, v: __m256i| {
-            acc[k][0] =
-                _mm256_add_epi16(acc[k][0], _mm256_cvtepu8_epi16(_mm256_castsi256_si128(v)));
-            acc[k][1] = _mm256_add_epi16(
-                acc[k][1],
-                _mm256_cvtepu8_epi16(_mm256_extracti128_si256::<1>(v)),
-            );
-        };
         // Horizontal path, in registers.
         if i == 0 {
             h = c;
-            h_min = c_min;
+            h_min = c_min();
         } else {
             let pm = _mm256_set1_epi8(h_min as i8);
             let jump = _mm256_set1_epi8(h_min.saturating_add(p2_of(gx, a.g[behind])) as i8);
@@ -274,17 +266,13 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
             }
             h_min = hmin8(mn);
         }
-        for (k, &v) in h.iter().enumerate() {
-            add(k, v);
-        }
         // Vertical path, in place in this pixel's slot.
         let slot = &mut v0[x * s..(x + 1) * s];
         if a.first {
             for (k, &ck) in c.iter().enumerate() {
                 store8(&mut slot[1 + k * B..], ck);
-                add(k, ck);
             }
-            m0[x] = c_min;
+            m0[x] = c_min();
         } else {
             let pmin = m0[x];
             let pm = _mm256_set1_epi8(pmin as i8);
@@ -301,7 +289,6 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
                 };
                 let v = rec(ck, lo, mid, hi, p1, jump, pm);
                 store8(&mut slot[1 + k * B..], v);
-                add(k, v);
                 mn = _mm256_min_epu8(mn, v);
                 lo = next_lo;
             }
@@ -318,9 +305,8 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         if a.first || i == 0 {
             for (k, &ck) in c.iter().enumerate() {
                 store8(&mut slot[1 + k * B..], ck);
-                add(k, ck);
             }
-            m1[x] = c_min;
+            m1[x] = c_min();
         } else {
             let pm = _mm256_set1_epi8(d1_min as i8);
             let jump = _mm256_set1_epi8(d1_min.saturating_add(p2_of(gx, a.gp[behind])) as i8);
@@ -338,7 +324,6 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
                     pm,
                 );
                 store8(&mut slot[1 + k * B..], v);
-                add(k, v);
                 mn = _mm256_min_epu8(mn, v);
             }
             m1[x] = hmin8(mn);
@@ -370,7 +355,6 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
                         pm,
                     );
                     store8(&mut dst[1 + k * B..], v);
-                    add(k, v);
                     mn = _mm256_min_epu8(mn, v);
                 }
                 m2[x] = hmin8(mn);
@@ -379,14 +363,34 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
                 let slot = &mut v2[x * s..(x + 1) * s];
                 for (k, &ck) in c.iter().enumerate() {
                     store8(&mut slot[1 + k * B..], ck);
-                    add(k, ck);
                 }
-                m2[x] = c_min;
+                m2[x] = c_min();
             }
         }
+        // The four paths' sum in `i16`: the horizontal path from its registers, the
+        // others from the slots just written. `unpack` + `maddubs` add two paths' bytes
+        // as words, in the order (0-7, 16-23), (8-15, 24-31) of each 32 disparities; the
+        // lane permutation restores it.
         let out = &mut a.sum[x * dp..(x + 1) * dp];
-        for (k, pair) in acc.iter().enumerate() {
-            for (j, &v) in pair.iter().enumerate() {
+        let ones = _mm256_set1_epi8(1);
+        let (s0, s1, s2) = (&v0[x * s + 1..], &v1[x * s + 1..], &v2[x * s + 1..]);
+        for k in 0..NC {
+            let (p0, p1, p2) = (
+                load8(&s0[k * B..]),
+                load8(&s1[k * B..]),
+                load8(&s2[k * B..]),
+            );
+            let lo = _mm256_add_epi16(
+                _mm256_maddubs_epi16(_mm256_unpacklo_epi8(h[k], p0), ones),
+                _mm256_maddubs_epi16(_mm256_unpacklo_epi8(p1, p2), ones),
+            );
+            let hi = _mm256_add_epi16(
+                _mm256_maddubs_epi16(_mm256_unpackhi_epi8(h[k], p0), ones),
+                _mm256_maddubs_epi16(_mm256_unpackhi_epi8(p1, p2), ones),
+            );
+            let w0 = _mm256_permute2x128_si256::<0x20>(lo, hi);
+            let w1 = _mm256_permute2x128_si256::<0x31>(lo, hi);
+            for (j, v) in [w0, w1].into_iter().enumerate() {
                 let o = &mut out[(2 * k + j) * L..];
                 let v = if a.add {
                     _mm256_add_epi16(load(o), v)
