@@ -249,8 +249,13 @@ pub struct Sgm {
     width: usize,
     height: usize,
     census_l: Vec<u64>,
-    /// Right census, each row reversed and padded by `D` copies of its first pixel.
+    /// Right census, each row reversed and padded by `D` copies of its first pixel (the
+    /// portable sweep's layout).
     census_r_rev: Vec<u64>,
+    /// The same as 8 byte planes per row, `8 (W + D)` bytes a row (the AVX2 sweep's
+    /// layout: it splits a row into nibble planes for its cost lookups, which take 32
+    /// disparities of one nibble at a time).
+    census_r_bytes: Vec<u8>,
     census_scratch: Vec<u8>,
     /// Per pixel: the texture sum of [`SgmParams::texture_threshold`].
     texture: Vec<u16>,
@@ -293,6 +298,7 @@ impl Sgm {
             height,
             census_l: vec![0; width * height],
             census_r_rev: vec![0; (width + dp) * height],
+            census_r_bytes: vec![0; 8 * (width + dp) * height],
             census_scratch: vec![0; census_scratch_len(width)],
             texture: vec![0; width * height],
             texture_rows: vec![0; width * height],
@@ -314,6 +320,16 @@ impl Sgm {
         &self.params
     }
 
+    /// Whether the AVX2 sweep runs (it reads the right census as byte planes, the
+    /// portable one as reversed rows).
+    fn fast_sweep(&self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if self.simd && std::arch::is_x86_feature_detected!("avx2") {
+            return self.params.padded_disparities() <= 4 * LANES;
+        }
+        false
+    }
+
     /// Left-image disparity of a rectified pair into `out` (`f32::INFINITY` = invalid).
     /// Allocation-free.
     ///
@@ -331,8 +347,17 @@ impl Sgm {
         same_size("SGM output vs left", out.dims(), dims)?;
         let (w, h) = dims;
         let dp = self.params.padded_disparities();
-        census_transform(right, &mut self.census_l, &mut self.census_scratch);
-        reverse_rows(&self.census_l, w, h, dp, &mut self.census_r_rev);
+        if self.fast_sweep() {
+            census_dispatch(
+                right,
+                &mut self.census_l,
+                &mut self.census_scratch,
+                Some((&mut self.census_r_bytes, dp)),
+            );
+        } else {
+            census_transform(right, &mut self.census_l, &mut self.census_scratch);
+            reverse_rows(&self.census_l, w, h, dp, &mut self.census_r_rev);
+        }
         census_transform(left, &mut self.census_l, &mut self.census_scratch);
         if self.params.texture_threshold > 0 {
             texture_sums(left, &mut self.texture, &mut self.texture_rows);
@@ -346,6 +371,7 @@ impl Sgm {
         let p2_table = self.params.p2_table();
         let grey = left.data();
         let census_r = &self.census_r_rev;
+        let census_r_bytes = &self.census_r_bytes;
         let simd = self.simd;
         let out_data = out.data_mut();
         out_data
@@ -362,6 +388,7 @@ impl Sgm {
                     dp,
                     census_l,
                     census_r,
+                    census_r_bytes,
                     simd,
                     grey,
                     p2_table: &p2_table,
@@ -397,6 +424,7 @@ struct Ctx<'a> {
     /// ambiguous if a cost outside `best ± 1` is below it).
     unique_t: &'a [i16],
     census_r: &'a [u64],
+    census_r_bytes: &'a [u8],
     simd: bool,
 }
 
@@ -504,9 +532,10 @@ impl Ctx<'_> {
             use crate::sgm_avx2::{Row, sweep_row};
             let [v0, v1, v2] = &mut work.vert;
             let [m0, m1, m2] = &mut work.vert_min;
+            let n = 8 * (w + dp);
             let row = Row {
                 cl,
-                cr,
+                bytes: &self.census_r_bytes[y * n..(y + 1) * n],
                 planes: &mut work.planes,
                 g,
                 gp,
@@ -998,23 +1027,40 @@ fn texture_sums(img: &GrayImage, out: &mut [u16], rows: &mut [u16]) {
 /// # Panics
 /// If `out.len() != W H` or `scratch` is shorter (caller's sizing error).
 pub fn census_transform(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
+    census_dispatch(img, out, scratch, None);
+}
+
+/// [`census_transform`], and with `byte_planes = Some((planes, D))` also the census as 8
+/// byte planes per row (`8 (W + D)` bytes a row, plane `b` holding bits `8b..8b+8`),
+/// each row reversed (`W - 1 - x`) and padded by `D` copies of its pixel 0.
+fn census_dispatch(
+    img: &GrayImage,
+    out: &mut [u64],
+    scratch: &mut [u8],
+    byte_planes: Option<(&mut [u8], usize)>,
+) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2, checked just above.
         #[allow(unsafe_code)]
         unsafe {
-            census_avx2(img, out, scratch)
+            census_avx2(img, out, scratch, byte_planes)
         };
         return;
     }
-    census_body(img, out, scratch);
+    census_body(img, out, scratch, byte_planes);
 }
 
 /// [`census_body`] compiled for AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn census_avx2(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
-    census_body(img, out, scratch);
+fn census_avx2(
+    img: &GrayImage,
+    out: &mut [u64],
+    scratch: &mut [u8],
+    byte_planes: Option<(&mut [u8], usize)>,
+) {
+    census_body(img, out, scratch, byte_planes);
 }
 
 /// Scratch bytes of [`census_transform`] for images `w` wide.
@@ -1023,7 +1069,12 @@ pub fn census_scratch_len(w: usize) -> usize {
 }
 
 #[inline(always)]
-fn census_body(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
+fn census_body(
+    img: &GrayImage,
+    out: &mut [u64],
+    scratch: &mut [u8],
+    mut byte_planes: Option<(&mut [u8], usize)>,
+) {
     let (w, h) = img.dims();
     let data = img.data();
     let (planes, padded) = scratch[..census_scratch_len(w)].split_at_mut(8 * w);
@@ -1048,6 +1099,16 @@ fn census_body(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
                 for ((p, &c), &n) in plane.iter_mut().zip(centre).zip(src) {
                     *p |= u8::from(n < c) << bit;
                 }
+            }
+        }
+        if let Some((bytes, dp)) = byte_planes.as_mut() {
+            let n = w + *dp;
+            let rows = &mut bytes[y * 8 * n..(y + 1) * 8 * n];
+            for (src, dst) in planes.chunks_exact(w).zip(rows.chunks_exact_mut(n)) {
+                for (d, &v) in dst.iter_mut().zip(src.iter().rev()) {
+                    *d = v;
+                }
+                dst[w..].fill(src[0]);
             }
         }
         let o = &mut out[y * w..(y + 1) * w];

@@ -147,9 +147,9 @@ static NIBBLE_POPCOUNT: [[u8; 32]; 16] = {
 pub(crate) struct Row<'a> {
     /// Left census of the row (`W`).
     pub cl: &'a [u64],
-    /// Right census of the row, reversed and padded (`W + D`).
-    pub cr: &'a [u64],
-    /// Scratch: the right census as 16 nibble planes (`16 (W + D)`).
+    /// Right census of the row as 8 byte planes, each reversed and padded (`8 (W + D)`).
+    pub bytes: &'a [u8],
+    /// Scratch: the same as 16 nibble planes (`16 (W + D)`).
     pub planes: &'a mut [u8],
     /// Grey levels of the row and of the row the vertical paths come from.
     pub g: &'a [u8],
@@ -183,12 +183,26 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
     let s = dp + 2;
     let w = a.cl.len();
     let n = w + dp;
-    for (p, plane) in a.planes.chunks_exact_mut(n).enumerate() {
-        for (o, &c) in plane.iter_mut().zip(&a.cr[..n]) {
-            *o = ((c >> (4 * p)) & 15) as u8;
+    let mask = _mm256_set1_epi8(15);
+    let (planes, bytes) = (&mut a.planes[..16 * n], &a.bytes[..8 * n]);
+    for (b, src) in bytes.chunks_exact(n).enumerate() {
+        let (lo, hi) = planes[2 * b * n..(2 * b + 2) * n].split_at_mut(n);
+        let (sc, rest) = src.as_chunks::<B>();
+        for (i, v) in sc.iter().enumerate() {
+            let v = load8(v);
+            store8(&mut lo[i * B..], _mm256_and_si256(v, mask));
+            store8(
+                &mut hi[i * B..],
+                _mm256_and_si256(_mm256_srli_epi16::<4>(v), mask),
+            );
+        }
+        let done = sc.len() * B;
+        for (i, &v) in rest.iter().enumerate() {
+            lo[done + i] = v & 15;
+            hi[done + i] = v >> 4;
         }
     }
-    let planes: &[u8] = a.planes;
+    let planes: &[u8] = planes;
     let zero = _mm256_setzero_si256();
     let guard = _mm256_set1_epi8(-1);
     let p1 = _mm256_set1_epi8(a.p1 as i8);
@@ -213,11 +227,16 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         // up by the right nibbles.
         let mut c = [zero; NC];
         let al = a.cl[x];
+        debug_assert!(base + dp < n && planes.len() == 16 * n);
         for p in 0..16 {
             let t = load8(&NIBBLE_POPCOUNT[((al >> (4 * p)) & 15) as usize]);
-            let pl = &planes[p * n + base..p * n + base + dp];
+            // SAFETY: `base + dp <= W - 1 + D < n`, so the bytes `p n + base + k B ..
+            // + B` lie in plane `p` of `planes` (`16 n` bytes, sliced above).
+            let pl = unsafe { planes.as_ptr().add(p * n + base) };
             for (k, ck) in c.iter_mut().enumerate() {
-                *ck = _mm256_add_epi8(*ck, _mm256_shuffle_epi8(t, load8(&pl[k * B..])));
+                // SAFETY: as above; unaligned loads are allowed.
+                let r = unsafe { _mm256_loadu_si256(pl.add(k * B).cast()) };
+                *ck = _mm256_add_epi8(*ck, _mm256_shuffle_epi8(t, r));
             }
         }
         if lim < dp {
