@@ -163,12 +163,14 @@ pub(crate) struct Row<'a> {
     pub outside: u8,
     /// First row of the sweep, right-to-left order, add into `sum`.
     pub first: bool,
+    /// The row's index (the behind diagonal's slots rotate with it).
+    pub y: usize,
     pub reverse: bool,
     pub add: bool,
     /// The row's sums (`W D`).
     pub sum: &'a mut [i16],
-    /// Vertical path, behind diagonal, ahead diagonal: `W (D + 2)` each, and their
-    /// minima (`W`).
+    /// Vertical path, behind diagonal, ahead diagonal: `W (D + 2)` each (`(W + 1) (D +
+    /// 2)` for the behind diagonal), and their minima (`W`, `W + 1`).
     pub v: [&'a mut [u8]; 3],
     pub m: [&'a mut [u8]; 3],
 }
@@ -216,9 +218,8 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
     let p2_of = |x: u8, y: u8| a.table[usize::from(x.abs_diff(y))];
     let mut h = [guard; NC];
     let mut h_min = 0u8;
-    // The behind diagonal's source: the previous row's values at the pixel behind.
-    let mut d1 = [guard; NC];
-    let mut d1_min = 0u8;
+    let w1 = w + 1;
+    let shift = a.y % w1;
     for i in 0..w {
         let x = if a.reverse { w - 1 - i } else { i };
         let base = w - 1 - x;
@@ -313,42 +314,40 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
             }
             m0[x] = hmin8(mn);
         }
-        // Diagonal from the pixel behind: its source is in `d1`; keep this slot's old
-        // values for the next pixel.
-        let slot = &mut v1[x * s..(x + 1) * s];
-        let mut old = [guard; NC];
-        for (k, o) in old.iter_mut().enumerate() {
-            *o = load8(&slot[1 + k * B..]);
-        }
-        let old_min = m1[x];
+        // Diagonal from the pixel behind, in place like the vertical path: row `y` keeps
+        // pixel `x` in slot `(x - y) mod (W + 1)`, where row `y - 1` (`y + 1` in reverse)
+        // left the pixel behind.
+        let j = {
+            let t = x + w1 - shift;
+            if t >= w1 { t - w1 } else { t }
+        };
+        let slot = &mut v1[j * s..(j + 1) * s];
         if a.first || i == 0 {
             for (k, &ck) in c.iter().enumerate() {
                 store8(&mut slot[1 + k * B..], ck);
             }
-            m1[x] = c_min();
+            m1[j] = c_min();
         } else {
-            let pm = _mm256_set1_epi8(d1_min as i8);
-            let jump = _mm256_set1_epi8(d1_min.saturating_add(p2_of(gx, a.gp[behind])) as i8);
+            let pmin = m1[j];
+            let pm = _mm256_set1_epi8(pmin as i8);
+            let jump = _mm256_set1_epi8(pmin.saturating_add(p2_of(gx, a.gp[behind])) as i8);
+            let mut lo = load8(&slot[0..]);
             let mut mn = guard;
-            for k in 0..NC {
-                let prev = if k == 0 { guard } else { d1[k - 1] };
-                let next = if k + 1 == NC { guard } else { d1[k + 1] };
-                let v = rec(
-                    c[k],
-                    shift_up(d1[k], prev),
-                    d1[k],
-                    shift_down(d1[k], next),
-                    p1,
-                    jump,
-                    pm,
-                );
+            for (k, &ck) in c.iter().enumerate() {
+                let mid = load8(&slot[1 + k * B..]);
+                let hi = load8(&slot[2 + k * B..]);
+                let next_lo = if k + 1 < NC {
+                    load8(&slot[(k + 1) * B..])
+                } else {
+                    guard
+                };
+                let v = rec(ck, lo, mid, hi, p1, jump, pm);
                 store8(&mut slot[1 + k * B..], v);
                 mn = _mm256_min_epu8(mn, v);
+                lo = next_lo;
             }
-            m1[x] = hmin8(mn);
+            m1[j] = hmin8(mn);
         }
-        d1 = old;
-        d1_min = old_min;
         // Diagonal from the pixel ahead: its slot still holds the previous row.
         match ahead {
             Some(ax) if !a.first => {
@@ -392,7 +391,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         // lane permutation restores it.
         let out = &mut a.sum[x * dp..(x + 1) * dp];
         let ones = _mm256_set1_epi8(1);
-        let (s0, s1, s2) = (&v0[x * s + 1..], &v1[x * s + 1..], &v2[x * s + 1..]);
+        let (s0, s1, s2) = (&v0[x * s + 1..], &v1[j * s + 1..], &v2[x * s + 1..]);
         for k in 0..NC {
             let (p0, p1, p2) = (
                 load8(&s0[k * B..]),
