@@ -663,7 +663,6 @@ impl Ctx<'_> {
         // Right image: right_best[w - 1 - xr + d] = min over the diagonal S(xr + d, d).
         // The left-right check then asks whether that minimum is attained within
         // `lr_max_diff` of the left winner (the argmin test without storing argmins).
-        work.right_best.fill(i16::MAX);
         k_diagonal_minima::<AVX>(sum, w, dp, &mut work.right_best);
         let tex_min = self.params.texture_threshold;
         let tex = &self.texture[y * w..(y + 1) * w];
@@ -931,6 +930,7 @@ fn k_diagonal_minima<const AVX: bool>(sum: &[i16], w: usize, dp: usize, rb: &mut
         };
         return;
     }
+    rb.fill(i16::MAX);
     for (x, sx) in sum.chunks_exact(dp).enumerate() {
         let base = w - 1 - x;
         let (bc, _) = rb[base..base + dp].as_chunks_mut::<CH>();
@@ -1145,66 +1145,137 @@ fn reverse_rows(plain: &[u64], w: usize, h: usize, dp: usize, out: &mut [u64]) {
 /// Workspace of the speckle filter.
 #[derive(Debug)]
 struct SpeckleWork {
-    label: Vec<u32>,
-    stack: Vec<u32>,
-    members: Vec<u32>,
+    /// Union-find forest over the pixels (roots point to themselves).
+    parent: Vec<u32>,
+    /// Region sizes, at the roots.
+    size: Vec<u32>,
 }
 
 impl SpeckleWork {
     fn new(n: usize) -> Self {
         Self {
-            label: vec![0; n],
-            stack: Vec::with_capacity(n),
-            members: Vec::with_capacity(n),
+            parent: vec![0; n],
+            size: vec![0; n],
         }
     }
 }
 
+/// The root of `p`'s tree, halving the path on the way.
+#[inline(always)]
+fn find_root(parent: &mut [u32], mut p: u32) -> u32 {
+    loop {
+        let q = parent[p as usize];
+        if q == p {
+            return p;
+        }
+        let g = parent[q as usize];
+        parent[p as usize] = g;
+        p = g;
+    }
+}
+
 /// Invalidate (set to infinity) 4-connected regions of finite disparities, neighbours
-/// within `range` of each other, of fewer than `max_size` pixels.
+/// within `range` of each other, of fewer than `max_size` pixels. One raster pass joins
+/// each pixel to its left and upper neighbours in a union-find forest (the smaller root
+/// index wins, path halving), a second flattens it and counts the region sizes at the
+/// roots, a third clears the small regions: the same regions as a flood fill (tested),
+/// with sequential memory access.
 fn filter_speckles(disp: &mut Image<f32>, max_size: usize, range: f32, work: &mut SpeckleWork) {
     let (w, h) = disp.dims();
     let d = disp.data_mut();
-    work.label.fill(0);
+    let parent = &mut work.parent[..w * h];
+    let close = |a: f32, b: f32| b.is_finite() && (a - b).abs() <= range;
+    for y in 0..h {
+        // The root of the pixel to the left (no union since it was found).
+        let mut left_root = 0u32;
+        for x in 0..w {
+            let p = y * w + x;
+            parent[p] = p as u32;
+            let dv = d[p];
+            if !dv.is_finite() {
+                continue;
+            }
+            let mut root = p as u32;
+            if x > 0 && close(dv, d[p - 1]) {
+                root = left_root;
+                parent[p] = root;
+            }
+            if y > 0 && close(dv, d[p - w]) {
+                let up = find_root(parent, (p - w) as u32);
+                if up != root {
+                    // Link the larger root under the smaller one: every parent index is
+                    // at most its child's.
+                    let (lo, hi) = if up < root { (up, root) } else { (root, up) };
+                    parent[hi as usize] = lo;
+                    root = lo;
+                }
+            }
+            left_root = root;
+        }
+    }
+    // Flatten in raster order: a parent precedes its child, so it already points to
+    // its root.
+    let size = &mut work.size[..w * h];
+    size.fill(0);
+    for p in 0..w * h {
+        if d[p].is_finite() {
+            let r = parent[parent[p] as usize];
+            parent[p] = r;
+            size[r as usize] += 1;
+        }
+    }
+    for (v, &r) in d.iter_mut().zip(parent.iter()) {
+        if v.is_finite() && (size[r as usize] as usize) < max_size {
+            *v = f32::INFINITY;
+        }
+    }
+}
+
+/// The flood-fill speckle filter (the oracle of [`filter_speckles`]'s test).
+#[cfg(test)]
+fn filter_speckles_flood(disp: &mut Image<f32>, max_size: usize, range: f32) {
+    let (w, h) = disp.dims();
+    let d = disp.data_mut();
+    let mut label = vec![0u32; w * h];
+    let (mut stack, mut members) = (Vec::new(), Vec::new());
     let mut next = 1u32;
     for start in 0..w * h {
-        if work.label[start] != 0 || !d[start].is_finite() {
+        if label[start] != 0 || !d[start].is_finite() {
             continue;
         }
-        work.stack.clear();
-        work.members.clear();
-        work.stack.push(start as u32);
-        work.label[start] = next;
-        while let Some(p) = work.stack.pop() {
-            let p = p as usize;
-            work.members.push(p as u32);
+        stack.clear();
+        members.clear();
+        stack.push(start);
+        label[start] = next;
+        while let Some(p) = stack.pop() {
+            members.push(p);
             let (x, y) = (p % w, p / w);
             let dv = d[p];
-            let mut visit = |q: usize, stack: &mut Vec<u32>| {
-                if work.label[q] == 0 && d[q].is_finite() && (d[q] - dv).abs() <= range {
-                    work.label[q] = next;
-                    stack.push(q as u32);
+            let mut visit = |q: usize, stack: &mut Vec<usize>| {
+                if label[q] == 0 && d[q].is_finite() && (d[q] - dv).abs() <= range {
+                    label[q] = next;
+                    stack.push(q);
                 }
             };
             if x > 0 {
-                visit(p - 1, &mut work.stack);
+                visit(p - 1, &mut stack);
             }
             if x + 1 < w {
-                visit(p + 1, &mut work.stack);
+                visit(p + 1, &mut stack);
             }
             if y > 0 {
-                visit(p - w, &mut work.stack);
+                visit(p - w, &mut stack);
             }
             if y + 1 < h {
-                visit(p + w, &mut work.stack);
+                visit(p + w, &mut stack);
             }
         }
-        if work.members.len() < max_size {
-            for &m in &work.members {
-                d[m as usize] = f32::INFINITY;
+        if members.len() < max_size {
+            for &m in &members {
+                d[m] = f32::INFINITY;
             }
         }
-        next = next.wrapping_add(1).max(1);
+        next += 1;
     }
 }
 
@@ -1263,6 +1334,32 @@ mod tests {
         assert!(valid(&without, 14..26) > 0);
         let (a, b) = (valid(&with, 50..90), valid(&without, 50..90));
         assert!(a <= b && (b - a) * 50 < b, "{a} vs {b}");
+    }
+
+    proptest::proptest! {
+        /// The union-find speckle filter removes the same regions as a flood fill, on
+        /// random images of a few disparity levels with holes.
+        #[test]
+        fn speckles_match_flood_fill(
+            w in 1usize..40,
+            h in 1usize..30,
+            seed in 0u64..1_000_000,
+            max_size in 0usize..40,
+        ) {
+            let mut img = Image::new(w, h, 0.0f32);
+            let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            for v in img.data_mut() {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let r = (s >> 33) % 9;
+                *v = if r == 0 { f32::INFINITY } else { r as f32 * 1.5 };
+            }
+            let mut a = img.clone();
+            let mut work = SpeckleWork::new(w * h);
+            filter_speckles(&mut a, max_size, 2.0, &mut work);
+            let mut b = img;
+            filter_speckles_flood(&mut b, max_size, 2.0);
+            proptest::prop_assert!(a.data().iter().zip(b.data()).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
     }
 
     /// The AVX2 build of the kernels and the baseline one give bit-identical disparities
