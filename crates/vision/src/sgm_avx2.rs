@@ -175,6 +175,22 @@ pub(crate) struct Row<'a> {
     pub m: [&'a mut [u8]; 3],
 }
 
+/// Adds the census costs of nibble `P` to `c`: the table of `popcount(left nibble ^ i)`
+/// looked up by the right nibbles at `pl` (`32 NC` bytes of plane `P`).
+///
+/// # Safety
+/// The CPU must support AVX2; `pl` must point to `32 NC` readable bytes.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn lookup<const P: usize, const NC: usize>(c: &mut [__m256i; NC], al: u64, pl: *const u8) {
+    let t = load8(&NIBBLE_POPCOUNT[((al >> (4 * P)) & 15) as usize]);
+    for (k, ck) in c.iter_mut().enumerate() {
+        // SAFETY: `k B + B <= 32 NC` bytes from `pl`; unaligned loads are allowed.
+        let r = unsafe { _mm256_loadu_si256(pl.add(k * B).cast()) };
+        *ck = _mm256_add_epi8(*ck, _mm256_shuffle_epi8(t, r));
+    }
+}
+
 /// One row of the four-path sweep with `NC` chunks of 32 disparities (`D = 32 NC`).
 ///
 /// # Safety
@@ -229,17 +245,17 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         let mut c = [zero; NC];
         let al = a.cl[x];
         debug_assert!(base + dp < n && planes.len() == 16 * n);
-        for p in 0..16 {
-            let t = load8(&NIBBLE_POPCOUNT[((al >> (4 * p)) & 15) as usize]);
-            // SAFETY: `base + dp <= W - 1 + D < n`, so the bytes `p n + base + k B ..
-            // + B` lie in plane `p` of `planes` (`16 n` bytes, sliced above).
-            let pl = unsafe { planes.as_ptr().add(p * n + base) };
-            for (k, ck) in c.iter_mut().enumerate() {
-                // SAFETY: as above; unaligned loads are allowed.
-                let r = unsafe { _mm256_loadu_si256(pl.add(k * B).cast()) };
-                *ck = _mm256_add_epi8(*ck, _mm256_shuffle_epi8(t, r));
-            }
+        // SAFETY: `base + dp <= W - 1 + D < n`, so the bytes `p n + base .. + D` lie in
+        // plane `p` of `planes` (`16 n` bytes, sliced above).
+        let pl = unsafe { planes.as_ptr().add(base) };
+        // Unrolled over the 16 nibbles (constant shifts, no loop counter).
+        macro_rules! nibbles {
+            ($($p:literal)*) => {$(
+                // SAFETY: as above.
+                unsafe { lookup::<$p, NC>(&mut c, al, pl.add($p * n)) };
+            )*};
         }
+        nibbles!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
         if lim < dp {
             for (k, ck) in c.iter_mut().enumerate() {
                 let t = lim as i32 - (k * B) as i32;
