@@ -81,7 +81,7 @@ def ours(binary, pair, ndisp, bands, out, calls):
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     wall = 1e3 * (time.perf_counter() - t0)
     rep = json.load(open(os.path.join(out, "disparity.json")))
-    return read_pfm(os.path.join(out, "disparity.pfm")), rep["sgm_ms"], wall
+    return read_pfm(os.path.join(out, "disparity.pfm")), rep["sgm_ms"], rep.get("min_ms", rep["sgm_ms"])
 
 
 def main():
@@ -94,9 +94,10 @@ def main():
     ap.add_argument("--rounds", type=int, default=5, help="alternating timing rounds per pair")
     ap.add_argument("--json", default=None, help="write the results here")
     ap.add_argument("--calls", type=int, default=1,
-                    help="calls of our matcher per process (the disparity example's --repeat): "
-                         "sgm_ms is then its median call, the steady state of a matcher reused "
-                         "frame after frame, as SGBM's calls in this process are")
+                    help="calls per round of each side: ours in one process (the disparity "
+                         "example's --repeat; sgm_ms is then its median call, the steady state "
+                         "of a matcher reused frame after frame), SGBM's in this one; the "
+                         "medians of the rounds' medians and the fastest calls are reported")
     a = ap.parse_args()
     cv2.setNumThreads(1)
     results = []
@@ -115,13 +116,18 @@ def main():
                 if line.startswith("ndisp="):
                     nd = int(float(line.split("=")[1]))
         nd = nd or 128
-        t_cv, t_1, t_2 = [], [], []
+        t_cv, t_1, t_2, m_1, mn_cv = [], [], [], [], []
         with tempfile.TemporaryDirectory() as tmp:
             for _ in range(a.rounds):
-                d_cv, ms = sgbm(im0, im1, nd, a.block, a.mode)
-                t_cv.append(ms)
-                d_us, ms1, _ = ours(a.bin, pair, nd, 1, tmp, a.calls)
+                # As many SGBM calls per round as ours (--calls): the median and the
+                # fastest call of each side from the same number of calls.
+                calls = [sgbm(im0, im1, nd, a.block, a.mode) for _ in range(a.calls)]
+                d_cv = calls[0][0]
+                t_cv.append(float(np.median([c[1] for c in calls])))
+                mn_cv.append(min(c[1] for c in calls))
+                d_us, ms1, min1 = ours(a.bin, pair, nd, 1, tmp, a.calls)
                 t_1.append(ms1)
+                m_1.append(min1)
                 _, ms2, _ = ours(a.bin, pair, nd, 2, os.path.join(tmp, "b2"), a.calls)
                 t_2.append(ms2)
         b_cv, i_cv, n = bad2(d_cv, gt, mask)
@@ -137,13 +143,16 @@ def main():
                  bad2_ours=b_us, invalid_ours=i_us, bad2_sgbm=b_cv, invalid_sgbm=i_cv,
                  bad2_ours_without_left_band=b_us_c, bad2_sgbm_without_left_band=b_cv_c,
                  sgbm_ms_1thread=float(np.median(t_cv)), ours_ms_1thread=float(np.median(t_1)),
-                 ours_ms_2threads=float(np.median(t_2)))
+                 ours_ms_2threads=float(np.median(t_2)),
+                 sgbm_ms_1thread_min=float(np.min(mn_cv)), ours_ms_1thread_min=float(np.min(m_1)))
         results.append(r)
         print(f"{pair} {r['size']} ndisp {nd}: bad-2px ours {b_us:.2f} % (invalid {i_us:.2f} %), "
               f"SGBM({a.mode}, block {a.block}) {b_cv:.2f} % (invalid {i_cv:.2f} %); "
               f"without the left {nd} columns: ours {b_us_c:.2f} %, SGBM {b_cv_c:.2f} %; "
               f"median ms: SGBM 1 thread {r['sgbm_ms_1thread']:.1f}, ours 1 thread {r['ours_ms_1thread']:.1f} "
-              f"({r['ours_ms_1thread'] / r['sgbm_ms_1thread']:.2f}x), ours 2 threads {r['ours_ms_2threads']:.1f}")
+              f"({r['ours_ms_1thread'] / r['sgbm_ms_1thread']:.2f}x), ours 2 threads {r['ours_ms_2threads']:.1f}; "
+              f"fastest calls: SGBM {r['sgbm_ms_1thread_min']:.1f}, ours {r['ours_ms_1thread_min']:.1f} "
+              f"({r['ours_ms_1thread_min'] / r['sgbm_ms_1thread_min']:.2f}x)")
     if a.json:
         json.dump(results, open(a.json, "w"), indent=2)
 

@@ -4,7 +4,8 @@
 //! writes `DIR/disparity.pfm` and `DIR/disparity.json` (`sgm_ms`, image I/O excluded).
 //! With `--repeat N` the matcher runs N times on the pair and `sgm_ms` is the median call
 //! (a running LLVS reuses its matcher, so the calls after the first are the steady state;
-//! `first_ms` is the first call, which also pays the workspace's first-touch page faults).
+//! `first_ms` is the first call, which also pays the workspace's first-touch page faults;
+//! `min_ms` the fastest call, the least disturbed on a loaded machine).
 
 use camera::Image;
 use camera::formats::{decode_png, encode_pfm};
@@ -60,7 +61,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::write(out.join("disparity.pfm"), encode_pfm(&disp))?;
     std::fs::write(
         out.join("disparity.json"),
-        format!("{{\"sgm_ms\": {ms}, \"first_ms\": {first}, \"calls\": {repeat}}}\n"),
+        format!(
+            "{{\"sgm_ms\": {ms}, \"min_ms\": {}, \"first_ms\": {first}, \"calls\": {repeat}}}\n",
+            times[0]
+        ),
     )?;
     Ok(())
 }
