@@ -23,17 +23,20 @@
 //!
 //! ## Layout and speed
 //! Costs and path values are `u8` with the disparity innermost (`L <= C + P2 <= 255`,
-//! hence `P2 <= 191`), processed as `[u8; 32]` chunks so that LLVM vectorises the
-//! recurrences (`pminub`, saturating `paddusb`; 32 lanes per AVX2 register); the four
-//! paths' sum per pixel is `i16` (at most `8 x 255`). Per pixel the census costs, the four
-//! recurrences and their sum stay in the first-level cache; the three paths from the
-//! previous row are updated in place (one slot copy per pixel), so a row's state is
-//! `3 W (D + 2)` bytes. The number of disparities is padded to a multiple of 32
-//! internally. The kernels are written once as `#[inline(always)]` bodies and compiled
-//! twice, for the baseline target and with `#[target_feature(enable = "avx2")]`; the AVX2
-//! build runs when `is_x86_feature_detected!` finds it (the only `unsafe` of the crate, a
-//! call guarded by that check). Integer arithmetic only, so both give bit-identical
-//! output (unit test).
+//! hence `P2 <= 191`), processed as `[u8; 32]` chunks (`pminub`, saturating `paddusb`;
+//! 32 lanes per AVX2 register); the four paths' sum per pixel is `i16` (at most `8 x
+//! 255`). Per pixel the census costs, the four recurrences and their sum stay in the
+//! first-level cache; the three paths from the previous row are updated in place, so a
+//! row's state is about `3 W (D + 2)` bytes. The number of disparities is padded to a
+//! multiple of 32 internally. The portable kernels are written once as
+//! `#[inline(always)]` bodies and compiled twice, for the baseline target and with
+//! `#[target_feature(enable = "avx2")]`; with AVX2 (found by `is_x86_feature_detected!`)
+//! the sweep and the selection run hand-written intrinsics (module `sgm_avx2`: costs
+//! by `vpshufb` from nibble planes of the right census, the paths' sum by `maddubs`,
+//! argmin and uniqueness as bit masks, sub-pixel parabolas eight at a time). Integer
+//! arithmetic only (and the same IEEE operations for the sub-pixel offset), so every
+//! build gives bit-identical output (unit test). Speckles are found by union-find in
+//! raster order (tested against a flood fill).
 //!
 //! ## Threads
 //! The image is cut into [`SgmParams::bands`] horizontal bands computed in parallel with
