@@ -378,29 +378,35 @@ impl Sgm {
         let census_r_bytes = &self.census_r_bytes;
         let simd = self.simd;
         let out_data = out.data_mut();
-        out_data
-            .par_chunks_mut(rows_per * w)
-            .zip(self.bands.par_iter_mut())
-            .enumerate()
-            .for_each(|(b, (out_band, work))| {
-                let y0 = b * rows_per;
-                let y1 = (y0 + rows_per).min(h);
-                let ctx = Ctx {
-                    params,
-                    w,
-                    h,
-                    dp,
-                    census_l,
-                    census_r,
-                    census_r_bytes,
-                    simd,
-                    grey,
-                    p2_table: &p2_table,
-                    texture,
-                    unique_t,
-                };
-                ctx.band(work, y0, y1, out_band);
-            });
+        let run_band = |b: usize, out_band: &mut [f32], work: &mut BandWork| {
+            let y0 = b * rows_per;
+            let y1 = (y0 + rows_per).min(h);
+            let ctx = Ctx {
+                params,
+                w,
+                h,
+                dp,
+                census_l,
+                census_r,
+                census_r_bytes,
+                simd,
+                grey,
+                p2_table: &p2_table,
+                texture,
+                unique_t,
+            };
+            ctx.band(work, y0, y1, out_band);
+        };
+        if nb == 1 {
+            // One band runs on the calling thread (no hand-over to a pool thread).
+            run_band(0, out_data, &mut self.bands[0]);
+        } else {
+            out_data
+                .par_chunks_mut(rows_per * w)
+                .zip(self.bands.par_iter_mut())
+                .enumerate()
+                .for_each(|(b, (out_band, work))| run_band(b, out_band, work));
+        }
         if self.params.speckle_size > 0 {
             filter_speckles(
                 out,
