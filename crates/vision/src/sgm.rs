@@ -23,17 +23,20 @@
 //!
 //! ## Layout and speed
 //! Costs and path values are `u8` with the disparity innermost (`L <= C + P2 <= 255`,
-//! hence `P2 <= 191`), processed as `[u8; 32]` chunks so that LLVM vectorises the
-//! recurrences (`pminub`, saturating `paddusb`; 32 lanes per AVX2 register); the four
-//! paths' sum per pixel is `i16` (at most `8 x 255`). Per pixel the census costs, the four
-//! recurrences and their sum stay in the first-level cache; the three paths from the
-//! previous row are updated in place (one slot copy per pixel), so a row's state is
-//! `3 W (D + 2)` bytes. The number of disparities is padded to a multiple of 32
-//! internally. The kernels are written once as `#[inline(always)]` bodies and compiled
-//! twice, for the baseline target and with `#[target_feature(enable = "avx2")]`; the AVX2
-//! build runs when `is_x86_feature_detected!` finds it (the only `unsafe` of the crate, a
-//! call guarded by that check). Integer arithmetic only, so both give bit-identical
-//! output (unit test).
+//! hence `P2 <= 191`), processed as `[u8; 32]` chunks (`pminub`, saturating `paddusb`;
+//! 32 lanes per AVX2 register); the four paths' sum per pixel is `i16` (at most `8 x
+//! 255`). Per pixel the census costs, the four recurrences and their sum stay in the
+//! first-level cache; the three paths from the previous row are updated in place, so a
+//! row's state is about `3 W (D + 2)` bytes. The number of disparities is padded to a
+//! multiple of 32 internally. The portable kernels are written once as
+//! `#[inline(always)]` bodies and compiled twice, for the baseline target and with
+//! `#[target_feature(enable = "avx2")]`; with AVX2 (found by `is_x86_feature_detected!`)
+//! the sweep and the selection run hand-written intrinsics (module `sgm_avx2`: costs
+//! by `vpshufb` from nibble planes of the right census, the paths' sum by `maddubs`,
+//! argmin and uniqueness as bit masks, sub-pixel parabolas eight at a time). Integer
+//! arithmetic only (and the same IEEE operations for the sub-pixel offset), so every
+//! build gives bit-identical output (unit test). Speckles are found by union-find in
+//! raster order (tested against a flood fill).
 //!
 //! ## Threads
 //! The image is cut into [`SgmParams::bands`] horizontal bands computed in parallel with
@@ -229,8 +232,9 @@ impl BandWork {
             cost: vec![0; dp],
             acc: vec![0; dp],
             sum: vec![0; width * dp],
-            vert: [path(), path(), path()],
-            vert_min: [vec![0; width], vec![0; width], vec![0; width]],
+            // The behind diagonal has a spare slot (the AVX2 sweep rotates its slots).
+            vert: [path(), vec![GUARD; (width + 1) * stride], path()],
+            vert_min: [vec![0; width], vec![0; width + 1], vec![0; width]],
             tmp: vec![GUARD; stride],
             saved: vec![GUARD; stride],
             h_prev: vec![GUARD; stride],
@@ -249,12 +253,18 @@ pub struct Sgm {
     width: usize,
     height: usize,
     census_l: Vec<u64>,
-    /// Right census, each row reversed and padded by `D` copies of its first pixel.
+    /// Right census, each row reversed and padded by `D` copies of its first pixel (the
+    /// portable sweep's layout).
     census_r_rev: Vec<u64>,
+    /// The same as 8 byte planes per row, `8 (W + D)` bytes a row (the AVX2 sweep's
+    /// layout: it splits a row into nibble planes for its cost lookups, which take 32
+    /// disparities of one nibble at a time).
+    census_r_bytes: Vec<u8>,
     census_scratch: Vec<u8>,
     /// Per pixel: the texture sum of [`SgmParams::texture_threshold`].
     texture: Vec<u16>,
-    texture_col: Vec<u16>,
+    /// The horizontal 9-sums of the texture (`W H`).
+    texture_rows: Vec<u16>,
     /// [`Ctx::unique_t`] for every possible sum (`0..=8 x 255`).
     unique_t: Vec<i16>,
     bands: Vec<BandWork>,
@@ -292,9 +302,10 @@ impl Sgm {
             height,
             census_l: vec![0; width * height],
             census_r_rev: vec![0; (width + dp) * height],
-            census_scratch: vec![0; 8 * width],
+            census_r_bytes: vec![0; 8 * (width + dp) * height],
+            census_scratch: vec![0; census_scratch_len(width)],
             texture: vec![0; width * height],
-            texture_col: vec![0; height],
+            texture_rows: vec![0; width * height],
             unique_t: (0..=8 * i32::from(u8::MAX))
                 .map(|b| {
                     let ratio = 100 - params.uniqueness_percent as i32;
@@ -311,6 +322,16 @@ impl Sgm {
     /// The parameters.
     pub fn params(&self) -> &SgmParams {
         &self.params
+    }
+
+    /// Whether the AVX2 sweep runs (it reads the right census as byte planes, the
+    /// portable one as reversed rows).
+    fn fast_sweep(&self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if self.simd && std::arch::is_x86_feature_detected!("avx2") {
+            return self.params.padded_disparities() <= 4 * LANES;
+        }
+        false
     }
 
     /// Left-image disparity of a rectified pair into `out` (`f32::INFINITY` = invalid).
@@ -330,11 +351,20 @@ impl Sgm {
         same_size("SGM output vs left", out.dims(), dims)?;
         let (w, h) = dims;
         let dp = self.params.padded_disparities();
-        census_transform(right, &mut self.census_l, &mut self.census_scratch);
-        reverse_rows(&self.census_l, w, h, dp, &mut self.census_r_rev);
+        if self.fast_sweep() {
+            census_dispatch(
+                right,
+                &mut self.census_l,
+                &mut self.census_scratch,
+                Some((&mut self.census_r_bytes, dp)),
+            );
+        } else {
+            census_transform(right, &mut self.census_l, &mut self.census_scratch);
+            reverse_rows(&self.census_l, w, h, dp, &mut self.census_r_rev);
+        }
         census_transform(left, &mut self.census_l, &mut self.census_scratch);
         if self.params.texture_threshold > 0 {
-            texture_sums(left, &mut self.texture, &mut self.texture_col);
+            texture_sums(left, &mut self.texture, &mut self.texture_rows);
         }
         let texture = &self.texture;
         let unique_t = &self.unique_t;
@@ -345,30 +375,38 @@ impl Sgm {
         let p2_table = self.params.p2_table();
         let grey = left.data();
         let census_r = &self.census_r_rev;
+        let census_r_bytes = &self.census_r_bytes;
         let simd = self.simd;
         let out_data = out.data_mut();
-        out_data
-            .par_chunks_mut(rows_per * w)
-            .zip(self.bands.par_iter_mut())
-            .enumerate()
-            .for_each(|(b, (out_band, work))| {
-                let y0 = b * rows_per;
-                let y1 = (y0 + rows_per).min(h);
-                let ctx = Ctx {
-                    params,
-                    w,
-                    h,
-                    dp,
-                    census_l,
-                    census_r,
-                    simd,
-                    grey,
-                    p2_table: &p2_table,
-                    texture,
-                    unique_t,
-                };
-                ctx.band(work, y0, y1, out_band);
-            });
+        let run_band = |b: usize, out_band: &mut [f32], work: &mut BandWork| {
+            let y0 = b * rows_per;
+            let y1 = (y0 + rows_per).min(h);
+            let ctx = Ctx {
+                params,
+                w,
+                h,
+                dp,
+                census_l,
+                census_r,
+                census_r_bytes,
+                simd,
+                grey,
+                p2_table: &p2_table,
+                texture,
+                unique_t,
+            };
+            ctx.band(work, y0, y1, out_band);
+        };
+        if nb == 1 {
+            // One band runs on the calling thread (no hand-over to a pool thread).
+            run_band(0, out_data, &mut self.bands[0]);
+        } else {
+            out_data
+                .par_chunks_mut(rows_per * w)
+                .zip(self.bands.par_iter_mut())
+                .enumerate()
+                .for_each(|(b, (out_band, work))| run_band(b, out_band, work));
+        }
         if self.params.speckle_size > 0 {
             filter_speckles(
                 out,
@@ -396,6 +434,7 @@ struct Ctx<'a> {
     /// ambiguous if a cost outside `best ± 1` is below it).
     unique_t: &'a [i16],
     census_r: &'a [u64],
+    census_r_bytes: &'a [u8],
     simd: bool,
 }
 
@@ -503,9 +542,10 @@ impl Ctx<'_> {
             use crate::sgm_avx2::{Row, sweep_row};
             let [v0, v1, v2] = &mut work.vert;
             let [m0, m1, m2] = &mut work.vert_min;
+            let n = 8 * (w + dp);
             let row = Row {
                 cl,
-                cr,
+                bytes: &self.census_r_bytes[y * n..(y + 1) * n],
                 planes: &mut work.planes,
                 g,
                 gp,
@@ -514,6 +554,7 @@ impl Ctx<'_> {
                 nd,
                 outside: OUTSIDE_COST,
                 first,
+                y,
                 reverse,
                 add,
                 sum: &mut work.sum,
@@ -631,10 +672,34 @@ impl Ctx<'_> {
         // Right image: right_best[w - 1 - xr + d] = min over the diagonal S(xr + d, d).
         // The left-right check then asks whether that minimum is attained within
         // `lr_max_diff` of the left winner (the argmin test without storing argmins).
-        work.right_best.fill(i16::MAX);
         k_diagonal_minima::<AVX>(sum, w, dp, &mut work.right_best);
         let tex_min = self.params.texture_threshold;
         let tex = &self.texture[y * w..(y + 1) * w];
+        #[cfg(target_arch = "x86_64")]
+        if AVX && dp <= 8 * CH {
+            use crate::sgm_avx2::{Select, select_row};
+            let a = Select {
+                sum,
+                right_best: &work.right_best,
+                unique_t: (self.params.uniqueness_percent > 0).then_some(self.unique_t),
+                lr_max_diff: self.params.lr_max_diff,
+                nd,
+                tex,
+                tex_min,
+                out,
+            };
+            // SAFETY: as in `k_argmin`.
+            #[allow(unsafe_code)]
+            unsafe {
+                match dp / CH {
+                    2 => select_row::<2>(a),
+                    4 => select_row::<4>(a),
+                    6 => select_row::<6>(a),
+                    _ => select_row::<8>(a),
+                }
+            };
+            return;
+        }
         for (x, sx) in sum.chunks_exact(dp).enumerate() {
             let lim = (x + 1).min(nd);
             let (best_d, best) = k_argmin::<AVX>(&sx[..lim]);
@@ -666,21 +731,30 @@ impl Ctx<'_> {
             }
             out[x] = if !valid {
                 f32::INFINITY
-            } else if best_d > 0 && best_d + 1 < lim {
-                let a = f32::from(sx[best_d - 1]);
-                let b = f32::from(sx[best_d]);
-                let c = f32::from(sx[best_d + 1]);
-                let den = a - 2.0 * b + c;
-                let off = if den > 0.0 {
-                    ((a - c) / (2.0 * den)).clamp(-0.5, 0.5)
-                } else {
-                    0.0
-                };
-                best_d as f32 + off
             } else {
-                best_d as f32
+                subpixel(sx, best_d, lim)
             };
         }
+    }
+}
+
+/// Sub-pixel disparity: the vertex of the parabola through `S(d-1), S(d), S(d+1)` around
+/// the winner `d` (`d` itself at the ends of the candidates `0..lim`).
+#[inline(always)]
+pub(crate) fn subpixel(sx: &[i16], best_d: usize, lim: usize) -> f32 {
+    if best_d > 0 && best_d + 1 < lim {
+        let a = f32::from(sx[best_d - 1]);
+        let b = f32::from(sx[best_d]);
+        let c = f32::from(sx[best_d + 1]);
+        let den = a - 2.0 * b + c;
+        let off = if den > 0.0 {
+            ((a - c) / (2.0 * den)).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
+        best_d as f32 + off
+    } else {
+        best_d as f32
     }
 }
 
@@ -865,6 +939,7 @@ fn k_diagonal_minima<const AVX: bool>(sum: &[i16], w: usize, dp: usize, rb: &mut
         };
         return;
     }
+    rb.fill(i16::MAX);
     for (x, sx) in sum.chunks_exact(dp).enumerate() {
         let base = w - 1 - x;
         let (bc, _) = rb[base..base + dp].as_chunks_mut::<CH>();
@@ -913,19 +988,20 @@ fn any_below_outside(s: &[i16], best: usize, t: i16) -> bool {
 
 /// Per pixel, the sum over the 9x7 census window (borders clamped) of the horizontal
 /// grey-level differences `|I(x+1, y) - I(x-1, y)|` (at most 255 x 63, fits a `u16`).
-/// `col` holds `H` values of scratch.
-fn texture_sums(img: &GrayImage, out: &mut [u16], col: &mut [u16]) {
+/// `rows` holds `W H` values of scratch (the horizontal sums).
+fn texture_sums(img: &GrayImage, out: &mut [u16], rows: &mut [u16]) {
     let (w, h) = img.dims();
     let data = img.data();
     // Horizontal 9-sums of the differences per row (running sums over the clamped
-    // row), then vertical 7-sums (running sums over the clamped column).
+    // row), then vertical 7-sums of whole rows (running sums over the clamped rows,
+    // row-wise so that they vectorise).
     let grad = |row: &[u8], x: usize| {
         u16::from(row[(x + 1).min(w - 1)].abs_diff(row[x.saturating_sub(1)]))
     };
     let clamp = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
     for y in 0..h {
         let row = &data[y * w..(y + 1) * w];
-        let o = &mut out[y * w..(y + 1) * w];
+        let o = &mut rows[y * w..(y + 1) * w];
         let mut acc: u16 = (-4..=4).map(|i| grad(row, clamp(i, w))).sum();
         for (x, v) in o.iter_mut().enumerate() {
             *v = acc;
@@ -933,51 +1009,86 @@ fn texture_sums(img: &GrayImage, out: &mut [u16], col: &mut [u16]) {
             acc = acc + grad(row, clamp(xi + 5, w)) - grad(row, clamp(xi - 4, w));
         }
     }
-    for x in 0..w {
-        for (y, c) in col.iter_mut().enumerate() {
-            *c = out[y * w + x];
+    let row = |y: isize| &rows[clamp(y, h) * w..(clamp(y, h) + 1) * w];
+    let (first, rest) = out.split_at_mut(w);
+    first.fill(0);
+    for dy in -3..=3 {
+        for (o, &v) in first.iter_mut().zip(row(dy)) {
+            *o += v;
         }
-        let mut acc: u16 = (-3..=3).map(|i| col[clamp(i, h)]).sum();
-        for y in 0..h {
-            out[y * w + x] = acc;
-            let yi = y as isize;
-            acc = acc + col[clamp(yi + 4, h)] - col[clamp(yi - 3, h)];
+    }
+    let mut prev = &*first;
+    for (y, o) in rest.chunks_exact_mut(w).enumerate() {
+        // Row y + 1 from row y: add row y + 5 - 1 = y + 4, drop row y - 3.
+        let yi = y as isize;
+        for (((o, &p), &a), &d) in o.iter_mut().zip(prev).zip(row(yi + 4)).zip(row(yi - 3)) {
+            *o = p + a - d;
         }
+        prev = o;
     }
 }
 
 /// 9x7 census of `img` into `out` (`W H`), borders replicated. Bit `k` is set when the
 /// `k`-th window pixel (row-major, centre skipped) is darker than the centre. `scratch`
-/// holds `8 W` bytes: the bits are gathered eight offsets at a time in byte planes (16
-/// lanes per SSE2 vector) and then packed into the `u64`s.
+/// holds [`census_scratch_len`] bytes: the bits are gathered eight offsets at a time in
+/// byte planes (16 lanes per SSE2 vector) and then packed into the `u64`s; each window
+/// row is first copied with its border pixels replicated 4 times on both sides, so
+/// that every column is a shifted contiguous slice.
 ///
 /// # Panics
-/// If `out.len() != W H` or `scratch.len() < 8 W` (caller's sizing error).
+/// If `out.len() != W H` or `scratch` is shorter (caller's sizing error).
 pub fn census_transform(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
+    census_dispatch(img, out, scratch, None);
+}
+
+/// [`census_transform`], and with `byte_planes = Some((planes, D))` also the census as 8
+/// byte planes per row (`8 (W + D)` bytes a row, plane `b` holding bits `8b..8b+8`),
+/// each row reversed (`W - 1 - x`) and padded by `D` copies of its pixel 0.
+fn census_dispatch(
+    img: &GrayImage,
+    out: &mut [u64],
+    scratch: &mut [u8],
+    byte_planes: Option<(&mut [u8], usize)>,
+) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2, checked just above.
         #[allow(unsafe_code)]
         unsafe {
-            census_avx2(img, out, scratch)
+            census_avx2(img, out, scratch, byte_planes)
         };
         return;
     }
-    census_body(img, out, scratch);
+    census_body(img, out, scratch, byte_planes);
 }
 
 /// [`census_body`] compiled for AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn census_avx2(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
-    census_body(img, out, scratch);
+fn census_avx2(
+    img: &GrayImage,
+    out: &mut [u64],
+    scratch: &mut [u8],
+    byte_planes: Option<(&mut [u8], usize)>,
+) {
+    census_body(img, out, scratch, byte_planes);
+}
+
+/// Scratch bytes of [`census_transform`] for images `w` wide.
+pub fn census_scratch_len(w: usize) -> usize {
+    9 * w + 8
 }
 
 #[inline(always)]
-fn census_body(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
+fn census_body(
+    img: &GrayImage,
+    out: &mut [u64],
+    scratch: &mut [u8],
+    mut byte_planes: Option<(&mut [u8], usize)>,
+) {
     let (w, h) = img.dims();
     let data = img.data();
-    let planes = &mut scratch[..8 * w];
+    let (planes, padded) = scratch[..census_scratch_len(w)].split_at_mut(8 * w);
     for y in 0..h {
         planes.fill(0);
         let centre = &data[y * w..(y + 1) * w];
@@ -985,6 +1096,9 @@ fn census_body(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
         for dy in -3i32..=3 {
             let yy = (y as i32 + dy).clamp(0, h as i32 - 1) as usize;
             let row = &data[yy * w..(yy + 1) * w];
+            padded[..4].fill(row[0]);
+            padded[4..w + 4].copy_from_slice(row);
+            padded[w + 4..].fill(row[w - 1]);
             for dx in -4i32..=4 {
                 if dx == 0 && dy == 0 {
                     continue;
@@ -992,19 +1106,20 @@ fn census_body(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
                 let plane = &mut planes[(k / 8) * w..(k / 8 + 1) * w];
                 let bit = (k % 8) as u32;
                 k += 1;
-                // Interior columns 4..w-4: shifted contiguous slices (vectorises).
-                if w > 8 {
-                    let src = &row[(4 + dx) as usize..(w as i32 - 4 + dx) as usize];
-                    for ((p, &c), &n) in plane[4..w - 4].iter_mut().zip(&centre[4..w - 4]).zip(src)
-                    {
-                        *p |= u8::from(n < c) << bit;
-                    }
+                let src = &padded[(4 + dx) as usize..(4 + dx) as usize + w];
+                for ((p, &c), &n) in plane.iter_mut().zip(centre).zip(src) {
+                    *p |= u8::from(n < c) << bit;
                 }
-                // Border columns, clamped.
-                for x in (0..4.min(w)).chain(w.saturating_sub(4).max(4.min(w))..w) {
-                    let xx = (x as i32 + dx).clamp(0, w as i32 - 1) as usize;
-                    plane[x] |= u8::from(row[xx] < centre[x]) << bit;
+            }
+        }
+        if let Some((bytes, dp)) = byte_planes.as_mut() {
+            let n = w + *dp;
+            let rows = &mut bytes[y * 8 * n..(y + 1) * 8 * n];
+            for (src, dst) in planes.chunks_exact(w).zip(rows.chunks_exact_mut(n)) {
+                for (d, &v) in dst.iter_mut().zip(src.iter().rev()) {
+                    *d = v;
                 }
+                dst[w..].fill(src[0]);
             }
         }
         let o = &mut out[y * w..(y + 1) * w];
@@ -1039,66 +1154,137 @@ fn reverse_rows(plain: &[u64], w: usize, h: usize, dp: usize, out: &mut [u64]) {
 /// Workspace of the speckle filter.
 #[derive(Debug)]
 struct SpeckleWork {
-    label: Vec<u32>,
-    stack: Vec<u32>,
-    members: Vec<u32>,
+    /// Union-find forest over the pixels (roots point to themselves).
+    parent: Vec<u32>,
+    /// Region sizes, at the roots.
+    size: Vec<u32>,
 }
 
 impl SpeckleWork {
     fn new(n: usize) -> Self {
         Self {
-            label: vec![0; n],
-            stack: Vec::with_capacity(n),
-            members: Vec::with_capacity(n),
+            parent: vec![0; n],
+            size: vec![0; n],
         }
     }
 }
 
+/// The root of `p`'s tree, halving the path on the way.
+#[inline(always)]
+fn find_root(parent: &mut [u32], mut p: u32) -> u32 {
+    loop {
+        let q = parent[p as usize];
+        if q == p {
+            return p;
+        }
+        let g = parent[q as usize];
+        parent[p as usize] = g;
+        p = g;
+    }
+}
+
 /// Invalidate (set to infinity) 4-connected regions of finite disparities, neighbours
-/// within `range` of each other, of fewer than `max_size` pixels.
+/// within `range` of each other, of fewer than `max_size` pixels. One raster pass joins
+/// each pixel to its left and upper neighbours in a union-find forest (the smaller root
+/// index wins, path halving), a second flattens it and counts the region sizes at the
+/// roots, a third clears the small regions: the same regions as a flood fill (tested),
+/// with sequential memory access.
 fn filter_speckles(disp: &mut Image<f32>, max_size: usize, range: f32, work: &mut SpeckleWork) {
     let (w, h) = disp.dims();
     let d = disp.data_mut();
-    work.label.fill(0);
+    let parent = &mut work.parent[..w * h];
+    let close = |a: f32, b: f32| b.is_finite() && (a - b).abs() <= range;
+    for y in 0..h {
+        // The root of the pixel to the left (no union since it was found).
+        let mut left_root = 0u32;
+        for x in 0..w {
+            let p = y * w + x;
+            parent[p] = p as u32;
+            let dv = d[p];
+            if !dv.is_finite() {
+                continue;
+            }
+            let mut root = p as u32;
+            if x > 0 && close(dv, d[p - 1]) {
+                root = left_root;
+                parent[p] = root;
+            }
+            if y > 0 && close(dv, d[p - w]) {
+                let up = find_root(parent, (p - w) as u32);
+                if up != root {
+                    // Link the larger root under the smaller one: every parent index is
+                    // at most its child's.
+                    let (lo, hi) = if up < root { (up, root) } else { (root, up) };
+                    parent[hi as usize] = lo;
+                    root = lo;
+                }
+            }
+            left_root = root;
+        }
+    }
+    // Flatten in raster order: a parent precedes its child, so it already points to
+    // its root.
+    let size = &mut work.size[..w * h];
+    size.fill(0);
+    for p in 0..w * h {
+        if d[p].is_finite() {
+            let r = parent[parent[p] as usize];
+            parent[p] = r;
+            size[r as usize] += 1;
+        }
+    }
+    for (v, &r) in d.iter_mut().zip(parent.iter()) {
+        if v.is_finite() && (size[r as usize] as usize) < max_size {
+            *v = f32::INFINITY;
+        }
+    }
+}
+
+/// The flood-fill speckle filter (the oracle of [`filter_speckles`]'s test).
+#[cfg(test)]
+fn filter_speckles_flood(disp: &mut Image<f32>, max_size: usize, range: f32) {
+    let (w, h) = disp.dims();
+    let d = disp.data_mut();
+    let mut label = vec![0u32; w * h];
+    let (mut stack, mut members) = (Vec::new(), Vec::new());
     let mut next = 1u32;
     for start in 0..w * h {
-        if work.label[start] != 0 || !d[start].is_finite() {
+        if label[start] != 0 || !d[start].is_finite() {
             continue;
         }
-        work.stack.clear();
-        work.members.clear();
-        work.stack.push(start as u32);
-        work.label[start] = next;
-        while let Some(p) = work.stack.pop() {
-            let p = p as usize;
-            work.members.push(p as u32);
+        stack.clear();
+        members.clear();
+        stack.push(start);
+        label[start] = next;
+        while let Some(p) = stack.pop() {
+            members.push(p);
             let (x, y) = (p % w, p / w);
             let dv = d[p];
-            let mut visit = |q: usize, stack: &mut Vec<u32>| {
-                if work.label[q] == 0 && d[q].is_finite() && (d[q] - dv).abs() <= range {
-                    work.label[q] = next;
-                    stack.push(q as u32);
+            let mut visit = |q: usize, stack: &mut Vec<usize>| {
+                if label[q] == 0 && d[q].is_finite() && (d[q] - dv).abs() <= range {
+                    label[q] = next;
+                    stack.push(q);
                 }
             };
             if x > 0 {
-                visit(p - 1, &mut work.stack);
+                visit(p - 1, &mut stack);
             }
             if x + 1 < w {
-                visit(p + 1, &mut work.stack);
+                visit(p + 1, &mut stack);
             }
             if y > 0 {
-                visit(p - w, &mut work.stack);
+                visit(p - w, &mut stack);
             }
             if y + 1 < h {
-                visit(p + w, &mut work.stack);
+                visit(p + w, &mut stack);
             }
         }
-        if work.members.len() < max_size {
-            for &m in &work.members {
-                d[m as usize] = f32::INFINITY;
+        if members.len() < max_size {
+            for &m in &members {
+                d[m] = f32::INFINITY;
             }
         }
-        next = next.wrapping_add(1).max(1);
+        next += 1;
     }
 }
 
@@ -1159,6 +1345,32 @@ mod tests {
         assert!(a <= b && (b - a) * 50 < b, "{a} vs {b}");
     }
 
+    proptest::proptest! {
+        /// The union-find speckle filter removes the same regions as a flood fill, on
+        /// random images of a few disparity levels with holes.
+        #[test]
+        fn speckles_match_flood_fill(
+            w in 1usize..40,
+            h in 1usize..30,
+            seed in 0u64..1_000_000,
+            max_size in 0usize..40,
+        ) {
+            let mut img = Image::new(w, h, 0.0f32);
+            let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            for v in img.data_mut() {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let r = (s >> 33) % 9;
+                *v = if r == 0 { f32::INFINITY } else { r as f32 * 1.5 };
+            }
+            let mut a = img.clone();
+            let mut work = SpeckleWork::new(w * h);
+            filter_speckles(&mut a, max_size, 2.0, &mut work);
+            let mut b = img;
+            filter_speckles_flood(&mut b, max_size, 2.0);
+            proptest::prop_assert!(a.data().iter().zip(b.data()).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
+    }
+
     /// The AVX2 build of the kernels and the baseline one give bit-identical disparities
     /// (on a CPU without AVX2 both runs take the baseline).
     #[test]
@@ -1166,9 +1378,15 @@ mod tests {
         let rig = tiny_rig();
         let pair = textured_scene(2).render_pair(&rig);
         let (l, r) = (pair.left.rgb.to_gray(), pair.right.rgb.to_gray());
-        for paths in [Paths::Four, Paths::Eight] {
+        // 48 and 100: padded disparities (masked lanes); 128: eight 16-lane chunks.
+        for (paths, num_disparities) in [
+            (Paths::Four, 48),
+            (Paths::Eight, 48),
+            (Paths::Four, 100),
+            (Paths::Four, 128),
+        ] {
             let params = SgmParams {
-                num_disparities: 48,
+                num_disparities,
                 paths,
                 ..SgmParams::default()
             };
@@ -1186,7 +1404,7 @@ mod tests {
                     .iter()
                     .zip(b.data())
                     .all(|(x, y)| x.to_bits() == y.to_bits()),
-                "{paths:?}"
+                "{paths:?} {num_disparities}"
             );
         }
     }

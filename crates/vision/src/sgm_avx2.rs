@@ -147,9 +147,9 @@ static NIBBLE_POPCOUNT: [[u8; 32]; 16] = {
 pub(crate) struct Row<'a> {
     /// Left census of the row (`W`).
     pub cl: &'a [u64],
-    /// Right census of the row, reversed and padded (`W + D`).
-    pub cr: &'a [u64],
-    /// Scratch: the right census as 16 nibble planes (`16 (W + D)`).
+    /// Right census of the row as 8 byte planes, each reversed and padded (`8 (W + D)`).
+    pub bytes: &'a [u8],
+    /// Scratch: the same as 16 nibble planes (`16 (W + D)`).
     pub planes: &'a mut [u8],
     /// Grey levels of the row and of the row the vertical paths come from.
     pub g: &'a [u8],
@@ -163,14 +163,32 @@ pub(crate) struct Row<'a> {
     pub outside: u8,
     /// First row of the sweep, right-to-left order, add into `sum`.
     pub first: bool,
+    /// The row's index (the behind diagonal's slots rotate with it).
+    pub y: usize,
     pub reverse: bool,
     pub add: bool,
     /// The row's sums (`W D`).
     pub sum: &'a mut [i16],
-    /// Vertical path, behind diagonal, ahead diagonal: `W (D + 2)` each, and their
-    /// minima (`W`).
+    /// Vertical path, behind diagonal, ahead diagonal: `W (D + 2)` each (`(W + 1) (D +
+    /// 2)` for the behind diagonal), and their minima (`W`, `W + 1`).
     pub v: [&'a mut [u8]; 3],
     pub m: [&'a mut [u8]; 3],
+}
+
+/// Adds the census costs of nibble `P` to `c`: the table of `popcount(left nibble ^ i)`
+/// looked up by the right nibbles at `pl` (`32 NC` bytes of plane `P`).
+///
+/// # Safety
+/// The CPU must support AVX2; `pl` must point to `32 NC` readable bytes.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn lookup<const P: usize, const NC: usize>(c: &mut [__m256i; NC], al: u64, pl: *const u8) {
+    let t = load8(&NIBBLE_POPCOUNT[((al >> (4 * P)) & 15) as usize]);
+    for (k, ck) in c.iter_mut().enumerate() {
+        // SAFETY: `k B + B <= 32 NC` bytes from `pl`; unaligned loads are allowed.
+        let r = unsafe { _mm256_loadu_si256(pl.add(k * B).cast()) };
+        *ck = _mm256_add_epi8(*ck, _mm256_shuffle_epi8(t, r));
+    }
 }
 
 /// One row of the four-path sweep with `NC` chunks of 32 disparities (`D = 32 NC`).
@@ -183,12 +201,26 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
     let s = dp + 2;
     let w = a.cl.len();
     let n = w + dp;
-    for (p, plane) in a.planes.chunks_exact_mut(n).enumerate() {
-        for (o, &c) in plane.iter_mut().zip(&a.cr[..n]) {
-            *o = ((c >> (4 * p)) & 15) as u8;
+    let mask = _mm256_set1_epi8(15);
+    let (planes, bytes) = (&mut a.planes[..16 * n], &a.bytes[..8 * n]);
+    for (b, src) in bytes.chunks_exact(n).enumerate() {
+        let (lo, hi) = planes[2 * b * n..(2 * b + 2) * n].split_at_mut(n);
+        let (sc, rest) = src.as_chunks::<B>();
+        for (i, v) in sc.iter().enumerate() {
+            let v = load8(v);
+            store8(&mut lo[i * B..], _mm256_and_si256(v, mask));
+            store8(
+                &mut hi[i * B..],
+                _mm256_and_si256(_mm256_srli_epi16::<4>(v), mask),
+            );
+        }
+        let done = sc.len() * B;
+        for (i, &v) in rest.iter().enumerate() {
+            lo[done + i] = v & 15;
+            hi[done + i] = v >> 4;
         }
     }
-    let planes: &[u8] = a.planes;
+    let planes: &[u8] = planes;
     let zero = _mm256_setzero_si256();
     let guard = _mm256_set1_epi8(-1);
     let p1 = _mm256_set1_epi8(a.p1 as i8);
@@ -202,9 +234,8 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
     let p2_of = |x: u8, y: u8| a.table[usize::from(x.abs_diff(y))];
     let mut h = [guard; NC];
     let mut h_min = 0u8;
-    // The behind diagonal's source: the previous row's values at the pixel behind.
-    let mut d1 = [guard; NC];
-    let mut d1_min = 0u8;
+    let w1 = w + 1;
+    let shift = a.y % w1;
     for i in 0..w {
         let x = if a.reverse { w - 1 - i } else { i };
         let base = w - 1 - x;
@@ -213,13 +244,18 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         // up by the right nibbles.
         let mut c = [zero; NC];
         let al = a.cl[x];
-        for p in 0..16 {
-            let t = load8(&NIBBLE_POPCOUNT[((al >> (4 * p)) & 15) as usize]);
-            let pl = &planes[p * n + base..p * n + base + dp];
-            for (k, ck) in c.iter_mut().enumerate() {
-                *ck = _mm256_add_epi8(*ck, _mm256_shuffle_epi8(t, load8(&pl[k * B..])));
-            }
+        debug_assert!(base + dp < n && planes.len() == 16 * n);
+        // SAFETY: `base + dp <= W - 1 + D < n`, so the bytes `p n + base .. + D` lie in
+        // plane `p` of `planes` (`16 n` bytes, sliced above).
+        let pl = unsafe { planes.as_ptr().add(base) };
+        // Unrolled over the 16 nibbles (constant shifts, no loop counter).
+        macro_rules! nibbles {
+            ($($p:literal)*) => {$(
+                // SAFETY: as above.
+                unsafe { lookup::<$p, NC>(&mut c, al, pl.add($p * n)) };
+            )*};
         }
+        nibbles!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
         if lim < dp {
             for (k, ck) in c.iter_mut().enumerate() {
                 let t = lim as i32 - (k * B) as i32;
@@ -231,7 +267,8 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
                 }
             }
         }
-        let c_min = hmin8(c.iter().fold(guard, |m, &v| _mm256_min_epu8(m, v)));
+        // Only path starts need it (the first row, the row's first pixel).
+        let c_min = || hmin8(c.iter().fold(guard, |m, &v| _mm256_min_epu8(m, v)));
         let gx = a.g[x];
         let behind = if a.reverse { x + 1 } else { x.wrapping_sub(1) };
         let ahead = if a.reverse {
@@ -239,19 +276,10 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         } else {
             (x + 1 < w).then_some(x + 1)
         };
-        let mut acc = [[zero; 2]; NC];
-        let mut add = |k: usize, v: __m256i| {
-            acc[k][0] =
-                _mm256_add_epi16(acc[k][0], _mm256_cvtepu8_epi16(_mm256_castsi256_si128(v)));
-            acc[k][1] = _mm256_add_epi16(
-                acc[k][1],
-                _mm256_cvtepu8_epi16(_mm256_extracti128_si256::<1>(v)),
-            );
-        };
         // Horizontal path, in registers.
         if i == 0 {
             h = c;
-            h_min = c_min;
+            h_min = c_min();
         } else {
             let pm = _mm256_set1_epi8(h_min as i8);
             let jump = _mm256_set1_epi8(h_min.saturating_add(p2_of(gx, a.g[behind])) as i8);
@@ -274,17 +302,13 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
             }
             h_min = hmin8(mn);
         }
-        for (k, &v) in h.iter().enumerate() {
-            add(k, v);
-        }
         // Vertical path, in place in this pixel's slot.
         let slot = &mut v0[x * s..(x + 1) * s];
         if a.first {
             for (k, &ck) in c.iter().enumerate() {
                 store8(&mut slot[1 + k * B..], ck);
-                add(k, ck);
             }
-            m0[x] = c_min;
+            m0[x] = c_min();
         } else {
             let pmin = m0[x];
             let pm = _mm256_set1_epi8(pmin as i8);
@@ -301,50 +325,45 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
                 };
                 let v = rec(ck, lo, mid, hi, p1, jump, pm);
                 store8(&mut slot[1 + k * B..], v);
-                add(k, v);
                 mn = _mm256_min_epu8(mn, v);
                 lo = next_lo;
             }
             m0[x] = hmin8(mn);
         }
-        // Diagonal from the pixel behind: its source is in `d1`; keep this slot's old
-        // values for the next pixel.
-        let slot = &mut v1[x * s..(x + 1) * s];
-        let mut old = [guard; NC];
-        for (k, o) in old.iter_mut().enumerate() {
-            *o = load8(&slot[1 + k * B..]);
-        }
-        let old_min = m1[x];
+        // Diagonal from the pixel behind, in place like the vertical path: row `y` keeps
+        // pixel `x` in slot `(x - y) mod (W + 1)`, where row `y - 1` (`y + 1` in reverse)
+        // left the pixel behind.
+        let j = {
+            let t = x + w1 - shift;
+            if t >= w1 { t - w1 } else { t }
+        };
+        let slot = &mut v1[j * s..(j + 1) * s];
         if a.first || i == 0 {
             for (k, &ck) in c.iter().enumerate() {
                 store8(&mut slot[1 + k * B..], ck);
-                add(k, ck);
             }
-            m1[x] = c_min;
+            m1[j] = c_min();
         } else {
-            let pm = _mm256_set1_epi8(d1_min as i8);
-            let jump = _mm256_set1_epi8(d1_min.saturating_add(p2_of(gx, a.gp[behind])) as i8);
+            let pmin = m1[j];
+            let pm = _mm256_set1_epi8(pmin as i8);
+            let jump = _mm256_set1_epi8(pmin.saturating_add(p2_of(gx, a.gp[behind])) as i8);
+            let mut lo = load8(&slot[0..]);
             let mut mn = guard;
-            for k in 0..NC {
-                let prev = if k == 0 { guard } else { d1[k - 1] };
-                let next = if k + 1 == NC { guard } else { d1[k + 1] };
-                let v = rec(
-                    c[k],
-                    shift_up(d1[k], prev),
-                    d1[k],
-                    shift_down(d1[k], next),
-                    p1,
-                    jump,
-                    pm,
-                );
+            for (k, &ck) in c.iter().enumerate() {
+                let mid = load8(&slot[1 + k * B..]);
+                let hi = load8(&slot[2 + k * B..]);
+                let next_lo = if k + 1 < NC {
+                    load8(&slot[(k + 1) * B..])
+                } else {
+                    guard
+                };
+                let v = rec(ck, lo, mid, hi, p1, jump, pm);
                 store8(&mut slot[1 + k * B..], v);
-                add(k, v);
                 mn = _mm256_min_epu8(mn, v);
+                lo = next_lo;
             }
-            m1[x] = hmin8(mn);
+            m1[j] = hmin8(mn);
         }
-        d1 = old;
-        d1_min = old_min;
         // Diagonal from the pixel ahead: its slot still holds the previous row.
         match ahead {
             Some(ax) if !a.first => {
@@ -370,7 +389,6 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
                         pm,
                     );
                     store8(&mut dst[1 + k * B..], v);
-                    add(k, v);
                     mn = _mm256_min_epu8(mn, v);
                 }
                 m2[x] = hmin8(mn);
@@ -379,14 +397,34 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
                 let slot = &mut v2[x * s..(x + 1) * s];
                 for (k, &ck) in c.iter().enumerate() {
                     store8(&mut slot[1 + k * B..], ck);
-                    add(k, ck);
                 }
-                m2[x] = c_min;
+                m2[x] = c_min();
             }
         }
+        // The four paths' sum in `i16`: the horizontal path from its registers, the
+        // others from the slots just written. `unpack` + `maddubs` add two paths' bytes
+        // as words, in the order (0-7, 16-23), (8-15, 24-31) of each 32 disparities; the
+        // lane permutation restores it.
         let out = &mut a.sum[x * dp..(x + 1) * dp];
-        for (k, pair) in acc.iter().enumerate() {
-            for (j, &v) in pair.iter().enumerate() {
+        let ones = _mm256_set1_epi8(1);
+        let (s0, s1, s2) = (&v0[x * s + 1..], &v1[j * s + 1..], &v2[x * s + 1..]);
+        for k in 0..NC {
+            let (p0, p1, p2) = (
+                load8(&s0[k * B..]),
+                load8(&s1[k * B..]),
+                load8(&s2[k * B..]),
+            );
+            let lo = _mm256_add_epi16(
+                _mm256_maddubs_epi16(_mm256_unpacklo_epi8(h[k], p0), ones),
+                _mm256_maddubs_epi16(_mm256_unpacklo_epi8(p1, p2), ones),
+            );
+            let hi = _mm256_add_epi16(
+                _mm256_maddubs_epi16(_mm256_unpackhi_epi8(h[k], p0), ones),
+                _mm256_maddubs_epi16(_mm256_unpackhi_epi8(p1, p2), ones),
+            );
+            let w0 = _mm256_permute2x128_si256::<0x20>(lo, hi);
+            let w1 = _mm256_permute2x128_si256::<0x31>(lo, hi);
+            for (j, v) in [w0, w1].into_iter().enumerate() {
                 let o = &mut out[(2 * k + j) * L..];
                 let v = if a.add {
                     _mm256_add_epi16(load(o), v)
@@ -400,10 +438,11 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
 }
 
 /// `rb[W - 1 - x + d] = min(rb[..], S(x, d))` over the row's sums `sum` (`W D`, `D = 16
-/// NC`): the minima along the diagonals, for the left-right check. A register per 16
-/// disparities slides one lane per pixel, so that no load overlaps the previous pixel's
-/// stores (the direct loop stalls on store forwarding); the lane that leaves the window is
-/// final for that chunk and is folded into `rb` with a scalar minimum.
+/// NC`): the minima along the diagonals, for the left-right check. The `NC` registers
+/// hold one window of `D` running minima, indices `W - 1 - x .. W - 1 - x + D`; from one
+/// pixel to the next the whole window slides one lane up (so that no load overlaps the
+/// previous pixel's stores), and the lane that leaves it at the top is final: no later
+/// pixel reaches that index. Only `rb`'s entries `0..W - 1 + D` are written.
 ///
 /// # Safety
 /// The CPU must support AVX2.
@@ -414,22 +453,191 @@ pub(crate) unsafe fn diagonal_minima<const NC: usize>(sum: &[i16], rb: &mut [i16
     let max = _mm256_set1_epi16(i16::MAX);
     let mut win = [max; NC];
     for (x, sx) in sum.chunks_exact(dp).enumerate() {
-        for (j, wj) in win.iter_mut().enumerate() {
-            if x > 0 {
-                // Lane 15 holds index (W - 1 - (x - 1)) + 16 j + 15.
-                let e = _mm256_extract_epi16::<15>(*wj) as i16;
-                let i = w + L * j + 15 - x;
-                rb[i] = rb[i].min(e);
-                // Lane l moves to l + 1 (the index stays), lane 0 starts at the maximum.
-                *wj = _mm256_alignr_epi8::<14>(*wj, _mm256_permute2x128_si256::<0x21>(max, *wj));
+        if x > 0 {
+            // The top lane holds index (W - 1 - (x - 1)) + D - 1.
+            rb[w + dp - 1 - x] = _mm256_extract_epi16::<15>(win[NC - 1]) as i16;
+            // Lane l of chunk j moves to l + 1 (lane 15 to lane 0 of chunk j + 1), the
+            // bottom lane starts at the maximum.
+            for j in (0..NC).rev() {
+                let below = if j == 0 { max } else { win[j - 1] };
+                win[j] = _mm256_alignr_epi8::<14>(
+                    win[j],
+                    _mm256_permute2x128_si256::<0x21>(below, win[j]),
+                );
             }
+        }
+        for (j, wj) in win.iter_mut().enumerate() {
             *wj = _mm256_min_epi16(*wj, load(&sx[j * L..]));
         }
     }
-    // The windows of the last pixel (x = W - 1): indices 16 j + l.
+    // The window of the last pixel (x = W - 1): indices 16 j + l.
     for (j, wj) in win.iter().enumerate() {
-        let o = &mut rb[j * L..];
-        let v = _mm256_min_epi16(load(o), *wj);
-        store(o, v);
+        store(&mut rb[j * L..], *wj);
+    }
+}
+
+/// Inputs and outputs of [`select_row`]: winner-takes-all, uniqueness, the left-right
+/// check and sub-pixel refinement of one row (as `Ctx::select_row` in [`crate::sgm`],
+/// whose portable code computes the same values).
+pub(crate) struct Select<'a> {
+    /// The row's sums (`W D`).
+    pub sum: &'a [i16],
+    /// Right-image minima along the diagonals, indexed `W - 1 - x_r + d`.
+    pub right_best: &'a [i16],
+    /// Uniqueness threshold by best sum (`None`: no uniqueness test).
+    pub unique_t: Option<&'a [i16]>,
+    /// Maximum left-right disagreement (negative: no check).
+    pub lr_max_diff: i32,
+    /// Number of disparities (the rest of `D` is padding).
+    pub nd: usize,
+    /// Texture sums of the row and their threshold (0: no test).
+    pub tex: &'a [u16],
+    pub tex_min: u16,
+    /// The row's disparities.
+    pub out: &'a mut [f32],
+}
+
+/// 32 disparities' `i16` comparison results (two registers) as one bit per disparity,
+/// in disparity order.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn bits32(a: __m256i, b: __m256i) -> u32 {
+    // `packs` interleaves the 128-bit halves: qwords (a0-7, b0-7, a8-15, b8-15); the
+    // permutation restores the order.
+    let p = _mm256_permute4x64_epi64::<0xD8>(_mm256_packs_epi16(a, b));
+    _mm256_movemask_epi8(p) as u32
+}
+
+/// Selection of one row with `NC` chunks of 16 disparities (`D = 16 NC <= 128`, `NC`
+/// even). Per pixel the sums stay in registers: the minimum, the first disparity that
+/// attains it and the disparities below the uniqueness threshold are bit masks, without
+/// branches on the data. The sub-pixel parabolas of a block of pixels are then solved
+/// eight at a time (one vector division instead of a scalar one per pixel; the same IEEE
+/// operations on the same exact integers as `sgm::subpixel`).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
+    /// Pixels per block of the sub-pixel pass.
+    const PB: usize = 32;
+    let dp = NC * L;
+    let w = a.out.len();
+    let max = _mm256_set1_epi16(i16::MAX);
+    let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    // Per pixel of a block: `S(d-1) - S(d+1)`, `2 (S(d-1) - 2 S(d) + S(d+1))` (both 0 at the
+    // ends of the candidates), the winner and -1 if valid.
+    let mut num = [0i32; PB];
+    let mut den = [0i32; PB];
+    let mut win = [0i32; PB];
+    let mut ok = [0i32; PB];
+    let mut res = [0f32; PB];
+    for x0 in (0..w).step_by(PB) {
+        let n = (w - x0).min(PB);
+        for i in 0..n {
+            let x = x0 + i;
+            let sx = &a.sum[x * dp..(x + 1) * dp];
+            let lim = (x + 1).min(a.nd);
+            let mut v = [max; NC];
+            for (j, vj) in v.iter_mut().enumerate() {
+                *vj = load(&sx[j * L..]);
+            }
+            if lim < dp {
+                // Disparities from `lim` on are not candidates.
+                let lv = _mm256_set1_epi16(lim as i16 - 1);
+                for (j, vj) in v.iter_mut().enumerate() {
+                    let d = _mm256_add_epi16(iota, _mm256_set1_epi16((j * L) as i16));
+                    *vj = _mm256_blendv_epi8(*vj, max, _mm256_cmpgt_epi16(d, lv));
+                }
+            }
+            let mn = v.iter().fold(max, |m, &x| _mm256_min_epi16(m, x));
+            // Non-negative values: the unsigned minimum of the halves, then `phminposuw`.
+            let half = _mm_min_epu16(
+                _mm256_castsi256_si128(mn),
+                _mm256_extracti128_si256::<1>(mn),
+            );
+            let best = (_mm_cvtsi128_si32(_mm_minpos_epu16(half)) & 0xffff) as i16;
+            let bv = _mm256_set1_epi16(best);
+            let mut eq = 0u128;
+            for j in (0..NC).step_by(2) {
+                let m = bits32(
+                    _mm256_cmpeq_epi16(v[j], bv),
+                    _mm256_cmpeq_epi16(v[j + 1], bv),
+                );
+                eq |= u128::from(m) << (j * L);
+            }
+            let best_d = eq.trailing_zeros() as usize;
+            let mut valid = true;
+            if let Some(ut) = a.unique_t {
+                let tv = _mm256_set1_epi16(ut[best.max(0) as usize]);
+                let mut below = 0u128;
+                for j in (0..NC).step_by(2) {
+                    let m = bits32(
+                        _mm256_cmpgt_epi16(tv, v[j]),
+                        _mm256_cmpgt_epi16(tv, v[j + 1]),
+                    );
+                    below |= u128::from(m) << (j * L);
+                }
+                // Not counting `best_d ± 1`.
+                let near = (3u128 << best_d) | ((1u128 << best_d) >> 1);
+                valid = below & !near == 0;
+            }
+            if a.tex_min > 0 && a.tex[x] < a.tex_min {
+                valid = false;
+            }
+            let (p, q, r) = if best_d > 0 && best_d + 1 < lim {
+                (
+                    i32::from(sx[best_d - 1]),
+                    i32::from(sx[best_d]),
+                    i32::from(sx[best_d + 1]),
+                )
+            } else {
+                (0, 0, 0)
+            };
+            num[i] = p - r;
+            den[i] = 2 * (p - 2 * q + r);
+            win[i] = best_d as i32;
+            ok[i] = -i32::from(valid);
+        }
+        if a.lr_max_diff >= 0 {
+            // Left-right check, a second pass over the block so that its loads (along
+            // the diagonals, up to `D` pixels back) do not wait on each other: the
+            // minimum of `S(x_r + k, k)` for `k` within `r` of the winner (clamped to the
+            // row; repeated entries do not change a minimum) against the diagonal's.
+            let r = a.lr_max_diff as usize;
+            for i in 0..n {
+                let x = x0 + i;
+                let best_d = win[i] as usize;
+                let xr = x - best_d;
+                let right_min = a.right_best[w - 1 - xr];
+                let lo = best_d.saturating_sub(r);
+                let hi = (best_d + r).min(a.nd - 1).min(w - 1 - xr);
+                let mut near = i16::MAX;
+                for o in 0..=2 * r {
+                    let k = (lo + o).min(hi);
+                    near = near.min(a.sum[(xr + k) * dp + k]);
+                }
+                ok[i] &= -i32::from(near <= right_min);
+            }
+        }
+        let zero = _mm256_setzero_ps();
+        let (lo, hi) = (_mm256_set1_ps(-0.5), _mm256_set1_ps(0.5));
+        let inf = _mm256_set1_ps(f32::INFINITY);
+        let ld = |s: &[i32; PB], g: usize| {
+            // SAFETY: `g < PB / 8`: eight readable `i32` at `8 g`.
+            unsafe { _mm256_loadu_si256(s[8 * g..8 * g + 8].as_ptr().cast()) }
+        };
+        for g in 0..n.div_ceil(8) {
+            let nv = _mm256_cvtepi32_ps(ld(&num, g));
+            let dv = _mm256_cvtepi32_ps(ld(&den, g));
+            // `den > 0`: the offset of the vertex, clamped; otherwise 0.
+            let off = _mm256_min_ps(_mm256_max_ps(_mm256_div_ps(nv, dv), lo), hi);
+            let off = _mm256_and_ps(off, _mm256_cmp_ps::<_CMP_GT_OQ>(dv, zero));
+            let d = _mm256_add_ps(_mm256_cvtepi32_ps(ld(&win, g)), off);
+            let d = _mm256_blendv_ps(inf, d, _mm256_castsi256_ps(ld(&ok, g)));
+            // SAFETY: eight writable `f32` at `8 g < PB`.
+            unsafe { _mm256_storeu_ps(res[8 * g..8 * g + 8].as_mut_ptr(), d) };
+        }
+        a.out[x0..x0 + n].copy_from_slice(&res[..n]);
     }
 }
