@@ -2,6 +2,9 @@
 //! criterion's wall-clock figures include the time other processes hold the cores).
 //!
 //! `cargo run --release -p walkvision-sim --example render_timing [N]`
+//!
+//! It also prints a checksum (FNV-1a) of the last frames' RGB, depth and id images, so a
+//! change to the rasteriser can be checked to leave the images bit-for-bit unchanged.
 
 use sim::render::Renderer;
 use sim::{Scene, Simulator};
@@ -15,6 +18,27 @@ fn cpu_seconds() -> f64 {
     let ut: f64 = f.get(11).and_then(|x| x.parse().ok()).unwrap_or(0.0);
     let st: f64 = f.get(12).and_then(|x| x.parse().ok()).unwrap_or(0.0);
     (ut + st) / tick
+}
+
+/// FNV-1a over the bytes of a frame's images.
+fn checksum(frames: &[&sim::render::Frame]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |b: u8| {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    };
+    for f in frames {
+        for p in f.rgb.data() {
+            p.iter().for_each(|&b| eat(b));
+        }
+        for d in f.depth.data() {
+            d.to_bits().to_le_bytes().iter().for_each(|&b| eat(b));
+        }
+        for i in f.ids.data() {
+            i.to_le_bytes().iter().for_each(|&b| eat(b));
+        }
+    }
+    h
 }
 
 fn main() {
@@ -63,4 +87,8 @@ fn main() {
             rayon::current_num_threads()
         );
     }
+    println!(
+        "checksum of the frames: {:016x}",
+        checksum(&[&fl, &fr, &fw])
+    );
 }

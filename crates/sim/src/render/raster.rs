@@ -1,8 +1,10 @@
 //! The z-buffer rasteriser.
 //!
 //! Per camera and frame:
-//! 1. **Setup** (one thread, in scene order): each instance's vertices go to the optical
-//!    frame; instances whose bounding sphere is outside the frustum are skipped;
+//! 1. **Setup** (in parallel over [`SETUP_CHUNKS`] fixed runs of instances of about equal
+//!    triangle counts, each run in scene order into its own buffers, then concatenated in
+//!    scene order, so the triangle list does not depend on the threads): each instance's
+//!    vertices go to the optical frame; instances whose bounding sphere is outside the frustum are skipped;
 //!    back-facing triangles (`n . p0 >= 0` for the outward normal `n` and a vertex `p0`,
 //!    the camera at the origin) are dropped; the rest are clipped (Sutherland–Hodgman)
 //!    against `z = near` and four side planes a guard band of [`GUARD`] px outside the
@@ -13,13 +15,16 @@
 //!    and `a/z` for the texture coordinates and the shading intensity (perspective
 //!    correct: `a = g . p + h` on the plane, so `a/z = g . dir + h / z`).
 //! 2. **Rasterisation** on horizontal bands of [`BAND_ROWS`] rows, in parallel (rayon):
-//!    each band walks the whole triangle list in order with integer edge functions at
-//!    pixel centres (exact, so a pixel's coverage does not depend on where the band
-//!    starts) and the top-left fill rule (a pixel exactly on an edge belongs to the
+//!    each band walks the triangle list in order (a compact array of the triangles' row
+//!    ranges skips those outside the band), with integer edge functions at pixel centres
+//!    (exact, so a pixel's coverage does not depend on where the band starts; on a row of
+//!    a triangle at least [`SPAN_MIN`] px wide the covered run of pixels is solved from the
+//!    three edge functions with exact integer divisions instead of testing every pixel of
+//!    the bounding box) and the top-left fill rule (a pixel exactly on an edge belongs to the
 //!    triangle for which that edge is a top or a left edge, so a shared edge draws every
 //!    pixel once); the depth test keeps the larger `1/z` (strictly: the first triangle in
 //!    scene order wins a tie), and only the triangle index is stored.
-//! 3. **Shading** (deferred, same band): per pixel of the surviving triangle: depth `z`,
+//! 3. **Shading** (deferred, same band, row by row): per pixel of the surviving triangle: depth `z`,
 //!    texture coordinates, mip level from their analytic derivatives, texture colour,
 //!    Lambert intensity (interpolated from the vertices), id.
 //!
@@ -34,6 +39,12 @@ use super::texture::Texture;
 
 /// Rows per band of parallel work.
 pub const BAND_ROWS: usize = 16;
+/// Runs of instances set up in parallel (fixed, so the result is the same on any number
+/// of threads).
+pub const SETUP_CHUNKS: usize = 8;
+/// Bounding-box width (px) from which a triangle's rows are solved for their covered run
+/// rather than scanned pixel by pixel.
+pub const SPAN_MIN: i64 = 8;
 /// Guard band of the side clipping planes (px).
 pub const GUARD: f64 = 16.0;
 /// Sub-pixel bits of the snapped screen coordinates.
@@ -98,17 +109,29 @@ struct RasterTri {
     setup: u32,
 }
 
-/// The rasteriser's buffers, sized on first use and reused.
+/// Setup buffers of one run of instances.
 #[derive(Clone, Debug, Default)]
-pub struct Workspace {
+struct Chunk {
     cam: Vec<Vector3<f64>>,
     inten: Vec<f64>,
     setups: Vec<Setup>,
     tris: Vec<RasterTri>,
-    wbuf: Vec<f64>,
-    sid: Vec<u32>,
     poly: Vec<Vector3<f64>>,
     tmp: Vec<Vector3<f64>>,
+}
+
+/// The rasteriser's buffers, sized on first use and reused.
+#[derive(Clone, Debug, Default)]
+pub struct Workspace {
+    chunks: Vec<Chunk>,
+    /// Instance index where each chunk starts, and the number of instances last.
+    bounds: Vec<usize>,
+    setups: Vec<Setup>,
+    tris: Vec<RasterTri>,
+    /// First and last row of each triangle of `tris`.
+    rows: Vec<[i32; 2]>,
+    wbuf: Vec<f64>,
+    sid: Vec<u32>,
 }
 
 impl Workspace {
@@ -150,6 +173,31 @@ fn planes(c: &Intrinsics) -> [(Vector3<f64>, f64); 5] {
     ]
 }
 
+/// Split the instances into [`SETUP_CHUNKS`] runs of about equal triangle counts
+/// (`bounds[k]..bounds[k + 1]`).
+fn partition(bounds: &mut Vec<usize>, meshes: &[Mesh], instances: &[Instance]) {
+    if bounds.len() == SETUP_CHUNKS + 1 && bounds[SETUP_CHUNKS] == instances.len() {
+        return;
+    }
+    let total: usize = instances
+        .iter()
+        .map(|i| meshes[i.mesh].triangles.len())
+        .sum();
+    bounds.clear();
+    bounds.push(0);
+    let mut acc = 0;
+    for (k, inst) in instances.iter().enumerate() {
+        acc += meshes[inst.mesh].triangles.len();
+        // Close run `j` once it holds its share of the triangles.
+        while bounds.len() < SETUP_CHUNKS && acc * SETUP_CHUNKS >= total * bounds.len() {
+            bounds.push(k + 1);
+        }
+    }
+    while bounds.len() <= SETUP_CHUNKS {
+        bounds.push(instances.len());
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 /// Build the triangle list of one view. `cam_rot`, `cam_trans`: the optical frame's pose
 /// in the world; `light`: unit vector towards the light (world).
@@ -163,11 +211,54 @@ pub(crate) fn setup(
     light: &Vector3<f64>,
     ambient: f64,
 ) {
+    partition(&mut ws.bounds, meshes, instances);
+    ws.chunks.resize_with(SETUP_CHUNKS, Chunk::default);
+    let bounds = &ws.bounds;
+    ws.chunks.par_iter_mut().enumerate().for_each(|(k, ch)| {
+        setup_run(
+            ch,
+            meshes,
+            &instances[bounds[k]..bounds[k + 1]],
+            cam_rot,
+            cam_trans,
+            c,
+            light,
+            ambient,
+        );
+    });
     ws.setups.clear();
     ws.tris.clear();
+    ws.rows.clear();
+    for ch in &ws.chunks {
+        let offset = ws.setups.len() as u32;
+        ws.setups.extend_from_slice(&ch.setups);
+        for t in &ch.tris {
+            ws.tris.push(RasterTri {
+                setup: t.setup + offset,
+                ..*t
+            });
+            ws.rows.push([t.y0 as i32, t.y1 as i32]);
+        }
+    }
+}
+
+/// [`setup`] of one run of instances into `ch` (setup indices local to the run).
+#[allow(clippy::too_many_arguments)]
+fn setup_run(
+    ch: &mut Chunk,
+    meshes: &[Mesh],
+    instances: &[Instance],
+    cam_rot: &Matrix3<f64>,
+    cam_trans: &Vector3<f64>,
+    c: &Intrinsics,
+    light: &Vector3<f64>,
+    ambient: f64,
+) {
+    ch.setups.clear();
+    ch.tris.clear();
     let planes = planes(c);
-    let mut poly = std::mem::take(&mut ws.poly);
-    let mut tmp = std::mem::take(&mut ws.tmp);
+    let mut poly = std::mem::take(&mut ch.poly);
+    let mut tmp = std::mem::take(&mut ch.tmp);
     let rt = cam_rot.transpose();
     for inst in instances {
         let mesh = &meshes[inst.mesh];
@@ -183,17 +274,17 @@ pub(crate) fn setup(
                 continue;
             }
         }
-        ws.cam.clear();
-        ws.inten.clear();
+        ch.cam.clear();
+        ch.inten.clear();
         for (p, n) in mesh.positions.iter().zip(&mesh.normals) {
-            ws.cam.push(rc * p + tc);
+            ch.cam.push(rc * p + tc);
             let nw = inst.rot * n;
-            ws.inten
+            ch.inten
                 .push(ambient + (1.0 - ambient) * nw.dot(light).max(0.0));
         }
         for tri in &mesh.triangles {
             let [i0, i1, i2] = tri.map(|i| i as usize);
-            let (p0, p1, p2) = (ws.cam[i0], ws.cam[i1], ws.cam[i2]);
+            let (p0, p1, p2) = (ch.cam[i0], ch.cam[i1], ch.cam[i2]);
             let e1 = p1 - p0;
             let e2 = p2 - p0;
             let n = e1.cross(&e2);
@@ -248,11 +339,11 @@ pub(crate) fn setup(
                 ]
             };
             let (st0, st1, st2) = (mesh.st[i0], mesh.st[i1], mesh.st[i2]);
-            let setup_index = ws.setups.len() as u32;
-            ws.setups.push(Setup {
+            let setup_index = ch.setups.len() as u32;
+            ch.setups.push(Setup {
                 s: affine(st0[0], st1[0], st2[0]),
                 t: affine(st0[1], st1[1], st2[1]),
-                i: affine(ws.inten[i0], ws.inten[i1], ws.inten[i2]),
+                i: affine(ch.inten[i0], ch.inten[i1], ch.inten[i2]),
                 w,
                 color: inst.color,
                 texture: inst.texture,
@@ -297,7 +388,7 @@ pub(crate) fn setup(
                 if x0 > x1 || y0 > y1 {
                     continue;
                 }
-                ws.tris.push(RasterTri {
+                ch.tris.push(RasterTri {
                     edge,
                     w,
                     x0,
@@ -309,8 +400,8 @@ pub(crate) fn setup(
             }
         }
     }
-    ws.poly = poly;
-    ws.tmp = tmp;
+    ch.poly = poly;
+    ch.tmp = tmp;
 }
 
 /// Rasterise and shade the triangle list of [`setup`] into the images (row-major,
@@ -328,6 +419,7 @@ pub(crate) fn rasterise(
     ws.wbuf.resize(n, 0.0);
     ws.sid.resize(n, NONE);
     let tris = &ws.tris;
+    let rows = &ws.rows;
     let setups = &ws.setups;
     let width = c.width;
     let chunk = BAND_ROWS * width;
@@ -343,14 +435,44 @@ pub(crate) fn rasterise(
             let ye = ys + (sb.len() / width) as i64 - 1;
             wb.fill(0.0);
             sb.fill(NONE);
-            for tri in tris {
-                if tri.y1 < ys || tri.y0 > ye {
+            let (ys32, ye32) = (ys as i32, ye as i32);
+            for (tri, r) in tris.iter().zip(rows) {
+                if r[1] < ys32 || r[0] > ye32 {
                     continue;
                 }
                 let [e0, e1, e2] = tri.edge;
                 let px0 = tri.x0 * SUB;
+                let wide = tri.x1 - tri.x0 >= SPAN_MIN;
                 for y in tri.y0.max(ys)..=tri.y1.min(ye) {
                     let py = y * SUB;
+                    if wide {
+                        // The covered run: E(x) = A SUB x + (B py + C) >= 0 for each edge.
+                        let (mut xs, mut xe) = (tri.x0, tri.x1);
+                        for e in [e0, e1, e2] {
+                            let ax = e[0] * SUB;
+                            let rest = e[1] * py + e[2];
+                            if ax > 0 {
+                                // x >= ceil(-rest / ax)
+                                xs = xs.max(-(rest.div_euclid(ax)));
+                            } else if ax < 0 {
+                                // x <= floor(rest / -ax)
+                                xe = xe.min(rest.div_euclid(-ax));
+                            } else if rest < 0 {
+                                xe = xs - 1;
+                            }
+                        }
+                        let row = (y - ys) as usize * width;
+                        let wy = tri.w[1] * y as f64 + tri.w[2];
+                        for x in xs..=xe {
+                            let wv = tri.w[0] * x as f64 + wy;
+                            let k = row + x as usize;
+                            if wv > wb[k] && wv >= w_far {
+                                wb[k] = wv;
+                                sb[k] = tri.setup;
+                            }
+                        }
+                        continue;
+                    }
                     let mut a = e0[0] * px0 + e0[1] * py + e0[2];
                     let mut b = e1[0] * px0 + e1[1] * py + e1[2];
                     let mut d = e2[0] * px0 + e2[1] * py + e2[2];
@@ -372,43 +494,49 @@ pub(crate) fn rasterise(
                     }
                 }
             }
-            // Deferred shading.
-            for (k, &s) in sb.iter().enumerate() {
-                let (row, col) = (k / width, k - (k / width) * width);
-                if s == NONE {
-                    rgb[k] = background;
-                    depth[k] = f32::INFINITY;
-                    ids[k] = 0;
-                    continue;
-                }
-                let st = &setups[s as usize];
-                let x = col as f64;
+            // Deferred shading, row by row.
+            let rows_out = sb
+                .chunks(width)
+                .zip(rgb.chunks_mut(width))
+                .zip(depth.chunks_mut(width))
+                .zip(ids.chunks_mut(width));
+            for (row, (((srow, rgb), depth), ids)) in rows_out.enumerate() {
                 let y = (ys as usize + row) as f64;
-                let w = st.w[0] * x + st.w[1] * y + st.w[2];
-                let inv = 1.0 / w;
-                let ss = (st.s[0] * x + st.s[1] * y + st.s[2]) * inv;
-                let tt = (st.t[0] * x + st.t[1] * y + st.t[2]) * inv;
-                let tex = &textures[st.texture as usize];
-                let texel = if tex.size() == 1 {
-                    tex.sample(0.0, 0.0, 0.0)
-                } else {
-                    // d(S/W)/du = (S_u - s W_u) / W.
-                    let dsu = (st.s[0] - ss * st.w[0]) * inv;
-                    let dsv = (st.s[1] - ss * st.w[1]) * inv;
-                    let dtu = (st.t[0] - tt * st.w[0]) * inv;
-                    let dtv = (st.t[1] - tt * st.w[1]) * inv;
-                    let fp = (dsu * dsu + dtu * dtu).max(dsv * dsv + dtv * dtv).sqrt();
-                    tex.sample(ss, tt, fp)
-                };
-                let inten = ((st.i[0] * x + st.i[1] * y + st.i[2]) * inv) as f32;
-                let mut out = [0u8; 3];
-                for ch in 0..3 {
-                    let v = st.color[ch] * texel[ch] * inten * 255.0;
-                    out[ch] = (v + 0.5).clamp(0.0, 255.0) as u8;
+                for (col, &s) in srow.iter().enumerate() {
+                    if s == NONE {
+                        rgb[col] = background;
+                        depth[col] = f32::INFINITY;
+                        ids[col] = 0;
+                        continue;
+                    }
+                    let st = &setups[s as usize];
+                    let x = col as f64;
+                    let w = st.w[0] * x + st.w[1] * y + st.w[2];
+                    let inv = 1.0 / w;
+                    let ss = (st.s[0] * x + st.s[1] * y + st.s[2]) * inv;
+                    let tt = (st.t[0] * x + st.t[1] * y + st.t[2]) * inv;
+                    let tex = &textures[st.texture as usize];
+                    let texel = if tex.size() == 1 {
+                        tex.sample(0.0, 0.0, 0.0)
+                    } else {
+                        // d(S/W)/du = (S_u - s W_u) / W.
+                        let dsu = (st.s[0] - ss * st.w[0]) * inv;
+                        let dsv = (st.s[1] - ss * st.w[1]) * inv;
+                        let dtu = (st.t[0] - tt * st.w[0]) * inv;
+                        let dtv = (st.t[1] - tt * st.w[1]) * inv;
+                        let fp = (dsu * dsu + dtu * dtu).max(dsv * dsv + dtv * dtv).sqrt();
+                        tex.sample(ss, tt, fp)
+                    };
+                    let inten = ((st.i[0] * x + st.i[1] * y + st.i[2]) * inv) as f32;
+                    let mut out = [0u8; 3];
+                    for ch in 0..3 {
+                        let v = st.color[ch] * texel[ch] * inten * 255.0;
+                        out[ch] = (v + 0.5).clamp(0.0, 255.0) as u8;
+                    }
+                    rgb[col] = out;
+                    depth[col] = inv as f32;
+                    ids[col] = st.id;
                 }
-                rgb[k] = out;
-                depth[k] = inv as f32;
-                ids[k] = st.id;
             }
         });
 }

@@ -33,15 +33,60 @@ pub const PROCEDURAL_SIZE: usize = 512;
 /// Largest side of an image texture after resampling to a power of two.
 pub const MAX_IMAGE_SIZE: usize = 1024;
 
-/// A square, power-of-two, periodic RGB tile with its mip-map chain.
+/// A square, power-of-two, periodic RGB tile with its mip-map chain. Grey textures (the
+/// procedural ones) keep one channel: a third of the memory, so the lookups of a frame
+/// stay in the caches; a lookup gives the same value in the three channels, bit for bit
+/// what the three channels would give.
 #[derive(Clone, Debug)]
 pub struct Texture {
-    /// Level 0 first; level `l` has side `size >> l`.
+    /// Level 0 first; level `l` has side `size >> l` (RGB textures; empty when grey).
     levels: Vec<Vec<[f32; 3]>>,
+    /// The same for a grey texture (empty when RGB).
+    grey: Vec<Vec<f32>>,
     size: usize,
 }
 
+/// Bilinear interpolation weights and texel indices of a lookup.
+struct Lookup {
+    level: usize,
+    n: usize,
+    x0: usize,
+    x1: usize,
+    y0: usize,
+    y1: usize,
+    fx: f32,
+    fy: f32,
+}
+
 impl Texture {
+    /// A grey texture from a square power-of-two level 0 (row-major, `size * size`).
+    fn from_grey_level0(size: usize, level0: Vec<f32>) -> Self {
+        debug_assert!(size.is_power_of_two() && level0.len() == size * size);
+        let mut levels = vec![level0];
+        let mut n = size;
+        while n > 1 {
+            let prev = &levels[levels.len() - 1];
+            let m = n / 2;
+            let mut next = vec![0.0f32; m * m];
+            for y in 0..m {
+                for x in 0..m {
+                    let mut acc = 0.0f32;
+                    for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                        acc += 0.25 * prev[(2 * y + dy) * n + 2 * x + dx];
+                    }
+                    next[y * m + x] = acc;
+                }
+            }
+            levels.push(next);
+            n = m;
+        }
+        Self {
+            levels: Vec::new(),
+            grey: levels,
+            size,
+        }
+    }
+
     /// A texture from a square power-of-two level 0 (row-major, `size * size` texels).
     fn from_level0(size: usize, level0: Vec<[f32; 3]>) -> Self {
         debug_assert!(size.is_power_of_two() && level0.len() == size * size);
@@ -66,7 +111,11 @@ impl Texture {
             levels.push(next);
             n = m;
         }
-        Self { levels, size }
+        Self {
+            levels,
+            grey: Vec::new(),
+            size,
+        }
     }
 
     /// Side of level 0 (texels).
@@ -76,12 +125,17 @@ impl Texture {
 
     /// Number of mip levels.
     pub fn levels(&self) -> usize {
-        self.levels.len()
+        self.levels.len().max(self.grey.len())
+    }
+
+    /// Whether the texture is grey (one channel).
+    pub fn is_grey(&self) -> bool {
+        !self.grey.is_empty()
     }
 
     /// The constant texture 1.
     pub fn plain() -> Self {
-        Self::from_level0(1, vec![[1.0; 3]])
+        Self::from_grey_level0(1, vec![1.0])
     }
 
     /// A procedural texture by name (one of [`TEXTURE_NAMES`](crate::scene::TEXTURE_NAMES)).
@@ -114,10 +168,10 @@ impl Texture {
                 let s = (x as f64 + 0.5) / n as f64;
                 let t = (y as f64 + 0.5) / n as f64;
                 let v = f(s, t, seed).clamp(0.0, 2.0) as f32;
-                level0.push([v; 3]);
+                level0.push(v);
             }
         }
-        Ok(Self::from_level0(n, level0))
+        Ok(Self::from_grey_level0(n, level0))
     }
 
     /// A texture from PNG bytes (grey, RGB or RGBA; 8 or 16 bit), resampled bilinearly
@@ -177,39 +231,79 @@ impl Texture {
 
     /// Bilinear sample at tile coordinates `(s, t)` (any real values: the tile repeats)
     /// in the mip level for a footprint of `footprint` tiles per pixel.
-    #[inline]
+    #[inline(always)]
     pub fn sample(&self, s: f64, t: f64, footprint: f64) -> [f32; 3] {
+        if let Some(g) = self.grey.first() {
+            if self.size == 1 {
+                return [g[0]; 3];
+            }
+            let l = self.lookup(s, t, footprint);
+            let (n, data) = (l.n, &self.grey[l.level]);
+            let (a, b) = (data[l.y0 * n + l.x0], data[l.y0 * n + l.x1]);
+            let (c, d) = (data[l.y1 * n + l.x0], data[l.y1 * n + l.x1]);
+            let top = a + l.fx * (b - a);
+            let bot = c + l.fx * (d - c);
+            return [top + l.fy * (bot - top); 3];
+        }
         if self.size == 1 {
             return self.levels[0][0];
         }
+        let l = self.lookup(s, t, footprint);
+        let (n, data) = (l.n, &self.levels[l.level]);
+        let (a, b) = (data[l.y0 * n + l.x0], data[l.y0 * n + l.x1]);
+        let (c, d) = (data[l.y1 * n + l.x0], data[l.y1 * n + l.x1]);
+        let mut out = [0.0f32; 3];
+        for k in 0..3 {
+            let top = a[k] + l.fx * (b[k] - a[k]);
+            let bot = c[k] + l.fx * (d[k] - c[k]);
+            out[k] = top + l.fy * (bot - top);
+        }
+        out
+    }
+
+    /// Mip level, texels and weights of a lookup (`size > 1`).
+    #[inline(always)]
+    fn lookup(&self, s: f64, t: f64, footprint: f64) -> Lookup {
         let texels = footprint * self.size as f64;
         let level = if texels <= std::f64::consts::SQRT_2 {
             0
         } else {
             // round(log2(texels)) = floor(log2(texels * sqrt 2)): the binary exponent.
             let e = ((texels * std::f64::consts::SQRT_2).to_bits() >> 52) as i64 - 1023;
-            (e.max(0) as usize).min(self.levels.len() - 1)
+            (e.max(0) as usize).min(self.levels() - 1)
         };
         let n = self.size >> level;
-        let data = &self.levels[level];
         let mask = n - 1;
-        let x = (s - s.floor()) * n as f64 - 0.5;
-        let y = (t - t.floor()) * n as f64 - 0.5;
-        let (xf, yf) = (x.floor(), y.floor());
-        let (fx, fy) = ((x - xf) as f32, (y - yf) as f32);
+        let x = (s - floor(s)) * n as f64 - 0.5;
+        let y = (t - floor(t)) * n as f64 - 0.5;
+        let (xf, yf) = (floor(x), floor(y));
         let x0 = (xf as i64 as usize).wrapping_add(n) & mask;
         let y0 = (yf as i64 as usize).wrapping_add(n) & mask;
-        let x1 = (x0 + 1) & mask;
-        let y1 = (y0 + 1) & mask;
-        let (a, b) = (data[y0 * n + x0], data[y0 * n + x1]);
-        let (c, d) = (data[y1 * n + x0], data[y1 * n + x1]);
-        let mut out = [0.0f32; 3];
-        for k in 0..3 {
-            let top = a[k] + fx * (b[k] - a[k]);
-            let bot = c[k] + fx * (d[k] - c[k]);
-            out[k] = top + fy * (bot - top);
+        Lookup {
+            level,
+            n,
+            x0,
+            x1: (x0 + 1) & mask,
+            y0,
+            y1: (y0 + 1) & mask,
+            fx: (x - xf) as f32,
+            fy: (y - yf) as f32,
         }
-        out
+    }
+}
+
+/// `x.floor()` without the library call that the baseline x86-64 target (no SSE4.1
+/// `roundsd`) makes of it: through the integer conversion when `|x| < 2^52`, where it is
+/// exact (the same value as `f64::floor`, tested; only the sign of a zero result may
+/// differ, `floor(-0.0) = +0.0`, which no lookup below can tell apart), `f64::floor`
+/// otherwise (large, infinite or NaN).
+#[inline]
+pub(crate) fn floor(x: f64) -> f64 {
+    if x.abs() < 4_503_599_627_370_496.0 {
+        let t = x as i64 as f64;
+        if t > x { t - 1.0 } else { t }
+    } else {
+        x.floor()
     }
 }
 
@@ -358,6 +452,36 @@ mod tests {
                 / 200.0;
             assert!(diffs > 0.005, "{name}: mean neighbour difference {diffs}");
         }
+    }
+
+    #[test]
+    fn fast_floor_equals_the_library_floor() {
+        let mut h = 7u64;
+        for k in 0..200_000u64 {
+            h = mix64(h ^ k);
+            // Values of every magnitude and sign, integers and their neighbours.
+            let e = (h % 120) as i32 - 60;
+            let m = (h >> 8) as f64 / (1u64 << 56) as f64 - 0.5;
+            let x = m * 2f64.powi(e);
+            for y in [
+                x,
+                x.round(),
+                x.round() + 1e-12,
+                x.round() - 1e-12,
+                -x,
+                x * 1e6,
+            ] {
+                assert_eq!(floor(y), y.floor(), "{y:e}");
+            }
+        }
+        for y in [
+            0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 4.5e15, -4.5e15, 1e300, -1e300,
+        ] {
+            assert_eq!(floor(y), y.floor(), "{y:e}");
+        }
+        assert!(floor(f64::NAN).is_nan());
+        assert_eq!(floor(f64::INFINITY), f64::INFINITY);
+        assert_eq!(floor(f64::NEG_INFINITY), f64::NEG_INFINITY);
     }
 
     #[test]
