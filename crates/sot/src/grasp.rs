@@ -26,15 +26,18 @@
 //!                        +------- after retreat_time (attempts left) --- Retreating
 //!                                                                      Holding   Failed
 //! ```
-//! *In reach*: the ball predicted `lead_time` ahead is within `reach_radius` of the
-//! shoulder moved by the walk's velocity over the same time (the ball is near the
-//! walking path). *Success* after `check_after` seconds of closing: the finger's measured
-//! joint torque is at least `torque_min`, the gripper touches something, and the finger
-//! stopped more than `blocked_margin` short of its closed angle (something is between the
-//! fingers); otherwise the cause is reported ([`GraspFailure`]), the finger opens, the
-//! gripper tasks are removed and, after `retreat_time`, the approach starts again, up to
-//! `max_attempts`. While holding, the gripper target is fixed in the waist frame (the
-//! ball is carried along the walk) and a lost contact for `check_after` is a drop.
+//! *In reach*: at some time within the next `lead_time` seconds the predicted ball is
+//! within `reach_radius` of the shoulder moved by the walk's velocity (the ball comes
+//! near the walking path), so the approach starts before the ball is within reach; until
+//! it is, the gripper's target waits on the line from the shoulder to the ball,
+//! `max_extension` from the shoulder. *Success* after `check_after` seconds of closing:
+//! the finger's measured joint torque is at least `torque_min`, the gripper touches
+//! something, and the finger stopped more than `blocked_margin` short of its closed angle
+//! (something is between the fingers); otherwise the cause is reported
+//! ([`GraspFailure`]), the finger opens, the gripper tasks are removed and, after
+//! `retreat_time`, the approach starts again, up to `max_attempts`. While holding, the
+//! gripper target is fixed in the waist frame (the ball is carried along the walk) and a
+//! lost contact for `check_after` is a drop.
 //!
 //! [`GraspController::tick`] never allocates.
 
@@ -47,6 +50,9 @@ use crate::feature::{BODY_TO_OPTICAL, Feature, FeatureKind};
 use crate::perception::BallEstimate;
 use crate::stack::{Stack, TaskId};
 use crate::task::{Gain, Task};
+
+/// Time step of the reach test's scan of its horizon (s).
+pub const REACH_SAMPLE: f64 = 0.05;
 
 /// Priorities of the grasp's tasks (smaller = more important).
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
@@ -143,9 +149,15 @@ pub struct ApproachParams {
     pub reach_radius: f64,
     /// The approach is abandoned beyond this distance (m). Default 0.7.
     pub leave_radius: f64,
-    /// Look-ahead of the reach test along the ball's and the walk's motion (s). Default
-    /// 0.5.
+    /// Horizon of the reach test along the ball's and the walk's motion (s): the ball is
+    /// in reach when, at some time within it (sampled every [`REACH_SAMPLE`] s), the
+    /// predicted ball is within `reach_radius` of the shoulder carried by the walk, so
+    /// the approach starts before the walk brings the ball within reach. Default 1.5.
     pub lead_time: f64,
+    /// The gripper's target is kept within this distance of the shoulder (m): a ball
+    /// farther away is approached along the line from the shoulder, the hand waiting at
+    /// the edge of the workspace while the walk brings the ball closer. Default 0.6.
+    pub max_extension: f64,
     /// Where the ball's centre is held, in the grasp frame (m). Default zero.
     pub grasp_offset: [f64; 3],
     /// Orientation of the grasp frame in the waist frame (roll, pitch, yaw; rad); `None`
@@ -158,7 +170,8 @@ impl Default for ApproachParams {
         Self {
             reach_radius: 0.6,
             leave_radius: 0.7,
-            lead_time: 0.5,
+            lead_time: 1.5,
+            max_extension: 0.6,
             grasp_offset: [0.0; 3],
             orientation_rpy: None,
         }
@@ -272,7 +285,8 @@ impl GraspParams {
     /// # Errors
     /// [`SotError::BadParameter`] naming the first value out of range.
     pub fn validate(&self) -> Result<(), SotError> {
-        let positive: [(&'static str, f64); 16] = [
+        let positive: [(&'static str, f64); 17] = [
+            ("approach.max_extension", self.approach.max_extension),
             ("gains.gaze_max_rate", self.gains.gaze_max_rate),
             ("gains.gripper_max_speed", self.gains.gripper_max_speed),
             ("gains.gaze", self.gains.gaze),
@@ -724,9 +738,15 @@ impl GraspController {
         let a = p.approach;
         let offset = Vector3::from(a.grasp_offset);
         let lead = a.lead_time;
+        // The closest the predicted ball comes to the shoulder carried by the walk within
+        // the horizon.
         let reach_distance = |b: &BallEstimate| {
-            let ball_ahead = b.position + b.velocity * lead;
-            (ball_ahead - (shoulder + input.walk_velocity * lead)).norm()
+            let rel = b.position - shoulder;
+            let rel_v = b.velocity - input.walk_velocity;
+            let n = (lead / REACH_SAMPLE).ceil() as usize;
+            (0..=n)
+                .map(|i| (rel + rel_v * (i as f64 * REACH_SAMPLE).min(lead)).norm())
+                .fold(f64::INFINITY, f64::min)
         };
         let mut gripper_error = None;
         match self.phase {
@@ -826,7 +846,16 @@ impl GraspController {
                 if let Some(b) = &ball {
                     // A target between the grasp point and the ball, so that the
                     // reference speed `gain |p - p*|` stays below `gripper_max_speed`.
-                    let goal = b.position - grip.rot * offset;
+                    let mut goal = b.position - grip.rot * offset;
+                    let mut ff = b.velocity;
+                    let from_shoulder = goal - shoulder;
+                    let reach = from_shoulder.norm();
+                    if reach > a.max_extension {
+                        // Out of reach yet: wait at the edge of the workspace on the line
+                        // to the ball, carried by the walk.
+                        goal = shoulder + from_shoulder * (a.max_extension / reach);
+                        ff = input.walk_velocity;
+                    }
                     let d = goal - grip.trans;
                     let scale = (gains.gripper_max_speed
                         / (gains.gripper_position * d.norm()).max(1e-12))
@@ -837,7 +866,7 @@ impl GraspController {
                     {
                         *tg = target;
                     }
-                    task.set_feed_forward(b.velocity.as_slice())?;
+                    task.set_feed_forward(ff.as_slice())?;
                 }
             }
             GraspPhase::Holding => {
