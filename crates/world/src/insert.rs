@@ -9,6 +9,7 @@ use rayon::prelude::*;
 
 use crate::WorldError;
 use crate::map::{BLOCK_BITS, BLOCK_VOXELS, KEY_MAX, KEY_MIN, OccupancyMap, VoxelKey};
+use crate::near::{NearScratch, View};
 
 /// Pinhole intrinsics of a depth camera (pixels; the pixel `(u, v)` has its centre at
 /// integer coordinates, as in OpenCV and ROS `camera_info`).
@@ -120,47 +121,76 @@ pub struct InsertStats {
     pub occupied_voxels: usize,
     /// Whether the dense per-frame scratch was used (else the hashed one).
     pub dense: bool,
+    /// Voxels near the sensor judged one by one instead of by walking the rays through them
+    /// (0 when every ray was walked whole); the map is the same either way.
+    pub judged_voxels: usize,
 }
 
-/// The start of an Amanatides-Woo voxel walk from `from` to `to` (voxel units): start and
-/// end keys, step direction, the ray parameter of the first crossing and between
-/// crossings per axis, and the number of steps left (`|end - key|` summed over the axes).
-struct Dda {
-    key: [i32; 3],
+/// An Amanatides-Woo voxel walk from `from` to `to` (voxel units): current and end keys, step
+/// direction, and per axis the current key as a float, `c = (step > 0) - from` and the inverse
+/// direction, so that the ray parameter of the next crossing on an axis is
+/// `(key + c) * inv`, a function of the key alone: a walk started at any voxel of the ray
+/// ([`Dda::at`]) computes bit for bit the crossings of the walk from the start.
+/// `remaining` is the number of steps left (`|end - key|` summed over the axes).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Dda {
+    pub(crate) key: [i32; 3],
     end: [i32; 3],
     step: [i32; 3],
-    t_max: [f64; 3],
-    t_delta: [f64; 3],
-    remaining: u32,
+    kf: [f64; 3],
+    c: [f64; 3],
+    inv: [f64; 3],
+    pub(crate) remaining: u32,
 }
 
 impl Dda {
+    /// The walk from the voxel of `from`.
     #[inline(always)]
-    fn new(from: [f64; 3], to: [f64; 3]) -> Self {
+    pub(crate) fn new(from: [f64; 3], to: [f64; 3]) -> Self {
+        Self::at(from, to, from.map(|c| c.floor() as i32))
+    }
+
+    /// The walk of the segment `from -> to` continued from `key`, a voxel of the segment
+    /// (the caller makes sure the segment is inside it, away from its faces).
+    #[inline(always)]
+    pub(crate) fn at(from: [f64; 3], to: [f64; 3], key: [i32; 3]) -> Self {
         let mut w = Dda {
-            key: [0; 3],
+            key,
             end: [0; 3],
             step: [0; 3],
-            t_max: [f64::INFINITY; 3],
-            t_delta: [f64::INFINITY; 3],
+            kf: [0.0; 3],
+            c: [0.0; 3],
+            inv: [0.0; 3],
             remaining: 0,
         };
         for a in 0..3 {
-            w.key[a] = from[a].floor() as i32;
             w.end[a] = to[a].floor() as i32;
+            w.kf[a] = f64::from(key[a]);
             let d = to[a] - from[a];
-            w.remaining += w.key[a].abs_diff(w.end[a]);
-            if w.end[a] > w.key[a] {
+            w.remaining += key[a].abs_diff(w.end[a]);
+            w.inv[a] = 1.0 / d;
+            if w.end[a] > key[a] {
                 w.step[a] = 1;
-                w.t_delta[a] = 1.0 / d;
-                w.t_max[a] = (f64::from(w.key[a]) + 1.0 - from[a]) / d;
-            } else if w.end[a] < w.key[a] {
+                w.c[a] = 1.0 - from[a];
+            } else if w.end[a] < key[a] {
                 w.step[a] = -1;
-                w.t_delta[a] = -1.0 / d;
-                w.t_max[a] = (f64::from(w.key[a]) - from[a]) / d;
+                w.c[a] = -from[a];
             }
         }
         w
+    }
+
+    /// The ray parameter of the next crossing on each axis (infinite once the end key is
+    /// reached on it).
+    #[inline(always)]
+    fn t_next(&self) -> [f64; 3] {
+        [0, 1, 2].map(|a| {
+            if self.key[a] == self.end[a] {
+                f64::INFINITY
+            } else {
+                (self.kf[a] + self.c[a]) * self.inv[a]
+            }
+        })
     }
 }
 
@@ -176,36 +206,43 @@ impl Dda {
 pub(crate) fn walk_voxels<B>(
     from: [f64; 3],
     to: [f64; 3],
+    visit: impl FnMut([i32; 3], bool) -> ControlFlow<B>,
+) -> ControlFlow<B> {
+    walk_from(Dda::new(from, to), visit)
+}
+
+/// [`walk_voxels`] from the current state of a walk.
+#[inline]
+pub(crate) fn walk_from<B>(
+    w: Dda,
     mut visit: impl FnMut([i32; 3], bool) -> ControlFlow<B>,
 ) -> ControlFlow<B> {
-    let Dda {
-        key,
-        end,
-        step,
-        t_max,
-        t_delta,
-        mut remaining,
-    } = Dda::new(from, to);
+    let mut remaining = w.remaining;
     if remaining == 0 {
-        return visit(key, true);
+        return visit(w.key, true);
     }
-    visit(key, false)?;
+    visit(w.key, false)?;
     // The state in locals (not arrays indexed by the axis) keeps it in registers.
-    let [mut kx, mut ky, mut kz] = key;
-    let [mut tx, mut ty, mut tz] = t_max;
-    let [ex, ey, ez] = end;
-    let [sx, sy, sz] = step;
-    let [dx, dy, dz] = t_delta;
+    let [mut tx, mut ty, mut tz] = w.t_next();
+    let [mut kx, mut ky, mut kz] = w.key;
+    let [mut fx, mut fy, mut fz] = w.kf;
+    let [ex, ey, ez] = w.end;
+    let [sx, sy, sz] = w.step;
+    let [cx, cy, cz] = w.c;
+    let [ix, iy, iz] = w.inv;
     while remaining > 0 {
         if tx <= ty && tx <= tz {
             kx += sx;
-            tx = if kx == ex { f64::INFINITY } else { tx + dx };
+            fx += f64::from(sx);
+            tx = if kx == ex { f64::INFINITY } else { (fx + cx) * ix };
         } else if ty <= tz {
             ky += sy;
-            ty = if ky == ey { f64::INFINITY } else { ty + dy };
+            fy += f64::from(sy);
+            ty = if ky == ey { f64::INFINITY } else { (fy + cy) * iy };
         } else {
             kz += sz;
-            tz = if kz == ez { f64::INFINITY } else { tz + dz };
+            fz += f64::from(sz);
+            tz = if kz == ez { f64::INFINITY } else { (fz + cz) * iz };
         }
         remaining -= 1;
         visit([kx, ky, kz], remaining == 0)?;
@@ -215,9 +252,9 @@ pub(crate) fn walk_voxels<B>(
 
 /// One ray of a frame in voxel units: its end point and whether it was cut at the max range.
 #[derive(Clone, Copy, Debug)]
-struct Ray {
-    end: [f64; 3],
-    clipped: bool,
+pub(crate) struct Ray {
+    pub(crate) end: [f64; 3],
+    pub(crate) clipped: bool,
 }
 
 /// Workspace of insertions (the "data" of the model/data split): ray buffer and per-frame
@@ -241,6 +278,10 @@ pub struct Inserter {
     pub(crate) projected: Vec<crate::project::BlockUpdate>,
     /// Depth tiles of the projective mode.
     pub(crate) tiles: Vec<crate::project::Tile>,
+    /// Ray bins of the near field ([`crate::near`]).
+    near: NearScratch,
+    /// Whether the near field is judged voxel by voxel (else every ray is walked whole).
+    near_field: bool,
 }
 
 impl Default for Inserter {
@@ -268,7 +309,37 @@ impl Inserter {
             hashed: HashMap::new(),
             projected: Vec::new(),
             tiles: Vec::new(),
+            near: NearScratch::default(),
+            near_field: true,
         }
+    }
+
+    /// Sizes the per-frame buffers for frames of up to `rays` rays no longer than `max_range`
+    /// (m) at `resolution` (m), so that inserting such frames does not allocate (the dense
+    /// scratch up to its limit: a frame's key box is at most `2 max_range / resolution + 1`
+    /// voxels along each axis).
+    pub fn reserve(&mut self, rays: usize, max_range: f64, resolution: f64) {
+        self.rays.reserve(rays.saturating_sub(self.rays.len()));
+        let span = (2.0 * max_range / resolution).ceil();
+        if span.is_finite() && span > 0.0 && span < f64::from(KEY_MAX) {
+            let blocks = (span as usize + 1).div_ceil(1 << BLOCK_BITS) + 1;
+            let voxels = blocks.pow(3).saturating_mul(BLOCK_VOXELS);
+            if voxels <= self.scratch_limit {
+                let words = voxels / 64;
+                if self.free_bits.len() < words {
+                    self.free_bits.resize_with(words, || AtomicU64::new(0));
+                    self.occ_bits.resize_with(words, || AtomicU64::new(0));
+                }
+            }
+            self.near.reserve(rays, span as usize + 2);
+        }
+    }
+
+    /// Chooses whether the ray mode judges the voxels near the sensor one by one (the default)
+    /// or walks every ray whole; both give the same map (the walk is the reference the tests
+    /// compare with).
+    pub fn set_near_field(&mut self, on: bool) {
+        self.near_field = on;
     }
 
     /// Inserts a depth image seen from `world_from_camera` (the pose of the optical frame:
@@ -307,7 +378,17 @@ impl Inserter {
             );
             rays.push(make_ray(&(rot * p_cam), &origin, max_range, inv));
         }
-        let result = self.cast(map, &origin, &rays, no_reading);
+        // The depth camera bins the rays of the near field: bin (u, v) is pixel (u, v).
+        let view = View {
+            axes: [0, 1, 2].map(|i| [rot[(0, i)], rot[(1, i)], rot[(2, i)]]),
+            fu: intrinsics.fx,
+            fv: intrinsics.fy,
+            x0: (-0.5 - intrinsics.cx) / intrinsics.fx,
+            y0: (-0.5 - intrinsics.cy) / intrinsics.fy,
+            w,
+            h: depth.height,
+        };
+        let result = self.cast(map, &origin, &rays, no_reading, Some(view));
         self.rays = rays;
         result
     }
@@ -364,7 +445,7 @@ impl Inserter {
                 .iter()
                 .map(|p| make_ray(&(rot * p.coords), &origin, max_range, inv)),
         );
-        let result = self.cast(map, &origin, &rays, 0);
+        let result = self.cast(map, &origin, &rays, 0, None);
         self.rays = rays;
         result
     }
@@ -375,6 +456,7 @@ impl Inserter {
         origin: &Vector3<f64>,
         rays: &[Ray],
         no_reading: usize,
+        view: Option<View>,
     ) -> Result<InsertStats, WorldError> {
         let inv = 1.0 / map.resolution();
         let o = [origin.x * inv, origin.y * inv, origin.z * inv];
@@ -420,19 +502,23 @@ impl Inserter {
             Some(n) if n <= self.scratch_limit => {
                 stats.dense = true;
                 let grid = ScratchGrid { b_lo, nb };
-                self.cast_dense(map, o, rays, &grid, n, &mut stats);
+                let keys = (lo.map(|c| c as i32), hi.map(|c| c as i32));
+                self.cast_dense(map, o, rays, &grid, keys, view, n, &mut stats);
             }
             _ => self.cast_hashed(map, o, rays, &mut stats),
         }
         Ok(stats)
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn cast_dense(
         &mut self,
         map: &mut OccupancyMap,
         o: [f64; 3],
         rays: &[Ray],
         grid: &ScratchGrid,
+        (key_lo, key_hi): ([i32; 3], [i32; 3]),
+        view: Option<View>,
         voxels: usize,
         stats: &mut InsertStats,
     ) {
@@ -443,11 +529,35 @@ impl Inserter {
         }
         let free = &self.free_bits[..words];
         let occ = &self.occ_bits[..words];
-        rays.par_chunks(2048).for_each(|chunk| {
-            for r in chunk {
-                mark_ray(o, r, grid, free, occ);
+        // The near field judged voxel by voxel when it pays, the rest of the rays walked.
+        let slab = if self.near_field {
+            self.near.plan(o, rays, view)
+        } else {
+            None
+        };
+        match slab {
+            Some(slab) => {
+                rays.par_chunks(2048)
+                    .zip(self.near.zr.par_chunks(2048))
+                    .for_each(|(chunk, zr)| {
+                        for (r, &z) in chunk.iter().zip(zr) {
+                            if z.is_nan() {
+                                mark_ray(o, r, grid, free, occ);
+                            } else {
+                                NearScratch::mark_ends(o, r, z, &slab, grid, free, occ);
+                            }
+                        }
+                    });
+                stats.judged_voxels = self
+                    .near
+                    .judge_slab(o, rays, &slab, grid, key_lo, key_hi, free, occ);
             }
-        });
+            None => rays.par_chunks(2048).for_each(|chunk| {
+                for r in chunk {
+                    mark_ray(o, r, grid, free, occ);
+                }
+            }),
+        }
         // Apply block by block (8 words per block), clearing the scratch as we go.
         let words_per_block = BLOCK_VOXELS / 64;
         let model = map.model;
@@ -513,78 +623,92 @@ impl Inserter {
     }
 }
 
+/// Sets a bit of the scratch (a load first: most bits near the sensor are already set).
+#[inline(always)]
+pub(crate) fn set_bit(bits: &[AtomicU64], i: usize) {
+    let (w, bit) = (i >> 6, 1u64 << (i & 63));
+    if bits[w].load(Ordering::Relaxed) & bit == 0 {
+        bits[w].fetch_or(bit, Ordering::Relaxed);
+    }
+}
+
+/// Whether a bit of the scratch is set.
+#[inline(always)]
+pub(crate) fn get_bit(bits: &[AtomicU64], i: usize) -> bool {
+    bits[i >> 6].load(Ordering::Relaxed) & (1u64 << (i & 63)) != 0
+}
+
 /// Sets the scratch bits of one ray: the same walk as [`walk_voxels`] (the dedup tests
-/// compare the two paths), specialised so that the scratch index is updated per axis.
+/// compare the two paths): the free bit of every voxel before the last, the occupied bit of
+/// the last unless the ray was cut at the maximum range.
 #[inline]
 fn mark_ray(o: [f64; 3], r: &Ray, grid: &ScratchGrid, free: &[AtomicU64], occ: &[AtomicU64]) {
-    #[inline(always)]
-    fn set(bits: &[AtomicU64], i: usize) {
-        let (w, bit) = (i >> 6, 1u64 << (i & 63));
-        if bits[w].load(Ordering::Relaxed) & bit == 0 {
-            bits[w].fetch_or(bit, Ordering::Relaxed);
-        }
+    let w = Dda::new(o, r.end);
+    mark_walk(&w, f64::INFINITY, grid, free);
+    if !r.clipped {
+        set_bit(occ, grid.index(r.end.map(|c| c.floor() as i32)));
     }
-    let Dda {
-        key,
-        end,
-        step,
-        t_max,
-        t_delta,
-        mut remaining,
-    } = Dda::new(o, r.end);
-    let last = |i: usize| {
-        if !r.clipped {
-            set(occ, i);
-        }
-    };
+}
+
+/// Sets the free bits of the walk `w` from its current voxel on, every voxel but the last,
+/// and stops early once the next crossing lies beyond the ray parameter `t_stop` (all the
+/// voxels the walk is in at parameters up to `t_stop` are then marked). Specialised so that
+/// the scratch index is updated per axis.
+#[inline]
+pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[AtomicU64]) {
+    let mut remaining = w.remaining;
     if remaining == 0 {
-        last(grid.index(key));
         return;
     }
-    set(free, grid.index(key));
-    let [mut kx, mut ky, mut kz] = key;
-    let [mut tx, mut ty, mut tz] = t_max;
-    let [ex, ey, ez] = end;
-    let [sx, sy, sz] = step;
-    let [dx, dy, dz] = t_delta;
+    let [mut kx, mut ky, mut kz] = w.key;
     let (mut ox, mut oy, mut oz) = (grid.off_x(kx), grid.off_y(ky), grid.off_z(kz));
+    set_bit(free, ox + oy + oz);
+    let [mut tx, mut ty, mut tz] = w.t_next();
+    let [mut fx, mut fy, mut fz] = w.kf;
+    let [ex, ey, ez] = w.end;
+    let [sx, sy, sz] = w.step;
+    let [cx, cy, cz] = w.c;
+    let [ix, iy, iz] = w.inv;
     while remaining > 1 {
         if tx <= ty && tx <= tz {
+            if tx > t_stop {
+                return;
+            }
             kx += sx;
-            tx = if kx == ex { f64::INFINITY } else { tx + dx };
+            fx += f64::from(sx);
+            tx = if kx == ex { f64::INFINITY } else { (fx + cx) * ix };
             ox = grid.off_x(kx);
         } else if ty <= tz {
+            if ty > t_stop {
+                return;
+            }
             ky += sy;
-            ty = if ky == ey { f64::INFINITY } else { ty + dy };
+            fy += f64::from(sy);
+            ty = if ky == ey { f64::INFINITY } else { (fy + cy) * iy };
             oy = grid.off_y(ky);
         } else {
+            if tz > t_stop {
+                return;
+            }
             kz += sz;
-            tz = if kz == ez { f64::INFINITY } else { tz + dz };
+            fz += f64::from(sz);
+            tz = if kz == ez { f64::INFINITY } else { (fz + cz) * iz };
             oz = grid.off_z(kz);
         }
         remaining -= 1;
-        set(free, ox + oy + oz);
+        set_bit(free, ox + oy + oz);
     }
-    // The last step enters the end voxel.
-    if tx <= ty && tx <= tz {
-        kx += sx;
-    } else if ty <= tz {
-        ky += sy;
-    } else {
-        kz += sz;
-    }
-    last(grid.index([kx, ky, kz]));
 }
 
 /// Block-major layout of the dense scratch: `index = block * 512 + in-block index`.
-struct ScratchGrid {
+pub(crate) struct ScratchGrid {
     b_lo: [i32; 3],
     nb: [usize; 3],
 }
 
 impl ScratchGrid {
     #[inline]
-    fn index(&self, k: [i32; 3]) -> usize {
+    pub(crate) fn index(&self, k: [i32; 3]) -> usize {
         let m = (1 << BLOCK_BITS) - 1;
         let bx = ((k[0] >> BLOCK_BITS) - self.b_lo[0]) as usize;
         let by = ((k[1] >> BLOCK_BITS) - self.b_lo[1]) as usize;

@@ -89,6 +89,7 @@ mod bt;
 mod export;
 mod insert;
 mod map;
+mod near;
 pub mod project;
 mod query;
 

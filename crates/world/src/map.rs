@@ -462,6 +462,14 @@ impl OccupancyMap {
     pub fn block_count(&self) -> usize {
         self.blocks.len()
     }
+
+    /// Reserves room for `additional` more blocks (of [`BLOCK_VOXELS`] voxels each), so that
+    /// a map growing up to that size does not allocate while it is updated.
+    pub fn reserve_blocks(&mut self, additional: usize) {
+        self.blocks.reserve(additional);
+        self.coords.reserve(additional);
+        self.index.reserve(additional);
+    }
 }
 
 impl PartialEq for OccupancyMap {

@@ -230,6 +230,26 @@ impl OccupancyMap {
     /// voxels) so the floor itself is not an obstacle, and `z_max` at the robot's height. The
     /// grid spans the x-y bounds of the known voxels, at the map's resolution.
     pub fn project_2d(&self, z_min: f64, z_max: f64) -> Result<Grid2d, WorldError> {
+        let mut g = Grid2d {
+            x0: 0.0,
+            y0: 0.0,
+            resolution: self.resolution(),
+            width: 0,
+            height: 0,
+            cells: Vec::new(),
+        };
+        self.project_2d_into(z_min, z_max, &mut g)?;
+        Ok(g)
+    }
+
+    /// [`Self::project_2d`] into an existing grid, reusing its cell buffer (no allocation once
+    /// the buffer has held a grid as large). On error the grid is left as it was.
+    pub fn project_2d_into(
+        &self,
+        z_min: f64,
+        z_max: f64,
+        out: &mut Grid2d,
+    ) -> Result<(), WorldError> {
         if !(z_min.is_finite() && z_max.is_finite() && z_max >= z_min) {
             return Err(WorldError::InvalidParameter {
                 name: "z_max (must be finite and >= z_min)",
@@ -242,7 +262,9 @@ impl OccupancyMap {
         };
         let width = (hi.x - lo.x + 1) as usize;
         let height = (hi.y - lo.y + 1) as usize;
-        let mut cells = vec![Occupancy::Unknown; width * height];
+        let cells = &mut out.cells;
+        cells.clear();
+        cells.resize(width * height, Occupancy::Unknown);
         let edge = 1i32 << BLOCK_BITS;
         for (b, block) in self.coords.iter().zip(&self.blocks) {
             let bz0 = f64::from(b[2] * edge) * r;
@@ -266,13 +288,11 @@ impl OccupancyMap {
                 }
             }
         }
-        Ok(Grid2d {
-            x0: f64::from(lo.x) * r,
-            y0: f64::from(lo.y) * r,
-            resolution: r,
-            width,
-            height,
-            cells,
-        })
+        out.x0 = f64::from(lo.x) * r;
+        out.y0 = f64::from(lo.y) * r;
+        out.resolution = r;
+        out.width = width;
+        out.height = height;
+        Ok(())
     }
 }

@@ -352,6 +352,61 @@ fn same_map_whatever_the_thread_count_and_the_dedup_set() {
     assert!(a == b);
 }
 
+/// The near field judged voxel by voxel gives the map of walking every ray whole, voxel for
+/// voxel and log-odds for log-odds: depth frames from poses on the voxel grid (rays through
+/// voxel edges and corners at 45 degrees) and off it, tilted, and the same rays as clouds.
+#[test]
+fn near_field_equals_walking_every_ray() {
+    let scene = Scene::new();
+    let opts = InsertOptions {
+        max_range: Some(4.0),
+    };
+    let mut poses = poses();
+    poses.push(camera_pose(Vector3::new(1.2345, 1.1111, 0.6789), 0.3, 0.6));
+    poses.push(camera_pose(Vector3::new(4.5, 3.0, 2.0), 2.5, -0.4));
+    let mut near = Inserter::new();
+    let mut whole = Inserter::new();
+    whole.set_near_field(false);
+    let mut judged = 0;
+    for (i, pose) in poses.iter().enumerate() {
+        let d = render(&scene, pose);
+        let img = DepthImage::new(W, H, &d).unwrap();
+        let mut a = OccupancyMap::new(MapParams::default()).unwrap();
+        let mut b = OccupancyMap::new(MapParams::default()).unwrap();
+        let sa = near
+            .insert_depth(&mut a, &img, &intrinsics(), pose, &opts)
+            .unwrap();
+        let sb = whole
+            .insert_depth(&mut b, &img, &intrinsics(), pose, &opts)
+            .unwrap();
+        assert_eq!(sb.judged_voxels, 0);
+        judged += sa.judged_voxels;
+        assert_eq!(
+            (sa.free_voxels, sa.occupied_voxels),
+            (sb.free_voxels, sb.occupied_voxels),
+            "pose {i}"
+        );
+        assert!(a == b, "pose {i}: maps differ");
+        // The same rays as a cloud in the camera frame (a view derived from the rays).
+        let k = intrinsics();
+        let cloud: Vec<Point3<f64>> = d
+            .iter()
+            .enumerate()
+            .map(|(j, &z)| {
+                let (u, v, z) = ((j % W) as f64, (j / W) as f64, f64::from(z));
+                Point3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z)
+            })
+            .collect();
+        let mut a = OccupancyMap::new(MapParams::default()).unwrap();
+        let mut b = OccupancyMap::new(MapParams::default()).unwrap();
+        let sa = near.insert_points(&mut a, &cloud, pose, &opts).unwrap();
+        whole.insert_points(&mut b, &cloud, pose, &opts).unwrap();
+        judged += sa.judged_voxels;
+        assert!(a == b, "pose {i}, cloud: maps differ");
+    }
+    assert!(judged > 100_000, "near field hardly used: {judged} voxels judged");
+}
+
 #[test]
 fn frustum_query_separates_seen_and_unseen() {
     let scene = Scene::new();
