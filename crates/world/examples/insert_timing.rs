@@ -1,5 +1,6 @@
 //! Wall-clock and process CPU time of one depth-frame insertion (the benchmark frame, 2.5 cm,
-//! max range 4 m) in the ray mode and the projective mode: on a loaded machine criterion's
+//! max range 4 m) in the ray mode (near field judged voxel by voxel, and every ray walked
+//! whole: the same map) and the projective mode: on a loaded machine criterion's
 //! wall-clock figures include the time other processes hold the cores, the CPU time of both
 //! threads does not.
 //!
@@ -26,9 +27,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         max_range: Some(4.0),
     };
     let mut ins = Inserter::new();
-    for projective in [true, false] {
-        // Rays are ~10x slower: fewer frames.
-        let frames = if projective { n } else { n.div_ceil(8) };
+    // 0: projective, 1: rays (near field judged voxel by voxel), 2: rays all walked whole.
+    for mode in [0, 1, 2] {
+        let projective = mode == 0;
+        ins.set_near_field(mode == 1);
+        // The whole walk is ~10x slower: fewer frames.
+        let frames = if mode == 2 { n.div_ceil(8) } else { n };
         let mut maps = (0..frames)
             .map(|_| OccupancyMap::new(MapParams::default()))
             .collect::<Result<Vec<_>, _>>()?;
@@ -44,7 +48,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let cpu = (cpu_seconds() - c0) / frames as f64 * 1e3;
         println!(
             "{}: wall {wall:.1} ms, CPU {cpu:.1} ms per frame ({} threads, {frames} frames)",
-            if projective { "projective" } else { "rays" },
+            ["projective", "rays", "rays, every ray walked whole"][mode],
             rayon::current_num_threads()
         );
     }

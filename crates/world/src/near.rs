@@ -83,7 +83,7 @@ pub(crate) struct NearScratch {
     packed: Vec<Packed>,
     mip: Vec<f32>,
     levels: Vec<(usize, usize, usize)>,
-    saved: Vec<[f64; 2]>,
+    saved: Vec<[f64; 3]>,
 }
 
 #[inline(always)]
@@ -164,7 +164,7 @@ impl NearScratch {
         }
         let buckets = (zmax.ceil() as usize + 2).min(1 << 14);
         self.saved.clear();
-        self.saved.resize(buckets, [0.0; 2]);
+        self.saved.resize(buckets, [0.0; 3]);
         let mut total = 0.0;
         for (r, &zr) in rays.iter().zip(&self.zr) {
             let steps: f64 = (0..3).map(|a| (r.end[a] - o[a]).abs()).sum();
@@ -176,6 +176,19 @@ impl NearScratch {
             // Saved if the slab reaches past the ray's end, per unit of slab depth otherwise.
             self.saved[b][0] += steps * (1.0 - (Z_A + MARGIN) / zr);
             self.saved[b][1] += steps / zr;
+            self.saved[b][2] += 1.0;
+        }
+        // The slab ends before the nearest surfaces (all but 1 % of the rays end beyond it):
+        // voxels at surfaces need many box tests to be judged, walking is cheaper there.
+        let binned: f64 = self.saved.iter().map(|s| s[2]).sum();
+        let mut seen = 0.0;
+        let mut z_cap = 0.0;
+        for (b, s) in self.saved.iter().enumerate() {
+            seen += s[2];
+            if seen > 0.01 * binned {
+                z_cap = b as f64;
+                break;
+            }
         }
         // Slab end z_s minimising voxels judged + steps walked.
         let area = view.w as f64 / view.fu * (view.h as f64 / view.fv);
@@ -185,7 +198,7 @@ impl NearScratch {
         for (b, s) in self.saved.iter().enumerate() {
             // z_s - MARGIN = b: rays ending below b are saved whole.
             let zm = b as f64;
-            if zm > Z_A + MARGIN + 1.0 {
+            if zm > Z_A + MARGIN + 1.0 && zm + MARGIN <= z_cap {
                 let z_s = zm + MARGIN;
                 let saved = prefix + (zm - Z_A - MARGIN) * suffix;
                 let cost =
