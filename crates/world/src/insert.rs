@@ -234,15 +234,27 @@ pub(crate) fn walk_from<B>(
         if tx <= ty && tx <= tz {
             kx += sx;
             fx += f64::from(sx);
-            tx = if kx == ex { f64::INFINITY } else { (fx + cx) * ix };
+            tx = if kx == ex {
+                f64::INFINITY
+            } else {
+                (fx + cx) * ix
+            };
         } else if ty <= tz {
             ky += sy;
             fy += f64::from(sy);
-            ty = if ky == ey { f64::INFINITY } else { (fy + cy) * iy };
+            ty = if ky == ey {
+                f64::INFINITY
+            } else {
+                (fy + cy) * iy
+            };
         } else {
             kz += sz;
             fz += f64::from(sz);
-            tz = if kz == ez { f64::INFINITY } else { (fz + cz) * iz };
+            tz = if kz == ez {
+                f64::INFINITY
+            } else {
+                (fz + cz) * iz
+            };
         }
         remaining -= 1;
         visit([kx, ky, kz], remaining == 0)?;
@@ -676,7 +688,11 @@ pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[Atomic
             }
             kx += sx;
             fx += f64::from(sx);
-            tx = if kx == ex { f64::INFINITY } else { (fx + cx) * ix };
+            tx = if kx == ex {
+                f64::INFINITY
+            } else {
+                (fx + cx) * ix
+            };
             ox = grid.off_x(kx);
         } else if ty <= tz {
             if ty > t_stop {
@@ -684,7 +700,11 @@ pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[Atomic
             }
             ky += sy;
             fy += f64::from(sy);
-            ty = if ky == ey { f64::INFINITY } else { (fy + cy) * iy };
+            ty = if ky == ey {
+                f64::INFINITY
+            } else {
+                (fy + cy) * iy
+            };
             oy = grid.off_y(ky);
         } else {
             if tz > t_stop {
@@ -692,7 +712,11 @@ pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[Atomic
             }
             kz += sz;
             fz += f64::from(sz);
-            tz = if kz == ez { f64::INFINITY } else { (fz + cz) * iz };
+            tz = if kz == ez {
+                f64::INFINITY
+            } else {
+                (fz + cz) * iz
+            };
             oz = grid.off_z(kz);
         }
         remaining -= 1;

@@ -57,6 +57,13 @@
 //! end voxels of pixels other than the voxel's own). Use the ray mode where the map must be
 //! OctoMap's, the projective mode where the frame rate matters.
 //!
+//! In the ray mode, the voxels of the near field (in front of all but 1 % of the surfaces)
+//! are judged one by one: the rays are binned by direction (the depth camera's pixels, or a
+//! view derived from a cloud), and a voxel is free when a box test proves that some ray's
+//! walk crosses it before its last voxel (undecided cases walk that ray); each ray is walked
+//! only near the origin and beyond that slab. The map is the same as walking every ray
+//! (tested); [`Inserter::set_near_field`] switches it off.
+//!
 //! # Files
 //!
 //! [`write_bt`] / [`read_bt`]: OctoMap binary trees, read by octovis, `octomap_server`, RViz

@@ -201,8 +201,7 @@ impl NearScratch {
             if zm > Z_A + MARGIN + 1.0 && zm + MARGIN <= z_cap {
                 let z_s = zm + MARGIN;
                 let saved = prefix + (zm - Z_A - MARGIN) * suffix;
-                let cost =
-                    VOXEL_COST * area * (z_s.powi(3) - Z_A.powi(3)) / 3.0 + (total - saved);
+                let cost = VOXEL_COST * area * (z_s.powi(3) - Z_A.powi(3)) / 3.0 + (total - saved);
                 if cost < best.0 {
                     best = (cost, Some(z_s));
                 }
@@ -338,65 +337,72 @@ impl NearScratch {
         let g = [r[0][0], r[1][0], r[2][0]];
         let (xmin, xmax) = (view.x0, view.x0 + view.w as f64 / view.fu);
         let (ymin, ymax) = (view.y0, view.y0 + view.h as f64 / view.fv);
-        (lo[2]..=hi[2]).into_par_iter().map(|kz| {
-            let mut judged = 0;
-            for ky in lo[1]..=hi[1] {
-                let rel = [0.5 - o[0], f64::from(ky) + 0.5 - o[1], f64::from(kz) + 0.5 - o[2]];
-                let b = [dot(&r[0], &rel), dot(&r[1], &rel), dot(&r[2], &rel)];
-                // Linear conditions a + c kx >= 0 on the row (slab, and the box meeting the
-                // bins' cone), solved conservatively; each voxel is then checked exactly.
-                let conds = [
-                    (b[2] - h[2] - Z_A, g[2]),
-                    (slab.z_s - b[2] - h[2], -g[2]),
-                    (
-                        b[0] + h[0] - xmin * b[2] + xmin.abs() * h[2],
-                        g[0] - xmin * g[2],
-                    ),
-                    (
-                        xmax * b[2] + xmax.abs() * h[2] - b[0] + h[0],
-                        xmax * g[2] - g[0],
-                    ),
-                    (
-                        b[1] + h[1] - ymin * b[2] + ymin.abs() * h[2],
-                        g[1] - ymin * g[2],
-                    ),
-                    (
-                        ymax * b[2] + ymax.abs() * h[2] - b[1] + h[1],
-                        ymax * g[2] - g[1],
-                    ),
-                ];
-                let (mut x_lo, mut x_hi) = (f64::from(lo[0]), f64::from(hi[0]));
-                for (a, c) in conds {
-                    if c > 1e-12 {
-                        x_lo = x_lo.max((-a / c).floor() - 1.0);
-                    } else if c < -1e-12 {
-                        x_hi = x_hi.min((-a / c).ceil() + 1.0);
-                    } else if a < -1e-9 {
-                        x_hi = x_lo - 1.0;
+        (lo[2]..=hi[2])
+            .into_par_iter()
+            .map(|kz| {
+                let mut judged = 0;
+                for ky in lo[1]..=hi[1] {
+                    let rel = [
+                        0.5 - o[0],
+                        f64::from(ky) + 0.5 - o[1],
+                        f64::from(kz) + 0.5 - o[2],
+                    ];
+                    let b = [dot(&r[0], &rel), dot(&r[1], &rel), dot(&r[2], &rel)];
+                    // Linear conditions a + c kx >= 0 on the row (slab, and the box meeting the
+                    // bins' cone), solved conservatively; each voxel is then checked exactly.
+                    let conds = [
+                        (b[2] - h[2] - Z_A, g[2]),
+                        (slab.z_s - b[2] - h[2], -g[2]),
+                        (
+                            b[0] + h[0] - xmin * b[2] + xmin.abs() * h[2],
+                            g[0] - xmin * g[2],
+                        ),
+                        (
+                            xmax * b[2] + xmax.abs() * h[2] - b[0] + h[0],
+                            xmax * g[2] - g[0],
+                        ),
+                        (
+                            b[1] + h[1] - ymin * b[2] + ymin.abs() * h[2],
+                            g[1] - ymin * g[2],
+                        ),
+                        (
+                            ymax * b[2] + ymax.abs() * h[2] - b[1] + h[1],
+                            ymax * g[2] - g[1],
+                        ),
+                    ];
+                    let (mut x_lo, mut x_hi) = (f64::from(lo[0]), f64::from(hi[0]));
+                    for (a, c) in conds {
+                        if c > 1e-12 {
+                            x_lo = x_lo.max((-a / c).floor() - 1.0);
+                        } else if c < -1e-12 {
+                            x_hi = x_hi.min((-a / c).ceil() + 1.0);
+                        } else if a < -1e-9 {
+                            x_hi = x_lo - 1.0;
+                        }
                     }
-                }
-                if x_lo > x_hi {
-                    continue;
-                }
-                for kx in x_lo as i32..=x_hi as i32 {
-                    let x = f64::from(kx);
-                    let c = [b[0] + x * g[0], b[1] + x * g[1], b[2] + x * g[2]];
-                    if c[2] - h[2] < Z_A || c[2] + h[2] > slab.z_s {
+                    if x_lo > x_hi {
                         continue;
                     }
-                    let k = [kx, ky, kz];
-                    let i = grid.index(k);
-                    if get_bit(occ, i) || get_bit(free, i) {
-                        continue;
-                    }
-                    judged += 1;
-                    if self.crossed(o, rays, view, &c, &h, k) {
-                        set_bit(free, i);
+                    for kx in x_lo as i32..=x_hi as i32 {
+                        let x = f64::from(kx);
+                        let c = [b[0] + x * g[0], b[1] + x * g[1], b[2] + x * g[2]];
+                        if c[2] - h[2] < Z_A || c[2] + h[2] > slab.z_s {
+                            continue;
+                        }
+                        let k = [kx, ky, kz];
+                        let i = grid.index(k);
+                        if get_bit(occ, i) || get_bit(free, i) {
+                            continue;
+                        }
+                        judged += 1;
+                        if self.crossed(o, rays, view, &c, &h, k) {
+                            set_bit(free, i);
+                        }
                     }
                 }
-            }
-            judged
-        }).sum()
+                judged
+            })
+            .sum()
     }
 
     /// Whether some binned ray's walk passes through voxel `k` (centre `c` and half extents

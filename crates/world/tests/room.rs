@@ -404,7 +404,10 @@ fn near_field_equals_walking_every_ray() {
         judged += sa.judged_voxels;
         assert!(a == b, "pose {i}, cloud: maps differ");
     }
-    assert!(judged > 100_000, "near field hardly used: {judged} voxels judged");
+    assert!(
+        judged > 100_000,
+        "near field hardly used: {judged} voxels judged"
+    );
 }
 
 #[test]
