@@ -460,10 +460,13 @@ impl NearScratch {
             (1, 1),
         ] {
             let (u, v) = (uc as i64 + du, vc as i64 + dv);
-            if u >= u0 as i64 && u <= u1 as i64 && v >= v0 as i64 && v <= v1 as i64 {
-                if test_bin(u as usize, v as usize) {
-                    return true;
-                }
+            if u >= u0 as i64
+                && u <= u1 as i64
+                && v >= v0 as i64
+                && v <= v1 as i64
+                && test_bin(u as usize, v as usize)
+            {
+                return true;
             }
         }
         // No ray reaching the voxel's depth in the whole range: occluded.
@@ -551,7 +554,8 @@ fn derive_view(o: [f64; 3], rays: &[Ray]) -> Option<View> {
         }
     }
     let n = dot(&m, &m).sqrt();
-    if !(n > 0.5 * rays.len() as f64) {
+    // (`NaN` refused too.)
+    if n.is_nan() || n <= 0.5 * rays.len() as f64 {
         return None;
     }
     let axes = axes_along(m.map(|c| c / n));
