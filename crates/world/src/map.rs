@@ -463,7 +463,7 @@ impl OccupancyMap {
         self.blocks.len()
     }
 
-    /// Reserves room for `additional` more blocks (of [`BLOCK_VOXELS`] voxels each), so that
+    /// Reserves room for `additional` more blocks (of 8^3 voxels each), so that
     /// a map growing up to that size does not allocate while it is updated.
     pub fn reserve_blocks(&mut self, additional: usize) {
         self.blocks.reserve(additional);
