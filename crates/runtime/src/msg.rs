@@ -681,6 +681,83 @@ impl Message for BallDetection {
     }
 }
 
+/// Largest landmark list accepted in a [`SlamPose`].
+pub const MAX_SLAM_LANDMARKS: usize = 4096;
+
+reuse_clone!(SlamPose {
+    header,
+    capture_ns,
+    camera,
+    tracked,
+    reason,
+    position,
+    orientation,
+    position_std,
+    matched,
+    features,
+    landmarks
+});
+
+/// The camera pose estimated by the `slam` component (MonoSLAM on the wide-angle camera,
+/// fed by the predicted camera motion), once per processed frame, tracked or not.
+#[derive(Serialize, Deserialize, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SlamPose {
+    /// Header (`stamp_ns` = publish time).
+    pub header: Header,
+    /// Capture time of the frame (ns, the stamp of the robot state it was rendered from).
+    pub capture_ns: u64,
+    /// Name of the camera (its optical frame: x right, y down, z forward).
+    pub camera: String,
+    /// Whether the frame was tracked (enough features matched); `false` is a lost frame.
+    pub tracked: bool,
+    /// Empty when the frame went through the filter; otherwise why not (`no_robot_state`,
+    /// `bad_robot_state`, `bad_odometry`).
+    pub reason: String,
+    /// Estimated position of the optical frame in the world (m).
+    pub position: [f64; 3],
+    /// Estimated orientation of the optical frame in the world, quaternion `(w, x, y, z)`.
+    pub orientation: [f64; 4],
+    /// Standard deviations of `position` (m), from the filter's covariance.
+    pub position_std: [f64; 3],
+    /// Features matched in this frame.
+    pub matched: u32,
+    /// Features in the map.
+    pub features: u32,
+    /// The map's landmarks in the world (m; inverse-depth ones at their current depth);
+    /// empty unless the component is configured to publish them.
+    pub landmarks: Vec<[f64; 3]>,
+}
+
+impl Message for SlamPose {
+    const SCHEMA: &'static str = "walkvision.SlamPose";
+    const JSON_SCHEMA: &'static str = json_schema!(
+        "walkvision.SlamPose",
+        r#""capture_ns":{"type":"integer"},"camera":{"type":"string"},"tracked":{"type":"boolean"},"reason":{"type":"string"},"position":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"orientation":{"type":"array","items":{"type":"number"},"minItems":4,"maxItems":4},"position_std":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"matched":{"type":"integer"},"features":{"type":"integer"},"landmarks":{"type":"array","items":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3}}"#,
+        r#""capture_ns","camera","tracked","reason","position","orientation","position_std","matched","features","landmarks""#
+    );
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn check_body(&self, topic: &'static str) -> Result<()> {
+        finite(topic, "position", &self.position)?;
+        finite(topic, "orientation", &self.orientation)?;
+        finite(topic, "position_std", &self.position_std)?;
+        max_len(topic, "landmarks", self.landmarks.len(), MAX_SLAM_LANDMARKS)?;
+        match self.landmarks.iter().flatten().find(|x| !x.is_finite()) {
+            Some(&x) => Err(RuntimeError::NonFinite {
+                topic,
+                field: "landmarks",
+                value: x,
+            }),
+            None => Ok(()),
+        }
+    }
+}
+
 /// Summary of one disparity map of the stereo pair (semi-global matching), with an
 /// optional subsampled point cloud. Published at the disparity rate.
 #[derive(Serialize, Deserialize, Debug, Default, PartialEq)]

@@ -8,8 +8,8 @@
 use crate::error::Result;
 use crate::msg::{
     BallDetection, CameraCalibration, CameraImage, DepthSummary, FootstepRequest, JointCommand,
-    MapUpdate, Message, NavGoal, NavStatus, Ping, RobotState, SensorReading, WalkingStatus, decode,
-    encode_into,
+    MapUpdate, Message, NavGoal, NavStatus, Ping, RobotState, SensorReading, SlamPose,
+    WalkingStatus, decode, encode_into,
 };
 
 /// One message slot, preallocated and reused: receiving copies into it with `clone_from`
@@ -224,6 +224,8 @@ topics! {
     nav_goal: NavGoal => NavGoal, "nav_goal";
     /// Path planner status, planner -> everyone.
     nav_status: NavStatus => NavStatus, "nav_status";
+    /// Estimated camera pose and map, SLAM component -> everyone.
+    slam_pose: SlamPose => SlamPose, "slam_pose";
 }
 
 /// Key expression of `topic` for `robot`: `walkvision/<robot>/<topic>`.

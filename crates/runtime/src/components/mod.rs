@@ -11,6 +11,7 @@ pub mod robot;
 pub mod script;
 pub mod servo;
 pub mod sim_robot;
+pub mod slam;
 pub mod test_gait;
 pub mod testing;
 pub mod walk_engine;
@@ -30,6 +31,7 @@ pub const KINDS: &[&str] = &[
     "world-model",
     "planner",
     "nav-monitor",
+    "slam",
     "counter",
     "echo",
 ];
@@ -52,6 +54,8 @@ pub const KINDS: &[&str] = &[
 /// - `planner`: [`planner::PathPlanner`], goals to footstep plans, replanning;
 /// - `nav-monitor`: [`nav_monitor::NavMonitor`], the referee of a navigation scenario
 ///   (distances to the true room);
+/// - `slam`: [`slam::SlamComponent`], MonoSLAM on the wide-angle camera, the estimated
+///   camera pose on `slam_pose`;
 /// - `counter`, `echo`: [`testing::Counter`], [`testing::Echo`].
 pub fn build_component(kind: &str, config: toml::Value) -> Result<Box<dyn Task>> {
     match kind {
@@ -68,6 +72,7 @@ pub fn build_component(kind: &str, config: toml::Value) -> Result<Box<dyn Task>>
         "world-model" | "world_model" => build::<world_model::WorldModel>(config),
         "planner" => build::<planner::PathPlanner>(config),
         "nav-monitor" | "nav_monitor" => build::<nav_monitor::NavMonitor>(config),
+        "slam" => build::<slam::SlamComponent>(config),
         "counter" => build::<testing::Counter>(config),
         "echo" => build::<testing::Echo>(config),
         other => Err(RuntimeError::Config {

@@ -1,0 +1,157 @@
+//! The SLAM component (`slam`, issue 13 item 4): the simulated HRP-2 walks a few steps in
+//! the furnished room, the component runs MonoSLAM on the wide-angle camera fed by the
+//! camera motion through the robot's configurations (with a simulated random-walk error
+//! standing in for the generator's prediction error), and its estimate is compared with
+//! the rendered camera's true pose. Bad input (no robot state, NaN in the configuration)
+//! gives counted lost frames, never a panic. Run in release: it renders ~150 frames.
+
+use runtime::InProcess;
+use runtime::component::{Component, Io};
+use runtime::components::build_component;
+use runtime::components::slam::{SlamComponent, SlamConfig};
+use runtime::msg::RobotState;
+
+fn table(s: &str) -> toml::Value {
+    toml::Value::Table(toml::from_str(s).unwrap())
+}
+
+const FURNISHED: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../scenes/furnished_room.toml"
+);
+
+#[test]
+fn slam_tracks_the_camera_of_a_short_simulated_walk() {
+    let mut s = InProcess::new("hrp2");
+    let robot = format!("[backend]\nscene = {FURNISHED:?}\n");
+    s.add(build_component("sim-robot", table(&robot)).unwrap())
+        .unwrap();
+    let mg = format!("[engine]\nscene = {FURNISHED:?}\n");
+    s.add(build_component("motion-generator", table(&mg)).unwrap())
+        .unwrap();
+    let script = "start_s = 0.5\nsteps = 4\nstep_length = 0.15\n";
+    s.add(build_component("footstep-script", table(script)).unwrap())
+        .unwrap();
+    // Drift of the motion input: the measured plan-vs-truth error (2 mm, 1.5 mrad a frame).
+    let slam = format!(
+        "scene = {FURNISHED:?}\nodometry_drift_position = 0.002\n\
+         odometry_drift_rotation = 0.0015\nevaluate_frames = 1000\npublish_landmarks = true\n"
+    );
+    s.add(build_component("slam", table(&slam)).unwrap())
+        .unwrap();
+    s.run_until(5_000_000_000, u64::MAX, |_| {}).unwrap();
+    let summary = s.summary("slam").unwrap();
+    let (fallen, base) = {
+        let st = s.io("robot").unwrap().outbox.state.msg();
+        (st.fallen, [st.q[0], st.q[1]])
+    };
+    let (camera, n_landmarks, features, position) = {
+        let m = s.io("slam").unwrap().outbox.slam_pose.msg();
+        (m.camera.clone(), m.landmarks.len(), m.features, m.position)
+    };
+    s.stop().unwrap();
+    eprintln!("{summary}");
+    assert!(!fallen, "the robot fell");
+    // The robot walked: 4 steps of 0.15 m move the base by more than 0.3 m.
+    let sim = sim::Simulator::new(&sim::Scene::from_file(FURNISHED).unwrap(), 1).unwrap();
+    let q0 = &sim.robot.as_ref().unwrap().q;
+    let walked = (base[0] - q0[0]).hypot(base[1] - q0[1]);
+    assert!(walked > 0.3, "walked {walked} m: {summary}");
+    // 30 Hz over 5 s.
+    let frames = summary["frames"].as_u64().unwrap();
+    assert!((149..=151).contains(&frames), "{summary}");
+    let tracked = summary["tracked_fraction"].as_f64().unwrap();
+    assert!(tracked > 0.8, "tracked fraction {tracked}: {summary}");
+    assert!(summary["features"].as_u64().unwrap() >= 10, "{summary}");
+    let ate = summary["ate_m"].as_f64().unwrap();
+    let odo = summary["motion_input_ate_m"].as_f64().unwrap();
+    assert!(
+        ate < 0.03,
+        "ATE {ate} m (motion input alone {odo} m): {summary}"
+    );
+    assert_eq!(camera, "wide");
+    assert_eq!(n_landmarks, features as usize);
+    assert!(position.iter().all(|x| x.is_finite()));
+}
+
+fn small_config() -> SlamConfig {
+    SlamConfig {
+        scene: FURNISHED.into(),
+        ..SlamConfig::default()
+    }
+}
+
+#[test]
+fn no_robot_state_and_nan_odometry_are_counted_lost_frames() {
+    let mut c = SlamComponent::new(small_config()).unwrap();
+    let mut io = Io::default();
+    c.start(&mut io).unwrap();
+    // No robot state at all: every capture is a lost frame with the reason.
+    for t in 0..100u64 {
+        io.now_ns = t * 1_000_000;
+        c.tick(&mut io).unwrap();
+    }
+    let m = io.outbox.slam_pose.msg();
+    assert!(!m.tracked);
+    assert_eq!(m.reason, "no_robot_state");
+    let sum = c.summary();
+    assert_eq!(sum["lost"]["no_robot_state"], 3, "{sum}");
+
+    // A valid state, then one with a NaN in q: the filter never sees it.
+    let sim = sim::Simulator::new(&sim::Scene::from_file(FURNISHED).unwrap(), 1).unwrap();
+    let q: Vec<f64> = sim.robot.as_ref().unwrap().q.iter().copied().collect();
+    let mut st = RobotState {
+        q: q.clone(),
+        ..RobotState::default()
+    };
+    st.header.stamp_ns = 100_000_000;
+    io.inbox.state.deliver(&st, 100_000_000);
+    io.now_ns = 100_000_000;
+    c.tick(&mut io).unwrap();
+    assert!(io.outbox.slam_pose.msg().reason.is_empty());
+    st.q[0] = f64::NAN;
+    st.header.stamp_ns = 134_000_000;
+    io.inbox.state.deliver(&st, 134_000_000);
+    io.now_ns = 134_000_000;
+    c.tick(&mut io).unwrap();
+    let m = io.outbox.slam_pose.msg();
+    assert!(!m.tracked);
+    assert_eq!(m.reason, "bad_odometry");
+    assert!(m.position.iter().all(|x| x.is_finite()));
+    // A state of the wrong size.
+    st.q.truncate(3);
+    st.header.stamp_ns = 167_000_000;
+    io.inbox.state.deliver(&st, 167_000_000);
+    io.now_ns = 167_000_000;
+    c.tick(&mut io).unwrap();
+    assert_eq!(io.outbox.slam_pose.msg().reason, "bad_robot_state");
+    let sum = c.summary();
+    assert_eq!(sum["lost"]["bad_odometry"], 1, "{sum}");
+    assert_eq!(sum["lost"]["bad_robot_state"], 1, "{sum}");
+    assert_eq!(sum["evaluated_frames"], 0, "{sum}");
+    assert_eq!(c.filter().feature_count(), 0);
+}
+
+#[test]
+fn bad_configurations_are_clear_errors() {
+    let e = build_component(
+        "slam",
+        table(&format!("scene = {FURNISHED:?}\ncamera = \"nope\"\n")),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("nope") && e.contains("wide"), "{e}");
+    let e = build_component(
+        "slam",
+        table(&format!(
+            "scene = {FURNISHED:?}\nodometry_drift_position = -1.0\n"
+        )),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("odometry_drift_position"), "{e}");
+    let e = build_component("slam", table("motion = \"teleport\"\n"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("teleport"), "{e}");
+}
