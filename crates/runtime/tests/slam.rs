@@ -138,7 +138,8 @@ fn bad_configurations_are_clear_errors() {
         "slam",
         table(&format!("scene = {FURNISHED:?}\ncamera = \"nope\"\n")),
     )
-    .unwrap_err()
+    .err()
+    .unwrap()
     .to_string();
     assert!(e.contains("nope") && e.contains("wide"), "{e}");
     let e = build_component(
@@ -147,11 +148,13 @@ fn bad_configurations_are_clear_errors() {
             "scene = {FURNISHED:?}\nodometry_drift_position = -1.0\n"
         )),
     )
-    .unwrap_err()
+    .err()
+    .unwrap()
     .to_string();
     assert!(e.contains("odometry_drift_position"), "{e}");
     let e = build_component("slam", table("motion = \"teleport\"\n"))
-        .unwrap_err()
+        .err()
+        .unwrap()
         .to_string();
     assert!(e.contains("teleport"), "{e}");
 }
