@@ -233,3 +233,64 @@ fn llvs_frames_do_not_allocate() {
     eprintln!("{frames} LLVS frames: {n} allocations, {pool} in rayon's job queue");
     assert_eq!(n, 0, "{n} allocations in {frames} LLVS frames");
 }
+
+static WM_ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+/// The world model's per-range-map processing (pose at the capture instant, ray insertion,
+/// 2-D projection, the changed window on `map`) does not allocate once running, also while
+/// the map grows (the robot pans its head over the room): the map's blocks, the insertion
+/// buffers and the grids are allocated up front.
+#[test]
+fn world_model_ticks_do_not_allocate_while_the_map_grows() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    COUNTING.with(|c| c.set(true));
+    let path = PathBuf::from(ROOT).join("scenarios/navigate.toml");
+    let sc = Scenario::from_file(&path).unwrap();
+    let mut s = InProcess::new(&sc.robot);
+    for (i, e) in sc.components.iter().enumerate() {
+        // The robot stands and pans its head: no goal, no referee.
+        if e.kind == "planner" || e.kind == "nav-monitor" {
+            continue;
+        }
+        let mut cfg = sc.component_config(i);
+        if e.kind == "llvs" {
+            // Quarter-size images keep the test quick.
+            cfg["image_scale"] = toml::Value::Float(0.25);
+            cfg["max_disparity"] = toml::Value::Integer(32);
+            cfg["cloud_stride"] = toml::Value::Integer(2);
+        }
+        let task = build_component(&e.kind, cfg).unwrap();
+        if e.kind == "world-model" {
+            s.add(Box::new(Counted {
+                inner: task,
+                allocs: &WM_ALLOCS,
+            }))
+            .unwrap();
+        } else {
+            s.add(task).unwrap();
+        }
+    }
+    s.start().unwrap();
+    // Past the first range maps (the LLVS's first disparity map is due at t = 0).
+    s.run_until(1_500_000_000, u64::MAX, |_| {}).unwrap();
+    let before = s.summary("world_model").unwrap();
+    WM_ALLOCS.store(0, Ordering::Relaxed);
+    // 4 s of the head's pan sweep: the map grows.
+    s.run_until(5_500_000_000, u64::MAX, |_| {}).unwrap();
+    let after = s.summary("world_model").unwrap();
+    let frames = after["frames"].as_u64().unwrap() - before["frames"].as_u64().unwrap();
+    let voxels = |v: &serde_json::Value| {
+        v["voxels"]["occupied"].as_u64().unwrap() + v["voxels"]["free"].as_u64().unwrap()
+    };
+    assert!(frames >= 10, "{frames} range maps inserted");
+    assert!(
+        voxels(&after) > voxels(&before) * 11 / 10,
+        "the map hardly grew: {} -> {} voxels",
+        voxels(&before),
+        voxels(&after)
+    );
+    let n = WM_ALLOCS.load(Ordering::Relaxed);
+    let pool = POOL_ALLOCS.load(Ordering::Relaxed);
+    eprintln!("{frames} range maps: {n} allocations, {pool} in rayon's job queue");
+    assert_eq!(n, 0, "{n} allocations in {frames} world-model range maps");
+}

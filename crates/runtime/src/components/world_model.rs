@@ -32,7 +32,7 @@
 
 use std::time::Instant;
 
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+use nalgebra::{DVector, Isometry3, Point3, Translation3, UnitQuaternion};
 use serde::Deserialize;
 use sim::camera::RobotCamera;
 use sim::{Scene, Simulator};
@@ -84,6 +84,9 @@ pub struct WorldModelConfig {
     pub self_radius: f64,
     /// Every this many updates the whole grid is sent.
     pub full_every: u64,
+    /// Map blocks (8^3 voxels each) allocated up front, so that ticks do not allocate while
+    /// the map grows up to that size.
+    pub reserve_blocks: usize,
 }
 
 impl Default for WorldModelConfig {
@@ -102,6 +105,7 @@ impl Default for WorldModelConfig {
             z_max: 1.6,
             self_radius: 0.45,
             full_every: 20,
+            reserve_blocks: 4096,
         }
     }
 }
@@ -129,6 +133,10 @@ pub struct WorldModel {
     filled: usize,
     points: Vec<Point3<f64>>,
     grid: Option<Grid2d>,
+    /// The next 2-D projection (swapped with `grid` when published).
+    spare: Grid2d,
+    /// Configuration buffer for the forward kinematics of the capture instant.
+    q: DVector<f64>,
     updates: u64,
     frames: u64,
     skipped_no_pose: u64,
@@ -153,6 +161,18 @@ fn cell_code(o: Occupancy) -> u8 {
         Occupancy::Unknown => map_cell::UNKNOWN,
         Occupancy::Free => map_cell::FREE,
         Occupancy::Occupied => map_cell::OCCUPIED,
+    }
+}
+
+/// An empty 2-D grid with room for the largest map published.
+fn empty_grid() -> Grid2d {
+    Grid2d {
+        x0: 0.0,
+        y0: 0.0,
+        resolution: 0.0,
+        width: 0,
+        height: 0,
+        cells: Vec::with_capacity(MAX_MAP_CELLS),
     }
 }
 
@@ -253,9 +273,8 @@ impl WorldModel {
             .robot
             .as_mut()
             .ok_or_else(|| cfg_err(&self.cfg.name, "no robot"))?;
-        robot.q.as_mut_slice().copy_from_slice(&self.qs[i]);
-        let q = robot.q.clone_owned();
-        robot.set_configuration(&q);
+        self.q.as_mut_slice().copy_from_slice(&self.qs[i]);
+        robot.set_configuration(&self.q);
         let pose = self.camera.optical_pose_in_world(robot);
         let (bx, by) = (self.qs[i][0], self.qs[i][1]);
         let iso = Isometry3::from_parts(
@@ -286,20 +305,24 @@ impl WorldModel {
             }
         }
         self.frames += 1;
-        let grid = match self.map.project_2d(self.cfg.z_min, self.cfg.z_max) {
-            Ok(g) => g,
-            Err(e) => {
-                self.skip(format!("2-D projection: {e}"));
-                return Ok(false);
-            }
-        };
-        self.insert_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        if let Err(e) = self
+            .map
+            .project_2d_into(self.cfg.z_min, self.cfg.z_max, &mut self.spare)
+        {
+            self.skip(format!("2-D projection: {e}"));
+            return Ok(false);
+        }
+        let grid = &self.spare;
+        // The first 4096 range maps (the buffer is not grown while running).
+        if self.insert_ms.len() < self.insert_ms.capacity() {
+            self.insert_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
         let same_frame = self.grid.as_ref().is_some_and(|g| {
             g.width == grid.width && g.height == grid.height && g.x0 == grid.x0 && g.y0 == grid.y0
         });
         let full_due = self.updates.is_multiple_of(self.cfg.full_every.max(1));
         let window = if same_frame && !full_due {
-            match self.grid.as_ref().and_then(|g| changed_window(g, &grid)) {
+            match self.grid.as_ref().and_then(|g| changed_window(g, grid)) {
                 Some(w) => Some(w),
                 None => return Ok(false),
             }
@@ -335,7 +358,10 @@ impl WorldModel {
         m.free = free as u32;
         io.outbox.map.send();
         self.updates += 1;
-        self.grid = Some(grid);
+        match &mut self.grid {
+            Some(g) => std::mem::swap(g, &mut self.spare),
+            None => self.grid = Some(std::mem::replace(&mut self.spare, empty_grid())),
+        }
         Ok(true)
     }
 }
@@ -383,8 +409,18 @@ impl Component for WorldModel {
                 return Err(cfg_err(&name, format!("{key} = {v} must be > 0")));
             }
         }
-        let map = OccupancyMap::new(MapParams::with_resolution(cfg.resolution))
+        let mut map = OccupancyMap::new(MapParams::with_resolution(cfg.resolution))
             .map_err(|e| cfg_err(&name, e))?;
+        if cfg.reserve_blocks > 1 << 20 {
+            return Err(cfg_err(
+                &name,
+                format!(
+                    "reserve_blocks = {} must be at most 2^20",
+                    cfg.reserve_blocks
+                ),
+            ));
+        }
+        map.reserve_blocks(cfg.reserve_blocks);
         if !(cfg.z_min.is_finite() && cfg.z_max.is_finite() && cfg.z_max > cfg.z_min) {
             return Err(cfg_err(
                 &name,
@@ -420,6 +456,8 @@ impl Component for WorldModel {
             .ok_or_else(|| cfg_err(&cfg.scene, "the scene has no robot to carry the camera"))?;
         let camera = RobotCamera::new(&spec, robot).map_err(|e| cfg_err(&name, e))?;
         let nq = robot.q.len();
+        let mut inserter = Inserter::new();
+        inserter.reserve(MAX_CLOUD_POINTS, cfg.max_range, cfg.resolution);
         Ok(Self {
             options: InsertOptions {
                 max_range: Some(cfg.max_range),
@@ -428,13 +466,15 @@ impl Component for WorldModel {
             sim,
             camera,
             map,
-            inserter: Inserter::new(),
+            inserter,
             stamps: vec![0; cfg.history],
             qs: vec![vec![0.0; nq]; cfg.history],
             head: 0,
             filled: 0,
             points: Vec::with_capacity(MAX_CLOUD_POINTS),
             grid: None,
+            spare: empty_grid(),
+            q: DVector::zeros(nq),
             updates: 0,
             frames: 0,
             skipped_no_pose: 0,
@@ -456,7 +496,9 @@ impl Component for WorldModel {
         }
     }
 
-    fn start(&mut self, _io: &mut Io) -> Result<()> {
+    fn start(&mut self, io: &mut Io) -> Result<()> {
+        let cells = &mut io.outbox.map.msg_mut().cells;
+        cells.reserve(MAX_MAP_CELLS.saturating_sub(cells.len()));
         Ok(())
     }
 
