@@ -1200,6 +1200,458 @@ impl Message for CameraCalibration {
     }
 }
 
+// ---------------------------------------------------------------------------------------
+// Foxglove overlays of the LLVS: annotations on the logged images and the point cloud.
+
+/// Largest number of each kind of annotation in one [`ImageAnnotations`].
+pub const MAX_ANNOTATIONS: usize = 256;
+
+/// A colour as Foxglove's `foxglove.Color`: components in `[0, 1]`.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FoxgloveColor {
+    /// Red.
+    pub r: f64,
+    /// Green.
+    pub g: f64,
+    /// Blue.
+    pub b: f64,
+    /// Alpha (opacity).
+    pub a: f64,
+}
+
+impl FoxgloveColor {
+    /// A colour from its components.
+    pub const fn new(r: f64, g: f64, b: f64, a: f64) -> Self {
+        Self { r, g, b, a }
+    }
+    fn components(&self) -> [f64; 4] {
+        [self.r, self.g, self.b, self.a]
+    }
+}
+
+/// A point of an image as Foxglove's `foxglove.Point2`: pixels, with the origin at the
+/// **top-left corner** of the top-left pixel (so the centre of walkvision's pixel `(u, v)`,
+/// whose centre is at integer coordinates, is `(u + 0.5, v + 0.5)`).
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FoxglovePoint2 {
+    /// x (px, to the right).
+    pub x: f64,
+    /// y (px, down).
+    pub y: f64,
+}
+
+impl FoxglovePoint2 {
+    /// The Foxglove point of walkvision's pixel coordinates `(u, v)` (pixel centres at
+    /// integers): `(u + 0.5, v + 0.5)`.
+    pub fn from_pixel(u: f64, v: f64) -> Self {
+        Self {
+            x: u + 0.5,
+            y: v + 0.5,
+        }
+    }
+    /// Back to walkvision's pixel coordinates.
+    pub fn to_pixel(self) -> [f64; 2] {
+        [self.x - 0.5, self.y - 0.5]
+    }
+}
+
+/// `foxglove.CircleAnnotation`: a circle drawn on an image.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CircleAnnotation {
+    /// Time stamp: that of the image it belongs to.
+    pub timestamp: FoxgloveTime,
+    /// Centre ([`FoxglovePoint2`] convention).
+    pub position: FoxglovePoint2,
+    /// Diameter (px).
+    pub diameter: f64,
+    /// Line thickness (px).
+    pub thickness: f64,
+    /// Fill colour (alpha 0: not filled).
+    pub fill_color: FoxgloveColor,
+    /// Outline colour.
+    pub outline_color: FoxgloveColor,
+}
+
+/// Kinds of [`PointsAnnotation`] (Foxglove's `PointsAnnotationType`, an integer in JSON).
+pub mod points_type {
+    /// Individual points.
+    pub const POINTS: u8 = 1;
+    /// A closed polygon.
+    pub const LINE_LOOP: u8 = 2;
+    /// An open polyline.
+    pub const LINE_STRIP: u8 = 3;
+    /// Independent segments (pairs of points).
+    pub const LINE_LIST: u8 = 4;
+}
+
+/// `foxglove.PointsAnnotation`: points or lines drawn on an image.
+#[derive(Serialize, Deserialize, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PointsAnnotation {
+    /// Time stamp: that of the image it belongs to.
+    pub timestamp: FoxgloveTime,
+    /// Kind ([`points_type`]).
+    #[serde(rename = "type")]
+    pub kind: u8,
+    /// The points ([`FoxglovePoint2`] convention).
+    pub points: Vec<FoxglovePoint2>,
+    /// Colour of the points or lines.
+    pub outline_color: FoxgloveColor,
+    /// Per-point colours (empty: `outline_color` for all).
+    pub outline_colors: Vec<FoxgloveColor>,
+    /// Fill colour of a closed polygon.
+    pub fill_color: FoxgloveColor,
+    /// Size of the points or thickness of the lines (px).
+    pub thickness: f64,
+}
+
+/// `foxglove.TextAnnotation`: text drawn on an image.
+#[derive(Serialize, Deserialize, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TextAnnotation {
+    /// Time stamp: that of the image it belongs to.
+    pub timestamp: FoxgloveTime,
+    /// Bottom-left origin of the text ([`FoxglovePoint2`] convention).
+    pub position: FoxglovePoint2,
+    /// The text.
+    pub text: String,
+    /// Font size (px).
+    pub font_size: f64,
+    /// Text colour.
+    pub text_color: FoxgloveColor,
+    /// Background colour.
+    pub background_color: FoxgloveColor,
+}
+
+reuse_clone!(PointsAnnotation {
+    timestamp,
+    kind,
+    points,
+    outline_color,
+    outline_colors,
+    fill_color,
+    thickness
+});
+reuse_clone!(TextAnnotation {
+    timestamp,
+    position,
+    text,
+    font_size,
+    text_color,
+    background_color
+});
+reuse_clone!(ImageAnnotations {
+    header,
+    circles,
+    points,
+    texts
+});
+
+/// Overlays of one logged camera image as Foxglove's `foxglove.ImageAnnotations` (JSON
+/// encoding), with walkvision's header beside them: the LLVS draws the ball it detected
+/// (the image circle, the sphere centre's projection, its distance) on `annotations_left`
+/// / `annotations_right`, every annotation stamped with the image's `timestamp`, so that
+/// Foxglove's image panel shows it on that image. Empty lists: nothing detected.
+#[derive(Serialize, Deserialize, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ImageAnnotations {
+    /// Header.
+    pub header: Header,
+    /// Circles.
+    pub circles: Vec<CircleAnnotation>,
+    /// Points and lines.
+    pub points: Vec<PointsAnnotation>,
+    /// Texts.
+    pub texts: Vec<TextAnnotation>,
+}
+
+fn check_colors(topic: &'static str, field: &'static str, cs: &[FoxgloveColor]) -> Result<()> {
+    for c in cs {
+        finite(topic, field, &c.components())?;
+    }
+    Ok(())
+}
+
+fn check_points(topic: &'static str, field: &'static str, ps: &[FoxglovePoint2]) -> Result<()> {
+    for p in ps {
+        finite(topic, field, &[p.x, p.y])?;
+    }
+    Ok(())
+}
+
+/// `foxglove.Color` and `foxglove.Point2` JSON Schemas (inlined where they are used).
+macro_rules! fox_color {
+    () => {
+        r#"{"title":"foxglove.Color","type":"object","properties":{"r":{"type":"number"},"g":{"type":"number"},"b":{"type":"number"},"a":{"type":"number"}}}"#
+    };
+}
+macro_rules! fox_point2 {
+    () => {
+        r#"{"title":"foxglove.Point2","type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"}}}"#
+    };
+}
+macro_rules! fox_time {
+    () => {
+        r#"{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}}"#
+    };
+}
+
+impl Message for ImageAnnotations {
+    const SCHEMA: &'static str = "foxglove.ImageAnnotations";
+    const JSON_SCHEMA: &'static str = concat!(
+        r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"foxglove.ImageAnnotations","description":"Annotations of an image (walkvision header beside Foxglove's fields)","type":"object","properties":{"header":{"type":"object"},"#,
+        r#""circles":{"type":"array","items":{"title":"foxglove.CircleAnnotation","type":"object","properties":{"timestamp":"#,
+        fox_time!(),
+        r#","position":"#,
+        fox_point2!(),
+        r#","diameter":{"type":"number"},"thickness":{"type":"number"},"fill_color":"#,
+        fox_color!(),
+        r#","outline_color":"#,
+        fox_color!(),
+        r#"}}},"points":{"type":"array","items":{"title":"foxglove.PointsAnnotation","type":"object","properties":{"timestamp":"#,
+        fox_time!(),
+        r#","type":{"title":"foxglove.PointsAnnotationType","type":"integer","oneOf":[{"title":"UNKNOWN","const":0},{"title":"POINTS","const":1},{"title":"LINE_LOOP","const":2},{"title":"LINE_STRIP","const":3},{"title":"LINE_LIST","const":4}]},"points":{"type":"array","items":"#,
+        fox_point2!(),
+        r#"},"outline_color":"#,
+        fox_color!(),
+        r#","outline_colors":{"type":"array","items":"#,
+        fox_color!(),
+        r#"},"fill_color":"#,
+        fox_color!(),
+        r#","thickness":{"type":"number"}}}},"texts":{"type":"array","items":{"title":"foxglove.TextAnnotation","type":"object","properties":{"timestamp":"#,
+        fox_time!(),
+        r#","position":"#,
+        fox_point2!(),
+        r#","text":{"type":"string"},"font_size":{"type":"number"},"text_color":"#,
+        fox_color!(),
+        r#","background_color":"#,
+        fox_color!(),
+        r#"}}}}}"#
+    );
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn check_body(&self, topic: &'static str) -> Result<()> {
+        max_len(topic, "circles", self.circles.len(), MAX_ANNOTATIONS)?;
+        max_len(topic, "points", self.points.len(), MAX_ANNOTATIONS)?;
+        max_len(topic, "texts", self.texts.len(), MAX_ANNOTATIONS)?;
+        for c in &self.circles {
+            check_points(topic, "circles.position", &[c.position])?;
+            finite(topic, "circles.diameter", &[c.diameter, c.thickness])?;
+            check_colors(topic, "circles.color", &[c.fill_color, c.outline_color])?;
+        }
+        for p in &self.points {
+            max_len(topic, "points.points", p.points.len(), MAX_ANNOTATIONS)?;
+            same_len_or_empty(
+                topic,
+                "points.outline_colors",
+                p.outline_colors.len(),
+                p.points.len(),
+            )?;
+            if p.kind > points_type::LINE_LIST {
+                return Err(RuntimeError::Malformed {
+                    topic,
+                    reason: format!("points annotation type {} (0 to 4)", p.kind),
+                });
+            }
+            check_points(topic, "points.points", &p.points)?;
+            check_colors(topic, "points.outline_colors", &p.outline_colors)?;
+            check_colors(topic, "points.color", &[p.outline_color, p.fill_color])?;
+            finite(topic, "points.thickness", &[p.thickness])?;
+        }
+        for t in &self.texts {
+            max_len(topic, "texts.text", t.text.len(), 1024)?;
+            check_points(topic, "texts.position", &[t.position])?;
+            finite(topic, "texts.font_size", &[t.font_size])?;
+            check_colors(topic, "texts.color", &[t.text_color, t.background_color])?;
+        }
+        Ok(())
+    }
+}
+
+/// Numeric types of a [`PackedElementField`] (Foxglove's `NumericType`, an integer in
+/// JSON).
+pub mod numeric_type {
+    /// Unsigned 8-bit integer.
+    pub const UINT8: u8 = 1;
+    /// 32-bit float (little-endian).
+    pub const FLOAT32: u8 = 7;
+}
+
+/// `foxglove.PackedElementField`: one field of each element of a packed byte array.
+#[derive(Serialize, Deserialize, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PackedElementField {
+    /// Name (`x`, `y`, `z`, `red`, `green`, `blue`, `alpha`).
+    pub name: String,
+    /// Byte offset in the element.
+    pub offset: u32,
+    /// Type ([`numeric_type`]).
+    #[serde(rename = "type")]
+    pub kind: u8,
+}
+
+/// `foxglove.Vector3`.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FoxgloveVector3 {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+}
+
+/// `foxglove.Quaternion` (note the order of Foxglove's fields: x, y, z, w).
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FoxgloveQuaternion {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+    /// w.
+    pub w: f64,
+}
+
+impl Default for FoxgloveQuaternion {
+    fn default() -> Self {
+        Self {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }
+    }
+}
+
+/// `foxglove.Pose`.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FoxglovePose {
+    /// Position.
+    pub position: FoxgloveVector3,
+    /// Orientation.
+    pub orientation: FoxgloveQuaternion,
+}
+
+reuse_clone!(PackedElementField { name, offset, kind });
+reuse_clone!(PointCloud {
+    header,
+    timestamp,
+    frame_id,
+    pose,
+    point_stride,
+    fields,
+    data
+});
+
+/// A point cloud as Foxglove's `foxglove.PointCloud` (JSON encoding, `data` in base64),
+/// with walkvision's header beside it: the LLVS publishes the disparity map's points on
+/// `cloud` at the disparity rate, in the left rectified optical frame (`frame_id` = the
+/// left camera's name), each point `x, y, z` (float32, m) and the left image's colour
+/// `red, green, blue, alpha` (uint8): 16 bytes per point.
+#[derive(Serialize, Deserialize, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PointCloud {
+    /// Header.
+    pub header: Header,
+    /// Capture time of the image pair.
+    pub timestamp: FoxgloveTime,
+    /// Frame of the points.
+    pub frame_id: String,
+    /// Origin of the cloud in that frame (identity here).
+    pub pose: FoxglovePose,
+    /// Bytes per point.
+    pub point_stride: u32,
+    /// Fields of each point.
+    pub fields: Vec<PackedElementField>,
+    /// Points; base64 in JSON.
+    #[serde(with = "base64_bytes")]
+    pub data: Vec<u8>,
+}
+
+impl Message for PointCloud {
+    const SCHEMA: &'static str = "foxglove.PointCloud";
+    const JSON_SCHEMA: &'static str = concat!(
+        r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"foxglove.PointCloud","description":"A point cloud (walkvision header beside Foxglove's fields)","type":"object","properties":{"header":{"type":"object"},"timestamp":"#,
+        fox_time!(),
+        r#","frame_id":{"type":"string"},"pose":{"title":"foxglove.Pose","type":"object","properties":{"position":{"title":"foxglove.Vector3","type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"orientation":{"title":"foxglove.Quaternion","type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}},"point_stride":{"type":"integer","minimum":0},"fields":{"type":"array","items":{"title":"foxglove.PackedElementField","type":"object","properties":{"name":{"type":"string"},"offset":{"type":"integer","minimum":0},"type":{"title":"foxglove.NumericType","type":"integer","oneOf":[{"title":"UNKNOWN","const":0},{"title":"UINT8","const":1},{"title":"INT8","const":2},{"title":"UINT16","const":3},{"title":"INT16","const":4},{"title":"UINT32","const":5},{"title":"INT32","const":6},{"title":"FLOAT32","const":7},{"title":"FLOAT64","const":8}]}}}},"data":{"type":"string","contentEncoding":"base64"}}}"#
+    );
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn check_body(&self, topic: &'static str) -> Result<()> {
+        let stride = self.point_stride as usize;
+        max_len(
+            topic,
+            "data",
+            self.data.len(),
+            MAX_CLOUD_POINTS * stride.max(1),
+        )?;
+        max_len(topic, "fields", self.fields.len(), 16)?;
+        let p = &self.pose;
+        finite(
+            topic,
+            "pose",
+            &[
+                p.position.x,
+                p.position.y,
+                p.position.z,
+                p.orientation.x,
+                p.orientation.y,
+                p.orientation.z,
+                p.orientation.w,
+            ],
+        )?;
+        if stride == 0 || !self.data.len().is_multiple_of(stride) {
+            return Err(RuntimeError::Malformed {
+                topic,
+                reason: format!(
+                    "{} bytes of data are not a whole number of {stride}-byte points",
+                    self.data.len()
+                ),
+            });
+        }
+        for f in &self.fields {
+            let size = match f.kind {
+                numeric_type::UINT8 | 2 => 1,
+                3 | 4 => 2,
+                5 | 6 | numeric_type::FLOAT32 => 4,
+                8 => 8,
+                k => {
+                    return Err(RuntimeError::Malformed {
+                        topic,
+                        reason: format!("field {:?}: numeric type {k} (1 to 8)", f.name),
+                    });
+                }
+            };
+            if f.offset as usize + size > stride {
+                return Err(RuntimeError::Malformed {
+                    topic,
+                    reason: format!(
+                        "field {:?} at byte {} does not fit a {stride}-byte point",
+                        f.name, f.offset
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Serde of a byte vector as a base64 string (RFC 4648, standard alphabet, padded), as
 /// Foxglove's JSON encoding writes `bytes` fields. Encoding streams into the serializer
 /// (no intermediate string).
@@ -1453,5 +1905,107 @@ mod tests {
         let json = br#"{"header":{"schema":"walkvision.FootstepRequest","version":2,"robot":"r","stamp_ns":0,"seq":0},"mode":"append","steps":[{"foot":"left","x":0.0,"y":0.0,"yaw":0.0}]}"#;
         let e = decode::<FootstepRequest>("footsteps", "r", json).unwrap_err();
         assert!(e.to_string().contains("id"), "{e}");
+    }
+
+    fn stamped<M: Message>(mut m: M) -> M {
+        let h = m.header_mut();
+        h.schema = M::SCHEMA.into();
+        h.version = SCHEMA_VERSION;
+        h.robot = "hrp2".into();
+        m
+    }
+
+    #[test]
+    fn image_annotations_are_foxglove_json_and_are_checked() {
+        let t = FoxgloveTime::from_ns(2_000_000_003);
+        let m = stamped(ImageAnnotations {
+            circles: vec![CircleAnnotation {
+                timestamp: t,
+                position: FoxglovePoint2::from_pixel(10.0, 20.0),
+                diameter: 8.0,
+                thickness: 2.0,
+                fill_color: FoxgloveColor::default(),
+                outline_color: FoxgloveColor::new(1.0, 0.0, 1.0, 1.0),
+            }],
+            points: vec![PointsAnnotation {
+                timestamp: t,
+                kind: points_type::POINTS,
+                points: vec![FoxglovePoint2::from_pixel(10.5, 19.0)],
+                thickness: 4.0,
+                ..PointsAnnotation::default()
+            }],
+            texts: vec![TextAnnotation {
+                timestamp: t,
+                text: "ball".into(),
+                ..TextAnnotation::default()
+            }],
+            ..ImageAnnotations::default()
+        });
+        let mut buf = Vec::new();
+        encode_into(&m, &mut buf);
+        let v: serde_json::Value = serde_json::from_slice(&buf).unwrap();
+        // Foxglove's field names, pixel corners as the origin, enums as integers.
+        assert_eq!(v["circles"][0]["position"]["x"], 10.5);
+        assert_eq!(v["circles"][0]["position"]["y"], 20.5);
+        assert_eq!(v["circles"][0]["outline_color"]["r"], 1.0);
+        assert_eq!(v["points"][0]["type"], 1);
+        assert_eq!(v["points"][0]["points"][0]["x"], 11.0);
+        assert_eq!(v["texts"][0]["timestamp"]["nsec"], 3);
+        let back: ImageAnnotations = decode("annotations_left", "hrp2", &buf).unwrap();
+        assert_eq!(back, m);
+        let schema: serde_json::Value =
+            serde_json::from_str(ImageAnnotations::JSON_SCHEMA).unwrap();
+        assert_eq!(schema["title"], "foxglove.ImageAnnotations");
+        let mut bad = back.clone();
+        bad.points[0].kind = 9;
+        let e = bad.check_body("annotations_left").unwrap_err().to_string();
+        assert!(e.contains("type 9"), "{e}");
+        let mut bad = back.clone();
+        bad.circles[0].diameter = f64::NAN;
+        assert!(bad.check_body("annotations_left").is_err());
+        let mut bad = back;
+        bad.points[0].outline_colors = vec![FoxgloveColor::default(); 2];
+        assert!(bad.check_body("annotations_left").is_err());
+    }
+
+    #[test]
+    fn point_clouds_are_foxglove_json_and_are_checked() {
+        let mut m = stamped(PointCloud {
+            timestamp: FoxgloveTime::from_ns(7),
+            frame_id: "left".into(),
+            point_stride: 12,
+            fields: ["x", "y", "z"]
+                .iter()
+                .enumerate()
+                .map(|(i, n)| PackedElementField {
+                    name: (*n).into(),
+                    offset: 4 * i as u32,
+                    kind: numeric_type::FLOAT32,
+                })
+                .collect(),
+            data: [1.0f32, 2.0, 3.0]
+                .iter()
+                .flat_map(|x| x.to_le_bytes())
+                .collect(),
+            ..PointCloud::default()
+        });
+        let mut buf = Vec::new();
+        encode_into(&m, &mut buf);
+        let v: serde_json::Value = serde_json::from_slice(&buf).unwrap();
+        assert_eq!(v["fields"][2]["type"], 7);
+        assert_eq!(v["pose"]["orientation"]["w"], 1.0);
+        assert!(v["data"].is_string());
+        let back: PointCloud = decode("cloud", "hrp2", &buf).unwrap();
+        assert_eq!(back, m);
+        m.data.push(0);
+        let e = m.check_body("cloud").unwrap_err().to_string();
+        assert!(e.contains("13 bytes"), "{e}");
+        m.data.pop();
+        m.fields[2].offset = 10;
+        let e = m.check_body("cloud").unwrap_err().to_string();
+        assert!(e.contains("\"z\""), "{e}");
+        m.fields[2].offset = 8;
+        m.fields[2].kind = 0;
+        assert!(m.check_body("cloud").is_err());
     }
 }

@@ -7,9 +7,9 @@
 
 use crate::error::Result;
 use crate::msg::{
-    BallDetection, CameraCalibration, CameraImage, DepthSummary, FootstepRequest, JointCommand,
-    MapUpdate, Message, NavGoal, NavStatus, Ping, RobotState, SensorReading, SlamPose,
-    WalkingStatus, decode, encode_into,
+    BallDetection, CameraCalibration, CameraImage, DepthSummary, FootstepRequest, ImageAnnotations,
+    JointCommand, MapUpdate, Message, NavGoal, NavStatus, Ping, PointCloud, RobotState,
+    SensorReading, SlamPose, WalkingStatus, decode, encode_into,
 };
 
 /// One message slot, preallocated and reused: receiving copies into it with `clone_from`
@@ -218,6 +218,14 @@ topics! {
     calibration_right: CameraCalibration => CalibrationRight, "calibration_right";
     /// Wide-angle camera calibration.
     calibration_wide: CameraCalibration => CalibrationWide, "calibration_wide";
+    /// The ball detected in the left image, drawn on it (`foxglove.ImageAnnotations`), with
+    /// each logged left image.
+    annotations_left: ImageAnnotations => AnnotationsLeft, "annotations_left";
+    /// The ball detected in the right image, drawn on it, with each logged right image.
+    annotations_right: ImageAnnotations => AnnotationsRight, "annotations_right";
+    /// The disparity map's points (`foxglove.PointCloud`, left optical frame), low-level
+    /// vision server, at the disparity rate.
+    cloud: PointCloud => Cloud, "cloud";
     /// Changes of the 2-D walking map, world model -> planner and everyone.
     map: MapUpdate => Map, "map";
     /// Navigation goals, clients -> path planner.

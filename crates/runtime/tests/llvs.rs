@@ -8,7 +8,10 @@ use std::path::Path;
 
 use runtime::InProcess;
 use runtime::components::build_component;
-use runtime::msg::{BallDetection, CameraCalibration, CameraImage, DepthSummary, RobotState};
+use runtime::msg::{
+    BallDetection, CameraCalibration, CameraImage, DepthSummary, ImageAnnotations, PointCloud,
+    RobotState, numeric_type, points_type,
+};
 
 fn table(s: &str) -> toml::Value {
     toml::Value::Table(toml::from_str(s).unwrap())
@@ -100,6 +103,13 @@ fn llvs_sees_the_ball_and_logs_images_for_foxglove() {
             json("foxglove.CameraCalibration")
         );
     }
+    for cam in ["left", "right"] {
+        assert_eq!(
+            schema(&format!("annotations_{cam}")),
+            json("foxglove.ImageAnnotations")
+        );
+    }
+    assert_eq!(schema("cloud"), json("foxglove.PointCloud"));
     let msgs = |t: &str| per_topic[&format!("walkvision/hrp2/{t}")].clone();
 
     // Every ball message: capture time = the stamp of a robot state = its log time here
@@ -168,11 +178,96 @@ fn llvs_sees_the_ball_and_logs_images_for_foxglove() {
     assert!(raw["data"].is_string());
     assert!(raw["timestamp"]["sec"].is_u64() && raw["timestamp"]["nsec"].is_u64());
 
-    // Disparity at 5 Hz: 0, 200, 400 ms.
+    // The ball drawn on each logged left and right image: same time stamps as the images,
+    // the circle and the sphere centre where the detection of that capture put them
+    // (Foxglove's image coordinates: pixel centres at + 0.5), in the image.
+    let cal_l: CameraCalibration = serde_json::from_slice(&msgs("calibration_left")[0].1).unwrap();
+    let by_capture = |ns: u64| balls.iter().find(|b| b.capture_ns == ns).unwrap();
+    for cam in ["left", "right"] {
+        let anns = msgs(&format!("annotations_{cam}"));
+        let imgs = msgs(&format!("image_{cam}"));
+        assert_eq!(anns.len(), imgs.len(), "{cam}");
+        for ((t, a), (ti, i)) in anns.iter().zip(&imgs) {
+            assert_eq!(t, ti);
+            let im: CameraImage = serde_json::from_slice(i).unwrap();
+            let a: ImageAnnotations = serde_json::from_slice(a).unwrap();
+            let b = by_capture(im.timestamp.to_ns());
+            assert_eq!(a.circles.len(), 1, "{cam}: {a:?}");
+            assert_eq!(a.points.len(), 1);
+            assert_eq!(a.texts.len(), 1);
+            let c = &a.circles[0];
+            let p = &a.points[0];
+            assert_eq!(c.timestamp, im.timestamp);
+            assert_eq!(p.timestamp, im.timestamp);
+            assert_eq!(a.texts[0].timestamp, im.timestamp);
+            assert_eq!(p.kind, points_type::POINTS);
+            assert_eq!(p.points.len(), 1);
+            let centre = p.points[0].to_pixel();
+            if cam == "left" {
+                // Exactly the published detection.
+                assert!(
+                    (centre[0] - b.pixel[0]).abs() < 1e-9 && (centre[1] - b.pixel[1]).abs() < 1e-9,
+                    "{a:?} vs {b:?}"
+                );
+                assert!((c.diameter - 2.0 * b.radius_px).abs() < 1e-12);
+                // And the projection of its 3-D position through the calibration.
+                let k = &cal_l.k;
+                let u = k[0] * b.position[0] / b.position[2] + k[2];
+                let v = k[4] * b.position[1] / b.position[2] + k[5];
+                // The detector's pixel is the blob's image centre; the sphere centre's
+                // projection lies within a fraction of a pixel of it.
+                assert!(
+                    (u - centre[0]).abs() < 0.5 && (v - centre[1]).abs() < 0.5,
+                    "projection ({u}, {v}) vs annotation {centre:?}"
+                );
+            } else {
+                // The right image: shifted by the disparity along the row.
+                assert!((centre[0] - (b.pixel[0] - b.disparity)).abs() < 1e-9);
+                assert!((centre[1] - b.pixel[1]).abs() < 1.0, "{centre:?} vs {b:?}");
+            }
+            // The circle around the centre, inside the image.
+            let cc = c.position.to_pixel();
+            let r = 0.5 * c.diameter;
+            assert!(r > 1.0 && (cc[0] - centre[0]).hypot(cc[1] - centre[1]) < r);
+            assert!(cc[0] > 0.0 && cc[0] < f64::from(im.width));
+            assert!(cc[1] > 0.0 && cc[1] < f64::from(im.height));
+            assert!(a.texts[0].text.starts_with("ball z = "), "{a:?}");
+        }
+    }
+
+    // Disparity at 5 Hz: 0, 200, 400 ms, with the same points as a Foxglove cloud.
     let depths = msgs("depth");
+    let clouds = msgs("cloud");
     assert_eq!(depths.len(), 3);
-    for (t, d) in &depths {
+    assert_eq!(clouds.len(), 3);
+    for ((t, d), (tc, c)) in depths.iter().zip(&clouds) {
+        assert_eq!(t, tc);
         let m: DepthSummary = serde_json::from_slice(d).unwrap();
+        let pc: PointCloud = serde_json::from_slice(c).unwrap();
+        assert_eq!(pc.timestamp.to_ns(), m.capture_ns);
+        assert_eq!(pc.frame_id, "left");
+        assert_eq!(pc.point_stride, 16);
+        let names: Vec<(&str, u32, u8)> = pc
+            .fields
+            .iter()
+            .map(|f| (f.name.as_str(), f.offset, f.kind))
+            .collect();
+        assert_eq!(
+            names[..3],
+            [
+                ("x", 0, numeric_type::FLOAT32),
+                ("y", 4, numeric_type::FLOAT32),
+                ("z", 8, numeric_type::FLOAT32)
+            ]
+        );
+        assert_eq!(names[3], ("red", 12, numeric_type::UINT8));
+        assert_eq!(pc.data.len(), 16 * m.cloud.len());
+        for (p, q) in pc.data.chunks(16).zip(&m.cloud) {
+            let f = |k: usize| f32::from_le_bytes(p[4 * k..4 * k + 4].try_into().unwrap());
+            assert_eq!([f(0), f(1), f(2)], *q);
+            assert_eq!(p[15], 255);
+        }
+        assert!(pc.data.chunks(16).any(|p| p[12..15] != [0, 0, 0]));
         assert_eq!(m.capture_ns, *t);
         assert_eq!((m.width, m.height), (160, 120));
         assert!(m.valid_fraction > 0.3, "{}", m.valid_fraction);

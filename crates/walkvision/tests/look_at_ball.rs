@@ -78,6 +78,9 @@ fn look_at_ball_runs_and_reports_detections() {
     assert_eq!(count("image_left"), 5);
     assert_eq!(count("image_wide"), 5);
     assert_eq!(count("depth"), 3);
+    assert_eq!(count("annotations_left"), 5);
+    assert_eq!(count("annotations_right"), 5);
+    assert_eq!(count("cloud"), 3);
     let mcap = std::fs::metadata(out_dir.join("look_at_ball.mcap")).unwrap();
     // 15 pairs' worth of base64 images: well over the 3 x 5 x 57.6 kB of pixels
     assert!(mcap.len() > 15 * 57_600, "{}", mcap.len());

@@ -27,10 +27,18 @@
 //!   match, triangulated centre with its covariance; published on `ball` (topic
 //!   [`Topic::Ball`]) for every pair, found or not (with the reason).
 //! - Every `1 / disparity_rate_hz` (off by default), census SGM ([`vision::sgm`]) on the
-//!   grey pair: a [`DepthSummary`](crate::msg::DepthSummary) on `depth` with a point cloud on a pixel grid.
+//!   grey pair: a [`DepthSummary`](crate::msg::DepthSummary) on `depth` with a point cloud on a pixel grid,
+//!   and (when `cloud_stride > 0`) the same points with the left image's colours as a
+//!   `foxglove.PointCloud` on `cloud` ([`PointCloud`](crate::msg::PointCloud), left
+//!   rectified optical frame, `frame_id` = the left camera), for Foxglove's 3-D panel.
 //! - Every `1 / log_images_hz` (off by default), the images (`image_left`, `image_right`,
 //!   `image_wide`: `foxglove.RawImage`) and their calibrations (`calibration_*`:
-//!   `foxglove.CameraCalibration`) for the MCAP log.
+//!   `foxglove.CameraCalibration`) for the MCAP log, and the ball of that capture drawn
+//!   on the left and right images (`annotations_left`, `annotations_right`:
+//!   `foxglove.ImageAnnotations`, [`ImageAnnotations`](crate::msg::ImageAnnotations)): its
+//!   image circle, the projection of the sphere centre and a text with its distance, or
+//!   only a text with the reason when no ball was found; every annotation carries the
+//!   image's time stamp, so Foxglove's image panel draws it on that image.
 //!
 //! All buffers (frames, rectified images, detector, SGM workspace, message bodies) are
 //! sized in `new`/`start`; `tick` allocates nothing. The summary reports the frames
@@ -53,7 +61,11 @@ use vision::sgm::{Paths, Sgm, SgmParams};
 
 use crate::component::{Component, ComponentSpec, Io};
 use crate::error::{Result, RuntimeError};
-use crate::msg::{CameraCalibration, CameraImage, FoxgloveTime, MAX_CLOUD_POINTS};
+use crate::msg::{
+    CameraCalibration, CameraImage, FoxgloveColor, FoxglovePoint2, FoxgloveTime, ImageAnnotations,
+    MAX_CLOUD_POINTS, PackedElementField, PointsAnnotation, TextAnnotation, numeric_type,
+    points_type,
+};
 use crate::topic::{Slot, Topic};
 
 /// Configuration of the ball detector.
@@ -279,6 +291,8 @@ pub struct Llvs {
     disparity: Option<Disparity>,
     truth: Option<Truth>,
     nq: usize,
+    /// The ball of the latest capture, `Err(reason)` when none was found.
+    last_ball: std::result::Result<vision::ball::Ball, &'static str>,
     // counters and statistics
     frames_processed: u64,
     found: u64,
@@ -360,6 +374,106 @@ fn prepare_image(out: &mut CameraImage, frame_id: &str, img: &RgbImage) {
     out.data.reserve_exact(3 * img.data().len());
 }
 
+/// Bytes per point of the Foxglove cloud: `x, y, z` (float32) and `red, green, blue,
+/// alpha` (uint8).
+const CLOUD_POINT_BYTES: u32 = 16;
+
+fn prepare_cloud(out: &mut crate::msg::PointCloud, frame_id: &str, points: usize) {
+    out.frame_id.clear();
+    out.frame_id.push_str(frame_id);
+    out.point_stride = CLOUD_POINT_BYTES;
+    out.fields.clear();
+    for (name, offset, kind) in [
+        ("x", 0, numeric_type::FLOAT32),
+        ("y", 4, numeric_type::FLOAT32),
+        ("z", 8, numeric_type::FLOAT32),
+        ("red", 12, numeric_type::UINT8),
+        ("green", 13, numeric_type::UINT8),
+        ("blue", 14, numeric_type::UINT8),
+        ("alpha", 15, numeric_type::UINT8),
+    ] {
+        out.fields.push(PackedElementField {
+            name: name.into(),
+            offset,
+            kind,
+        });
+    }
+    out.data.clear();
+    out.data.reserve_exact(points * CLOUD_POINT_BYTES as usize);
+}
+
+/// Colour of the ball's annotations (magenta outline, yellow centre, white text).
+const BALL_OUTLINE: FoxgloveColor = FoxgloveColor::new(1.0, 0.0, 1.0, 1.0);
+const BALL_CENTRE: FoxgloveColor = FoxgloveColor::new(1.0, 1.0, 0.0, 1.0);
+const TEXT: FoxgloveColor = FoxgloveColor::new(1.0, 1.0, 1.0, 1.0);
+const TEXT_BACKGROUND: FoxgloveColor = FoxgloveColor::new(0.0, 0.0, 0.0, 0.6);
+
+/// One points annotation (the sphere centre) and one text, with room for their contents,
+/// so that [`fill_annotations`] never allocates.
+fn prepare_annotations(out: &mut ImageAnnotations) {
+    out.circles.clear();
+    out.circles.reserve_exact(1);
+    out.points.clear();
+    out.points.push(PointsAnnotation {
+        kind: points_type::POINTS,
+        points: Vec::with_capacity(1),
+        outline_color: BALL_CENTRE,
+        thickness: 5.0,
+        ..PointsAnnotation::default()
+    });
+    out.texts.clear();
+    out.texts.push(TextAnnotation {
+        text: String::with_capacity(64),
+        font_size: 14.0,
+        text_color: TEXT,
+        background_color: TEXT_BACKGROUND,
+        ..TextAnnotation::default()
+    });
+}
+
+/// The ball of one image (its circle and the sphere centre's depth `z`, m) drawn as
+/// Foxglove annotations stamped `t`; `Err(reason)`: only a text saying why not.
+fn fill_annotations(
+    out: &mut ImageAnnotations,
+    t: FoxgloveTime,
+    ball: std::result::Result<(vision::ball::ImageCircle, f64), &'static str>,
+) {
+    use std::fmt::Write;
+    if out.points.len() != 1 || out.texts.len() != 1 {
+        prepare_annotations(out);
+    }
+    out.circles.clear();
+    let points = &mut out.points[0];
+    points.timestamp = t;
+    points.points.clear();
+    let text = &mut out.texts[0];
+    text.timestamp = t;
+    text.text.clear();
+    match ball {
+        Ok((c, z)) => {
+            out.circles.push(crate::msg::CircleAnnotation {
+                timestamp: t,
+                position: FoxglovePoint2::from_pixel(c.centre[0], c.centre[1]),
+                diameter: 2.0 * c.radius,
+                thickness: 2.0,
+                fill_color: FoxgloveColor::default(),
+                outline_color: BALL_OUTLINE,
+            });
+            points.points.push(FoxglovePoint2::from_pixel(
+                c.sphere_centre[0],
+                c.sphere_centre[1],
+            ));
+            text.position =
+                FoxglovePoint2::from_pixel(c.centre[0] + c.radius + 4.0, c.centre[1] - c.radius);
+            let _ = write!(text.text, "ball z = {z:.3} m");
+        }
+        Err(reason) => {
+            text.position = FoxglovePoint2::from_pixel(4.0, 18.0);
+            let _ = write!(text.text, "no ball: {reason}");
+        }
+    }
+}
+
 fn copy_image(out: &mut Slot<CameraImage>, img: &RgbImage, capture_ns: u64) {
     let m = out.msg_mut();
     m.timestamp = FoxgloveTime::from_ns(capture_ns);
@@ -393,6 +507,7 @@ impl Llvs {
     }
 
     fn publish_not_found(&mut self, io: &mut Io, capture_ns: u64, reason: &'static str) {
+        self.last_ball = Err(reason);
         if let Some(i) = REASONS.iter().position(|r| *r == reason) {
             self.not_found[i] += 1;
         }
@@ -436,7 +551,11 @@ impl Llvs {
         d.depths.clear();
         let m = io.outbox.depth.msg_mut();
         m.cloud.clear();
+        let fox = io.outbox.cloud.msg_mut();
+        fox.timestamp = FoxgloveTime::from_ns(capture_ns);
+        fox.data.clear();
         let stride = self.cfg.cloud_stride;
+        let colours = left.data();
         for (i, &disp) in d.disp.data().iter().enumerate() {
             let (u, v) = (i % w, i / w);
             if let Some(p) = geom.point(u as f64, v as f64, f64::from(disp)) {
@@ -447,7 +566,13 @@ impl Llvs {
                     && p[2] <= self.cfg.cloud_max_depth
                     && m.cloud.len() < MAX_CLOUD_POINTS
                 {
-                    m.cloud.push([p[0] as f32, p[1] as f32, p[2] as f32]);
+                    let xyz = [p[0] as f32, p[1] as f32, p[2] as f32];
+                    m.cloud.push(xyz);
+                    for c in xyz {
+                        fox.data.extend_from_slice(&c.to_le_bytes());
+                    }
+                    fox.data.extend_from_slice(&colours[i]);
+                    fox.data.push(255);
                 }
             }
         }
@@ -467,6 +592,9 @@ impl Llvs {
             m.depth_max = f64::from(hi.iter().copied().fold(*mid, f32::max));
         }
         io.outbox.depth.send();
+        if stride > 0 {
+            io.outbox.cloud.send();
+        }
         d.stats_ms.add(t0.elapsed().as_secs_f64() * 1e3);
         Ok(())
     }
@@ -483,6 +611,18 @@ impl Llvs {
             copy_image(&mut io.outbox.image_wide, &self.frames[2].rgb, capture_ns);
             io.outbox.calibration_wide.msg_mut().timestamp = t;
             io.outbox.calibration_wide.send();
+        }
+        let ball = self.last_ball.map(|b| (b.left, b.right, b.position[2]));
+        for (k, slot) in [
+            &mut io.outbox.annotations_left,
+            &mut io.outbox.annotations_right,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let seen = ball.map(|(l, r, z)| (if k == 0 { l } else { r }, z));
+            fill_annotations(slot.msg_mut(), t, seen);
+            slot.send();
         }
         self.images_logged += 1;
     }
@@ -557,6 +697,7 @@ impl Llvs {
         match det {
             Detection::Found(b) => {
                 self.found += 1;
+                self.last_ball = Ok(b);
                 let p = Vector3::from(b.position);
                 let pw = pose.act_point(&p);
                 let truth = self.truth.map(|t| match t {
@@ -786,6 +927,7 @@ impl Component for Llvs {
             disparity,
             truth,
             nq,
+            last_ball: Err("no_capture"),
             frames_processed: 0,
             found: 0,
             not_found: [0; 7],
@@ -813,6 +955,10 @@ impl Component for Llvs {
             if self.wide.is_some() {
                 publishes.extend([Topic::ImageWide, Topic::CalibrationWide]);
             }
+            publishes.extend([Topic::AnnotationsLeft, Topic::AnnotationsRight]);
+        }
+        if self.disparity.is_some() && self.cfg.cloud_stride > 0 {
+            publishes.push(Topic::Cloud);
         }
         ComponentSpec {
             name: self.cfg.name.clone(),
@@ -833,8 +979,9 @@ impl Component for Llvs {
             let (w, h) = d.disp.dims();
             let s = self.cfg.cloud_stride;
             if s > 0 {
-                m.cloud
-                    .reserve_exact((w.div_ceil(s) * h.div_ceil(s)).min(MAX_CLOUD_POINTS));
+                let n = (w.div_ceil(s) * h.div_ceil(s)).min(MAX_CLOUD_POINTS);
+                m.cloud.reserve_exact(n);
+                prepare_cloud(io.outbox.cloud.msg_mut(), &left, n);
             }
         }
         if self.log.is_some() {
@@ -847,6 +994,8 @@ impl Component for Llvs {
                 prepare_image(io.outbox.image_wide.msg_mut(), &wname, &self.frames[2].rgb);
                 fill_calibration(io.outbox.calibration_wide.msg_mut(), info, &wname);
             }
+            prepare_annotations(io.outbox.annotations_left.msg_mut());
+            prepare_annotations(io.outbox.annotations_right.msg_mut());
         }
         Ok(())
     }
