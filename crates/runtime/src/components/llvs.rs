@@ -35,7 +35,7 @@
 //!   `image_wide`: `foxglove.RawImage`) and their calibrations (`calibration_*`:
 //!   `foxglove.CameraCalibration`) for the MCAP log, and the ball of that capture drawn
 //!   on the left and right images (`annotations_left`, `annotations_right`:
-//!   `foxglove.ImageAnnotations`, [`ImageAnnotations`](crate::msg::ImageAnnotations)): its
+//!   `foxglove.ImageAnnotations`, [`ImageAnnotations`]): its
 //!   image circle, the projection of the sphere centre and a text with its distance, or
 //!   only a text with the reason when no ball was found; every annotation carries the
 //!   image's time stamp, so Foxglove's image panel draws it on that image.
