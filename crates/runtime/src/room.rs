@@ -2,8 +2,9 @@
 //! its `[[box]]` obstacles replaced by boxes drawn from the scenario seed between a start
 //! and a goal. The first box stands across the straight line from the start to the goal;
 //! every box keeps `keep_clear` from the start and the goal; a room is accepted only when
-//! a robot of `robot_radius` can go round (A* on the true footprints), else the next
-//! draw of the same seed is tried. The same seed gives the same room, bit for bit.
+//! a disc of `robot_radius + clearance + map_tolerance` can go round (A* on the true
+//! footprints), else the next draw of the same seed is tried. The same seed gives the same
+//! room, bit for bit.
 
 use std::path::Path;
 
@@ -38,6 +39,15 @@ pub struct RoomSpec {
     /// Radius of the robot the room must let through (m).
     #[serde(default = "default_robot_radius")]
     pub robot_radius: f64,
+    /// Clearance the robot must be able to keep from every box and wall on its way (m):
+    /// added to `robot_radius` in the passability check.
+    #[serde(default)]
+    pub clearance: f64,
+    /// How much larger than the true boxes the robot's own map may draw them (m: stereo
+    /// foreground fattening and the map's cell size): added too, so that a room accepted
+    /// here is still passable on the map the robot builds.
+    #[serde(default)]
+    pub map_tolerance: f64,
 }
 
 fn default_obstacles() -> usize {
@@ -149,8 +159,17 @@ pub fn generate(
         });
     let (s, g) = (spec.start, spec.goal);
     let mut rng = SmallRng::seed_from_u64(seed ^ 0x6e61_7672_6f6f_6d00);
+    for (key, v) in [
+        ("robot_radius", spec.robot_radius),
+        ("clearance", spec.clearance),
+        ("map_tolerance", spec.map_tolerance),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(bad(format!("{key} = {v} must be >= 0 m")));
+        }
+    }
     let params = PlanParams {
-        robot_radius: spec.robot_radius,
+        robot_radius: spec.robot_radius + spec.clearance + spec.map_tolerance,
         clearance: 0.0,
         clearance_weight: 0.0,
         unknown: UnknownCells::Blocked,
@@ -256,6 +275,8 @@ mod tests {
             area: [-1.4, -2.0, 1.4, 2.0],
             keep_clear: 0.9,
             robot_radius: 0.45,
+            clearance: 0.0,
+            map_tolerance: 0.0,
         }
     }
 

@@ -50,6 +50,9 @@ pub fn section(s: &RunSummary) -> Option<Value> {
         "plans": f(planner, "plans"),
         "replans": f(planner, "replans"),
         "stops": f(planner, "stops"),
+        "escapes": f(planner, "escapes"),
+        "path_deviation_m": planner.and_then(|p| p.get("path_deviation_m")),
+        "body_radius_m": f(Some(mon), "body_radius"),
         "plan_ms": planner.and_then(|p| p.get("plan_ms")).map(|m| json!({
             "median": m.get("median"), "max": m.get("max"), "n": m.get("n"),
         })),

@@ -15,7 +15,7 @@ fn component<'a>(s: &'a runtime::scenario::RunSummary, name: &str) -> &'a serde_
 }
 
 #[test]
-#[ignore = "heavy (53 s quiet, ~600 s on the loaded 2-core VM) and not yet passing (seed 1 reaches the goal without contact but passes 5.2 mm from a box: the 5 cm clearance of issue 11 is not kept): run with `cargo test --workspace --test navigate_scenario -- --ignored`; the 10-seed sweep is tools/navigate_sweep.sh"]
+#[ignore = "heavy (53 s quiet, ~600 s on the loaded 2-core VM) and not yet passing (seed 1 reaches the goal within 3.5 cm but brushes a box, closest -1.5 mm: the walk deviates up to 12.6 cm from the planned path; 7 of 10 seeds pass): run with `cargo test --workspace --test navigate_scenario -- --ignored`; the 10-seed sweep is tools/navigate_sweep.sh"]
 fn the_robot_walks_through_a_room_it_does_not_know_to_the_goal() {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/navigate.toml");
     let mut sc = Scenario::from_file(&file).unwrap();
@@ -24,8 +24,26 @@ fn the_robot_walks_through_a_room_it_does_not_know_to_the_goal() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(1);
-    // No output directory: no MCAP log (it would be ~0.7 GB); the room goes to a temp dir.
+    // NAVIGATE_DURATION=S ends the run after S simulated seconds (to look at the map the
+    // planner started from).
+    if let Some(d) = std::env::var("NAVIGATE_DURATION")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        sc.duration_s = d;
+    }
+    // NAVIGATE_DUMP=DIR keeps the room (DIR/room.toml) and the whole run summary
+    // (DIR/summary.json: the maps, the paths) to look at; otherwise the room goes to a temp
+    // dir. No output directory for the run: no MCAP log (it would be ~0.7 GB).
+    let dump = std::env::var_os("NAVIGATE_DUMP").map(std::path::PathBuf::from);
+    if let Some(dir) = &dump {
+        std::fs::create_dir_all(dir).unwrap();
+        sc = sc.with_generated_room(dir).unwrap();
+    }
     let s = run_in_process(&sc, None, |_| {}).unwrap();
+    if let Some(dir) = &dump {
+        std::fs::write(dir.join("summary.json"), serde_json::to_string(&s).unwrap()).unwrap();
+    }
     let mon = component(&s, "nav_monitor");
     let planner = component(&s, "planner");
     let wm = component(&s, "world_model");

@@ -84,6 +84,9 @@ pub struct NavMonitor {
     walked: f64,
     final_xy: Option<[f64; 2]>,
     fallen: bool,
+    /// Largest horizontal distance of a body point (sphere surface) from the waist's
+    /// vertical axis: the footprint radius the planner has to inflate by.
+    body_radius: f64,
 }
 
 impl std::fmt::Debug for NavMonitor {
@@ -157,6 +160,7 @@ impl Component for NavMonitor {
             walked: 0.0,
             final_xy: None,
             fallen: false,
+            body_radius: 0.0,
             cfg,
         })
     }
@@ -191,8 +195,12 @@ impl Component for NavMonitor {
         self.checks += 1;
         let mut tick_min = f64::INFINITY;
         let mut tick_box = 0;
+        let (wx, wy) = (s.q[0], s.q[1]);
         for f in &robot.features {
             let p = robot.data.omi[f.joint].act_point(&f.feature.center);
+            self.body_radius = self
+                .body_radius
+                .max((p.x - wx).hypot(p.y - wy) + f.feature.radius);
             for (k, b) in self.boxes.iter().enumerate() {
                 let d = b.distance(&p) - f.feature.radius;
                 if d < tick_min {
@@ -242,6 +250,7 @@ impl Component for NavMonitor {
             "walked_m": self.walked,
             "path": self.path,
             "body_points": self.sim.robot.as_ref().map_or(0, |r| r.features.len()),
+            "body_radius": self.body_radius,
         })
     }
 }

@@ -79,6 +79,11 @@ pub struct PlannerConfig {
     pub first_step_id: u64,
     /// Cells within this distance of the waist are free (the robot stands on them) (m).
     pub stand_radius: f64,
+    /// When the robot stands inside an inflated obstacle (the map grew an obstacle next to
+    /// it), the plan starts with a straight walk to the nearest cell outside the inflation
+    /// within this distance that the line reaches without crossing an obstacle cell (m); 0
+    /// refuses such a start.
+    pub escape_radius: f64,
 }
 
 impl Default for PlannerConfig {
@@ -101,6 +106,7 @@ impl Default for PlannerConfig {
             goal_tolerance: 0.1,
             first_step_id: 1,
             stand_radius: 0.15,
+            escape_radius: 0.0,
         }
     }
 }
@@ -206,6 +212,16 @@ pub struct PathPlanner {
     rejected: u32,
     pose: Pose2,
     have_pose: bool,
+    /// Distance of the walking waist from the path it follows: largest, sum of squares,
+    /// samples (measured while a segment is walked).
+    deviation_max: f64,
+    deviation_sq: f64,
+    deviation_n: u64,
+    /// Plans that began with a walk out of an inflated obstacle.
+    escapes: u32,
+    /// The segment being walked begins with such a walk (its first bodies are inside the
+    /// inflation by design: only the soles are checked).
+    segment_escapes: bool,
 }
 
 impl std::fmt::Debug for PathPlanner {
@@ -343,6 +359,95 @@ impl PathPlanner {
         total
     }
 
+    /// The nearest point outside the inflated obstacles within `escape_radius` of `from`
+    /// that a straight line from `from` reaches without crossing an obstacle cell, when
+    /// `from` itself is inside them (`None` when it is not, or no such point exists).
+    fn escape_point(&self, cost: &CostMap, from: (f64, f64)) -> Option<(f64, f64)> {
+        let (i0, j0) = cost.cell_of(from.0, from.1)?;
+        if !cost.blocked(i0, j0) || self.cfg.escape_radius <= 0.0 {
+            return None;
+        }
+        let r = cost.resolution;
+        let n = (self.cfg.escape_radius / r).ceil() as i64;
+        let mut best: Option<(f64, (f64, f64))> = None;
+        for dj in -n..=n {
+            for di in -n..=n {
+                let (i, j) = (i0 as i64 + di, j0 as i64 + dj);
+                if i < 0 || j < 0 || i as usize >= cost.width || j as usize >= cost.height {
+                    continue;
+                }
+                let (i, j) = (i as usize, j as usize);
+                let c = cost.center(i, j);
+                let d = (c.0 - from.0).hypot(c.1 - from.1);
+                if d > self.cfg.escape_radius
+                    || cost.blocked(i, j)
+                    || best.is_some_and(|(b, _)| b <= d)
+                {
+                    continue;
+                }
+                // The line must not cross an obstacle cell (distance 0 to the obstacles).
+                let steps = (d / (0.25 * r)).ceil().max(1.0) as usize;
+                let clear = (0..=steps).all(|k| {
+                    let t = k as f64 / steps as f64;
+                    let (x, y) = (from.0 + t * (c.0 - from.0), from.1 + t * (c.1 - from.1));
+                    cost.cell_of(x, y)
+                        .is_some_and(|(a, b)| cost.distance()[b * cost.width + a] > 0.0)
+                });
+                if clear {
+                    best = Some((d, c));
+                }
+            }
+        }
+        best.map(|(_, c)| c)
+    }
+
+    /// A* and footsteps from `start`, through the escape point first when `start` is
+    /// inside an inflated obstacle.
+    fn search(
+        &mut self,
+        start: Pose2,
+        goal: Pose2,
+    ) -> std::result::Result<plan::FootstepPlan, String> {
+        let Some(cost) = self.cost.as_ref() else {
+            return Err("no map".into());
+        };
+        let Some(from) = self.escape_point(cost, (start.x, start.y)) else {
+            return self
+                .planner
+                .plan_footsteps(cost, start, goal, &self.cfg.walk, &self.steps)
+                .map(|(_, fp)| fp)
+                .map_err(|e| e.to_string());
+        };
+        let path = self
+            .planner
+            .plan(cost, from, (goal.x, goal.y))
+            .map_err(|e| format!("from the escape point ({:.2}, {:.2}): {e}", from.0, from.1))?;
+        let mut poly = plan::smooth(cost, &path, from, (goal.x, goal.y));
+        poly.insert(0, (start.x, start.y));
+        self.escapes += 1;
+        plan::footsteps(cost, &poly, start, goal, &self.cfg.walk, &self.steps)
+            .map_err(|e| e.to_string())
+    }
+
+    /// Distance from the waist to the path being followed (m), `None` without a path.
+    fn distance_to_path(&self) -> Option<f64> {
+        let (px, py) = (self.pose.x, self.pose.y);
+        self.path
+            .windows(2)
+            .map(|w| {
+                let (a, b) = (w[0], w[1]);
+                let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+                let l2 = dx * dx + dy * dy;
+                let t = if l2 > 0.0 {
+                    (((px - a.0) * dx + (py - a.1) * dy) / l2).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                (px - a.0 - t * dx).hypot(py - a.1 - t * dy)
+            })
+            .min_by(f64::total_cmp)
+    }
+
     fn nearest_on_path(&self) -> usize {
         self.path
             .iter()
@@ -361,17 +466,15 @@ impl PathPlanner {
         };
         self.rebuild_grid();
         self.refresh_cost()?;
-        let Some(cost) = self.cost.as_ref() else {
+        if self.cost.is_none() {
             return Err("no map".into());
-        };
+        }
         let t0 = Instant::now();
         let start = self.pose;
         let search = self.path.is_empty() || self.dirty;
+        let escapes = self.escapes;
         let fp = if search {
-            let (_, fp) = self
-                .planner
-                .plan_footsteps(cost, start, goal, &self.cfg.walk, &self.steps)
-                .map_err(|e| e.to_string())?;
+            let fp = self.search(start, goal)?;
             if !self.path.is_empty() {
                 self.replans += 1;
             }
@@ -385,6 +488,9 @@ impl PathPlanner {
             if rest.len() < 2 {
                 rest.push((goal.x, goal.y));
             }
+            let Some(cost) = self.cost.as_ref() else {
+                return Err("no map".into());
+            };
             match plan::footsteps(cost, &rest, start, goal, &self.cfg.walk, &self.steps) {
                 Ok(fp) => fp,
                 Err(_) => {
@@ -395,6 +501,7 @@ impl PathPlanner {
             }
         };
         self.plan_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        self.segment_escapes = self.escapes > escapes;
         self.path.clone_from(&fp.path);
         self.dirty = false;
         self.path_cost = self.remaining_cost();
@@ -464,14 +571,22 @@ impl PathPlanner {
         self.phase = Phase::Stopping;
     }
 
-    /// Whether a step of the segment not yet walked lost its sole clearance.
+    /// Whether a step of the segment not yet walked lost its sole clearance, or puts the
+    /// body (midway between the feet) inside an inflated obstacle: the footprint and its
+    /// margin would touch what the map now holds.
     fn segment_unsafe(&self, last_done: u64) -> bool {
         let Some(c) = self.cost.as_ref() else {
             return false;
         };
+        let half = 0.5 * self.steps.step_width;
         self.segment.iter().filter(|s| s.id > last_done).any(|s| {
-            plan::footsteps::sole_clearance(c, &Pose2::new(s.x, s.y, s.yaw), &self.cfg.walk)
-                < self.cfg.foot_clearance
+            let pose = Pose2::new(s.x, s.y, s.yaw);
+            let (bx, by) = pose.point(0.0, if s.foot == Foot::Left { -half } else { half });
+            let body_blocked =
+                !self.segment_escapes && c.cell_of(bx, by).is_some_and(|(i, j)| c.blocked(i, j));
+            body_blocked
+                || plan::footsteps::sole_clearance(c, &pose, &self.cfg.walk)
+                    < self.cfg.foot_clearance
         })
     }
 
@@ -527,6 +642,12 @@ impl Component for PathPlanner {
                 ),
             ));
         }
+        if !(cfg.escape_radius.is_finite() && cfg.escape_radius >= 0.0) {
+            return Err(cfg_err(
+                &name,
+                format!("escape_radius = {} must be >= 0", cfg.escape_radius),
+            ));
+        }
         for (key, v) in [
             ("margin", cfg.margin),
             ("goal_tolerance", cfg.goal_tolerance),
@@ -571,6 +692,11 @@ impl Component for PathPlanner {
             rejected: 0,
             pose: Pose2::new(0.0, 0.0, 0.0),
             have_pose: false,
+            deviation_max: 0.0,
+            deviation_sq: 0.0,
+            deviation_n: 0,
+            escapes: 0,
+            segment_escapes: false,
             cfg,
         })
     }
@@ -594,6 +720,13 @@ impl Component for PathPlanner {
             self.have_pose = true;
         }
         self.on_map(io);
+        if self.phase == Phase::Walking
+            && let Some(d) = self.distance_to_path()
+        {
+            self.deviation_max = self.deviation_max.max(d);
+            self.deviation_sq += d * d;
+            self.deviation_n += 1;
+        }
         // A new goal.
         let mut new_goal = None;
         if let Some(g) = io.inbox.nav_goal.take()
@@ -706,6 +839,7 @@ impl Component for PathPlanner {
             "plans": self.plans,
             "replans": self.replans,
             "stops": self.stops,
+            "escapes": self.escapes,
             "segments_rejected": self.rejected,
             "steps_sent": self.steps_sent,
             "plan_ms": {
@@ -713,6 +847,10 @@ impl Component for PathPlanner {
                 "median": ms.get(ms.len() / 2).copied().unwrap_or(0.0),
                 "max": ms.last().copied().unwrap_or(0.0),
                 "all": self.plan_ms,
+            },
+            "path_deviation_m": {
+                "max": self.deviation_max,
+                "rms": if self.deviation_n > 0 { (self.deviation_sq / self.deviation_n as f64).sqrt() } else { 0.0 },
             },
             "path": self.path,
         })
@@ -839,6 +977,36 @@ mod tests {
             assert!(st.reason.contains(expect), "{}", st.reason);
             assert!(!io.outbox.footsteps.is_fresh(), "no step before a refusal");
         }
+    }
+
+    #[test]
+    fn a_start_inside_an_inflated_obstacle_escapes_only_when_allowed() {
+        // A wall 0.25 m behind the robot: inside the 0.35 m inflation.
+        let wall = |x: f64, y: f64| (-0.3..-0.25).contains(&x) && y.abs() < 0.5;
+        let mut p = planner_to([2.5, 0.0, 0.0]);
+        let mut io = Io::default();
+        tick(&mut p, &mut io, &map(100, 60, wall));
+        let st = io.outbox.nav_status.msg();
+        assert_eq!(st.state, NavState::Refused);
+        assert!(st.reason.contains("start"), "{}", st.reason);
+        let mut p = PathPlanner::new(PlannerConfig {
+            goal: Some([2.5, 0.0, 0.0]),
+            escape_radius: 0.3,
+            ..PlannerConfig::default()
+        })
+        .unwrap();
+        let mut io = Io::default();
+        tick(&mut p, &mut io, &map(100, 60, wall));
+        let st = io.outbox.nav_status.msg();
+        assert_eq!(st.state, NavState::Walking, "{}", st.reason);
+        assert_eq!(p.escapes, 1);
+        // the path walks out of the inflation first: its second point is the nearest cell
+        // outside it, ahead of the robot, away from the wall
+        let (x, y) = p.path[1];
+        let c = p.cost.as_ref().unwrap();
+        let (i, j) = c.cell_of(x, y).unwrap();
+        assert!(!c.blocked(i, j), "{:?}", p.path);
+        assert!(x > 0.0 && x.hypot(y) <= 0.3, "{:?}", p.path);
     }
 
     #[test]

@@ -87,6 +87,13 @@ pub struct WorldModelConfig {
     /// Map blocks (8^3 voxels each) allocated up front, so that ticks do not allocate while
     /// the map grows up to that size.
     pub reserve_blocks: usize,
+    /// Occupancy probability a voxel needs to be an obstacle of the walking map. The 3-D
+    /// map keeps OctoMap's threshold (0.5: one hit makes a voxel occupied); the walking map
+    /// can ask for more evidence: 0.8 (log-odds 1.39) takes two hits net of misses (one hit
+    /// is 0.85, a miss -0.41), so a single wrong disparity (a speckle at a texture-less
+    /// patch, a mismatch at an image border) never blocks the way, while a surface seen in
+    /// two range maps does.
+    pub obstacle_probability: f64,
 }
 
 impl Default for WorldModelConfig {
@@ -106,6 +113,7 @@ impl Default for WorldModelConfig {
             self_radius: 0.45,
             full_every: 20,
             reserve_blocks: 4096,
+            obstacle_probability: 0.5,
         }
     }
 }
@@ -305,10 +313,13 @@ impl WorldModel {
             }
         }
         self.frames += 1;
-        if let Err(e) = self
-            .map
-            .project_2d_into(self.cfg.z_min, self.cfg.z_max, &mut self.spare)
-        {
+        if let Err(e) = walking_map_into(
+            &self.map,
+            self.cfg.z_min,
+            self.cfg.z_max,
+            self.cfg.obstacle_probability,
+            &mut self.spare,
+        ) {
             self.skip(format!("2-D projection: {e}"));
             return Ok(false);
         }
@@ -366,6 +377,55 @@ impl WorldModel {
     }
 }
 
+/// The walking map of `map`: [`OccupancyMap::project_2d`] between `z_min` and `z_max`, with
+/// a voxel an obstacle only from occupancy probability `obstacle_probability` on: a cell is
+/// occupied when a voxel of its column in the band is that likely occupied, free when none
+/// is and one of them is free, unknown otherwise (a column of voxels occupied on too little
+/// evidence stays unknown: costly to the planner, not blocked). At the map's own threshold
+/// it is `project_2d` itself.
+fn walking_map_into(
+    map: &OccupancyMap,
+    z_min: f64,
+    z_max: f64,
+    obstacle_probability: f64,
+    out: &mut Grid2d,
+) -> std::result::Result<(), world::WorldError> {
+    if obstacle_probability <= map.params().occupancy_threshold
+        || !(z_min.is_finite() && z_max.is_finite() && z_max >= z_min)
+    {
+        return map.project_2d_into(z_min, z_max, out);
+    }
+    let Some((lo, hi)) = map.key_bounds(false) else {
+        return Err(world::WorldError::EmptyMap);
+    };
+    let r = map.resolution();
+    let width = (hi.x - lo.x + 1) as usize;
+    let height = (hi.y - lo.y + 1) as usize;
+    out.x0 = f64::from(lo.x) * r;
+    out.y0 = f64::from(lo.y) * r;
+    out.resolution = r;
+    out.width = width;
+    out.height = height;
+    out.cells.clear();
+    out.cells.resize(width * height, Occupancy::Unknown);
+    let obstacle = world::log_odds(obstacle_probability) as f32;
+    let free = world::log_odds(map.params().occupancy_threshold) as f32;
+    let cells = &mut out.cells;
+    map.for_each_known(|k, l| {
+        let zc = (f64::from(k.z) + 0.5) * r;
+        if zc < z_min || zc > z_max {
+            return;
+        }
+        let c = &mut cells[(k.y - lo.y) as usize * width + (k.x - lo.x) as usize];
+        if l >= obstacle {
+            *c = Occupancy::Occupied;
+        } else if l < free && *c == Occupancy::Unknown {
+            *c = Occupancy::Free;
+        }
+    });
+    Ok(())
+}
+
 /// The 2-D grid as text rows (top row = highest y): `#` occupied, `.` free, ` ` unknown.
 pub fn grid_rows(g: &Grid2d) -> Vec<String> {
     (0..g.height)
@@ -421,6 +481,17 @@ impl Component for WorldModel {
             ));
         }
         map.reserve_blocks(cfg.reserve_blocks);
+        let p = cfg.obstacle_probability;
+        if !(p >= map.params().occupancy_threshold && p < map.params().clamp_max) {
+            return Err(cfg_err(
+                &name,
+                format!(
+                    "obstacle_probability = {p} must be in [{}, {}) (the map's threshold to its upper clamp)",
+                    map.params().occupancy_threshold,
+                    map.params().clamp_max
+                ),
+            ));
+        }
         if !(cfg.z_min.is_finite() && cfg.z_max.is_finite() && cfg.z_max > cfg.z_min) {
             return Err(cfg_err(
                 &name,
@@ -615,6 +686,43 @@ mod tests {
         io.outbox.map.clear_fresh();
         feed(&mut wm, &mut io, &q, wall_cloud(), 2_000_000);
         assert!(!io.outbox.map.is_fresh() || !io.outbox.map.msg().full);
+    }
+
+    #[test]
+    fn a_walking_map_obstacle_needs_the_evidence_asked_for() {
+        let mut wm = WorldModel::new(WorldModelConfig {
+            scene: SCENE.into(),
+            obstacle_probability: 0.8,
+            ..WorldModelConfig::default()
+        })
+        .unwrap();
+        let q = wm.sim.robot.as_ref().unwrap().q.as_slice().to_vec();
+        let occupied = |wm: &WorldModel| wm.grid().unwrap().counts().0;
+        let mut io = Io::default();
+        // one range map: one hit per wall voxel (log-odds 0.85 < 1.39): no obstacle yet,
+        // though the 3-D map calls them occupied
+        feed(&mut wm, &mut io, &q, wall_cloud(), 1_000_000);
+        assert_eq!(occupied(&wm), 0);
+        assert!(wm.map().counts().occupied > 0);
+        // the same wall seen again: two hits, an obstacle
+        feed(&mut wm, &mut io, &q, wall_cloud(), 2_000_000);
+        assert!(occupied(&wm) > 0);
+        // at the map's own threshold the walking map is project_2d's
+        let (mut plain, q) = model();
+        let mut io = Io::default();
+        feed(&mut plain, &mut io, &q, wall_cloud(), 1_000_000);
+        assert_eq!(
+            plain.grid().unwrap(),
+            &plain.map().project_2d(0.15, 1.6).unwrap()
+        );
+        assert!(
+            WorldModel::new(WorldModelConfig {
+                scene: SCENE.into(),
+                obstacle_probability: 0.3,
+                ..WorldModelConfig::default()
+            })
+            .is_err()
+        );
     }
 
     #[test]
