@@ -15,7 +15,6 @@ fn component<'a>(s: &'a runtime::scenario::RunSummary, name: &str) -> &'a serde_
 }
 
 #[test]
-#[ignore = "heavy (53 s quiet, ~600 s on the loaded 2-core VM) and not yet passing (seed 1 reaches the goal within 3.5 cm but brushes a box, closest -1.5 mm: the walk deviates up to 12.6 cm from the planned path; 7 of 10 seeds pass): run with `cargo test --workspace --test navigate_scenario -- --ignored`; the 10-seed sweep is tools/navigate_sweep.sh"]
 fn the_robot_walks_through_a_room_it_does_not_know_to_the_goal() {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/navigate.toml");
     let mut sc = Scenario::from_file(&file).unwrap();
