@@ -175,6 +175,52 @@ pub(crate) struct Row<'a> {
     pub m: [&'a mut [u8]; 3],
 }
 
+/// A path's start at a pixel: its slot takes the pixel's costs; returns their minimum.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn start_slot<const NC: usize>(slot: &mut [u8], c: &[__m256i; NC]) -> u8 {
+    let mut mn = _mm256_set1_epi8(-1);
+    for (k, &ck) in c.iter().enumerate() {
+        store8(&mut slot[1 + k * B..], ck);
+        mn = _mm256_min_epu8(mn, ck);
+    }
+    hmin8(mn)
+}
+
+/// One step of a path kept in place in its slot (the vertical path, the diagonal from the
+/// pixel behind): the slot holds the previous pixel's costs along the path, `pmin` their
+/// minimum, `p2` the penalty between the two pixels; the slot takes the new costs and
+/// their minimum is returned.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn step_in_place<const NC: usize>(
+    slot: &mut [u8],
+    c: &[__m256i; NC],
+    pmin: u8,
+    p2: u8,
+    p1: __m256i,
+) -> u8 {
+    let guard = _mm256_set1_epi8(-1);
+    let pm = _mm256_set1_epi8(pmin as i8);
+    let jump = _mm256_set1_epi8(pmin.saturating_add(p2) as i8);
+    let mut lo = load8(&slot[0..]);
+    let mut mn = guard;
+    for (k, &ck) in c.iter().enumerate() {
+        let mid = load8(&slot[1 + k * B..]);
+        let hi = load8(&slot[2 + k * B..]);
+        let next_lo = if k + 1 < NC {
+            load8(&slot[(k + 1) * B..])
+        } else {
+            guard
+        };
+        let v = rec(ck, lo, mid, hi, p1, jump, pm);
+        store8(&mut slot[1 + k * B..], v);
+        mn = _mm256_min_epu8(mn, v);
+        lo = next_lo;
+    }
+    hmin8(mn)
+}
+
 /// Adds the census costs of nibble `P` to `c`: the table of `popcount(left nibble ^ i)`
 /// looked up by the right nibbles at `pl` (`32 NC` bytes of plane `P`).
 ///
@@ -304,32 +350,11 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         }
         // Vertical path, in place in this pixel's slot.
         let slot = &mut v0[x * s..(x + 1) * s];
-        if a.first {
-            for (k, &ck) in c.iter().enumerate() {
-                store8(&mut slot[1 + k * B..], ck);
-            }
-            m0[x] = c_min();
+        m0[x] = if a.first {
+            start_slot(slot, &c)
         } else {
-            let pmin = m0[x];
-            let pm = _mm256_set1_epi8(pmin as i8);
-            let jump = _mm256_set1_epi8(pmin.saturating_add(p2_of(gx, a.gp[x])) as i8);
-            let mut lo = load8(&slot[0..]);
-            let mut mn = guard;
-            for (k, &ck) in c.iter().enumerate() {
-                let mid = load8(&slot[1 + k * B..]);
-                let hi = load8(&slot[2 + k * B..]);
-                let next_lo = if k + 1 < NC {
-                    load8(&slot[(k + 1) * B..])
-                } else {
-                    guard
-                };
-                let v = rec(ck, lo, mid, hi, p1, jump, pm);
-                store8(&mut slot[1 + k * B..], v);
-                mn = _mm256_min_epu8(mn, v);
-                lo = next_lo;
-            }
-            m0[x] = hmin8(mn);
-        }
+            step_in_place(slot, &c, m0[x], p2_of(gx, a.gp[x]), p1)
+        };
         // Diagonal from the pixel behind, in place like the vertical path: row `y` keeps
         // pixel `x` in slot `(x - y) mod (W + 1)`, where row `y - 1` (`y + 1` in reverse)
         // left the pixel behind.
@@ -338,32 +363,11 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
             if t >= w1 { t - w1 } else { t }
         };
         let slot = &mut v1[j * s..(j + 1) * s];
-        if a.first || i == 0 {
-            for (k, &ck) in c.iter().enumerate() {
-                store8(&mut slot[1 + k * B..], ck);
-            }
-            m1[j] = c_min();
+        m1[j] = if a.first || i == 0 {
+            start_slot(slot, &c)
         } else {
-            let pmin = m1[j];
-            let pm = _mm256_set1_epi8(pmin as i8);
-            let jump = _mm256_set1_epi8(pmin.saturating_add(p2_of(gx, a.gp[behind])) as i8);
-            let mut lo = load8(&slot[0..]);
-            let mut mn = guard;
-            for (k, &ck) in c.iter().enumerate() {
-                let mid = load8(&slot[1 + k * B..]);
-                let hi = load8(&slot[2 + k * B..]);
-                let next_lo = if k + 1 < NC {
-                    load8(&slot[(k + 1) * B..])
-                } else {
-                    guard
-                };
-                let v = rec(ck, lo, mid, hi, p1, jump, pm);
-                store8(&mut slot[1 + k * B..], v);
-                mn = _mm256_min_epu8(mn, v);
-                lo = next_lo;
-            }
-            m1[j] = hmin8(mn);
-        }
+            step_in_place(slot, &c, m1[j], p2_of(gx, a.gp[behind]), p1)
+        };
         // Diagonal from the pixel ahead: its slot still holds the previous row.
         match ahead {
             Some(ax) if !a.first => {
@@ -393,13 +397,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
                 }
                 m2[x] = hmin8(mn);
             }
-            _ => {
-                let slot = &mut v2[x * s..(x + 1) * s];
-                for (k, &ck) in c.iter().enumerate() {
-                    store8(&mut slot[1 + k * B..], ck);
-                }
-                m2[x] = c_min();
-            }
+            _ => m2[x] = start_slot(&mut v2[x * s..(x + 1) * s], &c),
         }
         // The four paths' sum in `i16`: the horizontal path from its registers, the
         // others from the slots just written. `unpack` + `maddubs` add two paths' bytes
