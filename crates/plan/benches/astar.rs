@@ -77,17 +77,24 @@ fn bench(c: &mut Criterion) {
         "after the change: {stats:?}; path length {:.2} m, {} cells expanded",
         p.length, p.expanded
     );
-    // The map as it was before each run (not timed), then the incremental update and A*.
+    // The map as it was before each run and the planner's query on it (not timed), then the
+    // incremental update and A* (as the planner component replans).
+    let planner = std::cell::RefCell::new(planner);
     c.bench_function("replan_after_change_10x10m_2.5cm", |b| {
         b.iter_batched_ref(
-            || map.clone(),
+            || {
+                let m = map.clone();
+                black_box(planner.borrow_mut().plan(&m, start, goal).expect("path"));
+                m
+            },
             |m| {
                 m.update(&changed).expect("update");
-                black_box(planner.plan(m, start, goal).expect("path"))
+                black_box(planner.borrow_mut().plan(m, start, goal).expect("path"))
             },
             BatchSize::LargeInput,
         )
     });
+    let mut planner = planner.into_inner();
     c.bench_function("full_rebuild_and_replan_10x10m_2.5cm", |b| {
         b.iter(|| {
             let m = CostMap::new(&changed, &params).expect("cost map");

@@ -44,41 +44,43 @@ fn main() -> Result<(), plan::PlanError> {
         .collect();
     let (med, min) = median_min_ms(&mut each);
     println!("A*: thread CPU median {med:.2} ms, min {min:.2} ms per query (batches of 10)");
-    // Replanning: the map before the change (copies made untimed, ~3.5 MB each), update, A*.
+    // Replanning as the planner component does it: the planner has planned on the map
+    // before the change (untimed), then the map is updated and A* runs again (the planner
+    // copies only the cells the update changed). Each replan timed on its own by the wall
+    // clock (the thread CPU clock advances by scheduler ticks here); median and minimum.
     let copies = n.min(40);
-    let mut maps = vec![map; copies];
-    let (t0, c0) = (std::time::Instant::now(), cpu_seconds());
-    for m in &mut maps {
-        m.update(&changed)?;
-        std::hint::black_box(planner.plan(m, start, goal)?);
-    }
-    let wall = t0.elapsed().as_secs_f64() / copies as f64 * 1e3;
-    let cpu = (cpu_seconds() - c0) / copies as f64 * 1e3;
-    println!("update + A*: wall {wall:.2} ms, CPU {cpu:.2} ms per replan");
-    // The same in batches of 5 replans (update alone, then update + A*).
-    let mut maps = vec![CostMap::new(&grid, &PlanParams::default())?; copies];
+    let mut maps = vec![map.clone(); copies];
     let (mut up, mut total) = (Vec::new(), Vec::new());
-    for batch in maps.chunks_mut(5) {
-        let c0 = thread_cpu_seconds();
-        for m in batch.iter_mut() {
-            m.update(&changed)?;
-        }
-        up.push((thread_cpu_seconds() - c0) / batch.len() as f64);
-    }
-    let mut maps = vec![CostMap::new(&grid, &PlanParams::default())?; copies];
-    for batch in maps.chunks_mut(5) {
-        let c0 = thread_cpu_seconds();
-        for m in batch.iter_mut() {
-            m.update(&changed)?;
-            std::hint::black_box(planner.plan(m, start, goal)?);
-        }
-        total.push((thread_cpu_seconds() - c0) / batch.len() as f64);
+    for m in &mut maps {
+        std::hint::black_box(planner.plan(&map, start, goal)?);
+        let c0 = std::time::Instant::now();
+        m.update(&changed)?;
+        let c1 = c0.elapsed().as_secs_f64();
+        std::hint::black_box(planner.plan(m, start, goal)?);
+        let c2 = c0.elapsed().as_secs_f64();
+        up.push(c1);
+        total.push(c2);
     }
     let (um, un) = median_min_ms(&mut up);
     let (tm, tn) = median_min_ms(&mut total);
     println!(
-        "update: thread CPU median {um:.2} ms, min {un:.2} ms; update + A*: median {tm:.2} ms, \
-         min {tn:.2} ms per replan (batches of 5)"
+        "replan, wall (planner synced with the map before the change): update median {um:.2} ms, \
+         min {un:.2} ms; update + A* median {tm:.2} ms, min {tn:.2} ms"
+    );
+    // The same with a planner that has not seen the map before the change (all cells
+    // copied into its nodes).
+    let mut maps = vec![map.clone(); copies];
+    let mut cold = Vec::new();
+    let mut other = Planner::new();
+    for m in &mut maps {
+        let c0 = std::time::Instant::now();
+        m.update(&changed)?;
+        std::hint::black_box(other.plan(m, start, goal)?);
+        cold.push(c0.elapsed().as_secs_f64());
+    }
+    let (cm, cn) = median_min_ms(&mut cold);
+    println!(
+        "replan, wall (planner without the previous map): update + A* median {cm:.2} ms, min {cn:.2} ms"
     );
     Ok(())
 }

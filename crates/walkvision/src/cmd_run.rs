@@ -111,6 +111,32 @@ fn navigation_report(s: &runtime::scenario::RunSummary, out: &Path) -> anyhow::R
     Ok(())
 }
 
+/// A component's summary for the terminal: whole when short, otherwise its scalar fields
+/// (numbers, booleans, strings) up to a line's worth, then where the whole one is.
+fn brief(summary: &serde_json::Value, report: &Path) -> String {
+    const MAX: usize = 300;
+    let whole = summary.to_string();
+    if whole.len() <= MAX {
+        return whole;
+    }
+    let mut line = String::new();
+    if let Some(map) = summary.as_object() {
+        for (k, v) in map {
+            if v.is_number() || v.is_boolean() || v.is_string() {
+                let field = format!("{k}: {v}");
+                if line.len() + field.len() + 2 > MAX {
+                    break;
+                }
+                if !line.is_empty() {
+                    line.push_str(", ");
+                }
+                line.push_str(&field);
+            }
+        }
+    }
+    format!("{line} ... (whole summary in {})", report.display())
+}
+
 /// Yaw (rad) of a unit quaternion `(w, x, y, z)`.
 fn yaw(q: &[f64]) -> f64 {
     let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
@@ -296,6 +322,12 @@ fn run_distributed(
         None => std::env::temp_dir().join(format!("walkvision-run-{}", std::process::id())),
     };
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    // A seeded `[room]` is generated here, once, as in an in-process run: every process
+    // reads the same `room.toml` instead of the base scene.
+    let generated = sc
+        .with_generated_room(&work)
+        .with_context(|| format!("generating the room of scenario {}", sc.name))?;
+    let sc = &generated;
     let port = match sc.distributed.port {
         0 => free_port()?,
         p => p,
@@ -431,7 +463,7 @@ fn run_distributed(
             r.wall_s,
             r.rejected.total()
         );
-        println!("    {}", r.summary);
+        println!("    {}", brief(&r.summary, &p.report));
     }
     if !failed.is_empty() {
         bail!("{}", failed.join("; "));

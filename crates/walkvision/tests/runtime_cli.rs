@@ -126,6 +126,47 @@ fn run_distributed_spawns_serve_processes_that_walk() {
     }
 }
 
+/// A scenario with a seeded `[room]` run distributed: the launcher generates the room once
+/// and every process reads it (the nav monitor measures against the room's obstacles), and
+/// the terminal shows each component's summary briefly, not whole maps.
+#[test]
+fn run_distributed_generates_the_seeded_room_for_every_process() {
+    let _serial = serial();
+    let d = tmp("dist-room");
+    let out = exe()
+        .arg("run")
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/navigate.toml"))
+        .args([
+            "--distributed",
+            "--duration",
+            "3",
+            "--seed",
+            "4",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&d)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let room = d.join("room.toml");
+    let generated = std::fs::read_to_string(&room).expect("room.toml written");
+    assert!(generated.contains("obstacle"), "{generated}");
+    for n in ["robot", "llvs", "world_model", "nav_monitor"] {
+        let cfg = std::fs::read_to_string(d.join(format!("{n}.toml"))).unwrap();
+        assert!(
+            cfg.contains("room.toml"),
+            "{n} does not read the room: {cfg}"
+        );
+    }
+    assert!(text.lines().all(|l| l.len() < 600), "{text}");
+}
+
 #[test]
 fn serve_robot_publishes_at_its_rate_and_reports() {
     let _serial = serial();
