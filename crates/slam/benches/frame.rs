@@ -32,6 +32,7 @@ fn main() {
     let mut slam = big_filter(&poses[0]);
     let mut times = Vec::with_capacity(frames);
     let mut max_features = 0;
+    let mut reports = Vec::with_capacity(frames);
     for k in 1..images.len() {
         let t = Instant::now();
         let r = slam
@@ -39,6 +40,7 @@ fn main() {
             .expect("frame");
         times.push(t.elapsed().as_secs_f64() * 1e3);
         max_features = max_features.max(r.features);
+        reports.push(r);
     }
     let mut sorted = times.clone();
     sorted.sort_by(f64::total_cmp);
@@ -52,6 +54,23 @@ fn main() {
         pct(0.99),
         sorted[sorted.len() - 1]
     );
+    // What the slowest frames did (the p99 is the third slowest of 240).
+    let mut slow: Vec<usize> = (0..times.len()).collect();
+    slow.sort_by(|&a, &b| times[b].total_cmp(&times[a]));
+    for &k in slow.iter().take(5) {
+        let r = &reports[k];
+        println!(
+            "  frame {:3}: {:.3} ms, features {}, matched {}, initialised {}, converted {}, deleted {}, wide searches {}",
+            k + 1,
+            times[k],
+            r.features,
+            r.matched,
+            r.initialised,
+            r.converted,
+            r.deleted,
+            r.wide_searches
+        );
+    }
 
     // Criterion: one frame with the full map (the filter state after the loop is reused).
     let mut c = Criterion::default().configure_from_args();

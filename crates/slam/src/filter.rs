@@ -382,7 +382,10 @@ pub struct Slam {
     warped: Vec<f32>,
     free_slots: Vec<usize>,
     pht: DMatrix<f64>,
+    /// `W^T` of the update (state x measurement rows).
     wbuf: DMatrix<f64>,
+    /// The state correction of the update.
+    dx: DVector<f64>,
     s: DMatrix<f64>,
     nu: DVector<f64>,
     tmp: DMatrix<f64>,
@@ -419,23 +422,6 @@ fn cholesky_in_place(a: &mut DMatrix<f64>, n: usize) -> bool {
         }
     }
     true
-}
-
-fn cholesky_solve(l: &DMatrix<f64>, n: usize, b: &mut [f64]) {
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[(i, k)] * b[k];
-        }
-        b[i] = s / l[(i, i)];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in i + 1..n {
-            s -= l[(k, i)] * b[k];
-        }
-        b[i] = s / l[(i, i)];
-    }
 }
 
 /// The 95 % quantile of the chi-square distribution with 2 degrees of freedom.
@@ -507,7 +493,8 @@ impl Slam {
             warped: vec![0.0; area],
             free_slots: (0..params.max_features).rev().collect(),
             pht: DMatrix::zeros(max_dim, rows),
-            wbuf: DMatrix::zeros(rows, max_dim),
+            wbuf: DMatrix::zeros(max_dim, rows),
+            dx: DVector::zeros(max_dim),
             s: DMatrix::zeros(rows, rows),
             nu: DVector::zeros(rows),
             tmp: DMatrix::zeros(4, max_dim),
@@ -740,47 +727,56 @@ impl Slam {
         if !cholesky_in_place(&mut self.s, rows) {
             return false;
         }
+        // W = S^-1 (P H^T)^T, kept as its transpose (`wbuf` column k = row k of W, over
+        // the state): the two triangular solves run for every state entry at once, one
+        // contiguous axpy per pair of measurement rows (the same operations, in the same
+        // order, as one solve per state entry).
         let ld = self.wbuf.nrows();
-        {
-            let (s, pht, wbuf) = (&self.s, &self.pht, self.wbuf.as_mut_slice());
-            for j in 0..n {
-                let col = &mut wbuf[j * ld..j * ld + rows];
-                for (k, c) in col.iter_mut().enumerate() {
-                    *c = pht[(j, k)];
-                }
-                cholesky_solve(s, rows, col);
-            }
-        }
-        for j in 0..n {
-            let mut dx = 0.0;
-            for k in 0..rows {
-                dx += self.wbuf[(k, j)] * self.nu[k];
-            }
-            self.x[j] += dx;
-        }
-        // Lower triangle of P -= (P H^T) W, column by column (contiguous axpys), then
-        // mirrored: half the flops of the full product and no allocation.
-        let ldp = self.p.nrows();
         let ldh = self.pht.nrows();
-        let (p, pht, w) = (self.p.as_mut_slice(), self.pht.as_slice(), &self.wbuf);
-        for j in 0..n {
-            let pcol = &mut p[j * ldp + j..j * ldp + n];
+        {
+            let (s, pht, w) = (&self.s, self.pht.as_slice(), self.wbuf.as_mut_slice());
             for k in 0..rows {
-                let wkj = w[(k, j)];
-                if wkj == 0.0 {
-                    continue;
+                w[k * ld..k * ld + n].copy_from_slice(&pht[k * ldh..k * ldh + n]);
+            }
+            for i in 0..rows {
+                let (done, rest) = w.split_at_mut(i * ld);
+                let wi = &mut rest[..n];
+                for k in 0..i {
+                    crate::dense::axpy_neg(wi, s[(i, k)], &done[k * ld..k * ld + n]);
                 }
-                let hcol = &pht[k * ldh + j..k * ldh + n];
-                for (pi, hi) in pcol.iter_mut().zip(hcol) {
-                    *pi -= hi * wkj;
+                crate::dense::divide(wi, s[(i, i)]);
+            }
+            for i in (0..rows).rev() {
+                let (head, tail) = w.split_at_mut((i + 1) * ld);
+                let wi = &mut head[i * ld..i * ld + n];
+                for k in i + 1..rows {
+                    let off = (k - i - 1) * ld;
+                    crate::dense::axpy_neg(wi, s[(k, i)], &tail[off..off + n]);
                 }
+                crate::dense::divide(wi, s[(i, i)]);
             }
         }
-        for j in 0..n {
-            for i in j + 1..n {
-                p[i * ldp + j] = p[j * ldp + i];
+        {
+            let dx = &mut self.dx.as_mut_slice()[..n];
+            dx.fill(0.0);
+            let w = self.wbuf.as_slice();
+            for k in 0..rows {
+                crate::dense::axpy(dx, self.nu[k], &w[k * ld..k * ld + n]);
+            }
+            for (x, d) in self.x.as_mut_slice()[..n].iter_mut().zip(dx.iter()) {
+                *x += d;
             }
         }
+        // Lower triangle of P -= (P H^T) W, then mirrored: half the flops of the full
+        // product and no allocation (register-blocked kernels, `crate::dense`).
+        let ldp = self.p.nrows();
+        let (p, pht, w) = (
+            self.p.as_mut_slice(),
+            self.pht.as_slice(),
+            self.wbuf.as_slice(),
+        );
+        crate::dense::lower_downdate(p, ldp, pht, ldh, w, ld, n, rows);
+        crate::dense::mirror_lower(p, ldp, n);
         true
     }
 
@@ -1272,30 +1268,28 @@ impl Slam {
     }
 
     fn symmetrise(&mut self) {
-        let n = self.n;
-        for j in 0..n {
-            for i in j + 1..n {
-                let m = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
-                self.p[(i, j)] = m;
-                self.p[(j, i)] = m;
-            }
-        }
+        let ld = self.p.nrows();
+        crate::dense::symmetrise(self.p.as_mut_slice(), ld, self.n);
     }
 
     /// Remove `len` state entries from `start`, shifting the rest (in place).
     fn remove_block(&mut self, start: usize, len: usize) {
         let n = self.n;
-        let src = |k: usize| if k < start { k } else { k + len };
         let m = n - len;
+        // Column by column (memmoves, not element-wise indexing): the rows before the
+        // block stay, the rows after it move up; the columns after it move left. Columns
+        // are visited in increasing order, so a source column is read before it is written.
+        let ld = self.p.nrows();
+        let p = self.p.as_mut_slice();
         for j in 0..m {
-            let sj = src(j);
-            for i in 0..m {
-                self.p[(i, j)] = self.p[(src(i), sj)];
+            let sj = if j < start { j } else { j + len };
+            let (dst, src) = (j * ld, sj * ld);
+            if src != dst {
+                p.copy_within(src..src + start, dst);
             }
+            p.copy_within(src + start + len..src + n, dst + start);
         }
-        for i in 0..m {
-            self.x[i] = self.x[src(i)];
-        }
+        self.x.as_mut_slice().copy_within(start + len..n, start);
         for f in &mut self.features {
             if f.offset > start {
                 f.offset -= len;

@@ -36,6 +36,7 @@
 
 #![warn(missing_docs)]
 
+mod dense;
 pub mod error;
 pub mod eval;
 pub mod feature;
