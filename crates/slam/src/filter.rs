@@ -386,6 +386,10 @@ pub struct Slam {
     wbuf: DMatrix<f64>,
     /// The state correction of the update.
     dx: DVector<f64>,
+    /// Offsets of inverse-depth blocks of features deleted to make room in this frame,
+    /// reused by the features initialised next (no O(n^2) compaction of the covariance
+    /// per replaced feature); those left unused are removed at the end of the frame.
+    holes: Vec<usize>,
     s: DMatrix<f64>,
     nu: DVector<f64>,
     tmp: DMatrix<f64>,
@@ -495,6 +499,7 @@ impl Slam {
             pht: DMatrix::zeros(max_dim, rows),
             wbuf: DMatrix::zeros(max_dim, rows),
             dx: DVector::zeros(max_dim),
+            holes: Vec::with_capacity(params.max_new_per_frame),
             s: DMatrix::zeros(rows, rows),
             nu: DVector::zeros(rows),
             tmp: DMatrix::zeros(4, max_dim),
@@ -1425,6 +1430,12 @@ impl Slam {
                 visible += 1;
             }
         }
+        // The holes no new feature took, from the highest offset down (each removal
+        // shifts only what lies after it).
+        self.holes.sort_unstable();
+        while let Some(o) = self.holes.pop() {
+            self.remove_block(o, 6);
+        }
         added
     }
 
@@ -1444,7 +1455,13 @@ impl Slam {
             return false;
         };
         let f = self.features.remove(i);
-        self.remove_block(f.offset, f.dim());
+        if f.dim() == 6 {
+            // Its block is reused by the next feature initialised (or removed at the end
+            // of the frame).
+            self.holes.push(f.offset);
+        } else {
+            self.remove_block(f.offset, f.dim());
+        }
         self.free_slots.push(f.slot);
         self.made_room += 1;
         true
@@ -1482,8 +1499,12 @@ impl Slam {
         let mut jx = SMatrix::<f64, 6, 7>::zeros();
         jx.fixed_view_mut::<6, 3>(0, 0).copy_from(&dr);
         jx.fixed_view_mut::<6, 4>(0, 3).copy_from(&dq);
-        let o = self.n;
-        for c in 0..o {
+        // In the block of a feature deleted to make room, or appended.
+        let (o, reused) = match self.holes.pop() {
+            Some(o) => (o, true),
+            None => (self.n, false),
+        };
+        for c in (0..self.n).filter(|&c| c < o || c >= o + 6) {
             let col = SVector::<f64, 7>::from_fn(|k, _| self.p[(k, c)]);
             let v = jx * col;
             for a in 0..6 {
@@ -1501,7 +1522,9 @@ impl Slam {
             }
             self.x[o + a] = y[a];
         }
-        self.n += 6;
+        if !reused {
+            self.n += 6;
+        }
         self.features.push(Feature {
             id: self.next_id,
             xyz: false,
