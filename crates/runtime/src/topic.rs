@@ -234,6 +234,9 @@ topics! {
     nav_status: NavStatus => NavStatus, "nav_status";
     /// Estimated camera pose and map, SLAM component -> everyone.
     slam_pose: SlamPose => SlamPose, "slam_pose";
+    /// The pattern generator's planned configuration (floating base and joints, before
+    /// the stabilizer) and CoM, motion generator -> everyone (the SLAM's motion input).
+    planned_state: RobotState => PlannedState, "planned_state";
 }
 
 /// Key expression of `topic` for `robot`: `walkvision/<robot>/<topic>`.

@@ -1,7 +1,8 @@
 //! The SLAM component (`slam`, issue 13 item 4): the simulated HRP-2 walks a few steps in
 //! the furnished room, the component runs MonoSLAM on the wide-angle camera fed by the
 //! camera motion through the robot's configurations (with a simulated random-walk error
-//! standing in for the generator's prediction error), and its estimate is compared with
+//! standing in for the generator's prediction error), or by the generator's planned motion
+//! itself (`motion = "planned"`), and its estimate is compared with
 //! the rendered camera's true pose. Bad input (no robot state, NaN in the configuration)
 //! gives counted lost frames, never a panic. Run in release: it renders ~150 frames.
 
@@ -72,6 +73,71 @@ fn slam_tracks_the_camera_of_a_short_simulated_walk() {
     assert_eq!(camera, "wide");
     assert_eq!(n_landmarks, features as usize);
     assert!(position.iter().all(|x| x.is_finite()));
+}
+
+/// The generator's planned motion as the filter's input (`motion = "planned"`, the paper's
+/// setting): the motion generator publishes its planned configurations, the component
+/// takes the camera increments through them; their error against the true motion is the
+/// real prediction error (stabilizer, compliance), no simulated drift.
+#[test]
+fn slam_takes_the_generators_planned_motion() {
+    let mut s = InProcess::new("hrp2");
+    let robot = format!("[backend]\nscene = {FURNISHED:?}\n");
+    s.add(build_component("sim-robot", table(&robot)).unwrap())
+        .unwrap();
+    let mg = format!("[engine]\nscene = {FURNISHED:?}\n");
+    s.add(build_component("motion-generator", table(&mg)).unwrap())
+        .unwrap();
+    let script = "start_s = 0.5\nsteps = 8\nstep_length = 0.15\n";
+    s.add(build_component("footstep-script", table(script)).unwrap())
+        .unwrap();
+    let slam = format!("scene = {FURNISHED:?}\nmotion = \"planned\"\nevaluate_frames = 1000\n");
+    s.add(build_component("slam", table(&slam)).unwrap())
+        .unwrap();
+    s.run_until(9_000_000_000, u64::MAX, |_| {}).unwrap();
+    let summary = s.summary("slam").unwrap();
+    let planned = s
+        .io("motion_generator")
+        .unwrap()
+        .outbox
+        .planned_state
+        .msg()
+        .q
+        .clone();
+    let fallen = s.io("robot").unwrap().outbox.state.msg().fallen;
+    s.stop().unwrap();
+    eprintln!("{summary}");
+    assert!(!fallen, "the robot fell");
+    // The generator plans from its start on: a configuration of the model's size.
+    assert_eq!(planned.len(), 7 + 30, "{planned:?}");
+    let frames = summary["frames"].as_u64().unwrap();
+    assert!((269..=271).contains(&frames), "{summary}");
+    // Every capture after the first request (0.5 s) used a planned configuration.
+    assert!(
+        summary["planned_states"].as_u64().unwrap() >= frames - 25,
+        "{summary}"
+    );
+    assert!(
+        summary["lost"].get("bad_planned_state").is_none(),
+        "{summary}"
+    );
+    // No landmark is known at start and none is initialised while the robot stands; the
+    // first steps give little parallax, so the first ~3.5 s have fewer than 3 matches
+    // (lost frames), every frame after is tracked (measured: 165 of 270).
+    let tracked = summary["tracked_fraction"].as_f64().unwrap();
+    assert!(tracked > 0.5, "tracked fraction {tracked}: {summary}");
+    let ate = summary["ate_m"].as_f64().unwrap();
+    let odo = summary["motion_input_ate_m"].as_f64().unwrap();
+    // The planned motion is close to the truth here (no slip in the simulator), but not
+    // equal: the stabilizer and the joints' compliance move the head off the plan.
+    assert!(
+        odo > 0.0 && odo < 0.02,
+        "planned motion alone {odo} m: {summary}"
+    );
+    assert!(
+        ate < 0.03,
+        "ATE {ate} m (planned motion alone {odo} m): {summary}"
+    );
 }
 
 fn small_config() -> SlamConfig {

@@ -86,6 +86,12 @@ pub trait MotionEngine: Send + 'static {
     fn summary(&self) -> serde_json::Value {
         serde_json::Value::Null
     }
+    /// The planned configuration of the last step (`[x, y, z, qw, qx, qy, qz, joints...]`,
+    /// before any stabilizer) and the planned CoM, when the engine plans one (default:
+    /// none). Published on `planned_state`.
+    fn planned(&self) -> Option<(&[f64], [f64; 3])> {
+        None
+    }
     /// (Re-)initialises from measured readings: standing, in double support, no steps.
     fn reset_from(&mut self, sensors: &SensorReading) -> Result<()>;
     /// Applies a footstep request (`append` or `replace`). Its steps have ids greater than
@@ -323,7 +329,7 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
             } else {
                 vec![Topic::Sensors, Topic::Footsteps]
             },
-            publishes: vec![Topic::JointCommand, Topic::WalkStatus],
+            publishes: vec![Topic::JointCommand, Topic::WalkStatus, Topic::PlannedState],
         }
     }
 
@@ -333,6 +339,8 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
         c.position.resize(n, 0.0);
         c.velocity.resize(n, 0.0);
         c.torque.resize(n, 0.0);
+        // The planned configuration: free flyer (7) and the joints, filled per tick.
+        io.outbox.planned_state.msg_mut().q.reserve(n + 7);
         self.engine.set_realtime(io.realtime);
         Ok(())
     }
@@ -459,6 +467,15 @@ impl<E: MotionEngine + std::fmt::Debug> Component for MotionGenerator<E> {
                     self.status = s;
                 }
                 Err(e) => self.engine_fault(now, "stepping", &e),
+            }
+            if let Some((q, com)) = self.engine.planned() {
+                let m = outbox.planned_state.msg_mut();
+                m.q.clear();
+                m.q.extend_from_slice(q);
+                m.v.clear();
+                m.com = com;
+                m.fallen = false;
+                outbox.planned_state.send();
             }
             // A refusal found later (a background build that failed).
             let rejected = self.engine.requests_rejected();

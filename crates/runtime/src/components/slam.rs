@@ -18,9 +18,13 @@
 //! state, so `odometry_drift_position` / `odometry_drift_rotation` (seeded by `seed`) add
 //! a random walk of that standard deviation per frame to the increments, standing in for
 //! the error of the generator's prediction (measured 2 mm / 1.5 mrad per frame, issue 13).
-//! The motion generator does not publish its planned floating base today; when it does,
-//! the planned configuration replaces `q` here. `motion = "constant-velocity"` runs the
-//! filter without control input.
+//! With `motion = "planned"` the increments come the same way from the motion generator's
+//! planned configurations (`planned_state`: the pattern generator's floating base and
+//! joints before the stabilizer), the latest one at each capture: the paper's input, whose
+//! error against the true motion is the real prediction error (no simulated drift is
+//! needed); until the generator plans (standing before the first step) the planned camera
+//! stays at its initial pose. `motion = "constant-velocity"` runs the filter without
+//! control input.
 //!
 //! ## Start and bad input
 //! The filter starts with no landmark at the camera pose of the scene's initial robot
@@ -66,6 +70,9 @@ pub enum MotionSource {
     Kinematic,
     /// No control input: the constant-velocity model.
     ConstantVelocity,
+    /// The camera's motion through the motion generator's planned configurations
+    /// (`planned_state`): the pattern generator's prediction, as in the paper.
+    Planned,
 }
 
 /// Configuration of [`SlamComponent`].
@@ -85,7 +92,7 @@ pub struct SlamConfig {
     pub rate_hz: f64,
     /// Tick rate (Hz).
     pub tick_hz: f64,
-    /// Motion input (`kinematic`, `constant-velocity`).
+    /// Motion input (`kinematic`, `constant-velocity`, `planned`).
     pub motion: MotionSource,
     /// Noise of the motion input given to the filter: translation per frame and axis (m).
     pub sigma_odometry_position: f64,
@@ -154,9 +161,10 @@ fn normal(rng: &mut SmallRng) -> f64 {
 }
 
 /// Lost-frame reasons, in the summary's order.
-const REASONS: [&str; 4] = [
+const REASONS: [&str; 5] = [
     "no_robot_state",
     "bad_robot_state",
+    "bad_planned_state",
     "bad_odometry",
     "few_matches",
 ];
@@ -179,6 +187,10 @@ pub struct SlamComponent {
     rng: SmallRng,
     /// Camera pose through `q` at the previous capture (the motion input's reference).
     prev: Option<(u64, Se3)>,
+    /// The camera pose of the initial posture (the planned pose before any plan).
+    start_pose: Se3,
+    /// Planned configurations received (`motion = "planned"`).
+    planned_states: u64,
     /// The motion input integrated alone (evaluation).
     dead_reckoning: Se3,
     est: Vec<Vector3<f64>>,
@@ -186,7 +198,7 @@ pub struct SlamComponent {
     odo: Vec<Vector3<f64>>,
     frames: u64,
     tracked: u64,
-    lost: [u64; 4],
+    lost: [u64; 5],
     step_ms_sum: f64,
     step_ms_max: f64,
     steps: u64,
@@ -282,8 +294,35 @@ impl SlamComponent {
                 .copy_from_slice(&io.inbox.state.msg().q);
         }
         self.sim.time = capture_ns as f64 * 1e-9;
+        // The motion input's camera pose: through the planned configuration (then the true
+        // one again for the render), or the true one.
+        let motion_pose = if self.cfg.motion == MotionSource::Planned {
+            match io.inbox.planned_state.latest().map(|m| m.q.len()) {
+                Some(n) if n != self.nq => {
+                    self.publish(io, capture_ns, false, "bad_planned_state", 0);
+                    return Ok(());
+                }
+                Some(_) => {
+                    self.planned_states += 1;
+                    let set = |sim: &mut Simulator, q: &[f64]| {
+                        if let Some(robot) = sim.robot.as_mut() {
+                            robot.q.as_mut_slice().copy_from_slice(q);
+                        }
+                    };
+                    set(&mut self.sim, &io.inbox.planned_state.msg().q);
+                    self.renderer.pose(&self.sim);
+                    let p = self.renderer.cameras[self.cam].pose;
+                    set(&mut self.sim, &io.inbox.state.msg().q);
+                    Some(p)
+                }
+                None => Some(self.start_pose),
+            }
+        } else {
+            None
+        };
         self.renderer.pose(&self.sim);
-        let pose = self.renderer.cameras[self.cam].pose;
+        let true_pose = self.renderer.cameras[self.cam].pose;
+        let pose = motion_pose.unwrap_or(true_pose);
         let Some((prev_ns, prev)) = self.prev else {
             // The first frame: the reference of the motion increments.
             if pose
@@ -339,7 +378,7 @@ impl SlamComponent {
             *d = camera::image::rgb_to_luma(p);
         }
         let control = match self.cfg.motion {
-            MotionSource::Kinematic => Some(&inc),
+            MotionSource::Kinematic | MotionSource::Planned => Some(&inc),
             MotionSource::ConstantVelocity => None,
         };
         let t0 = Instant::now();
@@ -356,7 +395,7 @@ impl SlamComponent {
         self.step_ms_max = self.step_ms_max.max(ms);
         if self.est.len() < self.cfg.evaluate_frames {
             self.est.push(self.origin + self.slam.position());
-            self.truth.push(pose.trans);
+            self.truth.push(true_pose.trans);
             self.odo.push(self.dead_reckoning.trans);
         }
         let tracked = report.matched >= self.cfg.min_matched;
@@ -460,13 +499,15 @@ impl Component for SlamComponent {
             nq,
             rng: SmallRng::seed_from_u64(seed ^ 0x5_1a3),
             prev: None,
+            start_pose: start,
+            planned_states: 0,
             dead_reckoning: start,
             est: Vec::with_capacity(n_eval),
             truth: Vec::with_capacity(n_eval),
             odo: Vec::with_capacity(n_eval),
             frames: 0,
             tracked: 0,
-            lost: [0; 4],
+            lost: [0; 5],
             step_ms_sum: 0.0,
             step_ms_max: 0.0,
             steps: 0,
@@ -478,7 +519,11 @@ impl Component for SlamComponent {
         ComponentSpec {
             name: self.cfg.name.clone(),
             period_ns: self.tick_period_ns,
-            subscribes: vec![Topic::State],
+            subscribes: if self.cfg.motion == MotionSource::Planned {
+                vec![Topic::State, Topic::PlannedState]
+            } else {
+                vec![Topic::State]
+            },
             publishes: vec![Topic::SlamPose],
         }
     }
@@ -524,6 +569,7 @@ impl Component for SlamComponent {
                 "mean": self.step_ms_sum / self.steps.max(1) as f64,
                 "max": self.step_ms_max,
             },
+            "planned_states": self.planned_states,
             "evaluated_frames": self.est.len(),
             "ate_m": slam::eval::ate(&self.est, &self.truth, false),
             "motion_input_ate_m": slam::eval::ate(&self.odo, &self.truth, false),

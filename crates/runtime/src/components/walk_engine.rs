@@ -706,6 +706,13 @@ impl MotionEngine for WalkEngine {
         self.realtime = realtime;
     }
 
+    fn planned(&self) -> Option<(&[f64], [f64; 3])> {
+        self.pg.as_ref().map(|g| {
+            let s = g.last();
+            (s.q.as_slice(), [s.com.x, s.com.y, s.com.z])
+        })
+    }
+
     fn summary(&self) -> serde_json::Value {
         let m = &self.q_meas;
         let (planned, planned_quat, steps_planned) =
