@@ -102,6 +102,15 @@ pub struct Gains {
     /// Largest speed of the gripper position's reference (m/s) on top of the ball's own
     /// velocity. Default 0.25.
     pub gripper_max_speed: f64,
+    /// Damping of the gaze's and the gripper tasks' least squares (the reaching arm and
+    /// the gaze pass near singularities; the walk's tasks above stay undamped). Default
+    /// 0.05.
+    pub damping: f64,
+    /// Fraction of each grasp joint's torque-limited acceleration allowed, `effort /
+    /// armature` (the arm, chest, head and finger joints; joints without armature are
+    /// not bounded), so that the command stays within what the drives can follow (a
+    /// simulated or real robot; a kinematic one needs none). Default `None`: no bound.
+    pub acceleration_scale: Option<f64>,
 }
 
 impl Default for Gains {
@@ -114,6 +123,8 @@ impl Default for Gains {
             gripper_orientation: 1.0,
             gaze_max_rate: 0.5,
             gripper_max_speed: 0.25,
+            damping: 0.05,
+            acceleration_scale: None,
         }
     }
 }
@@ -193,6 +204,10 @@ pub struct CloseParams {
     pub finger_closed: f64,
     /// Speed of the finger's target (rad/s). Default 2.
     pub finger_speed: f64,
+    /// Acceleration of the finger's target (rad/s^2): its speed ramps up and down, so the
+    /// finger's joint velocity changes by at most `finger_acceleration dt` per tick.
+    /// Default 8.
+    pub finger_acceleration: f64,
     /// The grasp is judged this long after closing starts (s). Default 0.8.
     pub check_after: f64,
     /// Smallest finger joint torque of a grasp (N m, magnitude). Default 0.3.
@@ -213,6 +228,7 @@ impl Default for CloseParams {
             finger_open: -0.2,
             finger_closed: 1.0,
             finger_speed: 2.0,
+            finger_acceleration: 8.0,
             check_after: 0.8,
             torque_min: 0.3,
             blocked_margin: 0.05,
@@ -285,7 +301,12 @@ impl GraspParams {
     /// # Errors
     /// [`SotError::BadParameter`] naming the first value out of range.
     pub fn validate(&self) -> Result<(), SotError> {
-        let positive: [(&'static str, f64); 17] = [
+        let positive: [(&'static str, f64); 19] = [
+            (
+                "gains.acceleration_scale",
+                self.gains.acceleration_scale.unwrap_or(1.0),
+            ),
+            ("close.finger_acceleration", self.close.finger_acceleration),
             ("approach.max_extension", self.approach.max_extension),
             ("gains.gaze_max_rate", self.gains.gaze_max_rate),
             ("gains.gripper_max_speed", self.gains.gripper_max_speed),
@@ -313,7 +334,8 @@ impl GraspParams {
                 });
             }
         }
-        let non_negative: [(&'static str, f64); 4] = [
+        let non_negative: [(&'static str, f64); 5] = [
+            ("gains.damping", self.gains.damping),
             ("neck.chest_ratio", self.neck.chest_ratio),
             ("approach.lead_time", self.approach.lead_time),
             ("close.dwell", self.close.dwell),
@@ -455,6 +477,7 @@ pub struct GraspController {
     near_since: Option<f64>,
     lost_since: Option<f64>,
     finger_target: f64,
+    finger_rate: f64,
     hold_in_waist: Vector3<f64>,
     orientation_in_waist: Matrix3<f64>,
     failed: u32,
@@ -574,6 +597,45 @@ impl GraspController {
             pr.gripper_orientation,
             false,
         )?;
+        // The gaze moves the head and chest, the gripper the chest and arm: the joints
+        // between the root and their frames.
+        let chain = |f: FrameIndex| {
+            let mut mask = vec![false; model.nv];
+            let mut j = model.frames[f].parent_joint;
+            while j != 0 {
+                if matches!(
+                    model.kinds[j],
+                    model::JointKind::Revolute { .. } | model::JointKind::Prismatic { .. }
+                ) {
+                    mask[model.idx_v[j]] = true;
+                }
+                j = model.parents[j];
+            }
+            mask
+        };
+        let (cam_mask, grip_mask) = (chain(camera), chain(gripper));
+        if let Some(scale) = g.acceleration_scale {
+            let mut accel = stack.acceleration_limits().clone();
+            let finger_v = model.idx_v[model.joint_id(&params.finger_joint).unwrap_or(0)];
+            for iv in 0..model.nv {
+                let arm = model.armature.get(iv).copied().unwrap_or(0.0);
+                let effort = model.effort_limit[iv];
+                let ours = cam_mask[iv] || grip_mask[iv] || iv == finger_v;
+                if ours && arm > 0.0 && effort.is_finite() {
+                    accel[iv] = accel[iv].min(scale * effort / arm);
+                }
+            }
+            stack.set_acceleration_limits(&accel)?;
+        }
+        for (id, mask) in [
+            (gaze, &cam_mask),
+            (position, &grip_mask),
+            (orientation, &grip_mask),
+        ] {
+            let t = stack.task_mut(id)?;
+            t.set_damping(Some(g.damping))?;
+            t.set_joint_mask(Some(mask))?;
+        }
         let finger_target = q0[finger_q];
         Ok(Self {
             data: Data::new(model),
@@ -593,6 +655,7 @@ impl GraspController {
             near_since: None,
             lost_since: None,
             finger_target,
+            finger_rate: 0.0,
             hold_in_waist: Vector3::zeros(),
             orientation_in_waist: Matrix3::identity(),
             failed: 0,
@@ -895,13 +958,26 @@ impl GraspController {
             GraspPhase::Closing | GraspPhase::Holding => c.finger_closed,
             _ => c.finger_open,
         };
-        let step = c.finger_speed * input.dt;
-        self.finger_target += (goal - self.finger_target).clamp(-step, step);
-        let ft = self.finger_target;
+        // Trapezoidal speed profile: the speed that still stops at the goal, ramped at
+        // the acceleration.
+        let d = goal - self.finger_target;
+        let acc = c.finger_acceleration;
+        let dv = acc * input.dt;
+        let wanted = d.signum() * c.finger_speed.min((2.0 * acc * d.abs()).sqrt());
+        self.finger_rate += (wanted - self.finger_rate).clamp(-dv, dv);
+        let step = self.finger_rate * input.dt;
+        if (d > 0.0 && step >= d) || (d < 0.0 && step <= d) || d == 0.0 {
+            self.finger_target = goal;
+            self.finger_rate = 0.0;
+        } else {
+            self.finger_target += step;
+        }
+        let (ft, fr) = (self.finger_target, self.finger_rate);
         let task = stack.task_mut(self.finger)?;
         if let FeatureKind::Posture { target, .. } = task.feature_mut().kind_mut() {
             target[0] = ft;
         }
+        task.set_feed_forward(&[fr])?;
 
         Ok(GraspStatus {
             phase: self.phase,

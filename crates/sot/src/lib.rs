@@ -84,6 +84,6 @@ pub use error::SotError;
 pub use feature::{Feature, FeatureKind};
 pub use grasp::{GraspController, GraspInput, GraspParams, GraspPhase, GraspStatus};
 pub use solver::{HierarchicalSolver, LevelReport, SolverParams};
-pub use stack::{Stack, StackParams, TaskId, TickReport};
+pub use stack::{BlendProfile, Stack, StackParams, TaskId, TickReport};
 pub use task::{Gain, Task};
 pub use walking::{WalkingParams, WalkingStack};

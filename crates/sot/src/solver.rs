@@ -221,6 +221,28 @@ impl HierarchicalSolver {
         j: &DMatrix<f64>,
         target: &DVector<f64>,
     ) -> Result<LevelReport, SotError> {
+        self.add_level_damped(j, target, self.params.damping)
+    }
+
+    /// [`HierarchicalSolver::add_level`] with the level's own damping `eta` (>= 0, finite;
+    /// instead of [`SolverParams::damping`]): a level that may pass near a singularity
+    /// (a reaching arm) is damped without damping the levels above it. Never allocates.
+    ///
+    /// # Errors
+    /// Sizes that do not match, an invalid damping.
+    pub fn add_level_damped(
+        &mut self,
+        j: &DMatrix<f64>,
+        target: &DVector<f64>,
+        damping: f64,
+    ) -> Result<LevelReport, SotError> {
+        if !(damping.is_finite() && damping >= 0.0) {
+            return Err(SotError::BadParameter {
+                name: "damping",
+                value: damping,
+                expected: "finite and >= 0",
+            });
+        }
         let nv = self.nv;
         let m = j.nrows();
         if j.ncols() != nv {
@@ -355,7 +377,7 @@ impl HierarchicalSolver {
             self.c[k] = self.b[self.perm[k]];
         }
         let r1 = |i: usize, k: usize, bt: &[f64]| bt[k * nv + i];
-        let eta2 = self.params.damping * self.params.damping;
+        let eta2 = damping * damping;
         if p == m && eta2 == 0.0 {
             for i in 0..p {
                 let mut acc = self.c[i];

@@ -7,9 +7,10 @@
 //!    Jacobian and reference `e'* = -lambda(e) e + e'_ff` (plus the insertion blend).
 //! 2. The hierarchy is solved ([`crate::solver`]) under the **joint limits**, the top
 //!    priority: each limited joint's velocity must stay in
-//!    `[max((q_lo + margin - q)/dt, -s v_max), min((q_hi - margin - q)/dt, s v_max)]`
-//!    (position limits for one tick of explicit integration `q + v dt`, and velocity
-//!    limits). A joint whose velocity leaves its interval is **locked** at the violated
+//!    `[max((q_lo + margin - q)/h, -s v_max), min((q_hi - margin - q)/h, s v_max)]`
+//!    (position limits as a velocity damper with horizon `h >= dt`
+//!    ([`StackParams::limit_horizon`]): explicit integration `q + v dt` never crosses
+//!    them and a joint slows down as it approaches one; and velocity limits). A joint whose velocity leaves its interval is **locked** at the violated
 //!    bound (an equality above every task, removing its column from the hierarchy) and
 //!    the hierarchy is solved again, up to [`StackParams::max_lock_iterations`] times
 //!    (the active-set strategy of saturation in the null space). The tasks therefore keep
@@ -26,8 +27,13 @@
 //!      the projector on the null space of the tasks above the switched one (for an
 //!      insertion, of the inserted task too): the tasks above are untouched.
 //!
-//!    Without smoothing the output jumps at a switch by the task's share of the solution
-//!    (`tests/switching.rs` compares the two).
+//!    The weight `exp(-mu (t - t0))` above is [`BlendProfile::Exponential`]; the default
+//!    [`BlendProfile::CriticallyDamped`] uses `(1 + mu (t - t0)) exp(-mu (t - t0))`, which
+//!    also leaves the velocity's rate of change continuous. Several switches at one tick,
+//!    or one during another's blend, are blended in priority order, each from the
+//!    difference left by the ones before, so no jump is counted twice. Without smoothing
+//!    the output jumps at a switch by the task's share of the solution
+//!    (`tests/switching.rs` compares them, on a standing and on a walking stack).
 //!
 //! Tasks are added once ([`Stack::add_task`], which allocates) and inserted or removed at
 //! run time ([`Stack::insert`], [`Stack::remove`], which do not): the tick never allocates.
@@ -48,6 +54,9 @@ pub struct StackParams {
     /// time constant of 0.1 s: the blend then changes the velocity by at most `mu dt` = 5 %
     /// of the switch's jump per 5 ms tick).
     pub smoothing_rate: Option<f64>,
+    /// How the blends of a switch fade (see [`BlendProfile`]). Default
+    /// [`BlendProfile::CriticallyDamped`].
+    pub blend_profile: BlendProfile,
     /// Whether joint limits are enforced. Default true.
     pub joint_limits: bool,
     /// Margin kept from each position limit (rad or m). Default 0.
@@ -56,6 +65,11 @@ pub struct StackParams {
     pub velocity_scale: f64,
     /// Largest number of re-solves with locked joints per tick. Default 6.
     pub max_lock_iterations: usize,
+    /// Time over which a joint may close its distance to a position limit (s; at least
+    /// one tick): the velocity towards a limit is bounded by `distance / limit_horizon`,
+    /// so a joint slows down smoothly as it approaches its limit (a velocity damper)
+    /// instead of stopping in one tick. Default 0.1 s; 0 gives the one-tick bound.
+    pub limit_horizon: f64,
 }
 
 impl Default for StackParams {
@@ -63,10 +77,37 @@ impl Default for StackParams {
         Self {
             solver: SolverParams::default(),
             smoothing_rate: Some(10.0),
+            blend_profile: BlendProfile::CriticallyDamped,
             joint_limits: true,
             position_margin: 0.0,
             velocity_scale: 1.0,
             max_lock_iterations: 6,
+            limit_horizon: 0.1,
+        }
+    }
+}
+
+/// The weight `w(t - t0)` of a switch's blends (both start at 1 at the switch).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BlendProfile {
+    /// `exp(-mu (t - t0))` (Mansard and Chaumette 2009): continuous velocity, but the
+    /// blend's rate is largest at the switch, where the velocity changes by `(1 -
+    /// exp(-mu dt))` (5 % at `mu` = 10 /s, 200 Hz) of the switch's jump in one tick.
+    Exponential,
+    /// `(1 + mu (t - t0)) exp(-mu (t - t0))`, the response of a critically damped second
+    /// order: the same time scale, but the weight leaves 1 with a zero slope, so the
+    /// velocity is continuous *and* its rate of change starts at zero; the largest change
+    /// in one tick is `mu dt / e` (1.8 %) of the jump, 2.7 times less.
+    CriticallyDamped,
+}
+
+impl BlendProfile {
+    /// The weight at `age = t - t0 >= 0`.
+    pub fn weight(self, mu: f64, age: f64) -> f64 {
+        let x = mu * age;
+        match self {
+            BlendProfile::Exponential => (-x).exp(),
+            BlendProfile::CriticallyDamped => (1.0 + x) * (-x).exp(),
         }
     }
 }
@@ -107,6 +148,8 @@ pub struct Stack {
     hi: DVector<f64>,
     locked: Vec<bool>,
     lock_value: DVector<f64>,
+    /// Largest joint acceleration of each velocity component (rad/s^2; infinite: none).
+    accel: DVector<f64>,
     qdot: DVector<f64>,
     qdot_prev: DVector<f64>,
     have_prev: bool,
@@ -133,6 +176,13 @@ impl Stack {
             return Err(SotError::BadParameter {
                 name: "position_margin",
                 value: params.position_margin,
+                expected: "finite and >= 0",
+            });
+        }
+        if !(params.limit_horizon.is_finite() && params.limit_horizon >= 0.0) {
+            return Err(SotError::BadParameter {
+                name: "limit_horizon",
+                value: params.limit_horizon,
                 expected: "finite and >= 0",
             });
         }
@@ -176,6 +226,7 @@ impl Stack {
             hi: DVector::from_element(nv, f64::INFINITY),
             locked: vec![false; nv],
             lock_value: DVector::zeros(nv),
+            accel: DVector::from_element(nv, f64::INFINITY),
             qdot: DVector::zeros(nv),
             qdot_prev: DVector::zeros(nv),
             have_prev: false,
@@ -270,6 +321,38 @@ impl Stack {
             t.switch = Switch::Remove;
         }
         Ok(())
+    }
+
+    /// Bound the acceleration of the limited joints (rad/s^2 per velocity component,
+    /// `f64::INFINITY` for none): each tick's velocity stays within `a dt` of the last
+    /// tick's, as a joint whose drive can deliver only so much torque (a heavy armature)
+    /// can follow. The position and velocity limits win where the two conflict. Setup
+    /// time.
+    ///
+    /// # Errors
+    /// A vector of the wrong length, a bound that is not > 0 (NaN included).
+    pub fn set_acceleration_limits(&mut self, accel: &DVector<f64>) -> Result<(), SotError> {
+        if accel.len() != self.nv {
+            return Err(SotError::SizeMismatch {
+                name: "acceleration limits",
+                got: accel.len(),
+                expected: self.nv,
+            });
+        }
+        if let Some(&a) = accel.iter().find(|a| !(**a > 0.0)) {
+            return Err(SotError::BadParameter {
+                name: "acceleration limit",
+                value: a,
+                expected: "> 0 (infinite for none)",
+            });
+        }
+        self.accel.copy_from(accel);
+        Ok(())
+    }
+
+    /// The acceleration limits (rad/s^2; infinite: none).
+    pub fn acceleration_limits(&self) -> &DVector<f64> {
+        &self.accel
     }
 
     /// A task.
@@ -372,9 +455,10 @@ impl Stack {
                 t.ref_pending = false;
                 if self.have_prev {
                     // ref_blend = J v(t0^-) - e'*_nom(t0)
-                    t.ref_blend.gemv(1.0, &t.j, &self.qdot_prev, 0.0);
+                    t.blend_reference_from(&self.qdot_prev);
                     t.ref_blend -= &t.reference;
                     t.ref_weight = 1.0;
+                    t.ref_age = 0.0;
                 }
             }
             if t.ref_weight > 0.0 {
@@ -385,10 +469,11 @@ impl Stack {
         if self.params.joint_limits {
             let s = self.params.velocity_scale;
             let margin = self.params.position_margin;
+            let horizon = self.params.limit_horizon.max(dt);
             for &(iq, iv) in &self.limited {
                 let vmax = s * model.velocity_limit[iv];
-                let p_lo = (model.lower_position_limit[iq] + margin - q[iq]) / dt;
-                let p_hi = (model.upper_position_limit[iq] - margin - q[iq]) / dt;
+                let p_lo = (model.lower_position_limit[iq] + margin - q[iq]) / horizon;
+                let p_hi = (model.upper_position_limit[iq] - margin - q[iq]) / horizon;
                 let mut lo = p_lo.max(-vmax);
                 let mut hi = p_hi.min(vmax);
                 if lo > hi {
@@ -404,6 +489,14 @@ impl Stack {
                         let mid = 0.5 * (lo + hi);
                         lo = mid;
                         hi = mid;
+                    }
+                }
+                let a = self.accel[iv];
+                if self.have_prev && a.is_finite() {
+                    let (alo, ahi) = (self.qdot_prev[iv] - a * dt, self.qdot_prev[iv] + a * dt);
+                    if alo.max(lo) <= ahi.min(hi) {
+                        lo = lo.max(alo);
+                        hi = hi.min(ahi);
                     }
                 }
                 self.lo[iv] = lo;
@@ -422,9 +515,11 @@ impl Stack {
             self.solver.reset_locked(&self.locked, &self.lock_value);
             for &i in &self.order {
                 self.used_before[i] = self.solver.used();
-                let t = &self.tasks[i];
+                let t = &mut self.tasks[i];
                 if t.active {
-                    self.reports[i] = self.solver.add_level(&t.j, &t.reference)?;
+                    let eta = t.damping().unwrap_or(self.params.solver.damping);
+                    let (j, target) = t.level(self.solver.qdot());
+                    self.reports[i] = self.solver.add_level_damped(j, target, eta)?;
                 } else {
                     self.reports[i] = LevelReport::default();
                 }
@@ -457,36 +552,53 @@ impl Stack {
         }
         report.locked = self.locked.iter().filter(|l| **l).count();
         self.qdot.copy_from(self.solver.qdot());
-        // Joint-space blends of the switches.
-        let decay = self
-            .params
-            .smoothing_rate
-            .map_or(0.0, |mu| (-mu * dt).exp());
+        // Joint-space blends of the switches: first the blends of earlier switches, then
+        // those of this tick's switches in priority order, each from the difference between
+        // the last output and the output so far (so that simultaneous or overlapping
+        // switches do not count the same jump twice).
+        let (mu, profile) = (self.params.smoothing_rate, self.params.blend_profile);
+        let weight = |age: f64| mu.map_or(0.0, |mu| profile.weight(mu, age));
         for &i in &self.order {
             let t = &mut self.tasks[i];
-            if t.q_pending {
-                t.q_pending = false;
-                if self.have_prev {
-                    t.q_blend.copy_from(&self.qdot_prev);
-                    t.q_blend -= self.solver.qdot();
-                    t.q_weight = 1.0;
-                }
-            }
-            if t.q_weight > 0.0 {
+            if t.q_weight > 0.0 && !t.q_pending {
                 let start = match t.switch {
                     Switch::Insert => self.used_after[i],
                     Switch::Remove => self.used_before[i],
                 };
                 self.solver
                     .add_projected(start, &t.q_blend, t.q_weight, &mut self.qdot);
-                t.q_weight *= decay;
+            }
+        }
+        for &i in &self.order {
+            let t = &mut self.tasks[i];
+            if t.q_pending {
+                t.q_pending = false;
+                if self.have_prev {
+                    t.q_blend.copy_from(&self.qdot_prev);
+                    t.q_blend -= &self.qdot;
+                    t.q_weight = 1.0;
+                    t.q_age = 0.0;
+                    let start = match t.switch {
+                        Switch::Insert => self.used_after[i],
+                        Switch::Remove => self.used_before[i],
+                    };
+                    self.solver
+                        .add_projected(start, &t.q_blend, 1.0, &mut self.qdot);
+                }
+            }
+            if t.q_weight > 0.0 {
+                t.q_age += dt;
+                t.q_weight = weight(t.q_age);
                 if t.q_weight < 1e-9 {
                     t.q_weight = 0.0;
                 }
             }
-            t.ref_weight *= decay;
-            if t.ref_weight < 1e-9 {
-                t.ref_weight = 0.0;
+            if t.ref_weight > 0.0 {
+                t.ref_age += dt;
+                t.ref_weight = weight(t.ref_age);
+                if t.ref_weight < 1e-9 {
+                    t.ref_weight = 0.0;
+                }
             }
         }
         // Final clamp to the intervals.

@@ -93,13 +93,23 @@ pub struct Task {
     pub(crate) j: DMatrix<f64>,
     pub(crate) reference: DVector<f64>,
     feed_forward: DVector<f64>,
+    damping: Option<f64>,
+    max_rate: Option<f64>,
+    /// Velocity components the task may use (empty: all).
+    mask: Vec<bool>,
+    /// The Jacobian of the selected rows on every component (when masked).
+    j_all: DMatrix<f64>,
+    /// The level's target with the other components' motion taken out (when masked).
+    level_target: DVector<f64>,
     // Switching state (see `Stack`).
     pub(crate) active: bool,
     pub(crate) ref_blend: DVector<f64>,
     pub(crate) ref_weight: f64,
+    pub(crate) ref_age: f64,
     pub(crate) ref_pending: bool,
     pub(crate) q_blend: DVector<f64>,
     pub(crate) q_weight: f64,
+    pub(crate) q_age: f64,
     pub(crate) q_pending: bool,
     pub(crate) switch: Switch,
 }
@@ -150,12 +160,19 @@ impl Task {
             j: DMatrix::zeros(m, nv),
             reference: DVector::zeros(m),
             feed_forward: DVector::zeros(m),
+            damping: None,
+            max_rate: None,
+            mask: Vec::new(),
+            j_all: DMatrix::zeros(0, 0),
+            level_target: DVector::zeros(m),
             active: false,
             ref_blend: DVector::zeros(m),
             ref_weight: 0.0,
+            ref_age: 0.0,
             ref_pending: false,
             q_blend: DVector::zeros(nv),
             q_weight: 0.0,
+            q_age: 0.0,
             q_pending: false,
             switch: Switch::Insert,
         })
@@ -214,6 +231,124 @@ impl Task {
         Ok(())
     }
 
+    /// Damp this task's least squares with `eta` instead of the solver's
+    /// [`crate::SolverParams::damping`] (`None`: the solver's).
+    ///
+    /// # Errors
+    /// A negative or non-finite damping.
+    pub fn set_damping(&mut self, damping: Option<f64>) -> Result<(), SotError> {
+        if let Some(d) = damping
+            && !(d.is_finite() && d >= 0.0)
+        {
+            return Err(SotError::BadParameter {
+                name: "task damping",
+                value: d,
+                expected: "finite and >= 0",
+            });
+        }
+        self.damping = damping;
+        Ok(())
+    }
+
+    /// Let the task move only the velocity components where `mask` is true (`None`: all),
+    /// e.g. the gaze only the head and chest, the gripper only the chest and arm, so that
+    /// a target out of the arm's reach is not chased through the rest of the body (the
+    /// other arm swung to shift the CoM, the walk's legs then moving the waist). The
+    /// motion the other components get from the tasks above is still accounted for: the
+    /// level solves `J_mask u = e'* - J_other v_above`, and reaches its reference when
+    /// the masked components suffice.
+    ///
+    /// # Errors
+    /// A mask of the wrong length.
+    pub fn set_joint_mask(&mut self, mask: Option<&[bool]>) -> Result<(), SotError> {
+        match mask {
+            None => {
+                self.mask.clear();
+                self.j_all = DMatrix::zeros(0, 0);
+            }
+            Some(m) => {
+                let nv = self.j.ncols();
+                if m.len() != nv {
+                    return Err(SotError::SizeMismatch {
+                        name: "joint mask",
+                        got: m.len(),
+                        expected: nv,
+                    });
+                }
+                self.mask = m.to_vec();
+                self.j_all = DMatrix::zeros(self.rows.len(), nv);
+            }
+        }
+        Ok(())
+    }
+
+    /// The Jacobian of the selected rows on every velocity component (the unmasked one).
+    pub fn full_jacobian(&self) -> &DMatrix<f64> {
+        if self.mask.is_empty() {
+            &self.j
+        } else {
+            &self.j_all
+        }
+    }
+
+    /// `ref_blend = J v - e'*_nom` for the velocity `v` before an insertion (the whole
+    /// Jacobian: the task's velocity in its own space).
+    pub(crate) fn blend_reference_from(&mut self, v: &DVector<f64>) {
+        let j = if self.mask.is_empty() {
+            &self.j
+        } else {
+            &self.j_all
+        };
+        self.ref_blend.gemv(1.0, j, v, 0.0);
+    }
+
+    /// The level's Jacobian and target given the solution `v` of the levels above: the reference,
+    /// less the masked-out components' contribution `J_other v` (the reference itself
+    /// without a mask).
+    pub(crate) fn level(&mut self, v: &DVector<f64>) -> (&DMatrix<f64>, &DVector<f64>) {
+        if self.mask.is_empty() {
+            return (&self.j, &self.reference);
+        }
+        self.level_target.copy_from(&self.reference);
+        for (c, &on) in self.mask.iter().enumerate() {
+            if !on && v[c] != 0.0 {
+                self.level_target.axpy(-v[c], &self.j_all.column(c), 1.0);
+            }
+        }
+        (&self.j, &self.level_target)
+    }
+
+    /// The task's own damping, if any.
+    pub fn damping(&self) -> Option<f64> {
+        self.damping
+    }
+
+    /// Bound the feedback part of the reference, `|lambda(e) e|_inf <= rate` (scaled
+    /// along `e`, the feed-forward added after): a task far from its target (a posture
+    /// taking the arm back after a reach) then moves at `rate` instead of `lambda |e|`.
+    /// `None`: unbounded.
+    ///
+    /// # Errors
+    /// A rate that is not finite and > 0.
+    pub fn set_max_rate(&mut self, rate: Option<f64>) -> Result<(), SotError> {
+        if let Some(r) = rate
+            && !(r.is_finite() && r > 0.0)
+        {
+            return Err(SotError::BadParameter {
+                name: "task max rate",
+                value: r,
+                expected: "finite and > 0",
+            });
+        }
+        self.max_rate = rate;
+        Ok(())
+    }
+
+    /// The bound of the feedback part of the reference, if any.
+    pub fn max_rate(&self) -> Option<f64> {
+        self.max_rate
+    }
+
     /// The feed-forward term.
     pub fn feed_forward(&self) -> &DVector<f64> {
         &self.feed_forward
@@ -266,7 +401,21 @@ impl Task {
                 }
             }
         }
-        let lambda = self.gain.value(self.e.norm());
+        if !self.mask.is_empty() {
+            self.j_all.copy_from(&self.j);
+            for (c, &on) in self.mask.iter().enumerate() {
+                if !on {
+                    self.j.column_mut(c).fill(0.0);
+                }
+            }
+        }
+        let mut lambda = self.gain.value(self.e.norm());
+        if let Some(rate) = self.max_rate {
+            let fb = lambda * self.e.amax();
+            if fb > rate {
+                lambda *= rate / fb;
+            }
+        }
         for r in 0..self.rows.len() {
             self.reference[r] = -lambda * self.e[r] + self.feed_forward[r];
         }

@@ -39,6 +39,10 @@ pub struct WalkingParams {
     pub gain: f64,
     /// Gain of the upper-body posture (1/s). Default 10.
     pub posture_gain: f64,
+    /// Largest joint rate of the upper-body posture's feedback (rad/s; see
+    /// [`Task::set_max_rate`]): an arm released by a grasp task comes back at this rate
+    /// instead of `posture_gain` times its deflection. Default 0.5.
+    pub posture_max_rate: Option<f64>,
     /// The stack's parameters.
     pub stack: StackParams,
 }
@@ -48,6 +52,7 @@ impl Default for WalkingParams {
         Self {
             gain: 200.0,
             posture_gain: 10.0,
+            posture_max_rate: Some(0.5),
             stack: StackParams::default(),
         }
     }
@@ -157,15 +162,13 @@ impl WalkingStack {
             .actuated_joint_names()
             .filter(|n| !leg_joint(n))
             .collect();
-        let posture = stack.add_task(
-            Task::new(
-                "upper body",
-                Feature::posture(model, &upper, q0)?,
-                Gain::Constant(params.posture_gain),
-            )?,
-            Self::POSTURE_PRIORITY,
-            true,
+        let mut posture_task = Task::new(
+            "upper body",
+            Feature::posture(model, &upper, q0)?,
+            Gain::Constant(params.posture_gain),
         )?;
+        posture_task.set_max_rate(params.posture_max_rate)?;
+        let posture = stack.add_task(posture_task, Self::POSTURE_PRIORITY, true)?;
         Ok(Self {
             stack,
             left,

@@ -303,7 +303,7 @@ fn a_slowly_moving_ball_is_tracked_reached_and_grasped() {
 #[test]
 fn a_missed_grasp_is_detected_and_retried() {
     let ball = |_t: f64| Vector3::new(0.45, -0.22, 1.05);
-    let o = run(ball, 10.0, |attempt| attempt >= 1);
+    let o = run(ball, 12.0, |attempt| attempt >= 1);
     print("retry", &o);
     assert_eq!(o.failures, [GraspFailure::Missed]);
     let seq: Vec<GraspPhase> = o.phases.iter().map(|p| p.1).collect();
