@@ -60,6 +60,9 @@ const STEPS: usize = 12;
 /// (0.1 s: the smooth switching's time constant).
 const SWITCH_WINDOW: usize = 20;
 
+/// Largest push the stand resists before it lets the ball go (N; the ball weighs 0.3 N).
+const STAND_HOLD: f64 = 2.0;
+
 /// The ball's stand: it oscillates about `centre` along `dir` (unit) with amplitude
 /// `amp` and angular frequency `omega` (peak speed `amp omega` <= 0.1 m/s).
 #[derive(Clone, Copy, Debug)]
@@ -136,6 +139,8 @@ struct Outcome {
     gripper_err_min: f64,
     /// Closest distance between the measured grasp point and the ball (m).
     hand_ball_min: f64,
+    /// When the robot pushed the ball off its stand (outside a grasp).
+    knocked_off_at: Option<f64>,
     steps_end: f64,
     walk_end: f64,
     detect_ms_max: f64,
@@ -318,6 +323,7 @@ fn run(seed: u64) -> Outcome {
         feet_err: 0.0,
         gripper_err_min: f64::INFINITY,
         hand_ball_min: f64::INFINITY,
+        knocked_off_at: None,
         steps_end: steps_end(samples),
         walk_end: samples.len() as f64 * dt,
         detect_ms_max: 0.0,
@@ -381,7 +387,7 @@ fn run(seed: u64) -> Outcome {
             out.ball_est_sq += err * err;
             out.ball_est_n += 1;
         }
-        let (contact, _) = s.robot_object_contact(0);
+        let (contact, contact_force) = s.robot_object_contact(0);
         let r = s.robot.as_ref().unwrap();
         let q_cmd_prev = ws.q().clone();
         // The stack works on the command, whose waist drifts from the measured one (no
@@ -470,6 +476,16 @@ fn run(seed: u64) -> Outcome {
         v_prev = Some(v.clone());
         if st.phase == GraspPhase::Holding {
             released = true;
+        }
+        // A light stand does not stop a walking robot: pushed harder than it holds the ball
+        // (outside a grasp), it lets the ball go (kinematic, it would be an immovable
+        // obstacle).
+        if !released
+            && contact_force > STAND_HOLD
+            && !matches!(st.phase, GraspPhase::Closing | GraspPhase::Holding)
+        {
+            released = true;
+            out.knocked_off_at = Some(t);
         }
         for j in 0..substeps {
             if !released {
@@ -578,7 +594,7 @@ fn report(seed: u64, o: &Outcome) -> String {
     format!(
         "seed {seed}: stand {:.3?} dir {:.2?} amp {:.3} m peak {:.3} m/s\n  {}\n  \
          grasped at {:?} (steps end {:.2} s, walk ends {:.2} s); held at end {} \
-         (ball-gripper {:.3} m); failures {:?}; fell {}\n  {} / {} frames detected; latency \
+         (ball-gripper {:.3} m); failures {:?}; knocked off the stand at {:?}; fell {}\n  {} / {} frames detected; latency \
          mean {:.1} ms max {:.1} ms; ball estimate error max {:.3} m at {:.2} s, rms {:.4} m\n  \
          CoM err {:.2e} m ({:.2e} while reaching), feet err {:.2e} m ({:.2e} while reaching); \
          closest gripper error {:.3} m (measured hand to ball {:.3} m); detection wall time max {:.1} ms\n  switches (largest \
@@ -594,6 +610,7 @@ fn report(seed: u64, o: &Outcome) -> String {
         o.held_at_end,
         o.ball_gripper_end,
         o.failures,
+        o.knocked_off_at,
         o.fell,
         o.detections,
         o.frames,

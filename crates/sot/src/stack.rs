@@ -339,7 +339,7 @@ impl Stack {
                 expected: self.nv,
             });
         }
-        if let Some(&a) = accel.iter().find(|a| !(**a > 0.0)) {
+        if let Some(&a) = accel.iter().find(|a| a.is_nan() || **a <= 0.0) {
             return Err(SotError::BadParameter {
                 name: "acceleration limit",
                 value: a,
