@@ -24,9 +24,11 @@
 //!    triangle for which that edge is a top or a left edge, so a shared edge draws every
 //!    pixel once); the depth test keeps the larger `1/z` (strictly: the first triangle in
 //!    scene order wins a tie), and only the triangle index is stored.
-//! 3. **Shading** (deferred, same band, row by row): per pixel of the surviving triangle: depth `z`,
-//!    texture coordinates, mip level from their analytic derivatives, texture colour,
-//!    Lambert intensity (interpolated from the vertices), id.
+//! 3. **Shading** (deferred, same band, row by row, run by run of pixels of one triangle, so
+//!    the triangle's constants and the row's terms are loaded once per run): per pixel of
+//!    the surviving triangle: depth `z`, texture coordinates, mip level from their analytic
+//!    derivatives (from the squared footprint's binary exponent, no square root), texture
+//!    colour, Lambert intensity (interpolated from the vertices), id.
 //!
 //! The output is bit-identical for any number of threads: every pixel is computed by the
 //! same operations in the same order whatever band carries it.
@@ -501,42 +503,88 @@ pub(crate) fn rasterise(
                 .zip(depth.chunks_mut(width))
                 .zip(ids.chunks_mut(width));
             for (row, (((srow, rgb), depth), ids)) in rows_out.enumerate() {
-                let y = (ys as usize + row) as f64;
-                for (col, &s) in srow.iter().enumerate() {
-                    if s == NONE {
-                        rgb[col] = background;
-                        depth[col] = f32::INFINITY;
-                        ids[col] = 0;
-                        continue;
-                    }
-                    let st = &setups[s as usize];
-                    let x = col as f64;
-                    let w = st.w[0] * x + st.w[1] * y + st.w[2];
-                    let inv = 1.0 / w;
-                    let ss = (st.s[0] * x + st.s[1] * y + st.s[2]) * inv;
-                    let tt = (st.t[0] * x + st.t[1] * y + st.t[2]) * inv;
-                    let tex = &textures[st.texture as usize];
-                    let texel = if tex.size() == 1 {
-                        tex.sample(0.0, 0.0, 0.0)
-                    } else {
-                        // d(S/W)/du = (S_u - s W_u) / W.
-                        let dsu = (st.s[0] - ss * st.w[0]) * inv;
-                        let dsv = (st.s[1] - ss * st.w[1]) * inv;
-                        let dtu = (st.t[0] - tt * st.w[0]) * inv;
-                        let dtv = (st.t[1] - tt * st.w[1]) * inv;
-                        let fp = (dsu * dsu + dtu * dtu).max(dsv * dsv + dtv * dtv).sqrt();
-                        tex.sample(ss, tt, fp)
-                    };
-                    let inten = ((st.i[0] * x + st.i[1] * y + st.i[2]) * inv) as f32;
-                    let mut out = [0u8; 3];
-                    for ch in 0..3 {
-                        let v = st.color[ch] * texel[ch] * inten * 255.0;
-                        out[ch] = (v + 0.5).clamp(0.0, 255.0) as u8;
-                    }
-                    rgb[col] = out;
-                    depth[col] = inv as f32;
-                    ids[col] = st.id;
-                }
+                shade_row(
+                    (ys as usize + row) as f64,
+                    srow,
+                    setups,
+                    textures,
+                    background,
+                    rgb,
+                    depth,
+                    ids,
+                );
             }
         });
+}
+
+/// Shade one row `y` from its triangle indices `srow`, run by run of pixels of one
+/// triangle (the triangle's constants and the row's terms of its affine functions are
+/// loaded once per run; every value is the same as evaluating the affine functions in
+/// full at the pixel).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn shade_row(
+    y: f64,
+    srow: &[u32],
+    setups: &[Setup],
+    textures: &[Texture],
+    background: [u8; 3],
+    rgb: &mut [[u8; 3]],
+    depth: &mut [f32],
+    ids: &mut [u32],
+) {
+    let width = srow.len();
+    let mut col = 0;
+    while col < width {
+        let s = srow[col];
+        let mut end = col + 1;
+        while end < width && srow[end] == s {
+            end += 1;
+        }
+        if s == NONE {
+            rgb[col..end].fill(background);
+            depth[col..end].fill(f32::INFINITY);
+            ids[col..end].fill(0);
+            col = end;
+            continue;
+        }
+        let st = &setups[s as usize];
+        let tex = &textures[st.texture as usize];
+        // The row's terms: `a0 x + a1 y + a2 = (a0 x + (a1 y)) + a2`.
+        let (wy, sy, ty, iy) = (st.w[1] * y, st.s[1] * y, st.t[1] * y, st.i[1] * y);
+        ids[col..end].fill(st.id);
+        let constant = tex.size() == 1;
+        let grey = tex.is_grey();
+        for k in col..end {
+            let x = k as f64;
+            let w = st.w[0] * x + wy + st.w[2];
+            let inv = 1.0 / w;
+            let inten = ((st.i[0] * x + iy + st.i[2]) * inv) as f32;
+            let texel = if constant {
+                tex.sample_sq(0.0, 0.0, 0.0)
+            } else {
+                let ss = (st.s[0] * x + sy + st.s[2]) * inv;
+                let tt = (st.t[0] * x + ty + st.t[2]) * inv;
+                // d(S/W)/du = (S_u - s W_u) / W.
+                let dsu = (st.s[0] - ss * st.w[0]) * inv;
+                let dsv = (st.s[1] - ss * st.w[1]) * inv;
+                let dtu = (st.t[0] - tt * st.w[0]) * inv;
+                let dtv = (st.t[1] - tt * st.w[1]) * inv;
+                let fp2 = (dsu * dsu + dtu * dtu).max(dsv * dsv + dtv * dtv);
+                if grey {
+                    [tex.sample_grey(ss, tt, fp2); 3]
+                } else {
+                    tex.sample_sq(ss, tt, fp2)
+                }
+            };
+            let mut out = [0u8; 3];
+            for ch in 0..3 {
+                // `as u8` saturates to 0..=255 (and takes NaN to 0).
+                out[ch] = (st.color[ch] * texel[ch] * inten * 255.0 + 0.5) as u8;
+            }
+            rgb[k] = out;
+            depth[k] = inv as f32;
+        }
+        col = end;
+    }
 }

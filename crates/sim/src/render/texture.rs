@@ -233,22 +233,23 @@ impl Texture {
     /// in the mip level for a footprint of `footprint` tiles per pixel.
     #[inline(always)]
     pub fn sample(&self, s: f64, t: f64, footprint: f64) -> [f32; 3] {
+        self.sample_sq(s, t, footprint * footprint)
+    }
+
+    /// [`Texture::sample`] from the *squared* footprint (tiles² per pixel), which the
+    /// rasteriser has without a square root.
+    #[inline(always)]
+    pub fn sample_sq(&self, s: f64, t: f64, footprint2: f64) -> [f32; 3] {
         if let Some(g) = self.grey.first() {
             if self.size == 1 {
                 return [g[0]; 3];
             }
-            let l = self.lookup(s, t, footprint);
-            let (n, data) = (l.n, &self.grey[l.level]);
-            let (a, b) = (data[l.y0 * n + l.x0], data[l.y0 * n + l.x1]);
-            let (c, d) = (data[l.y1 * n + l.x0], data[l.y1 * n + l.x1]);
-            let top = a + l.fx * (b - a);
-            let bot = c + l.fx * (d - c);
-            return [top + l.fy * (bot - top); 3];
+            return [self.sample_grey(s, t, footprint2); 3];
         }
         if self.size == 1 {
             return self.levels[0][0];
         }
-        let l = self.lookup(s, t, footprint);
+        let l = self.lookup(s, t, footprint2);
         let (n, data) = (l.n, &self.levels[l.level]);
         let (a, b) = (data[l.y0 * n + l.x0], data[l.y0 * n + l.x1]);
         let (c, d) = (data[l.y1 * n + l.x0], data[l.y1 * n + l.x1]);
@@ -261,24 +262,39 @@ impl Texture {
         out
     }
 
-    /// Mip level, texels and weights of a lookup (`size > 1`).
+    /// The one channel of a grey texture with `size > 1` (see [`Texture::sample_sq`]).
     #[inline(always)]
-    fn lookup(&self, s: f64, t: f64, footprint: f64) -> Lookup {
-        let texels = footprint * self.size as f64;
-        let level = if texels <= std::f64::consts::SQRT_2 {
+    pub(crate) fn sample_grey(&self, s: f64, t: f64, footprint2: f64) -> f32 {
+        let l = self.lookup(s, t, footprint2);
+        let (n, data) = (l.n, &self.grey[l.level]);
+        let (a, b) = (data[l.y0 * n + l.x0], data[l.y0 * n + l.x1]);
+        let (c, d) = (data[l.y1 * n + l.x0], data[l.y1 * n + l.x1]);
+        let top = a + l.fx * (b - a);
+        let bot = c + l.fx * (d - c);
+        top + l.fy * (bot - top)
+    }
+
+    /// Mip level, texels and weights of a lookup (`size > 1`) for a squared footprint of
+    /// `footprint2` tiles² per pixel: the level whose texel is nearest to the footprint in
+    /// the logarithm, `round(log2(texels)) = floor(log2(2 texels²) / 2)`, read from the
+    /// binary exponent (no square root, no logarithm).
+    #[inline(always)]
+    fn lookup(&self, s: f64, t: f64, footprint2: f64) -> Lookup {
+        let texels2 = footprint2 * (self.size * self.size) as f64;
+        let level = if texels2 <= 2.0 {
             0
         } else {
-            // round(log2(texels)) = floor(log2(texels * sqrt 2)): the binary exponent.
-            let e = ((texels * std::f64::consts::SQRT_2).to_bits() >> 52) as i64 - 1023;
-            (e.max(0) as usize).min(self.levels() - 1)
+            let e = ((texels2 * 2.0).to_bits() >> 52) as i64 - 1023;
+            ((e >> 1).max(0) as usize).min(self.levels() - 1)
         };
         let n = self.size >> level;
         let mask = n - 1;
-        let x = (s - floor(s)) * n as f64 - 0.5;
-        let y = (t - floor(t)) * n as f64 - 0.5;
+        // Texel coordinates; the integer part wraps with the mask (two's complement).
+        let x = s * n as f64 - 0.5;
+        let y = t * n as f64 - 0.5;
         let (xf, yf) = (floor(x), floor(y));
-        let x0 = (xf as i64 as usize).wrapping_add(n) & mask;
-        let y0 = (yf as i64 as usize).wrapping_add(n) & mask;
+        let x0 = (xf as i64 as usize) & mask;
+        let y0 = (yf as i64 as usize) & mask;
         Lookup {
             level,
             n,
