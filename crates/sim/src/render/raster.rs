@@ -420,12 +420,21 @@ pub(crate) fn rasterise(
     let n = c.width * c.height;
     ws.wbuf.resize(n, 0.0);
     ws.sid.resize(n, NONE);
-    let tris = &ws.tris;
-    let rows = &ws.rows;
-    let setups = &ws.setups;
     let width = c.width;
     let chunk = BAND_ROWS * width;
-    let w_far = 1.0 / c.far;
+    let ctx = BandCtx {
+        tris: &ws.tris,
+        rows: &ws.rows,
+        setups: &ws.setups,
+        textures,
+        background,
+        width,
+        w_far: 1.0 / c.far,
+        #[cfg(target_arch = "x86_64")]
+        avx2: std::arch::is_x86_feature_detected!("avx2"),
+        #[cfg(not(target_arch = "x86_64"))]
+        avx2: false,
+    };
     rgb.par_chunks_mut(chunk)
         .zip(depth.par_chunks_mut(chunk))
         .zip(ids.par_chunks_mut(chunk))
@@ -433,88 +442,162 @@ pub(crate) fn rasterise(
         .zip(ws.sid.par_chunks_mut(chunk))
         .enumerate()
         .for_each(|(band, ((((rgb, depth), ids), wb), sb))| {
-            let ys = (band * BAND_ROWS) as i64;
-            let ye = ys + (sb.len() / width) as i64 - 1;
-            wb.fill(0.0);
-            sb.fill(NONE);
-            let (ys32, ye32) = (ys as i32, ye as i32);
-            for (tri, r) in tris.iter().zip(rows) {
-                if r[1] < ys32 || r[0] > ye32 {
-                    continue;
-                }
-                let [e0, e1, e2] = tri.edge;
-                let px0 = tri.x0 * SUB;
-                let wide = tri.x1 - tri.x0 >= SPAN_MIN;
-                for y in tri.y0.max(ys)..=tri.y1.min(ye) {
-                    let py = y * SUB;
-                    if wide {
-                        // The covered run: E(x) = A SUB x + (B py + C) >= 0 for each edge.
-                        let (mut xs, mut xe) = (tri.x0, tri.x1);
-                        for e in [e0, e1, e2] {
-                            let ax = e[0] * SUB;
-                            let rest = e[1] * py + e[2];
-                            if ax > 0 {
-                                // x >= ceil(-rest / ax)
-                                xs = xs.max(-(rest.div_euclid(ax)));
-                            } else if ax < 0 {
-                                // x <= floor(rest / -ax)
-                                xe = xe.min(rest.div_euclid(-ax));
-                            } else if rest < 0 {
-                                xe = xs - 1;
-                            }
+            ctx.band(band, rgb, depth, ids, wb, sb);
+        });
+}
+
+/// What every band of [`rasterise`] reads.
+struct BandCtx<'a> {
+    tris: &'a [RasterTri],
+    rows: &'a [[i32; 2]],
+    setups: &'a [Setup],
+    textures: &'a [Texture],
+    background: [u8; 3],
+    width: usize,
+    w_far: f64,
+    /// Whether the CPU has AVX2 (and so SSE4.1's rounding instructions).
+    avx2: bool,
+}
+
+impl BandCtx<'_> {
+    /// Rasterise and shade band `band` with the widest instruction set the CPU has (the
+    /// same floating-point operations on every path: no fused multiply-adds, and the
+    /// hardware `floor` equals [`super::texture::floor`]; so the images do not depend on
+    /// it).
+    #[allow(clippy::too_many_arguments)]
+    fn band(
+        &self,
+        band: usize,
+        rgb: &mut [[u8; 3]],
+        depth: &mut [f32],
+        ids: &mut [u32],
+        wb: &mut [f64],
+        sb: &mut [u32],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: the CPU supports AVX2 (`is_x86_feature_detected!` in `rasterise`).
+            #[allow(unsafe_code)]
+            unsafe {
+                self.band_avx2(band, rgb, depth, ids, wb, sb)
+            };
+            return;
+        }
+        self.band_body::<false>(band, rgb, depth, ids, wb, sb);
+    }
+
+    /// [`Self::band_body`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn band_avx2(
+        &self,
+        band: usize,
+        rgb: &mut [[u8; 3]],
+        depth: &mut [f32],
+        ids: &mut [u32],
+        wb: &mut [f64],
+        sb: &mut [u32],
+    ) {
+        self.band_body::<true>(band, rgb, depth, ids, wb, sb);
+    }
+
+    /// One band; `HW`: the hardware `floor` may be used (SSE4.1).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn band_body<const HW: bool>(
+        &self,
+        band: usize,
+        rgb: &mut [[u8; 3]],
+        depth: &mut [f32],
+        ids: &mut [u32],
+        wb: &mut [f64],
+        sb: &mut [u32],
+    ) {
+        let (tris, rows, setups, textures) = (self.tris, self.rows, self.setups, self.textures);
+        let (width, w_far, background) = (self.width, self.w_far, self.background);
+        let ys = (band * BAND_ROWS) as i64;
+        let ye = ys + (sb.len() / width) as i64 - 1;
+        wb.fill(0.0);
+        sb.fill(NONE);
+        let (ys32, ye32) = (ys as i32, ye as i32);
+        for (tri, r) in tris.iter().zip(rows) {
+            if r[1] < ys32 || r[0] > ye32 {
+                continue;
+            }
+            let [e0, e1, e2] = tri.edge;
+            let px0 = tri.x0 * SUB;
+            let wide = tri.x1 - tri.x0 >= SPAN_MIN;
+            for y in tri.y0.max(ys)..=tri.y1.min(ye) {
+                let py = y * SUB;
+                if wide {
+                    // The covered run: E(x) = A SUB x + (B py + C) >= 0 for each edge.
+                    let (mut xs, mut xe) = (tri.x0, tri.x1);
+                    for e in [e0, e1, e2] {
+                        let ax = e[0] * SUB;
+                        let rest = e[1] * py + e[2];
+                        if ax > 0 {
+                            // x >= ceil(-rest / ax)
+                            xs = xs.max(-(rest.div_euclid(ax)));
+                        } else if ax < 0 {
+                            // x <= floor(rest / -ax)
+                            xe = xe.min(rest.div_euclid(-ax));
+                        } else if rest < 0 {
+                            xe = xs - 1;
                         }
-                        let row = (y - ys) as usize * width;
-                        let wy = tri.w[1] * y as f64 + tri.w[2];
-                        for x in xs..=xe {
-                            let wv = tri.w[0] * x as f64 + wy;
-                            let k = row + x as usize;
-                            if wv > wb[k] && wv >= w_far {
-                                wb[k] = wv;
-                                sb[k] = tri.setup;
-                            }
-                        }
-                        continue;
                     }
-                    let mut a = e0[0] * px0 + e0[1] * py + e0[2];
-                    let mut b = e1[0] * px0 + e1[1] * py + e1[2];
-                    let mut d = e2[0] * px0 + e2[1] * py + e2[2];
-                    let (sa, sb_, sd) = (e0[0] * SUB, e1[0] * SUB, e2[0] * SUB);
                     let row = (y - ys) as usize * width;
                     let wy = tri.w[1] * y as f64 + tri.w[2];
-                    for x in tri.x0..=tri.x1 {
-                        if (a | b | d) >= 0 {
-                            let wv = tri.w[0] * x as f64 + wy;
-                            let k = row + x as usize;
-                            if wv > wb[k] && wv >= w_far {
-                                wb[k] = wv;
-                                sb[k] = tri.setup;
-                            }
+                    for x in xs..=xe {
+                        let wv = tri.w[0] * x as f64 + wy;
+                        let k = row + x as usize;
+                        if wv > wb[k] && wv >= w_far {
+                            wb[k] = wv;
+                            sb[k] = tri.setup;
                         }
-                        a += sa;
-                        b += sb_;
-                        d += sd;
                     }
+                    continue;
+                }
+                let mut a = e0[0] * px0 + e0[1] * py + e0[2];
+                let mut b = e1[0] * px0 + e1[1] * py + e1[2];
+                let mut d = e2[0] * px0 + e2[1] * py + e2[2];
+                let (sa, sb_, sd) = (e0[0] * SUB, e1[0] * SUB, e2[0] * SUB);
+                let row = (y - ys) as usize * width;
+                let wy = tri.w[1] * y as f64 + tri.w[2];
+                for x in tri.x0..=tri.x1 {
+                    if (a | b | d) >= 0 {
+                        let wv = tri.w[0] * x as f64 + wy;
+                        let k = row + x as usize;
+                        if wv > wb[k] && wv >= w_far {
+                            wb[k] = wv;
+                            sb[k] = tri.setup;
+                        }
+                    }
+                    a += sa;
+                    b += sb_;
+                    d += sd;
                 }
             }
-            // Deferred shading, row by row.
-            let rows_out = sb
-                .chunks(width)
-                .zip(rgb.chunks_mut(width))
-                .zip(depth.chunks_mut(width))
-                .zip(ids.chunks_mut(width));
-            for (row, (((srow, rgb), depth), ids)) in rows_out.enumerate() {
-                shade_row(
-                    (ys as usize + row) as f64,
-                    srow,
-                    setups,
-                    textures,
-                    background,
-                    rgb,
-                    depth,
-                    ids,
-                );
-            }
-        });
+        }
+        // Deferred shading, row by row.
+        let rows_out = sb
+            .chunks(width)
+            .zip(rgb.chunks_mut(width))
+            .zip(depth.chunks_mut(width))
+            .zip(ids.chunks_mut(width));
+        for (row, (((srow, rgb), depth), ids)) in rows_out.enumerate() {
+            shade_row::<HW>(
+                (ys as usize + row) as f64,
+                srow,
+                setups,
+                textures,
+                background,
+                rgb,
+                depth,
+                ids,
+            );
+        }
+    }
 }
 
 /// Shade one row `y` from its triangle indices `srow`, run by run of pixels of one
@@ -523,7 +606,7 @@ pub(crate) fn rasterise(
 /// full at the pixel).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn shade_row(
+fn shade_row<const HW: bool>(
     y: f64,
     srow: &[u32],
     setups: &[Setup],
@@ -572,9 +655,9 @@ fn shade_row(
                 let dtv = (st.t[1] - tt * st.w[1]) * inv;
                 let fp2 = (dsu * dsu + dtu * dtu).max(dsv * dsv + dtv * dtv);
                 if grey {
-                    [tex.sample_grey(ss, tt, fp2); 3]
+                    [tex.sample_grey::<HW>(ss, tt, fp2); 3]
                 } else {
-                    tex.sample_sq(ss, tt, fp2)
+                    tex.sample_sq_hw::<HW>(ss, tt, fp2)
                 }
             };
             let mut out = [0u8; 3];

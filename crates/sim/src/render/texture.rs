@@ -240,16 +240,23 @@ impl Texture {
     /// rasteriser has without a square root.
     #[inline(always)]
     pub fn sample_sq(&self, s: f64, t: f64, footprint2: f64) -> [f32; 3] {
+        self.sample_sq_hw::<false>(s, t, footprint2)
+    }
+
+    /// [`Texture::sample_sq`]; `HW`: use the hardware `floor` (only where the CPU has
+    /// SSE4.1; the same values).
+    #[inline(always)]
+    pub(crate) fn sample_sq_hw<const HW: bool>(&self, s: f64, t: f64, footprint2: f64) -> [f32; 3] {
         if let Some(g) = self.grey.first() {
             if self.size == 1 {
                 return [g[0]; 3];
             }
-            return [self.sample_grey(s, t, footprint2); 3];
+            return [self.sample_grey::<HW>(s, t, footprint2); 3];
         }
         if self.size == 1 {
             return self.levels[0][0];
         }
-        let l = self.lookup(s, t, footprint2);
+        let l = self.lookup::<HW>(s, t, footprint2);
         let (n, data) = (l.n, &self.levels[l.level]);
         let (a, b) = (data[l.y0 * n + l.x0], data[l.y0 * n + l.x1]);
         let (c, d) = (data[l.y1 * n + l.x0], data[l.y1 * n + l.x1]);
@@ -264,8 +271,8 @@ impl Texture {
 
     /// The one channel of a grey texture with `size > 1` (see [`Texture::sample_sq`]).
     #[inline(always)]
-    pub(crate) fn sample_grey(&self, s: f64, t: f64, footprint2: f64) -> f32 {
-        let l = self.lookup(s, t, footprint2);
+    pub(crate) fn sample_grey<const HW: bool>(&self, s: f64, t: f64, footprint2: f64) -> f32 {
+        let l = self.lookup::<HW>(s, t, footprint2);
         let (n, data) = (l.n, &self.grey[l.level]);
         let (a, b) = (data[l.y0 * n + l.x0], data[l.y0 * n + l.x1]);
         let (c, d) = (data[l.y1 * n + l.x0], data[l.y1 * n + l.x1]);
@@ -279,7 +286,7 @@ impl Texture {
     /// the logarithm, `round(log2(texels)) = floor(log2(2 texels²) / 2)`, read from the
     /// binary exponent (no square root, no logarithm).
     #[inline(always)]
-    fn lookup(&self, s: f64, t: f64, footprint2: f64) -> Lookup {
+    fn lookup<const HW: bool>(&self, s: f64, t: f64, footprint2: f64) -> Lookup {
         let texels2 = footprint2 * (self.size * self.size) as f64;
         let level = if texels2 <= 2.0 {
             0
@@ -292,7 +299,11 @@ impl Texture {
         // Texel coordinates; the integer part wraps with the mask (two's complement).
         let x = s * n as f64 - 0.5;
         let y = t * n as f64 - 0.5;
-        let (xf, yf) = (floor(x), floor(y));
+        let (xf, yf) = if HW {
+            (x.floor(), y.floor())
+        } else {
+            (floor(x), floor(y))
+        };
         let x0 = (xf as i64 as usize) & mask;
         let y0 = (yf as i64 as usize) & mask;
         Lookup {
