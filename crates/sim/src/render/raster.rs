@@ -660,14 +660,47 @@ fn shade_row<const HW: bool>(
                     tex.sample_sq_hw::<HW>(ss, tt, fp2)
                 }
             };
-            let mut out = [0u8; 3];
-            for ch in 0..3 {
-                // `as u8` saturates to 0..=255 (and takes NaN to 0).
-                out[ch] = (st.color[ch] * texel[ch] * inten * 255.0 + 0.5) as u8;
-            }
-            rgb[k] = out;
+            rgb[k] = to_rgb8(&st.color, &texel, inten);
             depth[k] = inv as f32;
         }
         col = end;
+    }
+}
+
+/// The 8-bit colour `color * texel * inten * 255 + 0.5` per channel (in that order),
+/// truncated and saturated to `0..=255`, NaN to 0: what `as u8` does, in one SSE2 register
+/// on x86-64.
+#[inline(always)]
+fn to_rgb8(color: &[f32; 3], texel: &[f32; 3], inten: f32) -> [u8; 3] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE2 is part of the x86-64 baseline.
+        #[allow(unsafe_code, unused_unsafe)]
+        unsafe {
+            let c = _mm_setr_ps(color[0], color[1], color[2], 0.0);
+            let t = _mm_setr_ps(texel[0], texel[1], texel[2], 0.0);
+            let v = _mm_mul_ps(
+                _mm_mul_ps(_mm_mul_ps(c, t), _mm_set1_ps(inten)),
+                _mm_set1_ps(255.0),
+            );
+            let v = _mm_add_ps(v, _mm_set1_ps(0.5));
+            // `minps(a, b)` gives `b` when either is NaN: a NaN stays NaN, and the conversion
+            // takes NaN, -inf and other negative values to values that pack to 0.
+            let v = _mm_min_ps(_mm_set1_ps(255.0), v);
+            let i = _mm_cvttps_epi32(v);
+            let p = _mm_packus_epi16(_mm_packs_epi32(i, i), _mm_setzero_si128());
+            let bits = _mm_cvtsi128_si32(p) as u32;
+            [bits as u8, (bits >> 8) as u8, (bits >> 16) as u8]
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let mut out = [0u8; 3];
+        for ch in 0..3 {
+            // `as u8` saturates to 0..=255 (and takes NaN to 0).
+            out[ch] = (color[ch] * texel[ch] * inten * 255.0 + 0.5) as u8;
+        }
+        out
     }
 }
