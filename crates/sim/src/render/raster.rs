@@ -638,6 +638,21 @@ fn shade_row<const HW: bool>(
         ids[col..end].fill(st.id);
         let constant = tex.size() == 1;
         let grey = tex.is_grey();
+        // The texture coordinates' derivatives: with `A = a0 x + ar` (`ar = a1 y + a2`)
+        // for `A` in `S, T, W`, `d(S/W)/dx = (s0 W - S w0) / W^2 = (s0 wr - sr w0) / W^2`
+        // (constant numerator along the row) and `d(S/W)/dy = (s1 W - S w1) / W^2`, whose
+        // numerator is affine in `x`: `(s1 w0 - w1 s0) x + (s1 wr - w1 sr)`.
+        let (wr, sr, tr) = (wy + st.w[2], sy + st.s[2], ty + st.t[2]);
+        let (nsx, ntx) = (st.s[0] * wr - sr * st.w[0], st.t[0] * wr - tr * st.w[0]);
+        let nx2 = nsx * nsx + ntx * ntx;
+        let (nsy0, nsy1) = (
+            st.s[1] * st.w[0] - st.w[1] * st.s[0],
+            st.s[1] * wr - st.w[1] * sr,
+        );
+        let (nty0, nty1) = (
+            st.t[1] * st.w[0] - st.w[1] * st.t[0],
+            st.t[1] * wr - st.w[1] * tr,
+        );
         for k in col..end {
             let x = k as f64;
             let w = st.w[0] * x + wy + st.w[2];
@@ -648,12 +663,9 @@ fn shade_row<const HW: bool>(
             } else {
                 let ss = (st.s[0] * x + sy + st.s[2]) * inv;
                 let tt = (st.t[0] * x + ty + st.t[2]) * inv;
-                // d(S/W)/du = (S_u - s W_u) / W.
-                let dsu = (st.s[0] - ss * st.w[0]) * inv;
-                let dsv = (st.s[1] - ss * st.w[1]) * inv;
-                let dtu = (st.t[0] - tt * st.w[0]) * inv;
-                let dtv = (st.t[1] - tt * st.w[1]) * inv;
-                let fp2 = (dsu * dsu + dtu * dtu).max(dsv * dsv + dtv * dtv);
+                let (nsy, nty) = (nsy0 * x + nsy1, nty0 * x + nty1);
+                let inv2 = inv * inv;
+                let fp2 = nx2.max(nsy * nsy + nty * nty) * (inv2 * inv2);
                 if grey {
                     [tex.sample_grey::<HW>(ss, tt, fp2); 3]
                 } else {
