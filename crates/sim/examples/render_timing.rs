@@ -1,7 +1,8 @@
 //! Wall-clock and CPU time of rendering the furnished room (for a loaded machine, where
 //! criterion's wall-clock figures include the time other processes hold the cores).
 //!
-//! `cargo run --release -p walkvision-sim --example render_timing [N]`
+//! `cargo run --release -p walkvision-sim --example render_timing [N] [portable]`
+//! (`portable`: the baseline instruction set only, see `Renderer::set_portable`)
 //!
 //! It also prints a checksum (FNV-1a) of the last frames' RGB, depth and id images, so a
 //! change to the rasteriser can be checked to leave the images bit-for-bit unchanged.
@@ -56,6 +57,7 @@ fn main() {
         std::fs::read(p).map_err(|e| e.to_string())
     })
     .expect("renderer");
+    r.set_portable(std::env::args().nth(2).as_deref() == Some("portable"));
     let (l, rr, w) = (
         r.camera_index("left").expect("left"),
         r.camera_index("right").expect("right"),

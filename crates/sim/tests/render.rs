@@ -503,31 +503,34 @@ fn the_robot_sees_its_own_body_and_ids_name_robot_links() {
 }
 
 #[test]
-fn rendering_is_bit_identical_across_runs_and_thread_counts() {
+fn rendering_is_bit_identical_across_runs_thread_counts_and_instruction_sets() {
     let mut scene = robot_scene();
     for c in &mut scene.cameras {
         c.noise_std = 3.0;
     }
     scene.cameras[2].distortion = Some([-0.25, 0.07, 0.001, -0.0005, 0.0]);
     let sim = Simulator::new(&scene, 0).unwrap();
-    let run = |threads: usize| {
+    let run = |threads: usize, portable: bool| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
         pool.install(|| {
             let mut r = Renderer::new(&scene, &sim, &mut no_files).unwrap();
+            r.set_portable(portable);
             let mut frames = Vec::new();
             r.render(&sim, &mut frames);
             frames
         })
     };
-    let a = run(1);
-    let b = run(2);
-    let c = run(3);
+    let a = run(1, false);
+    let b = run(2, false);
+    let c = run(3, false);
     assert_eq!(a, b);
     assert_eq!(a, c);
-    assert_eq!(a, run(2));
+    assert_eq!(a, run(2, false));
+    // The baseline instruction set gives the same images as AVX2 (where the CPU has it).
+    assert_eq!(a, run(2, true));
 }
 
 #[test]

@@ -838,6 +838,13 @@ impl Renderer {
         }
     }
 
+    /// Rasterise with the baseline x86-64 instruction set only (`true`) or with AVX2 where
+    /// the CPU has it (`false`, the default). The images are bit-identical either way (the
+    /// same floating-point operations); this exists so that tests can check that.
+    pub fn set_portable(&mut self, portable: bool) {
+        self.ws.portable = portable;
+    }
+
     /// Number of triangles drawn in the last view (after culling and clipping).
     pub fn last_triangle_count(&self) -> usize {
         self.ws.triangles()

@@ -134,6 +134,9 @@ pub struct Workspace {
     rows: Vec<[i32; 2]>,
     wbuf: Vec<f64>,
     sid: Vec<u32>,
+    /// Rasterise with the baseline instruction set even where the CPU has AVX2 (the
+    /// images are the same; for tests comparing the two).
+    pub(crate) portable: bool,
 }
 
 impl Workspace {
@@ -431,7 +434,7 @@ pub(crate) fn rasterise(
         width,
         w_far: 1.0 / c.far,
         #[cfg(target_arch = "x86_64")]
-        avx2: std::arch::is_x86_feature_detected!("avx2"),
+        avx2: !ws.portable && std::arch::is_x86_feature_detected!("avx2"),
         #[cfg(not(target_arch = "x86_64"))]
         avx2: false,
     };
