@@ -24,9 +24,11 @@
 //!    triangle for which that edge is a top or a left edge, so a shared edge draws every
 //!    pixel once); the depth test keeps the larger `1/z` (strictly: the first triangle in
 //!    scene order wins a tie), and only the triangle index is stored.
-//! 3. **Shading** (deferred, same band, row by row): per pixel of the surviving triangle: depth `z`,
-//!    texture coordinates, mip level from their analytic derivatives, texture colour,
-//!    Lambert intensity (interpolated from the vertices), id.
+//! 3. **Shading** (deferred, same band, row by row, run by run of pixels of one triangle, so
+//!    the triangle's constants and the row's terms are loaded once per run): per pixel of
+//!    the surviving triangle: depth `z`, texture coordinates, mip level from their analytic
+//!    derivatives (from the squared footprint's binary exponent, no square root), texture
+//!    colour, Lambert intensity (interpolated from the vertices), id.
 //!
 //! The output is bit-identical for any number of threads: every pixel is computed by the
 //! same operations in the same order whatever band carries it.
@@ -132,6 +134,9 @@ pub struct Workspace {
     rows: Vec<[i32; 2]>,
     wbuf: Vec<f64>,
     sid: Vec<u32>,
+    /// Rasterise with the baseline instruction set even where the CPU has AVX2 (the
+    /// images are the same; for tests comparing the two).
+    pub(crate) portable: bool,
 }
 
 impl Workspace {
@@ -418,12 +423,21 @@ pub(crate) fn rasterise(
     let n = c.width * c.height;
     ws.wbuf.resize(n, 0.0);
     ws.sid.resize(n, NONE);
-    let tris = &ws.tris;
-    let rows = &ws.rows;
-    let setups = &ws.setups;
     let width = c.width;
     let chunk = BAND_ROWS * width;
-    let w_far = 1.0 / c.far;
+    let ctx = BandCtx {
+        tris: &ws.tris,
+        rows: &ws.rows,
+        setups: &ws.setups,
+        textures,
+        background,
+        width,
+        w_far: 1.0 / c.far,
+        #[cfg(target_arch = "x86_64")]
+        avx2: !ws.portable && std::arch::is_x86_feature_detected!("avx2"),
+        #[cfg(not(target_arch = "x86_64"))]
+        avx2: false,
+    };
     rgb.par_chunks_mut(chunk)
         .zip(depth.par_chunks_mut(chunk))
         .zip(ids.par_chunks_mut(chunk))
@@ -431,112 +445,277 @@ pub(crate) fn rasterise(
         .zip(ws.sid.par_chunks_mut(chunk))
         .enumerate()
         .for_each(|(band, ((((rgb, depth), ids), wb), sb))| {
-            let ys = (band * BAND_ROWS) as i64;
-            let ye = ys + (sb.len() / width) as i64 - 1;
-            wb.fill(0.0);
-            sb.fill(NONE);
-            let (ys32, ye32) = (ys as i32, ye as i32);
-            for (tri, r) in tris.iter().zip(rows) {
-                if r[1] < ys32 || r[0] > ye32 {
-                    continue;
-                }
-                let [e0, e1, e2] = tri.edge;
-                let px0 = tri.x0 * SUB;
-                let wide = tri.x1 - tri.x0 >= SPAN_MIN;
-                for y in tri.y0.max(ys)..=tri.y1.min(ye) {
-                    let py = y * SUB;
-                    if wide {
-                        // The covered run: E(x) = A SUB x + (B py + C) >= 0 for each edge.
-                        let (mut xs, mut xe) = (tri.x0, tri.x1);
-                        for e in [e0, e1, e2] {
-                            let ax = e[0] * SUB;
-                            let rest = e[1] * py + e[2];
-                            if ax > 0 {
-                                // x >= ceil(-rest / ax)
-                                xs = xs.max(-(rest.div_euclid(ax)));
-                            } else if ax < 0 {
-                                // x <= floor(rest / -ax)
-                                xe = xe.min(rest.div_euclid(-ax));
-                            } else if rest < 0 {
-                                xe = xs - 1;
-                            }
+            ctx.band(band, rgb, depth, ids, wb, sb);
+        });
+}
+
+/// What every band of [`rasterise`] reads.
+struct BandCtx<'a> {
+    tris: &'a [RasterTri],
+    rows: &'a [[i32; 2]],
+    setups: &'a [Setup],
+    textures: &'a [Texture],
+    background: [u8; 3],
+    width: usize,
+    w_far: f64,
+    /// Whether the CPU has AVX2 (and so SSE4.1's rounding instructions).
+    avx2: bool,
+}
+
+impl BandCtx<'_> {
+    /// Rasterise and shade band `band` with the widest instruction set the CPU has (the
+    /// same floating-point operations on every path: no fused multiply-adds, and the
+    /// hardware `floor` equals [`super::texture::floor`]; so the images do not depend on
+    /// it).
+    #[allow(clippy::too_many_arguments)]
+    fn band(
+        &self,
+        band: usize,
+        rgb: &mut [[u8; 3]],
+        depth: &mut [f32],
+        ids: &mut [u32],
+        wb: &mut [f64],
+        sb: &mut [u32],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: the CPU supports AVX2 (`is_x86_feature_detected!` in `rasterise`).
+            #[allow(unsafe_code)]
+            unsafe {
+                self.band_avx2(band, rgb, depth, ids, wb, sb)
+            };
+            return;
+        }
+        self.band_body::<false>(band, rgb, depth, ids, wb, sb);
+    }
+
+    /// [`Self::band_body`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn band_avx2(
+        &self,
+        band: usize,
+        rgb: &mut [[u8; 3]],
+        depth: &mut [f32],
+        ids: &mut [u32],
+        wb: &mut [f64],
+        sb: &mut [u32],
+    ) {
+        self.band_body::<true>(band, rgb, depth, ids, wb, sb);
+    }
+
+    /// One band; `HW`: the hardware `floor` may be used (SSE4.1).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn band_body<const HW: bool>(
+        &self,
+        band: usize,
+        rgb: &mut [[u8; 3]],
+        depth: &mut [f32],
+        ids: &mut [u32],
+        wb: &mut [f64],
+        sb: &mut [u32],
+    ) {
+        let (tris, rows, setups, textures) = (self.tris, self.rows, self.setups, self.textures);
+        let (width, w_far, background) = (self.width, self.w_far, self.background);
+        let ys = (band * BAND_ROWS) as i64;
+        let ye = ys + (sb.len() / width) as i64 - 1;
+        wb.fill(0.0);
+        sb.fill(NONE);
+        let (ys32, ye32) = (ys as i32, ye as i32);
+        for (tri, r) in tris.iter().zip(rows) {
+            if r[1] < ys32 || r[0] > ye32 {
+                continue;
+            }
+            let [e0, e1, e2] = tri.edge;
+            let px0 = tri.x0 * SUB;
+            let wide = tri.x1 - tri.x0 >= SPAN_MIN;
+            for y in tri.y0.max(ys)..=tri.y1.min(ye) {
+                let py = y * SUB;
+                if wide {
+                    // The covered run: E(x) = A SUB x + (B py + C) >= 0 for each edge.
+                    let (mut xs, mut xe) = (tri.x0, tri.x1);
+                    for e in [e0, e1, e2] {
+                        let ax = e[0] * SUB;
+                        let rest = e[1] * py + e[2];
+                        if ax > 0 {
+                            // x >= ceil(-rest / ax)
+                            xs = xs.max(-(rest.div_euclid(ax)));
+                        } else if ax < 0 {
+                            // x <= floor(rest / -ax)
+                            xe = xe.min(rest.div_euclid(-ax));
+                        } else if rest < 0 {
+                            xe = xs - 1;
                         }
-                        let row = (y - ys) as usize * width;
-                        let wy = tri.w[1] * y as f64 + tri.w[2];
-                        for x in xs..=xe {
-                            let wv = tri.w[0] * x as f64 + wy;
-                            let k = row + x as usize;
-                            if wv > wb[k] && wv >= w_far {
-                                wb[k] = wv;
-                                sb[k] = tri.setup;
-                            }
-                        }
-                        continue;
                     }
-                    let mut a = e0[0] * px0 + e0[1] * py + e0[2];
-                    let mut b = e1[0] * px0 + e1[1] * py + e1[2];
-                    let mut d = e2[0] * px0 + e2[1] * py + e2[2];
-                    let (sa, sb_, sd) = (e0[0] * SUB, e1[0] * SUB, e2[0] * SUB);
                     let row = (y - ys) as usize * width;
                     let wy = tri.w[1] * y as f64 + tri.w[2];
-                    for x in tri.x0..=tri.x1 {
-                        if (a | b | d) >= 0 {
-                            let wv = tri.w[0] * x as f64 + wy;
-                            let k = row + x as usize;
-                            if wv > wb[k] && wv >= w_far {
-                                wb[k] = wv;
-                                sb[k] = tri.setup;
-                            }
+                    for x in xs..=xe {
+                        let wv = tri.w[0] * x as f64 + wy;
+                        let k = row + x as usize;
+                        if wv > wb[k] && wv >= w_far {
+                            wb[k] = wv;
+                            sb[k] = tri.setup;
                         }
-                        a += sa;
-                        b += sb_;
-                        d += sd;
                     }
+                    continue;
+                }
+                let mut a = e0[0] * px0 + e0[1] * py + e0[2];
+                let mut b = e1[0] * px0 + e1[1] * py + e1[2];
+                let mut d = e2[0] * px0 + e2[1] * py + e2[2];
+                let (sa, sb_, sd) = (e0[0] * SUB, e1[0] * SUB, e2[0] * SUB);
+                let row = (y - ys) as usize * width;
+                let wy = tri.w[1] * y as f64 + tri.w[2];
+                for x in tri.x0..=tri.x1 {
+                    if (a | b | d) >= 0 {
+                        let wv = tri.w[0] * x as f64 + wy;
+                        let k = row + x as usize;
+                        if wv > wb[k] && wv >= w_far {
+                            wb[k] = wv;
+                            sb[k] = tri.setup;
+                        }
+                    }
+                    a += sa;
+                    b += sb_;
+                    d += sd;
                 }
             }
-            // Deferred shading, row by row.
-            let rows_out = sb
-                .chunks(width)
-                .zip(rgb.chunks_mut(width))
-                .zip(depth.chunks_mut(width))
-                .zip(ids.chunks_mut(width));
-            for (row, (((srow, rgb), depth), ids)) in rows_out.enumerate() {
-                let y = (ys as usize + row) as f64;
-                for (col, &s) in srow.iter().enumerate() {
-                    if s == NONE {
-                        rgb[col] = background;
-                        depth[col] = f32::INFINITY;
-                        ids[col] = 0;
-                        continue;
-                    }
-                    let st = &setups[s as usize];
-                    let x = col as f64;
-                    let w = st.w[0] * x + st.w[1] * y + st.w[2];
-                    let inv = 1.0 / w;
-                    let ss = (st.s[0] * x + st.s[1] * y + st.s[2]) * inv;
-                    let tt = (st.t[0] * x + st.t[1] * y + st.t[2]) * inv;
-                    let tex = &textures[st.texture as usize];
-                    let texel = if tex.size() == 1 {
-                        tex.sample(0.0, 0.0, 0.0)
-                    } else {
-                        // d(S/W)/du = (S_u - s W_u) / W.
-                        let dsu = (st.s[0] - ss * st.w[0]) * inv;
-                        let dsv = (st.s[1] - ss * st.w[1]) * inv;
-                        let dtu = (st.t[0] - tt * st.w[0]) * inv;
-                        let dtv = (st.t[1] - tt * st.w[1]) * inv;
-                        let fp = (dsu * dsu + dtu * dtu).max(dsv * dsv + dtv * dtv).sqrt();
-                        tex.sample(ss, tt, fp)
-                    };
-                    let inten = ((st.i[0] * x + st.i[1] * y + st.i[2]) * inv) as f32;
-                    let mut out = [0u8; 3];
-                    for ch in 0..3 {
-                        let v = st.color[ch] * texel[ch] * inten * 255.0;
-                        out[ch] = (v + 0.5).clamp(0.0, 255.0) as u8;
-                    }
-                    rgb[col] = out;
-                    depth[col] = inv as f32;
-                    ids[col] = st.id;
+        }
+        // Deferred shading, row by row.
+        let rows_out = sb
+            .chunks(width)
+            .zip(rgb.chunks_mut(width))
+            .zip(depth.chunks_mut(width))
+            .zip(ids.chunks_mut(width));
+        for (row, (((srow, rgb), depth), ids)) in rows_out.enumerate() {
+            shade_row::<HW>(
+                (ys as usize + row) as f64,
+                srow,
+                setups,
+                textures,
+                background,
+                rgb,
+                depth,
+                ids,
+            );
+        }
+    }
+}
+
+/// Shade one row `y` from its triangle indices `srow`, run by run of pixels of one
+/// triangle (the triangle's constants and the row's terms of its affine functions are
+/// loaded once per run; every value is the same as evaluating the affine functions in
+/// full at the pixel).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn shade_row<const HW: bool>(
+    y: f64,
+    srow: &[u32],
+    setups: &[Setup],
+    textures: &[Texture],
+    background: [u8; 3],
+    rgb: &mut [[u8; 3]],
+    depth: &mut [f32],
+    ids: &mut [u32],
+) {
+    let width = srow.len();
+    let mut col = 0;
+    while col < width {
+        let s = srow[col];
+        let mut end = col + 1;
+        while end < width && srow[end] == s {
+            end += 1;
+        }
+        if s == NONE {
+            rgb[col..end].fill(background);
+            depth[col..end].fill(f32::INFINITY);
+            ids[col..end].fill(0);
+            col = end;
+            continue;
+        }
+        let st = &setups[s as usize];
+        let tex = &textures[st.texture as usize];
+        // The row's terms: `a0 x + a1 y + a2 = (a0 x + (a1 y)) + a2`.
+        let (wy, sy, ty, iy) = (st.w[1] * y, st.s[1] * y, st.t[1] * y, st.i[1] * y);
+        ids[col..end].fill(st.id);
+        let constant = tex.size() == 1;
+        let grey = tex.is_grey();
+        // The texture coordinates' derivatives: with `A = a0 x + ar` (`ar = a1 y + a2`)
+        // for `A` in `S, T, W`, `d(S/W)/dx = (s0 W - S w0) / W^2 = (s0 wr - sr w0) / W^2`
+        // (constant numerator along the row) and `d(S/W)/dy = (s1 W - S w1) / W^2`, whose
+        // numerator is affine in `x`: `(s1 w0 - w1 s0) x + (s1 wr - w1 sr)`.
+        let (wr, sr, tr) = (wy + st.w[2], sy + st.s[2], ty + st.t[2]);
+        let (nsx, ntx) = (st.s[0] * wr - sr * st.w[0], st.t[0] * wr - tr * st.w[0]);
+        let nx2 = nsx * nsx + ntx * ntx;
+        let (nsy0, nsy1) = (
+            st.s[1] * st.w[0] - st.w[1] * st.s[0],
+            st.s[1] * wr - st.w[1] * sr,
+        );
+        let (nty0, nty1) = (
+            st.t[1] * st.w[0] - st.w[1] * st.t[0],
+            st.t[1] * wr - st.w[1] * tr,
+        );
+        for k in col..end {
+            let x = k as f64;
+            let w = st.w[0] * x + wy + st.w[2];
+            let inv = 1.0 / w;
+            let inten = ((st.i[0] * x + iy + st.i[2]) * inv) as f32;
+            let texel = if constant {
+                tex.sample_sq(0.0, 0.0, 0.0)
+            } else {
+                let ss = (st.s[0] * x + sy + st.s[2]) * inv;
+                let tt = (st.t[0] * x + ty + st.t[2]) * inv;
+                let (nsy, nty) = (nsy0 * x + nsy1, nty0 * x + nty1);
+                let inv2 = inv * inv;
+                let fp2 = nx2.max(nsy * nsy + nty * nty) * (inv2 * inv2);
+                if grey {
+                    [tex.sample_grey::<HW>(ss, tt, fp2); 3]
+                } else {
+                    tex.sample_sq_hw::<HW>(ss, tt, fp2)
                 }
-            }
-        });
+            };
+            rgb[k] = to_rgb8(&st.color, &texel, inten);
+            depth[k] = inv as f32;
+        }
+        col = end;
+    }
+}
+
+/// The 8-bit colour `color * texel * inten * 255 + 0.5` per channel (in that order),
+/// truncated and saturated to `0..=255`, NaN to 0: what `as u8` does, in one SSE2 register
+/// on x86-64.
+#[inline(always)]
+fn to_rgb8(color: &[f32; 3], texel: &[f32; 3], inten: f32) -> [u8; 3] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE2 is part of the x86-64 baseline.
+        #[allow(unsafe_code, unused_unsafe)]
+        unsafe {
+            let c = _mm_setr_ps(color[0], color[1], color[2], 0.0);
+            let t = _mm_setr_ps(texel[0], texel[1], texel[2], 0.0);
+            let v = _mm_mul_ps(
+                _mm_mul_ps(_mm_mul_ps(c, t), _mm_set1_ps(inten)),
+                _mm_set1_ps(255.0),
+            );
+            let v = _mm_add_ps(v, _mm_set1_ps(0.5));
+            // `minps(a, b)` gives `b` when either is NaN: a NaN stays NaN, and the conversion
+            // takes NaN, -inf and other negative values to values that pack to 0.
+            let v = _mm_min_ps(_mm_set1_ps(255.0), v);
+            let i = _mm_cvttps_epi32(v);
+            let p = _mm_packus_epi16(_mm_packs_epi32(i, i), _mm_setzero_si128());
+            let bits = _mm_cvtsi128_si32(p) as u32;
+            [bits as u8, (bits >> 8) as u8, (bits >> 16) as u8]
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let mut out = [0u8; 3];
+        for ch in 0..3 {
+            // `as u8` saturates to 0..=255 (and takes NaN to 0).
+            out[ch] = (color[ch] * texel[ch] * inten * 255.0 + 0.5) as u8;
+        }
+        out
+    }
 }
