@@ -41,11 +41,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .unwrap_or(1)
         .max(1);
     let out = std::path::PathBuf::from(opt("--out").ok_or("--out DIR")?);
-    let params = SgmParams {
+    let mut params = SgmParams {
         num_disparities: nd,
         bands,
         ..SgmParams::default()
     };
+    if let Some(t) = opt("--texture") {
+        params.texture = vision::sgm::Texture::Fixed(t.parse()?);
+    }
     let mut sgm = Sgm::new(params, l.width(), l.height())?;
     let mut disp = Image::new(l.width(), l.height(), 0.0f32);
     let mut times = Vec::with_capacity(repeat);
@@ -62,8 +65,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::write(
         out.join("disparity.json"),
         format!(
-            "{{\"sgm_ms\": {ms}, \"min_ms\": {}, \"first_ms\": {first}, \"calls\": {repeat}}}\n",
-            times[0]
+            "{{\"sgm_ms\": {ms}, \"min_ms\": {}, \"first_ms\": {first}, \"calls\": {repeat}, \"texture_threshold\": {}}}\n",
+            times[0],
+            sgm.texture_threshold()
         ),
     )?;
     Ok(())

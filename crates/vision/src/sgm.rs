@@ -19,7 +19,8 @@
 //!
 //! - **Penalties**: `P2` is intensity-adaptive ([`SgmParams::p2_edge_scale`]): cheaper
 //!   jumps across grey-level edges. **Texture**: windows without horizontal texture are
-//!   invalid ([`SgmParams::texture_threshold`]).
+//!   invalid ([`SgmParams::texture`]); by default the threshold scales with the left
+//!   image's own noise level, estimated from its flattest blocks.
 //!
 //! ## Layout and speed
 //! Costs and path values are `u8` with the disparity innermost (`L <= C + P2 <= 255`,
@@ -103,12 +104,29 @@ pub struct SgmParams {
     /// cheaper across intensity edges, where depth edges usually are (Hirschmüller 2008,
     /// sec. 3.3).
     pub p2_edge_scale: u16,
-    /// Texture threshold (0 disables): a pixel whose census window (9x7) sums less than
-    /// this of horizontal grey-level differences `|I(x+1, y) - I(x-1, y)|` is invalid.
+    /// The texture test: a pixel whose census window (9x7) sums less than a threshold of
+    /// horizontal grey-level differences `|I(x+1, y) - I(x-1, y)|` is invalid.
     /// Untextured regions (a plain wall's top band) have no information to match, and SGM
-    /// fills them from their neighbours, right or wrong; with sensor noise of about one
-    /// grey level such a window sums to about 70.
-    pub texture_threshold: u16,
+    /// fills them from their neighbours, right or wrong.
+    pub texture: Texture,
+}
+
+/// How [`SgmParams::texture`] sets the texture threshold.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Texture {
+    /// No texture test.
+    Off,
+    /// A fixed threshold (window sum of grey-level differences; 0 disables).
+    Fixed(u16),
+    /// This many window-sum units per grey level of the left image's noise standard
+    /// deviation `sigma`, at least the quantisation noise of 8-bit grey levels
+    /// (`1 / sqrt(12)`: 23 for the default 80, so that the threshold of a noise-free
+    /// render is not 0). A window
+    /// of pure Gaussian noise sums to about `63 x 2 sigma / sqrt(pi) = 71 sigma`, so 80
+    /// invalidates windows with no more texture than the sensor noise makes. `sigma` is
+    /// estimated from the image (see [`noise_sigma`]): a fixed threshold set for one
+    /// camera's noise invalidates a cleaner camera's smooth but matchable surfaces.
+    PerNoiseSigma(u16),
 }
 
 impl Default for SgmParams {
@@ -125,7 +143,7 @@ impl Default for SgmParams {
             bands: 1,
             band_overlap: 32,
             p2_edge_scale: 8,
-            texture_threshold: 80,
+            texture: Texture::PerNoiseSigma(80),
         }
     }
 }
@@ -261,10 +279,14 @@ pub struct Sgm {
     /// disparities of one nibble at a time).
     census_r_bytes: Vec<u8>,
     census_scratch: Vec<u8>,
-    /// Per pixel: the texture sum of [`SgmParams::texture_threshold`].
+    /// Per pixel: the texture sum of [`SgmParams::texture`].
     texture: Vec<u16>,
     /// The horizontal 9-sums of the texture (`W H`).
     texture_rows: Vec<u16>,
+    /// Scratch of [`noise_sigma`]: one entry per sampled block.
+    noise_blocks: Vec<u32>,
+    /// The texture threshold of the last call (0: no test).
+    texture_threshold: u16,
     /// [`Ctx::unique_t`] for every possible sum (`0..=8 x 255`).
     unique_t: Vec<i16>,
     bands: Vec<BandWork>,
@@ -306,6 +328,8 @@ impl Sgm {
             census_scratch: vec![0; census_scratch_len(width)],
             texture: vec![0; width * height],
             texture_rows: vec![0; width * height],
+            noise_blocks: Vec::with_capacity(noise_block_count(width, height)),
+            texture_threshold: 0,
             unique_t: (0..=8 * i32::from(u8::MAX))
                 .map(|b| {
                     let ratio = 100 - params.uniqueness_percent as i32;
@@ -322,6 +346,12 @@ impl Sgm {
     /// The parameters.
     pub fn params(&self) -> &SgmParams {
         &self.params
+    }
+
+    /// The texture threshold the last [`Sgm::compute`] applied (0: none; see
+    /// [`SgmParams::texture`]).
+    pub fn texture_threshold(&self) -> u16 {
+        self.texture_threshold
     }
 
     /// Whether the AVX2 sweep runs (it reads the right census as byte planes, the
@@ -363,9 +393,19 @@ impl Sgm {
             reverse_rows(&self.census_l, w, h, dp, &mut self.census_r_rev);
         }
         census_transform(left, &mut self.census_l, &mut self.census_scratch);
-        if self.params.texture_threshold > 0 {
+        self.texture_threshold = match self.params.texture {
+            Texture::Off => 0,
+            Texture::Fixed(t) => t,
+            Texture::PerNoiseSigma(k) => {
+                // At least the quantisation noise of 8-bit grey levels, 1 / sqrt(12).
+                let sigma = noise_sigma(left, &mut self.noise_blocks).max(12f64.sqrt().recip());
+                (f64::from(k) * sigma).round().min(f64::from(u16::MAX)) as u16
+            }
+        };
+        if self.texture_threshold > 0 {
             texture_sums(left, &mut self.texture, &mut self.texture_rows);
         }
+        let tex_min = self.texture_threshold;
         let texture = &self.texture;
         let unique_t = &self.unique_t;
         let nb = self.bands.len();
@@ -393,6 +433,7 @@ impl Sgm {
                 grey,
                 p2_table: &p2_table,
                 texture,
+                tex_min,
                 unique_t,
             };
             ctx.band(work, y0, y1, out_band);
@@ -430,6 +471,8 @@ struct Ctx<'a> {
     grey: &'a [u8],
     p2_table: &'a [u8; 256],
     texture: &'a [u16],
+    /// The texture threshold (0: no test).
+    tex_min: u16,
     /// By best cost `b`: the smallest cost `t` with `(100 - u) t >= 100 b` (a pixel is
     /// ambiguous if a cost outside `best ± 1` is below it).
     unique_t: &'a [i16],
@@ -673,7 +716,7 @@ impl Ctx<'_> {
         // The left-right check then asks whether that minimum is attained within
         // `lr_max_diff` of the left winner (the argmin test without storing argmins).
         k_diagonal_minima::<AVX>(sum, w, dp, &mut work.right_best);
-        let tex_min = self.params.texture_threshold;
+        let tex_min = self.tex_min;
         let tex = &self.texture[y * w..(y + 1) * w];
         #[cfg(target_arch = "x86_64")]
         if AVX && dp <= 8 * CH {
@@ -986,6 +1029,72 @@ fn any_below_outside(s: &[i16], best: usize, t: i16) -> bool {
     all > count_near(s, best, t)
 }
 
+/// Side of the blocks of [`noise_sigma`].
+const NOISE_BLOCK: usize = 8;
+/// Step between the blocks of [`noise_sigma`] (a quarter of the image is sampled).
+const NOISE_STEP: usize = 16;
+/// The percentile of the blocks' estimates taken as the image's noise.
+const NOISE_PERCENTILE: usize = 5;
+
+/// Number of blocks [`noise_sigma`] samples in a `w x h` image.
+pub fn noise_block_count(w: usize, h: usize) -> usize {
+    let n = |len: usize| {
+        if len >= NOISE_BLOCK + 2 {
+            (len - NOISE_BLOCK - 2) / NOISE_STEP + 1
+        } else {
+            0
+        }
+    };
+    n(w) * n(h)
+}
+
+/// The noise standard deviation of `img` in grey levels: Immerkær's estimator ("Fast
+/// noise variance estimation", CVIU 1996), `sigma = sqrt(pi / 2) / 6 mean |I * N|` with
+/// `N = [1 -2 1; -2 4 -2; 1 -2 1]` (blind to planes and ramps; on white noise its
+/// response has standard deviation `6 sigma`), computed on 8x8 blocks every 16 pixels.
+/// Texture only adds to a block's value, so the image's noise is taken from its flattest
+/// blocks: the 5th percentile of the blocks' values. Blocks without any variation
+/// (saturated or synthetic flat areas) carry no information on the noise and are left
+/// out; 0 if every block is flat. On pure noise the 5th percentile lies about 15 %
+/// below `sigma` (the spread of a 64-pixel mean); [`Texture::PerNoiseSigma`] is set
+/// with that estimate. `scratch` holds one entry per block
+/// ([`noise_block_count`]; no allocation once it has that capacity).
+pub fn noise_sigma(img: &GrayImage, scratch: &mut Vec<u32>) -> f64 {
+    let (w, h) = img.dims();
+    let d = img.data();
+    scratch.clear();
+    let mut y0 = 1;
+    while y0 + NOISE_BLOCK < h {
+        let mut x0 = 1;
+        while x0 + NOISE_BLOCK < w {
+            let mut sum = 0u32;
+            for y in y0..y0 + NOISE_BLOCK {
+                let a = &d[(y - 1) * w..y * w];
+                let b = &d[y * w..(y + 1) * w];
+                let c = &d[(y + 1) * w..(y + 2) * w];
+                for x in x0..x0 + NOISE_BLOCK {
+                    let px = |r: &[u8], i: usize| i32::from(r[i]);
+                    let corners = px(a, x - 1) + px(a, x + 1) + px(c, x - 1) + px(c, x + 1);
+                    let edges = px(a, x) + px(c, x) + px(b, x - 1) + px(b, x + 1);
+                    sum += (4 * px(b, x) - 2 * edges + corners).unsigned_abs();
+                }
+            }
+            if sum > 0 {
+                scratch.push(sum);
+            }
+            x0 += NOISE_STEP;
+        }
+        y0 += NOISE_STEP;
+    }
+    if scratch.is_empty() {
+        return 0.0;
+    }
+    let k = scratch.len() * NOISE_PERCENTILE / 100;
+    let (_, &mut v, _) = scratch.select_nth_unstable(k);
+    let mean = f64::from(v) / (NOISE_BLOCK * NOISE_BLOCK) as f64;
+    mean * (std::f64::consts::PI / 2.0).sqrt() / 6.0
+}
+
 /// Per pixel, the sum over the 9x7 census window (borders clamped) of the horizontal
 /// grey-level differences `|I(x+1, y) - I(x-1, y)|` (at most 255 x 63, fits a `u16`).
 /// `rows` holds `W H` values of scratch (the horizontal sums).
@@ -1195,21 +1304,29 @@ fn filter_speckles(disp: &mut Image<f32>, max_size: usize, range: f32, work: &mu
     let parent = &mut work.parent[..w * h];
     let close = |a: f32, b: f32| b.is_finite() && (a - b).abs() <= range;
     for y in 0..h {
-        // The root of the pixel to the left (no union since it was found).
+        // The root of the pixel to the left (no union since it was found), and whether
+        // that pixel was joined to the one above it.
         let mut left_root = 0u32;
+        let mut left_up = false;
         for x in 0..w {
             let p = y * w + x;
             parent[p] = p as u32;
             let dv = d[p];
             if !dv.is_finite() {
+                left_up = false;
                 continue;
             }
             let mut root = p as u32;
-            if x > 0 && close(dv, d[p - 1]) {
+            let joined_left = x > 0 && close(dv, d[p - 1]);
+            if joined_left {
                 root = left_root;
                 parent[p] = root;
             }
-            if y > 0 && close(dv, d[p - w]) {
+            let up_close = y > 0 && close(dv, d[p - w]);
+            // Joined to the left pixel, which was joined to the one above it, which is
+            // joined to the pixel above this one: that pixel is in this tree already
+            // (the usual case inside a region; no root search).
+            if up_close && !(joined_left && left_up && close(d[p - w], d[p - w - 1])) {
                 let up = find_root(parent, (p - w) as u32);
                 if up != root {
                     // Link the larger root under the smaller one: every parent index is
@@ -1220,6 +1337,7 @@ fn filter_speckles(disp: &mut Image<f32>, max_size: usize, range: f32, work: &mu
                 }
             }
             left_root = root;
+            left_up = up_close;
         }
     }
     // Flatten in raster order: a parent precedes its child, so it already points to
@@ -1319,10 +1437,10 @@ mod tests {
                 *v = 140;
             }
         }
-        let run = |texture_threshold| {
+        let run = |texture| {
             let params = SgmParams {
                 num_disparities: 48,
-                texture_threshold,
+                texture,
                 ..SgmParams::default()
             };
             let mut sgm = Sgm::new(params, rig.width, rig.height).unwrap();
@@ -1337,12 +1455,55 @@ mod tests {
                 .filter(|d| d.is_finite())
                 .count()
         };
-        let (with, without) = (run(80), run(0));
+        let (with, without) = (run(Texture::Fixed(80)), run(Texture::Off));
         // Rows 14..26: the band minus the window's reach into textured rows.
         assert_eq!(valid(&with, 14..26), 0);
         assert!(valid(&without, 14..26) > 0);
         let (a, b) = (valid(&with, 50..90), valid(&without, 50..90));
         assert!(a <= b && (b - a) * 50 < b, "{a} vs {b}");
+        // The default threshold, from the image's noise, does the same.
+        let auto = run(SgmParams::default().texture);
+        assert_eq!(valid(&auto, 14..26), 0);
+        let a = valid(&auto, 50..90);
+        assert!(a <= b && (b - a) * 50 < b, "{a} vs {b}");
+    }
+
+    /// The noise estimate: within 25 % (below) of the standard deviation of seeded noise
+    /// on a shaded ramp, unmoved by strong texture on half the image, 0 on a flat image.
+    #[test]
+    fn noise_sigma_follows_the_noise() {
+        let (w, h) = (320, 240);
+        let mut scratch = Vec::with_capacity(noise_block_count(w, h));
+        for sigma in [0.7, 1.5, 3.0] {
+            let mut s = 0x9e37_79b9_7f4a_7c15u64 ^ (sigma * 10.0) as u64;
+            let mut gauss = || {
+                // Sum of 12 uniforms minus 6: approximately standard normal.
+                let mut t = -6.0;
+                for _ in 0..12 {
+                    s = s
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    t += (s >> 11) as f64 / (1u64 << 53) as f64;
+                }
+                t
+            };
+            let mut img = GrayImage::new(w, h, 0);
+            for (i, v) in img.data_mut().iter_mut().enumerate() {
+                let (x, y) = (i % w, i / w);
+                // A ramp, and on the right half a checkerboard texture of 4-pixel cells.
+                let mut g = 60.0 + 0.3 * x as f64 + 0.1 * y as f64;
+                if x >= w / 2 && ((x / 4) + (y / 4)) % 2 == 0 {
+                    g += 40.0;
+                }
+                *v = (g + sigma * gauss()).round().clamp(0.0, 255.0) as u8;
+            }
+            let est = noise_sigma(&img, &mut scratch);
+            assert!(
+                est > 0.75 * sigma && est < 1.02 * sigma,
+                "sigma {sigma}: estimate {est}"
+            );
+        }
+        assert_eq!(noise_sigma(&GrayImage::new(w, h, 90), &mut scratch), 0.0);
     }
 
     proptest::proptest! {
