@@ -1295,13 +1295,15 @@ fn find_root(parent: &mut [u32], mut p: u32) -> u32 {
 /// Invalidate (set to infinity) 4-connected regions of finite disparities, neighbours
 /// within `range` of each other, of fewer than `max_size` pixels. One raster pass joins
 /// each pixel to its left and upper neighbours in a union-find forest (the smaller root
-/// index wins, path halving), a second flattens it and counts the region sizes at the
-/// roots, a third clears the small regions: the same regions as a flood fill (tested),
-/// with sequential memory access.
+/// index wins, path halving) and keeps the region sizes at the roots; a second pass
+/// flattens the forest and clears the small regions: the same regions as a flood fill
+/// (tested), with sequential memory access.
 fn filter_speckles(disp: &mut Image<f32>, max_size: usize, range: f32, work: &mut SpeckleWork) {
     let (w, h) = disp.dims();
     let d = disp.data_mut();
     let parent = &mut work.parent[..w * h];
+    // Only roots' entries are read; every root sets its own when it is created.
+    let size = &mut work.size[..w * h];
     let close = |a: f32, b: f32| b.is_finite() && (a - b).abs() <= range;
     for y in 0..h {
         // The root of the pixel to the left (no union since it was found), and whether
@@ -1321,6 +1323,9 @@ fn filter_speckles(disp: &mut Image<f32>, max_size: usize, range: f32, work: &mu
             if joined_left {
                 root = left_root;
                 parent[p] = root;
+                size[root as usize] += 1;
+            } else {
+                size[p] = 1;
             }
             let up_close = y > 0 && close(dv, d[p - w]);
             // Joined to the left pixel, which was joined to the one above it, which is
@@ -1333,6 +1338,7 @@ fn filter_speckles(disp: &mut Image<f32>, max_size: usize, range: f32, work: &mu
                     // at most its child's.
                     let (lo, hi) = if up < root { (up, root) } else { (root, up) };
                     parent[hi as usize] = lo;
+                    size[lo as usize] += size[hi as usize];
                     root = lo;
                 }
             }
@@ -1340,20 +1346,15 @@ fn filter_speckles(disp: &mut Image<f32>, max_size: usize, range: f32, work: &mu
             left_up = up_close;
         }
     }
-    // Flatten in raster order: a parent precedes its child, so it already points to
-    // its root.
-    let size = &mut work.size[..w * h];
-    size.fill(0);
+    // Flatten in raster order: a parent precedes its child, so it already points to its
+    // root (a pixel's entry is flattened before it may be cleared).
     for p in 0..w * h {
         if d[p].is_finite() {
             let r = parent[parent[p] as usize];
             parent[p] = r;
-            size[r as usize] += 1;
-        }
-    }
-    for (v, &r) in d.iter_mut().zip(parent.iter()) {
-        if v.is_finite() && (size[r as usize] as usize) < max_size {
-            *v = f32::INFINITY;
+            if (size[r as usize] as usize) < max_size {
+                d[p] = f32::INFINITY;
+            }
         }
     }
 }

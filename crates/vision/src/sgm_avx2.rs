@@ -495,21 +495,27 @@ pub(crate) struct Select<'a> {
     pub out: &'a mut [f32],
 }
 
-/// 32 disparities' `i16` comparison results (two registers) as one bit per disparity,
-/// in disparity order.
-#[inline]
-#[target_feature(enable = "avx2")]
-fn bits32(a: __m256i, b: __m256i) -> u32 {
-    // `packs` interleaves the 128-bit halves: qwords (a0-7, b0-7, a8-15, b8-15); the
-    // permutation restores the order.
-    let p = _mm256_permute4x64_epi64::<0xD8>(_mm256_packs_epi16(a, b));
-    _mm256_movemask_epi8(p) as u32
+/// The smallest of `diag[k (D + 1)]` for `k = lo + o` clamped to `hi`, `o < N`: `N`
+/// independent loads and a tree of minima (no chain through the loads).
+#[inline(always)]
+fn near_min<const N: usize>(diag: &[i16], dp: usize, lo: usize, hi: usize) -> i16 {
+    let v: [i16; N] = std::array::from_fn(|o| diag[(lo + o).min(hi) * (dp + 1)]);
+    let mut m = v;
+    let mut n = N;
+    while n > 1 {
+        let half = n.div_ceil(2);
+        for j in 0..n / 2 {
+            m[j] = m[j].min(m[j + half]);
+        }
+        n = half;
+    }
+    m[0]
 }
 
 /// Selection of one row with `NC` chunks of 16 disparities (`D = 16 NC <= 128`, `NC`
-/// even). Per pixel the sums stay in registers: the minimum, the first disparity that
-/// attains it and the disparities below the uniqueness threshold are bit masks, without
-/// branches on the data. The sub-pixel parabolas of a block of pixels are then solved
+/// even). Per pixel the sums stay in registers, as keys that carry their disparity's
+/// chunk: one minimum gives the best sum and the first disparity that attains it; the
+/// uniqueness test counts the sums below its threshold, without branches on the data. The sub-pixel parabolas of a block of pixels are then solved
 /// eight at a time (one vector division instead of a scalar one per pixel; the same IEEE
 /// operations on the same exact integers as `sgm::subpixel`).
 ///
@@ -523,6 +529,16 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
     let w = a.out.len();
     let max = _mm256_set1_epi16(i16::MAX);
     let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    // Keys `S(d) << 4 | c` with `c = 2 j + h` for disparity `d = 16 j + 8 h + l` (chunk
+    // `j`, half `h`, lane `l < 8`): the sums are at most `8 x 255 < 2048`, so the keys fit
+    // an `i16` below `i16::MAX` (the key of a non-candidate). The smallest key holds the
+    // best sum and, among the disparities that attain it, the smallest chunk and half;
+    // `phminposuw` then gives the smallest lane: the first disparity attaining the
+    // minimum.
+    let half_code = _mm256_setr_epi16(0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1);
+    let code: [__m256i; NC] =
+        std::array::from_fn(|j| _mm256_add_epi16(half_code, _mm256_set1_epi16(2 * j as i16)));
+    let ones = _mm256_set1_epi16(1);
     // Per pixel of a block: `S(d-1) - S(d+1)`, `2 (S(d-1) - 2 S(d) + S(d+1))` (both 0 at the
     // ends of the candidates), the winner and -1 if valid.
     let mut num = [0i32; PB];
@@ -538,7 +554,7 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
             let lim = (x + 1).min(a.nd);
             let mut v = [max; NC];
             for (j, vj) in v.iter_mut().enumerate() {
-                *vj = load(&sx[j * L..]);
+                *vj = _mm256_or_si256(_mm256_slli_epi16::<4>(load(&sx[j * L..])), code[j]);
             }
             if lim < dp {
                 // Disparities from `lim` on are not candidates.
@@ -549,36 +565,41 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
                 }
             }
             let mn = v.iter().fold(max, |m, &x| _mm256_min_epi16(m, x));
-            // Non-negative values: the unsigned minimum of the halves, then `phminposuw`.
+            // Non-negative keys: the unsigned minimum of the halves, then `phminposuw`.
             let half = _mm_min_epu16(
                 _mm256_castsi256_si128(mn),
                 _mm256_extracti128_si256::<1>(mn),
             );
-            let best = (_mm_cvtsi128_si32(_mm_minpos_epu16(half)) & 0xffff) as i16;
-            let bv = _mm256_set1_epi16(best);
-            let mut eq = 0u128;
-            for j in (0..NC).step_by(2) {
-                let m = bits32(
-                    _mm256_cmpeq_epi16(v[j], bv),
-                    _mm256_cmpeq_epi16(v[j + 1], bv),
-                );
-                eq |= u128::from(m) << (j * L);
-            }
-            let best_d = eq.trailing_zeros() as usize;
+            let r = _mm_cvtsi128_si32(_mm_minpos_epu16(half)) as u32;
+            let key = r & 0xffff;
+            let best = (key >> 4) as i16;
+            let c = (key & 15) as usize;
+            let best_d = 8 * c + ((r >> 16) & 7) as usize;
             let mut valid = true;
             if let Some(ut) = a.unique_t {
-                let tv = _mm256_set1_epi16(ut[best.max(0) as usize]);
-                let mut below = 0u128;
-                for j in (0..NC).step_by(2) {
-                    let m = bits32(
-                        _mm256_cmpgt_epi16(tv, v[j]),
-                        _mm256_cmpgt_epi16(tv, v[j + 1]),
-                    );
-                    below |= u128::from(m) << (j * L);
+                // Valid if every candidate below the threshold `t` is within `best_d ± 1`:
+                // their count equals the count among those three.
+                let t = ut[best.max(0) as usize];
+                // `S < t` iff `key < t << 4` (at the key of a non-candidate when `t << 4`
+                // exceeds it: every sum is then below `t`).
+                let tv = _mm256_set1_epi16((i32::from(t) << 4).min(i32::from(i16::MAX)) as i16);
+                let mut cnt = _mm256_setzero_si256();
+                for &vj in &v {
+                    cnt = _mm256_sub_epi16(cnt, _mm256_cmpgt_epi16(tv, vj));
                 }
-                // Not counting `best_d ± 1`.
-                let near = (3u128 << best_d) | ((1u128 << best_d) >> 1);
-                valid = below & !near == 0;
+                let c32 = _mm256_madd_epi16(cnt, ones);
+                let c4 = _mm_add_epi32(
+                    _mm256_castsi256_si128(c32),
+                    _mm256_extracti128_si256::<1>(c32),
+                );
+                let c2 = _mm_add_epi32(c4, _mm_shuffle_epi32::<0x4E>(c4));
+                let c1 = _mm_add_epi32(c2, _mm_shuffle_epi32::<0xB1>(c2));
+                let below = _mm_cvtsi128_si32(c1);
+                let near_below = |d: usize| i32::from(d < lim && sx[d] < t);
+                let near = near_below(best_d.wrapping_sub(1))
+                    + near_below(best_d)
+                    + near_below(best_d + 1);
+                valid = below == near;
             }
             if a.tex_min > 0 && a.tex[x] < a.tex_min {
                 valid = false;
@@ -610,11 +631,18 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
                 let right_min = a.right_best[w - 1 - xr];
                 let lo = best_d.saturating_sub(r);
                 let hi = (best_d + r).min(a.nd - 1).min(w - 1 - xr);
-                let mut near = i16::MAX;
-                for o in 0..=2 * r {
-                    let k = (lo + o).min(hi);
-                    near = near.min(a.sum[(xr + k) * dp + k]);
-                }
+                // `S(x_r + k, k)` lies at `x_r D + k (D + 1)`.
+                let diag = &a.sum[xr * dp..];
+                let near = match r {
+                    0 => near_min::<1>(diag, dp, lo, hi),
+                    1 => near_min::<3>(diag, dp, lo, hi),
+                    2 => near_min::<5>(diag, dp, lo, hi),
+                    3 => near_min::<7>(diag, dp, lo, hi),
+                    _ => (0..=2 * r)
+                        .map(|o| diag[(lo + o).min(hi) * (dp + 1)])
+                        .min()
+                        .unwrap_or(i16::MAX),
+                };
                 ok[i] &= -i32::from(near <= right_min);
             }
         }
