@@ -1150,9 +1150,10 @@ pub fn census_transform(img: &GrayImage, out: &mut [u64], scratch: &mut [u8]) {
     census_dispatch(img, out, scratch, None);
 }
 
-/// [`census_transform`], and with `byte_planes = Some((planes, D))` also the census as 8
-/// byte planes per row (`8 (W + D)` bytes a row, plane `b` holding bits `8b..8b+8`),
-/// each row reversed (`W - 1 - x`) and padded by `D` copies of its pixel 0.
+/// [`census_transform`], or with `byte_planes = Some((planes, D))` instead the census as
+/// 8 byte planes per row (`8 (W + D)` bytes a row, plane `b` holding bits `8b..8b+8`),
+/// each row reversed (`W - 1 - x`) and padded by `D` copies of its pixel 0 (`out` is
+/// then scratch).
 fn census_dispatch(
     img: &GrayImage,
     out: &mut [u64],
@@ -1168,7 +1169,7 @@ fn census_dispatch(
         };
         return;
     }
-    census_body(img, out, scratch, byte_planes);
+    census_body::<false>(img, out, scratch, byte_planes);
 }
 
 /// [`census_body`] compiled for AVX2.
@@ -1180,7 +1181,7 @@ fn census_avx2(
     scratch: &mut [u8],
     byte_planes: Option<(&mut [u8], usize)>,
 ) {
-    census_body(img, out, scratch, byte_planes);
+    census_body::<true>(img, out, scratch, byte_planes);
 }
 
 /// Scratch bytes of [`census_transform`] for images `w` wide.
@@ -1189,7 +1190,7 @@ pub fn census_scratch_len(w: usize) -> usize {
 }
 
 #[inline(always)]
-fn census_body(
+fn census_body<const AVX: bool>(
     img: &GrayImage,
     out: &mut [u64],
     scratch: &mut [u8],
@@ -1230,8 +1231,20 @@ fn census_body(
                 }
                 dst[w..].fill(src[0]);
             }
+            // The byte planes are all the AVX2 sweep reads of this image.
+            continue;
         }
         let o = &mut out[y * w..(y + 1) * w];
+        #[cfg(target_arch = "x86_64")]
+        if AVX {
+            // SAFETY: `AVX` is true only inside `census_avx2`, which runs after
+            // `is_x86_feature_detected!("avx2")`.
+            #[allow(unsafe_code)]
+            unsafe {
+                crate::sgm_avx2::pack_census_row(planes, o)
+            };
+            continue;
+        }
         for (x, ov) in o.iter_mut().enumerate() {
             *ov = u64::from_le_bytes([
                 planes[x],
@@ -1530,6 +1543,27 @@ mod tests {
             let mut b = img;
             filter_speckles_flood(&mut b, max_size, 2.0);
             proptest::prop_assert!(a.data().iter().zip(b.data()).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
+    }
+
+    /// The census of the AVX2 build (vector transpose of the byte planes) equals the
+    /// baseline build's, on widths with and without a tail of fewer than 32 pixels.
+    #[test]
+    fn census_builds_agree() {
+        for (w, h) in [(64, 9), (75, 12), (9, 7)] {
+            let mut img = GrayImage::new(w, h, 0);
+            let mut s = 12345u64 + w as u64;
+            for v in img.data_mut() {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                *v = (s >> 56) as u8;
+            }
+            let mut scratch = vec![0; census_scratch_len(w)];
+            let (mut a, mut b) = (vec![0u64; w * h], vec![1u64; w * h]);
+            census_transform(&img, &mut a, &mut scratch);
+            census_body::<false>(&img, &mut b, &mut scratch, None);
+            assert_eq!(a, b, "{w}x{h}");
         }
     }
 

@@ -667,3 +667,54 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
         a.out[x0..x0 + n].copy_from_slice(&res[..n]);
     }
 }
+
+/// The census of one row from its 8 byte planes (`planes[b W + x]` = byte `b` of pixel
+/// `x`) into `out` (`W` values, `u64::from_le_bytes` of the pixel's 8 bytes): 32 pixels
+/// at a time as an 8 x 32 byte transpose (bytes, words, double words interleaved), the
+/// rest one by one.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn pack_census_row(planes: &[u8], out: &mut [u64]) {
+    let w = out.len();
+    let planes = &planes[..8 * w];
+    let full = w / B * B;
+    let st = |o: &mut [u64], v: __m256i| {
+        let o = &mut o[..4];
+        // SAFETY: four writable `u64` (32 bytes); unaligned stores are allowed.
+        unsafe { _mm256_storeu_si256(o.as_mut_ptr().cast(), v) }
+    };
+    for x0 in (0..full).step_by(B) {
+        let p: [__m256i; 8] = std::array::from_fn(|b| load8(&planes[b * w + x0..]));
+        // Byte pairs (planes 2i, 2i + 1) of pixels 0-7 | 16-23 and 8-15 | 24-31.
+        let a: [[__m256i; 2]; 4] = std::array::from_fn(|i| {
+            [
+                _mm256_unpacklo_epi8(p[2 * i], p[2 * i + 1]),
+                _mm256_unpackhi_epi8(p[2 * i], p[2 * i + 1]),
+            ]
+        });
+        for (h, base) in [0usize, 8].into_iter().enumerate() {
+            // Quads of planes 0-3 and 4-7: pixels base + 0-3 | 16 + base + 0-3, and
+            // base + 4-7 | 16 + base + 4-7.
+            let q = |lo: usize| {
+                [
+                    _mm256_unpacklo_epi16(a[lo][h], a[lo + 1][h]),
+                    _mm256_unpackhi_epi16(a[lo][h], a[lo + 1][h]),
+                ]
+            };
+            let (q0, q1) = (q(0), q(2));
+            for k in 0..2 {
+                // Pixels base + 4k + 0-1 | + 16, and base + 4k + 2-3 | + 16.
+                let e = _mm256_unpacklo_epi32(q0[k], q1[k]);
+                let f = _mm256_unpackhi_epi32(q0[k], q1[k]);
+                let x = x0 + base + 4 * k;
+                st(&mut out[x..], _mm256_permute2x128_si256::<0x20>(e, f));
+                st(&mut out[x + 16..], _mm256_permute2x128_si256::<0x31>(e, f));
+            }
+        }
+    }
+    for (x, o) in out.iter_mut().enumerate().skip(full) {
+        *o = u64::from_le_bytes(std::array::from_fn(|b| planes[b * w + x]));
+    }
+}
