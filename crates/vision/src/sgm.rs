@@ -283,6 +283,8 @@ pub struct Sgm {
     texture: Vec<u16>,
     /// The horizontal 9-sums of the texture (`W H`).
     texture_rows: Vec<u16>,
+    /// A row of horizontal differences padded by 4 on each side (`W + 8`).
+    texture_grad: Vec<u16>,
     /// Scratch of [`noise_sigma`]: one entry per sampled block.
     noise_blocks: Vec<u32>,
     /// The texture threshold of the last call (0: no test).
@@ -328,6 +330,7 @@ impl Sgm {
             census_scratch: vec![0; census_scratch_len(width)],
             texture: vec![0; width * height],
             texture_rows: vec![0; width * height],
+            texture_grad: vec![0; width + 8],
             noise_blocks: Vec::with_capacity(noise_block_count(width, height)),
             texture_threshold: 0,
             unique_t: (0..=8 * i32::from(u8::MAX))
@@ -403,7 +406,12 @@ impl Sgm {
             }
         };
         if self.texture_threshold > 0 {
-            texture_sums(left, &mut self.texture, &mut self.texture_rows);
+            texture_sums(
+                left,
+                &mut self.texture,
+                &mut self.texture_rows,
+                &mut self.texture_grad,
+            );
         }
         let tex_min = self.texture_threshold;
         let texture = &self.texture;
@@ -1098,26 +1106,41 @@ pub fn noise_sigma(img: &GrayImage, scratch: &mut Vec<u32>) -> f64 {
 /// Per pixel, the sum over the 9x7 census window (borders clamped) of the horizontal
 /// grey-level differences `|I(x+1, y) - I(x-1, y)|` (at most 255 x 63, fits a `u16`).
 /// `rows` holds `W H` values of scratch (the horizontal sums).
-fn texture_sums(img: &GrayImage, out: &mut [u16], rows: &mut [u16]) {
+fn texture_sums(img: &GrayImage, out: &mut [u16], rows: &mut [u16], grad: &mut [u16]) {
     let (w, h) = img.dims();
     let data = img.data();
-    // Horizontal 9-sums of the differences per row (running sums over the clamped
-    // row), then vertical 7-sums of whole rows (running sums over the clamped rows,
-    // row-wise so that they vectorise).
-    let grad = |row: &[u8], x: usize| {
-        u16::from(row[(x + 1).min(w - 1)].abs_diff(row[x.saturating_sub(1)]))
-    };
-    let clamp = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
+    // Horizontal 9-sums of the differences per row (nine shifted copies of the row's
+    // differences, padded by 4 clamped entries on each side, added whole-row so that
+    // they vectorise), then vertical 7-sums of whole rows (running sums over the clamped
+    // rows, row-wise for the same reason).
+    let grad = &mut grad[..w + 8];
     for y in 0..h {
         let row = &data[y * w..(y + 1) * w];
+        let g = |x: usize| u16::from(row[(x + 1).min(w - 1)].abs_diff(row[x.saturating_sub(1)]));
+        let (inner, tail) = grad[4..].split_at_mut(w);
+        if w > 2 {
+            inner[0] = g(0);
+            inner[w - 1] = g(w - 1);
+            for ((o, &a), &b) in inner[1..w - 1].iter_mut().zip(&row[2..]).zip(&row[..w - 2]) {
+                *o = u16::from(a.abs_diff(b));
+            }
+        } else {
+            for (x, o) in inner.iter_mut().enumerate() {
+                *o = g(x);
+            }
+        }
+        let (first, last) = (inner[0], inner[w - 1]);
+        tail.fill(last);
+        grad[..4].fill(first);
         let o = &mut rows[y * w..(y + 1) * w];
-        let mut acc: u16 = (-4..=4).map(|i| grad(row, clamp(i, w))).sum();
-        for (x, v) in o.iter_mut().enumerate() {
-            *v = acc;
-            let xi = x as isize;
-            acc = acc + grad(row, clamp(xi + 5, w)) - grad(row, clamp(xi - 4, w));
+        o.copy_from_slice(&grad[..w]);
+        for i in 1..9 {
+            for (v, &d) in o.iter_mut().zip(&grad[i..i + w]) {
+                *v += d;
+            }
         }
     }
+    let clamp = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
     let row = |y: isize| &rows[clamp(y, h) * w..(clamp(y, h) + 1) * w];
     let (first, rest) = out.split_at_mut(w);
     first.fill(0);
