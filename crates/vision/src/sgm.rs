@@ -240,6 +240,8 @@ struct BandWork {
     volume: Vec<i16>,
     /// The right census row as nibble planes (the AVX2 sweep's scratch, `16 (W + D)`).
     planes: Vec<u8>,
+    /// The left census row as lookup-table offsets (the AVX2 sweep's scratch, `16 W`).
+    nibbles: Vec<u8>,
 }
 
 impl BandWork {
@@ -260,6 +262,7 @@ impl BandWork {
             right_best: vec![0; width + dp],
             volume: vec![0; volume_rows * width * dp],
             planes: vec![0; 16 * (width + dp)],
+            nibbles: vec![0; 16 * width],
         }
     }
 }
@@ -598,6 +601,7 @@ impl Ctx<'_> {
                 cl,
                 bytes: &self.census_r_bytes[y * n..(y + 1) * n],
                 planes: &mut work.planes,
+                nib: &mut work.nibbles,
                 g,
                 gp,
                 table,

@@ -126,27 +126,61 @@ fn rec(
     _mm256_adds_epu8(_mm256_sub_epi8(m, pmin), c)
 }
 
-/// `NIBBLE_POPCOUNT[v][i] = popcount(v ^ (i % 16))`: the census cost of a nibble, as
-/// `vpshufb` tables (both 128-bit lanes alike).
-static NIBBLE_POPCOUNT: [[u8; 32]; 16] = {
-    let mut t = [[0u8; 32]; 16];
-    let mut v = 0;
-    while v < 16 {
-        let mut i = 0;
-        while i < 32 {
-            t[v][i] = ((v ^ (i % 16)) as u8).count_ones() as u8;
-            i += 1;
-        }
-        v += 1;
+/// `NIBBLE_POPCOUNT[16 v + i] = popcount(v ^ i)`: the census cost of a nibble, 16-byte
+/// `vpshufb` tables (broadcast to both 128-bit lanes) at offsets `16 v`, padded so that
+/// any `u8` offset leaves 16 readable bytes.
+static NIBBLE_POPCOUNT: [u8; 256 + 16] = {
+    let mut t = [0u8; 256 + 16];
+    let mut k = 0;
+    while k < 256 {
+        t[k] = (((k / 16) ^ (k % 16)) as u8).count_ones() as u8;
+        k += 1;
     }
     t
 };
+
+/// The left census of a row as table offsets: `out[16 x + p] = 16 x nibble p of
+/// census(x)` (`16 W` bytes), four pixels at a time (nibbles split by mask and shift,
+/// interleaved, scaled), the rest one by one.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn nibble_offsets(cl: &[u64], out: &mut [u8]) {
+    let w = cl.len();
+    let out = &mut out[..16 * w];
+    let mask = _mm256_set1_epi8(15);
+    let full = w / 4 * 4;
+    for x in (0..full).step_by(4) {
+        let v = {
+            let s = &cl[x..x + 4];
+            // SAFETY: four readable `u64` (32 bytes); unaligned loads are allowed.
+            unsafe { _mm256_loadu_si256(s.as_ptr().cast()) }
+        };
+        let lo = _mm256_and_si256(v, mask);
+        let hi = _mm256_and_si256(_mm256_srli_epi16::<4>(v), mask);
+        // Per 128-bit lane: the first pixel's nibbles in order (unpacklo), the second's
+        // (unpackhi); times 16 (no carry: every nibble is below 16).
+        let a = _mm256_slli_epi16::<4>(_mm256_unpacklo_epi8(lo, hi));
+        let b = _mm256_slli_epi16::<4>(_mm256_unpackhi_epi8(lo, hi));
+        store8(&mut out[16 * x..], _mm256_permute2x128_si256::<0x20>(a, b));
+        store8(
+            &mut out[16 * x + 32..],
+            _mm256_permute2x128_si256::<0x31>(a, b),
+        );
+    }
+    for x in full..w {
+        for p in 0..16 {
+            out[16 * x + p] = (((cl[x] >> (4 * p)) & 15) as u8) << 4;
+        }
+    }
+}
 
 /// Inputs and outputs of [`sweep_row`]: one image row of the four-path sweep (see
 /// `Ctx::sweep_row` in [`crate::sgm`], whose portable code computes the same integers).
 pub(crate) struct Row<'a> {
     /// Left census of the row (`W`).
     pub cl: &'a [u64],
+    /// Scratch: the left census as table offsets (`16 W`, see `nibble_offsets`).
+    pub nib: &'a mut [u8],
     /// Right census of the row as 8 byte planes, each reversed and padded (`8 (W + D)`).
     pub bytes: &'a [u8],
     /// Scratch: the same as 16 nibble planes (`16 (W + D)`).
@@ -222,14 +256,19 @@ fn step_in_place<const NC: usize>(
 }
 
 /// Adds the census costs of nibble `P` to `c`: the table of `popcount(left nibble ^ i)`
-/// looked up by the right nibbles at `pl` (`32 NC` bytes of plane `P`).
+/// (at offset `off`, 16 times the left nibble) looked up by the right nibbles at `pl`
+/// (`32 NC` bytes of plane `P`).
 ///
 /// # Safety
 /// The CPU must support AVX2; `pl` must point to `32 NC` readable bytes.
 #[inline]
 #[target_feature(enable = "avx2")]
-unsafe fn lookup<const P: usize, const NC: usize>(c: &mut [__m256i; NC], al: u64, pl: *const u8) {
-    let t = load8(&NIBBLE_POPCOUNT[((al >> (4 * P)) & 15) as usize]);
+unsafe fn lookup<const P: usize, const NC: usize>(c: &mut [__m256i; NC], off: u8, pl: *const u8) {
+    let t = {
+        let t = &NIBBLE_POPCOUNT[usize::from(off)..][..16];
+        // SAFETY: 16 readable bytes; unaligned loads are allowed.
+        _mm256_broadcastsi128_si256(unsafe { _mm_loadu_si128(t.as_ptr().cast()) })
+    };
     for (k, ck) in c.iter_mut().enumerate() {
         // SAFETY: `k B + B <= 32 NC` bytes from `pl`; unaligned loads are allowed.
         let r = unsafe { _mm256_loadu_si256(pl.add(k * B).cast()) };
@@ -267,6 +306,8 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         }
     }
     let planes: &[u8] = planes;
+    nibble_offsets(a.cl, a.nib);
+    let nib: &[u8] = a.nib;
     let zero = _mm256_setzero_si256();
     let guard = _mm256_set1_epi8(-1);
     let p1 = _mm256_set1_epi8(a.p1 as i8);
@@ -289,7 +330,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         // Census costs: per nibble plane, the table of `popcount(left nibble ^ i)` looked
         // up by the right nibbles.
         let mut c = [zero; NC];
-        let al = a.cl[x];
+        let offs = &nib[16 * x..16 * x + 16];
         debug_assert!(base + dp < n && planes.len() == 16 * n);
         // SAFETY: `base + dp <= W - 1 + D < n`, so the bytes `p n + base .. + D` lie in
         // plane `p` of `planes` (`16 n` bytes, sliced above).
@@ -298,7 +339,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         macro_rules! nibbles {
             ($($p:literal)*) => {$(
                 // SAFETY: as above.
-                unsafe { lookup::<$p, NC>(&mut c, al, pl.add($p * n)) };
+                unsafe { lookup::<$p, NC>(&mut c, offs[$p], pl.add($p * n)) };
             )*};
         }
         nibbles!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
@@ -405,7 +446,12 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         // lane permutation restores it.
         let out = &mut a.sum[x * dp..(x + 1) * dp];
         let ones = _mm256_set1_epi8(1);
-        let (s0, s1, s2) = (&v0[x * s + 1..], &v1[j * s + 1..], &v2[x * s + 1..]);
+        // Slices of the constant length `D`: the loads below need no bounds checks.
+        let (s0, s1, s2) = (
+            &v0[x * s + 1..x * s + 1 + dp],
+            &v1[j * s + 1..j * s + 1 + dp],
+            &v2[x * s + 1..x * s + 1 + dp],
+        );
         for k in 0..NC {
             let (p0, p1, p2) = (
                 load8(&s0[k * B..]),
