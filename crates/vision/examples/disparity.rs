@@ -1,6 +1,7 @@
 //! The SGM of `walkvision vision disparity` without the rest of the binary (for quick
 //! cross-checks): `disparity LEFT.png RIGHT.png --max-disp N --out DIR [--bands B]
-//! [--repeat N]`
+//! [--repeat N] [--texture T]` (`--texture`: a fixed texture threshold instead of the
+//! default one from the image's noise; `texture_threshold` in the JSON is the one used)
 //! writes `DIR/disparity.pfm` and `DIR/disparity.json` (`sgm_ms`, image I/O excluded).
 //! With `--repeat N` the matcher runs N times on the pair and `sgm_ms` is the median call
 //! (a running LLVS reuses its matcher, so the calls after the first are the steady state;
@@ -27,7 +28,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     if pos.len() < 2 {
         return Err(
-            "usage: disparity LEFT.png RIGHT.png --max-disp N --out DIR [--bands B] [--repeat N]"
+            "usage: disparity LEFT.png RIGHT.png --max-disp N --out DIR [--bands B] [--repeat N] [--texture T]"
                 .into(),
         );
     }
