@@ -1,5 +1,6 @@
 //! Write synthetic stereo pairs with exact ground truth (the OpenCV cross-check's input):
-//! `cargo run --release -p walkvision-vision --example synth_pairs -- OUT_DIR [N]` writes
+//! `cargo run --release -p walkvision-vision --example synth_pairs -- OUT_DIR [N [NOISE]]`
+//! (`NOISE`: pixel noise in grey levels, default the scene's 1) writes
 //! `OUT_DIR/pairNN/{im0.png, im1.png, disp0GT.pfm, mask0nocc.png, calib.txt}` in the
 //! Middlebury 2014 layout (640x480, f = 500 px, B = 0.12 m), and prints this crate's SGM
 //! bad-2px on each.
@@ -14,11 +15,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let out = PathBuf::from(args.next().unwrap_or_else(|| "out/synth_pairs".into()));
     let n: u32 = args.next().map(|s| s.parse()).transpose()?.unwrap_or(4);
+    // Optional third argument: the pixel noise (grey levels; default the scene's, 1).
+    let noise: Option<f64> = args.next().map(|s| s.parse()).transpose()?;
     let rig = Rig::vga();
     let mut sgm = Sgm::new(SgmParams::default(), rig.width, rig.height)?;
     let mut disp = Image::new(rig.width, rig.height, 0.0f32);
     for k in 0..n {
-        let pair = textured_scene(k).render_pair(&rig);
+        let mut scene = textured_scene(k);
+        if let Some(noise) = noise {
+            scene.noise = noise;
+        }
+        let pair = scene.render_pair(&rig);
         let dir = out.join(format!("pair{k:02}"));
         std::fs::create_dir_all(&dir)?;
         std::fs::write(dir.join("im0.png"), encode_png_rgb(&pair.left.rgb)?)?;
