@@ -1,6 +1,7 @@
 //! The SGM of `walkvision vision disparity` without the rest of the binary (for quick
 //! cross-checks): `disparity LEFT.png RIGHT.png --max-disp N --out DIR [--bands B]
-//! [--repeat N]`
+//! [--repeat N] [--texture T]` (`--texture`: a fixed texture threshold instead of the
+//! default one from the image's noise; `texture_threshold` in the JSON is the one used)
 //! writes `DIR/disparity.pfm` and `DIR/disparity.json` (`sgm_ms`, image I/O excluded).
 //! With `--repeat N` the matcher runs N times on the pair and `sgm_ms` is the median call
 //! (a running LLVS reuses its matcher, so the calls after the first are the steady state;
@@ -27,7 +28,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     if pos.len() < 2 {
         return Err(
-            "usage: disparity LEFT.png RIGHT.png --max-disp N --out DIR [--bands B] [--repeat N]"
+            "usage: disparity LEFT.png RIGHT.png --max-disp N --out DIR [--bands B] [--repeat N] [--texture T]"
                 .into(),
         );
     }
@@ -41,11 +42,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .unwrap_or(1)
         .max(1);
     let out = std::path::PathBuf::from(opt("--out").ok_or("--out DIR")?);
-    let params = SgmParams {
+    let mut params = SgmParams {
         num_disparities: nd,
         bands,
         ..SgmParams::default()
     };
+    if let Some(t) = opt("--texture") {
+        params.texture = vision::sgm::Texture::Fixed(t.parse()?);
+    }
     let mut sgm = Sgm::new(params, l.width(), l.height())?;
     let mut disp = Image::new(l.width(), l.height(), 0.0f32);
     let mut times = Vec::with_capacity(repeat);
@@ -62,8 +66,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::write(
         out.join("disparity.json"),
         format!(
-            "{{\"sgm_ms\": {ms}, \"min_ms\": {}, \"first_ms\": {first}, \"calls\": {repeat}}}\n",
-            times[0]
+            "{{\"sgm_ms\": {ms}, \"min_ms\": {}, \"first_ms\": {first}, \"calls\": {repeat}, \"texture_threshold\": {}}}\n",
+            times[0],
+            sgm.texture_threshold()
         ),
     )?;
     Ok(())

@@ -126,27 +126,61 @@ fn rec(
     _mm256_adds_epu8(_mm256_sub_epi8(m, pmin), c)
 }
 
-/// `NIBBLE_POPCOUNT[v][i] = popcount(v ^ (i % 16))`: the census cost of a nibble, as
-/// `vpshufb` tables (both 128-bit lanes alike).
-static NIBBLE_POPCOUNT: [[u8; 32]; 16] = {
-    let mut t = [[0u8; 32]; 16];
-    let mut v = 0;
-    while v < 16 {
-        let mut i = 0;
-        while i < 32 {
-            t[v][i] = ((v ^ (i % 16)) as u8).count_ones() as u8;
-            i += 1;
-        }
-        v += 1;
+/// `NIBBLE_POPCOUNT[16 v + i] = popcount(v ^ i)`: the census cost of a nibble, 16-byte
+/// `vpshufb` tables (broadcast to both 128-bit lanes) at offsets `16 v`, padded so that
+/// any `u8` offset leaves 16 readable bytes.
+static NIBBLE_POPCOUNT: [u8; 256 + 16] = {
+    let mut t = [0u8; 256 + 16];
+    let mut k = 0;
+    while k < 256 {
+        t[k] = (((k / 16) ^ (k % 16)) as u8).count_ones() as u8;
+        k += 1;
     }
     t
 };
+
+/// The left census of a row as table offsets: `out[16 x + p] = 16 x nibble p of
+/// census(x)` (`16 W` bytes), four pixels at a time (nibbles split by mask and shift,
+/// interleaved, scaled), the rest one by one.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn nibble_offsets(cl: &[u64], out: &mut [u8]) {
+    let w = cl.len();
+    let out = &mut out[..16 * w];
+    let mask = _mm256_set1_epi8(15);
+    let full = w / 4 * 4;
+    for x in (0..full).step_by(4) {
+        let v = {
+            let s = &cl[x..x + 4];
+            // SAFETY: four readable `u64` (32 bytes); unaligned loads are allowed.
+            unsafe { _mm256_loadu_si256(s.as_ptr().cast()) }
+        };
+        let lo = _mm256_and_si256(v, mask);
+        let hi = _mm256_and_si256(_mm256_srli_epi16::<4>(v), mask);
+        // Per 128-bit lane: the first pixel's nibbles in order (unpacklo), the second's
+        // (unpackhi); times 16 (no carry: every nibble is below 16).
+        let a = _mm256_slli_epi16::<4>(_mm256_unpacklo_epi8(lo, hi));
+        let b = _mm256_slli_epi16::<4>(_mm256_unpackhi_epi8(lo, hi));
+        store8(&mut out[16 * x..], _mm256_permute2x128_si256::<0x20>(a, b));
+        store8(
+            &mut out[16 * x + 32..],
+            _mm256_permute2x128_si256::<0x31>(a, b),
+        );
+    }
+    for x in full..w {
+        for p in 0..16 {
+            out[16 * x + p] = (((cl[x] >> (4 * p)) & 15) as u8) << 4;
+        }
+    }
+}
 
 /// Inputs and outputs of [`sweep_row`]: one image row of the four-path sweep (see
 /// `Ctx::sweep_row` in [`crate::sgm`], whose portable code computes the same integers).
 pub(crate) struct Row<'a> {
     /// Left census of the row (`W`).
     pub cl: &'a [u64],
+    /// Scratch: the left census as table offsets (`16 W`, see `nibble_offsets`).
+    pub nib: &'a mut [u8],
     /// Right census of the row as 8 byte planes, each reversed and padded (`8 (W + D)`).
     pub bytes: &'a [u8],
     /// Scratch: the same as 16 nibble planes (`16 (W + D)`).
@@ -222,14 +256,19 @@ fn step_in_place<const NC: usize>(
 }
 
 /// Adds the census costs of nibble `P` to `c`: the table of `popcount(left nibble ^ i)`
-/// looked up by the right nibbles at `pl` (`32 NC` bytes of plane `P`).
+/// (at offset `off`, 16 times the left nibble) looked up by the right nibbles at `pl`
+/// (`32 NC` bytes of plane `P`).
 ///
 /// # Safety
 /// The CPU must support AVX2; `pl` must point to `32 NC` readable bytes.
 #[inline]
 #[target_feature(enable = "avx2")]
-unsafe fn lookup<const P: usize, const NC: usize>(c: &mut [__m256i; NC], al: u64, pl: *const u8) {
-    let t = load8(&NIBBLE_POPCOUNT[((al >> (4 * P)) & 15) as usize]);
+unsafe fn lookup<const P: usize, const NC: usize>(c: &mut [__m256i; NC], off: u8, pl: *const u8) {
+    let t = {
+        let t = &NIBBLE_POPCOUNT[usize::from(off)..][..16];
+        // SAFETY: 16 readable bytes; unaligned loads are allowed.
+        _mm256_broadcastsi128_si256(unsafe { _mm_loadu_si128(t.as_ptr().cast()) })
+    };
     for (k, ck) in c.iter_mut().enumerate() {
         // SAFETY: `k B + B <= 32 NC` bytes from `pl`; unaligned loads are allowed.
         let r = unsafe { _mm256_loadu_si256(pl.add(k * B).cast()) };
@@ -267,6 +306,8 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         }
     }
     let planes: &[u8] = planes;
+    nibble_offsets(a.cl, a.nib);
+    let nib: &[u8] = a.nib;
     let zero = _mm256_setzero_si256();
     let guard = _mm256_set1_epi8(-1);
     let p1 = _mm256_set1_epi8(a.p1 as i8);
@@ -289,7 +330,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         // Census costs: per nibble plane, the table of `popcount(left nibble ^ i)` looked
         // up by the right nibbles.
         let mut c = [zero; NC];
-        let al = a.cl[x];
+        let offs = &nib[16 * x..16 * x + 16];
         debug_assert!(base + dp < n && planes.len() == 16 * n);
         // SAFETY: `base + dp <= W - 1 + D < n`, so the bytes `p n + base .. + D` lie in
         // plane `p` of `planes` (`16 n` bytes, sliced above).
@@ -298,7 +339,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         macro_rules! nibbles {
             ($($p:literal)*) => {$(
                 // SAFETY: as above.
-                unsafe { lookup::<$p, NC>(&mut c, al, pl.add($p * n)) };
+                unsafe { lookup::<$p, NC>(&mut c, offs[$p], pl.add($p * n)) };
             )*};
         }
         nibbles!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
@@ -405,7 +446,12 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
         // lane permutation restores it.
         let out = &mut a.sum[x * dp..(x + 1) * dp];
         let ones = _mm256_set1_epi8(1);
-        let (s0, s1, s2) = (&v0[x * s + 1..], &v1[j * s + 1..], &v2[x * s + 1..]);
+        // Slices of the constant length `D`: the loads below need no bounds checks.
+        let (s0, s1, s2) = (
+            &v0[x * s + 1..x * s + 1 + dp],
+            &v1[j * s + 1..j * s + 1 + dp],
+            &v2[x * s + 1..x * s + 1 + dp],
+        );
         for k in 0..NC {
             let (p0, p1, p2) = (
                 load8(&s0[k * B..]),
@@ -495,21 +541,27 @@ pub(crate) struct Select<'a> {
     pub out: &'a mut [f32],
 }
 
-/// 32 disparities' `i16` comparison results (two registers) as one bit per disparity,
-/// in disparity order.
-#[inline]
-#[target_feature(enable = "avx2")]
-fn bits32(a: __m256i, b: __m256i) -> u32 {
-    // `packs` interleaves the 128-bit halves: qwords (a0-7, b0-7, a8-15, b8-15); the
-    // permutation restores the order.
-    let p = _mm256_permute4x64_epi64::<0xD8>(_mm256_packs_epi16(a, b));
-    _mm256_movemask_epi8(p) as u32
+/// The smallest of `diag[k (D + 1)]` for `k = lo + o` clamped to `hi`, `o < N`: `N`
+/// independent loads and a tree of minima (no chain through the loads).
+#[inline(always)]
+fn near_min<const N: usize>(diag: &[i16], dp: usize, lo: usize, hi: usize) -> i16 {
+    let v: [i16; N] = std::array::from_fn(|o| diag[(lo + o).min(hi) * (dp + 1)]);
+    let mut m = v;
+    let mut n = N;
+    while n > 1 {
+        let half = n.div_ceil(2);
+        for j in 0..n / 2 {
+            m[j] = m[j].min(m[j + half]);
+        }
+        n = half;
+    }
+    m[0]
 }
 
 /// Selection of one row with `NC` chunks of 16 disparities (`D = 16 NC <= 128`, `NC`
-/// even). Per pixel the sums stay in registers: the minimum, the first disparity that
-/// attains it and the disparities below the uniqueness threshold are bit masks, without
-/// branches on the data. The sub-pixel parabolas of a block of pixels are then solved
+/// even). Per pixel the sums stay in registers, as keys that carry their disparity's
+/// chunk: one minimum gives the best sum and the first disparity that attains it; the
+/// uniqueness test counts the sums below its threshold, without branches on the data. The sub-pixel parabolas of a block of pixels are then solved
 /// eight at a time (one vector division instead of a scalar one per pixel; the same IEEE
 /// operations on the same exact integers as `sgm::subpixel`).
 ///
@@ -523,6 +575,16 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
     let w = a.out.len();
     let max = _mm256_set1_epi16(i16::MAX);
     let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    // Keys `S(d) << 4 | c` with `c = 2 j + h` for disparity `d = 16 j + 8 h + l` (chunk
+    // `j`, half `h`, lane `l < 8`): the sums are at most `8 x 255 < 2048`, so the keys fit
+    // an `i16` below `i16::MAX` (the key of a non-candidate). The smallest key holds the
+    // best sum and, among the disparities that attain it, the smallest chunk and half;
+    // `phminposuw` then gives the smallest lane: the first disparity attaining the
+    // minimum.
+    let half_code = _mm256_setr_epi16(0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1);
+    let code: [__m256i; NC] =
+        std::array::from_fn(|j| _mm256_add_epi16(half_code, _mm256_set1_epi16(2 * j as i16)));
+    let ones = _mm256_set1_epi16(1);
     // Per pixel of a block: `S(d-1) - S(d+1)`, `2 (S(d-1) - 2 S(d) + S(d+1))` (both 0 at the
     // ends of the candidates), the winner and -1 if valid.
     let mut num = [0i32; PB];
@@ -538,7 +600,7 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
             let lim = (x + 1).min(a.nd);
             let mut v = [max; NC];
             for (j, vj) in v.iter_mut().enumerate() {
-                *vj = load(&sx[j * L..]);
+                *vj = _mm256_or_si256(_mm256_slli_epi16::<4>(load(&sx[j * L..])), code[j]);
             }
             if lim < dp {
                 // Disparities from `lim` on are not candidates.
@@ -549,36 +611,41 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
                 }
             }
             let mn = v.iter().fold(max, |m, &x| _mm256_min_epi16(m, x));
-            // Non-negative values: the unsigned minimum of the halves, then `phminposuw`.
+            // Non-negative keys: the unsigned minimum of the halves, then `phminposuw`.
             let half = _mm_min_epu16(
                 _mm256_castsi256_si128(mn),
                 _mm256_extracti128_si256::<1>(mn),
             );
-            let best = (_mm_cvtsi128_si32(_mm_minpos_epu16(half)) & 0xffff) as i16;
-            let bv = _mm256_set1_epi16(best);
-            let mut eq = 0u128;
-            for j in (0..NC).step_by(2) {
-                let m = bits32(
-                    _mm256_cmpeq_epi16(v[j], bv),
-                    _mm256_cmpeq_epi16(v[j + 1], bv),
-                );
-                eq |= u128::from(m) << (j * L);
-            }
-            let best_d = eq.trailing_zeros() as usize;
+            let r = _mm_cvtsi128_si32(_mm_minpos_epu16(half)) as u32;
+            let key = r & 0xffff;
+            let best = (key >> 4) as i16;
+            let c = (key & 15) as usize;
+            let best_d = 8 * c + ((r >> 16) & 7) as usize;
             let mut valid = true;
             if let Some(ut) = a.unique_t {
-                let tv = _mm256_set1_epi16(ut[best.max(0) as usize]);
-                let mut below = 0u128;
-                for j in (0..NC).step_by(2) {
-                    let m = bits32(
-                        _mm256_cmpgt_epi16(tv, v[j]),
-                        _mm256_cmpgt_epi16(tv, v[j + 1]),
-                    );
-                    below |= u128::from(m) << (j * L);
+                // Valid if every candidate below the threshold `t` is within `best_d ± 1`:
+                // their count equals the count among those three.
+                let t = ut[best.max(0) as usize];
+                // `S < t` iff `key < t << 4` (at the key of a non-candidate when `t << 4`
+                // exceeds it: every sum is then below `t`).
+                let tv = _mm256_set1_epi16((i32::from(t) << 4).min(i32::from(i16::MAX)) as i16);
+                let mut cnt = _mm256_setzero_si256();
+                for &vj in &v {
+                    cnt = _mm256_sub_epi16(cnt, _mm256_cmpgt_epi16(tv, vj));
                 }
-                // Not counting `best_d ± 1`.
-                let near = (3u128 << best_d) | ((1u128 << best_d) >> 1);
-                valid = below & !near == 0;
+                let c32 = _mm256_madd_epi16(cnt, ones);
+                let c4 = _mm_add_epi32(
+                    _mm256_castsi256_si128(c32),
+                    _mm256_extracti128_si256::<1>(c32),
+                );
+                let c2 = _mm_add_epi32(c4, _mm_shuffle_epi32::<0x4E>(c4));
+                let c1 = _mm_add_epi32(c2, _mm_shuffle_epi32::<0xB1>(c2));
+                let below = _mm_cvtsi128_si32(c1);
+                let near_below = |d: usize| i32::from(d < lim && sx[d] < t);
+                let near = near_below(best_d.wrapping_sub(1))
+                    + near_below(best_d)
+                    + near_below(best_d + 1);
+                valid = below == near;
             }
             if a.tex_min > 0 && a.tex[x] < a.tex_min {
                 valid = false;
@@ -610,11 +677,18 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
                 let right_min = a.right_best[w - 1 - xr];
                 let lo = best_d.saturating_sub(r);
                 let hi = (best_d + r).min(a.nd - 1).min(w - 1 - xr);
-                let mut near = i16::MAX;
-                for o in 0..=2 * r {
-                    let k = (lo + o).min(hi);
-                    near = near.min(a.sum[(xr + k) * dp + k]);
-                }
+                // `S(x_r + k, k)` lies at `x_r D + k (D + 1)`.
+                let diag = &a.sum[xr * dp..];
+                let near = match r {
+                    0 => near_min::<1>(diag, dp, lo, hi),
+                    1 => near_min::<3>(diag, dp, lo, hi),
+                    2 => near_min::<5>(diag, dp, lo, hi),
+                    3 => near_min::<7>(diag, dp, lo, hi),
+                    _ => (0..=2 * r)
+                        .map(|o| diag[(lo + o).min(hi) * (dp + 1)])
+                        .min()
+                        .unwrap_or(i16::MAX),
+                };
                 ok[i] &= -i32::from(near <= right_min);
             }
         }
@@ -637,5 +711,56 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
             unsafe { _mm256_storeu_ps(res[8 * g..8 * g + 8].as_mut_ptr(), d) };
         }
         a.out[x0..x0 + n].copy_from_slice(&res[..n]);
+    }
+}
+
+/// The census of one row from its 8 byte planes (`planes[b W + x]` = byte `b` of pixel
+/// `x`) into `out` (`W` values, `u64::from_le_bytes` of the pixel's 8 bytes): 32 pixels
+/// at a time as an 8 x 32 byte transpose (bytes, words, double words interleaved), the
+/// rest one by one.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn pack_census_row(planes: &[u8], out: &mut [u64]) {
+    let w = out.len();
+    let planes = &planes[..8 * w];
+    let full = w / B * B;
+    let st = |o: &mut [u64], v: __m256i| {
+        let o = &mut o[..4];
+        // SAFETY: four writable `u64` (32 bytes); unaligned stores are allowed.
+        unsafe { _mm256_storeu_si256(o.as_mut_ptr().cast(), v) }
+    };
+    for x0 in (0..full).step_by(B) {
+        let p: [__m256i; 8] = std::array::from_fn(|b| load8(&planes[b * w + x0..]));
+        // Byte pairs (planes 2i, 2i + 1) of pixels 0-7 | 16-23 and 8-15 | 24-31.
+        let a: [[__m256i; 2]; 4] = std::array::from_fn(|i| {
+            [
+                _mm256_unpacklo_epi8(p[2 * i], p[2 * i + 1]),
+                _mm256_unpackhi_epi8(p[2 * i], p[2 * i + 1]),
+            ]
+        });
+        for (h, base) in [0usize, 8].into_iter().enumerate() {
+            // Quads of planes 0-3 and 4-7: pixels base + 0-3 | 16 + base + 0-3, and
+            // base + 4-7 | 16 + base + 4-7.
+            let q = |lo: usize| {
+                [
+                    _mm256_unpacklo_epi16(a[lo][h], a[lo + 1][h]),
+                    _mm256_unpackhi_epi16(a[lo][h], a[lo + 1][h]),
+                ]
+            };
+            let (q0, q1) = (q(0), q(2));
+            for k in 0..2 {
+                // Pixels base + 4k + 0-1 | + 16, and base + 4k + 2-3 | + 16.
+                let e = _mm256_unpacklo_epi32(q0[k], q1[k]);
+                let f = _mm256_unpackhi_epi32(q0[k], q1[k]);
+                let x = x0 + base + 4 * k;
+                st(&mut out[x..], _mm256_permute2x128_si256::<0x20>(e, f));
+                st(&mut out[x + 16..], _mm256_permute2x128_si256::<0x31>(e, f));
+            }
+        }
+    }
+    for (x, o) in out.iter_mut().enumerate().skip(full) {
+        *o = u64::from_le_bytes(std::array::from_fn(|b| planes[b * w + x]));
     }
 }
