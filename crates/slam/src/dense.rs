@@ -141,18 +141,14 @@ pub(crate) fn mirror_lower(p: &mut [f64], ldp: usize, n: usize) {
     }
 }
 
-/// `P <- (P + P^T) / 2` on the `n x n` column-major `p` (leading dimension `ldp`), tile by
-/// tile: each pair of mirrored entries gets their mean.
-pub(crate) fn symmetrise(p: &mut [f64], ldp: usize, n: usize) {
-    for jb in (0..n).step_by(TILE) {
-        for ib in (jb..n).step_by(TILE) {
-            for j in jb..(jb + TILE).min(n) {
-                for i in ib.max(j + 1)..(ib + TILE).min(n) {
-                    let m = 0.5 * (p[j * ldp + i] + p[i * ldp + j]);
-                    p[j * ldp + i] = m;
-                    p[i * ldp + j] = m;
-                }
-            }
+/// `P <- (P + P^T) / 2` on the diagonal block `start..start + len` of the column-major `p`
+/// (leading dimension `ldp`): each pair of mirrored entries gets their mean.
+pub(crate) fn symmetrise_block(p: &mut [f64], ldp: usize, start: usize, len: usize) {
+    for j in start..start + len {
+        for i in j + 1..start + len {
+            let m = 0.5 * (p[j * ldp + i] + p[i * ldp + j]);
+            p[j * ldp + i] = m;
+            p[i * ldp + j] = m;
         }
     }
 }
@@ -233,24 +229,20 @@ mod tests {
     }
 
     #[test]
-    fn symmetrise_gives_the_mean_of_each_mirrored_pair() {
-        for (n, ldp) in [(1, 1), (5, 7), (32, 32), (33, 35), (70, 70)] {
-            let p0 = fill(3 + n as u64, ldp * n);
-            let mut p = p0.clone();
-            symmetrise(&mut p, ldp, n);
-            for j in 0..n {
-                for i in 0..ldp {
-                    let want = if i < n && i != j {
-                        0.5 * (p0[j * ldp + i] + p0[i * ldp + j])
-                    } else {
-                        p0[j * ldp + i]
-                    };
-                    assert_eq!(
-                        p[j * ldp + i].to_bits(),
-                        want.to_bits(),
-                        "({i}, {j}) of {n}"
-                    );
-                }
+    fn symmetrise_block_averages_the_block_only() {
+        let (n, ldp) = (20, 23);
+        let p0 = fill(5, ldp * n);
+        let mut p = p0.clone();
+        symmetrise_block(&mut p, ldp, 4, 7);
+        for j in 0..n {
+            for i in 0..ldp {
+                let inside = (4..11).contains(&i) && (4..11).contains(&j) && i != j;
+                let want = if inside {
+                    0.5 * (p0[j * ldp + i] + p0[i * ldp + j])
+                } else {
+                    p0[j * ldp + i]
+                };
+                assert_eq!(p[j * ldp + i].to_bits(), want.to_bits(), "({i}, {j})");
             }
         }
     }

@@ -1272,9 +1272,18 @@ impl Slam {
         }
     }
 
+    /// `P <- (P + P^T) / 2`. Every off-diagonal block between the camera and a feature or
+    /// two features is written symmetrically (mirrored by the update, both halves by the
+    /// prediction, initialisation and conversion), so only the diagonal blocks (the camera's
+    /// and each feature's own, computed as products) can differ from their transposes: they
+    /// are the ones averaged (the same bits as averaging the whole matrix).
     fn symmetrise(&mut self) {
         let ld = self.p.nrows();
-        crate::dense::symmetrise(self.p.as_mut_slice(), ld, self.n);
+        let p = self.p.as_mut_slice();
+        crate::dense::symmetrise_block(p, ld, 0, XV);
+        for f in &self.features {
+            crate::dense::symmetrise_block(p, ld, f.offset, f.dim());
+        }
     }
 
     /// Remove `len` state entries from `start`, shifting the rest (in place).

@@ -12,11 +12,10 @@ fn truth(poses: &[Pose]) -> Vec<Vector3<f64>> {
 
 fn assert_spd(slam: &slam::Slam, frame: usize) {
     let p = slam.covariance().into_owned();
+    // Exactly symmetric after every step (the filter symmetrises the diagonal blocks and
+    // writes every other block symmetrically).
     let asym = (&p - p.transpose()).amax();
-    assert!(
-        asym <= 1e-12 * (1.0 + p.amax()),
-        "frame {frame}: asymmetry {asym}"
-    );
+    assert!(asym == 0.0, "frame {frame}: asymmetry {asym}");
     // Exact null directions are legitimate: the quaternion normalisation projects out the
     // quaternion's norm, and a feature's anchor equals the camera position on the frame it
     // is initialised. So the check is positive semi-definiteness up to rounding.
