@@ -21,8 +21,9 @@ const FURNISHED: &str = concat!(
     "/../../scenes/furnished_room.toml"
 );
 
-#[test]
-fn slam_tracks_the_camera_of_a_short_simulated_walk() {
+/// The simulated HRP-2 in the furnished room with its motion generator and a script
+/// sending `steps` steps of 0.15 m from 0.5 s on.
+fn walking_robot(steps: u32) -> InProcess {
     let mut s = InProcess::new("hrp2");
     let robot = format!("[backend]\nscene = {FURNISHED:?}\n");
     s.add(build_component("sim-robot", table(&robot)).unwrap())
@@ -30,9 +31,15 @@ fn slam_tracks_the_camera_of_a_short_simulated_walk() {
     let mg = format!("[engine]\nscene = {FURNISHED:?}\n");
     s.add(build_component("motion-generator", table(&mg)).unwrap())
         .unwrap();
-    let script = "start_s = 0.5\nsteps = 4\nstep_length = 0.15\n";
-    s.add(build_component("footstep-script", table(script)).unwrap())
+    let script = format!("start_s = 0.5\nsteps = {steps}\nstep_length = 0.15\n");
+    s.add(build_component("footstep-script", table(&script)).unwrap())
         .unwrap();
+    s
+}
+
+#[test]
+fn slam_tracks_the_camera_of_a_short_simulated_walk() {
+    let mut s = walking_robot(4);
     // Drift of the motion input: the measured plan-vs-truth error (2 mm, 1.5 mrad a frame).
     let slam = format!(
         "scene = {FURNISHED:?}\nodometry_drift_position = 0.002\n\
@@ -81,16 +88,7 @@ fn slam_tracks_the_camera_of_a_short_simulated_walk() {
 /// real prediction error (stabilizer, compliance), no simulated drift.
 #[test]
 fn slam_takes_the_generators_planned_motion() {
-    let mut s = InProcess::new("hrp2");
-    let robot = format!("[backend]\nscene = {FURNISHED:?}\n");
-    s.add(build_component("sim-robot", table(&robot)).unwrap())
-        .unwrap();
-    let mg = format!("[engine]\nscene = {FURNISHED:?}\n");
-    s.add(build_component("motion-generator", table(&mg)).unwrap())
-        .unwrap();
-    let script = "start_s = 0.5\nsteps = 8\nstep_length = 0.15\n";
-    s.add(build_component("footstep-script", table(script)).unwrap())
-        .unwrap();
+    let mut s = walking_robot(8);
     let slam = format!("scene = {FURNISHED:?}\nmotion = \"planned\"\nevaluate_frames = 1000\n");
     s.add(build_component("slam", table(&slam)).unwrap())
         .unwrap();
