@@ -168,7 +168,7 @@ mod tests {
                     .wrapping_mul(6364136223846793005)
                     .wrapping_add(1442695040888963407);
                 let u = (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
-                if s % 11 == 0 { 0.0 } else { u }
+                if s.is_multiple_of(11) { 0.0 } else { u }
             })
             .collect()
     }
