@@ -712,7 +712,7 @@ pub struct SlamPose {
     /// Whether the frame was tracked (enough features matched); `false` is a lost frame.
     pub tracked: bool,
     /// Empty when the frame went through the filter; otherwise why not (`no_robot_state`,
-    /// `bad_robot_state`, `bad_odometry`).
+    /// `bad_robot_state`, `bad_planned_state`, `bad_odometry`).
     pub reason: String,
     /// Estimated position of the optical frame in the world (m).
     pub position: [f64; 3],

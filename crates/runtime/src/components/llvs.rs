@@ -48,6 +48,8 @@
 
 use std::time::Instant;
 
+use super::{Schedule, Stats};
+
 use camera::{GrayImage, Image, RgbImage, StereoCalibration};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::Deserialize;
@@ -59,6 +61,7 @@ use vision::depth::StereoGeometry;
 use vision::rectify::RectifyMap;
 use vision::sgm::{Paths, Sgm, SgmParams};
 
+use super::cfg_err;
 use crate::component::{Component, ComponentSpec, Io};
 use crate::error::{Result, RuntimeError};
 use crate::msg::{
@@ -168,43 +171,6 @@ enum Truth {
     Object(usize),
 }
 
-fn cfg_err(what: impl Into<String>, reason: impl std::fmt::Display) -> RuntimeError {
-    RuntimeError::Config {
-        what: what.into(),
-        reason: reason.to_string(),
-    }
-}
-
-/// Running statistics of a series (no storage).
-#[derive(Clone, Copy, Debug, Default)]
-struct Stats {
-    n: u64,
-    sum: f64,
-    sum_sq: f64,
-    max: f64,
-}
-
-impl Stats {
-    fn add(&mut self, x: f64) {
-        self.n += 1;
-        self.sum += x;
-        self.sum_sq += x * x;
-        self.max = self.max.max(x);
-    }
-    fn json(&self) -> serde_json::Value {
-        if self.n == 0 {
-            return serde_json::json!({ "n": 0 });
-        }
-        let n = self.n as f64;
-        serde_json::json!({
-            "n": self.n,
-            "mean": self.sum / n,
-            "rms": (self.sum_sq / n).sqrt(),
-            "max": self.max,
-        })
-    }
-}
-
 /// A period in ns from a rate, with a clear error for 0, negative or non-finite rates.
 fn rate_period(what: &str, key: &str, rate: f64) -> Result<u64> {
     if !(rate.is_finite() && rate > 0.0 && rate <= 1000.0) {
@@ -214,35 +180,6 @@ fn rate_period(what: &str, key: &str, rate: f64) -> Result<u64> {
         ));
     }
     Ok((1e9 / rate).round() as u64)
-}
-
-/// Schedule of a periodic activity on the node clock: due at `k * period` (rounded).
-#[derive(Clone, Copy, Debug)]
-struct Schedule {
-    rate: f64,
-    next_ns: u64,
-    k: u64,
-}
-
-impl Schedule {
-    fn new(rate: f64) -> Self {
-        Self {
-            rate,
-            next_ns: 0,
-            k: 0,
-        }
-    }
-    /// Whether the activity is due at `now`; advances past `now` when it is.
-    fn due(&mut self, now: u64) -> bool {
-        if now < self.next_ns {
-            return false;
-        }
-        while self.next_ns <= now {
-            self.k += 1;
-            self.next_ns = (self.k as f64 * 1e9 / self.rate).round() as u64;
-        }
-        true
-    }
 }
 
 fn reason_of(n: NotFound) -> &'static str {
@@ -1012,12 +949,7 @@ impl Component for Llvs {
     }
 
     fn summary(&self) -> serde_json::Value {
-        let not_found: serde_json::Map<String, serde_json::Value> = REASONS
-            .iter()
-            .zip(self.not_found)
-            .filter(|(_, n)| *n > 0)
-            .map(|(r, n)| ((*r).to_string(), n.into()))
-            .collect();
+        let not_found = super::reason_counts(&REASONS, &self.not_found);
         let (w, h) = self.frames[0].rgb.dims();
         serde_json::json!({
             "frames_processed": self.frames_processed,

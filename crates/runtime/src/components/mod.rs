@@ -82,6 +82,87 @@ pub fn build_component(kind: &str, config: toml::Value) -> Result<Box<dyn Task>>
     }
 }
 
+/// Schedule of a periodic activity on the node clock: due at `k * period` (rounded).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Schedule {
+    rate: f64,
+    next_ns: u64,
+    k: u64,
+}
+
+impl Schedule {
+    pub(crate) fn new(rate: f64) -> Self {
+        Self {
+            rate,
+            next_ns: 0,
+            k: 0,
+        }
+    }
+    /// Whether the activity is due at `now`; advances past `now` when it is.
+    pub(crate) fn due(&mut self, now: u64) -> bool {
+        if now < self.next_ns {
+            return false;
+        }
+        while self.next_ns <= now {
+            self.k += 1;
+            self.next_ns = (self.k as f64 * 1e9 / self.rate).round() as u64;
+        }
+        true
+    }
+}
+
+/// Running statistics of a series (no storage).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Stats {
+    n: u64,
+    sum: f64,
+    sum_sq: f64,
+    max: f64,
+}
+
+impl Stats {
+    pub(crate) fn add(&mut self, x: f64) {
+        self.n += 1;
+        self.sum += x;
+        self.sum_sq += x * x;
+        self.max = self.max.max(x);
+    }
+    pub(crate) fn json(&self) -> serde_json::Value {
+        if self.n == 0 {
+            return serde_json::json!({ "n": 0 });
+        }
+        let n = self.n as f64;
+        serde_json::json!({
+            "n": self.n,
+            "mean": self.sum / n,
+            "rms": (self.sum_sq / n).sqrt(),
+            "max": self.max,
+        })
+    }
+}
+
+/// A configuration error of `what` (a component or file) with the reason.
+pub(crate) fn cfg_err(what: impl Into<String>, reason: impl std::fmt::Display) -> RuntimeError {
+    RuntimeError::Config {
+        what: what.into(),
+        reason: reason.to_string(),
+    }
+}
+
+/// The non-zero counts of `counts` by the names in `reasons` (same order), as the JSON
+/// object of a component summary.
+pub(crate) fn reason_counts(
+    reasons: &[&str],
+    counts: &[u64],
+) -> serde_json::Map<String, serde_json::Value> {
+    reasons
+        .iter()
+        .zip(counts)
+        .filter(|(_, n)| **n > 0)
+        .map(|(r, n)| ((*r).to_string(), (*n).into()))
+        .collect()
+}
+
 pub(crate) fn period_ns(what: &str, rate_hz: f64) -> Result<u64> {
     if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 100_000.0) {
         return Err(RuntimeError::Config {

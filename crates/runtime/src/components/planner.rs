@@ -33,8 +33,9 @@ use serde::Deserialize;
 use walk::{Pose2, WalkParams};
 use world::{Grid2d, Occupancy};
 
+use super::cfg_err;
 use crate::component::{Component, ComponentSpec, Io};
-use crate::error::{Result, RuntimeError};
+use crate::error::Result;
 use crate::msg::{
     Foot, Footstep, FootstepMode, MAX_FOOTSTEPS, MapUpdate, NavState, WalkPhase, map_cell,
 };
@@ -108,13 +109,6 @@ impl Default for PlannerConfig {
             stand_radius: 0.15,
             escape_radius: 0.0,
         }
-    }
-}
-
-fn cfg_err(what: &str, reason: impl std::fmt::Display) -> RuntimeError {
-    RuntimeError::Config {
-        what: what.to_owned(),
-        reason: reason.to_string(),
     }
 }
 

@@ -18,6 +18,7 @@ use nalgebra::DVector;
 use serde::Deserialize;
 use sim::{Scene, Simulator};
 
+use super::cfg_err;
 use super::robot::{JointTarget, RobotBackend};
 use crate::error::{Result, RuntimeError};
 use crate::msg::{RobotState, SensorReading};
@@ -111,13 +112,6 @@ impl SimRobot {
         }
         m.iter_mut().for_each(|a| *a /= n as f64);
         m
-    }
-}
-
-fn cfg_err(what: &str, e: impl std::fmt::Display) -> RuntimeError {
-    RuntimeError::Config {
-        what: what.to_owned(),
-        reason: e.to_string(),
     }
 }
 

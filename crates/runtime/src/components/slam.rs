@@ -57,10 +57,13 @@ use sim::render::{Frame, Renderer};
 use sim::{Scene, Simulator};
 use slam::{MotionIncrement, Slam, SlamParams};
 
+use super::cfg_err;
 use crate::component::{Component, ComponentSpec, Io};
 use crate::error::{Result, RuntimeError};
 use crate::msg::MAX_SLAM_LANDMARKS;
 use crate::topic::Topic;
+
+use super::{Schedule, Stats};
 
 /// Where the filter's motion input comes from.
 #[derive(Deserialize, Clone, Copy, Debug, PartialEq, Eq)]
@@ -137,13 +140,6 @@ impl Default for SlamConfig {
     }
 }
 
-fn cfg_err(what: impl Into<String>, reason: impl std::fmt::Display) -> RuntimeError {
-    RuntimeError::Config {
-        what: what.into(),
-        reason: reason.to_string(),
-    }
-}
-
 fn quat(m: &Se3) -> UnitQuaternion<f64> {
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m.rot))
 }
@@ -172,8 +168,7 @@ const REASONS: [&str; 5] = [
 /// See the module documentation.
 pub struct SlamComponent {
     cfg: SlamConfig,
-    capture: u64,
-    next_ns: u64,
+    capture: Schedule,
     tick_period_ns: u64,
     sim: Simulator,
     renderer: Renderer,
@@ -199,9 +194,7 @@ pub struct SlamComponent {
     frames: u64,
     tracked: u64,
     lost: [u64; 5],
-    step_ms_sum: f64,
-    step_ms_max: f64,
-    steps: u64,
+    step_ms: Stats,
 }
 
 impl std::fmt::Debug for SlamComponent {
@@ -217,17 +210,6 @@ impl SlamComponent {
     /// The filter.
     pub fn filter(&self) -> &Slam {
         &self.slam
-    }
-
-    fn rate_due(&mut self, now: u64) -> bool {
-        if now < self.next_ns {
-            return false;
-        }
-        while self.next_ns <= now {
-            self.capture += 1;
-            self.next_ns = (self.capture as f64 * 1e9 / self.cfg.rate_hz).round() as u64;
-        }
-        true
     }
 
     fn publish(
@@ -390,9 +372,7 @@ impl SlamComponent {
                     reason: format!("frame at {capture_ns} ns: {e}"),
                 })?;
         let ms = t0.elapsed().as_secs_f64() * 1e3;
-        self.steps += 1;
-        self.step_ms_sum += ms;
-        self.step_ms_max = self.step_ms_max.max(ms);
+        self.step_ms.add(ms);
         if self.est.len() < self.cfg.evaluate_frames {
             self.est.push(self.origin + self.slam.position());
             self.truth.push(true_pose.trans);
@@ -486,8 +466,7 @@ impl Component for SlamComponent {
         let (w, h) = frame.rgb.dims();
         let n_eval = cfg.evaluate_frames;
         Ok(Self {
-            capture: 0,
-            next_ns: 0,
+            capture: Schedule::new(cfg.rate_hz),
             tick_period_ns,
             sim,
             renderer,
@@ -508,9 +487,7 @@ impl Component for SlamComponent {
             frames: 0,
             tracked: 0,
             lost: [0; 5],
-            step_ms_sum: 0.0,
-            step_ms_max: 0.0,
-            steps: 0,
+            step_ms: Stats::default(),
             cfg,
         })
     }
@@ -539,7 +516,7 @@ impl Component for SlamComponent {
     }
 
     fn tick(&mut self, io: &mut Io) -> Result<()> {
-        if !self.rate_due(io.now_ns) {
+        if !self.capture.due(io.now_ns) {
             return Ok(());
         }
         self.process(io)
@@ -550,12 +527,7 @@ impl Component for SlamComponent {
     }
 
     fn summary(&self) -> serde_json::Value {
-        let lost: serde_json::Map<String, serde_json::Value> = REASONS
-            .iter()
-            .zip(self.lost)
-            .filter(|(_, n)| *n > 0)
-            .map(|(r, n)| ((*r).to_string(), n.into()))
-            .collect();
+        let lost = super::reason_counts(&REASONS, &self.lost);
         let p = self.origin + self.slam.position();
         serde_json::json!({
             "frames": self.frames,
@@ -564,11 +536,7 @@ impl Component for SlamComponent {
             "lost": lost,
             "features": self.slam.feature_count(),
             "position": [p.x, p.y, p.z],
-            "step_ms": {
-                "n": self.steps,
-                "mean": self.step_ms_sum / self.steps.max(1) as f64,
-                "max": self.step_ms_max,
-            },
+            "step_ms": self.step_ms.json(),
             "planned_states": self.planned_states,
             "evaluated_frames": self.est.len(),
             "ate_m": slam::eval::ate(&self.est, &self.truth, false),

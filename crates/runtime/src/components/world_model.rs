@@ -38,8 +38,9 @@ use sim::camera::RobotCamera;
 use sim::{Scene, Simulator};
 use world::{Grid2d, InsertOptions, Inserter, MapParams, Occupancy, OccupancyMap};
 
+use super::cfg_err;
 use crate::component::{Component, ComponentSpec, Io};
-use crate::error::{Result, RuntimeError};
+use crate::error::Result;
 use crate::msg::{MAX_CLOUD_POINTS, MAX_MAP_CELLS, map_cell};
 use crate::topic::Topic;
 
@@ -115,13 +116,6 @@ impl Default for WorldModelConfig {
             reserve_blocks: 4096,
             obstacle_probability: 0.5,
         }
-    }
-}
-
-fn cfg_err(what: &str, reason: impl std::fmt::Display) -> RuntimeError {
-    RuntimeError::Config {
-        what: what.to_owned(),
-        reason: reason.to_string(),
     }
 }
 
