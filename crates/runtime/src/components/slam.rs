@@ -269,15 +269,14 @@ impl SlamComponent {
             self.publish(io, capture_ns, false, "bad_robot_state", 0);
             return Ok(());
         }
-        if let Some(robot) = self.sim.robot.as_mut() {
-            robot
-                .q
-                .as_mut_slice()
-                .copy_from_slice(&io.inbox.state.msg().q);
-        }
+        let set_q = |sim: &mut Simulator, q: &[f64]| {
+            if let Some(robot) = sim.robot.as_mut() {
+                robot.q.as_mut_slice().copy_from_slice(q);
+            }
+        };
         self.sim.time = capture_ns as f64 * 1e-9;
-        // The motion input's camera pose: through the planned configuration (then the true
-        // one again for the render), or the true one.
+        // The motion input's camera pose: through the planned configuration, or (below)
+        // the true one.
         let motion_pose = if self.cfg.motion == MotionSource::Planned {
             match io.inbox.planned_state.latest().map(|m| m.q.len()) {
                 Some(n) if n != self.nq => {
@@ -286,22 +285,17 @@ impl SlamComponent {
                 }
                 Some(_) => {
                     self.planned_states += 1;
-                    let set = |sim: &mut Simulator, q: &[f64]| {
-                        if let Some(robot) = sim.robot.as_mut() {
-                            robot.q.as_mut_slice().copy_from_slice(q);
-                        }
-                    };
-                    set(&mut self.sim, &io.inbox.planned_state.msg().q);
+                    set_q(&mut self.sim, &io.inbox.planned_state.msg().q);
                     self.renderer.pose(&self.sim);
-                    let p = self.renderer.cameras[self.cam].pose;
-                    set(&mut self.sim, &io.inbox.state.msg().q);
-                    Some(p)
+                    Some(self.renderer.cameras[self.cam].pose)
                 }
                 None => Some(self.start_pose),
             }
         } else {
             None
         };
+        // The true configuration: the render and the evaluation.
+        set_q(&mut self.sim, &io.inbox.state.msg().q);
         self.renderer.pose(&self.sim);
         let true_pose = self.renderer.cameras[self.cam].pose;
         let pose = motion_pose.unwrap_or(true_pose);
