@@ -45,9 +45,9 @@ fn main() -> Result<(), plan::PlanError> {
     let (med, min) = median_min_ms(&mut each);
     println!("A*: thread CPU median {med:.2} ms, min {min:.2} ms per query (batches of 10)");
     // Replanning as the planner component does it: the planner has planned on the map
-    // before the change (untimed), then the map is updated and A* runs again (the planner
-    // copies only the cells the update changed). Each replan timed on its own by the wall
-    // clock (the thread CPU clock advances by scheduler ticks here); median and minimum.
+    // before the change (untimed), then the map is updated and A* runs again. Each replan
+    // timed on its own by the wall clock (the thread CPU clock advances by scheduler ticks
+    // here); median and minimum.
     let copies = n.min(40);
     let mut maps = vec![map.clone(); copies];
     let (mut up, mut total) = (Vec::new(), Vec::new());
@@ -64,23 +64,8 @@ fn main() -> Result<(), plan::PlanError> {
     let (um, un) = median_min_ms(&mut up);
     let (tm, tn) = median_min_ms(&mut total);
     println!(
-        "replan, wall (planner synced with the map before the change): update median {um:.2} ms, \
-         min {un:.2} ms; update + A* median {tm:.2} ms, min {tn:.2} ms"
-    );
-    // The same with a planner that has not seen the map before the change (all cells
-    // copied into its nodes).
-    let mut maps = vec![map.clone(); copies];
-    let mut cold = Vec::new();
-    let mut other = Planner::new();
-    for m in &mut maps {
-        let c0 = std::time::Instant::now();
-        m.update(&changed)?;
-        std::hint::black_box(other.plan(m, start, goal)?);
-        cold.push(c0.elapsed().as_secs_f64());
-    }
-    let (cm, cn) = median_min_ms(&mut cold);
-    println!(
-        "replan, wall (planner without the previous map): update + A* median {cm:.2} ms, min {cn:.2} ms"
+        "replan, wall: update median {um:.2} ms, min {un:.2} ms; update + A* median {tm:.2} ms, \
+         min {tn:.2} ms"
     );
     Ok(())
 }

@@ -53,12 +53,6 @@ pub struct CostMap {
     moves: Vec<u8>,
     /// Changes whenever the contents change (see [`CostMap::id`]).
     id: u64,
-    /// The id before the last [`CostMap::update`] that changed something (0: none, the map
-    /// was built in full).
-    previous_id: u64,
-    /// The cells whose cost or moves that update may have changed: `(row, lo, hi)` for the
-    /// columns `lo..hi` of a row (what the planner copies instead of every cell).
-    changed: Vec<(usize, usize, usize)>,
     scratch: Scratch,
 }
 
@@ -122,8 +116,6 @@ impl CostMap {
             column: vec![0; w * h],
             moves: vec![0; w * h],
             id: next_id(),
-            previous_id: 0,
-            changed: Vec::new(),
             scratch: Scratch::default(),
         };
         m.all_columns();
@@ -184,9 +176,7 @@ impl CostMap {
             return Ok(stats);
         }
         self.cells.copy_from_slice(&grid.cells);
-        self.previous_id = self.id;
         self.id = next_id();
-        self.changed.clear();
         cols.sort_unstable();
         cols.dedup();
         stats.columns = cols.len();
@@ -237,10 +227,7 @@ impl CostMap {
                 }
             }
             if lo < hi {
-                let (lo, hi) = (lo.saturating_sub(1), (hi + 1).min(w));
-                self.moves_row(j, lo, hi);
-                // The row's cost changed within `spans[j]`, inside `lo..hi`.
-                self.changed.push((j, lo, hi));
+                self.moves_row(j, lo.saturating_sub(1), (hi + 1).min(w));
             }
         }
         self.scratch.spans = spans;
@@ -561,13 +548,6 @@ impl CostMap {
     /// into its own cache-friendly nodes only when this changes.
     pub fn id(&self) -> u64 {
         self.id
-    }
-
-    /// The cells that the last [`CostMap::update`] may have changed, as `(row, lo, hi)`
-    /// spans, when the map had the contents `id` before it (`None` otherwise: another
-    /// map, or several changes since).
-    pub(crate) fn changes_since(&self, id: u64) -> Option<&[(usize, usize, usize)]> {
-        (id != 0 && id == self.previous_id).then_some(&self.changed[..])
     }
 
     /// The parameters the map was built with.

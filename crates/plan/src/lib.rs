@@ -24,8 +24,7 @@
 //! is optimal. A start or goal outside the grid or in an inflated obstacle, or a goal enclosed
 //! away from the start, is refused with the reason. The planner's buffers (one 16-byte node
 //! per cell holding `g`, a generation stamp, and the cell's cost factor and moves copied from
-//! the map whenever [`CostMap::id`] changes (after one [`CostMap::update`], only the cells
-//! it changed), so relaxing an edge reads one cache line and
+//! the map whenever [`CostMap::id`] changes, so relaxing an edge reads one cache line and
 //! nothing is cleared per query; a circular bucket queue of a power-of-two size on
 //! `f` with lazy deletion, O(1) per push and pop, label correcting so that the result stays
 //! exactly optimal) are sized by the first map and reused.
@@ -266,22 +265,6 @@ impl Planner {
         let s = locate("start", start)?;
         let t = locate("goal", goal)?;
         let (w, n) = (map.width, map.width * map.height);
-        let since = (self.nodes.len() == n)
-            .then(|| map.changes_since(self.map_id))
-            .flatten();
-        if let Some(spans) = since {
-            // The map changed once since the nodes were copied from it: copy only the cells
-            // it changed (the stamps stay valid).
-            let (cost, moves) = (map.cost32(), map.moves());
-            for &(j, lo, hi) in spans {
-                for c in j * w + lo..j * w + hi {
-                    let node = &mut self.nodes[c];
-                    node.cost = cost[c];
-                    node.stamp_moves = (node.stamp_moves & !0xff) | u32::from(moves[c]);
-                }
-            }
-            self.map_id = map.id();
-        }
         if self.nodes.len() != n || self.map_id != map.id() {
             self.nodes.clear();
             self.nodes.extend(
@@ -690,8 +673,7 @@ mod tests {
                 Err(PlanError::InObstacle { .. }) => proptest::prop_assert!(m.blocked(s.0, s.1) || m.blocked(t.0, t.1)),
                 Err(e) => proptest::prop_assert!(false, "{}", e),
             }
-            // Back to the old map (one change since the last query: only the changed cells
-            // are copied), then two changes without a query between (all cells copied).
+            // Back to the old map, then two changes without a query between.
             m.update(&g0).unwrap();
             let back = planner.plan(&m, a, b);
             proptest::prop_assert_eq!(&back, &Planner::new().plan(&CostMap::new(&g0, &p).unwrap(), a, b));
