@@ -715,17 +715,12 @@ impl MotionEngine for WalkEngine {
 
     fn summary(&self) -> serde_json::Value {
         let m = &self.q_meas;
-        let (planned, planned_quat, steps_planned) =
-            self.pg
-                .as_ref()
-                .map_or(([0.0; 3], [1.0, 0.0, 0.0, 0.0], 0), |g| {
-                    let q = &g.last().q;
-                    (
-                        [q[0], q[1], q[2]],
-                        [q[3], q[4], q[5], q[6]],
-                        g.timeline().steps().len(),
-                    )
-                });
+        let (planned, planned_quat) = self
+            .planned()
+            .map_or(([0.0; 3], [1.0, 0.0, 0.0, 0.0]), |(q, _)| {
+                ([q[0], q[1], q[2]], [q[3], q[4], q[5], q[6]])
+            });
+        let steps_planned = self.pg.as_ref().map_or(0, |g| g.timeline().steps().len());
         let off = [m[0] - planned[0], m[1] - planned[1], m[2] - planned[2]];
         serde_json::json!({
             "fell": self.fallen,
