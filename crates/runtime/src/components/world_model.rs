@@ -493,7 +493,7 @@ impl Component for WorldModel {
             ));
         }
         let mut scene = Scene::from_file(&cfg.scene)
-            .map_err(|e| cfg_err(&format!("{name} scene {}", cfg.scene), e))?;
+            .map_err(|e| cfg_err(format!("{name} scene {}", cfg.scene), e))?;
         // Only the robot and its cameras are used: the room is what the cameras see.
         scene.boxes.clear();
         scene.spheres.clear();
