@@ -4,7 +4,7 @@
 //! wall-clock figures include the time other processes hold the cores, the CPU time of both
 //! threads does not.
 //!
-//! `cargo run --release -p walkvision-world --example insert_timing [N]`
+//! `cargo run --release -p walkvision-world --example insert_timing [N [projective|rays|whole]]`
 
 use world::{DepthImage, InsertOptions, Inserter, MapParams, OccupancyMap};
 
@@ -28,7 +28,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let mut ins = Inserter::new();
     // 0: projective, 1: rays (near field judged voxel by voxel), 2: rays all walked whole.
+    let only = std::env::args().nth(2);
+    let names = ["projective", "rays", "whole"];
     for mode in [0, 1, 2] {
+        if only.as_deref().is_some_and(|o| o != names[mode]) {
+            continue;
+        }
         let projective = mode == 0;
         ins.set_near_field(mode == 1);
         // The whole walk is ~10x slower: fewer frames.
@@ -37,12 +42,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .map(|_| OccupancyMap::new(MapParams::default()))
             .collect::<Result<Vec<_>, _>>()?;
         let (t0, c0) = (std::time::Instant::now(), cpu_seconds());
+        let mut stats = world::InsertStats::default();
         for m in &mut maps {
-            if projective {
-                ins.insert_depth_projected(m, &img, &k, &pose, &opts)?;
+            stats = if projective {
+                ins.insert_depth_projected(m, &img, &k, &pose, &opts)?
             } else {
-                ins.insert_depth(m, &img, &k, &pose, &opts)?;
-            }
+                ins.insert_depth(m, &img, &k, &pose, &opts)?
+            };
         }
         let wall = t0.elapsed().as_secs_f64() / frames as f64 * 1e3;
         let cpu = (cpu_seconds() - c0) / frames as f64 * 1e3;
@@ -50,6 +56,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "{}: wall {wall:.1} ms, CPU {cpu:.1} ms per frame ({} threads, {frames} frames)",
             ["projective", "rays", "rays, every ray walked whole"][mode],
             rayon::current_num_threads()
+        );
+        println!(
+            "  {} rays, {} free and {} occupied voxels, {} judged",
+            stats.rays, stats.free_voxels, stats.occupied_voxels, stats.judged_voxels
         );
     }
     Ok(())

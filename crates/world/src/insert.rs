@@ -121,8 +121,8 @@ pub struct InsertStats {
     pub occupied_voxels: usize,
     /// Whether the dense per-frame scratch was used (else the hashed one).
     pub dense: bool,
-    /// Voxels near the sensor judged one by one instead of by walking the rays through them
-    /// (0 when every ray was walked whole); the map is the same either way.
+    /// Voxels judged (one by one, or in cubes proved free whole) instead of by walking the
+    /// rays through them (0 when every ray was walked whole); the map is the same either way.
     pub judged_voxels: usize,
 }
 
@@ -147,7 +147,7 @@ impl Dda {
     /// The walk from the voxel of `from`.
     #[inline(always)]
     pub(crate) fn new(from: [f64; 3], to: [f64; 3]) -> Self {
-        Self::at(from, to, from.map(|c| c.floor() as i32))
+        Self::at(from, to, from.map(|c| floor(c) as i32))
     }
 
     /// The walk of the segment `from -> to` continued from `key`, a voxel of the segment
@@ -164,7 +164,7 @@ impl Dda {
             remaining: 0,
         };
         for a in 0..3 {
-            w.end[a] = to[a].floor() as i32;
+            w.end[a] = floor(to[a]) as i32;
             w.kf[a] = f64::from(key[a]);
             let d = to[a] - from[a];
             w.remaining += key[a].abs_diff(w.end[a]);
@@ -176,6 +176,27 @@ impl Dda {
                 w.step[a] = -1;
                 w.c[a] = -from[a];
             }
+        }
+        w
+    }
+
+    /// [`Dda::at`] for another voxel of the same segment (`from` as given to the walk that
+    /// made `self`), without recomputing the inverse direction: bit for bit the same state.
+    #[inline(always)]
+    pub(crate) fn rekey(&self, from: [f64; 3], key: [i32; 3]) -> Self {
+        let mut w = *self;
+        w.key = key;
+        w.remaining = 0;
+        for a in 0..3 {
+            w.kf[a] = f64::from(key[a]);
+            w.remaining += key[a].abs_diff(w.end[a]);
+            (w.step[a], w.c[a]) = if w.end[a] > key[a] {
+                (1, 1.0 - from[a])
+            } else if w.end[a] < key[a] {
+                (-1, -from[a])
+            } else {
+                (0, 0.0)
+            };
         }
         w
     }
@@ -260,6 +281,14 @@ pub(crate) fn walk_from<B>(
         visit([kx, ky, kz], remaining == 0)?;
     }
     ControlFlow::Continue(())
+}
+
+/// `x.floor()` for the coordinates of the map (`|x| < 2^52`), inlined: without SSE4.1
+/// `f64::floor` is a library call, and the ray mode takes some ten floors per ray.
+#[inline(always)]
+pub(crate) fn floor(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t > x { t - 1.0 } else { t }
 }
 
 /// One ray of a frame in voxel units: its end point and whether it was cut at the max range.
@@ -399,6 +428,7 @@ impl Inserter {
             y0: (-0.5 - intrinsics.cy) / intrinsics.fy,
             w,
             h: depth.height,
+            centred: true,
         };
         let result = self.cast(map, &origin, &rays, no_reading, Some(view));
         self.rays = rays;
@@ -551,18 +581,19 @@ impl Inserter {
             Some(slab) => {
                 rays.par_chunks(2048)
                     .zip(self.near.zr.par_chunks(2048))
-                    .for_each(|(chunk, zr)| {
-                        for (r, &z) in chunk.iter().zip(zr) {
+                    .zip(self.near.zs.par_chunks(2048))
+                    .for_each(|((chunk, zr), zs)| {
+                        for ((r, &z), &s) in chunk.iter().zip(zr).zip(zs) {
                             if z.is_nan() {
                                 mark_ray(o, r, grid, free, occ);
                             } else {
-                                NearScratch::mark_ends(o, r, z, &slab, grid, free, occ);
+                                NearScratch::mark_ends(o, r, (z, s), grid, free, occ);
                             }
                         }
                     });
                 stats.judged_voxels = self
                     .near
-                    .judge_slab(o, rays, &slab, grid, key_lo, key_hi, free, occ);
+                    .judge(o, rays, &slab, grid, key_lo, key_hi, free, occ);
             }
             None => rays.par_chunks(2048).for_each(|chunk| {
                 for r in chunk {
@@ -658,7 +689,7 @@ fn mark_ray(o: [f64; 3], r: &Ray, grid: &ScratchGrid, free: &[AtomicU64], occ: &
     let w = Dda::new(o, r.end);
     mark_walk(&w, f64::INFINITY, grid, free);
     if !r.clipped {
-        set_bit(occ, grid.index(r.end.map(|c| c.floor() as i32)));
+        set_bit(occ, grid.index(r.end.map(|c| floor(c) as i32)));
     }
 }
 
@@ -858,6 +889,19 @@ mod tests {
     }
 
     proptest! {
+        /// A walk re-keyed at any voxel of its segment is bit for bit the walk started there.
+        #[test]
+        fn rekey_equals_a_walk_started_at_the_key(
+            a in proptest::array::uniform3(-20.0f64..20.0),
+            b in proptest::array::uniform3(-20.0f64..20.0),
+            pick in 0.0f64..1.0,
+        ) {
+            let k = keys(a, b);
+            let key = k[((k.len() - 1) as f64 * pick) as usize];
+            let (x, y) = (Dda::new(a, b).rekey(a, key), Dda::at(a, b, key));
+            prop_assert_eq!(format!("{x:?}"), format!("{y:?}"));
+        }
+
         /// Consecutive voxels are face neighbours, the walk ends in the end voxel, and every
         /// voxel visited is crossed by the segment (its slab intervals overlap).
         #[test]

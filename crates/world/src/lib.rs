@@ -57,12 +57,16 @@
 //! end voxels of pixels other than the voxel's own). Use the ray mode where the map must be
 //! OctoMap's, the projective mode where the frame rate matters.
 //!
-//! In the ray mode, the voxels of the near field (in front of all but 1 % of the surfaces)
-//! are judged one by one: the rays are binned by direction (the depth camera's pixels, or a
-//! view derived from a cloud), and a voxel is free when a box test proves that some ray's
-//! walk crosses it before its last voxel (undecided cases walk that ray); each ray is walked
-//! only near the origin and beyond that slab. The map is the same as walking every ray
-//! (tested); [`Inserter::set_near_field`] switches it off.
+//! In the ray mode, most voxels in front of the surfaces are judged instead of walked: the
+//! rays are binned by direction (the depth camera's pixels, or a view derived from a cloud),
+//! each ray is walked only near the origin and over its last stretch (from just before the
+//! nearest surface of its 8 x 8-bin tile), and the voxels the walks skip are judged in an
+//! octree pass over the 8^3 blocks: a cube is skipped when no ray skips it, proved free whole
+//! when the ray of each voxel centre's bin passes within 0.45 voxel of the centre and ends
+//! beyond the cube, and otherwise split, down to single voxels, which a box test against the
+//! rays of their bins decides (undecided cases walk that ray). The map is the same as walking
+//! every ray (tested on 18 frames and their clouds); [`Inserter::set_near_field`] switches it
+//! off.
 //!
 //! # Files
 //!

@@ -1,16 +1,25 @@
-//! The near field of the ray mode, judged voxel by voxel with the same result as walking every
-//! ray.
+//! The near field of the ray mode, judged voxel by voxel (or a block at once) with the same
+//! result as walking every ray.
 //!
 //! Near the sensor tens to hundreds of rays cross each voxel, and walking all of them is most
 //! of a frame's work. Here the rays are binned by direction in the image of a virtual pinhole
-//! camera at the sensor origin (the depth camera itself for a depth image). In the camera's
-//! depth `z` (voxel units), the voxels lying wholly in a slab `z_a <= z <= z_s` are judged
-//! one by one: a voxel is free when some ray's walk passes through it before its last voxel,
-//! found by testing the rays of the bins its projection covers against the voxel's box (the
-//! ray through its centre almost always answers at once). Each ray is still walked from the
-//! origin until it is past `z_a + MARGIN` and from `z_s - MARGIN` to its end; the voxels it
-//! visits in between lie wholly in the slab (a voxel's depth extent is at most its diagonal,
-//! less than `MARGIN`), where the voxel pass finds them.
+//! camera at the sensor origin (the depth camera itself for a depth image), and each binned
+//! ray gets a *skip depth* `z_s` (in the camera's depth `z`, voxel units): the nearest ray end
+//! of its tile of [`TILE`] x [`TILE`] bins, capped where fewer than [`VOXEL_COST`] rays cross
+//! a voxel. The ray is walked from the origin until it is past `Z_A + MARGIN` and from
+//! `z_s - MARGIN` to its end; the voxels it visits in between lie wholly at depths
+//! `Z_A..=z_s` (a voxel's depth extent is at most its diagonal, less than `MARGIN`). Those
+//! voxels are found by the voxel pass instead: every voxel lying wholly at depths
+//! `Z_A..=Z(v)`, `Z(v)` the largest skip depth of the bins its projection covers, is judged
+//! free when some ray's walk passes through it before its last voxel.
+//!
+//! The pass goes block by block (8^3 voxels). A block is skipped when no skip depth of its
+//! bins reaches it; it is free whole when every bin its projection covers holds rays ending
+//! beyond it and it is near enough that the ray of the bin of each voxel's centre passes
+//! within 0.45 voxel of the centre (then that ray crosses the voxel's inscribed sphere, well
+//! inside it, and ends past it); otherwise its voxels are judged one by one, by testing the
+//! rays of the bins the voxel's projection covers against its box (the ray through its centre
+//! almost always answers at once).
 //!
 //! The result is exactly the set of the walks because (1) a box test is only trusted when the
 //! segment's parameter interval in the box is wider than [`DELTA`] and its ends are
@@ -20,11 +29,12 @@
 //! parameter from the key alone ([`Dda`]), bit for bit as the walk from the origin.
 
 use std::ops::ControlFlow;
-use std::sync::atomic::AtomicU64;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use rayon::prelude::*;
 
-use crate::insert::{Dda, Ray, ScratchGrid, get_bit, mark_walk, set_bit, walk_voxels};
+use crate::insert::{Dda, Ray, ScratchGrid, floor, get_bit, mark_walk, set_bit, walk_voxels};
+use crate::map::BLOCK_BITS;
 
 /// Depth (voxel units) before which every ray is walked.
 const Z_A: f64 = 2.0;
@@ -36,6 +46,10 @@ const DELTA: f64 = 1e-9;
 const VOXEL_COST: f64 = 6.0;
 /// Rays steeper than this cosine to the virtual camera's axis are walked whole.
 const MIN_COS: f64 = 0.7;
+/// Edge of the tiles (bins) whose nearest ray end is the skip depth of their rays.
+const TILE: usize = 8;
+/// Largest distance (voxels) from a voxel's centre of the ray that proves a block free.
+const ACCEPT_OFFSET: f64 = 0.45;
 
 /// A virtual pinhole camera at the sensor origin whose image bins the rays by direction.
 #[derive(Clone, Copy, Debug)]
@@ -54,6 +68,9 @@ pub(crate) struct View {
     pub w: usize,
     /// Bin rows.
     pub h: usize,
+    /// Whether each ray goes through its bin's centre (a depth camera's pixels); else it is
+    /// anywhere in its bin (a view derived from a cloud).
+    pub centred: bool,
 }
 
 /// A binned ray: direction (end - origin, voxel units), its inverse, the depth of its end in
@@ -66,11 +83,14 @@ struct Packed {
     ray: u32,
 }
 
-/// The slab of one frame.
+/// The near field of one frame.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Slab {
     view: View,
-    z_s: f64,
+    /// The largest skip depth.
+    z_max: f64,
+    /// Depth up to which a block can be proved free whole.
+    z_accept: f64,
 }
 
 /// Workspace of the near field, reused across frames.
@@ -78,12 +98,18 @@ pub(crate) struct Slab {
 pub(crate) struct NearScratch {
     /// Per ray: the depth of its end in the view, `NaN` when it is walked whole.
     pub(crate) zr: Vec<f64>,
+    /// Per binned ray: its skip depth.
+    pub(crate) zs: Vec<f64>,
     bin: Vec<u32>,
     start: Vec<u32>,
     packed: Vec<Packed>,
-    mip: Vec<f32>,
+    /// Per tile: the nearest ray end.
+    tile: Vec<f64>,
+    /// Pyramid over the bins, level 0 per bin: the largest ray-end depth, the smallest (-1
+    /// where a bin holds no ray) and the largest skip depth (-1 where none), each rounded
+    /// outward.
+    mip: Vec<[f32; 3]>,
     levels: Vec<(usize, usize, usize)>,
-    saved: Vec<[f64; 3]>,
 }
 
 #[inline(always)]
@@ -117,13 +143,16 @@ impl NearScratch {
     pub(crate) fn reserve(&mut self, rays: usize, depth: usize) {
         let bins = 2 * rays + 1024;
         let more = |len: usize, want: usize| want.saturating_sub(len);
+        let _ = depth;
         self.zr.reserve(more(self.zr.len(), rays));
+        self.zs.reserve(more(self.zs.len(), rays));
         self.bin.reserve(more(self.bin.len(), rays));
         self.packed.reserve(more(self.packed.len(), rays));
         self.start.reserve(more(self.start.len(), bins + 1));
+        self.tile
+            .reserve(more(self.tile.len(), bins / (TILE * TILE) + 64));
         self.mip.reserve(more(self.mip.len(), 2 * bins + 64));
         self.levels.reserve(more(self.levels.len(), 64));
-        self.saved.reserve(more(self.saved.len(), depth + 2));
     }
 
     /// Bins the rays of a frame and chooses the slab; `None` (every ray walked whole) when
@@ -141,75 +170,70 @@ impl NearScratch {
         if n_bins == 0 || n_bins > (1 << 24) {
             return None;
         }
-        // Bin and cost model: per depth bucket, the steps the slab would save.
+        // Beyond z_cap fewer than VOXEL_COST bins (rays) cross a voxel: walking is cheaper.
+        let z_first = Z_A + 2.0 * MARGIN + 1.0;
+        let z_cap = (view.fu * view.fv / VOXEL_COST).sqrt();
+        if z_cap.is_nan() || z_cap <= z_first {
+            return None;
+        }
+        // Bins (in parallel: a VGA frame has 300 k rays).
         self.bin.clear();
         self.bin.resize(rays.len(), u32::MAX);
-        let mut zmax = 0.0f64;
-        let z_first = Z_A + 2.0 * MARGIN + 1.0;
-        for (i, r) in rays.iter().enumerate() {
-            let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
-            let zr = dot(&d, &az);
-            let len = dot(&d, &d).sqrt();
-            if !(zr > z_first && zr >= MIN_COS * len) {
-                continue;
-            }
-            let u = ((dot(&d, &ax) / zr - view.x0) * view.fu).floor();
-            let v = ((dot(&d, &ay) / zr - view.y0) * view.fv).floor();
-            if !(u >= 0.0 && v >= 0.0 && u < view.w as f64 && v < view.h as f64) {
-                continue;
-            }
-            self.zr[i] = zr;
-            self.bin[i] = (v as usize * view.w + u as usize) as u32;
-            zmax = zmax.max(zr);
-        }
-        let buckets = (zmax.ceil() as usize + 2).min(1 << 14);
-        self.saved.clear();
-        self.saved.resize(buckets, [0.0; 3]);
-        let mut total = 0.0;
-        for (r, &zr) in rays.iter().zip(&self.zr) {
-            let steps: f64 = (0..3).map(|a| (r.end[a] - o[a]).abs()).sum();
-            total += steps;
-            if zr.is_nan() {
-                continue;
-            }
-            let b = (zr.floor() as usize).min(buckets - 1);
-            // Saved if the slab reaches past the ray's end, per unit of slab depth otherwise.
-            self.saved[b][0] += steps * (1.0 - (Z_A + MARGIN) / zr);
-            self.saved[b][1] += steps / zr;
-            self.saved[b][2] += 1.0;
-        }
-        // The slab ends before the nearest surfaces (all but 1 % of the rays end beyond it):
-        // voxels at surfaces need many box tests to be judged, walking is cheaper there.
-        let binned: f64 = self.saved.iter().map(|s| s[2]).sum();
-        let mut seen = 0.0;
-        let mut z_cap = 0.0;
-        for (b, s) in self.saved.iter().enumerate() {
-            seen += s[2];
-            if seen > 0.01 * binned {
-                z_cap = b as f64;
-                break;
-            }
-        }
-        // Slab end z_s minimising voxels judged + steps walked.
-        let area = view.w as f64 / view.fu * (view.h as f64 / view.fv);
-        let mut suffix: f64 = self.saved.iter().map(|s| s[1]).sum();
-        let mut prefix = 0.0;
-        let mut best = (total, None);
-        for (b, s) in self.saved.iter().enumerate() {
-            // z_s - MARGIN = b: rays ending below b are saved whole.
-            let zm = b as f64;
-            if zm > Z_A + MARGIN + 1.0 && zm + MARGIN <= z_cap {
-                let z_s = zm + MARGIN;
-                let saved = prefix + (zm - Z_A - MARGIN) * suffix;
-                let cost = VOXEL_COST * area * (z_s.powi(3) - Z_A.powi(3)) / 3.0 + (total - saved);
-                if cost < best.0 {
-                    best = (cost, Some(z_s));
+        const CHUNK: usize = 4096;
+        rays.par_chunks(CHUNK)
+            .zip(self.zr.par_chunks_mut(CHUNK))
+            .zip(self.bin.par_chunks_mut(CHUNK))
+            .for_each(|((rays, zrs), bins)| {
+                for ((r, zr_out), bin_out) in rays.iter().zip(zrs).zip(bins) {
+                    let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
+                    let zr = dot(&d, &az);
+                    if !(zr > z_first && zr * zr >= MIN_COS * MIN_COS * dot(&d, &d)) {
+                        continue;
+                    }
+                    let u = floor((dot(&d, &ax) / zr - view.x0) * view.fu);
+                    let v = floor((dot(&d, &ay) / zr - view.y0) * view.fv);
+                    if !(u >= 0.0 && v >= 0.0 && u < view.w as f64 && v < view.h as f64) {
+                        continue;
+                    }
+                    *zr_out = zr;
+                    *bin_out = (v as usize * view.w + u as usize) as u32;
                 }
+            });
+        // Skip depths: the nearest ray end of the tile, capped.
+        let tw = view.w.div_ceil(TILE);
+        let tile_of = |b: u32| {
+            let b = b as usize;
+            (b / view.w / TILE) * tw + (b % view.w) / TILE
+        };
+        self.tile.clear();
+        self.tile.resize(tw * view.h.div_ceil(TILE), z_cap);
+        for (&b, &zr) in self.bin.iter().zip(&self.zr) {
+            if b != u32::MAX {
+                let t = &mut self.tile[tile_of(b)];
+                *t = t.min(zr);
             }
-            prefix += s[0];
-            suffix -= s[1];
         }
-        let z_s = best.1?;
+        self.zs.clear();
+        self.zs.extend(self.bin.iter().map(|&b| {
+            if b == u32::MAX {
+                f64::NAN
+            } else {
+                self.tile[tile_of(b)]
+            }
+        }));
+        let z_max = self
+            .zs
+            .iter()
+            .filter(|z| !z.is_nan())
+            .fold(f64::NEG_INFINITY, |a, &b| a.max(b));
+        if z_max == f64::NEG_INFINITY {
+            return None;
+        }
+        // A block is free whole when the ray of each voxel centre's bin passes within
+        // ACCEPT_OFFSET of the centre: at depth z it is at most z * spread off.
+        let spread = (1.0 / (view.fu * view.fu) + 1.0 / (view.fv * view.fv)).sqrt()
+            * if view.centred { 0.5 } else { 1.0 };
+        let z_accept = ACCEPT_OFFSET / spread;
         // Bins: offsets and the binned rays in bin order.
         self.start.clear();
         self.start.resize(n_bins + 1, 0);
@@ -244,13 +268,21 @@ impl NearScratch {
             self.start[i] = self.start[i - 1];
         }
         self.start[0] = 0;
-        // Max-depth pyramid of the bins (level 0: per bin).
+        // Pyramid of the bins (level 0: per bin).
         self.mip.clear();
         self.levels.clear();
-        self.mip.resize(n_bins, -1.0);
+        self.mip.resize(n_bins, [-1.0, f32::INFINITY, -1.0]);
         for p in &self.packed {
-            let b = self.bin[p.ray as usize] as usize;
-            self.mip[b] = self.mip[b].max(p.zr as f32 + 0.01);
+            let i = p.ray as usize;
+            let m = &mut self.mip[self.bin[i] as usize];
+            m[0] = m[0].max(p.zr as f32 + 0.01);
+            m[1] = m[1].min(p.zr as f32 - 0.01);
+            m[2] = m[2].max(self.zs[i] as f32 + 0.01);
+        }
+        for m in &mut self.mip {
+            if m[1] == f32::INFINITY {
+                m[1] = -1.0;
+            }
         }
         let (mut w, mut h, mut off) = (view.w, view.h, 0);
         self.levels.push((off, w, h));
@@ -259,11 +291,11 @@ impl NearScratch {
             let off2 = self.mip.len();
             for v in 0..h2 {
                 for u in 0..w2 {
-                    let mut m = -1.0f32;
+                    let mut m = [-1.0f32, f32::INFINITY, -1.0];
                     for (du, dv) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
                         let (uu, vv) = (2 * u + du, 2 * v + dv);
                         if uu < w && vv < h {
-                            m = m.max(self.mip[off + vv * w + uu]);
+                            m = combine(m, self.mip[off + vv * w + uu]);
                         }
                     }
                     self.mip.push(m);
@@ -272,25 +304,28 @@ impl NearScratch {
             (w, h, off) = (w2, h2, off2);
             self.levels.push((off, w, h));
         }
-        Some(Slab { view, z_s })
+        Some(Slab {
+            view,
+            z_max,
+            z_accept,
+        })
     }
 
-    /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view): from
-    /// the origin to `Z_A + MARGIN` and from `z_s - MARGIN` to the end; the occupied bit of
-    /// its end unless it was cut at the maximum range.
+    /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
+    /// its skip depth): from the origin to `Z_A + MARGIN` and from `zs - MARGIN` to the end;
+    /// the occupied bit of its end unless it was cut at the maximum range.
     #[inline]
-    #[allow(clippy::too_many_arguments)]
     pub(crate) fn mark_ends(
         o: [f64; 3],
         r: &Ray,
-        zr: f64,
-        slab: &Slab,
+        (zr, zs): (f64, f64),
         grid: &ScratchGrid,
         free: &[AtomicU64],
         occ: &[AtomicU64],
     ) {
-        mark_walk(&Dda::new(o, r.end), (Z_A + MARGIN) / zr, grid, free);
-        let t_r = (slab.z_s - MARGIN) / zr;
+        let first = Dda::new(o, r.end);
+        mark_walk(&first, (Z_A + MARGIN) / zr, grid, free);
+        let t_r = (zs - MARGIN) / zr;
         if t_r < 1.0 {
             let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
             let len = dot(&d, &d).sqrt();
@@ -299,28 +334,29 @@ impl NearScratch {
             for _ in 0..16 {
                 let p = [0, 1, 2].map(|a| o[a] + t * d[a]);
                 if p.iter().all(|c| {
-                    let f = c - c.floor();
+                    let f = c - floor(*c);
                     f > 1e-6 && f < 1.0 - 1e-6
                 }) {
-                    walk = Some(Dda::at(o, r.end, p.map(|c| c.floor() as i32)));
+                    walk = Some(first.rekey(o, p.map(|c| floor(c) as i32)));
                     break;
                 }
                 // Starting earlier on the ray is always safe.
                 t -= 0.01 / len;
             }
-            let walk = walk.unwrap_or_else(|| Dda::new(o, r.end));
+            let walk = walk.unwrap_or(first);
             mark_walk(&walk, f64::INFINITY, grid, free);
         }
         if !r.clipped {
-            set_bit(occ, grid.index(r.end.map(|c| c.floor() as i32)));
+            set_bit(occ, grid.index(r.end.map(|c| floor(c) as i32)));
         }
     }
 
-    /// Judges the voxels lying wholly in the slab within the key box `lo..=hi`, setting the
-    /// free bit of those some binned ray's walk passes through before its last voxel; the
-    /// number of voxels judged (neither occupied nor already marked free by a walk).
+    /// Judges the voxels within the key box `lo..=hi` that some binned ray skips (see the
+    /// module docs), block by block, setting the free bit of those some binned ray's walk
+    /// passes through before its last voxel; the number of voxels judged (one by one:
+    /// neither occupied nor already marked free by a walk; or in blocks proved free whole).
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn judge_slab(
+    pub(crate) fn judge(
         &self,
         o: [f64; 3],
         rays: &[Ray],
@@ -333,80 +369,86 @@ impl NearScratch {
     ) -> usize {
         let view = &slab.view;
         let r = view.axes;
+        // Half extents of a voxel in the view's frame.
         let h = r.map(|row| 0.5 * (row[0].abs() + row[1].abs() + row[2].abs()));
-        let g = [r[0][0], r[1][0], r[2][0]];
-        let (xmin, xmax) = (view.x0, view.x0 + view.w as f64 / view.fu);
-        let (ymin, ymax) = (view.y0, view.y0 + view.h as f64 / view.fv);
-        (lo[2]..=hi[2])
+        let b_lo = lo.map(|c| c >> BLOCK_BITS);
+        let b_hi = hi.map(|c| c >> BLOCK_BITS);
+        let nb = [0, 1, 2].map(|a| (b_hi[a] - b_lo[a] + 1) as usize);
+        let pass = Pass {
+            scratch: self,
+            o,
+            rays,
+            slab,
+            grid,
+            free,
+            occ,
+            h,
+        };
+        (0..nb[0] * nb[1] * nb[2])
             .into_par_iter()
-            .map(|kz| {
-                let mut judged = 0;
-                for ky in lo[1]..=hi[1] {
-                    let rel = [
-                        0.5 - o[0],
-                        f64::from(ky) + 0.5 - o[1],
-                        f64::from(kz) + 0.5 - o[2],
-                    ];
-                    let b = [dot(&r[0], &rel), dot(&r[1], &rel), dot(&r[2], &rel)];
-                    // Linear conditions a + c kx >= 0 on the row (slab, and the box meeting the
-                    // bins' cone), solved conservatively; each voxel is then checked exactly.
-                    let conds = [
-                        (b[2] - h[2] - Z_A, g[2]),
-                        (slab.z_s - b[2] - h[2], -g[2]),
-                        (
-                            b[0] + h[0] - xmin * b[2] + xmin.abs() * h[2],
-                            g[0] - xmin * g[2],
-                        ),
-                        (
-                            xmax * b[2] + xmax.abs() * h[2] - b[0] + h[0],
-                            xmax * g[2] - g[0],
-                        ),
-                        (
-                            b[1] + h[1] - ymin * b[2] + ymin.abs() * h[2],
-                            g[1] - ymin * g[2],
-                        ),
-                        (
-                            ymax * b[2] + ymax.abs() * h[2] - b[1] + h[1],
-                            ymax * g[2] - g[1],
-                        ),
-                    ];
-                    let (mut x_lo, mut x_hi) = (f64::from(lo[0]), f64::from(hi[0]));
-                    for (a, c) in conds {
-                        if c > 1e-12 {
-                            x_lo = x_lo.max((-a / c).floor() - 1.0);
-                        } else if c < -1e-12 {
-                            x_hi = x_hi.min((-a / c).ceil() + 1.0);
-                        } else if a < -1e-9 {
-                            x_hi = x_lo - 1.0;
-                        }
-                    }
-                    if x_lo > x_hi {
-                        continue;
-                    }
-                    for kx in x_lo as i32..=x_hi as i32 {
-                        let x = f64::from(kx);
-                        let c = [b[0] + x * g[0], b[1] + x * g[1], b[2] + x * g[2]];
-                        if c[2] - h[2] < Z_A || c[2] + h[2] > slab.z_s {
-                            continue;
-                        }
-                        let k = [kx, ky, kz];
-                        let i = grid.index(k);
-                        if get_bit(occ, i) || get_bit(free, i) {
-                            continue;
-                        }
-                        judged += 1;
-                        if self.crossed(o, rays, view, &c, &h, k) {
-                            set_bit(free, i);
-                        }
-                    }
-                }
-                judged
+            .map(|bi| {
+                let bc = [
+                    b_lo[0] + (bi % nb[0]) as i32,
+                    b_lo[1] + ((bi / nb[0]) % nb[1]) as i32,
+                    b_lo[2] + (bi / (nb[0] * nb[1])) as i32,
+                ];
+                pass.cube(bc.map(|c| c << BLOCK_BITS), BLOCK_BITS)
             })
             .sum()
     }
 
+    /// The bins (widened by one on each side) that the projection of a box in front of the
+    /// view (centre `c`, half extents `h`, `c[2] > h[2]`) covers, within the image; `None`
+    /// when it misses the image.
+    fn bins_of(&self, view: &View, c: &[f64; 3], h: &[f64; 3]) -> Option<Bins> {
+        let (zlo, zhi) = (c[2] - h[2], c[2] + h[2]);
+        let axis = |lo: f64, hi: f64, t0: f64, f: f64, n: usize| -> Option<(usize, usize, bool)> {
+            let tmin = if lo >= 0.0 { lo / zhi } else { lo / zlo };
+            let tmax = if hi >= 0.0 { hi / zlo } else { hi / zhi };
+            let a = floor((tmin - t0) * f) - 1.0;
+            let b = floor((tmax - t0) * f) + 1.0;
+            let top = n as f64 - 1.0;
+            (b >= 0.0 && a <= top).then(|| {
+                (
+                    a.max(0.0) as usize,
+                    b.min(top) as usize,
+                    a >= 0.0 && b <= top,
+                )
+            })
+        };
+        let (u0, u1, iu) = axis(c[0] - h[0], c[0] + h[0], view.x0, view.fu, view.w)?;
+        let (v0, v1, iv) = axis(c[1] - h[1], c[1] + h[1], view.y0, view.fv, view.h)?;
+        Some(Bins {
+            u0,
+            u1,
+            v0,
+            v1,
+            inside: iu && iv,
+        })
+    }
+
+    /// The pyramid's entries combined over (at least) the bins `b`, from the finest level
+    /// at which they span at most `CELLS` x `CELLS` cells.
+    fn query<const CELLS: usize>(&self, b: &Bins) -> [f32; 3] {
+        let mut level = 0;
+        while ((b.u1 >> level) - (b.u0 >> level)) >= CELLS
+            || ((b.v1 >> level) - (b.v0 >> level)) >= CELLS
+        {
+            level += 1;
+        }
+        let (off, w, _) = self.levels[level];
+        let mut m = [-1.0f32, f32::INFINITY, -1.0];
+        for v in (b.v0 >> level)..=(b.v1 >> level) {
+            for u in (b.u0 >> level)..=(b.u1 >> level) {
+                m = combine(m, self.mip[off + v * w + u]);
+            }
+        }
+        m
+    }
+
     /// Whether some binned ray's walk passes through voxel `k` (centre `c` and half extents
     /// `h` in the view's frame) before its last voxel.
+    #[allow(clippy::too_many_arguments)]
     fn crossed(
         &self,
         o: [f64; 3],
@@ -415,22 +457,9 @@ impl NearScratch {
         c: &[f64; 3],
         h: &[f64; 3],
         k: [i32; 3],
+        Bins { u0, u1, v0, v1, .. }: Bins,
     ) -> bool {
-        let (zlo, zhi) = (c[2] - h[2], c[2] + h[2]);
-        let range = |lo: f64, hi: f64, t0: f64, f: f64, n: usize| -> Option<(usize, usize)> {
-            let tmin = if lo >= 0.0 { lo / zhi } else { lo / zlo };
-            let tmax = if hi >= 0.0 { hi / zlo } else { hi / zhi };
-            let a = ((tmin - t0) * f).floor() - 1.0;
-            let b = ((tmax - t0) * f).floor() + 1.0;
-            let top = n as f64 - 1.0;
-            (b >= 0.0 && a <= top).then(|| (a.max(0.0) as usize, b.min(top) as usize))
-        };
-        let Some((u0, u1)) = range(c[0] - h[0], c[0] + h[0], view.x0, view.fu, view.w) else {
-            return false;
-        };
-        let Some((v0, v1)) = range(c[1] - h[1], c[1] + h[1], view.y0, view.fv, view.h) else {
-            return false;
-        };
+        let zlo = c[2] - h[2];
         let test_bin = |u: usize, v: usize| -> bool {
             let b = v * view.w + u;
             let rays_in = &self.packed[self.start[b] as usize..self.start[b + 1] as usize];
@@ -444,8 +473,8 @@ impl NearScratch {
         };
         // The bins around the centre's direction first.
         let clampf = |x: f64, a: usize, b: usize| (x.max(a as f64) as usize).min(b);
-        let uc = clampf(((c[0] / c[2] - view.x0) * view.fu).floor(), u0, u1);
-        let vc = clampf(((c[1] / c[2] - view.y0) * view.fv).floor(), v0, v1);
+        let uc = clampf(floor((c[0] / c[2] - view.x0) * view.fu), u0, u1);
+        let vc = clampf(floor((c[1] / c[2] - view.y0) * view.fv), v0, v1);
         if test_bin(uc, vc) {
             return true;
         }
@@ -471,29 +500,149 @@ impl NearScratch {
         }
         // No ray reaching the voxel's depth in the whole range: occluded.
         let zf = zlo as f32;
-        let mut level = 0;
-        while ((u1 >> level) - (u0 >> level)) > 1 || ((v1 >> level) - (v0 >> level)) > 1 {
-            level += 1;
-        }
-        let (off, w, _) = self.levels[level];
-        let mut reach = false;
-        for v in (v0 >> level)..=(v1 >> level) {
-            for u in (u0 >> level)..=(u1 >> level) {
-                reach |= self.mip[off + v * w + u] >= zf;
-            }
-        }
-        if !reach {
+        let bins = Bins {
+            u0,
+            u1,
+            v0,
+            v1,
+            inside: false,
+        };
+        if self.query::<2>(&bins)[0] < zf {
             return false;
         }
         for v in v0..=v1 {
             for u in u0..=u1 {
-                if self.mip[v * view.w + u] >= zf && test_bin(u, v) {
+                if self.mip[v * view.w + u][0] >= zf && test_bin(u, v) {
                     return true;
                 }
             }
         }
         false
     }
+}
+
+/// The voxel pass of one frame (see [`NearScratch::judge`]).
+struct Pass<'a> {
+    scratch: &'a NearScratch,
+    o: [f64; 3],
+    rays: &'a [Ray],
+    slab: &'a Slab,
+    grid: &'a ScratchGrid,
+    free: &'a [AtomicU64],
+    occ: &'a [AtomicU64],
+    /// Half extents of a voxel in the view's frame.
+    h: [f64; 3],
+}
+
+impl Pass<'_> {
+    /// A point (voxel units) in the view's frame.
+    #[inline(always)]
+    fn to_view(&self, p: [f64; 3]) -> [f64; 3] {
+        let r = &self.slab.view.axes;
+        let rel = [p[0] - self.o[0], p[1] - self.o[1], p[2] - self.o[2]];
+        [dot(&r[0], &rel), dot(&r[1], &rel), dot(&r[2], &rel)]
+    }
+
+    /// Judges the cube of `2^bits` voxels a side at key `k0` (aligned to its size inside a
+    /// block): skipped when no ray skips it, free whole when proved so, else its eight
+    /// halves, down to single voxels. The number of voxels judged.
+    fn cube(&self, k0: [i32; 3], bits: u32) -> usize {
+        let side = f64::from(1u32 << bits);
+        let hs = self.h.map(|x| side * x);
+        let c = self.to_view(k0.map(|k| f64::from(k) + 0.5 * side));
+        let (znear, zfar) = (c[2] - hs[2], c[2] + hs[2]);
+        let slab = self.slab;
+        if zfar < Z_A || znear > slab.z_max {
+            return 0;
+        }
+        let bins = if znear > 0.0 {
+            let Some(bins) = self.scratch.bins_of(&slab.view, &c, &hs) else {
+                // No binned ray in its directions.
+                return 0;
+            };
+            let [_, nearest, reach] = self.scratch.query::<4>(&bins);
+            if znear > f64::from(reach) {
+                return 0;
+            }
+            let proved =
+                bins.inside && znear >= Z_A && zfar <= slab.z_accept && f64::from(nearest) > zfar;
+            if bits == 0 {
+                // One voxel: judged when wholly in the depths its rays skip.
+                if znear < Z_A || zfar > f64::from(reach) {
+                    return 0;
+                }
+                let i = self.grid.index(k0);
+                if get_bit(self.occ, i) || get_bit(self.free, i) {
+                    return 0;
+                }
+                if proved
+                    || self
+                        .scratch
+                        .crossed(self.o, self.rays, &slab.view, &c, &hs, k0, bins)
+                {
+                    set_bit(self.free, i);
+                }
+                return 1;
+            }
+            if proved {
+                self.set_cube(k0, bits);
+                return 1 << (3 * bits);
+            }
+            Some(bins)
+        } else {
+            None
+        };
+        if bits == 0 {
+            // In front of the view's plane: walked.
+            let _ = bins;
+            return 0;
+        }
+        let half = 1 << (bits - 1);
+        let mut judged = 0;
+        for child in 0..8 {
+            let k = [0, 1, 2].map(|a| k0[a] + if child >> a & 1 == 1 { half } else { 0 });
+            judged += self.cube(k, bits - 1);
+        }
+        judged
+    }
+
+    /// Sets the free bits of the cube of `2^bits` voxels a side at `k0` (aligned): in the
+    /// block-major scratch a block's voxel `(x, y, z)` is bit `8 y + x` of its word `z`.
+    fn set_cube(&self, k0: [i32; 3], bits: u32) {
+        let i = self.grid.index(k0);
+        let side = 1usize << bits;
+        let row = if side == 64 {
+            u64::MAX
+        } else {
+            (1u64 << side) - 1
+        };
+        let mut mask = 0u64;
+        for j in 0..side {
+            mask |= row << (8 * j);
+        }
+        mask <<= i & 63;
+        let w0 = i >> 6;
+        for w in &self.free[w0..w0 + side] {
+            w.fetch_or(mask, Ordering::Relaxed);
+        }
+    }
+}
+
+/// A range of bins.
+#[derive(Clone, Copy, Debug)]
+struct Bins {
+    u0: usize,
+    u1: usize,
+    v0: usize,
+    v1: usize,
+    /// Whether the range was not cut at the image's border.
+    inside: bool,
+}
+
+/// Two pyramid cells combined: the larger ray end, the smaller, the larger skip depth.
+#[inline]
+fn combine(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[0].max(b[0]), a[1].min(b[1]), a[2].max(b[2])]
 }
 
 /// The box test of a ray against voxel `k`: `Some(true)` when the walk passes through it
@@ -504,7 +653,7 @@ fn box_test(o: [f64; 3], p: &Packed, k: [i32; 3]) -> Option<bool> {
     for a in 0..3 {
         if p.d[a] == 0.0 {
             // The walk never steps on this axis: its key is the origin's.
-            if o[a].floor() as i32 != k[a] {
+            if floor(o[a]) as i32 != k[a] {
                 return Some(false);
             }
             continue;
@@ -587,5 +736,6 @@ fn derive_view(o: [f64; 3], rays: &[Ray]) -> Option<View> {
         y0,
         w,
         h,
+        centred: false,
     })
 }
