@@ -503,11 +503,11 @@ impl Inserter {
         let inv = 1.0 / map.resolution();
         let o = [origin.x * inv, origin.y * inv, origin.z * inv];
         // Key bounds of the frame (origin and every end point).
-        let mut lo = o.map(|c| c.floor());
+        let mut lo = o.map(floor);
         let mut hi = lo;
         for r in rays {
             for a in 0..3 {
-                let k = r.end[a].floor();
+                let k = floor(r.end[a]);
                 lo[a] = lo[a].min(k);
                 hi[a] = hi[a].max(k);
             }
