@@ -666,13 +666,29 @@ impl Slam {
 
     fn predict(&mut self, dt: f64, control: Option<&MotionIncrement>) {
         let xv = self.camera_state();
-        let (new, f, g, nq) = match control {
+        let (new, f, g, nq, qw) = match control {
             Some(c) => {
                 let mut u = SVector::<f64, 6>::zeros();
                 u.fixed_rows_mut::<3>(0).copy_from(&c.delta_position);
                 u.fixed_rows_mut::<3>(3).copy_from(&c.delta_rotation);
-                let (x, f, g) = motion::control(&xv, &u, dt);
-                (x, f, g, c.covariance)
+                match &c.anchor {
+                    Some(anchor) => {
+                        let (x, f, g, qw) = motion::anchored(&xv, &u, dt, anchor);
+                        // The deviation model replaces the increment's translation noise.
+                        let mut nq = c.covariance;
+                        for i in 0..3 {
+                            for j in 0..6 {
+                                nq[(i, j)] = 0.0;
+                                nq[(j, i)] = 0.0;
+                            }
+                        }
+                        (x, f, g, nq, Some(qw))
+                    }
+                    None => {
+                        let (x, f, g) = motion::control(&xv, &u, dt);
+                        (x, f, g, c.covariance, None)
+                    }
+                }
             }
             None => {
                 let (x, f, g) = motion::constant_velocity(&xv, &SVector::zeros(), dt);
@@ -685,14 +701,17 @@ impl Slam {
                     nq[(i, i)] = sa * sa;
                     nq[(i + 3, i + 3)] = sw * sw;
                 }
-                (x, f, g, nq)
+                (x, f, g, nq, None)
             }
         };
         for i in 0..XV {
             self.x[i] = new[i];
         }
         let pxx = SMatrix::<f64, XV, XV>::from_fn(|i, j| self.p[(i, j)]);
-        let pxx = f * pxx * f.transpose() + g * nq * g.transpose();
+        let mut pxx = f * pxx * f.transpose() + g * nq * g.transpose();
+        if let Some(qw) = qw {
+            pxx += qw;
+        }
         for j in 0..XV {
             for i in 0..XV {
                 self.p[(i, j)] = pxx[(i, j)];

@@ -47,4 +47,4 @@ pub mod vision;
 
 pub use error::SlamError;
 pub use filter::{FrameReport, Landmark, Observation, Slam, SlamParams, level_camera_orientation};
-pub use motion::MotionIncrement;
+pub use motion::{MotionIncrement, PlanAnchor};

@@ -40,6 +40,43 @@ pub struct MotionIncrement {
     pub delta_rotation: Vector3<f64>,
     /// Covariance of `[delta_position; delta_rotation]` (6x6, m^2 and rad^2).
     pub covariance: SMatrix<f64, 6, 6>,
+    /// The planned absolute position and the model of the true motion's deviation from it
+    /// ([`PlanAnchor`]); `None`: the increments alone (their errors add up as a random walk).
+    pub anchor: Option<PlanAnchor>,
+}
+
+/// The generator's planned camera position at the end of the frame and the model of how the
+/// true camera deviates from it.
+///
+/// A walking robot's stabilizer keeps it on the pattern generator's plan: the true camera
+/// position minus the planned one is a bounded, mean-reverting process (the sway the
+/// stabilizer corrects), not a random walk. It is modelled as a stationary first-order
+/// Gauss-Markov process per world axis, `d' = a d + w` with `a = exp(-dt / tau)` and
+/// `w ~ N(0, sigma^2 (1 - a^2))`, so that the predicted position is
+/// `r' = p' + a (r + R(q) dp - p')` with `p'` the planned position: the increment's motion,
+/// pulled back towards the plan with the correlation time `tau`. This model replaces the
+/// increment's translation noise (`covariance`'s position block); the rotation keeps the
+/// increment model. `tau -> infinity` is the increments alone.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlanAnchor {
+    /// Planned position of the camera at the end of the frame, in the filter's world frame
+    /// (m).
+    pub position: Vector3<f64>,
+    /// Stationary standard deviation of the true-minus-planned position per world axis (m).
+    pub deviation_std: Vector3<f64>,
+    /// Correlation time of the deviation (s).
+    pub correlation_time: f64,
+}
+
+impl PlanAnchor {
+    /// Whether every entry is finite and the standard deviations and correlation time
+    /// positive.
+    pub fn is_valid(&self) -> bool {
+        self.position.iter().all(|x| x.is_finite())
+            && self.deviation_std.iter().all(|x| x.is_finite() && *x > 0.0)
+            && self.correlation_time.is_finite()
+            && self.correlation_time > 0.0
+    }
 }
 
 impl MotionIncrement {
@@ -60,14 +97,22 @@ impl MotionIncrement {
             delta_position,
             delta_rotation,
             covariance,
+            anchor: None,
         }
     }
 
-    /// Whether every entry is finite.
+    /// The same increment anchored to the plan ([`PlanAnchor`]).
+    pub fn with_anchor(mut self, anchor: PlanAnchor) -> Self {
+        self.anchor = Some(anchor);
+        self
+    }
+
+    /// Whether every entry is finite (and the anchor, if any, valid).
     pub fn is_finite(&self) -> bool {
         self.delta_position.iter().all(|x| x.is_finite())
             && self.delta_rotation.iter().all(|x| x.is_finite())
             && self.covariance.iter().all(|x| x.is_finite())
+            && self.anchor.is_none_or(|a| a.is_valid())
     }
 }
 
@@ -144,4 +189,46 @@ pub fn control(
     g.fixed_view_mut::<3, 3>(W, 3)
         .copy_from(&(Matrix3::identity() / dt));
     (out, f, g)
+}
+
+/// The control-input model anchored to the plan ([`PlanAnchor`]): [`control`], then
+/// `r' = p' + a (r_control - p')`, `v = (r' - r) / dt` with `a = exp(-dt / tau)`.
+/// Returns the new state, `d f / d x_v`, `d f / d u` and the covariance of the deviation's
+/// own noise `w` on `[r; v]` rows as a 13x13 matrix (to add to `G Q G^T`, whose position
+/// block of `Q` the deviation model replaces).
+pub fn anchored(
+    xv: &CameraState,
+    u: &SVector<f64, 6>,
+    dt: f64,
+    anchor: &PlanAnchor,
+) -> (CameraState, StateJacobian, NoiseJacobian, StateJacobian) {
+    let (mut out, mut f, mut g) = control(xv, u, dt);
+    let a = (-dt / anchor.correlation_time).exp();
+    let r0: Vector3<f64> = xv.fixed_rows::<3>(R).into_owned();
+    let rc: Vector3<f64> = out.fixed_rows::<3>(R).into_owned();
+    let r1 = anchor.position + (rc - anchor.position) * a;
+    out.fixed_rows_mut::<3>(R).copy_from(&r1);
+    out.fixed_rows_mut::<3>(V).copy_from(&((r1 - r0) / dt));
+    // Position rows: a times the control model's. Velocity rows: (a r_c - r) / dt.
+    for c in 0..XV {
+        for k in 0..3 {
+            f[(R + k, c)] *= a;
+            f[(V + k, c)] = (f[(R + k, c)] - if c == R + k { 1.0 } else { 0.0 }) / dt;
+        }
+    }
+    for c in 0..6 {
+        for k in 0..3 {
+            g[(R + k, c)] *= a;
+            g[(V + k, c)] = g[(R + k, c)] / dt;
+        }
+    }
+    let mut qw = StateJacobian::zeros();
+    for k in 0..3 {
+        let var = anchor.deviation_std[k].powi(2) * (1.0 - a * a);
+        qw[(R + k, R + k)] = var;
+        qw[(R + k, V + k)] = var / dt;
+        qw[(V + k, R + k)] = var / dt;
+        qw[(V + k, V + k)] = var / (dt * dt);
+    }
+    (out, f, g, qw)
 }

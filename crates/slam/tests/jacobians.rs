@@ -114,6 +114,20 @@ proptest! {
         close(&dm(&f), &num, "dfc/dxv")?;
         let num = numeric(u.as_slice(), |x| motion::control(&xv, &SVector::from_column_slice(x), dt).0.as_slice().to_vec());
         close(&dm(&g), &num, "dfc/du")?;
+        // Anchored to the plan: the control model pulled towards a planned position.
+        let anchor = slam::PlanAnchor {
+            position: v3(r) + v3(v) * dt,
+            deviation_std: Vector3::new(0.005, 0.004, 0.0015),
+            correlation_time: 0.3,
+        };
+        let (_, f, g, qw) = motion::anchored(&xv, &u, dt, &anchor);
+        let num = numeric(xv.as_slice(), |x| motion::anchored(&motion::CameraState::from_column_slice(x), &u, dt, &anchor).0.as_slice().to_vec());
+        close(&dm(&f), &num, "dfa/dxv")?;
+        let num = numeric(u.as_slice(), |x| motion::anchored(&xv, &SVector::from_column_slice(x), dt, &anchor).0.as_slice().to_vec());
+        close(&dm(&g), &num, "dfa/du")?;
+        // The deviation noise enters the position and (divided by dt) the velocity, and is
+        // positive semi-definite.
+        prop_assert!(qw.symmetric_eigenvalues().iter().all(|e| *e > -1e-15));
     }
 
     #[test]

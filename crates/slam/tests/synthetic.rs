@@ -218,3 +218,68 @@ fn long_walk_converts_features_to_xyz() {
     assert!(converted > 0, "no feature converted");
     assert!(err < 0.02, "ATE {err}");
 }
+
+/// The plan anchor ([`slam::PlanAnchor`]): increments whose errors add up (a drift of 1 mm
+/// a frame along the walk) carry the estimate away, while the same increments anchored to
+/// the planned positions stay within a few deviation standard deviations of the plan, and
+/// the position's covariance settles instead of growing. No feature here (blank frames):
+/// the motion model alone.
+#[test]
+fn the_plan_anchor_bounds_the_error_of_the_planned_motion() {
+    let poses = out_and_back(60, 1.0);
+    let blank = vec![camera::GrayImage::new(camera().width, camera().height, 128); poses.len()];
+    let start = poses[0].pos;
+    // The planned motion's increments with a drift of 1 mm per frame along the camera's z.
+    let drift = Vector3::new(0.0, 0.0, 0.001);
+    let plain: Vec<slam::MotionIncrement> = increments(&poses, 0.0, 0.0, 0.0, 5)
+        .into_iter()
+        .map(|i| {
+            // Stated noise: 2 mm and 1.5 mrad a frame (the dataset defaults).
+            slam::MotionIncrement::isotropic(
+                i.delta_position + drift,
+                i.delta_rotation,
+                0.002,
+                0.0015,
+            )
+        })
+        .collect();
+    let anchored: Vec<slam::MotionIncrement> = plain
+        .iter()
+        .zip(&poses[1..])
+        .map(|(i, p)| {
+            i.with_anchor(slam::PlanAnchor {
+                position: p.pos - start,
+                deviation_std: Vector3::new(0.005, 0.005, 0.0015),
+                correlation_time: 0.3,
+            })
+        })
+        .collect();
+    let gt = truth(&poses);
+    let mut worst = [0.0f64; 2];
+    let mut sd = [0.0f64; 2];
+    for (k, inc) in [&plain, &anchored].into_iter().enumerate() {
+        let mut slam = filter(&poses[0]);
+        let est = run(&mut slam, &blank, Some(inc), &mut |_| {});
+        assert_eq!(slam.feature_count(), 0);
+        worst[k] = est
+            .iter()
+            .zip(&gt)
+            .map(|(e, t)| (e - t).norm())
+            .fold(0.0, f64::max);
+        let c = slam.covariance();
+        sd[k] = (c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt();
+    }
+    eprintln!(
+        "worst error plain {:.4} m, anchored {:.4} m; position sd {sd:?}",
+        worst[0], worst[1]
+    );
+    // 120 frames of 1 mm: the plain increments end 0.12 m off.
+    assert!(worst[0] > 0.1, "{worst:?}");
+    // Anchored: the drift's pull of 1 mm a frame against a pull back of 1 - exp(-dt / tau)
+    // (10.5 %) of the deviation a frame balances at ~1 cm.
+    assert!(worst[1] < 0.012, "{worst:?}");
+    // The stationary deviation: sqrt(5^2 + 5^2 + 1.5^2) mm = 7.2 mm, and the plain
+    // increments' 2 mm a frame random walk much more (3.5 mm x sqrt(120) = 38 mm).
+    assert!((sd[1] - 0.0072).abs() < 0.0005, "{sd:?}");
+    assert!(sd[0] > 0.015, "{sd:?}");
+}

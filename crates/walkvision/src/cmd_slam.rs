@@ -44,7 +44,7 @@ use anyhow::{Context, Result, bail};
 use camera::{CameraInfo, GrayImage, PinholeCamera};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector4};
 use serde_json::json;
-use slam::{FrameReport, MotionIncrement, Slam, SlamParams, eval};
+use slam::{FrameReport, MotionIncrement, PlanAnchor, Slam, SlamParams, eval};
 
 use crate::plot::{Panel, Series, line_plot, stacked_plots, xy_plot_equal_aspect};
 use crate::slam_audit::Audit;
@@ -92,6 +92,21 @@ pub struct Args {
     /// a random walk.
     #[arg(long, value_name = "RAD", default_value_t = 0.0015)]
     sigma_odometry_rotation: f64,
+    /// The plan's deviation model (see `slam::PlanAnchor`): stationary standard deviation of
+    /// the true-minus-planned camera position along the world's horizontal axes (m). Measured,
+    /// not tuned: on the recorded circle and out-and-back walks the deviation has a standard
+    /// deviation of at most 5.3 mm in x/y and an RMS of at most 1.4 mm in z, and it decays
+    /// to 1/e in about 9 frames (0.3 s): the stabilizer brings the robot back onto the plan,
+    /// so the error of the planned motion does not add up.
+    #[arg(long, value_name = "M", default_value_t = 0.005)]
+    plan_deviation_horizontal: f64,
+    /// The same along the world's vertical (z) axis (m).
+    #[arg(long, value_name = "M", default_value_t = 0.0015)]
+    plan_deviation_vertical: f64,
+    /// Correlation time of the deviation from the plan (s); 0 turns the model off (the
+    /// increments alone, whose errors add up as a random walk of `--sigma-odometry-*`).
+    #[arg(long, value_name = "S", default_value_t = 0.3)]
+    plan_correlation_time: f64,
     /// A frame with fewer matched features is lost.
     #[arg(long, value_name = "N", default_value_t = 3)]
     min_matched: usize,
@@ -407,12 +422,26 @@ fn track(ds: &Dataset, a: &Args) -> Result<Tracking> {
         let blank = d.iter().all(|&v| v == d[0]);
         let dt = f.time - ds.frames[k - 1].time;
         let control = match (use_odometry, odo, odo_idx[k - 1], odo_idx[k]) {
-            (true, Some(p), Some(i), Some(j)) => Some(increment(
-                &p[i],
-                &p[j],
-                a.sigma_odometry_position,
-                a.sigma_odometry_rotation,
-            )),
+            (true, Some(p), Some(i), Some(j)) => {
+                let inc = increment(
+                    &p[i],
+                    &p[j],
+                    a.sigma_odometry_position,
+                    a.sigma_odometry_rotation,
+                );
+                Some(match a.plan_correlation_time > 0.0 {
+                    true => inc.with_anchor(PlanAnchor {
+                        position: p[j].position - seg.origin,
+                        deviation_std: Vector3::new(
+                            a.plan_deviation_horizontal,
+                            a.plan_deviation_horizontal,
+                            a.plan_deviation_vertical,
+                        ),
+                        correlation_time: a.plan_correlation_time,
+                    }),
+                    false => inc,
+                })
+            }
             _ => None,
         };
         if use_odometry && control.is_none() {
@@ -715,10 +744,18 @@ pub fn run(mut a: Args) -> Result<()> {
     for (name, v) in [
         ("--sigma-odometry-position", a.sigma_odometry_position),
         ("--sigma-odometry-rotation", a.sigma_odometry_rotation),
+        ("--plan-deviation-horizontal", a.plan_deviation_horizontal),
+        ("--plan-deviation-vertical", a.plan_deviation_vertical),
     ] {
         if !(v.is_finite() && v > 0.0) {
             bail!("{name} must be > 0, got {v}");
         }
+    }
+    if !(a.plan_correlation_time.is_finite() && a.plan_correlation_time >= 0.0) {
+        bail!(
+            "--plan-correlation-time must be >= 0 s (0: off), got {}",
+            a.plan_correlation_time
+        );
     }
     let ds = Dataset::load(&dir, a.max_frames)?;
     let t = track(&ds, &a)?;

@@ -23,8 +23,11 @@
 //! joints before the stabilizer), the latest one at each capture: the paper's input, whose
 //! error against the true motion is the real prediction error (no simulated drift is
 //! needed); until the generator plans (standing before the first step) the planned camera
-//! stays at its initial pose. `motion = "constant-velocity"` runs the filter without
-//! control input.
+//! stays at its initial pose. The planned motion also anchors the filter's position to the
+//! plan ([`slam::PlanAnchor`], `plan_deviation_*`, `plan_correlation_time`): the
+//! stabilizer keeps the robot on the plan, so the true camera's deviation from the planned
+//! one is modelled as a bounded, mean-reverting process rather than the increments' random
+//! walk. `motion = "constant-velocity"` runs the filter without control input.
 //!
 //! ## Start and bad input
 //! The filter starts with no landmark at the camera pose of the scene's initial robot
@@ -55,7 +58,7 @@ use rand::{Rng, SeedableRng};
 use serde::Deserialize;
 use sim::render::{Frame, Renderer};
 use sim::{Scene, Simulator};
-use slam::{MotionIncrement, Slam, SlamParams};
+use slam::{MotionIncrement, PlanAnchor, Slam, SlamParams};
 
 use super::cfg_err;
 use crate::component::{Component, ComponentSpec, Io};
@@ -101,6 +104,16 @@ pub struct SlamConfig {
     pub sigma_odometry_position: f64,
     /// Noise of the motion input given to the filter: rotation per frame and axis (rad).
     pub sigma_odometry_rotation: f64,
+    /// `motion = "planned"`: the plan's deviation model ([`slam::PlanAnchor`]), the
+    /// stationary standard deviation of the true-minus-planned camera position along the
+    /// world's x and y (m); the stabilizer keeps the robot on the plan, so the planned
+    /// motion's error does not add up. Measured on the recorded circle and out-and-back
+    /// walks (issue 13): at most 5.3 mm in x/y, 1.4 mm RMS in z, correlation time 0.3 s.
+    pub plan_deviation_horizontal: f64,
+    /// The same along the world's z (m).
+    pub plan_deviation_vertical: f64,
+    /// Correlation time of the deviation (s); 0: the increments alone.
+    pub plan_correlation_time: f64,
     /// Simulated error of the motion input: random-walk translation per frame and axis (m).
     pub odometry_drift_position: f64,
     /// Simulated error of the motion input: random-walk rotation per frame and axis (rad).
@@ -129,6 +142,9 @@ impl Default for SlamConfig {
             motion: MotionSource::Kinematic,
             sigma_odometry_position: 0.002,
             sigma_odometry_rotation: 0.0015,
+            plan_deviation_horizontal: 0.005,
+            plan_deviation_vertical: 0.0015,
+            plan_correlation_time: 0.3,
             odometry_drift_position: 0.0,
             odometry_drift_rotation: 0.0,
             max_features: 100,
@@ -330,12 +346,23 @@ impl SlamComponent {
                 dr[i] += sr * normal(&mut self.rng);
             }
         }
-        let inc = MotionIncrement::isotropic(
+        let mut inc = MotionIncrement::isotropic(
             dp,
             dr,
             self.cfg.sigma_odometry_position,
             self.cfg.sigma_odometry_rotation,
         );
+        if self.cfg.motion == MotionSource::Planned && self.cfg.plan_correlation_time > 0.0 {
+            inc = inc.with_anchor(PlanAnchor {
+                position: pose.trans - self.origin,
+                deviation_std: Vector3::new(
+                    self.cfg.plan_deviation_horizontal,
+                    self.cfg.plan_deviation_horizontal,
+                    self.cfg.plan_deviation_vertical,
+                ),
+                correlation_time: self.cfg.plan_correlation_time,
+            });
+        }
         if !inc.is_finite() {
             // A NaN in q: keep the previous reference, the filter does not see the frame.
             self.publish(io, capture_ns, false, "bad_odometry", 0);
@@ -396,11 +423,20 @@ impl Component for SlamComponent {
         for (key, v) in [
             ("sigma_odometry_position", cfg.sigma_odometry_position),
             ("sigma_odometry_rotation", cfg.sigma_odometry_rotation),
+            ("plan_correlation_time", cfg.plan_correlation_time),
             ("odometry_drift_position", cfg.odometry_drift_position),
             ("odometry_drift_rotation", cfg.odometry_drift_rotation),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(cfg_err(&name, format!("{key} = {v} must be >= 0")));
+            }
+        }
+        for (key, v) in [
+            ("plan_deviation_horizontal", cfg.plan_deviation_horizontal),
+            ("plan_deviation_vertical", cfg.plan_deviation_vertical),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(cfg_err(&name, format!("{key} = {v} must be > 0")));
             }
         }
         if cfg.max_features > MAX_SLAM_LANDMARKS {
