@@ -222,3 +222,106 @@ fn bad_configurations_are_clear_errors() {
         .to_string();
     assert!(e.contains("teleport"), "{e}");
 }
+
+/// The occupied cells of a world model's 2-D walking map (its summary's `grid`), as world
+/// cell indices.
+fn occupied_cells(summary: &serde_json::Value) -> Vec<(i64, i64)> {
+    let g = &summary["grid"];
+    let (x0, y0, res) = (
+        g["x0"].as_f64().unwrap(),
+        g["y0"].as_f64().unwrap(),
+        g["resolution"].as_f64().unwrap(),
+    );
+    let rows: Vec<&str> = g["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_str().unwrap())
+        .collect();
+    let h = rows.len();
+    let mut out = Vec::new();
+    for (jr, row) in rows.iter().enumerate() {
+        let j = h - 1 - jr;
+        for (i, c) in row.chars().enumerate() {
+            if c == '#' {
+                out.push((
+                    ((x0 + (i as f64 + 0.5) * res) / res).floor() as i64,
+                    ((y0 + (j as f64 + 0.5) * res) / res).floor() as i64,
+                ));
+            }
+        }
+    }
+    out
+}
+
+/// The fraction of `a`'s cells with a cell of `b` at most one cell away.
+fn agreement(a: &[(i64, i64)], b: &[(i64, i64)]) -> f64 {
+    let set: std::collections::HashSet<_> = b.iter().copied().collect();
+    let near = a
+        .iter()
+        .filter(|(i, j)| (-1..=1).any(|di| (-1..=1).any(|dj| set.contains(&(i + di, j + dj)))))
+        .count();
+    near as f64 / a.len().max(1) as f64
+}
+
+/// The world model on the SLAM pose (`pose_source = "slam"`, issue 13 item 4): the SLAM's
+/// wide-camera pose through the fixed head transform to the left camera poses the stereo
+/// range maps. On a short walk in the furnished room, its map agrees with the one posed by
+/// the robot state (the simulator's truth): the occupied cells of the walking maps lie
+/// within one cell of each other.
+#[test]
+fn a_world_model_on_the_slam_pose_maps_as_on_the_robot_state() {
+    let mut s = walking_robot(6);
+    let llvs = format!(
+        "scene = {FURNISHED:?}\nimage_scale = 0.25\ndisparity_rate_hz = 5.0\n\
+         max_disparity = 32\ncloud_stride = 2\ncloud_max_depth = 5.0\n"
+    );
+    s.add(build_component("llvs", table(&llvs)).unwrap())
+        .unwrap();
+    let slam = format!("scene = {FURNISHED:?}\nmotion = \"planned\"\nevaluate_frames = 1000\n");
+    s.add(build_component("slam", table(&slam)).unwrap())
+        .unwrap();
+    for (name, source) in [("wm_state", "state"), ("wm_slam", "slam")] {
+        let wm = format!(
+            "name = {name:?}\nscene = {FURNISHED:?}\npose_source = {source:?}\nreserve_blocks = 512\n"
+        );
+        s.add(build_component("world-model", table(&wm)).unwrap())
+            .unwrap();
+    }
+    s.run_until(7_000_000_000, u64::MAX, |_| {}).unwrap();
+    let slam = s.summary("slam").unwrap();
+    let a = s.summary("wm_state").unwrap();
+    let b = s.summary("wm_slam").unwrap();
+    let fallen = s.io("robot").unwrap().outbox.state.msg().fallen;
+    s.stop().unwrap();
+    eprintln!("slam {slam}");
+    eprintln!("state: frames {} voxels {}", a["frames"], a["voxels"]);
+    eprintln!(
+        "slam: frames {} voxels {} skipped {}",
+        b["frames"], b["voxels"], b["skipped_no_slam_pose"]
+    );
+    assert!(!fallen, "the robot fell");
+    assert_eq!(b["pose_source"], "slam");
+    // 5 Hz over 7 s: every range map found the SLAM pose of its capture.
+    let (fa, fb) = (a["frames"].as_u64().unwrap(), b["frames"].as_u64().unwrap());
+    assert!(fa >= 30, "{a}");
+    assert!(fb + 1 >= fa, "state {fa} frames, slam {fb}: {b}");
+    assert_eq!(b["skipped_no_slam_pose"], 0, "{b}");
+    let occ = |v: &serde_json::Value| v["voxels"]["occupied"].as_f64().unwrap();
+    assert!(occ(&a) > 100.0, "{a}");
+    assert!(
+        (occ(&a) - occ(&b)).abs() < 0.1 * occ(&a),
+        "{} vs {}",
+        occ(&a),
+        occ(&b)
+    );
+    let (ca, cb) = (occupied_cells(&a), occupied_cells(&b));
+    let (ab, ba) = (agreement(&ca, &cb), agreement(&cb, &ca));
+    eprintln!(
+        "walking map: {} / {} occupied cells, {ab:.3} / {ba:.3} within one cell",
+        ca.len(),
+        cb.len()
+    );
+    assert!(ca.len() > 20, "{a}");
+    assert!(ab > 0.95 && ba > 0.95, "{ab} {ba}");
+}

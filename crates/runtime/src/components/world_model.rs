@@ -12,8 +12,18 @@
 //!   capture instant (the simulator's ground truth or odometry today): the component keeps
 //!   the last `history` states (1 kHz) and poses the camera by forward kinematics of the
 //!   one whose stamp is the capture time (the LLVS stamps its pairs with the state they
-//!   were rendered from), else the nearest within `max_pose_gap_ms`. A SLAM pose topic is
-//!   not wired yet; `pose_source = "slam"` is refused with that reason.
+//!   were rendered from), else the nearest within `max_pose_gap_ms`. `slam`: the pose of
+//!   the `slam` component ([`crate::msg::SlamPose`] on `slam_pose`, MonoSLAM on the
+//!   wide-angle camera `slam_camera`) whose capture time is nearest the range map's (within
+//!   `max_pose_gap_ms`; the component keeps the last `history` of them), composed with the
+//!   fixed head transform of the model from that camera to the range map's (`camera`,
+//!   computed once from the scene's robot and checked to be rigid). The SLAM's frame is the
+//!   world's: the filter starts at its origin, which the component anchors at the camera
+//!   pose of the robot's known initial posture. A range map that arrives before the SLAM
+//!   pose of its capture waits for it (up to `max_slam_wait_ms` of node time, its slot left
+//!   unread); only poses that went through the filter (empty `reason`) are used. The robot
+//!   state of the capture is still needed for the body filter below (the joint angles are
+//!   known; only the floating base comes from the SLAM).
 //! - The robot model and the camera mount come from the scene file; nothing else of the
 //!   scene is read (the room is what the cameras see).
 //!
@@ -51,7 +61,7 @@ pub enum PoseSource {
     /// The robot state of the capture instant (simulator ground truth / odometry).
     #[default]
     State,
-    /// A SLAM estimate (not available yet: refused at configuration).
+    /// The `slam` component's camera pose (`slam_pose`) through the fixed head transform.
     Slam,
 }
 
@@ -69,6 +79,10 @@ pub struct WorldModelConfig {
     pub camera: String,
     /// Pose source.
     pub pose_source: PoseSource,
+    /// The camera of the SLAM poses (`pose_source = "slam"`), rigidly mounted with `camera`.
+    pub slam_camera: String,
+    /// Longest wait (node time, ms) of a range map for the SLAM pose of its capture.
+    pub max_slam_wait_ms: f64,
     /// Robot states kept to find the capture instant's.
     pub history: usize,
     /// Largest gap between a capture time and the nearest state kept (ms).
@@ -105,6 +119,8 @@ impl Default for WorldModelConfig {
             scene: "scenes/navigation_room.toml".into(),
             camera: "left".into(),
             pose_source: PoseSource::State,
+            slam_camera: "wide".into(),
+            max_slam_wait_ms: 200.0,
             history: 256,
             max_pose_gap_ms: 5.0,
             resolution: 0.05,
@@ -133,6 +149,14 @@ pub struct WorldModel {
     qs: Vec<Vec<f64>>,
     head: usize,
     filled: usize,
+    /// Ring of (capture stamp, camera pose of `camera` in the world) from the SLAM poses.
+    slam_stamps: Vec<u64>,
+    slam_poses: Vec<Isometry3<f64>>,
+    slam_head: usize,
+    slam_filled: usize,
+    /// The fixed head transform: `camera`'s optical frame in `slam_camera`'s.
+    slam_to_camera: Isometry3<f64>,
+    skipped_no_slam_pose: u64,
     points: Vec<Point3<f64>>,
     grid: Option<Grid2d>,
     /// The next 2-D projection (swapped with `grid` when published).
@@ -233,6 +257,40 @@ impl WorldModel {
             .filter(|&i| self.stamps[i].abs_diff(t) <= gap)
     }
 
+    fn remember_slam_pose(&mut self, io: &mut Io) {
+        if self.cfg.pose_source != PoseSource::Slam {
+            return;
+        }
+        let Some(m) = io.inbox.slam_pose.take() else {
+            return;
+        };
+        if !m.reason.is_empty() || m.camera != self.cfg.slam_camera {
+            return;
+        }
+        let [w, x, y, z] = m.orientation;
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        let pose = Isometry3::from_parts(Translation3::from(m.position), q);
+        let n = self.slam_stamps.len();
+        self.slam_stamps[self.slam_head] = m.capture_ns;
+        self.slam_poses[self.slam_head] = pose * self.slam_to_camera;
+        self.slam_head = (self.slam_head + 1) % n;
+        self.slam_filled = (self.slam_filled + 1).min(n);
+    }
+
+    /// The SLAM pose of `camera` nearest `t` within the allowed gap, and the latest capture
+    /// time of the SLAM poses kept.
+    fn slam_pose_at(&self, t: u64) -> (Option<Isometry3<f64>>, Option<u64>) {
+        let n = self.slam_stamps.len();
+        let gap = (self.cfg.max_pose_gap_ms * 1e6) as u64;
+        let latest = (self.slam_filled > 0).then(|| self.slam_stamps[(self.slam_head + n - 1) % n]);
+        let pose = (0..self.slam_filled)
+            .map(|k| (self.slam_head + n - 1 - k) % n)
+            .min_by_key(|&i| self.slam_stamps[i].abs_diff(t))
+            .filter(|&i| self.slam_stamps[i].abs_diff(t) <= gap)
+            .map(|i| self.slam_poses[i]);
+        (pose, latest)
+    }
+
     fn skip(&mut self, reason: String) {
         if self.last_error.is_empty() {
             eprintln!("[{}] range map skipped: {reason}", self.cfg.name);
@@ -241,6 +299,21 @@ impl WorldModel {
     }
 
     fn insert(&mut self, io: &mut Io) -> Result<bool> {
+        let slam_pose = match (self.cfg.pose_source, io.inbox.depth.latest()) {
+            (PoseSource::Slam, Some(d)) if io.inbox.depth.is_fresh() => {
+                let capture = d.capture_ns;
+                let (pose, latest) = self.slam_pose_at(capture);
+                let gap = (self.cfg.max_pose_gap_ms * 1e6) as u64;
+                let waited = io.inbox.depth.age_ns(io.now_ns).unwrap_or(0);
+                let wait = (self.cfg.max_slam_wait_ms * 1e6) as u64;
+                if pose.is_none() && latest.is_none_or(|l| l + gap < capture) && waited <= wait {
+                    // The SLAM has not processed this capture yet: wait for it.
+                    return Ok(false);
+                }
+                pose
+            }
+            _ => None,
+        };
         let Some(d) = io.inbox.depth.take() else {
             return Ok(false);
         };
@@ -269,6 +342,14 @@ impl WorldModel {
             ));
             return Ok(false);
         };
+        if self.cfg.pose_source == PoseSource::Slam && slam_pose.is_none() {
+            self.skipped_no_slam_pose += 1;
+            self.skip(format!(
+                "no SLAM pose within {} ms of the capture time {capture} ns",
+                self.cfg.max_pose_gap_ms
+            ));
+            return Ok(false);
+        }
         let t0 = Instant::now();
         let robot = self
             .sim
@@ -279,15 +360,15 @@ impl WorldModel {
         robot.set_configuration(&self.q);
         let pose = self.camera.optical_pose_in_world(robot);
         let (bx, by) = (self.qs[i][0], self.qs[i][1]);
-        let iso = Isometry3::from_parts(
-            Translation3::from(pose.trans),
-            UnitQuaternion::from_matrix(&pose.rot),
-        );
+        // The state's pose: the body filter (the camera relative to the waist, through the
+        // joints); the inserted pose is the SLAM's when that is the source.
+        let state_iso = iso_of(&pose);
+        let iso = slam_pose.unwrap_or(state_iso);
         self.points.clear();
         let r2 = self.cfg.self_radius * self.cfg.self_radius;
         for p in d.cloud.iter().take(MAX_CLOUD_POINTS) {
             let pc = Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            let pw = iso * pc;
+            let pw = state_iso * pc;
             self.points_in += 1;
             if (pw.x - bx).powi(2) + (pw.y - by).powi(2) < r2 {
                 self.points_self += 1;
@@ -371,6 +452,13 @@ impl WorldModel {
     }
 }
 
+fn iso_of(pose: &model::Se3) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::from(pose.trans),
+        UnitQuaternion::from_matrix(&pose.rot),
+    )
+}
+
 /// The walking map of `map`: [`OccupancyMap::project_2d`] between `z_min` and `z_max`, with
 /// a voxel an obstacle only from occupancy probability `obstacle_probability` on: a cell is
 /// occupied when a voxel of its column in the band is that likely occupied, free when none
@@ -436,18 +524,69 @@ pub fn grid_rows(g: &Grid2d) -> Vec<String> {
         .collect()
 }
 
+/// `camera`'s optical frame in `cfg.slam_camera`'s, from the robot model: the fixed head
+/// transform between the SLAM's camera and the range maps' (an error unless the two are
+/// rigidly mounted together: the transform must not change with the joints).
+fn head_transform(
+    scene: &Scene,
+    sim: &Simulator,
+    cfg: &WorldModelConfig,
+    camera: &RobotCamera,
+) -> Result<Isometry3<f64>> {
+    let name = &cfg.name;
+    let spec = scene
+        .cameras
+        .iter()
+        .find(|c| c.name == cfg.slam_camera)
+        .ok_or_else(|| {
+            cfg_err(
+                name,
+                format!(
+                    "slam_camera = {:?}: no such [[camera]] in {}",
+                    cfg.slam_camera, cfg.scene
+                ),
+            )
+        })?;
+    let mut robot = sim
+        .robot
+        .clone()
+        .ok_or_else(|| cfg_err(&cfg.scene, "the scene has no robot to carry the camera"))?;
+    let slam_cam = RobotCamera::new(spec, &robot).map_err(|e| cfg_err(name, e))?;
+    let q0 = robot.q.clone();
+    robot.set_configuration(&q0);
+    let relative = |robot: &sim::Robot| {
+        iso_of(&slam_cam.optical_pose_in_world(robot)).inverse()
+            * iso_of(&camera.optical_pose_in_world(robot))
+    };
+    let t0 = relative(&robot);
+    // Every joint moved by 0.2 rad: a rigid mount keeps the transform.
+    let mut q = robot.q.clone();
+    for v in q.iter_mut().skip(7) {
+        *v += 0.2;
+    }
+    robot.set_configuration(&q);
+    let t1 = relative(&robot);
+    let moved =
+        (t1.translation.vector - t0.translation.vector).norm() + t1.rotation.angle_to(&t0.rotation);
+    if !(moved < 1e-9) {
+        return Err(cfg_err(
+            name,
+            format!(
+                "slam_camera = {:?} and camera = {:?} are not rigidly mounted together \
+                 (their transform changes with the joints by {moved:.3e})",
+                cfg.slam_camera, cfg.camera
+            ),
+        ));
+    }
+    Ok(t0)
+}
+
 impl Component for WorldModel {
     type Config = WorldModelConfig;
 
     fn new(cfg: WorldModelConfig) -> Result<Self> {
         let name = cfg.name.clone();
         let period_ns = super::period_ns(&name, cfg.rate_hz)?;
-        if cfg.pose_source == PoseSource::Slam {
-            return Err(cfg_err(
-                &name,
-                "pose_source = \"slam\": no SLAM pose topic exists yet (use \"state\")",
-            ));
-        }
         if cfg.history == 0 || cfg.history > 100_000 {
             return Err(cfg_err(
                 &name,
@@ -456,6 +595,7 @@ impl Component for WorldModel {
         }
         for (key, v) in [
             ("max_pose_gap_ms", cfg.max_pose_gap_ms),
+            ("max_slam_wait_ms", cfg.max_slam_wait_ms + 1.0),
             ("max_range", cfg.max_range),
             ("self_radius", cfg.self_radius + 1.0),
         ] {
@@ -521,6 +661,11 @@ impl Component for WorldModel {
             .ok_or_else(|| cfg_err(&cfg.scene, "the scene has no robot to carry the camera"))?;
         let camera = RobotCamera::new(&spec, robot).map_err(|e| cfg_err(&name, e))?;
         let nq = robot.q.len();
+        let slam_to_camera = if cfg.pose_source == PoseSource::Slam {
+            head_transform(&scene, &sim, &cfg, &camera)?
+        } else {
+            Isometry3::identity()
+        };
         let mut inserter = Inserter::new();
         inserter.reserve(MAX_CLOUD_POINTS, cfg.max_range, cfg.resolution);
         Ok(Self {
@@ -536,6 +681,12 @@ impl Component for WorldModel {
             qs: vec![vec![0.0; nq]; cfg.history],
             head: 0,
             filled: 0,
+            slam_stamps: vec![0; cfg.history],
+            slam_poses: vec![Isometry3::identity(); cfg.history],
+            slam_head: 0,
+            slam_filled: 0,
+            slam_to_camera,
+            skipped_no_slam_pose: 0,
             points: Vec::with_capacity(MAX_CLOUD_POINTS),
             grid: None,
             spare: empty_grid(),
@@ -556,7 +707,10 @@ impl Component for WorldModel {
         ComponentSpec {
             name: self.cfg.name.clone(),
             period_ns: self.period_ns,
-            subscribes: vec![Topic::State, Topic::Depth],
+            subscribes: match self.cfg.pose_source {
+                PoseSource::State => vec![Topic::State, Topic::Depth],
+                PoseSource::Slam => vec![Topic::State, Topic::Depth, Topic::SlamPose],
+            },
             publishes: vec![Topic::Map],
         }
     }
@@ -569,6 +723,7 @@ impl Component for WorldModel {
 
     fn tick(&mut self, io: &mut Io) -> Result<()> {
         self.remember_state(io);
+        self.remember_slam_pose(io);
         self.insert(io)?;
         Ok(())
     }
@@ -591,7 +746,12 @@ impl Component for WorldModel {
         serde_json::json!({
             "frames": self.frames,
             "updates": self.updates,
+            "pose_source": match self.cfg.pose_source {
+                PoseSource::State => "state",
+                PoseSource::Slam => "slam",
+            },
             "skipped_no_pose": self.skipped_no_pose,
+            "skipped_no_slam_pose": self.skipped_no_slam_pose,
             "skipped_bad": self.skipped_bad,
             "last_error": self.last_error,
             "points": self.points_in,
@@ -609,7 +769,7 @@ impl Component for WorldModel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::msg::{DepthSummary, Message, RobotState};
+    use crate::msg::{DepthSummary, Message, RobotState, SlamPose};
 
     const SCENE: &str = "builtin:scenes/navigation_room.toml";
 
@@ -749,14 +909,100 @@ mod tests {
         assert!(wm.map().is_empty());
     }
 
-    #[test]
-    fn a_slam_pose_source_is_refused_until_it_exists() {
-        let e = WorldModel::new(WorldModelConfig {
+    /// The wide camera's true optical pose at `q` (what a perfect SLAM would publish).
+    fn wide_pose(q: &[f64]) -> Isometry3<f64> {
+        let scene = Scene::from_file(SCENE).unwrap();
+        let spec = scene.cameras.iter().find(|c| c.name == "wide").unwrap();
+        let mut sim = Simulator::new(&scene, 0).unwrap();
+        let robot = sim.robot.as_mut().unwrap();
+        let cam = RobotCamera::new(spec, robot).unwrap();
+        robot.set_configuration(&DVector::from_column_slice(q));
+        iso_of(&cam.optical_pose_in_world(robot))
+    }
+
+    fn slam_pose(pose: &Isometry3<f64>, capture_ns: u64, reason: &str) -> SlamPose {
+        let q = pose.rotation.quaternion();
+        let mut m = SlamPose {
+            capture_ns,
+            camera: "wide".into(),
+            tracked: reason.is_empty(),
+            reason: reason.into(),
+            position: pose.translation.vector.into(),
+            orientation: [q.w, q.i, q.j, q.k],
+            ..SlamPose::default()
+        };
+        m.header.stamp_ns = capture_ns;
+        m
+    }
+
+    fn slam_model() -> WorldModel {
+        WorldModel::new(WorldModelConfig {
             scene: SCENE.into(),
             pose_source: PoseSource::Slam,
             ..WorldModelConfig::default()
         })
+        .unwrap()
+    }
+
+    #[test]
+    fn a_slam_pose_through_the_head_transform_maps_as_the_state() {
+        let (mut by_state, q) = model();
+        let mut io = Io::default();
+        feed(&mut by_state, &mut io, &q, wall_cloud(), 1_000_000);
+        // The SLAM's wide-camera pose of the same instant, then the range map.
+        let mut wm = slam_model();
+        assert!(wm.spec().subscribes.contains(&Topic::SlamPose));
+        let mut io = Io::default();
+        io.inbox
+            .slam_pose
+            .deliver(&slam_pose(&wide_pose(&q), 1_000_000, ""), 1_000_000);
+        feed(&mut wm, &mut io, &q, wall_cloud(), 1_000_000);
+        assert_eq!(wm.frames, 1);
+        assert_eq!(by_state.map().occupied_keys(), wm.map().occupied_keys());
+        assert_eq!(by_state.map().counts().free, wm.map().counts().free);
+        assert_eq!(wm.summary()["pose_source"], "slam");
+    }
+
+    #[test]
+    fn a_range_map_waits_for_the_slam_pose_of_its_capture() {
+        let (_, q) = model();
+        let mut wm = slam_model();
+        let mut io = Io::default();
+        // The range map first: it waits (its slot unread).
+        feed(&mut wm, &mut io, &q, wall_cloud(), 1_000_000);
+        assert_eq!(wm.frames, 0);
+        assert!(io.inbox.depth.is_fresh());
+        // The SLAM pose of its capture arrives: inserted.
+        io.inbox
+            .slam_pose
+            .deliver(&slam_pose(&wide_pose(&q), 1_000_000, ""), 2_000_000);
+        io.now_ns = 2_000_000;
+        wm.tick(&mut io).unwrap();
+        assert_eq!(wm.frames, 1);
+        // A pose that did not go through the filter is not used: the next range map waits
+        // up to max_slam_wait_ms, then is skipped with the reason.
+        io.inbox.slam_pose.deliver(
+            &slam_pose(&wide_pose(&q), 50_000_000, "no_robot_state"),
+            50_000_000,
+        );
+        feed(&mut wm, &mut io, &q, wall_cloud(), 50_000_000);
+        assert_eq!(wm.frames, 1);
+        io.now_ns = 50_000_000 + 201_000_000;
+        wm.tick(&mut io).unwrap();
+        assert_eq!(wm.frames, 1);
+        assert_eq!(wm.skipped_no_slam_pose, 1);
+        assert!(wm.last_error.contains("no SLAM pose"), "{}", wm.last_error);
+    }
+
+    #[test]
+    fn a_slam_camera_must_exist_and_be_rigid_with_the_range_camera() {
+        let e = WorldModel::new(WorldModelConfig {
+            scene: SCENE.into(),
+            pose_source: PoseSource::Slam,
+            slam_camera: "nope".into(),
+            ..WorldModelConfig::default()
+        })
         .unwrap_err();
-        assert!(e.to_string().contains("slam"), "{e}");
+        assert!(e.to_string().contains("slam_camera"), "{e}");
     }
 }
