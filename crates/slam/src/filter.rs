@@ -791,7 +791,7 @@ impl Slam {
                 *x += d;
             }
         }
-        // Lower triangle of P -= (P H^T) W, then mirrored: half the flops of the full
+        // Lower triangle of P -= (P H^T) W, mirrored in the same pass: half the flops of the full
         // product and no allocation (register-blocked kernels, `crate::dense`).
         let ldp = self.p.nrows();
         let (p, pht, w) = (
@@ -799,8 +799,7 @@ impl Slam {
             self.pht.as_slice(),
             self.wbuf.as_slice(),
         );
-        crate::dense::lower_downdate(p, ldp, pht, ldh, w, ld, n, rows);
-        crate::dense::mirror_lower(p, ldp, n);
+        crate::dense::lower_downdate_mirrored(p, ldp, pht, ldh, w, ld, n, rows);
         true
     }
 
