@@ -170,8 +170,8 @@ fn mirrored_kernel(
             }
             for t in 0..ROWS {
                 let o = (i + t) * ldp + j0;
-                for c in 0..COLS {
-                    p[o + c] = acc[c][t];
+                for (dst, a) in p[o..o + COLS].iter_mut().zip(&acc) {
+                    *dst = a[t];
                 }
             }
             i += ROWS;

@@ -107,6 +107,9 @@ pub struct Args {
     /// increments alone, whose errors add up as a random walk of `--sigma-odometry-*`).
     #[arg(long, value_name = "S", default_value_t = 0.3)]
     plan_correlation_time: f64,
+    /// Standard deviation of a feature measurement (pixels).
+    #[arg(long, value_name = "PX", default_value_t = 1.0)]
+    sigma_pixel: f64,
     /// A frame with fewer matched features is lost.
     #[arg(long, value_name = "N", default_value_t = 3)]
     min_matched: usize,
@@ -331,6 +334,7 @@ fn new_filter(
     let mut params = SlamParams::new(ds.camera);
     params.initial_orientation = wxyz(rotation);
     params.max_features = a.max_features;
+    params.sigma_pixel = a.sigma_pixel;
     params.ransac = !a.no_ransac;
     params.min_patch_isotropy = a.min_patch_isotropy;
     params.warp_patches = !a.no_warp;

@@ -568,7 +568,7 @@ fn head_transform(
     let t1 = relative(&robot);
     let moved =
         (t1.translation.vector - t0.translation.vector).norm() + t1.rotation.angle_to(&t0.rotation);
-    if !(moved < 1e-9) {
+    if moved.is_nan() || moved >= 1e-9 {
         return Err(cfg_err(
             name,
             format!(
