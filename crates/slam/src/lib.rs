@@ -12,7 +12,10 @@
 //!   [`MotionIncrement`]): the camera's planned translation and rotation over the frame in
 //!   the start-of-frame camera frame, with its own covariance; constant velocity when none
 //!   is given. The metric scale comes from it: the filter starts at the origin with no
-//!   landmark, and features are initialised only while the camera moves;
+//!   landmark, and features are initialised only while the camera moves. Anchored to the
+//!   plan ([`PlanAnchor`], [`motion::anchored`]), the true camera's deviation from the
+//!   planned position is a bounded Gauss-Markov process (the stabilizer keeps the robot on
+//!   the plan) instead of the increments' random walk;
 //! - an optional **gyro** measurement of `omega^R`;
 //! - **inverse-depth features** (Civera, Davison, Montiel 2008) initialised undelayed from
 //!   one observation, converted to XYZ when their linearity index drops below 0.1
