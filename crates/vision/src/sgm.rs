@@ -54,6 +54,9 @@ use rayon::prelude::*;
 const CH: usize = 16;
 /// Disparity chunk of the `u8` costs and path values (one AVX2 register, two SSE2 ones).
 const LANES: usize = 32;
+/// Pixels per block of the AVX2 selection's sub-pixel pass (the winners' rows are padded
+/// to a multiple of it).
+pub(crate) const SELECT_BLOCK: usize = 32;
 /// Guard value around each pixel's path vector (`min(guard, x) = x`, `guard + P1`
 /// saturates).
 const GUARD: u8 = u8::MAX;
@@ -242,6 +245,9 @@ struct BandWork {
     planes: Vec<u8>,
     /// The left census row as lookup-table offsets (the AVX2 sweep's scratch, `16 W`).
     nibbles: Vec<u8>,
+    /// The AVX2 selection's winners of a row: disparity, validity mask, sub-pixel
+    /// numerator and denominator (`W` rounded up to [`SELECT_BLOCK`] each).
+    win: [Vec<i32>; 4],
 }
 
 impl BandWork {
@@ -263,6 +269,7 @@ impl BandWork {
             volume: vec![0; volume_rows * width * dp],
             planes: vec![0; 16 * (width + dp)],
             nibbles: vec![0; 16 * width],
+            win: std::array::from_fn(|_| vec![0; width.div_ceil(SELECT_BLOCK) * SELECT_BLOCK]),
         }
     }
 }
@@ -532,10 +539,10 @@ impl Ctx<'_> {
         match self.params.paths {
             Paths::Four => {
                 for y in start..y1 {
-                    self.sweep_row::<AVX>(work, y, y == start, false, false);
+                    let fused = self.sweep_row::<AVX>(work, y, y == start, false, false, y >= y0);
                     if y >= y0 {
                         let row = &mut out[(y - y0) * self.w..(y - y0 + 1) * self.w];
-                        self.select_row::<AVX>(work, y, row);
+                        self.select_row::<AVX>(work, y, row, fused);
                     }
                 }
             }
@@ -543,17 +550,18 @@ impl Ctx<'_> {
                 let end = (y1 + overlap).min(self.h);
                 let n = self.w * self.dp;
                 for y in start..end {
-                    self.sweep_row::<AVX>(work, y, y == start, false, false);
+                    self.sweep_row::<AVX>(work, y, y == start, false, false, false);
                     let k = y - start;
                     work.volume[k * n..(k + 1) * n].copy_from_slice(&work.sum);
                 }
                 for y in (start..end).rev() {
                     let k = y - start;
                     work.sum.copy_from_slice(&work.volume[k * n..(k + 1) * n]);
-                    self.sweep_row::<AVX>(work, y, y + 1 == end, true, true);
-                    if y >= y0 && y < y1 {
+                    let select = y >= y0 && y < y1;
+                    let fused = self.sweep_row::<AVX>(work, y, y + 1 == end, true, true, select);
+                    if select {
                         let row = &mut out[(y - y0) * self.w..(y - y0 + 1) * self.w];
-                        self.select_row::<AVX>(work, y, row);
+                        self.select_row::<AVX>(work, y, row, fused);
                     }
                 }
             }
@@ -564,7 +572,9 @@ impl Ctx<'_> {
     /// (left to right, or with `reverse` from the next row and pixel, right to left):
     /// their sum is written (`add`: added) into `work.sum`. Per pixel: the census costs,
     /// the four recurrences in `u8`, their sum in `i16`, all in the first-level cache;
-    /// the three paths from the previous row are updated in place.
+    /// the three paths from the previous row are updated in place. With `select` the AVX2
+    /// sweep also selects each pixel's winner from its final sums (into `work.win`;
+    /// returns whether it did).
     #[inline(always)]
     fn sweep_row<const AVX: bool>(
         &self,
@@ -573,7 +583,8 @@ impl Ctx<'_> {
         first: bool,
         reverse: bool,
         add: bool,
-    ) {
+        select: bool,
+    ) -> bool {
         let (w, dp) = (self.w, self.dp);
         let s = dp + 2;
         let nd = self.params.num_disparities;
@@ -593,8 +604,9 @@ impl Ctx<'_> {
         let cr = &self.census_r[y * (w + dp)..(y + 1) * (w + dp)];
         #[cfg(target_arch = "x86_64")]
         if AVX && dp <= 4 * LANES {
-            use crate::sgm_avx2::{Row, sweep_row};
+            use crate::sgm_avx2::{Row, Winners, sweep_row};
             let [v0, v1, v2] = &mut work.vert;
+            let [win, ok, num, den] = &mut work.win;
             let [m0, m1, m2] = &mut work.vert_min;
             let n = 8 * (w + dp);
             let row = Row {
@@ -615,19 +627,21 @@ impl Ctx<'_> {
                 sum: &mut work.sum,
                 v: [v0, v1, v2],
                 m: [m0, m1, m2],
+                winners: select.then_some(Winners { win, ok, num, den }),
+                unique_t: (self.params.uniqueness_percent > 0).then_some(self.unique_t),
             };
             // SAFETY: `AVX` is true only inside `Ctx::band_avx2`, which runs after
             // `is_x86_feature_detected!("avx2")`.
             #[allow(unsafe_code)]
             unsafe {
                 match dp / LANES {
-                    1 => sweep_row::<1>(row),
-                    2 => sweep_row::<2>(row),
-                    3 => sweep_row::<3>(row),
-                    _ => sweep_row::<4>(row),
+                    1 => sweep_row::<1, 2>(row),
+                    2 => sweep_row::<2, 4>(row),
+                    3 => sweep_row::<3, 6>(row),
+                    _ => sweep_row::<4, 8>(row),
                 }
             }
-            return;
+            return select;
         }
         let BandWork {
             cost,
@@ -715,12 +729,19 @@ impl Ctx<'_> {
                 out.copy_from_slice(acc);
             }
         }
+        false
     }
 
     /// Winner-takes-all with uniqueness, sub-pixel refinement and the left-right check
-    /// for the row in `work.sum`.
+    /// for the row in `work.sum` (`fused`: the AVX2 sweep has selected the winners).
     #[inline(always)]
-    fn select_row<const AVX: bool>(&self, work: &mut BandWork, y: usize, out: &mut [f32]) {
+    fn select_row<const AVX: bool>(
+        &self,
+        work: &mut BandWork,
+        y: usize,
+        out: &mut [f32],
+        fused: bool,
+    ) {
         let (w, dp) = (self.w, self.dp);
         let nd = self.params.num_disparities;
         let sum = &work.sum;
@@ -732,7 +753,8 @@ impl Ctx<'_> {
         let tex = &self.texture[y * w..(y + 1) * w];
         #[cfg(target_arch = "x86_64")]
         if AVX && dp <= 8 * CH {
-            use crate::sgm_avx2::{Select, select_row};
+            use crate::sgm_avx2::{Select, Winners, select_row};
+            let [win, ok, num, den] = &mut work.win;
             let a = Select {
                 sum,
                 right_best: &work.right_best,
@@ -741,6 +763,8 @@ impl Ctx<'_> {
                 nd,
                 tex,
                 tex_min,
+                winners: Winners { win, ok, num, den },
+                fused,
                 out,
             };
             // SAFETY: as in `k_argmin`.

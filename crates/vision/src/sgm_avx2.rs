@@ -207,6 +207,10 @@ pub(crate) struct Row<'a> {
     /// 2)` for the behind diagonal), and their minima (`W`, `W + 1`).
     pub v: [&'a mut [u8]; 3],
     pub m: [&'a mut [u8]; 3],
+    /// If given, the selection of each pixel from its final sums (the sweep's last pass).
+    pub winners: Option<Winners<'a>>,
+    /// Uniqueness threshold by best sum (`None`: no uniqueness test).
+    pub unique_t: Option<&'a [i16]>,
 }
 
 /// A path's start at a pixel: its slot takes the pixel's costs; returns their minimum.
@@ -276,13 +280,16 @@ unsafe fn lookup<const P: usize, const NC: usize>(c: &mut [__m256i; NC], off: u8
     }
 }
 
-/// One row of the four-path sweep with `NC` chunks of 32 disparities (`D = 32 NC`).
+/// One row of the four-path sweep with `NC` chunks of 32 disparities (`D = 32 NC`, `NS =
+/// 2 NC` chunks of 16 sums).
 ///
 /// # Safety
 /// The CPU must support AVX2.
 #[target_feature(enable = "avx2")]
-pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
+pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
+    debug_assert!(NS == 2 * NC);
     let dp = NC * B;
+    let mut winners = a.winners;
     let s = dp + 2;
     let w = a.cl.len();
     let n = w + dp;
@@ -452,6 +459,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
             &v1[j * s + 1..j * s + 1 + dp],
             &v2[x * s + 1..x * s + 1 + dp],
         );
+        let mut sv = [zero; NS];
         for k in 0..NC {
             let (p0, p1, p2) = (
                 load8(&s0[k * B..]),
@@ -476,7 +484,12 @@ pub(crate) unsafe fn sweep_row<const NC: usize>(a: Row<'_>) {
                     v
                 };
                 store(o, v);
+                sv[2 * k + j] = v;
             }
+        }
+        if let Some(wn) = winners.as_mut() {
+            (wn.win[x], wn.ok[x], wn.num[x], wn.den[x]) =
+                unsafe { select_pixel::<NS>(&sv, out, lim, a.unique_t) };
         }
     }
 }
@@ -520,6 +533,18 @@ pub(crate) unsafe fn diagonal_minima<const NC: usize>(sum: &[i16], rb: &mut [i16
     }
 }
 
+/// Per pixel of a row, the selection's integers before the left-right check: the winner,
+/// -1 where it passed the uniqueness test (0 where not), and the sub-pixel parabola's
+/// `S(d-1) - S(d+1)` and `2 (S(d-1) - 2 S(d) + S(d+1))` (both 0 at the ends of the
+/// candidates). Written by [`select_pixel`], in the sweep ([`Row::winners`]) or in
+/// [`select_row`].
+pub(crate) struct Winners<'a> {
+    pub win: &'a mut [i32],
+    pub ok: &'a mut [i32],
+    pub num: &'a mut [i32],
+    pub den: &'a mut [i32],
+}
+
 /// Inputs and outputs of [`select_row`]: winner-takes-all, uniqueness, the left-right
 /// check and sub-pixel refinement of one row (as `Ctx::select_row` in [`crate::sgm`],
 /// whose portable code computes the same values).
@@ -537,6 +562,10 @@ pub(crate) struct Select<'a> {
     /// Texture sums of the row and their threshold (0: no test).
     pub tex: &'a [u16],
     pub tex_min: u16,
+    /// The row's winners (`W` each, padded to a multiple of 32); `fused`: the sweep has
+    /// written them already.
+    pub winners: Winners<'a>,
+    pub fused: bool,
     /// The row's disparities.
     pub out: &'a mut [f32],
 }
@@ -558,111 +587,132 @@ fn near_min<const N: usize>(diag: &[i16], dp: usize, lo: usize, hi: usize) -> i1
     m[0]
 }
 
+/// The selection of one pixel from its `D = 16 NC` sums `v` (in registers, in order;
+/// `sx` the same in memory, for the few scalar reads): winner, uniqueness and the
+/// sub-pixel integers (see [`Winners`]) of the candidates `0..lim`. The sums as keys that
+/// carry their disparity's chunk: one minimum gives the best sum and the first disparity
+/// that attains it; the uniqueness test counts the sums below its threshold, without
+/// branches on the data.
+///
+/// # Safety
+/// The CPU must support AVX2. Compiled without AVX2 itself (a `#[target_feature]`
+/// function cannot be `#[inline(always)]`), it is inlined into its AVX2 callers, where the
+/// intrinsics are inlined in turn.
+#[inline(always)]
+pub(crate) unsafe fn select_pixel<const NC: usize>(
+    v: &[__m256i; NC],
+    sx: &[i16],
+    lim: usize,
+    unique_t: Option<&[i16]>,
+) -> (i32, i32, i32, i32) {
+    // SAFETY: inlined into AVX2 functions only (see the safety section).
+    unsafe {
+        let dp = NC * L;
+        let sx = &sx[..dp];
+        let max = _mm256_set1_epi16(i16::MAX);
+        // Keys `S(d) << 4 | c` with `c = 2 j + h` for disparity `d = 16 j + 8 h + l` (chunk
+        // `j`, half `h`, lane `l < 8`): the sums are at most `8 x 255 < 2048`, so the keys fit
+        // an `i16` below `i16::MAX` (the key of a non-candidate). The smallest key holds the
+        // best sum and, among the disparities that attain it, the smallest chunk and half;
+        // `phminposuw` then gives the smallest lane: the first disparity attaining the
+        // minimum.
+        let half_code = _mm256_setr_epi16(0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1);
+        let mut k: [__m256i; NC] = std::array::from_fn(|j| {
+            _mm256_or_si256(
+                _mm256_slli_epi16::<4>(v[j]),
+                _mm256_add_epi16(half_code, _mm256_set1_epi16(2 * j as i16)),
+            )
+        });
+        if lim < dp {
+            // Disparities from `lim` on are not candidates.
+            let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+            let lv = _mm256_set1_epi16(lim as i16 - 1);
+            for (j, kj) in k.iter_mut().enumerate() {
+                let d = _mm256_add_epi16(iota, _mm256_set1_epi16((j * L) as i16));
+                *kj = _mm256_blendv_epi8(*kj, max, _mm256_cmpgt_epi16(d, lv));
+            }
+        }
+        let mn = k.iter().fold(max, |m, &x| _mm256_min_epi16(m, x));
+        // Non-negative keys: the unsigned minimum of the halves, then `phminposuw`.
+        let half = _mm_min_epu16(
+            _mm256_castsi256_si128(mn),
+            _mm256_extracti128_si256::<1>(mn),
+        );
+        let r = _mm_cvtsi128_si32(_mm_minpos_epu16(half)) as u32;
+        let key = r & 0xffff;
+        let best = (key >> 4) as i16;
+        let c = (key & 15) as usize;
+        let best_d = 8 * c + ((r >> 16) & 7) as usize;
+        let mut valid = true;
+        if let Some(ut) = unique_t {
+            // Valid if every candidate below the threshold `t` is within `best_d ± 1`:
+            // their count equals the count among those three.
+            let t = ut[best.max(0) as usize];
+            // `S < t` iff `key < t << 4` (at the key of a non-candidate when `t << 4`
+            // exceeds it: every sum is then below `t`).
+            let tv = _mm256_set1_epi16((i32::from(t) << 4).min(i32::from(i16::MAX)) as i16);
+            let mut cnt = _mm256_setzero_si256();
+            for &kj in &k {
+                cnt = _mm256_sub_epi16(cnt, _mm256_cmpgt_epi16(tv, kj));
+            }
+            let c32 = _mm256_madd_epi16(cnt, _mm256_set1_epi16(1));
+            let c4 = _mm_add_epi32(
+                _mm256_castsi256_si128(c32),
+                _mm256_extracti128_si256::<1>(c32),
+            );
+            let c2 = _mm_add_epi32(c4, _mm_shuffle_epi32::<0x4E>(c4));
+            let c1 = _mm_add_epi32(c2, _mm_shuffle_epi32::<0xB1>(c2));
+            let below = _mm_cvtsi128_si32(c1);
+            let near_below = |d: usize| i32::from(d < lim && sx[d] < t);
+            let near =
+                near_below(best_d.wrapping_sub(1)) + near_below(best_d) + near_below(best_d + 1);
+            valid = below == near;
+        }
+        let (p, q, r) = if best_d > 0 && best_d + 1 < lim {
+            (
+                i32::from(sx[best_d - 1]),
+                i32::from(sx[best_d]),
+                i32::from(sx[best_d + 1]),
+            )
+        } else {
+            (0, 0, 0)
+        };
+        (best_d as i32, -i32::from(valid), p - r, 2 * (p - 2 * q + r))
+    }
+}
+
 /// Selection of one row with `NC` chunks of 16 disparities (`D = 16 NC <= 128`, `NC`
-/// even). Per pixel the sums stay in registers, as keys that carry their disparity's
-/// chunk: one minimum gives the best sum and the first disparity that attains it; the
-/// uniqueness test counts the sums below its threshold, without branches on the data. The sub-pixel parabolas of a block of pixels are then solved
-/// eight at a time (one vector division instead of a scalar one per pixel; the same IEEE
-/// operations on the same exact integers as `sgm::subpixel`).
+/// even): [`select_pixel`] for every pixel (unless the sweep has done it), the texture
+/// test, the left-right check, and the sub-pixel parabolas solved eight at a time (one
+/// vector division instead of a scalar one per pixel; the same IEEE operations on the
+/// same exact integers as `sgm::subpixel`).
 ///
 /// # Safety
 /// The CPU must support AVX2.
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
-    /// Pixels per block of the sub-pixel pass.
-    const PB: usize = 32;
+    const PB: usize = crate::sgm::SELECT_BLOCK;
     let dp = NC * L;
     let w = a.out.len();
-    let max = _mm256_set1_epi16(i16::MAX);
-    let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    // Keys `S(d) << 4 | c` with `c = 2 j + h` for disparity `d = 16 j + 8 h + l` (chunk
-    // `j`, half `h`, lane `l < 8`): the sums are at most `8 x 255 < 2048`, so the keys fit
-    // an `i16` below `i16::MAX` (the key of a non-candidate). The smallest key holds the
-    // best sum and, among the disparities that attain it, the smallest chunk and half;
-    // `phminposuw` then gives the smallest lane: the first disparity attaining the
-    // minimum.
-    let half_code = _mm256_setr_epi16(0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1);
-    let code: [__m256i; NC] =
-        std::array::from_fn(|j| _mm256_add_epi16(half_code, _mm256_set1_epi16(2 * j as i16)));
-    let ones = _mm256_set1_epi16(1);
-    // Per pixel of a block: `S(d-1) - S(d+1)`, `2 (S(d-1) - 2 S(d) + S(d+1))` (both 0 at the
-    // ends of the candidates), the winner and -1 if valid.
-    let mut num = [0i32; PB];
-    let mut den = [0i32; PB];
-    let mut win = [0i32; PB];
-    let mut ok = [0i32; PB];
+    let Winners { win, ok, num, den } = a.winners;
+    // Padded to whole blocks: the last block's vector loads stay inside.
+    debug_assert!([win.len(), ok.len(), num.len(), den.len()] == [w.div_ceil(PB) * PB; 4]);
+    if !a.fused {
+        for x in 0..w {
+            let sx = &a.sum[x * dp..(x + 1) * dp];
+            let v: [__m256i; NC] = std::array::from_fn(|j| load(&sx[j * L..]));
+            (win[x], ok[x], num[x], den[x]) =
+                unsafe { select_pixel::<NC>(&v, sx, (x + 1).min(a.nd), a.unique_t) };
+        }
+    }
     let mut res = [0f32; PB];
     for x0 in (0..w).step_by(PB) {
         let n = (w - x0).min(PB);
         for i in 0..n {
             let x = x0 + i;
-            let sx = &a.sum[x * dp..(x + 1) * dp];
-            let lim = (x + 1).min(a.nd);
-            let mut v = [max; NC];
-            for (j, vj) in v.iter_mut().enumerate() {
-                *vj = _mm256_or_si256(_mm256_slli_epi16::<4>(load(&sx[j * L..])), code[j]);
-            }
-            if lim < dp {
-                // Disparities from `lim` on are not candidates.
-                let lv = _mm256_set1_epi16(lim as i16 - 1);
-                for (j, vj) in v.iter_mut().enumerate() {
-                    let d = _mm256_add_epi16(iota, _mm256_set1_epi16((j * L) as i16));
-                    *vj = _mm256_blendv_epi8(*vj, max, _mm256_cmpgt_epi16(d, lv));
-                }
-            }
-            let mn = v.iter().fold(max, |m, &x| _mm256_min_epi16(m, x));
-            // Non-negative keys: the unsigned minimum of the halves, then `phminposuw`.
-            let half = _mm_min_epu16(
-                _mm256_castsi256_si128(mn),
-                _mm256_extracti128_si256::<1>(mn),
-            );
-            let r = _mm_cvtsi128_si32(_mm_minpos_epu16(half)) as u32;
-            let key = r & 0xffff;
-            let best = (key >> 4) as i16;
-            let c = (key & 15) as usize;
-            let best_d = 8 * c + ((r >> 16) & 7) as usize;
-            let mut valid = true;
-            if let Some(ut) = a.unique_t {
-                // Valid if every candidate below the threshold `t` is within `best_d ± 1`:
-                // their count equals the count among those three.
-                let t = ut[best.max(0) as usize];
-                // `S < t` iff `key < t << 4` (at the key of a non-candidate when `t << 4`
-                // exceeds it: every sum is then below `t`).
-                let tv = _mm256_set1_epi16((i32::from(t) << 4).min(i32::from(i16::MAX)) as i16);
-                let mut cnt = _mm256_setzero_si256();
-                for &vj in &v {
-                    cnt = _mm256_sub_epi16(cnt, _mm256_cmpgt_epi16(tv, vj));
-                }
-                let c32 = _mm256_madd_epi16(cnt, ones);
-                let c4 = _mm_add_epi32(
-                    _mm256_castsi256_si128(c32),
-                    _mm256_extracti128_si256::<1>(c32),
-                );
-                let c2 = _mm_add_epi32(c4, _mm_shuffle_epi32::<0x4E>(c4));
-                let c1 = _mm_add_epi32(c2, _mm_shuffle_epi32::<0xB1>(c2));
-                let below = _mm_cvtsi128_si32(c1);
-                let near_below = |d: usize| i32::from(d < lim && sx[d] < t);
-                let near = near_below(best_d.wrapping_sub(1))
-                    + near_below(best_d)
-                    + near_below(best_d + 1);
-                valid = below == near;
-            }
             if a.tex_min > 0 && a.tex[x] < a.tex_min {
-                valid = false;
+                ok[x] = 0;
             }
-            let (p, q, r) = if best_d > 0 && best_d + 1 < lim {
-                (
-                    i32::from(sx[best_d - 1]),
-                    i32::from(sx[best_d]),
-                    i32::from(sx[best_d + 1]),
-                )
-            } else {
-                (0, 0, 0)
-            };
-            num[i] = p - r;
-            den[i] = 2 * (p - 2 * q + r);
-            win[i] = best_d as i32;
-            ok[i] = -i32::from(valid);
         }
         if a.lr_max_diff >= 0 {
             // Left-right check, a second pass over the block so that its loads (along
@@ -672,7 +722,7 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
             let r = a.lr_max_diff as usize;
             for i in 0..n {
                 let x = x0 + i;
-                let best_d = win[i] as usize;
+                let best_d = win[x] as usize;
                 let xr = x - best_d;
                 let right_min = a.right_best[w - 1 - xr];
                 let lo = best_d.saturating_sub(r);
@@ -689,24 +739,25 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
                         .min()
                         .unwrap_or(i16::MAX),
                 };
-                ok[i] &= -i32::from(near <= right_min);
+                ok[x] &= -i32::from(near <= right_min);
             }
         }
         let zero = _mm256_setzero_ps();
         let (lo, hi) = (_mm256_set1_ps(-0.5), _mm256_set1_ps(0.5));
         let inf = _mm256_set1_ps(f32::INFINITY);
-        let ld = |s: &[i32; PB], g: usize| {
-            // SAFETY: `g < PB / 8`: eight readable `i32` at `8 g`.
-            unsafe { _mm256_loadu_si256(s[8 * g..8 * g + 8].as_ptr().cast()) }
+        let ld = |s: &[i32], g: usize| {
+            let s = &s[x0 + 8 * g..x0 + 8 * g + 8];
+            // SAFETY: eight readable `i32`.
+            unsafe { _mm256_loadu_si256(s.as_ptr().cast()) }
         };
         for g in 0..n.div_ceil(8) {
-            let nv = _mm256_cvtepi32_ps(ld(&num, g));
-            let dv = _mm256_cvtepi32_ps(ld(&den, g));
+            let nv = _mm256_cvtepi32_ps(ld(num, g));
+            let dv = _mm256_cvtepi32_ps(ld(den, g));
             // `den > 0`: the offset of the vertex, clamped; otherwise 0.
             let off = _mm256_min_ps(_mm256_max_ps(_mm256_div_ps(nv, dv), lo), hi);
             let off = _mm256_and_ps(off, _mm256_cmp_ps::<_CMP_GT_OQ>(dv, zero));
-            let d = _mm256_add_ps(_mm256_cvtepi32_ps(ld(&win, g)), off);
-            let d = _mm256_blendv_ps(inf, d, _mm256_castsi256_ps(ld(&ok, g)));
+            let d = _mm256_add_ps(_mm256_cvtepi32_ps(ld(win, g)), off);
+            let d = _mm256_blendv_ps(inf, d, _mm256_castsi256_ps(ld(ok, g)));
             // SAFETY: eight writable `f32` at `8 g < PB`.
             unsafe { _mm256_storeu_ps(res[8 * g..8 * g + 8].as_mut_ptr(), d) };
         }
