@@ -174,6 +174,95 @@ fn nibble_offsets(cl: &[u64], out: &mut [u8]) {
     }
 }
 
+/// The selection of one pixel from its `D = 16 NC` sums `v` (`[__m256i; NC]`) (in registers, in order;
+/// `sx` the same in memory, for the few scalar reads): winner, uniqueness and the
+/// sub-pixel integers (see [`Winners`]) of the candidates `0..lim`. The sums as keys that
+/// carry their disparity's chunk: one minimum gives the best sum and the first disparity
+/// that attains it; the uniqueness test counts the sums below its threshold, without
+/// branches on the data.
+/// A macro rather than a function: it must be inlined into its AVX2 callers (a
+/// `#[target_feature]` function cannot be `#[inline(always)]`, and a plain one calling
+/// the intrinsics is not reliably inlined with them); AVX2 callers only.
+macro_rules! select_pixel {
+    ($nc:ident, $v:expr, $sx:expr, $lim:expr, $unique_t:expr) => {{
+        let v: &[__m256i; $nc] = $v;
+        let sx: &[i16] = $sx;
+        let lim: usize = $lim;
+        let unique_t: Option<&[i16]> = $unique_t;
+        let dp = $nc * L;
+        let sx = &sx[..dp];
+        let max = _mm256_set1_epi16(i16::MAX);
+        // Keys `S(d) << 4 | c` with `c = 2 j + h` for disparity `d = 16 j + 8 h + l` (chunk
+        // `j`, half `h`, lane `l < 8`): the sums are at most `8 x 255 < 2048`, so the keys fit
+        // an `i16` below `i16::MAX` (the key of a non-candidate). The smallest key holds the
+        // best sum and, among the disparities that attain it, the smallest chunk and half;
+        // `phminposuw` then gives the smallest lane: the first disparity attaining the
+        // minimum.
+        let half_code = _mm256_setr_epi16(0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1);
+        let mut k: [__m256i; $nc] = std::array::from_fn(|j| {
+            _mm256_or_si256(
+                _mm256_slli_epi16::<4>(v[j]),
+                _mm256_add_epi16(half_code, _mm256_set1_epi16(2 * j as i16)),
+            )
+        });
+        if lim < dp {
+            // Disparities from `lim` on are not candidates.
+            let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+            let lv = _mm256_set1_epi16(lim as i16 - 1);
+            for (j, kj) in k.iter_mut().enumerate() {
+                let d = _mm256_add_epi16(iota, _mm256_set1_epi16((j * L) as i16));
+                *kj = _mm256_blendv_epi8(*kj, max, _mm256_cmpgt_epi16(d, lv));
+            }
+        }
+        let mn = k.iter().fold(max, |m, &x| _mm256_min_epi16(m, x));
+        // Non-negative keys: the unsigned minimum of the halves, then `phminposuw`.
+        let half = _mm_min_epu16(
+            _mm256_castsi256_si128(mn),
+            _mm256_extracti128_si256::<1>(mn),
+        );
+        let r = _mm_cvtsi128_si32(_mm_minpos_epu16(half)) as u32;
+        let key = r & 0xffff;
+        let best = (key >> 4) as i16;
+        let c = (key & 15) as usize;
+        let best_d = 8 * c + ((r >> 16) & 7) as usize;
+        let mut valid = true;
+        if let Some(ut) = unique_t {
+            // Valid if every candidate below the threshold `t` is within `best_d ± 1`:
+            // their count equals the count among those three.
+            let t = ut[best.max(0) as usize];
+            // `S < t` iff `key < t << 4` (at the key of a non-candidate when `t << 4`
+            // exceeds it: every sum is then below `t`).
+            let tv = _mm256_set1_epi16((i32::from(t) << 4).min(i32::from(i16::MAX)) as i16);
+            let mut cnt = _mm256_setzero_si256();
+            for &kj in &k {
+                cnt = _mm256_sub_epi16(cnt, _mm256_cmpgt_epi16(tv, kj));
+            }
+            let c32 = _mm256_madd_epi16(cnt, _mm256_set1_epi16(1));
+            let c4 = _mm_add_epi32(
+                _mm256_castsi256_si128(c32),
+                _mm256_extracti128_si256::<1>(c32),
+            );
+            let c2 = _mm_add_epi32(c4, _mm_shuffle_epi32::<0x4E>(c4));
+            let c1 = _mm_add_epi32(c2, _mm_shuffle_epi32::<0xB1>(c2));
+            let below = _mm_cvtsi128_si32(c1);
+            let near_below = |d: usize| i32::from(d < lim && sx[d] < t);
+            let near =
+                near_below(best_d.wrapping_sub(1)) + near_below(best_d) + near_below(best_d + 1);
+            valid = below == near;
+        }
+        let (p, q, r) = if best_d > 0 && best_d + 1 < lim {
+            (
+                i32::from(sx[best_d - 1]),
+                i32::from(sx[best_d]),
+                i32::from(sx[best_d + 1]),
+            )
+        } else {
+            (0, 0, 0)
+        };
+        (best_d as i32, -i32::from(valid), p - r, 2 * (p - 2 * q + r))
+    }};
+}
+
 /// Inputs and outputs of [`sweep_row`]: one image row of the four-path sweep (see
 /// `Ctx::sweep_row` in [`crate::sgm`], whose portable code computes the same integers).
 pub(crate) struct Row<'a> {
@@ -489,7 +578,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
         }
         if let Some(wn) = winners.as_mut() {
             (wn.win[x], wn.ok[x], wn.num[x], wn.den[x]) =
-                unsafe { select_pixel::<NS>(&sv, out, lim, a.unique_t) };
+                select_pixel!(NS, &sv, out, lim, a.unique_t);
         }
     }
 }
@@ -536,7 +625,7 @@ pub(crate) unsafe fn diagonal_minima<const NC: usize>(sum: &[i16], rb: &mut [i16
 /// Per pixel of a row, the selection's integers before the left-right check: the winner,
 /// -1 where it passed the uniqueness test (0 where not), and the sub-pixel parabola's
 /// `S(d-1) - S(d+1)` and `2 (S(d-1) - 2 S(d) + S(d+1))` (both 0 at the ends of the
-/// candidates). Written by [`select_pixel`], in the sweep ([`Row::winners`]) or in
+/// candidates). Written by `select_pixel!`, in the sweep ([`Row::winners`]) or in
 /// [`select_row`].
 pub(crate) struct Winners<'a> {
     pub win: &'a mut [i32],
@@ -587,102 +676,8 @@ fn near_min<const N: usize>(diag: &[i16], dp: usize, lo: usize, hi: usize) -> i1
     m[0]
 }
 
-/// The selection of one pixel from its `D = 16 NC` sums `v` (in registers, in order;
-/// `sx` the same in memory, for the few scalar reads): winner, uniqueness and the
-/// sub-pixel integers (see [`Winners`]) of the candidates `0..lim`. The sums as keys that
-/// carry their disparity's chunk: one minimum gives the best sum and the first disparity
-/// that attains it; the uniqueness test counts the sums below its threshold, without
-/// branches on the data.
-///
-/// # Safety
-/// The CPU must support AVX2. Compiled without AVX2 itself (a `#[target_feature]`
-/// function cannot be `#[inline(always)]`), it is inlined into its AVX2 callers, where the
-/// intrinsics are inlined in turn.
-#[inline(always)]
-pub(crate) unsafe fn select_pixel<const NC: usize>(
-    v: &[__m256i; NC],
-    sx: &[i16],
-    lim: usize,
-    unique_t: Option<&[i16]>,
-) -> (i32, i32, i32, i32) {
-    // SAFETY: inlined into AVX2 functions only (see the safety section).
-    unsafe {
-        let dp = NC * L;
-        let sx = &sx[..dp];
-        let max = _mm256_set1_epi16(i16::MAX);
-        // Keys `S(d) << 4 | c` with `c = 2 j + h` for disparity `d = 16 j + 8 h + l` (chunk
-        // `j`, half `h`, lane `l < 8`): the sums are at most `8 x 255 < 2048`, so the keys fit
-        // an `i16` below `i16::MAX` (the key of a non-candidate). The smallest key holds the
-        // best sum and, among the disparities that attain it, the smallest chunk and half;
-        // `phminposuw` then gives the smallest lane: the first disparity attaining the
-        // minimum.
-        let half_code = _mm256_setr_epi16(0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1);
-        let mut k: [__m256i; NC] = std::array::from_fn(|j| {
-            _mm256_or_si256(
-                _mm256_slli_epi16::<4>(v[j]),
-                _mm256_add_epi16(half_code, _mm256_set1_epi16(2 * j as i16)),
-            )
-        });
-        if lim < dp {
-            // Disparities from `lim` on are not candidates.
-            let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-            let lv = _mm256_set1_epi16(lim as i16 - 1);
-            for (j, kj) in k.iter_mut().enumerate() {
-                let d = _mm256_add_epi16(iota, _mm256_set1_epi16((j * L) as i16));
-                *kj = _mm256_blendv_epi8(*kj, max, _mm256_cmpgt_epi16(d, lv));
-            }
-        }
-        let mn = k.iter().fold(max, |m, &x| _mm256_min_epi16(m, x));
-        // Non-negative keys: the unsigned minimum of the halves, then `phminposuw`.
-        let half = _mm_min_epu16(
-            _mm256_castsi256_si128(mn),
-            _mm256_extracti128_si256::<1>(mn),
-        );
-        let r = _mm_cvtsi128_si32(_mm_minpos_epu16(half)) as u32;
-        let key = r & 0xffff;
-        let best = (key >> 4) as i16;
-        let c = (key & 15) as usize;
-        let best_d = 8 * c + ((r >> 16) & 7) as usize;
-        let mut valid = true;
-        if let Some(ut) = unique_t {
-            // Valid if every candidate below the threshold `t` is within `best_d ± 1`:
-            // their count equals the count among those three.
-            let t = ut[best.max(0) as usize];
-            // `S < t` iff `key < t << 4` (at the key of a non-candidate when `t << 4`
-            // exceeds it: every sum is then below `t`).
-            let tv = _mm256_set1_epi16((i32::from(t) << 4).min(i32::from(i16::MAX)) as i16);
-            let mut cnt = _mm256_setzero_si256();
-            for &kj in &k {
-                cnt = _mm256_sub_epi16(cnt, _mm256_cmpgt_epi16(tv, kj));
-            }
-            let c32 = _mm256_madd_epi16(cnt, _mm256_set1_epi16(1));
-            let c4 = _mm_add_epi32(
-                _mm256_castsi256_si128(c32),
-                _mm256_extracti128_si256::<1>(c32),
-            );
-            let c2 = _mm_add_epi32(c4, _mm_shuffle_epi32::<0x4E>(c4));
-            let c1 = _mm_add_epi32(c2, _mm_shuffle_epi32::<0xB1>(c2));
-            let below = _mm_cvtsi128_si32(c1);
-            let near_below = |d: usize| i32::from(d < lim && sx[d] < t);
-            let near =
-                near_below(best_d.wrapping_sub(1)) + near_below(best_d) + near_below(best_d + 1);
-            valid = below == near;
-        }
-        let (p, q, r) = if best_d > 0 && best_d + 1 < lim {
-            (
-                i32::from(sx[best_d - 1]),
-                i32::from(sx[best_d]),
-                i32::from(sx[best_d + 1]),
-            )
-        } else {
-            (0, 0, 0)
-        };
-        (best_d as i32, -i32::from(valid), p - r, 2 * (p - 2 * q + r))
-    }
-}
-
 /// Selection of one row with `NC` chunks of 16 disparities (`D = 16 NC <= 128`, `NC`
-/// even): [`select_pixel`] for every pixel (unless the sweep has done it), the texture
+/// even): `select_pixel!` for every pixel (unless the sweep has done it), the texture
 /// test, the left-right check, and the sub-pixel parabolas solved eight at a time (one
 /// vector division instead of a scalar one per pixel; the same IEEE operations on the
 /// same exact integers as `sgm::subpixel`).
@@ -702,7 +697,7 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
             let sx = &a.sum[x * dp..(x + 1) * dp];
             let v: [__m256i; NC] = std::array::from_fn(|j| load(&sx[j * L..]));
             (win[x], ok[x], num[x], den[x]) =
-                unsafe { select_pixel::<NC>(&v, sx, (x + 1).min(a.nd), a.unique_t) };
+                select_pixel!(NC, &v, sx, (x + 1).min(a.nd), a.unique_t);
         }
     }
     let mut res = [0f32; PB];
