@@ -414,6 +414,24 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
     );
     let [v0, v1, v2] = a.v;
     let [m0, m1, m2] = a.m;
+    // The per-pixel accesses below go through raw pointers (no bounds checks in the
+    // loop): every index is checked against these lengths once, here and in the
+    // `debug_assert!`s.
+    assert!(v0.len() >= w * s && v1.len() >= (w + 1) * s && v2.len() >= w * s);
+    assert!(m0.len() >= w && m1.len() >= w + 1 && m2.len() >= w);
+    assert!(a.g.len() >= w && a.gp.len() >= w && nib.len() >= 16 * w);
+    assert!(a.sum.len() >= w * dp);
+    if let Some(wn) = winners.as_ref() {
+        assert!([wn.win.len(), wn.ok.len(), wn.num.len(), wn.den.len()] >= [w; 4]);
+    }
+    let (v0, v1, v2) = (v0.as_mut_ptr(), v1.as_mut_ptr(), v2.as_mut_ptr());
+    let (m0, m1, m2) = (m0.as_mut_ptr(), m1.as_mut_ptr(), m2.as_mut_ptr());
+    let (g, gp, sum) = (a.g.as_ptr(), a.gp.as_ptr(), a.sum.as_mut_ptr());
+    // SAFETY (of every `unsafe` block in the loop): the pixel `x < W`, `behind` and
+    // `ahead` (when used) `< W`, the rotated slot `j <= W`, within the lengths asserted
+    // above; the slices made from the pointers are distinct slots or rows.
+    let slot = |p: *mut u8, k: usize| unsafe { std::slice::from_raw_parts_mut(p.add(k * s), s) };
+    let grey = |p: *const u8, k: usize| unsafe { *p.add(k) };
     let p2_of = |x: u8, y: u8| a.table[usize::from(x.abs_diff(y))];
     let mut h = [guard; NC];
     let mut h_min = 0u8;
@@ -426,7 +444,8 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
         // Census costs: per nibble plane, the table of `popcount(left nibble ^ i)` looked
         // up by the right nibbles.
         let mut c = [zero; NC];
-        let offs = &nib[16 * x..16 * x + 16];
+        // SAFETY: as above (`16 x + 16 <= 16 W`).
+        let offs = unsafe { &*nib.as_ptr().add(16 * x).cast::<[u8; 16]>() };
         debug_assert!(base + dp < n && planes.len() == 16 * n);
         // SAFETY: `base + dp <= W - 1 + D < n`, so the bytes `p n + base .. + D` lie in
         // plane `p` of `planes` (`16 n` bytes, sliced above).
@@ -452,7 +471,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
         }
         // Only path starts need it (the first row, the row's first pixel).
         let c_min = || hmin8(c.iter().fold(guard, |m, &v| _mm256_min_epu8(m, v)));
-        let gx = a.g[x];
+        let gx = grey(g, x);
         let behind = if a.reverse { x + 1 } else { x.wrapping_sub(1) };
         let ahead = if a.reverse {
             x.checked_sub(1)
@@ -465,7 +484,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
             h_min = c_min();
         } else {
             let pm = _mm256_set1_epi8(h_min as i8);
-            let jump = _mm256_set1_epi8(h_min.saturating_add(p2_of(gx, a.g[behind])) as i8);
+            let jump = _mm256_set1_epi8(h_min.saturating_add(p2_of(gx, grey(g, behind))) as i8);
             let old = h;
             let mut mn = guard;
             for k in 0..NC {
@@ -486,11 +505,11 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
             h_min = hmin8(mn);
         }
         // Vertical path, in place in this pixel's slot.
-        let slot = &mut v0[x * s..(x + 1) * s];
-        m0[x] = if a.first {
-            start_slot(slot, &c)
+        let m0x = unsafe { &mut *m0.add(x) };
+        *m0x = if a.first {
+            start_slot(slot(v0, x), &c)
         } else {
-            step_in_place(slot, &c, m0[x], p2_of(gx, a.gp[x]), p1)
+            step_in_place(slot(v0, x), &c, *m0x, p2_of(gx, grey(gp, x)), p1)
         };
         // Diagonal from the pixel behind, in place like the vertical path: row `y` keeps
         // pixel `x` in slot `(x - y) mod (W + 1)`, where row `y - 1` (`y + 1` in reverse)
@@ -499,25 +518,21 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
             let t = x + w1 - shift;
             if t >= w1 { t - w1 } else { t }
         };
-        let slot = &mut v1[j * s..(j + 1) * s];
-        m1[j] = if a.first || i == 0 {
-            start_slot(slot, &c)
+        debug_assert!(j <= w);
+        let m1j = unsafe { &mut *m1.add(j) };
+        *m1j = if a.first || i == 0 {
+            start_slot(slot(v1, j), &c)
         } else {
-            step_in_place(slot, &c, m1[j], p2_of(gx, a.gp[behind]), p1)
+            step_in_place(slot(v1, j), &c, *m1j, p2_of(gx, grey(gp, behind)), p1)
         };
         // Diagonal from the pixel ahead: its slot still holds the previous row.
         match ahead {
             Some(ax) if !a.first => {
-                let (dst, src) = if a.reverse {
-                    let (p, q) = v2.split_at_mut(x * s);
-                    (&mut q[..s], &p[ax * s..(ax + 1) * s])
-                } else {
-                    let (p, q) = v2.split_at_mut(ax * s);
-                    (&mut p[x * s..(x + 1) * s], &q[..s])
-                };
-                let pmin = m2[ax];
+                debug_assert!(ax < w && ax != x);
+                let (dst, src) = (slot(v2, x), &*slot(v2, ax));
+                let pmin = unsafe { *m2.add(ax) };
                 let pm = _mm256_set1_epi8(pmin as i8);
-                let jump = _mm256_set1_epi8(pmin.saturating_add(p2_of(gx, a.gp[ax])) as i8);
+                let jump = _mm256_set1_epi8(pmin.saturating_add(p2_of(gx, grey(gp, ax))) as i8);
                 let mut mn = guard;
                 for (k, &ck) in c.iter().enumerate() {
                     let v = rec(
@@ -532,21 +547,21 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
                     store8(&mut dst[1 + k * B..], v);
                     mn = _mm256_min_epu8(mn, v);
                 }
-                m2[x] = hmin8(mn);
+                unsafe { *m2.add(x) = hmin8(mn) };
             }
-            _ => m2[x] = start_slot(&mut v2[x * s..(x + 1) * s], &c),
+            _ => unsafe { *m2.add(x) = start_slot(slot(v2, x), &c) },
         }
         // The four paths' sum in `i16`: the horizontal path from its registers, the
         // others from the slots just written. `unpack` + `maddubs` add two paths' bytes
         // as words, in the order (0-7, 16-23), (8-15, 24-31) of each 32 disparities; the
         // lane permutation restores it.
-        let out = &mut a.sum[x * dp..(x + 1) * dp];
+        let out = unsafe { std::slice::from_raw_parts_mut(sum.add(x * dp), dp) };
         let ones = _mm256_set1_epi8(1);
         // Slices of the constant length `D`: the loads below need no bounds checks.
         let (s0, s1, s2) = (
-            &v0[x * s + 1..x * s + 1 + dp],
-            &v1[j * s + 1..j * s + 1 + dp],
-            &v2[x * s + 1..x * s + 1 + dp],
+            &slot(v0, x)[1..1 + dp],
+            &slot(v1, j)[1..1 + dp],
+            &slot(v2, x)[1..1 + dp],
         );
         let mut sv = [zero; NS];
         for k in 0..NC {
@@ -577,8 +592,13 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
             }
         }
         if let Some(wn) = winners.as_mut() {
-            (wn.win[x], wn.ok[x], wn.num[x], wn.den[x]) =
-                select_pixel!(NS, &sv, out, lim, a.unique_t);
+            let r = select_pixel!(NS, &sv, out, lim, a.unique_t);
+            unsafe {
+                *wn.win.get_unchecked_mut(x) = r.0;
+                *wn.ok.get_unchecked_mut(x) = r.1;
+                *wn.num.get_unchecked_mut(x) = r.2;
+                *wn.den.get_unchecked_mut(x) = r.3;
+            }
         }
     }
 }
