@@ -683,7 +683,14 @@ pub(crate) struct Select<'a> {
 /// independent loads and a tree of minima (no chain through the loads).
 #[inline(always)]
 fn near_min<const N: usize>(diag: &[i16], dp: usize, lo: usize, hi: usize) -> i16 {
-    let v: [i16; N] = std::array::from_fn(|o| diag[(lo + o).min(hi) * (dp + 1)]);
+    let st = dp + 1;
+    let v: [i16; N] = if lo + N - 1 == hi {
+        // Away from the ends (the usual case): no clamping, one bounds check.
+        let d = &diag[lo * st..][..(N - 1) * st + 1];
+        std::array::from_fn(|o| d[o * st])
+    } else {
+        std::array::from_fn(|o| diag[(lo + o).min(hi) * st])
+    };
     let mut m = v;
     let mut n = N;
     while n > 1 {
@@ -723,11 +730,9 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
     let mut res = [0f32; PB];
     for x0 in (0..w).step_by(PB) {
         let n = (w - x0).min(PB);
-        for i in 0..n {
-            let x = x0 + i;
-            if a.tex_min > 0 && a.tex[x] < a.tex_min {
-                ok[x] = 0;
-            }
+        // (Every texture sum passes a threshold of 0: no test.)
+        for (o, &t) in ok[x0..x0 + n].iter_mut().zip(&a.tex[x0..x0 + n]) {
+            *o &= -i32::from(t >= a.tex_min);
         }
         if a.lr_max_diff >= 0 {
             // Left-right check, a second pass over the block so that its loads (along
