@@ -225,6 +225,14 @@ macro_rules! select_pixel {
         let best = (key >> 4) as i16;
         let c = (key & 15) as usize;
         let best_d = 8 * c + ((r >> 16) & 7) as usize;
+        // The neighbours' sums (`i16::MAX` outside the candidates `0..lim`; `best_d <
+        // lim`), for the uniqueness test and the parabola.
+        let before = if best_d > 0 { sx[best_d - 1] } else { i16::MAX };
+        let after = if best_d + 1 < lim {
+            sx[best_d + 1]
+        } else {
+            i16::MAX
+        };
         let mut valid = true;
         if let Some(ut) = unique_t {
             // Valid if every candidate below the threshold `t` is within `best_d ± 1`:
@@ -245,17 +253,12 @@ macro_rules! select_pixel {
             let c2 = _mm_add_epi32(c4, _mm_shuffle_epi32::<0x4E>(c4));
             let c1 = _mm_add_epi32(c2, _mm_shuffle_epi32::<0xB1>(c2));
             let below = _mm_cvtsi128_si32(c1);
-            let near_below = |d: usize| i32::from(d < lim && sx[d] < t);
-            let near =
-                near_below(best_d.wrapping_sub(1)) + near_below(best_d) + near_below(best_d + 1);
+            // (`t <= i16::MAX`: the sentinel is never below it.)
+            let near = i32::from(before < t) + i32::from(best < t) + i32::from(after < t);
             valid = below == near;
         }
         let (p, q, r) = if best_d > 0 && best_d + 1 < lim {
-            (
-                i32::from(sx[best_d - 1]),
-                i32::from(sx[best_d]),
-                i32::from(sx[best_d + 1]),
-            )
+            (i32::from(before), i32::from(best), i32::from(after))
         } else {
             (0, 0, 0)
         };
