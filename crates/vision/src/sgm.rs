@@ -1237,7 +1237,24 @@ fn census_avx2(
 
 /// Scratch bytes of [`census_transform`] for images `w` wide.
 pub fn census_scratch_len(w: usize) -> usize {
-    9 * w + 8
+    8 * w + 7 * (w + 8)
+}
+
+/// One byte plane of the census: bit `i` of `out[x]` set where `srcs[i][x] < centre[x]`
+/// (all bits of a byte gathered in registers, one store; vectorised over `x`).
+#[inline(always)]
+fn census_plane<const K: usize>(srcs: [&[u8]; K], centre: &[u8], out: &mut [u8]) {
+    let w = out.len();
+    let srcs = srcs.map(|s| &s[..w]);
+    let centre = &centre[..w];
+    for x in 0..w {
+        let c = centre[x];
+        let mut acc = 0u8;
+        for (bit, s) in srcs.iter().enumerate() {
+            acc |= u8::from(s[x] < c) << bit;
+        }
+        out[x] = acc;
+    }
 }
 
 #[inline(always)]
@@ -1250,27 +1267,30 @@ fn census_body<const AVX: bool>(
     let (w, h) = img.dims();
     let data = img.data();
     let (planes, padded) = scratch[..census_scratch_len(w)].split_at_mut(8 * w);
+    let pw = w + 8;
     for y in 0..h {
-        planes.fill(0);
         let centre = &data[y * w..(y + 1) * w];
-        let mut k = 0usize;
-        for dy in -3i32..=3 {
-            let yy = (y as i32 + dy).clamp(0, h as i32 - 1) as usize;
+        // The window's 7 rows, each padded by 4 replicated pixels on both sides.
+        for (r, dst) in padded.chunks_exact_mut(pw).enumerate() {
+            let yy = (y + r).saturating_sub(3).min(h - 1);
             let row = &data[yy * w..(yy + 1) * w];
-            padded[..4].fill(row[0]);
-            padded[4..w + 4].copy_from_slice(row);
-            padded[w + 4..].fill(row[w - 1]);
-            for dx in -4i32..=4 {
-                if dx == 0 && dy == 0 {
-                    continue;
-                }
-                let plane = &mut planes[(k / 8) * w..(k / 8 + 1) * w];
-                let bit = (k % 8) as u32;
-                k += 1;
-                let src = &padded[(4 + dx) as usize..(4 + dx) as usize + w];
-                for ((p, &c), &n) in plane.iter_mut().zip(centre).zip(src) {
-                    *p |= u8::from(n < c) << bit;
-                }
+            dst[..4].fill(row[0]);
+            dst[4..w + 4].copy_from_slice(row);
+            dst[w + 4..].fill(row[w - 1]);
+        }
+        let padded: &[u8] = padded;
+        // Window pixel `k` (row-major, the centre, 31, skipped) as a shifted row slice.
+        let src = |k: usize| {
+            let q = if k < 31 { k } else { k + 1 };
+            let start = (q / 9) * pw + q % 9;
+            &padded[start..start + w]
+        };
+        for (b, plane) in planes.chunks_exact_mut(w).enumerate() {
+            // Plane `b` holds bits `8 b .. 8 b + 8` (the last one 6 of the 62).
+            if b < 7 {
+                census_plane::<8>(std::array::from_fn(|i| src(8 * b + i)), centre, plane);
+            } else {
+                census_plane::<6>(std::array::from_fn(|i| src(56 + i)), centre, plane);
             }
         }
         if let Some((bytes, dp)) = byte_planes.as_mut() {
