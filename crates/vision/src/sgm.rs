@@ -34,7 +34,11 @@
 //! `#[target_feature(enable = "avx2")]`; with AVX2 (found by `is_x86_feature_detected!`)
 //! the sweep and the selection run hand-written intrinsics (module `sgm_avx2`: costs
 //! by `vpshufb` from nibble planes of the right census, the paths' sum by `maddubs`,
-//! argmin and uniqueness as bit masks, sub-pixel parabolas eight at a time). Integer
+//! argmin and uniqueness as bit masks, sub-pixel parabolas eight at a time). The sweep
+//! that produces the final sums (the only one with four paths, the bottom-to-top one with
+//! eight) also selects each pixel's winner (uniqueness and the parabola's integers)
+//! from its sums still in registers; the selection pass then does the texture test, the
+//! left-right check and the sub-pixel division. Integer
 //! arithmetic only (and the same IEEE operations for the sub-pixel offset), so every
 //! build gives bit-identical output (unit test). Speckles are found by union-find in
 //! raster order (tested against a flood fill).

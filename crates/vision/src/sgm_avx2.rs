@@ -421,7 +421,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
     // loop): every index is checked against these lengths once, here and in the
     // `debug_assert!`s.
     assert!(v0.len() >= w * s && v1.len() >= (w + 1) * s && v2.len() >= w * s);
-    assert!(m0.len() >= w && m1.len() >= w + 1 && m2.len() >= w);
+    assert!(m0.len() >= w && m1.len() > w && m2.len() >= w);
     assert!(a.g.len() >= w && a.gp.len() >= w && nib.len() >= 16 * w);
     assert!(a.sum.len() >= w * dp);
     if let Some(wn) = winners.as_ref() {
