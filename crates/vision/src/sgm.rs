@@ -34,7 +34,11 @@
 //! `#[target_feature(enable = "avx2")]`; with AVX2 (found by `is_x86_feature_detected!`)
 //! the sweep and the selection run hand-written intrinsics (module `sgm_avx2`: costs
 //! by `vpshufb` from nibble planes of the right census, the paths' sum by `maddubs`,
-//! argmin and uniqueness as bit masks, sub-pixel parabolas eight at a time). Integer
+//! argmin and uniqueness as bit masks, sub-pixel parabolas eight at a time). The sweep
+//! that produces the final sums (the only one with four paths, the bottom-to-top one with
+//! eight) also selects each pixel's winner (uniqueness and the parabola's integers)
+//! from its sums still in registers; the selection pass then does the texture test, the
+//! left-right check and the sub-pixel division. Integer
 //! arithmetic only (and the same IEEE operations for the sub-pixel offset), so every
 //! build gives bit-identical output (unit test). Speckles are found by union-find in
 //! raster order (tested against a flood fill).
@@ -54,6 +58,9 @@ use rayon::prelude::*;
 const CH: usize = 16;
 /// Disparity chunk of the `u8` costs and path values (one AVX2 register, two SSE2 ones).
 const LANES: usize = 32;
+/// Pixels per block of the AVX2 selection's sub-pixel pass (the winners' rows are padded
+/// to a multiple of it).
+pub(crate) const SELECT_BLOCK: usize = 32;
 /// Guard value around each pixel's path vector (`min(guard, x) = x`, `guard + P1`
 /// saturates).
 const GUARD: u8 = u8::MAX;
@@ -242,6 +249,9 @@ struct BandWork {
     planes: Vec<u8>,
     /// The left census row as lookup-table offsets (the AVX2 sweep's scratch, `16 W`).
     nibbles: Vec<u8>,
+    /// The AVX2 selection's winners of a row: disparity, validity mask, sub-pixel
+    /// numerator and denominator (`W` rounded up to [`SELECT_BLOCK`] each).
+    win: [Vec<i32>; 4],
 }
 
 impl BandWork {
@@ -263,6 +273,7 @@ impl BandWork {
             volume: vec![0; volume_rows * width * dp],
             planes: vec![0; 16 * (width + dp)],
             nibbles: vec![0; 16 * width],
+            win: std::array::from_fn(|_| vec![0; width.div_ceil(SELECT_BLOCK) * SELECT_BLOCK]),
         }
     }
 }
@@ -532,10 +543,10 @@ impl Ctx<'_> {
         match self.params.paths {
             Paths::Four => {
                 for y in start..y1 {
-                    self.sweep_row::<AVX>(work, y, y == start, false, false);
+                    let fused = self.sweep_row::<AVX>(work, y, y == start, false, false, y >= y0);
                     if y >= y0 {
                         let row = &mut out[(y - y0) * self.w..(y - y0 + 1) * self.w];
-                        self.select_row::<AVX>(work, y, row);
+                        self.select_row::<AVX>(work, y, row, fused);
                     }
                 }
             }
@@ -543,17 +554,18 @@ impl Ctx<'_> {
                 let end = (y1 + overlap).min(self.h);
                 let n = self.w * self.dp;
                 for y in start..end {
-                    self.sweep_row::<AVX>(work, y, y == start, false, false);
+                    self.sweep_row::<AVX>(work, y, y == start, false, false, false);
                     let k = y - start;
                     work.volume[k * n..(k + 1) * n].copy_from_slice(&work.sum);
                 }
                 for y in (start..end).rev() {
                     let k = y - start;
                     work.sum.copy_from_slice(&work.volume[k * n..(k + 1) * n]);
-                    self.sweep_row::<AVX>(work, y, y + 1 == end, true, true);
-                    if y >= y0 && y < y1 {
+                    let select = y >= y0 && y < y1;
+                    let fused = self.sweep_row::<AVX>(work, y, y + 1 == end, true, true, select);
+                    if select {
                         let row = &mut out[(y - y0) * self.w..(y - y0 + 1) * self.w];
-                        self.select_row::<AVX>(work, y, row);
+                        self.select_row::<AVX>(work, y, row, fused);
                     }
                 }
             }
@@ -564,7 +576,9 @@ impl Ctx<'_> {
     /// (left to right, or with `reverse` from the next row and pixel, right to left):
     /// their sum is written (`add`: added) into `work.sum`. Per pixel: the census costs,
     /// the four recurrences in `u8`, their sum in `i16`, all in the first-level cache;
-    /// the three paths from the previous row are updated in place.
+    /// the three paths from the previous row are updated in place. With `select` the AVX2
+    /// sweep also selects each pixel's winner from its final sums (into `work.win`;
+    /// returns whether it did).
     #[inline(always)]
     fn sweep_row<const AVX: bool>(
         &self,
@@ -573,7 +587,8 @@ impl Ctx<'_> {
         first: bool,
         reverse: bool,
         add: bool,
-    ) {
+        select: bool,
+    ) -> bool {
         let (w, dp) = (self.w, self.dp);
         let s = dp + 2;
         let nd = self.params.num_disparities;
@@ -593,8 +608,9 @@ impl Ctx<'_> {
         let cr = &self.census_r[y * (w + dp)..(y + 1) * (w + dp)];
         #[cfg(target_arch = "x86_64")]
         if AVX && dp <= 4 * LANES {
-            use crate::sgm_avx2::{Row, sweep_row};
+            use crate::sgm_avx2::{Row, Winners, sweep_row};
             let [v0, v1, v2] = &mut work.vert;
+            let [win, ok, num, den] = &mut work.win;
             let [m0, m1, m2] = &mut work.vert_min;
             let n = 8 * (w + dp);
             let row = Row {
@@ -615,19 +631,21 @@ impl Ctx<'_> {
                 sum: &mut work.sum,
                 v: [v0, v1, v2],
                 m: [m0, m1, m2],
+                winners: select.then_some(Winners { win, ok, num, den }),
+                unique_t: (self.params.uniqueness_percent > 0).then_some(self.unique_t),
             };
             // SAFETY: `AVX` is true only inside `Ctx::band_avx2`, which runs after
             // `is_x86_feature_detected!("avx2")`.
             #[allow(unsafe_code)]
             unsafe {
                 match dp / LANES {
-                    1 => sweep_row::<1>(row),
-                    2 => sweep_row::<2>(row),
-                    3 => sweep_row::<3>(row),
-                    _ => sweep_row::<4>(row),
+                    1 => sweep_row::<1, 2>(row),
+                    2 => sweep_row::<2, 4>(row),
+                    3 => sweep_row::<3, 6>(row),
+                    _ => sweep_row::<4, 8>(row),
                 }
             }
-            return;
+            return select;
         }
         let BandWork {
             cost,
@@ -715,12 +733,19 @@ impl Ctx<'_> {
                 out.copy_from_slice(acc);
             }
         }
+        false
     }
 
     /// Winner-takes-all with uniqueness, sub-pixel refinement and the left-right check
-    /// for the row in `work.sum`.
+    /// for the row in `work.sum` (`fused`: the AVX2 sweep has selected the winners).
     #[inline(always)]
-    fn select_row<const AVX: bool>(&self, work: &mut BandWork, y: usize, out: &mut [f32]) {
+    fn select_row<const AVX: bool>(
+        &self,
+        work: &mut BandWork,
+        y: usize,
+        out: &mut [f32],
+        fused: bool,
+    ) {
         let (w, dp) = (self.w, self.dp);
         let nd = self.params.num_disparities;
         let sum = &work.sum;
@@ -732,7 +757,8 @@ impl Ctx<'_> {
         let tex = &self.texture[y * w..(y + 1) * w];
         #[cfg(target_arch = "x86_64")]
         if AVX && dp <= 8 * CH {
-            use crate::sgm_avx2::{Select, select_row};
+            use crate::sgm_avx2::{Select, Winners, select_row};
+            let [win, ok, num, den] = &mut work.win;
             let a = Select {
                 sum,
                 right_best: &work.right_best,
@@ -741,6 +767,8 @@ impl Ctx<'_> {
                 nd,
                 tex,
                 tex_min,
+                winners: Winners { win, ok, num, den },
+                fused,
                 out,
             };
             // SAFETY: as in `k_argmin`.
@@ -1213,7 +1241,24 @@ fn census_avx2(
 
 /// Scratch bytes of [`census_transform`] for images `w` wide.
 pub fn census_scratch_len(w: usize) -> usize {
-    9 * w + 8
+    8 * w + 7 * (w + 8)
+}
+
+/// One byte plane of the census: bit `i` of `out[x]` set where `srcs[i][x] < centre[x]`
+/// (all bits of a byte gathered in registers, one store; vectorised over `x`).
+#[inline(always)]
+fn census_plane<const K: usize>(srcs: [&[u8]; K], centre: &[u8], out: &mut [u8]) {
+    let w = out.len();
+    let srcs = srcs.map(|s| &s[..w]);
+    let centre = &centre[..w];
+    for x in 0..w {
+        let c = centre[x];
+        let mut acc = 0u8;
+        for (bit, s) in srcs.iter().enumerate() {
+            acc |= u8::from(s[x] < c) << bit;
+        }
+        out[x] = acc;
+    }
 }
 
 #[inline(always)]
@@ -1226,27 +1271,30 @@ fn census_body<const AVX: bool>(
     let (w, h) = img.dims();
     let data = img.data();
     let (planes, padded) = scratch[..census_scratch_len(w)].split_at_mut(8 * w);
+    let pw = w + 8;
     for y in 0..h {
-        planes.fill(0);
         let centre = &data[y * w..(y + 1) * w];
-        let mut k = 0usize;
-        for dy in -3i32..=3 {
-            let yy = (y as i32 + dy).clamp(0, h as i32 - 1) as usize;
+        // The window's 7 rows, each padded by 4 replicated pixels on both sides.
+        for (r, dst) in padded.chunks_exact_mut(pw).enumerate() {
+            let yy = (y + r).saturating_sub(3).min(h - 1);
             let row = &data[yy * w..(yy + 1) * w];
-            padded[..4].fill(row[0]);
-            padded[4..w + 4].copy_from_slice(row);
-            padded[w + 4..].fill(row[w - 1]);
-            for dx in -4i32..=4 {
-                if dx == 0 && dy == 0 {
-                    continue;
-                }
-                let plane = &mut planes[(k / 8) * w..(k / 8 + 1) * w];
-                let bit = (k % 8) as u32;
-                k += 1;
-                let src = &padded[(4 + dx) as usize..(4 + dx) as usize + w];
-                for ((p, &c), &n) in plane.iter_mut().zip(centre).zip(src) {
-                    *p |= u8::from(n < c) << bit;
-                }
+            dst[..4].fill(row[0]);
+            dst[4..w + 4].copy_from_slice(row);
+            dst[w + 4..].fill(row[w - 1]);
+        }
+        let padded: &[u8] = padded;
+        // Window pixel `k` (row-major, the centre, 31, skipped) as a shifted row slice.
+        let src = |k: usize| {
+            let q = if k < 31 { k } else { k + 1 };
+            let start = (q / 9) * pw + q % 9;
+            &padded[start..start + w]
+        };
+        for (b, plane) in planes.chunks_exact_mut(w).enumerate() {
+            // Plane `b` holds bits `8 b .. 8 b + 8` (the last one 6 of the 62).
+            if b < 7 {
+                census_plane::<8>(std::array::from_fn(|i| src(8 * b + i)), centre, plane);
+            } else {
+                census_plane::<6>(std::array::from_fn(|i| src(56 + i)), centre, plane);
             }
         }
         if let Some((bytes, dp)) = byte_planes.as_mut() {
