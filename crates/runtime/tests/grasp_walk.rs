@@ -27,7 +27,11 @@
 //! velocity damper, the grasp tasks damped and restricted to their joint chains with
 //! torque-feasible accelerations, and the hand level: no fall, every switch below the
 //! plain walk's largest change; the grasp itself is still missed (see
-//! [`walking_robot_grasps_and_holds_a_moving_ball`]).
+//! [`walking_robot_grasps_and_holds_a_moving_ball`]). Session 8: the hand pointing
+//! forward and 30 degrees up, a pre-grasp point 8 cm back along its axis and a final
+//! approach along it, the ball held off the axis where the finger meets it; a light
+//! stand lets the ball go when pushed harder than 2 N, during a closing too (it held a
+//! kinematic ball against the closing finger, which made the robot fall).
 
 use std::time::Instant;
 
@@ -141,6 +145,9 @@ struct Outcome {
     hand_ball_min: f64,
     /// When the robot pushed the ball off its stand (outside a grasp).
     knocked_off_at: Option<f64>,
+    /// At each start of a closing: the true ball in the measured grasp frame (m) and the
+    /// estimate's error (m).
+    closings: Vec<(Vector3<f64>, f64)>,
     steps_end: f64,
     walk_end: f64,
     detect_ms_max: f64,
@@ -195,16 +202,55 @@ fn walk_velocity(samples: &[WalkSample], k: usize) -> Vector3<f64> {
 /// The grasp parameters of the run (`GRASP_RPY=r,p,y` overrides the orientation).
 fn grasp_params() -> GraspParams {
     let mut p = GraspParams::default();
-    // The hand reaches forward, level, the finger above the ball (kept hanging as it
-    // starts, the hand must twist the wrist to its limits); a faster approach than the
+    // The hand reaches forward and 30 degrees up, the finger above the ball (from below
+    // the arm hides less of the ball from the cameras: session 7 kept 438 of 510 frames
+    // detected this way, 289 with a level hand); the ball's centre is held 1.85 cm off
+    // the hand's axis on the side away from the finger, 1 cm in front of the palm's end
+    // face, where the closing finger meets it (`crates/sim/tests/gripper_holds_ball.rs`);
+    // the pre-grasp point 8 cm back along the hand's axis, the final approach at 0.1 m/s
+    // relative to the ball; closing as soon as the grasp point is within 1.5 cm of its
+    // target (the walk carries the hand past the ball). A faster approach than the
     // defaults, since the walk brings the ball past the hand.
-    p.approach.orientation_rpy = Some([0.0, -std::f64::consts::FRAC_PI_2, 0.0]);
+    p.approach.orientation_rpy = Some([0.0, -2.094, 0.0]);
+    p.approach.grasp_offset = [-0.0185, 0.0, -0.010];
+    p.approach.standoff = 0.08;
+    p.approach.align_tolerance = 0.05;
+    p.approach.final_speed = 0.1;
+    p.close.distance = 0.015;
+    p.close.dwell = 0.0;
     p.gains.gripper_position = 4.0;
     p.gains.gripper_max_speed = 0.4;
     p.gains.acceleration_scale = Some(0.8);
     if let Ok(v) = std::env::var("GRASP_RPY") {
         let a: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
         p.approach.orientation_rpy = Some([a[0], a[1], a[2]]);
+    }
+    let env3 = |name: &str| {
+        std::env::var(name).ok().map(|v| {
+            let a: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
+            [a[0], a[1], a[2]]
+        })
+    };
+    if let Some(o) = env3("GRASP_OFFSET") {
+        p.approach.grasp_offset = o;
+    }
+    if let Ok(v) = std::env::var("GRASP_STANDOFF") {
+        p.approach.standoff = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("GRASP_FSPEED") {
+        p.close.finger_speed = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("GRASP_DWELL") {
+        p.close.dwell = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("GRASP_ALIGN") {
+        p.approach.align_tolerance = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("GRASP_FINAL_SPEED") {
+        p.approach.final_speed = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("GRASP_OGAIN") {
+        p.gains.gripper_orientation = v.parse().unwrap();
     }
     if let Ok(v) = std::env::var("GRASP_GAIN") {
         p.gains.gripper_position = v.parse().unwrap();
@@ -324,6 +370,7 @@ fn run(seed: u64) -> Outcome {
         gripper_err_min: f64::INFINITY,
         hand_ball_min: f64::INFINITY,
         knocked_off_at: None,
+        closings: Vec::new(),
         steps_end: steps_end(samples),
         walk_end: samples.len() as f64 * dt,
         detect_ms_max: 0.0,
@@ -415,6 +462,14 @@ fn run(seed: u64) -> Outcome {
         let st = ctrl.tick(&model, ws.stack_mut(), &input).unwrap();
         if st.changed {
             out.phases.push((t, st.phase));
+            if st.phase == GraspPhase::Closing {
+                model::forward_kinematics(&model, &mut data_meas, &q_meas);
+                let g = model::frame_placement(&model, &data_meas, gf);
+                out.closings.push((
+                    g.act_inv_point(&truth),
+                    est.map_or(f64::NAN, |e| (e.position - truth).norm()),
+                ));
+            }
             if st.phase == GraspPhase::Retreating
                 && let Some(f) = st.last_failure
             {
@@ -480,12 +535,11 @@ fn run(seed: u64) -> Outcome {
         // A light stand does not stop a walking robot: pushed harder than it holds the ball
         // (outside a grasp), it lets the ball go (kinematic, it would be an immovable
         // obstacle).
-        if !released
-            && contact_force > STAND_HOLD
-            && !matches!(st.phase, GraspPhase::Closing | GraspPhase::Holding)
-        {
+        if !released && contact_force > STAND_HOLD {
             released = true;
-            out.knocked_off_at = Some(t);
+            if !matches!(st.phase, GraspPhase::Closing | GraspPhase::Holding) {
+                out.knocked_off_at = Some(t);
+            }
         }
         for j in 0..substeps {
             if !released {
@@ -519,7 +573,32 @@ fn run(seed: u64) -> Outcome {
             let g = model::frame_placement(&model, &data, gf).trans;
             let mut dm = model::Data::new(&model);
             model::forward_kinematics(&model, &mut dm, &q_meas);
-            let gm = model::frame_placement(&model, &dm, gf).trans;
+            let gmp = model::frame_placement(&model, &dm, gf);
+            let gm = gmp.trans;
+            let (wm, wc) = (
+                model::free_flyer_placement(&q_meas, 0),
+                model::free_flyer_placement(&q_cmd, 0),
+            );
+            let lag = wm.act_inv_point(&gm) - wc.act_inv_point(&g);
+            eprintln!(
+                "  ball in the measured grasp frame {:.3?}; hand measured - commanded (waist) \
+                 {:.3?}; standoff {:.3} gripper error {:?}",
+                gmp.act_inv_point(&truth).as_slice(),
+                lag.as_slice(),
+                ctrl.standoff(),
+                st.gripper_error
+            );
+            let (tp, to) = (
+                ws.stack().task(task_ids[3]).unwrap(),
+                ws.stack().task(task_ids[4]).unwrap(),
+            );
+            eprintln!(
+                "  position task error {:.3} (report {:?}), orientation task error {:.3} ({:?})",
+                tp.error().norm(),
+                ws.stack().level_report(task_ids[3]).unwrap(),
+                to.error().norm(),
+                ws.stack().level_report(task_ids[4]).unwrap()
+            );
             let arm: Vec<String> = (0..7)
                 .map(|i| {
                     let j = model.joint_id(&format!("RARM_JOINT{i}")).unwrap();
@@ -543,6 +622,17 @@ fn run(seed: u64) -> Outcome {
                 (g - truth).norm(),
                 r_finger(&s, iq_f),
                 s.robot.as_ref().unwrap().tau_applied[iv_f],
+            );
+        }
+        if trace && matches!(st.phase, GraspPhase::Closing) && k % 4 == 0 {
+            model::forward_kinematics(&model, &mut data_meas, &s.robot.as_ref().unwrap().q);
+            let g = model::frame_placement(&model, &data_meas, gf);
+            eprintln!(
+                "  closing t {t:.3}: ball in grasp frame {:.3?} finger {:.3} (target {:.3}) \
+                 contacts {contact} force {contact_force:.2} released {released}",
+                g.act_inv_point(&s.objects[0].position).as_slice(),
+                r_finger(&s, iq_f),
+                ctrl.finger_target()
             );
         }
         let base_z = s.robot.as_ref().unwrap().q[2];
@@ -594,7 +684,7 @@ fn report(seed: u64, o: &Outcome) -> String {
     format!(
         "seed {seed}: stand {:.3?} dir {:.2?} amp {:.3} m peak {:.3} m/s\n  {}\n  \
          grasped at {:?} (steps end {:.2} s, walk ends {:.2} s); held at end {} \
-         (ball-gripper {:.3} m); failures {:?}; knocked off the stand at {:?}; fell {}\n  {} / {} frames detected; latency \
+         (ball-gripper {:.3} m); failures {:?}; knocked off the stand at {:?}; at each closing (grasp frame) {:?}; fell {}\n  {} / {} frames detected; latency \
          mean {:.1} ms max {:.1} ms; ball estimate error max {:.3} m at {:.2} s, rms {:.4} m\n  \
          CoM err {:.2e} m ({:.2e} while reaching), feet err {:.2e} m ({:.2e} while reaching); \
          closest gripper error {:.3} m (measured hand to ball {:.3} m); detection wall time max {:.1} ms\n  switches (largest \
@@ -611,6 +701,10 @@ fn report(seed: u64, o: &Outcome) -> String {
         o.ball_gripper_end,
         o.failures,
         o.knocked_off_at,
+        o.closings
+            .iter()
+            .map(|(p, e)| format!("ball {:.3?} est err {e:.3}", p.as_slice()))
+            .collect::<Vec<_>>(),
         o.fell,
         o.detections,
         o.frames,
@@ -711,9 +805,13 @@ fn walking_robot_reaches_for_a_moving_ball_smoothly() {
 
 /// Seed 1, the goal (issue 12), not reached yet: the ball is grasped while the robot
 /// walks (before its last step ends) and held by the gripper's contacts alone until the
-/// end. Today the hand comes within 3 cm of the ball but the estimate drifts while the
-/// reaching arm hides the ball from the right camera (the stereo detector then reports
-/// `OnlyLeft`), so the closing does not start on the ball.
+/// end. Session 8, over the 20 seeds: the closing starts in 10 seeds, in seeds 2, 5, 7
+/// and 13 with the true ball within 0.9-3.3 cm of its place in the hand, but the finger
+/// (its servo lags its target by up to 0.4 rad) does not clamp the ball before the stand
+/// lets it go and it drops (`NoContact`); in 14 seeds the walking hand pushes the ball
+/// off the stand on the final approach; from ~0.25 m ahead of the shoulder the ball
+/// leaves the cameras' view under the head's pitch limit (`NoStereoMatch` / `OnlyLeft`)
+/// and the estimate drifts.
 #[test]
 #[ignore = "the grasp itself is not achieved yet (see the doc comment)"]
 fn walking_robot_grasps_and_holds_a_moving_ball() {

@@ -8,7 +8,7 @@
 //! | `gaze` | [`FeatureKind::VisualPoint`] of the ball in the left camera, target the image centre | `-lambda e + ff`, `ff = -(ds/dp) p'_ball` (the ball's own motion in the image) |
 //! | `chest` | posture of the chest yaw and pitch | target `q_chest + ratio (q_head - clamp(q_head, band))`: the chest takes over the head's deflection beyond the band |
 //! | `finger` | posture of the gripper joint | target ramped at `finger_speed` to open or closed |
-//! | `gripper position` | [`FeatureKind::Position`] of the grasp frame | target the predicted ball (minus the grasp offset), `ff` its velocity |
+//! | `gripper position` | [`FeatureKind::Position`] of the grasp frame | target the predicted ball (minus the grasp offset), first `standoff` back along the approach axis (the pre-grasp), `ff` its velocity |
 //! | `gripper orientation` | [`FeatureKind::Orientation`] of the grasp frame | fixed in the waist frame |
 //!
 //! Priorities and gains are parameters ([`GraspParams`], TOML); the defaults put them
@@ -174,6 +174,20 @@ pub struct ApproachParams {
     /// Orientation of the grasp frame in the waist frame (roll, pitch, yaw; rad); `None`
     /// keeps the one it has when the approach starts.
     pub orientation_rpy: Option<[f64; 3]>,
+    /// The pre-grasp: the gripper is first sent this far (m) back from its grasp target
+    /// along `approach_axis`, then moves in along the axis once it is there, so that the
+    /// hand does not push the ball on its way (the ball enters between the open jaws).
+    /// Default 0: straight to the grasp target.
+    pub standoff: f64,
+    /// Direction of the final approach in the grasp frame (normalised on use). Default
+    /// `[0, 0, -1]` (HRP-2's hand points along its grasp frame's -z).
+    pub approach_axis: [f64; 3],
+    /// The final approach moves in while the grasp frame is within this distance of
+    /// its pre-grasp point (m). Default 0.02.
+    pub align_tolerance: f64,
+    /// Speed of the final approach's pre-grasp point along the axis, relative to the
+    /// ball (m/s). Default 0.1.
+    pub final_speed: f64,
 }
 
 impl Default for ApproachParams {
@@ -185,6 +199,10 @@ impl Default for ApproachParams {
             max_extension: 0.6,
             grasp_offset: [0.0; 3],
             orientation_rpy: None,
+            standoff: 0.0,
+            approach_axis: [0.0, 0.0, -1.0],
+            align_tolerance: 0.02,
+            final_speed: 0.1,
         }
     }
 }
@@ -214,6 +232,12 @@ pub struct CloseParams {
     pub torque_min: f64,
     /// The finger must stop at least this short of closed (rad). Default 0.05.
     pub blocked_margin: f64,
+    /// The grasp is judged held before `check_after` once the finger, in contact and
+    /// with the torque, has stopped (slower than `held_speed`) this far behind its
+    /// target (rad: something stops it). Default 0.15.
+    pub held_lag: f64,
+    /// Speed below which the finger counts as stopped (rad/s). Default 0.05.
+    pub held_speed: f64,
     /// Time with the finger open and the gripper tasks out before a retry (s). Default 1.
     pub retreat_time: f64,
     /// Attempts before giving up. Default 3.
@@ -232,6 +256,8 @@ impl Default for CloseParams {
             check_after: 0.8,
             torque_min: 0.3,
             blocked_margin: 0.05,
+            held_lag: 0.15,
+            held_speed: 0.05,
             retreat_time: 1.0,
             max_attempts: 3,
         }
@@ -301,7 +327,11 @@ impl GraspParams {
     /// # Errors
     /// [`SotError::BadParameter`] naming the first value out of range.
     pub fn validate(&self) -> Result<(), SotError> {
-        let positive: [(&'static str, f64); 19] = [
+        let positive: [(&'static str, f64); 23] = [
+            ("close.held_speed", self.close.held_speed),
+            ("close.held_lag", self.close.held_lag),
+            ("approach.align_tolerance", self.approach.align_tolerance),
+            ("approach.final_speed", self.approach.final_speed),
             (
                 "gains.acceleration_scale",
                 self.gains.acceleration_scale.unwrap_or(1.0),
@@ -334,7 +364,8 @@ impl GraspParams {
                 });
             }
         }
-        let non_negative: [(&'static str, f64); 5] = [
+        let non_negative: [(&'static str, f64); 6] = [
+            ("approach.standoff", self.approach.standoff),
             ("gains.damping", self.gains.damping),
             ("neck.chest_ratio", self.neck.chest_ratio),
             ("approach.lead_time", self.approach.lead_time),
@@ -372,6 +403,15 @@ impl GraspParams {
             });
         }
         crate::error::check_finite("approach.grasp_offset", &self.approach.grasp_offset)?;
+        crate::error::check_finite("approach.approach_axis", &self.approach.approach_axis)?;
+        let axis_norm = Vector3::from(self.approach.approach_axis).norm();
+        if axis_norm < 1e-9 {
+            return Err(SotError::BadParameter {
+                name: "approach.approach_axis",
+                value: axis_norm,
+                expected: "a non-zero vector",
+            });
+        }
         if let Some(rpy) = &self.approach.orientation_rpy {
             crate::error::check_finite("approach.orientation_rpy", rpy)?;
         }
@@ -476,6 +516,9 @@ pub struct GraspController {
     since: f64,
     near_since: Option<f64>,
     lost_since: Option<f64>,
+    standoff: f64,
+    anchor_in_waist: Option<Vector3<f64>>,
+    finger_prev: Option<f64>,
     finger_target: f64,
     finger_rate: f64,
     hold_in_waist: Vector3<f64>,
@@ -654,6 +697,9 @@ impl GraspController {
             since: 0.0,
             near_since: None,
             lost_since: None,
+            standoff: 0.0,
+            anchor_in_waist: None,
+            finger_prev: None,
             finger_target,
             finger_rate: 0.0,
             hold_in_waist: Vector3::zeros(),
@@ -688,6 +734,7 @@ impl GraspController {
 
     fn enter(&mut self, phase: GraspPhase, time: f64) {
         self.phase = phase;
+        self.anchor_in_waist = None;
         self.since = time;
         self.near_since = None;
         self.lost_since = None;
@@ -826,6 +873,7 @@ impl GraspController {
                         None => waist.rot.transpose() * grip.rot,
                     };
                     self.set_gripper_tasks(stack, true)?;
+                    self.standoff = a.standoff;
                     self.enter(GraspPhase::Approaching, t);
                 }
                 Some(_) => {}
@@ -860,7 +908,26 @@ impl GraspController {
                 if let Some(b) = &ball {
                     gripper_error = Some((grip.trans - (b.position - grip.rot * offset)).norm());
                 }
-                if t - self.since >= c.check_after {
+                // The finger held back by something between the jaws, pressing on it, in
+                // contact: held at once; otherwise judged at `check_after`. From the first
+                // contact (or a lost ball) the gripper stays where it is in the waist
+                // frame (the estimate no longer leads it once the ball is between the
+                // jaws).
+                let stalled = self
+                    .finger_prev
+                    .is_some_and(|a| ((input.finger_angle - a) / input.dt).abs() < c.held_speed);
+                let held_back = stalled
+                    && self.finger_target - input.finger_angle > c.held_lag
+                    && input.finger_angle < c.finger_closed - c.blocked_margin;
+                if (input.gripper_contact || ball.is_none()) && self.anchor_in_waist.is_none() {
+                    self.anchor_in_waist = Some(waist.act_inv_point(&grip.trans));
+                }
+                let early =
+                    held_back && input.gripper_contact && input.finger_torque.abs() >= c.torque_min;
+                if early {
+                    self.hold_in_waist = waist.act_inv_point(&grip.trans);
+                    self.enter(GraspPhase::Holding, t);
+                } else if t - self.since >= c.check_after {
                     let blocked = input.finger_angle < c.finger_closed - c.blocked_margin;
                     let torque = input.finger_torque.abs() >= c.torque_min;
                     let failure = if !blocked {
@@ -905,11 +972,32 @@ impl GraspController {
 
         // Gripper targets.
         match self.phase {
+            GraspPhase::Closing if self.anchor_in_waist.is_some() => {
+                let target = waist.act_point(&self.anchor_in_waist.unwrap_or_default());
+                let task = stack.task_mut(self.position)?;
+                if let FeatureKind::Position { target: tg, .. } = task.feature_mut().kind_mut() {
+                    *tg = target;
+                }
+                task.set_feed_forward(input.walk_velocity.as_slice())?;
+            }
             GraspPhase::Approaching | GraspPhase::Closing => {
                 if let Some(b) = &ball {
                     // A target between the grasp point and the ball, so that the
                     // reference speed `gain |p - p*|` stays below `gripper_max_speed`.
-                    let mut goal = b.position - grip.rot * offset;
+                    // The grasp frame's target orientation places the offset and the
+                    // approach axis (the current one would make the target wobble with
+                    // the hand's orientation error).
+                    let rot = waist.rot * self.orientation_in_waist;
+                    let grasp_goal = b.position - rot * offset;
+                    // The pre-grasp point: back from the grasp target along the approach
+                    // axis; it moves in once the gripper is there.
+                    let axis = rot * Vector3::from(a.approach_axis).normalize();
+                    let mut goal = grasp_goal - axis * self.standoff;
+                    if self.phase == GraspPhase::Approaching
+                        && (grip.trans - goal).norm() < a.align_tolerance
+                    {
+                        self.standoff = (self.standoff - a.final_speed * input.dt).max(0.0);
+                    }
                     let mut ff = b.velocity;
                     let from_shoulder = goal - shoulder;
                     let reach = from_shoulder.norm();
@@ -972,6 +1060,7 @@ impl GraspController {
         } else {
             self.finger_target += step;
         }
+        self.finger_prev = Some(input.finger_angle);
         let (ft, fr) = (self.finger_target, self.finger_rate);
         let task = stack.task_mut(self.finger)?;
         if let FeatureKind::Posture { target, .. } = task.feature_mut().kind_mut() {
@@ -995,6 +1084,13 @@ impl GraspController {
         self.set_gripper_tasks(stack, false)?;
         self.enter(GraspPhase::Retreating, t);
         Ok(())
+    }
+
+    /// The pre-grasp point's distance back from the grasp target along the approach
+    /// axis (m): `approach.standoff` when the approach starts, zero once the gripper has
+    /// moved in.
+    pub fn standoff(&self) -> f64 {
+        self.standoff
     }
 
     /// The finger's commanded target (rad).

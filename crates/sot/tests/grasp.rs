@@ -113,15 +113,30 @@ struct Outcome {
     /// Largest joint-velocity change between two ticks away from the switches.
     jump_elsewhere: f64,
     held_distance: Option<f64>,
+    /// While the pre-grasp point moved in: the largest distance of the grasp point from
+    /// the approach line through its grasp target (m).
+    off_line_max: f64,
+    /// The closest the grasp point came to the pre-grasp point before moving in (m).
+    pre_grasp_min: f64,
 }
 
 /// Run the controller for `duration` s with the ball at `ball(t)`; `blocks(attempt)` says
 /// whether the finger meets the ball on that attempt.
 fn run(ball: impl Fn(f64) -> Vector3<f64>, duration: f64, blocks: impl Fn(u32) -> bool) -> Outcome {
+    run_with(GraspParams::default(), ball, duration, blocks)
+}
+
+/// [`run`] with the given parameters.
+fn run_with(
+    params: GraspParams,
+    ball: impl Fn(f64) -> Vector3<f64>,
+    duration: f64,
+    blocks: impl Fn(u32) -> bool,
+) -> Outcome {
     let (model, q0) = common::hrp2();
     let (mut stack, ids) = standing_stack(&model, &q0);
-    let mut ctrl =
-        GraspController::new(&model, &mut stack, &q0, GraspParams::default()).expect("grasp");
+    let approach = params.approach;
+    let mut ctrl = GraspController::new(&model, &mut stack, &q0, params).expect("grasp");
     let mut tracker = BallTracker::new(&model, "camera_left", TrackerParams::default()).unwrap();
     let mut rng = SmallRng::seed_from_u64(11);
     let (mut data, mut q, mut qn) = (Data::new(&model), q0.clone(), q0.clone());
@@ -147,6 +162,8 @@ fn run(ball: impl Fn(f64) -> Vector3<f64>, duration: f64, blocks: impl Fn(u32) -
         jump_at_switch: 0.0,
         jump_elsewhere: 0.0,
         held_distance: None,
+        off_line_max: 0.0,
+        pre_grasp_min: f64::INFINITY,
     };
     let mut pending: Vec<(f64, Vector3<f64>)> = Vec::new();
     let mut v_prev: Option<DVector<f64>> = None;
@@ -231,6 +248,23 @@ fn run(ball: impl Fn(f64) -> Vector3<f64>, duration: f64, blocks: impl Fn(u32) -
         let m = frame_placement(&model, &data, cam);
         let po = BODY_TO_OPTICAL * m.act_inv_point(&ball(t));
         out.gaze_error = Vector2::new(po.x / po.z, po.y / po.z).norm();
+        if ctrl.phase() == GraspPhase::Approaching {
+            // The approach line in the grasp frame's target orientation (the waist does
+            // not turn here).
+            let waist = model::free_flyer_placement(&q, 0);
+            let rpy = approach.orientation_rpy.unwrap_or([0.0; 3]);
+            let rot = waist.rot * nalgebra::Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]);
+            let axis = rot * Vector3::from(approach.approach_axis).normalize();
+            let goal = ball(t) - rot * Vector3::from(approach.grasp_offset);
+            let g = frame_placement(&model, &data, grip).trans;
+            if ctrl.standoff() >= approach.standoff {
+                let pre = goal - axis * approach.standoff;
+                out.pre_grasp_min = out.pre_grasp_min.min((g - pre).norm());
+            } else {
+                let d = g - goal;
+                out.off_line_max = out.off_line_max.max((d - axis * d.dot(&axis)).norm());
+            }
+        }
         if ctrl.phase() == GraspPhase::Holding {
             let g = frame_placement(&model, &data, grip).trans;
             out.held_distance = Some((g - ball(t)).norm());
@@ -249,7 +283,8 @@ fn print(name: &str, o: &Outcome) {
     eprintln!(
         "{name}: {} ; failures {:?}; feet {:.2e} m, CoM {:.2e} m, final gaze error {:.4}, \
          chest used {}, |head yaw| max {:.3} rad, largest joint-velocity jump at a switch \
-         {:.3} rad/s (elsewhere {:.3} rad/s), held at {:?} m",
+         {:.3} rad/s (elsewhere {:.3} rad/s), held at {:?} m, closest to the pre-grasp \
+         point {:.4} m, off the approach line {:.4} m",
         phases.join(" -> "),
         o.failures,
         o.feet,
@@ -259,7 +294,9 @@ fn print(name: &str, o: &Outcome) {
         o.head_yaw_max,
         o.jump_at_switch,
         o.jump_elsewhere,
-        o.held_distance
+        o.held_distance,
+        o.pre_grasp_min,
+        o.off_line_max
     );
 }
 
@@ -295,6 +332,37 @@ fn a_slowly_moving_ball_is_tracked_reached_and_grasped() {
         "jump {} rad/s at a switch vs {} elsewhere",
         o.jump_at_switch,
         o.jump_elsewhere
+    );
+}
+
+/// The pre-grasp: the hand, pointing forward, first goes 8 cm behind its grasp target
+/// along the approach axis, then moves in along that line (so that it does not sweep
+/// into the ball on its way), and grasps.
+#[test]
+fn the_gripper_moves_in_along_the_approach_axis_from_its_pre_grasp_point() {
+    let ball = |_t: f64| Vector3::new(0.45, -0.22, 1.05);
+    let mut params = GraspParams::default();
+    params.approach.orientation_rpy = Some([0.0, -std::f64::consts::FRAC_PI_2, 0.0]);
+    params.approach.standoff = 0.08;
+    params.approach.final_speed = 0.05;
+    let tol = params.approach.align_tolerance;
+    let o = run_with(params, ball, 10.0, |_| true);
+    print("pre-grasp", &o);
+    // Measured after each tick's step, the controller's test before it: 5 mm of margin.
+    assert!(
+        o.pre_grasp_min < tol + 0.005,
+        "the hand came within {} m of its pre-grasp point",
+        o.pre_grasp_min
+    );
+    assert!(
+        o.off_line_max < tol + 0.01,
+        "the hand strayed {} m from the approach line while moving in",
+        o.off_line_max
+    );
+    let seq: Vec<GraspPhase> = o.phases.iter().map(|p| p.1).collect();
+    assert!(
+        seq.ends_with(&[GraspPhase::Closing, GraspPhase::Holding]),
+        "{seq:?}"
     );
 }
 
