@@ -237,6 +237,9 @@ fn grasp_params() -> GraspParams {
     if let Ok(v) = std::env::var("GRASP_STANDOFF") {
         p.approach.standoff = v.parse().unwrap();
     }
+    if let Ok(v) = std::env::var("GRASP_FOPEN") {
+        p.close.finger_open = v.parse().unwrap();
+    }
     if let Ok(v) = std::env::var("GRASP_FSPEED") {
         p.close.finger_speed = v.parse().unwrap();
     }
@@ -539,6 +542,15 @@ fn run(seed: u64) -> Outcome {
             released = true;
             if !matches!(st.phase, GraspPhase::Closing | GraspPhase::Holding) {
                 out.knocked_off_at = Some(t);
+                if trace {
+                    let g = model::frame_placement(&model, &data_meas, gf);
+                    eprintln!(
+                        "  t {t:.3} knocked off: the ball in the measured grasp frame {:.3?}, \
+                         standoff {:.3}, {contact} contacts",
+                        g.act_inv_point(&truth).as_slice(),
+                        ctrl.standoff()
+                    );
+                }
             }
         }
         for j in 0..substeps {
