@@ -237,6 +237,9 @@ fn grasp_params() -> GraspParams {
     if let Ok(v) = std::env::var("GRASP_STANDOFF") {
         p.approach.standoff = v.parse().unwrap();
     }
+    if let Ok(v) = std::env::var("GRASP_CHECK") {
+        p.close.check_after = v.parse().unwrap();
+    }
     if let Ok(v) = std::env::var("GRASP_FOPEN") {
         p.close.finger_open = v.parse().unwrap();
     }
