@@ -372,7 +372,7 @@ impl Inserter {
                     self.occ_bits.resize_with(words, || AtomicU64::new(0));
                 }
             }
-            self.near.reserve(rays, span as usize + 2);
+            self.near.reserve(rays);
         }
     }
 

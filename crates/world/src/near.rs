@@ -138,12 +138,10 @@ fn axes_along(z: [f64; 3]) -> [[f64; 3]; 3] {
 }
 
 impl NearScratch {
-    /// Reserves the buffers for frames of up to `rays` rays whose ends lie at most `depth`
-    /// voxels from the sensor.
-    pub(crate) fn reserve(&mut self, rays: usize, depth: usize) {
+    /// Reserves the buffers for frames of up to `rays` rays.
+    pub(crate) fn reserve(&mut self, rays: usize) {
         let bins = 2 * rays + 1024;
         let more = |len: usize, want: usize| want.saturating_sub(len);
-        let _ = depth;
         self.zr.reserve(more(self.zr.len(), rays));
         self.zs.reserve(more(self.zs.len(), rays));
         self.bin.reserve(more(self.bin.len(), rays));
