@@ -12,7 +12,7 @@ mod bench;
 
 #[path = "../../world/examples/cpu_time/mod.rs"]
 mod cpu_time;
-use cpu_time::{cpu_seconds, median_min_ms, thread_cpu_seconds};
+use cpu_time::{baseline_ms, cpu_seconds, median_min_ms, thread_cpu_seconds};
 
 fn main() -> Result<(), plan::PlanError> {
     let n: usize = std::env::args()
@@ -66,6 +66,10 @@ fn main() -> Result<(), plan::PlanError> {
     println!(
         "replan, wall: update median {um:.2} ms, min {un:.2} ms; update + A* median {tm:.2} ms, \
          min {tn:.2} ms"
+    );
+    println!(
+        "host baseline (fixed 20 M-step integer loop, thread CPU): {:.2} ms",
+        baseline_ms()
     );
     Ok(())
 }

@@ -26,3 +26,23 @@ pub fn median_min_ms(x: &mut [f64]) -> (f64, f64) {
     x.sort_by(f64::total_cmp);
     (x[x.len() / 2] * 1e3, x[0] * 1e3)
 }
+
+/// The host's own baseline for the timings beside it: the thread-CPU time (ms, the fastest
+/// of 5) of a fixed dependent integer loop (20 M steps of a 64-bit xorshift), so that
+/// figures from different sessions or drifting minutes can be compared.
+#[allow(dead_code)]
+pub fn baseline_ms() -> f64 {
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        let t0 = thread_cpu_seconds();
+        let mut x = std::hint::black_box(1u64);
+        for _ in 0..20_000_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+        }
+        std::hint::black_box(x);
+        best = best.min(thread_cpu_seconds() - t0);
+    }
+    best * 1e3
+}
