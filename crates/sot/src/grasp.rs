@@ -51,6 +51,9 @@ use crate::perception::BallEstimate;
 use crate::stack::{Stack, TaskId};
 use crate::task::{Gain, Task};
 
+/// Fraction of the finger joint's acceleration limit that its target's profile may use.
+pub const FINGER_HEADROOM: f64 = 0.5;
+
 /// Time step of the reach test's scan of its horizon (s).
 pub const REACH_SAMPLE: f64 = 0.05;
 
@@ -223,8 +226,9 @@ pub struct CloseParams {
     /// Speed of the finger's target (rad/s). Default 2.
     pub finger_speed: f64,
     /// Acceleration of the finger's target (rad/s^2): its speed ramps up and down, so the
-    /// finger's joint velocity changes by at most `finger_acceleration dt` per tick.
-    /// Default 8.
+    /// finger's joint velocity changes by at most `finger_acceleration dt` per tick;
+    /// capped at [`FINGER_HEADROOM`] times the stack's acceleration limit of the finger
+    /// joint. Default 8.
     pub finger_acceleration: f64,
     /// The grasp is judged this long after closing starts (s). Default 0.8.
     pub check_after: f64,
@@ -680,6 +684,19 @@ impl GraspController {
             t.set_joint_mask(Some(mask))?;
         }
         let finger_target = q0[finger_q];
+        // The finger's target asks for at most half the acceleration the stack allows its
+        // joint (the rest is the posture task's feedback): else the joint cannot follow the
+        // decelerating target, overshoots it and its position limit stops it within a tick.
+        let mut params = params;
+        if let Some(j) = model.joint_id(&params.finger_joint) {
+            let limit = stack.acceleration_limits()[model.idx_v[j]];
+            if limit.is_finite() {
+                params.close.finger_acceleration = params
+                    .close
+                    .finger_acceleration
+                    .min(FINGER_HEADROOM * limit);
+            }
+        }
         Ok(Self {
             data: Data::new(model),
             camera,
