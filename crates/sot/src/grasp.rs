@@ -30,7 +30,8 @@
 //! within `reach_radius` of the shoulder moved by the walk's velocity (the ball comes
 //! near the walking path), so the approach starts before the ball is within reach; until
 //! it is, the gripper's target waits on the line from the shoulder to the ball,
-//! `max_extension` from the shoulder. *Success* after `check_after` seconds of closing:
+//! `max_extension` from the shoulder. *Out of reach*: the ball beyond `leave_radius` (or
+//! lost) for `leave_after` seconds. *Success* after `check_after` seconds of closing:
 //! the finger's measured joint torque is at least `torque_min`, the gripper touches
 //! something, and the finger stopped more than `blocked_margin` short of its closed angle
 //! (something is between the fingers); otherwise the cause is reported
@@ -163,6 +164,10 @@ pub struct ApproachParams {
     pub reach_radius: f64,
     /// The approach is abandoned beyond this distance (m). Default 0.7.
     pub leave_radius: f64,
+    /// ... once the ball has been beyond `leave_radius` (or lost) this long (s), so that
+    /// a missed frame or a ball back and forth across the radius does not switch the
+    /// gripper tasks out and in again. Default 0.3.
+    pub leave_after: f64,
     /// Horizon of the reach test along the ball's and the walk's motion (s): the ball is
     /// in reach when, at some time within it (sampled every [`REACH_SAMPLE`] s), the
     /// predicted ball is within `reach_radius` of the shoulder carried by the walk, so
@@ -198,6 +203,7 @@ impl Default for ApproachParams {
         Self {
             reach_radius: 0.6,
             leave_radius: 0.7,
+            leave_after: 0.3,
             lead_time: 1.5,
             max_extension: 0.6,
             grasp_offset: [0.0; 3],
@@ -368,8 +374,9 @@ impl GraspParams {
                 });
             }
         }
-        let non_negative: [(&'static str, f64); 6] = [
+        let non_negative: [(&'static str, f64); 7] = [
             ("approach.standoff", self.approach.standoff),
+            ("approach.leave_after", self.approach.leave_after),
             ("gains.damping", self.gains.damping),
             ("neck.chest_ratio", self.neck.chest_ratio),
             ("approach.lead_time", self.approach.lead_time),
@@ -897,6 +904,7 @@ impl GraspController {
             },
             GraspPhase::Approaching => match &ball {
                 Some(b) if reach_distance(b) <= a.leave_radius => {
+                    self.lost_since = None;
                     let target = b.position - grip.rot * offset;
                     let err = (grip.trans - target).norm();
                     gripper_error = Some(err);
@@ -910,15 +918,19 @@ impl GraspController {
                     }
                 }
                 _ => {
-                    self.set_gripper_tasks(stack, false)?;
-                    self.enter(
-                        if ball.is_some() {
-                            GraspPhase::Tracking
-                        } else {
-                            GraspPhase::Searching
-                        },
-                        t,
-                    );
+                    // Abandoned once it lasts `leave_after` (the targets meanwhile stay).
+                    let since = *self.lost_since.get_or_insert(t);
+                    if t - since >= a.leave_after {
+                        self.set_gripper_tasks(stack, false)?;
+                        self.enter(
+                            if ball.is_some() {
+                                GraspPhase::Tracking
+                            } else {
+                                GraspPhase::Searching
+                            },
+                            t,
+                        );
+                    }
                 }
             },
             GraspPhase::Closing => {

@@ -426,3 +426,46 @@ fn grasp_parameters_load_from_toml_and_name_bad_keys() {
     let e = GraspController::new(&model, &mut stack, &q0, bad).unwrap_err();
     assert!(e.to_string().contains("NO_SUCH_JOINT"), "{e}");
 }
+
+/// The approach is abandoned only when the ball stays out of reach for
+/// `approach.leave_after`: a ball seen far away for a moment does not switch the gripper
+/// tasks out and in again, a ball that stays away does.
+#[test]
+fn a_moment_out_of_reach_does_not_abandon_the_approach() {
+    let still = |_t: f64| Vector3::new(0.45, -0.22, 1.05);
+    let o = run(still, 3.0, |_| true);
+    let start = o
+        .phases
+        .iter()
+        .find(|p| p.1 == GraspPhase::Approaching)
+        .expect("approach")
+        .0;
+    let away = move |from: f64, len: f64| {
+        move |t: f64| {
+            if t >= from && t < from + len {
+                Vector3::new(1.6, -0.22, 1.05)
+            } else {
+                still(t)
+            }
+        }
+    };
+    let seq = |o: &Outcome| o.phases.iter().map(|p| p.1).collect::<Vec<_>>();
+    let abandoned = |o: &Outcome| {
+        seq(o)
+            .windows(2)
+            .any(|w| w == [GraspPhase::Approaching, GraspPhase::Tracking])
+    };
+    // A quarter of a second away: the tracker loses the ball for about that long.
+    let blip = run(away(start + 0.2, 0.25), 3.0, |_| true);
+    print("blip", &blip);
+    assert!(!abandoned(&blip), "{:?}", blip.phases);
+    // Without the delay the same moment switches the gripper tasks out and in.
+    let mut eager = GraspParams::default();
+    eager.approach.leave_after = 0.0;
+    let blip0 = run_with(eager, away(start + 0.2, 0.25), 3.0, |_| true);
+    print("blip, no delay", &blip0);
+    assert!(abandoned(&blip0), "{:?}", blip0.phases);
+    let gone = run(away(start + 0.2, 2.0), 3.0, |_| true);
+    print("gone", &gone);
+    assert!(abandoned(&gone), "{:?}", gone.phases);
+}
