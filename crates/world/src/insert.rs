@@ -154,34 +154,21 @@ impl Dda {
     /// (the caller makes sure the segment is inside it, away from its faces).
     #[inline(always)]
     pub(crate) fn at(from: [f64; 3], to: [f64; 3], key: [i32; 3]) -> Self {
-        let mut w = Dda {
+        Dda {
             key,
-            end: [0; 3],
+            end: to.map(|c| floor(c) as i32),
             step: [0; 3],
             kf: [0.0; 3],
             c: [0.0; 3],
-            inv: [0.0; 3],
+            inv: [0, 1, 2].map(|a| 1.0 / (to[a] - from[a])),
             remaining: 0,
-        };
-        for a in 0..3 {
-            w.end[a] = floor(to[a]) as i32;
-            w.kf[a] = f64::from(key[a]);
-            let d = to[a] - from[a];
-            w.remaining += key[a].abs_diff(w.end[a]);
-            w.inv[a] = 1.0 / d;
-            if w.end[a] > key[a] {
-                w.step[a] = 1;
-                w.c[a] = 1.0 - from[a];
-            } else if w.end[a] < key[a] {
-                w.step[a] = -1;
-                w.c[a] = -from[a];
-            }
         }
-        w
+        .rekey(from, key)
     }
 
-    /// [`Dda::at`] for another voxel of the same segment (`from` as given to the walk that
-    /// made `self`), without recomputing the inverse direction: bit for bit the same state.
+    /// The walk of the same segment continued from `key` (`from` as given to the walk that
+    /// made `self`): the key's state (step, crossing offsets, steps left), the end and the
+    /// inverse direction kept, so that restarting a walk mid-ray costs no division.
     #[inline(always)]
     pub(crate) fn rekey(&self, from: [f64; 3], key: [i32; 3]) -> Self {
         let mut w = *self;
@@ -889,7 +876,8 @@ mod tests {
     }
 
     proptest! {
-        /// A walk re-keyed at any voxel of its segment is bit for bit the walk started there.
+        /// A walk re-keyed at any voxel of its segment is bit for bit the walk started there,
+        /// and visits exactly the rest of the walk from the start.
         #[test]
         fn rekey_equals_a_walk_started_at_the_key(
             a in proptest::array::uniform3(-20.0f64..20.0),
@@ -897,9 +885,16 @@ mod tests {
             pick in 0.0f64..1.0,
         ) {
             let k = keys(a, b);
-            let key = k[((k.len() - 1) as f64 * pick) as usize];
-            let (x, y) = (Dda::new(a, b).rekey(a, key), Dda::at(a, b, key));
+            let i = ((k.len() - 1) as f64 * pick) as usize;
+            let (x, y) = (Dda::new(a, b).rekey(a, k[i]), Dda::at(a, b, k[i]));
             prop_assert_eq!(format!("{x:?}"), format!("{y:?}"));
+            // ... and continues the walk from the start exactly: the same remaining keys.
+            let mut tail = Vec::new();
+            let _ = walk_from::<()>(x, |kk, _| {
+                tail.push(kk);
+                ControlFlow::Continue(())
+            });
+            prop_assert_eq!(&tail[..], &k[i..]);
         }
 
         /// Consecutive voxels are face neighbours, the walk ends in the end voxel, and every

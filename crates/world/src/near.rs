@@ -455,8 +455,9 @@ impl NearScratch {
         c: &[f64; 3],
         h: &[f64; 3],
         k: [i32; 3],
-        Bins { u0, u1, v0, v1, .. }: Bins,
+        bins: Bins,
     ) -> bool {
+        let Bins { u0, u1, v0, v1, .. } = bins;
         let zlo = c[2] - h[2];
         let test_bin = |u: usize, v: usize| -> bool {
             let b = v * view.w + u;
@@ -498,13 +499,6 @@ impl NearScratch {
         }
         // No ray reaching the voxel's depth in the whole range: occluded.
         let zf = zlo as f32;
-        let bins = Bins {
-            u0,
-            u1,
-            v0,
-            v1,
-            inside: false,
-        };
         if self.query::<2>(&bins)[0] < zf {
             return false;
         }
@@ -553,7 +547,7 @@ impl Pass<'_> {
         if zfar < Z_A || znear > slab.z_max {
             return 0;
         }
-        let bins = if znear > 0.0 {
+        if znear > 0.0 {
             let Some(bins) = self.scratch.bins_of(&slab.view, &c, &hs) else {
                 // No binned ray in its directions.
                 return 0;
@@ -586,13 +580,8 @@ impl Pass<'_> {
                 self.set_cube(k0, bits);
                 return 1 << (3 * bits);
             }
-            Some(bins)
-        } else {
-            None
-        };
-        if bits == 0 {
+        } else if bits == 0 {
             // In front of the view's plane: walked.
-            let _ = bins;
             return 0;
         }
         let half = 1 << (bits - 1);
