@@ -575,6 +575,10 @@ impl GraspController {
         let gripper = frame(model, &params.gripper_frame)?;
         let shoulder = frame(model, &params.shoulder_frame)?;
         let finger_q = joint_q(model, &params.finger_joint)?;
+        // (`joint_q` found it: a revolute or prismatic joint of the model.)
+        let finger_v = model.idx_v[model
+            .joint_id(&params.finger_joint)
+            .ok_or_else(|| SotError::UnknownJoint(params.finger_joint.clone()))?];
         let mut head = [(0, 0.0, 0.0); 2];
         for (h, name) in head.iter_mut().zip(&params.head_joints) {
             let iq = joint_q(model, name)?;
@@ -670,7 +674,6 @@ impl GraspController {
         let (cam_mask, grip_mask) = (chain(camera), chain(gripper));
         if let Some(scale) = g.acceleration_scale {
             let mut accel = stack.acceleration_limits().clone();
-            let finger_v = model.idx_v[model.joint_id(&params.finger_joint).unwrap_or(0)];
             for iv in 0..model.nv {
                 let arm = model.armature.get(iv).copied().unwrap_or(0.0);
                 let effort = model.effort_limit[iv];
@@ -695,14 +698,12 @@ impl GraspController {
         // joint (the rest is the posture task's feedback): else the joint cannot follow the
         // decelerating target, overshoots it and its position limit stops it within a tick.
         let mut params = params;
-        if let Some(j) = model.joint_id(&params.finger_joint) {
-            let limit = stack.acceleration_limits()[model.idx_v[j]];
-            if limit.is_finite() {
-                params.close.finger_acceleration = params
-                    .close
-                    .finger_acceleration
-                    .min(FINGER_HEADROOM * limit);
-            }
+        let limit = stack.acceleration_limits()[finger_v];
+        if limit.is_finite() {
+            params.close.finger_acceleration = params
+                .close
+                .finger_acceleration
+                .min(FINGER_HEADROOM * limit);
         }
         Ok(Self {
             data: Data::new(model),
