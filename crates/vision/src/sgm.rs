@@ -354,7 +354,7 @@ impl Sgm {
                 })
                 .collect(),
             bands,
-            speckle: SpeckleWork::new(width * height),
+            speckle: SpeckleWork::new(width, height),
             params,
             simd: true,
         })
@@ -1245,9 +1245,20 @@ pub fn census_scratch_len(w: usize) -> usize {
 }
 
 /// One byte plane of the census: bit `i` of `out[x]` set where `srcs[i][x] < centre[x]`
-/// (all bits of a byte gathered in registers, one store; vectorised over `x`).
+/// (all bits of a byte gathered in registers, one store; vectorised over `x`, by hand in
+/// the AVX2 build).
 #[inline(always)]
-fn census_plane<const K: usize>(srcs: [&[u8]; K], centre: &[u8], out: &mut [u8]) {
+fn census_plane<const K: usize, const AVX: bool>(srcs: [&[u8]; K], centre: &[u8], out: &mut [u8]) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX {
+        // SAFETY: `AVX` is true only inside `census_avx2`, which runs after
+        // `is_x86_feature_detected!("avx2")`.
+        #[allow(unsafe_code)]
+        unsafe {
+            crate::sgm_avx2::census_plane(srcs, centre, out)
+        };
+        return;
+    }
     let w = out.len();
     let srcs = srcs.map(|s| &s[..w]);
     let centre = &centre[..w];
@@ -1292,9 +1303,9 @@ fn census_body<const AVX: bool>(
         for (b, plane) in planes.chunks_exact_mut(w).enumerate() {
             // Plane `b` holds bits `8 b .. 8 b + 8` (the last one 6 of the 62).
             if b < 7 {
-                census_plane::<8>(std::array::from_fn(|i| src(8 * b + i)), centre, plane);
+                census_plane::<8, AVX>(std::array::from_fn(|i| src(8 * b + i)), centre, plane);
             } else {
-                census_plane::<6>(std::array::from_fn(|i| src(56 + i)), centre, plane);
+                census_plane::<6, AVX>(std::array::from_fn(|i| src(56 + i)), centre, plane);
             }
         }
         if let Some((bytes, dp)) = byte_planes.as_mut() {
@@ -1351,17 +1362,34 @@ fn reverse_rows(plain: &[u64], w: usize, h: usize, dp: usize, out: &mut [u64]) {
 /// Workspace of the speckle filter.
 #[derive(Debug)]
 struct SpeckleWork {
-    /// Union-find forest over the pixels (roots point to themselves).
+    /// Per run (a maximal horizontal run of finite pixels, each within range of the one
+    /// before it): the union-find forest (roots point to themselves; a parent's index is
+    /// at most its child's) and, at the roots, the region's size.
     parent: Vec<u32>,
-    /// Region sizes, at the roots.
     size: Vec<u32>,
+    /// Per run: its first and last pixel's column.
+    start: Vec<u32>,
+    end: Vec<u32>,
+    /// The runs of row `y` are `first[y]..first[y + 1]`.
+    first: Vec<u32>,
+    /// Per pixel of the current row (0 or 1, padded with 0 to whole words): finite, within
+    /// range of the pixel to the left, within range of the pixel above.
+    bytes: [Vec<u8>; 3],
+    /// The same as bits (`W / 64` words rounded up).
+    bits: [Vec<u64>; 3],
 }
 
 impl SpeckleWork {
-    fn new(n: usize) -> Self {
+    fn new(w: usize, h: usize) -> Self {
+        let words = w.div_ceil(64);
         Self {
-            parent: vec![0; n],
-            size: vec![0; n],
+            parent: vec![0; w * h],
+            size: vec![0; w * h],
+            start: vec![0; w * h],
+            end: vec![0; w * h],
+            first: vec![0; h + 1],
+            bytes: std::array::from_fn(|_| vec![0; 64 * words]),
+            bits: std::array::from_fn(|_| vec![0; words]),
         }
     }
 }
@@ -1380,68 +1408,144 @@ fn find_root(parent: &mut [u32], mut p: u32) -> u32 {
     }
 }
 
+/// Whether a bit of `bits` in `lo..=hi` is set.
+#[inline(always)]
+fn any_bit(bits: &[u64], lo: usize, hi: usize) -> bool {
+    let (a, b) = (lo / 64, hi / 64);
+    let first = !0u64 << (lo % 64);
+    let last = !0u64 >> (63 - hi % 64);
+    if a == b {
+        bits[a] & first & last != 0
+    } else {
+        bits[a] & first != 0 || bits[a + 1..b].iter().any(|&v| v != 0) || bits[b] & last != 0
+    }
+}
+
+/// Bytes of 0 or 1 into bits (bit `i` of word `k` from byte `64 k + i`): eight bytes at a
+/// time by one multiplication (byte `i` of the product's top byte is bit `i`; no carries
+/// reach it).
+fn pack_bits(bytes: &[u8], bits: &mut [u64]) {
+    for (word, chunk) in bits.iter_mut().zip(bytes.chunks_exact(64)) {
+        let (groups, _) = chunk.as_chunks::<8>();
+        *word = groups.iter().enumerate().fold(0, |acc, (i, g)| {
+            acc | ((u64::from_le_bytes(*g).wrapping_mul(0x0102_0408_1020_4080) >> 56) << (8 * i))
+        });
+    }
+}
+
 /// Invalidate (set to infinity) 4-connected regions of finite disparities, neighbours
-/// within `range` of each other, of fewer than `max_size` pixels. One raster pass joins
-/// each pixel to its left and upper neighbours in a union-find forest (the smaller root
-/// index wins, path halving) and keeps the region sizes at the roots; a second pass
-/// flattens the forest and clears the small regions: the same regions as a flood fill
-/// (tested), with sequential memory access.
+/// within `range` of each other, of fewer than `max_size` pixels. Per row, the pixels'
+/// tests (finite, close to the left, close above) are vector compares packed into bit
+/// words; its runs (maximal sequences of finite pixels each close to its left
+/// neighbour) are read off the bits and joined in a union-find forest over runs to the
+/// runs above that they touch through a pixel close to the one above it (the smaller
+/// root index wins, path halving; sizes at the roots). A final pass over the runs clears
+/// those of small regions: the same regions as a flood fill (tested), with work per run
+/// rather than per pixel.
 fn filter_speckles(disp: &mut Image<f32>, max_size: usize, range: f32, work: &mut SpeckleWork) {
     let (w, h) = disp.dims();
     let d = disp.data_mut();
-    let parent = &mut work.parent[..w * h];
-    // Only roots' entries are read; every root sets its own when it is created.
-    let size = &mut work.size[..w * h];
-    let close = |a: f32, b: f32| b.is_finite() && (a - b).abs() <= range;
+    let words = w.div_ceil(64);
+    let SpeckleWork {
+        parent,
+        size,
+        start,
+        end,
+        first,
+        bytes,
+        bits,
+    } = work;
+    // `|a - b| <= range` is false when either is infinite (`range` is finite).
+    let close = |a: f32, b: f32| u8::from((a - b).abs() <= range);
+    let mut runs = 0usize;
     for y in 0..h {
-        // The root of the pixel to the left (no union since it was found), and whether
-        // that pixel was joined to the one above it.
-        let mut left_root = 0u32;
-        let mut left_up = false;
-        for x in 0..w {
-            let p = y * w + x;
-            parent[p] = p as u32;
-            let dv = d[p];
-            if !dv.is_finite() {
-                left_up = false;
-                continue;
+        first[y] = runs as u32;
+        let row = &d[y * w..(y + 1) * w];
+        let [fin, left, up] = bytes;
+        for (f, &v) in fin[..w].iter_mut().zip(row) {
+            *f = u8::from(v.abs() < f32::INFINITY);
+        }
+        left[0] = 0;
+        for ((l, &a), &b) in left[1..w].iter_mut().zip(&row[1..]).zip(row) {
+            *l = close(a, b);
+        }
+        if y > 0 {
+            let above = &d[(y - 1) * w..y * w];
+            for ((u, &a), &b) in up[..w].iter_mut().zip(row).zip(above) {
+                *u = close(a, b);
             }
-            let mut root = p as u32;
-            let joined_left = x > 0 && close(dv, d[p - 1]);
-            if joined_left {
-                root = left_root;
-                parent[p] = root;
-                size[root as usize] += 1;
-            } else {
-                size[p] = 1;
-            }
-            let up_close = y > 0 && close(dv, d[p - w]);
-            // Joined to the left pixel, which was joined to the one above it, which is
-            // joined to the pixel above this one: that pixel is in this tree already
-            // (the usual case inside a region; no root search).
-            if up_close && !(joined_left && left_up && close(d[p - w], d[p - w - 1])) {
-                let up = find_root(parent, (p - w) as u32);
-                if up != root {
-                    // Link the larger root under the smaller one: every parent index is
-                    // at most its child's.
-                    let (lo, hi) = if up < root { (up, root) } else { (root, up) };
-                    parent[hi as usize] = lo;
-                    size[lo as usize] += size[hi as usize];
-                    root = lo;
+        } else {
+            up[..w].fill(0);
+        }
+        for (b, bi) in bytes.iter().zip(bits.iter_mut()) {
+            pack_bits(b, bi);
+        }
+        let [fin, left, up] = &*bits;
+        // Runs start at finite pixels not close to their left neighbour, and end at finite
+        // pixels whose right neighbour is not close to them (the starts and ends
+        // alternate, a one-pixel run has both).
+        let upper = first[y.saturating_sub(1)] as usize..runs;
+        let mut j = upper.start;
+        let mut next_start = None;
+        for k in 0..words {
+            let starts = fin[k] & !left[k];
+            let next_left = if k + 1 < words { left[k + 1] } else { 0 };
+            let ends = fin[k] & !((left[k] >> 1) | (next_left << 63));
+            let (mut s_bits, mut e_bits) = (starts, ends);
+            while e_bits != 0 {
+                // The next run's start, in this word or carried over from an earlier one.
+                let s = match next_start.take() {
+                    Some(s) => s,
+                    None => {
+                        let s = 64 * k + s_bits.trailing_zeros() as usize;
+                        s_bits &= s_bits - 1;
+                        s
+                    }
+                };
+                let e = 64 * k + e_bits.trailing_zeros() as usize;
+                e_bits &= e_bits - 1;
+                let a = runs;
+                runs += 1;
+                (parent[a], size[a], start[a], end[a]) =
+                    (a as u32, (e + 1 - s) as u32, s as u32, e as u32);
+                // The runs above that overlap this one, in order: joined if some pixel of
+                // the overlap is close to the one above it.
+                while j < upper.end && (end[j] as usize) < s {
+                    j += 1;
+                }
+                while j < upper.end && (start[j] as usize) <= e {
+                    let (lo, hi) = ((start[j] as usize).max(s), (end[j] as usize).min(e));
+                    if any_bit(up, lo, hi) {
+                        let (ra, rb) = (find_root(parent, a as u32), find_root(parent, j as u32));
+                        if ra != rb {
+                            let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
+                            parent[hi as usize] = lo;
+                            size[lo as usize] += size[hi as usize];
+                        }
+                    }
+                    if end[j] as usize > e {
+                        // It reaches past this run: the next one may touch it too.
+                        break;
+                    }
+                    j += 1;
                 }
             }
-            left_root = root;
-            left_up = up_close;
+            if s_bits != 0 {
+                // A run that continues into the next word.
+                debug_assert!(s_bits.count_ones() == 1 && next_start.is_none());
+                next_start = Some(64 * k + s_bits.trailing_zeros() as usize);
+            }
         }
     }
-    // Flatten in raster order: a parent precedes its child, so it already points to its
-    // root (a pixel's entry is flattened before it may be cleared).
-    for p in 0..w * h {
-        if d[p].is_finite() {
-            let r = parent[parent[p] as usize];
-            parent[p] = r;
+    first[h] = runs as u32;
+    // Flatten in order (a parent precedes its child, so it points to its root already)
+    // and clear the runs of small regions.
+    for y in 0..h {
+        for a in first[y] as usize..first[y + 1] as usize {
+            let r = parent[parent[a] as usize];
+            parent[a] = r;
             if (size[r as usize] as usize) < max_size {
-                d[p] = f32::INFINITY;
+                d[y * w + start[a] as usize..=y * w + end[a] as usize].fill(f32::INFINITY);
             }
         }
     }
@@ -1613,7 +1717,7 @@ mod tests {
                 *v = if r == 0 { f32::INFINITY } else { r as f32 * 1.5 };
             }
             let mut a = img.clone();
-            let mut work = SpeckleWork::new(w * h);
+            let mut work = SpeckleWork::new(w, h);
             filter_speckles(&mut a, max_size, 2.0, &mut work);
             let mut b = img;
             filter_speckles_flood(&mut b, max_size, 2.0);

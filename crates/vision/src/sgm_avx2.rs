@@ -682,18 +682,9 @@ pub(crate) struct Select<'a> {
     pub out: &'a mut [f32],
 }
 
-/// The smallest of `diag[k (D + 1)]` for `k = lo + o` clamped to `hi`, `o < N`: `N`
-/// independent loads and a tree of minima (no chain through the loads).
+/// The smallest of `N` values (a tree of minima: no chain through the loads).
 #[inline(always)]
-fn near_min<const N: usize>(diag: &[i16], dp: usize, lo: usize, hi: usize) -> i16 {
-    let st = dp + 1;
-    let v: [i16; N] = if lo + N - 1 == hi {
-        // Away from the ends (the usual case): no clamping, one bounds check.
-        let d = &diag[lo * st..][..(N - 1) * st + 1];
-        std::array::from_fn(|o| d[o * st])
-    } else {
-        std::array::from_fn(|o| diag[(lo + o).min(hi) * st])
-    };
+fn tree_min<const N: usize>(v: [i16; N]) -> i16 {
     let mut m = v;
     let mut n = N;
     while n > 1 {
@@ -704,6 +695,46 @@ fn near_min<const N: usize>(diag: &[i16], dp: usize, lo: usize, hi: usize) -> i1
         n = half;
     }
     m[0]
+}
+
+/// The left-right check of the pixels `xs` with `lr_max_diff = r = N / 2` (`N` odd):
+/// the minimum of `S(x_r + k, k)` for `k` within `r` of the winner (clamped to the
+/// candidates and the row; repeated entries do not change a minimum) against the
+/// diagonal's, `right_best` (see [`Select`]); `ok` cleared where it fails. `S(x_r + k, k)`
+/// lies at `x_r D + k (D + 1)`: away from the ends (the usual case) the `N` loads of one
+/// slice, no clamping.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn lr_check<const N: usize>(
+    sum: &[i16],
+    right_best: &[i16],
+    win: &[i32],
+    ok: &mut [i32],
+    xs: std::ops::Range<usize>,
+    dp: usize,
+    nd: usize,
+    w: usize,
+) {
+    let r = N / 2;
+    let st = dp + 1;
+    let (sum, right_best) = (&sum[..w * dp], &right_best[..w]);
+    for (x, (&bd, o)) in xs.clone().zip(win[xs.clone()].iter().zip(&mut ok[xs])) {
+        let bd = bd as usize;
+        let xr = x - bd;
+        let right_min = right_best[w - 1 - xr];
+        let near = if bd >= r && bd + r < nd && x + r < w {
+            // From `S(x - r, bd - r)`: `(x + r) D + bd + r < W D` (`bd + r < nd <= D`).
+            let c = (x - r) * dp + bd - r;
+            let d = &sum[c..c + (N - 1) * st + 1];
+            tree_min::<N>(std::array::from_fn(|k| d[k * st]))
+        } else {
+            let lo = bd.saturating_sub(r);
+            let hi = (bd + r).min(nd - 1).min(w - 1 - xr);
+            let diag = &sum[xr * dp..];
+            tree_min::<N>(std::array::from_fn(|k| diag[(lo + k).min(hi) * st]))
+        };
+        *o &= -i32::from(near <= right_min);
+    }
 }
 
 /// Selection of one row with `NC` chunks of 16 disparities (`D = 16 NC <= 128`, `NC`
@@ -739,30 +770,29 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
         }
         if a.lr_max_diff >= 0 {
             // Left-right check, a second pass over the block so that its loads (along
-            // the diagonals, up to `D` pixels back) do not wait on each other: the
-            // minimum of `S(x_r + k, k)` for `k` within `r` of the winner (clamped to the
-            // row; repeated entries do not change a minimum) against the diagonal's.
-            let r = a.lr_max_diff as usize;
-            for i in 0..n {
-                let x = x0 + i;
-                let best_d = win[x] as usize;
-                let xr = x - best_d;
-                let right_min = a.right_best[w - 1 - xr];
-                let lo = best_d.saturating_sub(r);
-                let hi = (best_d + r).min(a.nd - 1).min(w - 1 - xr);
-                // `S(x_r + k, k)` lies at `x_r D + k (D + 1)`.
-                let diag = &a.sum[xr * dp..];
-                let near = match r {
-                    0 => near_min::<1>(diag, dp, lo, hi),
-                    1 => near_min::<3>(diag, dp, lo, hi),
-                    2 => near_min::<5>(diag, dp, lo, hi),
-                    3 => near_min::<7>(diag, dp, lo, hi),
-                    _ => (0..=2 * r)
-                        .map(|o| diag[(lo + o).min(hi) * (dp + 1)])
-                        .min()
-                        .unwrap_or(i16::MAX),
-                };
-                ok[x] &= -i32::from(near <= right_min);
+            // the diagonals, up to `D` pixels back) do not wait on each other.
+            let (s, rb, xs) = (a.sum, a.right_best, x0..x0 + n);
+            match a.lr_max_diff {
+                0 => lr_check::<1>(s, rb, win, ok, xs, dp, a.nd, w),
+                1 => lr_check::<3>(s, rb, win, ok, xs, dp, a.nd, w),
+                2 => lr_check::<5>(s, rb, win, ok, xs, dp, a.nd, w),
+                3 => lr_check::<7>(s, rb, win, ok, xs, dp, a.nd, w),
+                r => {
+                    let r = r as usize;
+                    for x in xs {
+                        let best_d = win[x] as usize;
+                        let xr = x - best_d;
+                        let right_min = rb[w - 1 - xr];
+                        let lo = best_d.saturating_sub(r);
+                        let hi = (best_d + r).min(a.nd - 1).min(w - 1 - xr);
+                        let diag = &s[xr * dp..];
+                        let near = (0..=2 * r)
+                            .map(|o| diag[(lo + o).min(hi) * (dp + 1)])
+                            .min()
+                            .unwrap_or(i16::MAX);
+                        ok[x] &= -i32::from(near <= right_min);
+                    }
+                }
             }
         }
         let zero = _mm256_setzero_ps();
@@ -785,6 +815,39 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
             unsafe { _mm256_storeu_ps(res[8 * g..8 * g + 8].as_mut_ptr(), d) };
         }
         a.out[x0..x0 + n].copy_from_slice(&res[..n]);
+    }
+}
+
+/// One byte plane of the census (as `sgm::census_plane`): bit `i` of `out[x]` set where
+/// `srcs[i][x] < centre[x]` (unsigned: where `max(s, c) != s`), 32 pixels at a time, the
+/// rest one by one.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn census_plane<const K: usize>(srcs: [&[u8]; K], centre: &[u8], out: &mut [u8]) {
+    let w = out.len();
+    let srcs = srcs.map(|s| &s[..w]);
+    let centre = &centre[..w];
+    let full = w / B * B;
+    let ptrs = srcs.map(|s| s.as_ptr());
+    for x in (0..full).step_by(B) {
+        let c = load8(&centre[x..]);
+        let mut acc = _mm256_setzero_si256();
+        for (bit, p) in ptrs.iter().enumerate() {
+            // SAFETY: `x + 32 <= W`, the length of every source; unaligned loads are allowed.
+            let v = unsafe { _mm256_loadu_si256(p.add(x).cast()) };
+            let ge = _mm256_cmpeq_epi8(_mm256_max_epu8(v, c), v);
+            acc = _mm256_or_si256(acc, _mm256_andnot_si256(ge, _mm256_set1_epi8(1 << bit)));
+        }
+        store8(&mut out[x..], acc);
+    }
+    for x in full..w {
+        let c = centre[x];
+        out[x] = srcs
+            .iter()
+            .enumerate()
+            .fold(0, |acc, (bit, s)| acc | (u8::from(s[x] < c) << bit));
     }
 }
 
