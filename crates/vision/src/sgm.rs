@@ -231,9 +231,12 @@ struct BandWork {
     sum: Vec<i16>,
     /// The vertical path (0) and the diagonals from the pixel behind (1) and ahead (2) in
     /// the sweep's order: the previous row's values, overwritten in place by the current
-    /// row's, `(D + 2)` per pixel with a guard at each end.
+    /// row's, `(D + 2)` per pixel with a guard at each end (`W`, `W + 1` and `W + 2` slots:
+    /// the AVX2 sweep rotates the behind diagonal's and pads the ahead diagonal's).
     vert: [Vec<u8>; 3],
     vert_min: [Vec<u8>; 3],
+    /// The AVX2 sweep's grey rows (current and previous) padded by one on each side.
+    grey_pad: [Vec<u8>; 2],
     /// The previous row's slot of the current pixel (the vertical path's source) and that
     /// of the pixel behind (the behind diagonal's source), `D + 2` each.
     tmp: Vec<u8>,
@@ -262,9 +265,13 @@ impl BandWork {
             cost: vec![0; dp],
             acc: vec![0; dp],
             sum: vec![0; width * dp],
-            // The behind diagonal has a spare slot (the AVX2 sweep rotates its slots).
-            vert: [path(), vec![GUARD; (width + 1) * stride], path()],
-            vert_min: [vec![0; width], vec![0; width + 1], vec![0; width]],
+            vert: [
+                path(),
+                vec![GUARD; (width + 1) * stride],
+                vec![GUARD; (width + 2) * stride],
+            ],
+            vert_min: [vec![0; width], vec![0; width + 1], vec![0; width + 2]],
+            grey_pad: [vec![0; width + 2], vec![0; width + 2]],
             tmp: vec![GUARD; stride],
             saved: vec![GUARD; stride],
             h_prev: vec![GUARD; stride],
@@ -609,6 +616,21 @@ impl Ctx<'_> {
         #[cfg(target_arch = "x86_64")]
         if AVX && dp <= 4 * LANES {
             use crate::sgm_avx2::{Row, Winners, sweep_row};
+            // One sweep writes, the second of eight paths (the only reverse one) adds.
+            debug_assert!(reverse == add);
+            if first {
+                // Every path starts from zeros (see `sweep_row`).
+                for (v, m) in work.vert.iter_mut().zip(&mut work.vert_min) {
+                    for slot in v.chunks_exact_mut(s) {
+                        slot[1..=dp].fill(0);
+                    }
+                    m.fill(0);
+                }
+            }
+            let [gpad, gppad] = &mut work.grey_pad;
+            for (dst, src) in [(&mut *gpad, g), (&mut *gppad, gp)] {
+                dst[1..=w].copy_from_slice(src);
+            }
             let [v0, v1, v2] = &mut work.vert;
             let [win, ok, num, den] = &mut work.win;
             let [m0, m1, m2] = &mut work.vert_min;
@@ -618,16 +640,13 @@ impl Ctx<'_> {
                 bytes: &self.census_r_bytes[y * n..(y + 1) * n],
                 planes: &mut work.planes,
                 nib: &mut work.nibbles,
-                g,
-                gp,
+                g: gpad,
+                gp: gppad,
                 table,
                 p1,
                 nd,
                 outside: OUTSIDE_COST,
-                first,
                 y,
-                reverse,
-                add,
                 sum: &mut work.sum,
                 v: [v0, v1, v2],
                 m: [m0, m1, m2],
@@ -638,11 +657,15 @@ impl Ctx<'_> {
             // `is_x86_feature_detected!("avx2")`.
             #[allow(unsafe_code)]
             unsafe {
-                match dp / LANES {
-                    1 => sweep_row::<1, 2>(row),
-                    2 => sweep_row::<2, 4>(row),
-                    3 => sweep_row::<3, 6>(row),
-                    _ => sweep_row::<4, 8>(row),
+                match (dp / LANES, reverse) {
+                    (1, false) => sweep_row::<1, 2, false>(row),
+                    (2, false) => sweep_row::<2, 4, false>(row),
+                    (3, false) => sweep_row::<3, 6, false>(row),
+                    (_, false) => sweep_row::<4, 8, false>(row),
+                    (1, true) => sweep_row::<1, 2, true>(row),
+                    (2, true) => sweep_row::<2, 4, true>(row),
+                    (3, true) => sweep_row::<3, 6, true>(row),
+                    (_, true) => sweep_row::<4, 8, true>(row),
                 }
             }
             return select;
@@ -756,19 +779,17 @@ impl Ctx<'_> {
         let tex_min = self.tex_min;
         let tex = &self.texture[y * w..(y + 1) * w];
         #[cfg(target_arch = "x86_64")]
-        if AVX && dp <= 8 * CH {
+        if AVX && fused {
             use crate::sgm_avx2::{Select, Winners, select_row};
             let [win, ok, num, den] = &mut work.win;
             let a = Select {
                 sum,
                 right_best: &work.right_best,
-                unique_t: (self.params.uniqueness_percent > 0).then_some(self.unique_t),
                 lr_max_diff: self.params.lr_max_diff,
                 nd,
                 tex,
                 tex_min,
                 winners: Winners { win, ok, num, den },
-                fused,
                 out,
             };
             // SAFETY: as in `k_argmin`.
@@ -1704,7 +1725,7 @@ mod tests {
         /// random images of a few disparity levels with holes.
         #[test]
         fn speckles_match_flood_fill(
-            w in 1usize..40,
+            w in 1usize..150,
             h in 1usize..30,
             seed in 0u64..1_000_000,
             max_size in 0usize..40,

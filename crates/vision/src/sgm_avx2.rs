@@ -89,9 +89,10 @@ fn store8(d: &mut [u8], v: __m256i) {
 #[target_feature(enable = "avx2")]
 fn hmin8(v: __m256i) -> u8 {
     let x = _mm_min_epu8(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+    // Each word's low byte the smaller of its two, its high byte 0 (the minimum with the
+    // shifted word's 0): the words' minimum is the bytes'.
     let x = _mm_min_epu8(x, _mm_srli_epi16::<8>(x));
-    let x = _mm_and_si128(x, _mm_set1_epi16(0xff));
-    (_mm_cvtsi128_si32(_mm_minpos_epu16(x)) & 0xff) as u8
+    _mm_cvtsi128_si32(_mm_minpos_epu16(x)) as u8
 }
 
 /// `cur` moved up one byte (`L(d - 1)`), byte 0 from the top byte of `prev`.
@@ -174,98 +175,6 @@ fn nibble_offsets(cl: &[u64], out: &mut [u8]) {
     }
 }
 
-/// The selection of one pixel from its `D = 16 NC` sums `v` (`[__m256i; NC]`) (in registers, in order;
-/// `sx` the same in memory, for the few scalar reads): winner, uniqueness and the
-/// sub-pixel integers (see [`Winners`]) of the candidates `0..lim`. The sums as keys that
-/// carry their disparity's chunk: one minimum gives the best sum and the first disparity
-/// that attains it; the uniqueness test counts the sums below its threshold, without
-/// branches on the data.
-/// A macro rather than a function: it must be inlined into its AVX2 callers (a
-/// `#[target_feature]` function cannot be `#[inline(always)]`, and a plain one calling
-/// the intrinsics is not reliably inlined with them); AVX2 callers only.
-macro_rules! select_pixel {
-    ($nc:ident, $v:expr, $sx:expr, $lim:expr, $unique_t:expr) => {{
-        let v: &[__m256i; $nc] = $v;
-        let sx: &[i16] = $sx;
-        let lim: usize = $lim;
-        let unique_t: Option<&[i16]> = $unique_t;
-        let dp = $nc * L;
-        let sx = &sx[..dp];
-        let max = _mm256_set1_epi16(i16::MAX);
-        // Keys `S(d) << 4 | c` with `c = 2 j + h` for disparity `d = 16 j + 8 h + l` (chunk
-        // `j`, half `h`, lane `l < 8`): the sums are at most `8 x 255 < 2048`, so the keys fit
-        // an `i16` below `i16::MAX` (the key of a non-candidate). The smallest key holds the
-        // best sum and, among the disparities that attain it, the smallest chunk and half;
-        // `phminposuw` then gives the smallest lane: the first disparity attaining the
-        // minimum.
-        let half_code = _mm256_setr_epi16(0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1);
-        let mut k: [__m256i; $nc] = std::array::from_fn(|j| {
-            _mm256_or_si256(
-                _mm256_slli_epi16::<4>(v[j]),
-                _mm256_add_epi16(half_code, _mm256_set1_epi16(2 * j as i16)),
-            )
-        });
-        if lim < dp {
-            // Disparities from `lim` on are not candidates.
-            let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-            let lv = _mm256_set1_epi16(lim as i16 - 1);
-            for (j, kj) in k.iter_mut().enumerate() {
-                let d = _mm256_add_epi16(iota, _mm256_set1_epi16((j * L) as i16));
-                *kj = _mm256_blendv_epi8(*kj, max, _mm256_cmpgt_epi16(d, lv));
-            }
-        }
-        let mn = k.iter().fold(max, |m, &x| _mm256_min_epi16(m, x));
-        // Non-negative keys: the unsigned minimum of the halves, then `phminposuw`.
-        let half = _mm_min_epu16(
-            _mm256_castsi256_si128(mn),
-            _mm256_extracti128_si256::<1>(mn),
-        );
-        let r = _mm_cvtsi128_si32(_mm_minpos_epu16(half)) as u32;
-        let key = r & 0xffff;
-        let best = (key >> 4) as i16;
-        let c = (key & 15) as usize;
-        let best_d = 8 * c + ((r >> 16) & 7) as usize;
-        // The neighbours' sums (`i16::MAX` outside the candidates `0..lim`; `best_d <
-        // lim`), for the uniqueness test and the parabola.
-        let before = if best_d > 0 { sx[best_d - 1] } else { i16::MAX };
-        let after = if best_d + 1 < lim {
-            sx[best_d + 1]
-        } else {
-            i16::MAX
-        };
-        let mut valid = true;
-        if let Some(ut) = unique_t {
-            // Valid if every candidate below the threshold `t` is within `best_d ± 1`:
-            // their count equals the count among those three.
-            let t = ut[best.max(0) as usize];
-            // `S < t` iff `key < t << 4` (at the key of a non-candidate when `t << 4`
-            // exceeds it: every sum is then below `t`).
-            let tv = _mm256_set1_epi16((i32::from(t) << 4).min(i32::from(i16::MAX)) as i16);
-            let mut cnt = _mm256_setzero_si256();
-            for &kj in &k {
-                cnt = _mm256_sub_epi16(cnt, _mm256_cmpgt_epi16(tv, kj));
-            }
-            let c32 = _mm256_madd_epi16(cnt, _mm256_set1_epi16(1));
-            let c4 = _mm_add_epi32(
-                _mm256_castsi256_si128(c32),
-                _mm256_extracti128_si256::<1>(c32),
-            );
-            let c2 = _mm_add_epi32(c4, _mm_shuffle_epi32::<0x4E>(c4));
-            let c1 = _mm_add_epi32(c2, _mm_shuffle_epi32::<0xB1>(c2));
-            let below = _mm_cvtsi128_si32(c1);
-            // (`t <= i16::MAX`: the sentinel is never below it.)
-            let near = i32::from(before < t) + i32::from(best < t) + i32::from(after < t);
-            valid = below == near;
-        }
-        let (p, q, r) = if best_d > 0 && best_d + 1 < lim {
-            (i32::from(before), i32::from(best), i32::from(after))
-        } else {
-            (0, 0, 0)
-        };
-        (best_d as i32, -i32::from(valid), p - r, 2 * (p - 2 * q + r))
-    }};
-}
-
 /// Inputs and outputs of [`sweep_row`]: one image row of the four-path sweep (see
 /// `Ctx::sweep_row` in [`crate::sgm`], whose portable code computes the same integers).
 pub(crate) struct Row<'a> {
@@ -277,7 +186,9 @@ pub(crate) struct Row<'a> {
     pub bytes: &'a [u8],
     /// Scratch: the same as 16 nibble planes (`16 (W + D)`).
     pub planes: &'a mut [u8],
-    /// Grey levels of the row and of the row the vertical paths come from.
+    /// Grey levels of the row and of the row the vertical paths come from, padded by one
+    /// entry on each side (pixel `x` at `x + 1`; the pads are the penalties' neighbours at
+    /// path starts, where any value gives the same result).
     pub g: &'a [u8],
     pub gp: &'a [u8],
     /// `P2` by intensity difference.
@@ -287,34 +198,19 @@ pub(crate) struct Row<'a> {
     pub nd: usize,
     /// Cost of disparities that look outside the right image.
     pub outside: u8,
-    /// First row of the sweep, right-to-left order, add into `sum`.
-    pub first: bool,
     /// The row's index (the behind diagonal's slots rotate with it).
     pub y: usize,
-    pub reverse: bool,
-    pub add: bool,
-    /// The row's sums (`W D`).
+    /// The row's sums times 16 (`W D`; see [`sweep_row`]).
     pub sum: &'a mut [i16],
-    /// Vertical path, behind diagonal, ahead diagonal: `W (D + 2)` each (`(W + 1) (D +
-    /// 2)` for the behind diagonal), and their minima (`W`, `W + 1`).
+    /// Vertical path, behind diagonal, ahead diagonal: `W`, `W + 1` and `W + 2` slots of
+    /// `D + 2` bytes, and their minima (`W`, `W + 1`, `W + 2`). The ahead diagonal keeps
+    /// pixel `x` in slot `x + 1`; its slots 0 and `W + 1` hold zeros (see [`sweep_row`]).
     pub v: [&'a mut [u8]; 3],
     pub m: [&'a mut [u8]; 3],
     /// If given, the selection of each pixel from its final sums (the sweep's last pass).
     pub winners: Option<Winners<'a>>,
     /// Uniqueness threshold by best sum (`None`: no uniqueness test).
     pub unique_t: Option<&'a [i16]>,
-}
-
-/// A path's start at a pixel: its slot takes the pixel's costs; returns their minimum.
-#[target_feature(enable = "avx2")]
-#[inline]
-fn start_slot<const NC: usize>(slot: &mut [u8], c: &[__m256i; NC]) -> u8 {
-    let mut mn = _mm256_set1_epi8(-1);
-    for (k, &ck) in c.iter().enumerate() {
-        store8(&mut slot[1 + k * B..], ck);
-        mn = _mm256_min_epu8(mn, ck);
-    }
-    hmin8(mn)
 }
 
 /// One step of a path kept in place in its slot (the vertical path, the diagonal from the
@@ -373,12 +269,22 @@ unsafe fn lookup<const P: usize, const NC: usize>(c: &mut [__m256i; NC], off: u8
 }
 
 /// One row of the four-path sweep with `NC` chunks of 32 disparities (`D = 32 NC`, `NS =
-/// 2 NC` chunks of 16 sums).
+/// 2 NC` chunks of 16 sums); `BACK`: from the row below and right to left, the sums added
+/// into `sum` (the second sweep of eight paths), else from the row above and left to
+/// right, the sums written.
+///
+/// Every path steps from its predecessor's values: a path's start (the band's first row,
+/// a row's first pixel, the ahead diagonal's last pixel) steps from zeros with minimum
+/// zero, which gives `L = C` as a start does (the caller zeros the paths before a band's
+/// first row; the slots of the ahead diagonal's two pads stay zero). The sums are kept
+/// times 16 (`maddubs` by 16 instead of 1; at most `16 x 8 x 255 < 2^15`) so that the
+/// selection's keys `16 S + c` need no shift; the consumers of the sums compare them or
+/// divide two of them.
 ///
 /// # Safety
 /// The CPU must support AVX2.
 #[target_feature(enable = "avx2")]
-pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
+pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize, const BACK: bool>(a: Row<'_>) {
     debug_assert!(NS == 2 * NC);
     let dp = NC * B;
     let mut winners = a.winners;
@@ -420,28 +326,41 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
     // The per-pixel accesses below go through raw pointers (no bounds checks in the
     // loop): every index is checked against these lengths once, here and in the
     // `debug_assert!`s.
-    assert!(v0.len() >= w * s && v1.len() >= (w + 1) * s && v2.len() >= w * s);
-    assert!(m0.len() >= w && m1.len() > w && m2.len() >= w);
-    assert!(a.g.len() >= w && a.gp.len() >= w && nib.len() >= 16 * w);
+    assert!(v0.len() >= w * s && v1.len() >= (w + 1) * s && v2.len() >= (w + 2) * s);
+    assert!(m0.len() >= w && m1.len() > w && m2.len() >= w + 2);
+    assert!(a.g.len() >= w + 2 && a.gp.len() >= w + 2 && nib.len() >= 16 * w);
     assert!(a.sum.len() >= w * dp);
     if let Some(wn) = winners.as_ref() {
         assert!([wn.win.len(), wn.ok.len(), wn.num.len(), wn.den.len()] >= [w; 4]);
     }
+    let unique_t = a.unique_t.inspect(|t| assert!(t.len() > 8 * 255));
     let (v0, v1, v2) = (v0.as_mut_ptr(), v1.as_mut_ptr(), v2.as_mut_ptr());
     let (m0, m1, m2) = (m0.as_mut_ptr(), m1.as_mut_ptr(), m2.as_mut_ptr());
     let (g, gp, sum) = (a.g.as_ptr(), a.gp.as_ptr(), a.sum.as_mut_ptr());
-    // SAFETY (of every `unsafe` block in the loop): the pixel `x < W`, `behind` and
-    // `ahead` (when used) `< W`, the rotated slot `j <= W`, within the lengths asserted
-    // above; the slices made from the pointers are distinct slots or rows.
+    // SAFETY (of every `unsafe` block in the loop): the pixel `x < W`, the padded indices
+    // `x + 2 < W + 2`, the rotated slot `j <= W`, within the lengths asserted above; the
+    // slices made from the pointers are distinct slots or rows.
     let slot = |p: *mut u8, k: usize| unsafe { std::slice::from_raw_parts_mut(p.add(k * s), s) };
     let grey = |p: *const u8, k: usize| unsafe { *p.add(k) };
     let p2_of = |x: u8, y: u8| a.table[usize::from(x.abs_diff(y))];
-    let mut h = [guard; NC];
-    let mut h_min = 0u8;
     let w1 = w + 1;
     let shift = a.y % w1;
+    // Row `y` keeps the behind diagonal of pixel `x` in slot `(x - y) mod (W + 1)`, where
+    // row `y - 1` (`y + 1` in reverse) left the pixel behind. The row's first pixel has
+    // none: its slot is stale (last written two rows ago) and starts from zeros.
+    {
+        let x = if BACK { w - 1 } else { 0 };
+        let j = (x + w1 - shift) % w1;
+        slot(v1, j)[1..1 + dp].fill(0);
+        unsafe { *m1.add(j) = 0 };
+    }
+    // The horizontal path, in registers: zeros before the row's first pixel.
+    let mut h = [zero; NC];
+    let mut h_min = 0u8;
+    let sixteen = _mm256_set1_epi8(16);
+    let max = _mm256_set1_epi16(i16::MAX);
     for i in 0..w {
-        let x = if a.reverse { w - 1 - i } else { i };
+        let x = if BACK { w - 1 - i } else { i };
         let base = w - 1 - x;
         let lim = (x + 1).min(a.nd);
         // Census costs: per nibble plane, the table of `popcount(left nibble ^ i)` looked
@@ -472,22 +391,14 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
                 }
             }
         }
-        // Only path starts need it (the first row, the row's first pixel).
-        let c_min = || hmin8(c.iter().fold(guard, |m, &v| _mm256_min_epu8(m, v)));
-        let gx = grey(g, x);
-        let behind = if a.reverse { x + 1 } else { x.wrapping_sub(1) };
-        let ahead = if a.reverse {
-            x.checked_sub(1)
-        } else {
-            (x + 1 < w).then_some(x + 1)
-        };
+        // Padded indices (pixel `x` at `x + 1`) of the pixels behind and ahead in the
+        // sweep's order.
+        let (xb, xa) = if BACK { (x + 2, x) } else { (x, x + 2) };
+        let gx = grey(g, x + 1);
         // Horizontal path, in registers.
-        if i == 0 {
-            h = c;
-            h_min = c_min();
-        } else {
+        {
             let pm = _mm256_set1_epi8(h_min as i8);
-            let jump = _mm256_set1_epi8(h_min.saturating_add(p2_of(gx, grey(g, behind))) as i8);
+            let jump = _mm256_set1_epi8(h_min.saturating_add(p2_of(gx, grey(g, xb))) as i8);
             let old = h;
             let mut mn = guard;
             for k in 0..NC {
@@ -509,62 +420,48 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
         }
         // Vertical path, in place in this pixel's slot.
         let m0x = unsafe { &mut *m0.add(x) };
-        *m0x = if a.first {
-            start_slot(slot(v0, x), &c)
-        } else {
-            step_in_place(slot(v0, x), &c, *m0x, p2_of(gx, grey(gp, x)), p1)
-        };
-        // Diagonal from the pixel behind, in place like the vertical path: row `y` keeps
-        // pixel `x` in slot `(x - y) mod (W + 1)`, where row `y - 1` (`y + 1` in reverse)
-        // left the pixel behind.
+        *m0x = step_in_place(slot(v0, x), &c, *m0x, p2_of(gx, grey(gp, x + 1)), p1);
+        // Diagonal from the pixel behind, in place like the vertical path.
         let j = {
             let t = x + w1 - shift;
             if t >= w1 { t - w1 } else { t }
         };
         debug_assert!(j <= w);
         let m1j = unsafe { &mut *m1.add(j) };
-        *m1j = if a.first || i == 0 {
-            start_slot(slot(v1, j), &c)
-        } else {
-            step_in_place(slot(v1, j), &c, *m1j, p2_of(gx, grey(gp, behind)), p1)
-        };
-        // Diagonal from the pixel ahead: its slot still holds the previous row.
-        match ahead {
-            Some(ax) if !a.first => {
-                debug_assert!(ax < w && ax != x);
-                let (dst, src) = (slot(v2, x), &*slot(v2, ax));
-                let pmin = unsafe { *m2.add(ax) };
-                let pm = _mm256_set1_epi8(pmin as i8);
-                let jump = _mm256_set1_epi8(pmin.saturating_add(p2_of(gx, grey(gp, ax))) as i8);
-                let mut mn = guard;
-                for (k, &ck) in c.iter().enumerate() {
-                    let v = rec(
-                        ck,
-                        load8(&src[k * B..]),
-                        load8(&src[1 + k * B..]),
-                        load8(&src[2 + k * B..]),
-                        p1,
-                        jump,
-                        pm,
-                    );
-                    store8(&mut dst[1 + k * B..], v);
-                    mn = _mm256_min_epu8(mn, v);
-                }
-                unsafe { *m2.add(x) = hmin8(mn) };
+        *m1j = step_in_place(slot(v1, j), &c, *m1j, p2_of(gx, grey(gp, xb)), p1);
+        // Diagonal from the pixel ahead (padded slot `xa`), which still holds the previous
+        // row, into this pixel's (padded slot `x + 1`).
+        {
+            let (dst, src) = (slot(v2, x + 1), &*slot(v2, xa));
+            let pmin = unsafe { *m2.add(xa) };
+            let pm = _mm256_set1_epi8(pmin as i8);
+            let jump = _mm256_set1_epi8(pmin.saturating_add(p2_of(gx, grey(gp, xa))) as i8);
+            let mut mn = guard;
+            for (k, &ck) in c.iter().enumerate() {
+                let v = rec(
+                    ck,
+                    load8(&src[k * B..]),
+                    load8(&src[1 + k * B..]),
+                    load8(&src[2 + k * B..]),
+                    p1,
+                    jump,
+                    pm,
+                );
+                store8(&mut dst[1 + k * B..], v);
+                mn = _mm256_min_epu8(mn, v);
             }
-            _ => unsafe { *m2.add(x) = start_slot(slot(v2, x), &c) },
+            unsafe { *m2.add(x + 1) = hmin8(mn) };
         }
-        // The four paths' sum in `i16`: the horizontal path from its registers, the
-        // others from the slots just written. `unpack` + `maddubs` add two paths' bytes
-        // as words, in the order (0-7, 16-23), (8-15, 24-31) of each 32 disparities; the
-        // lane permutation restores it.
+        // The four paths' sum in `i16`, times 16: the horizontal path from its registers,
+        // the others from the slots just written. `unpack` + `maddubs` add two paths'
+        // bytes as words, in the order (0-7, 16-23), (8-15, 24-31) of each 32
+        // disparities; the lane permutation restores it.
         let out = unsafe { std::slice::from_raw_parts_mut(sum.add(x * dp), dp) };
-        let ones = _mm256_set1_epi8(1);
         // Slices of the constant length `D`: the loads below need no bounds checks.
         let (s0, s1, s2) = (
             &slot(v0, x)[1..1 + dp],
             &slot(v1, j)[1..1 + dp],
-            &slot(v2, x)[1..1 + dp],
+            &slot(v2, x + 1)[1..1 + dp],
         );
         let mut sv = [zero; NS];
         for k in 0..NC {
@@ -574,18 +471,18 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
                 load8(&s2[k * B..]),
             );
             let lo = _mm256_add_epi16(
-                _mm256_maddubs_epi16(_mm256_unpacklo_epi8(h[k], p0), ones),
-                _mm256_maddubs_epi16(_mm256_unpacklo_epi8(p1, p2), ones),
+                _mm256_maddubs_epi16(_mm256_unpacklo_epi8(h[k], p0), sixteen),
+                _mm256_maddubs_epi16(_mm256_unpacklo_epi8(p1, p2), sixteen),
             );
             let hi = _mm256_add_epi16(
-                _mm256_maddubs_epi16(_mm256_unpackhi_epi8(h[k], p0), ones),
-                _mm256_maddubs_epi16(_mm256_unpackhi_epi8(p1, p2), ones),
+                _mm256_maddubs_epi16(_mm256_unpackhi_epi8(h[k], p0), sixteen),
+                _mm256_maddubs_epi16(_mm256_unpackhi_epi8(p1, p2), sixteen),
             );
             let w0 = _mm256_permute2x128_si256::<0x20>(lo, hi);
             let w1 = _mm256_permute2x128_si256::<0x31>(lo, hi);
             for (j, v) in [w0, w1].into_iter().enumerate() {
                 let o = &mut out[(2 * k + j) * L..];
-                let v = if a.add {
+                let v = if BACK {
                     _mm256_add_epi16(load(o), v)
                 } else {
                     v
@@ -595,12 +492,104 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize>(a: Row<'_>) {
             }
         }
         if let Some(wn) = winners.as_mut() {
-            let r = select_pixel!(NS, &sv, out, lim, a.unique_t);
+            // The selection (see [`Winners`]) of the candidates `0..lim` from the sums in
+            // registers. Keys `16 S(d) + c` with `c = 2 j + h` for disparity `d = 16 j + 8
+            // h + l` (chunk `j`, half `h`, lane `l < 8`) fit an `i16` below `i16::MAX`
+            // (the key of a non-candidate): the smallest key holds the best sum and, among
+            // the disparities that attain it, the smallest chunk and half; `phminposuw`
+            // then gives the smallest lane: the first disparity attaining the minimum.
+            let half_code = _mm256_setr_epi16(0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1);
+            let mut keys: [__m256i; NS] = std::array::from_fn(|j| {
+                _mm256_or_si256(
+                    sv[j],
+                    _mm256_add_epi16(half_code, _mm256_set1_epi16(2 * j as i16)),
+                )
+            });
+            if lim < dp {
+                // Disparities from `lim` on are not candidates.
+                let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+                let lv = _mm256_set1_epi16(lim as i16 - 1);
+                for (j, kj) in keys.iter_mut().enumerate() {
+                    let d = _mm256_add_epi16(iota, _mm256_set1_epi16((j * L) as i16));
+                    *kj = _mm256_blendv_epi8(*kj, max, _mm256_cmpgt_epi16(d, lv));
+                }
+            }
+            // A tree of minima; non-negative keys: the unsigned minimum of the halves,
+            // then `phminposuw`.
+            let mut mn = keys;
+            let mut m = NS;
+            while m > 1 {
+                let half = m.div_ceil(2);
+                for j in 0..m / 2 {
+                    mn[j] = _mm256_min_epi16(mn[j], mn[j + half]);
+                }
+                m = half;
+            }
+            let half = _mm_min_epu16(
+                _mm256_castsi256_si128(mn[0]),
+                _mm256_extracti128_si256::<1>(mn[0]),
+            );
+            let r = _mm_cvtsi128_si32(_mm_minpos_epu16(half)) as u32;
+            let key = r & 0xffff;
+            let best = (key & !15) as i32;
+            let best_d = 8 * (key & 15) as usize + ((r >> 16) & 7) as usize;
+            debug_assert!(best_d < lim);
+            // The neighbours' sums (`i16::MAX`, above every sum, outside the candidates).
+            // SAFETY: `best_d < lim <= D`, so `best_d - 1` and `best_d + 1` index `out`
+            // where read.
+            let (before, after) = unsafe {
+                (
+                    if best_d > 0 {
+                        *out.get_unchecked(best_d - 1)
+                    } else {
+                        i16::MAX
+                    },
+                    if best_d + 1 < lim {
+                        *out.get_unchecked(best_d + 1)
+                    } else {
+                        i16::MAX
+                    },
+                )
+            };
+            let (before, after) = (i32::from(before), i32::from(after));
+            let mut valid = true;
+            if let Some(ut) = unique_t {
+                // Valid if every candidate below the threshold `t` is within `best_d ± 1`:
+                // their count equals the count among those three. In sixteenths, capped
+                // at `i16::MAX` (above every key and sum, not above the sentinels): `16 S <
+                // 16 t` iff `key < 16 t` (`16 t` a multiple of 16, the key's code below
+                // 16), and every sum is below the cap.
+                // SAFETY: `best / 16 <= 8 x 255 < ut.len()`, asserted above.
+                let t = i32::from(unsafe { *ut.get_unchecked((best >> 4) as usize) });
+                let t = (t << 4).min(i32::from(i16::MAX));
+                let tv = _mm256_set1_epi16(t as i16);
+                let mut cnt = zero;
+                for &kj in &keys {
+                    cnt = _mm256_sub_epi16(cnt, _mm256_cmpgt_epi16(tv, kj));
+                }
+                let c32 = _mm256_madd_epi16(cnt, _mm256_set1_epi16(1));
+                let c4 = _mm_add_epi32(
+                    _mm256_castsi256_si128(c32),
+                    _mm256_extracti128_si256::<1>(c32),
+                );
+                let c2 = _mm_add_epi32(c4, _mm_shuffle_epi32::<0x4E>(c4));
+                let c1 = _mm_add_epi32(c2, _mm_shuffle_epi32::<0xB1>(c2));
+                let below = _mm_cvtsi128_si32(c1);
+                let near = i32::from(before < t) + i32::from(best < t) + i32::from(after < t);
+                valid = below == near;
+            }
+            // The parabola through the neighbours (none at the ends of the candidates,
+            // where a neighbour is the sentinel).
+            let (p, q, r) = if before < i32::from(i16::MAX) && after < i32::from(i16::MAX) {
+                (before, best, after)
+            } else {
+                (0, 0, 0)
+            };
             unsafe {
-                *wn.win.get_unchecked_mut(x) = r.0;
-                *wn.ok.get_unchecked_mut(x) = r.1;
-                *wn.num.get_unchecked_mut(x) = r.2;
-                *wn.den.get_unchecked_mut(x) = r.3;
+                *wn.win.get_unchecked_mut(x) = best_d as i32;
+                *wn.ok.get_unchecked_mut(x) = -i32::from(valid);
+                *wn.num.get_unchecked_mut(x) = p - r;
+                *wn.den.get_unchecked_mut(x) = 2 * (p - 2 * q + r);
             }
         }
     }
@@ -648,8 +637,8 @@ pub(crate) unsafe fn diagonal_minima<const NC: usize>(sum: &[i16], rb: &mut [i16
 /// Per pixel of a row, the selection's integers before the left-right check: the winner,
 /// -1 where it passed the uniqueness test (0 where not), and the sub-pixel parabola's
 /// `S(d-1) - S(d+1)` and `2 (S(d-1) - 2 S(d) + S(d+1))` (both 0 at the ends of the
-/// candidates). Written by `select_pixel!`, in the sweep ([`Row::winners`]) or in
-/// [`select_row`].
+/// candidates; in sixteenths, from the sums as [`sweep_row`] keeps them). Written by the
+/// sweep ([`Row::winners`]).
 pub(crate) struct Winners<'a> {
     pub win: &'a mut [i32],
     pub ok: &'a mut [i32],
@@ -661,12 +650,10 @@ pub(crate) struct Winners<'a> {
 /// check and sub-pixel refinement of one row (as `Ctx::select_row` in [`crate::sgm`],
 /// whose portable code computes the same values).
 pub(crate) struct Select<'a> {
-    /// The row's sums (`W D`).
+    /// The row's sums (`W D`, times 16 as [`sweep_row`] writes them).
     pub sum: &'a [i16],
     /// Right-image minima along the diagonals, indexed `W - 1 - x_r + d`.
     pub right_best: &'a [i16],
-    /// Uniqueness threshold by best sum (`None`: no uniqueness test).
-    pub unique_t: Option<&'a [i16]>,
     /// Maximum left-right disagreement (negative: no check).
     pub lr_max_diff: i32,
     /// Number of disparities (the rest of `D` is padding).
@@ -674,10 +661,8 @@ pub(crate) struct Select<'a> {
     /// Texture sums of the row and their threshold (0: no test).
     pub tex: &'a [u16],
     pub tex_min: u16,
-    /// The row's winners (`W` each, padded to a multiple of 32); `fused`: the sweep has
-    /// written them already.
+    /// The row's winners (`W` each, padded to a multiple of 32), written by the sweep.
     pub winners: Winners<'a>,
-    pub fused: bool,
     /// The row's disparities.
     pub out: &'a mut [f32],
 }
@@ -738,8 +723,7 @@ fn lr_check<const N: usize>(
 }
 
 /// Selection of one row with `NC` chunks of 16 disparities (`D = 16 NC <= 128`, `NC`
-/// even): `select_pixel!` for every pixel (unless the sweep has done it), the texture
-/// test, the left-right check, and the sub-pixel parabolas solved eight at a time (one
+/// even) from the winners the sweep has selected: the texture test, the left-right check, and the sub-pixel parabolas solved eight at a time (one
 /// vector division instead of a scalar one per pixel; the same IEEE operations on the
 /// same exact integers as `sgm::subpixel`).
 ///
@@ -753,14 +737,6 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
     let Winners { win, ok, num, den } = a.winners;
     // Padded to whole blocks: the last block's vector loads stay inside.
     debug_assert!([win.len(), ok.len(), num.len(), den.len()] == [w.div_ceil(PB) * PB; 4]);
-    if !a.fused {
-        for x in 0..w {
-            let sx = &a.sum[x * dp..(x + 1) * dp];
-            let v: [__m256i; NC] = std::array::from_fn(|j| load(&sx[j * L..]));
-            (win[x], ok[x], num[x], den[x]) =
-                select_pixel!(NC, &v, sx, (x + 1).min(a.nd), a.unique_t);
-        }
-    }
     let mut res = [0f32; PB];
     for x0 in (0..w).step_by(PB) {
         let n = (w - x0).min(PB);
