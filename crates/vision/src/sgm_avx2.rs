@@ -578,18 +578,13 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize, const BACK: boo
                 let near = i32::from(before < t) + i32::from(best < t) + i32::from(after < t);
                 valid = below == near;
             }
-            // The parabola through the neighbours (none at the ends of the candidates,
-            // where a neighbour is the sentinel).
-            let (p, q, r) = if before < i32::from(i16::MAX) && after < i32::from(i16::MAX) {
-                (before, best, after)
-            } else {
-                (0, 0, 0)
-            };
+            // The parabola through the neighbours (at the ends of the candidates, where a
+            // neighbour is the sentinel, `select_row` drops it).
             unsafe {
                 *wn.win.get_unchecked_mut(x) = best_d as i32;
                 *wn.ok.get_unchecked_mut(x) = -i32::from(valid);
-                *wn.num.get_unchecked_mut(x) = p - r;
-                *wn.den.get_unchecked_mut(x) = 2 * (p - 2 * q + r);
+                *wn.num.get_unchecked_mut(x) = before - after;
+                *wn.den.get_unchecked_mut(x) = 2 * (before - 2 * best + after);
             }
         }
     }
@@ -636,9 +631,9 @@ pub(crate) unsafe fn diagonal_minima<const NC: usize>(sum: &[i16], rb: &mut [i16
 
 /// Per pixel of a row, the selection's integers before the left-right check: the winner,
 /// -1 where it passed the uniqueness test (0 where not), and the sub-pixel parabola's
-/// `S(d-1) - S(d+1)` and `2 (S(d-1) - 2 S(d) + S(d+1))` (both 0 at the ends of the
-/// candidates; in sixteenths, from the sums as [`sweep_row`] keeps them). Written by the
-/// sweep ([`Row::winners`]).
+/// `S(d-1) - S(d+1)` and `2 (S(d-1) - 2 S(d) + S(d+1))` (in sixteenths, from the sums as
+/// [`sweep_row`] keeps them; meaningless at the ends of the candidates, where
+/// [`select_row`] drops them). Written by the sweep ([`Row::winners`]).
 pub(crate) struct Winners<'a> {
     pub win: &'a mut [i32],
     pub ok: &'a mut [i32],
@@ -703,15 +698,19 @@ fn lr_check<const N: usize>(
     let r = N / 2;
     let st = dp + 1;
     let (sum, right_best) = (&sum[..w * dp], &right_best[..w]);
+    assert!(nd <= dp);
     for (x, (&bd, o)) in xs.clone().zip(win[xs.clone()].iter().zip(&mut ok[xs])) {
         let bd = bd as usize;
+        // A winner is a candidate: `bd <= x`, `bd < nd`.
+        debug_assert!(bd <= x && bd < nd);
         let xr = x - bd;
         let right_min = right_best[w - 1 - xr];
         let near = if bd >= r && bd + r < nd && x + r < w {
-            // From `S(x - r, bd - r)`: `(x + r) D + bd + r < W D` (`bd + r < nd <= D`).
-            let c = (x - r) * dp + bd - r;
-            let d = &sum[c..c + (N - 1) * st + 1];
-            tree_min::<N>(std::array::from_fn(|k| d[k * st]))
+            // From `S(x - r, bd - r)` to `S(x + r, bd + r)`, at `(x + r) D + bd + r < W D`
+            // (`bd + r < nd <= D`).
+            let c = sum[(x - r) * dp + bd - r..].as_ptr();
+            // SAFETY: `c + k (D + 1)` for `k < N` lies within `sum`, as above.
+            tree_min::<N>(std::array::from_fn(|k| unsafe { *c.add(k * st) }))
         } else {
             let lo = bd.saturating_sub(r);
             let hi = (bd + r).min(nd - 1).min(w - 1 - xr);
@@ -723,9 +722,10 @@ fn lr_check<const N: usize>(
 }
 
 /// Selection of one row with `NC` chunks of 16 disparities (`D = 16 NC <= 128`, `NC`
-/// even) from the winners the sweep has selected: the texture test, the left-right check, and the sub-pixel parabolas solved eight at a time (one
-/// vector division instead of a scalar one per pixel; the same IEEE operations on the
-/// same exact integers as `sgm::subpixel`).
+/// even) from the winners the sweep has selected: the texture test, the left-right check,
+/// and the sub-pixel parabolas solved eight at a time (one vector division instead of a
+/// scalar one per pixel; the same IEEE operations on the same exact integers, or their
+/// multiples by 16, as `sgm::subpixel`).
 ///
 /// # Safety
 /// The CPU must support AVX2.
@@ -779,13 +779,23 @@ pub(crate) unsafe fn select_row<const NC: usize>(a: Select<'_>) {
             // SAFETY: eight readable `i32`.
             unsafe { _mm256_loadu_si256(s.as_ptr().cast()) }
         };
+        let iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let (zero_i, nd1) = (_mm256_setzero_si256(), _mm256_set1_epi32(a.nd as i32 - 1));
         for g in 0..n.div_ceil(8) {
+            let wv = ld(win, g);
+            let xv = _mm256_add_epi32(iota, _mm256_set1_epi32((x0 + 8 * g) as i32));
+            // A parabola only inside the candidates `0..min(x + 1, nd)`: `0 < d < x` and
+            // `d < nd - 1` (the sweep leaves the ends' integers unmasked).
+            let inside = _mm256_and_si256(
+                _mm256_and_si256(_mm256_cmpgt_epi32(wv, zero_i), _mm256_cmpgt_epi32(xv, wv)),
+                _mm256_cmpgt_epi32(nd1, wv),
+            );
             let nv = _mm256_cvtepi32_ps(ld(num, g));
-            let dv = _mm256_cvtepi32_ps(ld(den, g));
+            let dv = _mm256_cvtepi32_ps(_mm256_and_si256(ld(den, g), inside));
             // `den > 0`: the offset of the vertex, clamped; otherwise 0.
             let off = _mm256_min_ps(_mm256_max_ps(_mm256_div_ps(nv, dv), lo), hi);
             let off = _mm256_and_ps(off, _mm256_cmp_ps::<_CMP_GT_OQ>(dv, zero));
-            let d = _mm256_add_ps(_mm256_cvtepi32_ps(ld(win, g)), off);
+            let d = _mm256_add_ps(_mm256_cvtepi32_ps(wv), off);
             let d = _mm256_blendv_ps(inf, d, _mm256_castsi256_ps(ld(ok, g)));
             // SAFETY: eight writable `f32` at `8 g < PB`.
             unsafe { _mm256_storeu_ps(res[8 * g..8 * g + 8].as_mut_ptr(), d) };
