@@ -235,8 +235,10 @@ struct BandWork {
     /// the AVX2 sweep rotates the behind diagonal's and pads the ahead diagonal's).
     vert: [Vec<u8>; 3],
     vert_min: [Vec<u8>; 3],
-    /// The AVX2 sweep's grey rows (current and previous) padded by one on each side.
+    /// The AVX2 sweep's grey rows (current and previous) padded by one on each side, and
+    /// its `P2` towards each path's predecessor (`4 W`).
     grey_pad: [Vec<u8>; 2],
+    p2_rows: Vec<u8>,
     /// The previous row's slot of the current pixel (the vertical path's source) and that
     /// of the pixel behind (the behind diagonal's source), `D + 2` each.
     tmp: Vec<u8>,
@@ -272,6 +274,7 @@ impl BandWork {
             ],
             vert_min: [vec![0; width], vec![0; width + 1], vec![0; width + 2]],
             grey_pad: [vec![0; width + 2], vec![0; width + 2]],
+            p2_rows: vec![0; 4 * width],
             tmp: vec![GUARD; stride],
             saved: vec![GUARD; stride],
             h_prev: vec![GUARD; stride],
@@ -643,6 +646,7 @@ impl Ctx<'_> {
                 g: gpad,
                 gp: gppad,
                 table,
+                p2: &mut work.p2_rows,
                 p1,
                 nd,
                 outside: OUTSIDE_COST,

@@ -84,29 +84,22 @@ fn store8(d: &mut [u8], v: __m256i) {
     unsafe { _mm256_storeu_si256(d.as_mut_ptr().cast(), v) }
 }
 
-/// Smallest of the 32 bytes.
+/// Smallest of the 32 bytes, in byte 0 (byte 1 is 0).
 #[inline]
 #[target_feature(enable = "avx2")]
-fn hmin8(v: __m256i) -> u8 {
+fn hmin8(v: __m256i) -> __m128i {
     let x = _mm_min_epu8(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
     // Each word's low byte the smaller of its two, its high byte 0 (the minimum with the
     // shifted word's 0): the words' minimum is the bytes'.
     let x = _mm_min_epu8(x, _mm_srli_epi16::<8>(x));
-    _mm_cvtsi128_si32(_mm_minpos_epu16(x)) as u8
+    _mm_minpos_epu16(x)
 }
 
-/// `cur` moved up one byte (`L(d - 1)`), byte 0 from the top byte of `prev`.
+/// Byte 0 of `v`.
 #[inline]
 #[target_feature(enable = "avx2")]
-fn shift_up(cur: __m256i, prev: __m256i) -> __m256i {
-    _mm256_alignr_epi8::<15>(cur, _mm256_permute2x128_si256::<0x21>(prev, cur))
-}
-
-/// `cur` moved down one byte (`L(d + 1)`), byte 31 from byte 0 of `next`.
-#[inline]
-#[target_feature(enable = "avx2")]
-fn shift_down(cur: __m256i, next: __m256i) -> __m256i {
-    _mm256_alignr_epi8::<1>(_mm256_permute2x128_si256::<0x21>(cur, next), cur)
+fn byte0(v: __m128i) -> u8 {
+    _mm_cvtsi128_si32(v) as u8
 }
 
 /// The SGM recurrence on 32 disparities (as `sgm::step`): `min(mid, min(lo, hi) + P1,
@@ -193,6 +186,8 @@ pub(crate) struct Row<'a> {
     pub gp: &'a [u8],
     /// `P2` by intensity difference.
     pub table: &'a [u8; 256],
+    /// Scratch: the row's `P2` towards the predecessor of each path (`4 W`).
+    pub p2: &'a mut [u8],
     pub p1: u8,
     /// Number of disparities (the rest of `D` is padding).
     pub nd: usize,
@@ -214,21 +209,20 @@ pub(crate) struct Row<'a> {
 }
 
 /// One step of a path kept in place in its slot (the vertical path, the diagonal from the
-/// pixel behind): the slot holds the previous pixel's costs along the path, `pmin` their
-/// minimum, `p2` the penalty between the two pixels; the slot takes the new costs and
-/// their minimum is returned.
+/// pixel behind): the slot holds the previous pixel's costs along the path, `pm` their
+/// minimum (in every byte), `p2` the penalty between the two pixels (in every byte); the
+/// slot takes the new costs and their minimum is returned (see [`hmin8`]).
 #[target_feature(enable = "avx2")]
 #[inline]
 fn step_in_place<const NC: usize>(
     slot: &mut [u8],
     c: &[__m256i; NC],
-    pmin: u8,
-    p2: u8,
+    pm: __m256i,
+    p2: __m256i,
     p1: __m256i,
-) -> u8 {
+) -> __m128i {
     let guard = _mm256_set1_epi8(-1);
-    let pm = _mm256_set1_epi8(pmin as i8);
-    let jump = _mm256_set1_epi8(pmin.saturating_add(p2) as i8);
+    let jump = _mm256_adds_epu8(pm, p2);
     let mut lo = load8(&slot[0..]);
     let mut mn = guard;
     for (k, &ck) in c.iter().enumerate() {
@@ -336,13 +330,45 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize, const BACK: boo
     let unique_t = a.unique_t.inspect(|t| assert!(t.len() > 8 * 255));
     let (v0, v1, v2) = (v0.as_mut_ptr(), v1.as_mut_ptr(), v2.as_mut_ptr());
     let (m0, m1, m2) = (m0.as_mut_ptr(), m1.as_mut_ptr(), m2.as_mut_ptr());
-    let (g, gp, sum) = (a.g.as_ptr(), a.gp.as_ptr(), a.sum.as_mut_ptr());
+    // `P2` between each pixel and its predecessor on the horizontal, vertical, behind and
+    // ahead paths (padded grey indices: pixel `x` at `x + 1`, the pixel behind at `x`,
+    // ahead at `x + 2`, or the other way round in reverse).
+    let (xb, xa) = if BACK { (2, 0) } else { (0, 2) };
+    let p2 = &mut a.p2[..4 * w];
+    for (k, (row, off)) in [(a.g, xb), (a.gp, 1), (a.gp, xb), (a.gp, xa)]
+        .into_iter()
+        .enumerate()
+    {
+        let out = &mut p2[k * w..(k + 1) * w];
+        // The differences (vectorised), then the table.
+        for ((o, &gx), &gn) in out.iter_mut().zip(&a.g[1..=w]).zip(&row[off..off + w]) {
+            *o = gx.abs_diff(gn);
+        }
+    }
+    for v in p2.iter_mut() {
+        *v = a.table[usize::from(*v)];
+    }
+    let p2 = p2.as_ptr();
+    let (sum, w2) = (a.sum.as_mut_ptr(), 2 * w);
     // SAFETY (of every `unsafe` block in the loop): the pixel `x < W`, the padded indices
     // `x + 2 < W + 2`, the rotated slot `j <= W`, within the lengths asserted above; the
     // slices made from the pointers are distinct slots or rows.
     let slot = |p: *mut u8, k: usize| unsafe { std::slice::from_raw_parts_mut(p.add(k * s), s) };
-    let grey = |p: *const u8, k: usize| unsafe { *p.add(k) };
-    let p2_of = |x: u8, y: u8| a.table[usize::from(x.abs_diff(y))];
+    // A byte in every byte of a register: `vpbroadcastb` from memory (the compiler
+    // goes through a general register otherwise).
+    let bcast = |p: *const u8, k: usize| {
+        let v: __m256i;
+        // SAFETY: reads the byte at `p + k` (in bounds, see above); no other effect.
+        unsafe {
+            std::arch::asm!(
+                "vpbroadcastb {v}, byte ptr [{p}]",
+                v = out(ymm_reg) v,
+                p = in(reg) p.add(k),
+                options(pure, readonly, nostack, preserves_flags),
+            )
+        };
+        v
+    };
     let w1 = w + 1;
     let shift = a.y % w1;
     // Row `y` keeps the behind diagonal of pixel `x` in slot `(x - y) mod (W + 1)`, where
@@ -356,7 +382,14 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize, const BACK: boo
     }
     // The horizontal path, in registers: zeros before the row's first pixel.
     let mut h = [zero; NC];
-    let mut h_min = 0u8;
+    let mut h_min = zero;
+    // Its values also in memory between guards (`D + 2` bytes, as a slot): the
+    // neighbouring disparities `L(d ± 1)` by unaligned loads rather than lane shifts. A
+    // pixel's stores are about a pixel's work (more than the reorder window) ahead of the
+    // next pixel's loads, so the loads do not wait on them.
+    let mut hs = [0u8; 4 * B + 2];
+    const { assert!(NC <= 4) };
+    (hs[0], hs[dp + 1]) = (u8::MAX, u8::MAX);
     let sixteen = _mm256_set1_epi8(16);
     let max = _mm256_set1_epi16(i16::MAX);
     for i in 0..w {
@@ -391,51 +424,48 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize, const BACK: boo
                 }
             }
         }
-        // Padded indices (pixel `x` at `x + 1`) of the pixels behind and ahead in the
-        // sweep's order.
-        let (xb, xa) = if BACK { (x + 2, x) } else { (x, x + 2) };
-        let gx = grey(g, x + 1);
+        // The padded slot of the ahead diagonal's source.
+        let xa = x + xa;
         // Horizontal path, in registers.
         {
-            let pm = _mm256_set1_epi8(h_min as i8);
-            let jump = _mm256_set1_epi8(h_min.saturating_add(p2_of(gx, grey(g, xb))) as i8);
-            let old = h;
+            let pm = h_min;
+            let jump = _mm256_adds_epu8(pm, bcast(p2, x));
             let mut mn = guard;
-            for k in 0..NC {
-                let prev = if k == 0 { guard } else { old[k - 1] };
-                let next = if k + 1 == NC { guard } else { old[k + 1] };
+            for (k, hk) in h.iter_mut().enumerate() {
                 let v = rec(
                     c[k],
-                    shift_up(old[k], prev),
-                    old[k],
-                    shift_down(old[k], next),
+                    load8(&hs[k * B..]),
+                    *hk,
+                    load8(&hs[2 + k * B..]),
                     p1,
                     jump,
                     pm,
                 );
-                h[k] = v;
+                *hk = v;
                 mn = _mm256_min_epu8(mn, v);
             }
-            h_min = hmin8(mn);
+            for (k, &hk) in h.iter().enumerate() {
+                store8(&mut hs[1 + k * B..], hk);
+            }
+            h_min = _mm256_broadcastb_epi8(hmin8(mn));
         }
         // Vertical path, in place in this pixel's slot.
-        let m0x = unsafe { &mut *m0.add(x) };
-        *m0x = step_in_place(slot(v0, x), &c, *m0x, p2_of(gx, grey(gp, x + 1)), p1);
+        let m = step_in_place(slot(v0, x), &c, bcast(m0, x), bcast(p2, w + x), p1);
+        unsafe { *m0.add(x) = byte0(m) };
         // Diagonal from the pixel behind, in place like the vertical path.
         let j = {
             let t = x + w1 - shift;
             if t >= w1 { t - w1 } else { t }
         };
         debug_assert!(j <= w);
-        let m1j = unsafe { &mut *m1.add(j) };
-        *m1j = step_in_place(slot(v1, j), &c, *m1j, p2_of(gx, grey(gp, xb)), p1);
+        let m = step_in_place(slot(v1, j), &c, bcast(m1, j), bcast(p2, w2 + x), p1);
+        unsafe { *m1.add(j) = byte0(m) };
         // Diagonal from the pixel ahead (padded slot `xa`), which still holds the previous
         // row, into this pixel's (padded slot `x + 1`).
         {
             let (dst, src) = (slot(v2, x + 1), &*slot(v2, xa));
-            let pmin = unsafe { *m2.add(xa) };
-            let pm = _mm256_set1_epi8(pmin as i8);
-            let jump = _mm256_set1_epi8(pmin.saturating_add(p2_of(gx, grey(gp, xa))) as i8);
+            let pm = bcast(m2, xa);
+            let jump = _mm256_adds_epu8(pm, bcast(p2, w2 + w + x));
             let mut mn = guard;
             for (k, &ck) in c.iter().enumerate() {
                 let v = rec(
@@ -450,7 +480,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize, const BACK: boo
                 store8(&mut dst[1 + k * B..], v);
                 mn = _mm256_min_epu8(mn, v);
             }
-            unsafe { *m2.add(x + 1) = hmin8(mn) };
+            unsafe { *m2.add(x + 1) = byte0(hmin8(mn)) };
         }
         // The four paths' sum in `i16`, times 16: the horizontal path from its registers,
         // the others from the slots just written. `unpack` + `maddubs` add two paths'
