@@ -593,11 +593,18 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize, const BACK: boo
                 let t = i32::from(unsafe { *ut.get_unchecked((best >> 4) as usize) });
                 let t = (t << 4).min(i32::from(i16::MAX));
                 let tv = _mm256_set1_epi16(t as i16);
-                let mut cnt = zero;
-                for &kj in &keys {
-                    cnt = _mm256_sub_epi16(cnt, _mm256_cmpgt_epi16(tv, kj));
+                // The negated count per lane, added as a tree (no chain through the
+                // compares).
+                let mut cnt: [__m256i; NS] = std::array::from_fn(|j| _mm256_cmpgt_epi16(tv, keys[j]));
+                let mut m = NS;
+                while m > 1 {
+                    let half = m.div_ceil(2);
+                    for j in 0..m / 2 {
+                        cnt[j] = _mm256_add_epi16(cnt[j], cnt[j + half]);
+                    }
+                    m = half;
                 }
-                let c32 = _mm256_madd_epi16(cnt, _mm256_set1_epi16(1));
+                let c32 = _mm256_madd_epi16(cnt[0], _mm256_set1_epi16(-1));
                 let c4 = _mm_add_epi32(
                     _mm256_castsi256_si128(c32),
                     _mm256_extracti128_si256::<1>(c32),
