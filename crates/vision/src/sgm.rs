@@ -40,8 +40,8 @@
 //! from its sums still in registers; the selection pass then does the texture test, the
 //! left-right check and the sub-pixel division. Integer
 //! arithmetic only (and the same IEEE operations for the sub-pixel offset), so every
-//! build gives bit-identical output (unit test). Speckles are found by union-find in
-//! raster order (tested against a flood fill).
+//! build gives bit-identical output (unit test). Speckles are found by union-find over
+//! each row's runs of close pixels, in raster order (tested against a flood fill).
 //!
 //! ## Threads
 //! The image is cut into [`SgmParams::bands`] horizontal bands computed in parallel with

@@ -595,7 +595,8 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize, const BACK: boo
                 let tv = _mm256_set1_epi16(t as i16);
                 // The negated count per lane, added as a tree (no chain through the
                 // compares).
-                let mut cnt: [__m256i; NS] = std::array::from_fn(|j| _mm256_cmpgt_epi16(tv, keys[j]));
+                let mut cnt: [__m256i; NS] =
+                    std::array::from_fn(|j| _mm256_cmpgt_epi16(tv, keys[j]));
                 let mut m = NS;
                 while m > 1 {
                     let half = m.div_ceil(2);
