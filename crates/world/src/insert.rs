@@ -278,8 +278,44 @@ pub(crate) fn floor(x: f64) -> f64 {
     if t > x { t - 1.0 } else { t }
 }
 
+/// Rays per chunk of the parallel passes over the rays.
+pub(crate) const RAY_CHUNK: usize = 4096;
+
+/// Pixels per chunk of the parallel ray creation.
+const PIXEL_CHUNK: usize = 4096;
+
+/// Whether a depth value is a reading (not 0, not infinite; `NaN` is refused before).
+#[inline(always)]
+fn is_reading(d: f32) -> bool {
+    d != 0.0 && !d.is_infinite()
+}
+
+/// Fills `out` in parallel from consecutive input chunks `first..first + counts.len()`,
+/// chunk `i` writing the next `counts[i]` items (`f(i, its part of out)`): a compaction
+/// whose output order is the input order, without locks (the parts are split off `out`).
+pub(crate) fn par_fill<T: Send>(
+    out: &mut [T],
+    counts: &[usize],
+    first: usize,
+    f: &(impl Fn(usize, &mut [T]) + Sync),
+) {
+    match counts.len() {
+        0 => {}
+        1 => f(first, out),
+        n => {
+            let mid = n / 2;
+            let left = counts[..mid].iter().sum();
+            let (a, b) = out.split_at_mut(left);
+            rayon::join(
+                || par_fill(a, &counts[..mid], first, f),
+                || par_fill(b, &counts[mid..], first + mid, f),
+            );
+        }
+    }
+}
+
 /// One ray of a frame in voxel units: its end point and whether it was cut at the max range.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct Ray {
     pub(crate) end: [f64; 3],
     pub(crate) clipped: bool,
@@ -298,6 +334,8 @@ pub(crate) struct Ray {
 #[derive(Debug)]
 pub struct Inserter {
     rays: Vec<Ray>,
+    /// Per chunk of pixels: its readings (the parallel ray creation).
+    chunk_counts: Vec<usize>,
     free_bits: Vec<AtomicU64>,
     occ_bits: Vec<AtomicU64>,
     scratch_limit: usize,
@@ -331,6 +369,7 @@ impl Inserter {
     pub fn with_scratch_limit(voxels: usize) -> Self {
         Self {
             rays: Vec::new(),
+            chunk_counts: Vec::new(),
             free_bits: Vec::new(),
             occ_bits: Vec::new(),
             scratch_limit: voxels,
@@ -386,26 +425,45 @@ impl Inserter {
         let rot = *world_from_camera.rotation.to_rotation_matrix().matrix();
         let w = depth.width;
         let mut rays = std::mem::take(&mut self.rays);
-        rays.clear();
-        let no_reading = depth
+        // In parallel over chunks of pixels: the readings of each chunk counted, then each
+        // chunk's rays written into its own part of the ray buffer, in pixel order.
+        let counts = &mut self.chunk_counts;
+        counts.clear();
+        counts.resize(depth.depth.len().div_ceil(PIXEL_CHUNK), 0);
+        depth
             .depth
-            .iter()
-            .filter(|d| **d == 0.0 || d.is_infinite())
-            .count();
-        rays.reserve(depth.depth.len() - no_reading);
-        for (i, &d) in depth.depth.iter().enumerate() {
-            if d == 0.0 || d.is_infinite() {
-                continue;
+            .par_chunks(PIXEL_CHUNK)
+            .zip(counts.par_iter_mut())
+            .for_each(|(px, n)| *n = px.iter().filter(|d| is_reading(**d)).count());
+        let valid: usize = counts.iter().sum();
+        let no_reading = depth.depth.len() - valid;
+        // (Overwritten whole: resizing without clearing writes only a longer tail.)
+        rays.resize(valid, Ray::default());
+        par_fill(&mut rays, counts, 0, &|chunk, out| {
+            let first = chunk * PIXEL_CHUNK;
+            let px = &depth.depth[first..(first + PIXEL_CHUNK).min(depth.depth.len())];
+            let (mut u, mut v) = (first % w, first / w);
+            let mut slots = out.iter_mut();
+            for &d in px {
+                let (uf, vf) = (u as f64, v as f64);
+                u += 1;
+                if u == w {
+                    (u, v) = (0, v + 1);
+                }
+                if !is_reading(d) {
+                    continue;
+                }
+                let Some(slot) = slots.next() else { break };
+                let (u, v) = (uf, vf);
+                let d = f64::from(d);
+                let p_cam = Vector3::new(
+                    (u - intrinsics.cx) / intrinsics.fx * d,
+                    (v - intrinsics.cy) / intrinsics.fy * d,
+                    d,
+                );
+                *slot = make_ray(&(rot * p_cam), &origin, max_range, inv);
             }
-            let d = f64::from(d);
-            let (u, v) = ((i % w) as f64, (i / w) as f64);
-            let p_cam = Vector3::new(
-                (u - intrinsics.cx) / intrinsics.fx * d,
-                (v - intrinsics.cy) / intrinsics.fy * d,
-                d,
-            );
-            rays.push(make_ray(&(rot * p_cam), &origin, max_range, inv));
-        }
+        });
         // The depth camera bins the rays of the near field: bin (u, v) is pixel (u, v).
         let view = View {
             axes: [0, 1, 2].map(|i| [rot[(0, i)], rot[(1, i)], rot[(2, i)]]),
@@ -489,16 +547,31 @@ impl Inserter {
     ) -> Result<InsertStats, WorldError> {
         let inv = 1.0 / map.resolution();
         let o = [origin.x * inv, origin.y * inv, origin.z * inv];
-        // Key bounds of the frame (origin and every end point).
-        let mut lo = o.map(floor);
-        let mut hi = lo;
-        for r in rays {
-            for a in 0..3 {
-                let k = floor(r.end[a]);
-                lo[a] = lo[a].min(k);
-                hi[a] = hi[a].max(k);
-            }
-        }
+        // Key bounds of the frame (origin and every end point) and the clipped rays, in
+        // parallel.
+        let (lo, hi, clipped) = rays
+            .par_chunks(RAY_CHUNK)
+            .map(|chunk| {
+                let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+                let mut clipped = 0;
+                for r in chunk {
+                    for a in 0..3 {
+                        let k = floor(r.end[a]);
+                        lo[a] = lo[a].min(k);
+                        hi[a] = hi[a].max(k);
+                    }
+                    clipped += usize::from(r.clipped);
+                }
+                (lo, hi, clipped)
+            })
+            .reduce(
+                || (o.map(floor), o.map(floor), 0),
+                |a, b| {
+                    let lo = [0, 1, 2].map(|i| a.0[i].min(b.0[i]));
+                    let hi = [0, 1, 2].map(|i| a.1[i].max(b.1[i]));
+                    (lo, hi, a.2 + b.2)
+                },
+            );
         for a in 0..3 {
             if lo[a] < f64::from(KEY_MIN) || hi[a] > f64::from(KEY_MAX) {
                 return Err(WorldError::OutOfRange {
@@ -513,7 +586,7 @@ impl Inserter {
         let mut stats = InsertStats {
             rays: rays.len(),
             no_reading,
-            clipped: rays.iter().filter(|r| r.clipped).count(),
+            clipped,
             ..InsertStats::default()
         };
         if rays.is_empty() {

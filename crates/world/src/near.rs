@@ -33,7 +33,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use rayon::prelude::*;
 
-use crate::insert::{Dda, Ray, ScratchGrid, floor, get_bit, mark_walk, set_bit, walk_voxels};
+use crate::insert::{
+    Dda, RAY_CHUNK, Ray, ScratchGrid, floor, get_bit, mark_walk, par_fill, set_bit, walk_voxels,
+};
 use crate::map::BLOCK_BITS;
 
 /// Depth (voxel units) before which every ray is walked.
@@ -81,6 +83,30 @@ struct Packed {
     inv: [f64; 3],
     zr: f64,
     ray: u32,
+    bin: u32,
+}
+
+/// What the binning found in one chunk of rays.
+#[derive(Clone, Copy, Debug)]
+struct Chunk {
+    /// Rays binned.
+    binned: usize,
+    /// The bins of its first and last binned rays.
+    first: u32,
+    last: u32,
+    /// Whether its binned rays come in bin order.
+    sorted: bool,
+}
+
+impl Default for Chunk {
+    fn default() -> Self {
+        Self {
+            binned: 0,
+            first: 0,
+            last: 0,
+            sorted: true,
+        }
+    }
 }
 
 /// The near field of one frame.
@@ -103,8 +129,12 @@ pub(crate) struct NearScratch {
     bin: Vec<u32>,
     start: Vec<u32>,
     packed: Vec<Packed>,
-    /// Per tile: the nearest ray end.
-    tile: Vec<f64>,
+    /// Per tile: the nearest ray end (the bits of a positive float; infinite when none).
+    tile: Vec<AtomicU64>,
+    /// Per chunk of rays: what the binning found.
+    chunks: Vec<Chunk>,
+    /// Per chunk of rays: its binned rays.
+    counts: Vec<usize>,
     /// Pyramid over the bins, level 0 per bin: the largest ray-end depth, the smallest (-1
     /// where a bin holds no ray) and the largest skip depth (-1 where none), each rounded
     /// outward.
@@ -150,6 +180,9 @@ impl NearScratch {
         self.tile
             .reserve(more(self.tile.len(), bins / (TILE * TILE) + 64));
         self.mip.reserve(more(self.mip.len(), 2 * bins + 64));
+        let chunks = rays.div_ceil(RAY_CHUNK);
+        self.chunks.reserve(more(self.chunks.len(), chunks));
+        self.counts.reserve(more(self.counts.len(), chunks));
         self.levels.reserve(more(self.levels.len(), 64));
     }
 
@@ -157,8 +190,6 @@ impl NearScratch {
     /// the near field would not pay. `view` is the depth camera's, or `None` to derive one
     /// from the rays' mean direction.
     pub(crate) fn plan(&mut self, o: [f64; 3], rays: &[Ray], view: Option<View>) -> Option<Slab> {
-        self.zr.clear();
-        self.zr.resize(rays.len(), f64::NAN);
         let view = match view {
             Some(v) => v,
             None => derive_view(o, rays)?,
@@ -174,15 +205,32 @@ impl NearScratch {
         if z_cap.is_nan() || z_cap <= z_first {
             return None;
         }
-        // Bins (in parallel: a VGA frame has 300 k rays).
-        self.bin.clear();
-        self.bin.resize(rays.len(), u32::MAX);
-        const CHUNK: usize = 4096;
-        rays.par_chunks(CHUNK)
-            .zip(self.zr.par_chunks_mut(CHUNK))
-            .zip(self.bin.par_chunks_mut(CHUNK))
-            .for_each(|((rays, zrs), bins)| {
+        // Bins and the tiles' nearest ray ends, in parallel (a VGA frame has 300 k rays):
+        // the buffers resized without clearing (every entry is written), and per chunk of
+        // rays whether its binned rays come in bin order (a depth image's always do).
+        let n = rays.len();
+        self.zr.resize(n, f64::NAN);
+        self.bin.resize(n, u32::MAX);
+        let tw = view.w.div_ceil(TILE);
+        let tile_of = |b: u32| {
+            let b = b as usize;
+            (b / view.w / TILE) * tw + (b % view.w) / TILE
+        };
+        let n_tiles = tw * view.h.div_ceil(TILE);
+        // (A positive float's bits order as the float: the minimum is an integer minimum.)
+        self.tile.clear();
+        self.tile
+            .resize_with(n_tiles, || AtomicU64::new(f64::INFINITY.to_bits()));
+        self.chunks.resize(n.div_ceil(RAY_CHUNK), Chunk::default());
+        let tile = &self.tile;
+        rays.par_chunks(RAY_CHUNK)
+            .zip(self.zr.par_chunks_mut(RAY_CHUNK))
+            .zip(self.bin.par_chunks_mut(RAY_CHUNK))
+            .zip(self.chunks.par_iter_mut())
+            .for_each(|(((rays, zrs), bins), chunk)| {
+                *chunk = Chunk::default();
                 for ((r, zr_out), bin_out) in rays.iter().zip(zrs).zip(bins) {
+                    (*zr_out, *bin_out) = (f64::NAN, u32::MAX);
                     let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
                     let zr = dot(&d, &az);
                     if !(zr > z_first && zr * zr >= MIN_COS * MIN_COS * dot(&d, &d)) {
@@ -193,37 +241,38 @@ impl NearScratch {
                     if !(u >= 0.0 && v >= 0.0 && u < view.w as f64 && v < view.h as f64) {
                         continue;
                     }
-                    *zr_out = zr;
-                    *bin_out = (v as usize * view.w + u as usize) as u32;
+                    let b = (v as usize * view.w + u as usize) as u32;
+                    (*zr_out, *bin_out) = (zr, b);
+                    chunk.sorted &= chunk.binned == 0 || b >= chunk.last;
+                    chunk.first = if chunk.binned == 0 { b } else { chunk.first };
+                    chunk.last = b;
+                    chunk.binned += 1;
+                    let t = &tile[tile_of(b)];
+                    if zr.to_bits() < t.load(Ordering::Relaxed) {
+                        t.fetch_min(zr.to_bits(), Ordering::Relaxed);
+                    }
                 }
             });
         // Skip depths: the nearest ray end of the tile, capped.
-        let tw = view.w.div_ceil(TILE);
-        let tile_of = |b: u32| {
-            let b = b as usize;
-            (b / view.w / TILE) * tw + (b % view.w) / TILE
-        };
-        self.tile.clear();
-        self.tile.resize(tw * view.h.div_ceil(TILE), z_cap);
-        for (&b, &zr) in self.bin.iter().zip(&self.zr) {
-            if b != u32::MAX {
-                let t = &mut self.tile[tile_of(b)];
-                *t = t.min(zr);
-            }
-        }
-        self.zs.clear();
-        self.zs.extend(self.bin.iter().map(|&b| {
-            if b == u32::MAX {
-                f64::NAN
-            } else {
-                self.tile[tile_of(b)]
-            }
-        }));
-        let z_max = self
-            .zs
+        let skip = |t: &AtomicU64| f64::from_bits(t.load(Ordering::Relaxed)).min(z_cap);
+        self.zs.resize(n, f64::NAN);
+        self.bin
+            .par_chunks(RAY_CHUNK)
+            .zip(self.zs.par_chunks_mut(RAY_CHUNK))
+            .for_each(|(bins, zs)| {
+                for (&b, z) in bins.iter().zip(zs) {
+                    *z = if b == u32::MAX {
+                        f64::NAN
+                    } else {
+                        skip(&tile[tile_of(b)])
+                    };
+                }
+            });
+        let z_max = tile
             .iter()
-            .filter(|z| !z.is_nan())
-            .fold(f64::NEG_INFINITY, |a, &b| a.max(b));
+            .filter(|t| t.load(Ordering::Relaxed) != f64::INFINITY.to_bits())
+            .map(skip)
+            .fold(f64::NEG_INFINITY, f64::max);
         if z_max == f64::NEG_INFINITY {
             return None;
         }
@@ -232,9 +281,69 @@ impl NearScratch {
         let spread = (1.0 / (view.fu * view.fu) + 1.0 / (view.fv * view.fv)).sqrt()
             * if view.centred { 0.5 } else { 1.0 };
         let z_accept = ACCEPT_OFFSET / spread;
-        // Bins: offsets and the binned rays in bin order.
-        self.start.clear();
+        self.sort_bins(o, rays, n_bins);
+        self.pyramid(&view);
+        Some(Slab {
+            view,
+            z_max,
+            z_accept,
+        })
+    }
+
+    /// The binned rays in bin order (`packed`) and the offsets of the bins (`start`): in
+    /// parallel when the chunks of rays are in bin order one after the other (a depth
+    /// image), else a serial counting sort.
+    fn sort_bins(&mut self, o: [f64; 3], rays: &[Ray], n_bins: usize) {
+        let pack = |i: usize, b: u32, zr: f64| {
+            let r = &rays[i];
+            let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
+            Packed {
+                d,
+                inv: d.map(|c| 1.0 / c),
+                zr,
+                ray: i as u32,
+                bin: b,
+            }
+        };
+        let mut sorted = true;
+        let mut last = 0;
+        for c in self.chunks.iter().filter(|c| c.binned > 0) {
+            sorted &= c.sorted && c.first >= last;
+            last = c.last;
+        }
+        let binned: usize = self.chunks.iter().map(|c| c.binned).sum();
+        self.packed.resize(binned, Packed::default());
         self.start.resize(n_bins + 1, 0);
+        if sorted {
+            self.counts.clear();
+            self.counts.extend(self.chunks.iter().map(|c| c.binned));
+            let (bin, zr) = (&self.bin, &self.zr);
+            par_fill(&mut self.packed, &self.counts, 0, &|chunk, out| {
+                let first = chunk * RAY_CHUNK;
+                let rays_in = first..(first + RAY_CHUNK).min(rays.len());
+                let binned_in = rays_in.filter(|&i| bin[i] != u32::MAX);
+                for (i, slot) in binned_in.zip(out) {
+                    *slot = pack(i, bin[i], zr[i]);
+                }
+            });
+            // start[b]: the binned rays in bins before b.
+            let packed = &self.packed;
+            self.start
+                .par_chunks_mut(RAY_CHUNK)
+                .enumerate()
+                .for_each(|(c, starts)| {
+                    let b0 = (c * RAY_CHUNK) as u32;
+                    let mut j = packed.partition_point(|p| p.bin < b0);
+                    for (b, s) in (b0..).zip(starts) {
+                        while j < packed.len() && packed[j].bin < b {
+                            j += 1;
+                        }
+                        *s = j as u32;
+                    }
+                });
+            return;
+        }
+        self.start.fill(0);
         for &b in &self.bin {
             if b != u32::MAX {
                 self.start[b as usize + 1] += 1;
@@ -243,70 +352,73 @@ impl NearScratch {
         for i in 0..n_bins {
             self.start[i + 1] += self.start[i];
         }
-        let binned = self.start[n_bins] as usize;
-        self.packed.clear();
-        self.packed.resize(binned, Packed::default());
         // Fill with a moving cursor per bin (start[b] advanced, then restored).
-        for (i, r) in rays.iter().enumerate() {
-            let b = self.bin[i];
+        for (i, &b) in self.bin.iter().enumerate() {
             if b == u32::MAX {
                 continue;
             }
             let slot = &mut self.start[b as usize];
-            let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
-            self.packed[*slot as usize] = Packed {
-                d,
-                inv: d.map(|c| 1.0 / c),
-                zr: self.zr[i],
-                ray: i as u32,
-            };
+            self.packed[*slot as usize] = pack(i, b, self.zr[i]);
             *slot += 1;
         }
         for i in (1..=n_bins).rev() {
             self.start[i] = self.start[i - 1];
         }
         self.start[0] = 0;
-        // Pyramid of the bins (level 0: per bin).
-        self.mip.clear();
+    }
+
+    /// The pyramid over the bins (level 0: per bin; each level halves the last), in
+    /// parallel over the bins and the rows.
+    fn pyramid(&mut self, view: &View) {
         self.levels.clear();
-        self.mip.resize(n_bins, [-1.0, f32::INFINITY, -1.0]);
-        for p in &self.packed {
-            let i = p.ray as usize;
-            let m = &mut self.mip[self.bin[i] as usize];
-            m[0] = m[0].max(p.zr as f32 + 0.01);
-            m[1] = m[1].min(p.zr as f32 - 0.01);
-            m[2] = m[2].max(self.zs[i] as f32 + 0.01);
-        }
-        for m in &mut self.mip {
-            if m[1] == f32::INFINITY {
-                m[1] = -1.0;
-            }
-        }
         let (mut w, mut h, mut off) = (view.w, view.h, 0);
         self.levels.push((off, w, h));
         while w > 1 || h > 1 {
-            let (w2, h2) = (w.div_ceil(2), h.div_ceil(2));
-            let off2 = self.mip.len();
-            for v in 0..h2 {
-                for u in 0..w2 {
-                    let mut m = [-1.0f32, f32::INFINITY, -1.0];
-                    for (du, dv) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                        let (uu, vv) = (2 * u + du, 2 * v + dv);
-                        if uu < w && vv < h {
-                            m = combine(m, self.mip[off + vv * w + uu]);
-                        }
-                    }
-                    self.mip.push(m);
-                }
-            }
-            (w, h, off) = (w2, h2, off2);
+            off += w * h;
+            (w, h) = (w.div_ceil(2), h.div_ceil(2));
             self.levels.push((off, w, h));
         }
-        Some(Slab {
-            view,
-            z_max,
-            z_accept,
-        })
+        self.mip.resize(off + 1, [0.0; 3]);
+        let (packed, start, zs) = (&self.packed, &self.start, &self.zs);
+        let n_bins = view.w * view.h;
+        self.mip[..n_bins]
+            .par_chunks_mut(RAY_CHUNK)
+            .enumerate()
+            .for_each(|(c, cells)| {
+                for (b, m) in (c * RAY_CHUNK..).zip(cells) {
+                    let rays_in = &packed[start[b] as usize..start[b + 1] as usize];
+                    *m = [-1.0, f32::INFINITY, -1.0];
+                    for p in rays_in {
+                        m[0] = m[0].max(p.zr as f32 + 0.01);
+                        m[1] = m[1].min(p.zr as f32 - 0.01);
+                        m[2] = m[2].max(zs[p.ray as usize] as f32 + 0.01);
+                    }
+                    if m[1] == f32::INFINITY {
+                        m[1] = -1.0;
+                    }
+                }
+            });
+        for l in 1..self.levels.len() {
+            let (off0, w0, h0) = self.levels[l - 1];
+            let (off1, w1, _) = self.levels[l];
+            let (done, next) = self.mip.split_at_mut(off1);
+            let below = &done[off0..];
+            next[..w1 * self.levels[l].2]
+                .par_chunks_mut(w1)
+                .enumerate()
+                .for_each(|(v, row)| {
+                    for (u, cell) in row.iter_mut().enumerate() {
+                        let mut m = [-1.0f32, f32::INFINITY, -1.0];
+                        for (du, dv) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                            let (uu, vv) = (2 * u + du, 2 * v + dv);
+                            if uu < w0 && vv < h0 {
+                                m = combine(m, below[vv * w0 + uu]);
+                            }
+                        }
+                        *cell = m;
+                    }
+                });
+        }
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
