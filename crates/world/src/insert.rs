@@ -8,7 +8,9 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use rayon::prelude::*;
 
 use crate::WorldError;
-use crate::map::{BLOCK_BITS, BLOCK_VOXELS, KEY_MAX, KEY_MIN, OccupancyMap, VoxelKey};
+use crate::map::{
+    BLOCK_BITS, BLOCK_VOXELS, KEY_MAX, KEY_MIN, LogOddsModel, OccupancyMap, VoxelKey,
+};
 use crate::near::{NearScratch, View};
 
 /// Pinhole intrinsics of a depth camera (pixels; the pixel `(u, v)` has its centre at
@@ -336,6 +338,10 @@ pub struct Inserter {
     rays: Vec<Ray>,
     /// Per chunk of pixels: its readings (the parallel ray creation).
     chunk_counts: Vec<usize>,
+    /// Per block of the scratch: the map block it updates (`u32::MAX`: none).
+    targets: Vec<u32>,
+    /// Per block of the map: the scratch block that updates it (`u32::MAX`: none).
+    owner: Vec<u32>,
     free_bits: Vec<AtomicU64>,
     occ_bits: Vec<AtomicU64>,
     scratch_limit: usize,
@@ -370,6 +376,8 @@ impl Inserter {
         Self {
             rays: Vec::new(),
             chunk_counts: Vec::new(),
+            targets: Vec::new(),
+            owner: Vec::new(),
             free_bits: Vec::new(),
             occ_bits: Vec::new(),
             scratch_limit: voxels,
@@ -384,14 +392,20 @@ impl Inserter {
     /// Sizes the per-frame buffers for frames of up to `rays` rays no longer than `max_range`
     /// (m) at `resolution` (m), so that inserting such frames does not allocate (the dense
     /// scratch up to its limit: a frame's key box is at most `2 max_range / resolution + 1`
-    /// voxels along each axis).
+    /// voxels along each axis; a table of one entry per map block grows with the map, as the
+    /// map's blocks do).
     pub fn reserve(&mut self, rays: usize, max_range: f64, resolution: f64) {
         self.rays.reserve(rays.saturating_sub(self.rays.len()));
+        let chunks = rays.div_ceil(PIXEL_CHUNK);
+        self.chunk_counts
+            .reserve(chunks.saturating_sub(self.chunk_counts.len()));
         let span = (2.0 * max_range / resolution).ceil();
         if span.is_finite() && span > 0.0 && span < f64::from(KEY_MAX) {
             let blocks = (span as usize + 1).div_ceil(1 << BLOCK_BITS) + 1;
             let voxels = blocks.pow(3).saturating_mul(BLOCK_VOXELS);
             if voxels <= self.scratch_limit {
+                let more = blocks.pow(3).saturating_sub(self.targets.len());
+                self.targets.reserve(more);
                 let words = voxels / 64;
                 if self.free_bits.len() < words {
                     self.free_bits.resize_with(words, || AtomicU64::new(0));
@@ -661,35 +675,65 @@ impl Inserter {
                 }
             }),
         }
-        // Apply block by block (8 words per block), clearing the scratch as we go.
+        // Apply block by block (8 words per block), clearing the scratch as we go: which
+        // scratch blocks hold bits (in parallel), their map blocks found or created (in
+        // scratch order, serial: the map's index), then the blocks updated in parallel,
+        // each map block by the one scratch block that names it.
         let words_per_block = BLOCK_VOXELS / 64;
-        let model = map.model;
-        for blk in 0..words / words_per_block {
-            let ws = blk * words_per_block..(blk + 1) * words_per_block;
-            let any = ws
-                .clone()
-                .any(|w| free[w].load(Ordering::Relaxed) | occ[w].load(Ordering::Relaxed) != 0);
-            if !any {
-                continue;
-            }
-            let bi = map.block_mut_index(grid.block_coord(blk));
-            let block = &mut map.blocks[bi];
-            for (j, w) in ws.enumerate() {
-                let f = free[w].swap(0, Ordering::Relaxed);
-                let oc = occ[w].swap(0, Ordering::Relaxed);
-                let mut bits = f | oc;
-                while bits != 0 {
-                    let t = bits.trailing_zeros() as usize;
-                    bits &= bits - 1;
-                    let occupied = oc & (1 << t) != 0;
-                    let v = &mut block[j * 64 + t];
-                    *v = model.update(*v, occupied);
-                    if occupied {
-                        stats.occupied_voxels += 1;
-                    } else {
-                        stats.free_voxels += 1;
-                    }
+        let targets = &mut self.targets;
+        targets.resize(words / words_per_block, 0);
+        targets
+            .par_chunks_mut(RAY_CHUNK)
+            .enumerate()
+            .for_each(|(c, out)| {
+                for (blk, m) in (c * RAY_CHUNK..).zip(out) {
+                    let ws = blk * words_per_block..(blk + 1) * words_per_block;
+                    let any = ws.into_iter().any(|w| {
+                        free[w].load(Ordering::Relaxed) | occ[w].load(Ordering::Relaxed) != 0
+                    });
+                    *m = if any { 0 } else { u32::MAX };
                 }
+            });
+        for (blk, m) in targets.iter_mut().enumerate() {
+            if *m != u32::MAX {
+                *m = map.block_mut_index(grid.block_coord(blk)) as u32;
+            }
+        }
+        let owner = &mut self.owner;
+        if owner.len() < map.blocks.len() {
+            owner.resize(map.blocks.len(), u32::MAX);
+        }
+        for (blk, &bi) in targets.iter().enumerate() {
+            if bi != u32::MAX {
+                owner[bi as usize] = blk as u32;
+            }
+        }
+        let model = map.model;
+        let owner = &owner[..map.blocks.len()];
+        let (free_voxels, occupied_voxels) = map
+            .blocks
+            .par_iter_mut()
+            .zip(owner.par_iter())
+            .filter(|(_, blk)| **blk != u32::MAX)
+            .map(|(block, &blk)| {
+                let w0 = blk as usize * words_per_block;
+                let (mut n_free, mut n_occ) = (0, 0);
+                for (j, vs) in block.chunks_exact_mut(64).enumerate() {
+                    let f = free[w0 + j].swap(0, Ordering::Relaxed);
+                    let oc = occ[w0 + j].swap(0, Ordering::Relaxed);
+                    n_free += (f & !oc).count_ones() as usize;
+                    n_occ += oc.count_ones() as usize;
+                    update_word(&model, vs, f | oc, oc);
+                }
+                (n_free, n_occ)
+            })
+            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        stats.free_voxels += free_voxels;
+        stats.occupied_voxels += occupied_voxels;
+        // The owners cleared for the next frame (only where set).
+        for &bi in targets.iter() {
+            if bi != u32::MAX {
+                self.owner[bi as usize] = u32::MAX;
             }
         }
     }
@@ -723,6 +767,24 @@ impl Inserter {
             }
         }
         set.clear();
+    }
+}
+
+/// The sensor-model update of the voxels `vs` (64) whose bit is set in `bits`, occupied where
+/// set in `occ`; a word of free voxels updated as a whole.
+#[inline]
+fn update_word(model: &LogOddsModel, vs: &mut [f32], bits: u64, occ: u64) {
+    if bits == u64::MAX && occ == 0 {
+        for v in vs {
+            *v = model.update(*v, false);
+        }
+        return;
+    }
+    let mut bits = bits;
+    while bits != 0 {
+        let t = bits.trailing_zeros() as usize;
+        bits &= bits - 1;
+        vs[t] = model.update(vs[t], occ & (1 << t) != 0);
     }
 }
 
