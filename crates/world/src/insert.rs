@@ -137,7 +137,7 @@ pub struct InsertStats {
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Dda {
     pub(crate) key: [i32; 3],
-    end: [i32; 3],
+    pub(crate) end: [i32; 3],
     step: [i32; 3],
     kf: [f64; 3],
     c: [f64; 3],
@@ -566,17 +566,17 @@ impl Inserter {
         let (lo, hi, clipped) = rays
             .par_chunks(RAY_CHUNK)
             .map(|chunk| {
+                // (floor is monotonic: the floor of the extremes is the extreme floor.)
                 let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
                 let mut clipped = 0;
                 for r in chunk {
                     for a in 0..3 {
-                        let k = floor(r.end[a]);
-                        lo[a] = lo[a].min(k);
-                        hi[a] = hi[a].max(k);
+                        lo[a] = lo[a].min(r.end[a]);
+                        hi[a] = hi[a].max(r.end[a]);
                     }
                     clipped += usize::from(r.clipped);
                 }
-                (lo, hi, clipped)
+                (lo.map(floor), hi.map(floor), clipped)
             })
             .reduce(
                 || (o.map(floor), o.map(floor), 0),
@@ -646,6 +646,10 @@ impl Inserter {
         let free = &self.free_bits[..words];
         let occ = &self.occ_bits[..words];
         // The near field judged voxel by voxel when it pays, the rest of the rays walked.
+        let origin = Origin {
+            at: o,
+            key: o.map(|c| floor(c) as i32),
+        };
         let slab = if self.near_field {
             self.near.plan(o, rays, view)
         } else {
@@ -659,9 +663,9 @@ impl Inserter {
                     .for_each(|((chunk, zr), zs)| {
                         for ((r, &z), &s) in chunk.iter().zip(zr).zip(zs) {
                             if z.is_nan() {
-                                mark_ray(o, r, grid, free, occ);
+                                mark_ray(origin, r, grid, free, occ);
                             } else {
-                                NearScratch::mark_ends(o, r, (z, s), grid, free, occ);
+                                NearScratch::mark_ends(origin, r, (z, s), grid, free, occ);
                             }
                         }
                     });
@@ -671,7 +675,7 @@ impl Inserter {
             }
             None => rays.par_chunks(2048).for_each(|chunk| {
                 for r in chunk {
-                    mark_ray(o, r, grid, free, occ);
+                    mark_ray(origin, r, grid, free, occ);
                 }
             }),
         }
@@ -807,12 +811,19 @@ pub(crate) fn get_bit(bits: &[AtomicU64], i: usize) -> bool {
 /// compare the two paths): the free bit of every voxel before the last, the occupied bit of
 /// the last unless the ray was cut at the maximum range.
 #[inline]
-fn mark_ray(o: [f64; 3], r: &Ray, grid: &ScratchGrid, free: &[AtomicU64], occ: &[AtomicU64]) {
-    let w = Dda::new(o, r.end);
+fn mark_ray(o: Origin, r: &Ray, grid: &ScratchGrid, free: &[AtomicU64], occ: &[AtomicU64]) {
+    let w = Dda::at(o.at, r.end, o.key);
     mark_walk(&w, f64::INFINITY, grid, free);
     if !r.clipped {
-        set_bit(occ, grid.index(r.end.map(|c| floor(c) as i32)));
+        set_bit(occ, grid.index(w.end));
     }
+}
+
+/// The origin of a frame's rays (voxel units) and its key.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Origin {
+    pub(crate) at: [f64; 3],
+    pub(crate) key: [i32; 3],
 }
 
 /// Sets the free bits of the walk `w` from its current voxel on, every voxel but the last,

@@ -34,7 +34,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use rayon::prelude::*;
 
 use crate::insert::{
-    Dda, RAY_CHUNK, Ray, ScratchGrid, floor, get_bit, mark_walk, par_fill, set_bit, walk_voxels,
+    Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, floor, get_bit, mark_walk, par_fill, set_bit,
+    walk_voxels,
 };
 use crate::map::BLOCK_BITS;
 
@@ -426,14 +427,15 @@ impl NearScratch {
     /// the occupied bit of its end unless it was cut at the maximum range.
     #[inline]
     pub(crate) fn mark_ends(
-        o: [f64; 3],
+        origin: Origin,
         r: &Ray,
         (zr, zs): (f64, f64),
         grid: &ScratchGrid,
         free: &[AtomicU64],
         occ: &[AtomicU64],
     ) {
-        let first = Dda::new(o, r.end);
+        let o = origin.at;
+        let first = Dda::at(o, r.end, origin.key);
         mark_walk(&first, (Z_A + MARGIN) / zr, grid, free);
         let t_r = (zs - MARGIN) / zr;
         if t_r < 1.0 {
@@ -443,11 +445,12 @@ impl NearScratch {
             let mut walk = None;
             for _ in 0..16 {
                 let p = [0, 1, 2].map(|a| o[a] + t * d[a]);
-                if p.iter().all(|c| {
-                    let f = c - floor(*c);
+                let k = p.map(floor);
+                if (0..3).all(|a| {
+                    let f = p[a] - k[a];
                     f > 1e-6 && f < 1.0 - 1e-6
                 }) {
-                    walk = Some(first.rekey(o, p.map(|c| floor(c) as i32)));
+                    walk = Some(first.rekey(o, k.map(|c| c as i32)));
                     break;
                 }
                 // Starting earlier on the ray is always safe.
@@ -457,7 +460,7 @@ impl NearScratch {
             mark_walk(&walk, f64::INFINITY, grid, free);
         }
         if !r.clipped {
-            set_bit(occ, grid.index(r.end.map(|c| floor(c) as i32)));
+            set_bit(occ, grid.index(first.end));
         }
     }
 
@@ -664,7 +667,7 @@ impl Pass<'_> {
                 // No binned ray in its directions.
                 return 0;
             };
-            let [_, nearest, reach] = self.scratch.query::<4>(&bins);
+            let [_, nearest, reach] = self.scratch.query::<3>(&bins);
             if znear > f64::from(reach) {
                 return 0;
             }
@@ -741,7 +744,10 @@ struct Bins {
 /// Two pyramid cells combined: the larger ray end, the smaller, the larger skip depth.
 #[inline]
 fn combine(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[0].max(b[0]), a[1].min(b[1]), a[2].max(b[2])]
+    // (No NaN in the pyramid: plain comparisons, not the NaN-aware max and min.)
+    let max = |x: f32, y: f32| if x > y { x } else { y };
+    let min = |x: f32, y: f32| if x < y { x } else { y };
+    [max(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2])]
 }
 
 /// The box test of a ray against voxel `k`: `Some(true)` when the walk passes through it
