@@ -26,7 +26,10 @@
 //! [`DELTA`] away from the segment's: floating-point crossing parameters err by ~1e-15, so the
 //! walk is in that box there; undecided cases walk the ray; (2) the walk restarted at
 //! `z_s - MARGIN` starts at a point away from every face and computes each crossing
-//! parameter from the key alone ([`Dda`]), bit for bit as the walk from the origin.
+//! parameter from the key alone ([`Dda`]), bit for bit as the walk from the origin; (3) the
+//! bins searched for a voxel's rays are those its projection covers, widened by a bin on each
+//! side, or for a depth camera (each ray through its pixel's centre) those whose centre is
+//! in the projection, give or take [`CENTRE_SLACK`], far more than the rounding.
 
 use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -51,6 +54,9 @@ const VOXEL_COST: f64 = 6.0;
 const MIN_COS: f64 = 0.7;
 /// Edge of the tiles (bins) whose nearest ray end is the skip depth of their rays.
 const TILE: usize = 8;
+/// Slack (bins) of the test that the centre of a depth camera's pixel lies in a voxel's
+/// projection: far more than the rounding of the rays' directions (~1e-12 bin).
+const CENTRE_SLACK: f64 = 1e-3;
 /// Largest distance (voxels) from a voxel's centre of the ray that proves a block free.
 const ACCEPT_OFFSET: f64 = 0.45;
 
@@ -518,8 +524,16 @@ impl NearScratch {
         let axis = |lo: f64, hi: f64, t0: f64, f: f64, n: usize| -> Option<(usize, usize, bool)> {
             let tmin = if lo >= 0.0 { lo / zhi } else { lo / zlo };
             let tmax = if hi >= 0.0 { hi / zlo } else { hi / zhi };
-            let a = floor((tmin - t0) * f) - 1.0;
-            let b = floor((tmax - t0) * f) + 1.0;
+            let (a, b) = if view.centred {
+                // Rays through bin centres, and voxel centres in bins, are in the bins of
+                // the projection, give or take the rounding (CENTRE_SLACK is far more).
+                (
+                    floor((tmin - t0) * f - CENTRE_SLACK),
+                    floor((tmax - t0) * f + CENTRE_SLACK),
+                )
+            } else {
+                (floor((tmin - t0) * f) - 1.0, floor((tmax - t0) * f) + 1.0)
+            };
             let top = n as f64 - 1.0;
             (b >= 0.0 && a <= top).then(|| {
                 (
@@ -572,8 +586,33 @@ impl NearScratch {
         k: [i32; 3],
         bins: Bins,
     ) -> bool {
-        let Bins { u0, u1, v0, v1, .. } = bins;
+        let Bins {
+            mut u0,
+            mut u1,
+            mut v0,
+            mut v1,
+            ..
+        } = bins;
         let zlo = c[2] - h[2];
+        if view.centred {
+            // Each ray goes through its bin's centre: only the bins whose centre is in the
+            // voxel's projection (give or take CENTRE_SLACK) hold rays that can cross it.
+            let zhi = c[2] + h[2];
+            let narrow = |lo: f64, hi: f64, t0: f64, f: f64, a: usize, b: usize| {
+                let tmin = if lo >= 0.0 { lo / zhi } else { lo / zlo };
+                let tmax = if hi >= 0.0 { hi / zlo } else { hi / zhi };
+                let first = -floor(-((tmin - t0) * f - 0.5 - CENTRE_SLACK));
+                let last = floor((tmax - t0) * f - 0.5 + CENTRE_SLACK);
+                let (first, last) = (first.max(a as f64), last.min(b as f64));
+                (first <= last).then(|| (first as usize, last as usize))
+            };
+            let nu = narrow(c[0] - h[0], c[0] + h[0], view.x0, view.fu, u0, u1);
+            let nv = narrow(c[1] - h[1], c[1] + h[1], view.y0, view.fv, v0, v1);
+            let (Some(nu), Some(nv)) = (nu, nv) else {
+                return false;
+            };
+            ((u0, u1), (v0, v1)) = (nu, nv);
+        }
         let test_bin = |u: usize, v: usize| -> bool {
             let b = v * view.w + u;
             let rays_in = &self.packed[self.start[b] as usize..self.start[b + 1] as usize];
@@ -614,6 +653,13 @@ impl NearScratch {
         }
         // No ray reaching the voxel's depth in the whole range: occluded.
         let zf = zlo as f32;
+        let bins = Bins {
+            u0,
+            u1,
+            v0,
+            v1,
+            inside: bins.inside,
+        };
         if self.query::<2>(&bins)[0] < zf {
             return false;
         }
