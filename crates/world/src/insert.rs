@@ -272,11 +272,14 @@ pub(crate) fn walk_from<B>(
     ControlFlow::Continue(())
 }
 
-/// `x.floor()` for the coordinates of the map (`|x| < 2^52`), inlined: without SSE4.1
-/// `f64::floor` is a library call, and the ray mode takes some ten floors per ray.
+/// `x.floor()` for the coordinates of the map (`|x| < 2^51`; `-0.0` gives `0.0`), inlined:
+/// without SSE4.1 `f64::floor` is a library call, and the ray mode takes some ten floors per
+/// ray. Adding and subtracting `1.5 * 2^52` rounds to the nearest integer (no saturating
+/// conversion to an integer and back); the nearest is the floor or one above it.
 #[inline(always)]
 pub(crate) fn floor(x: f64) -> f64 {
-    let t = x as i64 as f64;
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    let t = (x + ROUND) - ROUND;
     if t > x { t - 1.0 } else { t }
 }
 
@@ -1022,6 +1025,17 @@ mod tests {
     }
 
     proptest! {
+        /// The inlined floor is `f64::floor` over the map's coordinates, at and next to the
+        /// integers too.
+        #[test]
+        fn floor_is_the_library_floor(x in -1e12f64..1e12, k in -70_000i64..70_000) {
+            prop_assert_eq!(floor(x), x.floor());
+            let k = k as f64;
+            for y in [k, k - 1e-9, k + 1e-9, k.next_up(), k.next_down(), k + 0.5, k - 0.5] {
+                prop_assert_eq!(floor(y), y.floor(), "{}", y);
+            }
+        }
+
         /// A walk re-keyed at any voxel of its segment is bit for bit the walk started there,
         /// and visits exactly the rest of the walk from the start.
         #[test]
