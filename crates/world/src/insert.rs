@@ -701,6 +701,8 @@ impl Inserter {
                     *m = if any { 0 } else { u32::MAX };
                 }
             });
+        // (Room for the blocks first: growing the map one block at a time copies it.)
+        map.reserve_blocks(targets.iter().filter(|&&m| m != u32::MAX).count());
         for (blk, m) in targets.iter_mut().enumerate() {
             if *m != u32::MAX {
                 *m = map.block_mut_index(grid.block_coord(blk)) as u32;

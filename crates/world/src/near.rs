@@ -219,24 +219,23 @@ impl NearScratch {
         self.zr.resize(n, f64::NAN);
         self.bin.resize(n, u32::MAX);
         let tw = view.w.div_ceil(TILE);
-        let tile_of = |b: u32| {
-            let b = b as usize;
-            (b / view.w / TILE) * tw + (b % view.w) / TILE
-        };
         let n_tiles = tw * view.h.div_ceil(TILE);
         // (A positive float's bits order as the float: the minimum is an integer minimum.)
         self.tile.clear();
         self.tile
             .resize_with(n_tiles, || AtomicU64::new(f64::INFINITY.to_bits()));
         self.chunks.resize(n.div_ceil(RAY_CHUNK), Chunk::default());
+        // (zs holds each binned ray's tile until the tiles are complete.)
+        self.zs.resize(n, f64::NAN);
         let tile = &self.tile;
         rays.par_chunks(RAY_CHUNK)
             .zip(self.zr.par_chunks_mut(RAY_CHUNK))
             .zip(self.bin.par_chunks_mut(RAY_CHUNK))
+            .zip(self.zs.par_chunks_mut(RAY_CHUNK))
             .zip(self.chunks.par_iter_mut())
-            .for_each(|(((rays, zrs), bins), chunk)| {
+            .for_each(|((((rays, zrs), bins), zss), chunk)| {
                 *chunk = Chunk::default();
-                for ((r, zr_out), bin_out) in rays.iter().zip(zrs).zip(bins) {
+                for (((r, zr_out), bin_out), zs_out) in rays.iter().zip(zrs).zip(bins).zip(zss) {
                     (*zr_out, *bin_out) = (f64::NAN, u32::MAX);
                     let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
                     let zr = dot(&d, &az);
@@ -254,7 +253,9 @@ impl NearScratch {
                     chunk.first = if chunk.binned == 0 { b } else { chunk.first };
                     chunk.last = b;
                     chunk.binned += 1;
-                    let t = &tile[tile_of(b)];
+                    let ti = (v as usize / TILE) * tw + u as usize / TILE;
+                    *zs_out = ti as f64;
+                    let t = &tile[ti];
                     if zr.to_bits() < t.load(Ordering::Relaxed) {
                         t.fetch_min(zr.to_bits(), Ordering::Relaxed);
                     }
@@ -262,7 +263,6 @@ impl NearScratch {
             });
         // Skip depths: the nearest ray end of the tile, capped.
         let skip = |t: &AtomicU64| f64::from_bits(t.load(Ordering::Relaxed)).min(z_cap);
-        self.zs.resize(n, f64::NAN);
         self.bin
             .par_chunks(RAY_CHUNK)
             .zip(self.zs.par_chunks_mut(RAY_CHUNK))
@@ -271,7 +271,7 @@ impl NearScratch {
                     *z = if b == u32::MAX {
                         f64::NAN
                     } else {
-                        skip(&tile[tile_of(b)])
+                        skip(&tile[*z as usize])
                     };
                 }
             });
