@@ -709,6 +709,12 @@ impl Pass<'_> {
             return 0;
         }
         if znear > 0.0 {
+            // A voxel a walk has marked, or a ray's end, is left as it is (checked first:
+            // near the surfaces the walks have marked most voxels).
+            let i = self.grid.index(k0);
+            if bits == 0 && (get_bit(self.occ, i) || get_bit(self.free, i)) {
+                return 0;
+            }
             let Some(bins) = self.scratch.bins_of(&slab.view, &c, &hs) else {
                 // No binned ray in its directions.
                 return 0;
@@ -722,10 +728,6 @@ impl Pass<'_> {
             if bits == 0 {
                 // One voxel: judged when wholly in the depths its rays skip.
                 if znear < Z_A || zfar > f64::from(reach) {
-                    return 0;
-                }
-                let i = self.grid.index(k0);
-                if get_bit(self.occ, i) || get_bit(self.free, i) {
                     return 0;
                 }
                 if proved
