@@ -813,8 +813,10 @@ fn box_test(o: [f64; 3], p: &Packed, k: [i32; 3]) -> Option<bool> {
         }
         let t0 = (f64::from(k[a]) - o[a]) * p.inv[a];
         let t1 = (f64::from(k[a]) + 1.0 - o[a]) * p.inv[a];
-        enter = enter.max(t0.min(t1));
-        exit = exit.min(t0.max(t1));
+        // (Finite, no NaN: plain comparisons; the direction's sign orders the two.)
+        let (t_in, t_out) = if p.inv[a] > 0.0 { (t0, t1) } else { (t1, t0) };
+        enter = if t_in > enter { t_in } else { enter };
+        exit = if t_out < exit { t_out } else { exit };
     }
     if exit < enter - DELTA || exit < -DELTA || enter > 1.0 + DELTA {
         return Some(false);
