@@ -156,13 +156,16 @@ impl Dda {
     /// (the caller makes sure the segment is inside it, away from its faces).
     #[inline(always)]
     pub(crate) fn at(from: [f64; 3], to: [f64; 3], key: [i32; 3]) -> Self {
+        // (Written out per axis: `array::map` is not always inlined in the walks.)
+        let end = |a: usize| floor(to[a]) as i32;
+        let inv = |a: usize| 1.0 / (to[a] - from[a]);
         Dda {
             key,
-            end: to.map(|c| floor(c) as i32),
+            end: [end(0), end(1), end(2)],
             step: [0; 3],
             kf: [0.0; 3],
             c: [0.0; 3],
-            inv: [0, 1, 2].map(|a| 1.0 / (to[a] - from[a])),
+            inv: [inv(0), inv(1), inv(2)],
             remaining: 0,
         }
         .rekey(from, key)
@@ -194,13 +197,14 @@ impl Dda {
     /// reached on it).
     #[inline(always)]
     fn t_next(&self) -> [f64; 3] {
-        [0, 1, 2].map(|a| {
+        let t = |a: usize| {
             if self.key[a] == self.end[a] {
                 f64::INFINITY
             } else {
                 (self.kf[a] + self.c[a]) * self.inv[a]
             }
-        })
+        };
+        [t(0), t(1), t(2)]
     }
 }
 

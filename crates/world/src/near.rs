@@ -306,7 +306,7 @@ impl NearScratch {
             let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
             Packed {
                 d,
-                inv: d.map(|c| 1.0 / c),
+                inv: [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]],
                 zr,
                 ray: i as u32,
                 bin: b,
@@ -450,13 +450,13 @@ impl NearScratch {
             let mut t = t_r;
             let mut walk = None;
             for _ in 0..16 {
-                let p = [0, 1, 2].map(|a| o[a] + t * d[a]);
-                let k = p.map(floor);
+                let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
+                let k = [floor(p[0]), floor(p[1]), floor(p[2])];
                 if (0..3).all(|a| {
                     let f = p[a] - k[a];
                     f > 1e-6 && f < 1.0 - 1e-6
                 }) {
-                    walk = Some(first.rekey(o, k.map(|c| c as i32)));
+                    walk = Some(first.rekey(o, [k[0] as i32, k[1] as i32, k[2] as i32]));
                     break;
                 }
                 // Starting earlier on the ray is always safe.
@@ -701,8 +701,10 @@ impl Pass<'_> {
     /// halves, down to single voxels. The number of voxels judged.
     fn cube(&self, k0: [i32; 3], bits: u32) -> usize {
         let side = f64::from(1u32 << bits);
-        let hs = self.h.map(|x| side * x);
-        let c = self.to_view(k0.map(|k| f64::from(k) + 0.5 * side));
+        // (Written out per axis: `array::map` is not always inlined.)
+        let hs = [side * self.h[0], side * self.h[1], side * self.h[2]];
+        let centre = |a: usize| f64::from(k0[a]) + 0.5 * side;
+        let c = self.to_view([centre(0), centre(1), centre(2)]);
         let (znear, zfar) = (c[2] - hs[2], c[2] + hs[2]);
         let slab = self.slab;
         if zfar < Z_A || znear > slab.z_max {
@@ -750,7 +752,8 @@ impl Pass<'_> {
         let half = 1 << (bits - 1);
         let mut judged = 0;
         for child in 0..8 {
-            let k = [0, 1, 2].map(|a| k0[a] + if child >> a & 1 == 1 { half } else { 0 });
+            let k = |a: usize| k0[a] + if child >> a & 1 == 1 { half } else { 0 };
+            let k = [k(0), k(1), k(2)];
             judged += self.cube(k, bits - 1);
         }
         judged
