@@ -604,7 +604,7 @@ impl NearScratch {
                 let first = -floor(-((tmin - t0) * f - 0.5 - CENTRE_SLACK));
                 let last = floor((tmax - t0) * f - 0.5 + CENTRE_SLACK);
                 let (first, last) = (first.max(a as f64), last.min(b as f64));
-                (first <= last).then(|| (first as usize, last as usize))
+                (first <= last).then_some((first as usize, last as usize))
             };
             let nu = narrow(c[0] - h[0], c[0] + h[0], view.x0, view.fu, u0, u1);
             let nv = narrow(c[1] - h[1], c[1] + h[1], view.y0, view.fv, v0, v1);
