@@ -42,8 +42,10 @@ use crate::insert::{
 };
 use crate::map::BLOCK_BITS;
 
-/// Depth (voxel units) before which every ray is walked.
-const Z_A: f64 = 2.0;
+/// Depth (voxel units) before which every ray is walked (with the narrowed bins of a depth
+/// camera the pass judges the voxels this near cheaper than the walks: 0.5 took fewer
+/// instructions than 2 on the benchmark frame and on the 18 frames of the near-field test).
+const Z_A: f64 = 0.5;
 /// Depth margin of the walked ends: more than a voxel's depth extent (at most `sqrt(3)`).
 const MARGIN: f64 = 1.75;
 /// Ray-parameter margin of a trusted box test.
