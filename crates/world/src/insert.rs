@@ -839,7 +839,7 @@ pub(crate) struct Origin {
 /// and stops early once the next crossing lies beyond the ray parameter `t_stop` (all the
 /// voxels the walk is in at parameters up to `t_stop` are then marked). Specialised so that
 /// the scratch index is updated per axis.
-#[inline]
+#[inline(always)]
 pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[AtomicU64]) {
     let mut remaining = w.remaining;
     if remaining == 0 {
