@@ -707,11 +707,7 @@ impl Inserter {
             });
         // (Room for the blocks first: growing the map one block at a time copies it.)
         map.reserve_blocks(targets.iter().filter(|&&m| m != u32::MAX).count());
-        for (blk, m) in targets.iter_mut().enumerate() {
-            if *m != u32::MAX {
-                *m = map.block_mut_index(grid.block_coord(blk)) as u32;
-            }
-        }
+        map.block_indices(targets, |blk| grid.block_coord(blk));
         let owner = &mut self.owner;
         if owner.len() < map.blocks.len() {
             owner.resize(map.blocks.len(), u32::MAX);

@@ -4,6 +4,7 @@ use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
 use nalgebra::Point3;
+use rayon::prelude::*;
 
 use crate::WorldError;
 
@@ -346,6 +347,31 @@ impl OccupancyMap {
         self.coords.push(b);
         self.index.insert(b, i as u32);
         i
+    }
+
+    /// For every entry of `want` not `u32::MAX`: the index of the block with coordinate
+    /// `coord(entry's position)`, the missing blocks created all unknown (their voxels
+    /// written in parallel: a frame can create thousands).
+    pub(crate) fn block_indices(&mut self, want: &mut [u32], coord: impl Fn(usize) -> [i32; 3]) {
+        let first_new = self.coords.len();
+        for (i, w) in want.iter_mut().enumerate() {
+            if *w == u32::MAX {
+                continue;
+            }
+            let b = coord(i);
+            *w = match self.index.get(&b) {
+                Some(&j) => j,
+                None => {
+                    let j = self.coords.len() as u32;
+                    self.coords.push(b);
+                    self.index.insert(b, j);
+                    j
+                }
+            };
+        }
+        let new = self.coords.len() - first_new;
+        self.blocks
+            .par_extend((0..new).into_par_iter().map(|_| [f32::NAN; BLOCK_VOXELS]));
     }
 
     /// Applies one sensor-model update (hit or miss) to a voxel.
