@@ -664,6 +664,7 @@ impl Inserter {
         };
         match slab {
             Some(slab) => {
+                let margin = slab.margin;
                 rays.par_chunks(2048)
                     .zip(self.near.zr.par_chunks(2048))
                     .zip(self.near.zs.par_chunks(2048))
@@ -672,7 +673,7 @@ impl Inserter {
                             if z.is_nan() {
                                 mark_ray(origin, r, grid, free, occ);
                             } else {
-                                NearScratch::mark_ends(origin, r, (z, s), grid, free, occ);
+                                NearScratch::mark_ends(origin, r, (z, s), margin, grid, free, occ);
                             }
                         }
                     });

@@ -6,9 +6,9 @@
 //! camera at the sensor origin (the depth camera itself for a depth image), and each binned
 //! ray gets a *skip depth* `z_s` (in the camera's depth `z`, voxel units): the nearest ray end
 //! of its tile of [`TILE`] x [`TILE`] bins, capped where fewer than [`VOXEL_COST`] rays cross
-//! a voxel. The ray is walked from the origin until it is past `Z_A + MARGIN` and from
-//! `z_s - MARGIN` to its end; the voxels it visits in between lie wholly at depths
-//! `Z_A..=z_s` (a voxel's depth extent is at most its diagonal, less than `MARGIN`). Those
+//! a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
+//! its end, `m` a voxel's depth extent in the view (at most its diagonal) and a hair more
+//! ([`MARGIN_SLACK`]); the voxels it visits in between lie wholly at depths `Z_A..=z_s`. Those
 //! voxels are found by the voxel pass instead: every voxel lying wholly at depths
 //! `Z_A..=Z(v)`, `Z(v)` the largest skip depth of the bins its projection covers, is judged
 //! free when some ray's walk passes through it before its last voxel.
@@ -25,7 +25,7 @@
 //! segment's parameter interval in the box is wider than [`DELTA`] and its ends are
 //! [`DELTA`] away from the segment's: floating-point crossing parameters err by ~1e-15, so the
 //! walk is in that box there; undecided cases walk the ray; (2) the walk restarted at
-//! `z_s - MARGIN` starts at a point away from every face and computes each crossing
+//! `z_s - m` starts at a point away from every face and computes each crossing
 //! parameter from the key alone ([`Dda`]), bit for bit as the walk from the origin; (3) the
 //! bins searched for a voxel's rays are those its projection covers, widened by a bin on each
 //! side, or for a depth camera (each ray through its pixel's centre) those whose centre is
@@ -46,8 +46,9 @@ use crate::map::BLOCK_BITS;
 /// camera the pass judges the voxels this near cheaper than the walks: 0.5 took fewer
 /// instructions than 2 on the benchmark frame and on the 18 frames of the near-field test).
 const Z_A: f64 = 0.5;
-/// Depth margin of the walked ends: more than a voxel's depth extent (at most `sqrt(3)`).
-const MARGIN: f64 = 1.75;
+/// Depth margin of the walked ends, relative: a voxel's depth extent in the view (at most
+/// `sqrt(3)`) times `1 + MARGIN_SLACK`, plus `MARGIN_SLACK`.
+const MARGIN_SLACK: f64 = 1e-6;
 /// Ray-parameter margin of a trusted box test.
 const DELTA: f64 = 1e-9;
 /// Cost of judging one voxel of the slab, in ray steps (the cost model choosing `z_s`).
@@ -124,6 +125,8 @@ pub(crate) struct Slab {
     view: View,
     /// The largest skip depth.
     z_max: f64,
+    /// Depth margin of the walked ends: more than a voxel's depth extent.
+    pub(crate) margin: f64,
     /// Depth up to which a block can be proved free whole.
     z_accept: f64,
 }
@@ -209,7 +212,10 @@ impl NearScratch {
             return None;
         }
         // Beyond z_cap fewer than VOXEL_COST bins (rays) cross a voxel: walking is cheaper.
-        let z_first = Z_A + 2.0 * MARGIN + 1.0;
+        // A voxel's depth extent in the view: its walked ends' margin.
+        let margin =
+            (az[0].abs() + az[1].abs() + az[2].abs()) * (1.0 + MARGIN_SLACK) + MARGIN_SLACK;
+        let z_first = Z_A + 2.0 * margin + 1.0;
         let z_cap = (view.fu * view.fv / VOXEL_COST).sqrt();
         if z_cap.is_nan() || z_cap <= z_first {
             return None;
@@ -294,6 +300,7 @@ impl NearScratch {
         self.pyramid(&view);
         Some(Slab {
             view,
+            margin,
             z_max,
             z_accept,
         })
@@ -431,21 +438,22 @@ impl NearScratch {
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
-    /// its skip depth): from the origin to `Z_A + MARGIN` and from `zs - MARGIN` to the end;
+    /// its skip depth): from the origin to `Z_A + margin` and from `zs - margin` to the end;
     /// the occupied bit of its end unless it was cut at the maximum range.
     #[inline]
     pub(crate) fn mark_ends(
         origin: Origin,
         r: &Ray,
         (zr, zs): (f64, f64),
+        margin: f64,
         grid: &ScratchGrid,
         free: &[AtomicU64],
         occ: &[AtomicU64],
     ) {
         let o = origin.at;
         let first = Dda::at(o, r.end, origin.key);
-        mark_walk(&first, (Z_A + MARGIN) / zr, grid, free);
-        let t_r = (zs - MARGIN) / zr;
+        mark_walk(&first, (Z_A + margin) / zr, grid, free);
+        let t_r = (zs - margin) / zr;
         if t_r < 1.0 {
             let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
             let len = dot(&d, &d).sqrt();
