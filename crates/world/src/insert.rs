@@ -345,6 +345,8 @@ pub struct Inserter {
     rays: Vec<Ray>,
     /// Per chunk of pixels: its readings (the parallel ray creation).
     chunk_counts: Vec<usize>,
+    /// Per column, then per row, of a depth image: the pixel's direction (`x / z`, `y / z`).
+    pixel_dirs: Vec<f64>,
     /// Per block of the scratch: the map block it updates (`u32::MAX`: none).
     targets: Vec<u32>,
     /// Per block of the map: the scratch block that updates it (`u32::MAX`: none).
@@ -383,6 +385,7 @@ impl Inserter {
         Self {
             rays: Vec::new(),
             chunk_counts: Vec::new(),
+            pixel_dirs: Vec::new(),
             targets: Vec::new(),
             owner: Vec::new(),
             free_bits: Vec::new(),
@@ -460,13 +463,19 @@ impl Inserter {
         let no_reading = depth.depth.len() - valid;
         // (Overwritten whole: resizing without clearing writes only a longer tail.)
         rays.resize(valid, Ray::default());
+        // Per column and row: (u - cx) / fx and (v - cy) / fy, the same values as per pixel.
+        let dirs = &mut self.pixel_dirs;
+        dirs.clear();
+        dirs.extend((0..w).map(|u| (u as f64 - intrinsics.cx) / intrinsics.fx));
+        dirs.extend((0..depth.height).map(|v| (v as f64 - intrinsics.cy) / intrinsics.fy));
+        let (xs, ys) = dirs.split_at(w);
         par_fill(&mut rays, counts, 0, &|chunk, out| {
             let first = chunk * PIXEL_CHUNK;
             let px = &depth.depth[first..(first + PIXEL_CHUNK).min(depth.depth.len())];
             let (mut u, mut v) = (first % w, first / w);
             let mut slots = out.iter_mut();
             for &d in px {
-                let (uf, vf) = (u as f64, v as f64);
+                let (x, y) = (xs[u], ys[v]);
                 u += 1;
                 if u == w {
                     (u, v) = (0, v + 1);
@@ -475,13 +484,8 @@ impl Inserter {
                     continue;
                 }
                 let Some(slot) = slots.next() else { break };
-                let (u, v) = (uf, vf);
                 let d = f64::from(d);
-                let p_cam = Vector3::new(
-                    (u - intrinsics.cx) / intrinsics.fx * d,
-                    (v - intrinsics.cy) / intrinsics.fy * d,
-                    d,
-                );
+                let p_cam = Vector3::new(x * d, y * d, d);
                 *slot = make_ray(&(rot * p_cam), &origin, max_range, inv);
             }
         });
