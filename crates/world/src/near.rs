@@ -759,6 +759,10 @@ impl Pass<'_> {
             // In front of the view's plane: walked.
             return 0;
         }
+        if bits == 1 && self.all_marked(k0) {
+            // Its eight voxels would each be left as they are.
+            return 0;
+        }
         let half = 1 << (bits - 1);
         let mut judged = 0;
         for child in 0..8 {
@@ -767,6 +771,20 @@ impl Pass<'_> {
             judged += self.cube(k, bits - 1);
         }
         judged
+    }
+
+    /// Whether the 2 x 2 x 2 voxels at `k0` (aligned) have all been marked (free by a walk,
+    /// or a ray's end): the two rows of two bits in each of two words of the block-major
+    /// scratch (see [`Self::set_cube`]).
+    #[inline]
+    fn all_marked(&self, k0: [i32; 3]) -> bool {
+        let i = self.grid.index(k0);
+        let mask = 0x303u64 << (i & 63);
+        let w = i >> 6;
+        (w..w + 2).all(|w| {
+            (self.free[w].load(Ordering::Relaxed) | self.occ[w].load(Ordering::Relaxed)) & mask
+                == mask
+        })
     }
 
     /// Sets the free bits of the cube of `2^bits` voxels a side at `k0` (aligned): in the
