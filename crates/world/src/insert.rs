@@ -8,7 +8,9 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use rayon::prelude::*;
 
 use crate::WorldError;
-use crate::map::{BLOCK_BITS, BLOCK_VOXELS, KEY_MAX, KEY_MIN, OccupancyMap, VoxelKey};
+use crate::map::{
+    BLOCK_BITS, BLOCK_VOXELS, KEY_MAX, KEY_MIN, LogOddsModel, OccupancyMap, VoxelKey,
+};
 use crate::near::{NearScratch, View};
 
 /// Pinhole intrinsics of a depth camera (pixels; the pixel `(u, v)` has its centre at
@@ -135,7 +137,7 @@ pub struct InsertStats {
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Dda {
     pub(crate) key: [i32; 3],
-    end: [i32; 3],
+    pub(crate) end: [i32; 3],
     step: [i32; 3],
     kf: [f64; 3],
     c: [f64; 3],
@@ -154,13 +156,16 @@ impl Dda {
     /// (the caller makes sure the segment is inside it, away from its faces).
     #[inline(always)]
     pub(crate) fn at(from: [f64; 3], to: [f64; 3], key: [i32; 3]) -> Self {
+        // (Written out per axis: `array::map` is not always inlined in the walks.)
+        let end = |a: usize| floor(to[a]) as i32;
+        let inv = |a: usize| 1.0 / (to[a] - from[a]);
         Dda {
             key,
-            end: to.map(|c| floor(c) as i32),
+            end: [end(0), end(1), end(2)],
             step: [0; 3],
             kf: [0.0; 3],
             c: [0.0; 3],
-            inv: [0, 1, 2].map(|a| 1.0 / (to[a] - from[a])),
+            inv: [inv(0), inv(1), inv(2)],
             remaining: 0,
         }
         .rekey(from, key)
@@ -192,13 +197,14 @@ impl Dda {
     /// reached on it).
     #[inline(always)]
     fn t_next(&self) -> [f64; 3] {
-        [0, 1, 2].map(|a| {
+        let t = |a: usize| {
             if self.key[a] == self.end[a] {
                 f64::INFINITY
             } else {
                 (self.kf[a] + self.c[a]) * self.inv[a]
             }
-        })
+        };
+        [t(0), t(1), t(2)]
     }
 }
 
@@ -270,16 +276,55 @@ pub(crate) fn walk_from<B>(
     ControlFlow::Continue(())
 }
 
-/// `x.floor()` for the coordinates of the map (`|x| < 2^52`), inlined: without SSE4.1
-/// `f64::floor` is a library call, and the ray mode takes some ten floors per ray.
+/// `x.floor()` for the coordinates of the map (`|x| < 2^51`; `-0.0` gives `0.0`), inlined:
+/// without SSE4.1 `f64::floor` is a library call, and the ray mode takes some ten floors per
+/// ray. Adding and subtracting `1.5 * 2^52` rounds to the nearest integer (no saturating
+/// conversion to an integer and back); the nearest is the floor or one above it.
 #[inline(always)]
 pub(crate) fn floor(x: f64) -> f64 {
-    let t = x as i64 as f64;
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    let t = (x + ROUND) - ROUND;
     if t > x { t - 1.0 } else { t }
 }
 
+/// Rays per chunk of the parallel passes over the rays.
+pub(crate) const RAY_CHUNK: usize = 4096;
+
+/// Pixels per chunk of the parallel ray creation.
+const PIXEL_CHUNK: usize = 4096;
+
+/// Whether a depth value is a reading (not 0, not infinite; `NaN` is refused before).
+#[inline(always)]
+fn is_reading(d: f32) -> bool {
+    d != 0.0 && !d.is_infinite()
+}
+
+/// Fills `out` in parallel from consecutive input chunks `first..first + counts.len()`,
+/// chunk `i` writing the next `counts[i]` items (`f(i, its part of out)`): a compaction
+/// whose output order is the input order, without locks (the parts are split off `out`).
+pub(crate) fn par_fill<T: Send>(
+    out: &mut [T],
+    counts: &[usize],
+    first: usize,
+    f: &(impl Fn(usize, &mut [T]) + Sync),
+) {
+    match counts.len() {
+        0 => {}
+        1 => f(first, out),
+        n => {
+            let mid = n / 2;
+            let left = counts[..mid].iter().sum();
+            let (a, b) = out.split_at_mut(left);
+            rayon::join(
+                || par_fill(a, &counts[..mid], first, f),
+                || par_fill(b, &counts[mid..], first + mid, f),
+            );
+        }
+    }
+}
+
 /// One ray of a frame in voxel units: its end point and whether it was cut at the max range.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct Ray {
     pub(crate) end: [f64; 3],
     pub(crate) clipped: bool,
@@ -298,6 +343,14 @@ pub(crate) struct Ray {
 #[derive(Debug)]
 pub struct Inserter {
     rays: Vec<Ray>,
+    /// Per chunk of pixels: its readings (the parallel ray creation).
+    chunk_counts: Vec<usize>,
+    /// Per column, then per row, of a depth image: the pixel's direction (`x / z`, `y / z`).
+    pixel_dirs: Vec<f64>,
+    /// Per block of the scratch: the map block it updates (`u32::MAX`: none).
+    targets: Vec<u32>,
+    /// Per block of the map: the scratch block that updates it (`u32::MAX`: none).
+    owner: Vec<u32>,
     free_bits: Vec<AtomicU64>,
     occ_bits: Vec<AtomicU64>,
     scratch_limit: usize,
@@ -331,6 +384,10 @@ impl Inserter {
     pub fn with_scratch_limit(voxels: usize) -> Self {
         Self {
             rays: Vec::new(),
+            chunk_counts: Vec::new(),
+            pixel_dirs: Vec::new(),
+            targets: Vec::new(),
+            owner: Vec::new(),
             free_bits: Vec::new(),
             occ_bits: Vec::new(),
             scratch_limit: voxels,
@@ -345,14 +402,20 @@ impl Inserter {
     /// Sizes the per-frame buffers for frames of up to `rays` rays no longer than `max_range`
     /// (m) at `resolution` (m), so that inserting such frames does not allocate (the dense
     /// scratch up to its limit: a frame's key box is at most `2 max_range / resolution + 1`
-    /// voxels along each axis).
+    /// voxels along each axis; a table of one entry per map block grows with the map, as the
+    /// map's blocks do).
     pub fn reserve(&mut self, rays: usize, max_range: f64, resolution: f64) {
         self.rays.reserve(rays.saturating_sub(self.rays.len()));
+        let chunks = rays.div_ceil(PIXEL_CHUNK);
+        self.chunk_counts
+            .reserve(chunks.saturating_sub(self.chunk_counts.len()));
         let span = (2.0 * max_range / resolution).ceil();
         if span.is_finite() && span > 0.0 && span < f64::from(KEY_MAX) {
             let blocks = (span as usize + 1).div_ceil(1 << BLOCK_BITS) + 1;
             let voxels = blocks.pow(3).saturating_mul(BLOCK_VOXELS);
             if voxels <= self.scratch_limit {
+                let more = blocks.pow(3).saturating_sub(self.targets.len());
+                self.targets.reserve(more);
                 let words = voxels / 64;
                 if self.free_bits.len() < words {
                     self.free_bits.resize_with(words, || AtomicU64::new(0));
@@ -386,26 +449,46 @@ impl Inserter {
         let rot = *world_from_camera.rotation.to_rotation_matrix().matrix();
         let w = depth.width;
         let mut rays = std::mem::take(&mut self.rays);
-        rays.clear();
-        let no_reading = depth
+        // In parallel over chunks of pixels: the readings of each chunk counted, then each
+        // chunk's rays written into its own part of the ray buffer, in pixel order.
+        let counts = &mut self.chunk_counts;
+        counts.clear();
+        counts.resize(depth.depth.len().div_ceil(PIXEL_CHUNK), 0);
+        depth
             .depth
-            .iter()
-            .filter(|d| **d == 0.0 || d.is_infinite())
-            .count();
-        rays.reserve(depth.depth.len() - no_reading);
-        for (i, &d) in depth.depth.iter().enumerate() {
-            if d == 0.0 || d.is_infinite() {
-                continue;
+            .par_chunks(PIXEL_CHUNK)
+            .zip(counts.par_iter_mut())
+            .for_each(|(px, n)| *n = px.iter().filter(|d| is_reading(**d)).count());
+        let valid: usize = counts.iter().sum();
+        let no_reading = depth.depth.len() - valid;
+        // (Overwritten whole: resizing without clearing writes only a longer tail.)
+        rays.resize(valid, Ray::default());
+        // Per column and row: (u - cx) / fx and (v - cy) / fy, the same values as per pixel.
+        let dirs = &mut self.pixel_dirs;
+        dirs.clear();
+        dirs.extend((0..w).map(|u| (u as f64 - intrinsics.cx) / intrinsics.fx));
+        dirs.extend((0..depth.height).map(|v| (v as f64 - intrinsics.cy) / intrinsics.fy));
+        let (xs, ys) = dirs.split_at(w);
+        par_fill(&mut rays, counts, 0, &|chunk, out| {
+            let first = chunk * PIXEL_CHUNK;
+            let px = &depth.depth[first..(first + PIXEL_CHUNK).min(depth.depth.len())];
+            let (mut u, mut v) = (first % w, first / w);
+            let mut slots = out.iter_mut();
+            for &d in px {
+                let (x, y) = (xs[u], ys[v]);
+                u += 1;
+                if u == w {
+                    (u, v) = (0, v + 1);
+                }
+                if !is_reading(d) {
+                    continue;
+                }
+                let Some(slot) = slots.next() else { break };
+                let d = f64::from(d);
+                let p_cam = Vector3::new(x * d, y * d, d);
+                *slot = make_ray(&(rot * p_cam), &origin, max_range, inv);
             }
-            let d = f64::from(d);
-            let (u, v) = ((i % w) as f64, (i / w) as f64);
-            let p_cam = Vector3::new(
-                (u - intrinsics.cx) / intrinsics.fx * d,
-                (v - intrinsics.cy) / intrinsics.fy * d,
-                d,
-            );
-            rays.push(make_ray(&(rot * p_cam), &origin, max_range, inv));
-        }
+        });
         // The depth camera bins the rays of the near field: bin (u, v) is pixel (u, v).
         let view = View {
             axes: [0, 1, 2].map(|i| [rot[(0, i)], rot[(1, i)], rot[(2, i)]]),
@@ -489,16 +572,31 @@ impl Inserter {
     ) -> Result<InsertStats, WorldError> {
         let inv = 1.0 / map.resolution();
         let o = [origin.x * inv, origin.y * inv, origin.z * inv];
-        // Key bounds of the frame (origin and every end point).
-        let mut lo = o.map(floor);
-        let mut hi = lo;
-        for r in rays {
-            for a in 0..3 {
-                let k = floor(r.end[a]);
-                lo[a] = lo[a].min(k);
-                hi[a] = hi[a].max(k);
-            }
-        }
+        // Key bounds of the frame (origin and every end point) and the clipped rays, in
+        // parallel.
+        let (lo, hi, clipped) = rays
+            .par_chunks(RAY_CHUNK)
+            .map(|chunk| {
+                // (floor is monotonic: the floor of the extremes is the extreme floor.)
+                let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+                let mut clipped = 0;
+                for r in chunk {
+                    for a in 0..3 {
+                        lo[a] = lo[a].min(r.end[a]);
+                        hi[a] = hi[a].max(r.end[a]);
+                    }
+                    clipped += usize::from(r.clipped);
+                }
+                (lo.map(floor), hi.map(floor), clipped)
+            })
+            .reduce(
+                || (o.map(floor), o.map(floor), 0),
+                |a, b| {
+                    let lo = [0, 1, 2].map(|i| a.0[i].min(b.0[i]));
+                    let hi = [0, 1, 2].map(|i| a.1[i].max(b.1[i]));
+                    (lo, hi, a.2 + b.2)
+                },
+            );
         for a in 0..3 {
             if lo[a] < f64::from(KEY_MIN) || hi[a] > f64::from(KEY_MAX) {
                 return Err(WorldError::OutOfRange {
@@ -513,7 +611,7 @@ impl Inserter {
         let mut stats = InsertStats {
             rays: rays.len(),
             no_reading,
-            clipped: rays.iter().filter(|r| r.clipped).count(),
+            clipped,
             ..InsertStats::default()
         };
         if rays.is_empty() {
@@ -559,6 +657,10 @@ impl Inserter {
         let free = &self.free_bits[..words];
         let occ = &self.occ_bits[..words];
         // The near field judged voxel by voxel when it pays, the rest of the rays walked.
+        let origin = Origin {
+            at: o,
+            key: o.map(|c| floor(c) as i32),
+        };
         let slab = if self.near_field {
             self.near.plan(o, rays, view)
         } else {
@@ -566,15 +668,16 @@ impl Inserter {
         };
         match slab {
             Some(slab) => {
+                let margin = slab.margin;
                 rays.par_chunks(2048)
                     .zip(self.near.zr.par_chunks(2048))
                     .zip(self.near.zs.par_chunks(2048))
                     .for_each(|((chunk, zr), zs)| {
                         for ((r, &z), &s) in chunk.iter().zip(zr).zip(zs) {
                             if z.is_nan() {
-                                mark_ray(o, r, grid, free, occ);
+                                mark_ray(origin, r, grid, free, occ);
                             } else {
-                                NearScratch::mark_ends(o, r, (z, s), grid, free, occ);
+                                NearScratch::mark_ends(origin, r, (z, s), margin, grid, free, occ);
                             }
                         }
                     });
@@ -584,39 +687,67 @@ impl Inserter {
             }
             None => rays.par_chunks(2048).for_each(|chunk| {
                 for r in chunk {
-                    mark_ray(o, r, grid, free, occ);
+                    mark_ray(origin, r, grid, free, occ);
                 }
             }),
         }
-        // Apply block by block (8 words per block), clearing the scratch as we go.
+        // Apply block by block (8 words per block), clearing the scratch as we go: which
+        // scratch blocks hold bits (in parallel), their map blocks found or created (in
+        // scratch order, serial: the map's index), then the blocks updated in parallel,
+        // each map block by the one scratch block that names it.
         let words_per_block = BLOCK_VOXELS / 64;
-        let model = map.model;
-        for blk in 0..words / words_per_block {
-            let ws = blk * words_per_block..(blk + 1) * words_per_block;
-            let any = ws
-                .clone()
-                .any(|w| free[w].load(Ordering::Relaxed) | occ[w].load(Ordering::Relaxed) != 0);
-            if !any {
-                continue;
-            }
-            let bi = map.block_mut_index(grid.block_coord(blk));
-            let block = &mut map.blocks[bi];
-            for (j, w) in ws.enumerate() {
-                let f = free[w].swap(0, Ordering::Relaxed);
-                let oc = occ[w].swap(0, Ordering::Relaxed);
-                let mut bits = f | oc;
-                while bits != 0 {
-                    let t = bits.trailing_zeros() as usize;
-                    bits &= bits - 1;
-                    let occupied = oc & (1 << t) != 0;
-                    let v = &mut block[j * 64 + t];
-                    *v = model.update(*v, occupied);
-                    if occupied {
-                        stats.occupied_voxels += 1;
-                    } else {
-                        stats.free_voxels += 1;
-                    }
+        let targets = &mut self.targets;
+        targets.resize(words / words_per_block, 0);
+        targets
+            .par_chunks_mut(RAY_CHUNK)
+            .enumerate()
+            .for_each(|(c, out)| {
+                for (blk, m) in (c * RAY_CHUNK..).zip(out) {
+                    let ws = blk * words_per_block..(blk + 1) * words_per_block;
+                    let any = ws.into_iter().any(|w| {
+                        free[w].load(Ordering::Relaxed) | occ[w].load(Ordering::Relaxed) != 0
+                    });
+                    *m = if any { 0 } else { u32::MAX };
                 }
+            });
+        // (Room for the blocks first: growing the map one block at a time copies it.)
+        map.reserve_blocks(targets.iter().filter(|&&m| m != u32::MAX).count());
+        map.block_indices(targets, |blk| grid.block_coord(blk));
+        let owner = &mut self.owner;
+        if owner.len() < map.blocks.len() {
+            owner.resize(map.blocks.len(), u32::MAX);
+        }
+        for (blk, &bi) in targets.iter().enumerate() {
+            if bi != u32::MAX {
+                owner[bi as usize] = blk as u32;
+            }
+        }
+        let model = map.model;
+        let owner = &owner[..map.blocks.len()];
+        let (free_voxels, occupied_voxels) = map
+            .blocks
+            .par_iter_mut()
+            .zip(owner.par_iter())
+            .filter(|(_, blk)| **blk != u32::MAX)
+            .map(|(block, &blk)| {
+                let w0 = blk as usize * words_per_block;
+                let (mut n_free, mut n_occ) = (0, 0);
+                for (j, vs) in block.chunks_exact_mut(64).enumerate() {
+                    let f = free[w0 + j].swap(0, Ordering::Relaxed);
+                    let oc = occ[w0 + j].swap(0, Ordering::Relaxed);
+                    n_free += (f & !oc).count_ones() as usize;
+                    n_occ += oc.count_ones() as usize;
+                    update_word(&model, vs, f | oc, oc);
+                }
+                (n_free, n_occ)
+            })
+            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        stats.free_voxels += free_voxels;
+        stats.occupied_voxels += occupied_voxels;
+        // The owners cleared for the next frame (only where set).
+        for &bi in targets.iter() {
+            if bi != u32::MAX {
+                self.owner[bi as usize] = u32::MAX;
             }
         }
     }
@@ -653,6 +784,24 @@ impl Inserter {
     }
 }
 
+/// The sensor-model update of the voxels `vs` (64) whose bit is set in `bits`, occupied where
+/// set in `occ`; a word of free voxels updated as a whole.
+#[inline]
+fn update_word(model: &LogOddsModel, vs: &mut [f32], bits: u64, occ: u64) {
+    if bits == u64::MAX && occ == 0 {
+        for v in vs {
+            *v = model.update(*v, false);
+        }
+        return;
+    }
+    let mut bits = bits;
+    while bits != 0 {
+        let t = bits.trailing_zeros() as usize;
+        bits &= bits - 1;
+        vs[t] = model.update(vs[t], occ & (1 << t) != 0);
+    }
+}
+
 /// Sets a bit of the scratch (a load first: most bits near the sensor are already set).
 #[inline(always)]
 pub(crate) fn set_bit(bits: &[AtomicU64], i: usize) {
@@ -672,19 +821,26 @@ pub(crate) fn get_bit(bits: &[AtomicU64], i: usize) -> bool {
 /// compare the two paths): the free bit of every voxel before the last, the occupied bit of
 /// the last unless the ray was cut at the maximum range.
 #[inline]
-fn mark_ray(o: [f64; 3], r: &Ray, grid: &ScratchGrid, free: &[AtomicU64], occ: &[AtomicU64]) {
-    let w = Dda::new(o, r.end);
+fn mark_ray(o: Origin, r: &Ray, grid: &ScratchGrid, free: &[AtomicU64], occ: &[AtomicU64]) {
+    let w = Dda::at(o.at, r.end, o.key);
     mark_walk(&w, f64::INFINITY, grid, free);
     if !r.clipped {
-        set_bit(occ, grid.index(r.end.map(|c| floor(c) as i32)));
+        set_bit(occ, grid.index(w.end));
     }
+}
+
+/// The origin of a frame's rays (voxel units) and its key.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Origin {
+    pub(crate) at: [f64; 3],
+    pub(crate) key: [i32; 3],
 }
 
 /// Sets the free bits of the walk `w` from its current voxel on, every voxel but the last,
 /// and stops early once the next crossing lies beyond the ray parameter `t_stop` (all the
 /// voxels the walk is in at parameters up to `t_stop` are then marked). Specialised so that
 /// the scratch index is updated per axis.
-#[inline]
+#[inline(always)]
 pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[AtomicU64]) {
     let mut remaining = w.remaining;
     if remaining == 0 {
@@ -876,6 +1032,17 @@ mod tests {
     }
 
     proptest! {
+        /// The inlined floor is `f64::floor` over the map's coordinates, at and next to the
+        /// integers too.
+        #[test]
+        fn floor_is_the_library_floor(x in -1e12f64..1e12, k in -70_000i64..70_000) {
+            prop_assert_eq!(floor(x), x.floor());
+            let k = k as f64;
+            for y in [k, k - 1e-9, k + 1e-9, k.next_up(), k.next_down(), k + 0.5, k - 0.5] {
+                prop_assert_eq!(floor(y), y.floor(), "{}", y);
+            }
+        }
+
         /// A walk re-keyed at any voxel of its segment is bit for bit the walk started there,
         /// and visits exactly the rest of the walk from the start.
         #[test]

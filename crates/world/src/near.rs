@@ -6,9 +6,9 @@
 //! camera at the sensor origin (the depth camera itself for a depth image), and each binned
 //! ray gets a *skip depth* `z_s` (in the camera's depth `z`, voxel units): the nearest ray end
 //! of its tile of [`TILE`] x [`TILE`] bins, capped where fewer than [`VOXEL_COST`] rays cross
-//! a voxel. The ray is walked from the origin until it is past `Z_A + MARGIN` and from
-//! `z_s - MARGIN` to its end; the voxels it visits in between lie wholly at depths
-//! `Z_A..=z_s` (a voxel's depth extent is at most its diagonal, less than `MARGIN`). Those
+//! a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
+//! its end, `m` a voxel's depth extent in the view (at most its diagonal) and a hair more
+//! ([`MARGIN_SLACK`]); the voxels it visits in between lie wholly at depths `Z_A..=z_s`. Those
 //! voxels are found by the voxel pass instead: every voxel lying wholly at depths
 //! `Z_A..=Z(v)`, `Z(v)` the largest skip depth of the bins its projection covers, is judged
 //! free when some ray's walk passes through it before its last voxel.
@@ -25,21 +25,30 @@
 //! segment's parameter interval in the box is wider than [`DELTA`] and its ends are
 //! [`DELTA`] away from the segment's: floating-point crossing parameters err by ~1e-15, so the
 //! walk is in that box there; undecided cases walk the ray; (2) the walk restarted at
-//! `z_s - MARGIN` starts at a point away from every face and computes each crossing
-//! parameter from the key alone ([`Dda`]), bit for bit as the walk from the origin.
+//! `z_s - m` starts at a point away from every face and computes each crossing
+//! parameter from the key alone ([`Dda`]), bit for bit as the walk from the origin; (3) the
+//! bins searched for a voxel's rays are those its projection covers, widened by a bin on each
+//! side, or for a depth camera (each ray through its pixel's centre) those whose centre is
+//! in the projection, give or take [`CENTRE_SLACK`], far more than the rounding.
 
 use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use rayon::prelude::*;
 
-use crate::insert::{Dda, Ray, ScratchGrid, floor, get_bit, mark_walk, set_bit, walk_voxels};
+use crate::insert::{
+    Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, floor, get_bit, mark_walk, par_fill, set_bit,
+    walk_voxels,
+};
 use crate::map::BLOCK_BITS;
 
-/// Depth (voxel units) before which every ray is walked.
-const Z_A: f64 = 2.0;
-/// Depth margin of the walked ends: more than a voxel's depth extent (at most `sqrt(3)`).
-const MARGIN: f64 = 1.75;
+/// Depth (voxel units) before which every ray is walked (with the narrowed bins of a depth
+/// camera the pass judges the voxels this near cheaper than the walks: 0.5 took fewer
+/// instructions than 2 on the benchmark frame and on the 18 frames of the near-field test).
+const Z_A: f64 = 0.5;
+/// Depth margin of the walked ends, relative: a voxel's depth extent in the view (at most
+/// `sqrt(3)`) times `1 + MARGIN_SLACK`, plus `MARGIN_SLACK`.
+const MARGIN_SLACK: f64 = 1e-6;
 /// Ray-parameter margin of a trusted box test.
 const DELTA: f64 = 1e-9;
 /// Cost of judging one voxel of the slab, in ray steps (the cost model choosing `z_s`).
@@ -48,6 +57,9 @@ const VOXEL_COST: f64 = 6.0;
 const MIN_COS: f64 = 0.7;
 /// Edge of the tiles (bins) whose nearest ray end is the skip depth of their rays.
 const TILE: usize = 8;
+/// Slack (bins) of the test that the centre of a depth camera's pixel lies in a voxel's
+/// projection: far more than the rounding of the rays' directions (~1e-12 bin).
+const CENTRE_SLACK: f64 = 1e-3;
 /// Largest distance (voxels) from a voxel's centre of the ray that proves a block free.
 const ACCEPT_OFFSET: f64 = 0.45;
 
@@ -81,6 +93,30 @@ struct Packed {
     inv: [f64; 3],
     zr: f64,
     ray: u32,
+    bin: u32,
+}
+
+/// What the binning found in one chunk of rays.
+#[derive(Clone, Copy, Debug)]
+struct Chunk {
+    /// Rays binned.
+    binned: usize,
+    /// The bins of its first and last binned rays.
+    first: u32,
+    last: u32,
+    /// Whether its binned rays come in bin order.
+    sorted: bool,
+}
+
+impl Default for Chunk {
+    fn default() -> Self {
+        Self {
+            binned: 0,
+            first: 0,
+            last: 0,
+            sorted: true,
+        }
+    }
 }
 
 /// The near field of one frame.
@@ -89,6 +125,8 @@ pub(crate) struct Slab {
     view: View,
     /// The largest skip depth.
     z_max: f64,
+    /// Depth margin of the walked ends: more than a voxel's depth extent.
+    pub(crate) margin: f64,
     /// Depth up to which a block can be proved free whole.
     z_accept: f64,
 }
@@ -103,8 +141,12 @@ pub(crate) struct NearScratch {
     bin: Vec<u32>,
     start: Vec<u32>,
     packed: Vec<Packed>,
-    /// Per tile: the nearest ray end.
-    tile: Vec<f64>,
+    /// Per tile: the nearest ray end (the bits of a positive float; infinite when none).
+    tile: Vec<AtomicU64>,
+    /// Per chunk of rays: what the binning found.
+    chunks: Vec<Chunk>,
+    /// Per chunk of rays: its binned rays.
+    counts: Vec<usize>,
     /// Pyramid over the bins, level 0 per bin: the largest ray-end depth, the smallest (-1
     /// where a bin holds no ray) and the largest skip depth (-1 where none), each rounded
     /// outward.
@@ -150,6 +192,9 @@ impl NearScratch {
         self.tile
             .reserve(more(self.tile.len(), bins / (TILE * TILE) + 64));
         self.mip.reserve(more(self.mip.len(), 2 * bins + 64));
+        let chunks = rays.div_ceil(RAY_CHUNK);
+        self.chunks.reserve(more(self.chunks.len(), chunks));
+        self.counts.reserve(more(self.counts.len(), chunks));
         self.levels.reserve(more(self.levels.len(), 64));
     }
 
@@ -157,8 +202,6 @@ impl NearScratch {
     /// the near field would not pay. `view` is the depth camera's, or `None` to derive one
     /// from the rays' mean direction.
     pub(crate) fn plan(&mut self, o: [f64; 3], rays: &[Ray], view: Option<View>) -> Option<Slab> {
-        self.zr.clear();
-        self.zr.resize(rays.len(), f64::NAN);
         let view = match view {
             Some(v) => v,
             None => derive_view(o, rays)?,
@@ -169,20 +212,39 @@ impl NearScratch {
             return None;
         }
         // Beyond z_cap fewer than VOXEL_COST bins (rays) cross a voxel: walking is cheaper.
-        let z_first = Z_A + 2.0 * MARGIN + 1.0;
+        // A voxel's depth extent in the view: its walked ends' margin.
+        let margin =
+            (az[0].abs() + az[1].abs() + az[2].abs()) * (1.0 + MARGIN_SLACK) + MARGIN_SLACK;
+        let z_first = Z_A + 2.0 * margin + 1.0;
         let z_cap = (view.fu * view.fv / VOXEL_COST).sqrt();
         if z_cap.is_nan() || z_cap <= z_first {
             return None;
         }
-        // Bins (in parallel: a VGA frame has 300 k rays).
-        self.bin.clear();
-        self.bin.resize(rays.len(), u32::MAX);
-        const CHUNK: usize = 4096;
-        rays.par_chunks(CHUNK)
-            .zip(self.zr.par_chunks_mut(CHUNK))
-            .zip(self.bin.par_chunks_mut(CHUNK))
-            .for_each(|((rays, zrs), bins)| {
-                for ((r, zr_out), bin_out) in rays.iter().zip(zrs).zip(bins) {
+        // Bins and the tiles' nearest ray ends, in parallel (a VGA frame has 300 k rays):
+        // the buffers resized without clearing (every entry is written), and per chunk of
+        // rays whether its binned rays come in bin order (a depth image's always do).
+        let n = rays.len();
+        self.zr.resize(n, f64::NAN);
+        self.bin.resize(n, u32::MAX);
+        let tw = view.w.div_ceil(TILE);
+        let n_tiles = tw * view.h.div_ceil(TILE);
+        // (A positive float's bits order as the float: the minimum is an integer minimum.)
+        self.tile.clear();
+        self.tile
+            .resize_with(n_tiles, || AtomicU64::new(f64::INFINITY.to_bits()));
+        self.chunks.resize(n.div_ceil(RAY_CHUNK), Chunk::default());
+        // (zs holds each binned ray's tile until the tiles are complete.)
+        self.zs.resize(n, f64::NAN);
+        let tile = &self.tile;
+        rays.par_chunks(RAY_CHUNK)
+            .zip(self.zr.par_chunks_mut(RAY_CHUNK))
+            .zip(self.bin.par_chunks_mut(RAY_CHUNK))
+            .zip(self.zs.par_chunks_mut(RAY_CHUNK))
+            .zip(self.chunks.par_iter_mut())
+            .for_each(|((((rays, zrs), bins), zss), chunk)| {
+                *chunk = Chunk::default();
+                for (((r, zr_out), bin_out), zs_out) in rays.iter().zip(zrs).zip(bins).zip(zss) {
+                    (*zr_out, *bin_out) = (f64::NAN, u32::MAX);
                     let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
                     let zr = dot(&d, &az);
                     if !(zr > z_first && zr * zr >= MIN_COS * MIN_COS * dot(&d, &d)) {
@@ -193,37 +255,39 @@ impl NearScratch {
                     if !(u >= 0.0 && v >= 0.0 && u < view.w as f64 && v < view.h as f64) {
                         continue;
                     }
-                    *zr_out = zr;
-                    *bin_out = (v as usize * view.w + u as usize) as u32;
+                    let b = (v as usize * view.w + u as usize) as u32;
+                    (*zr_out, *bin_out) = (zr, b);
+                    chunk.sorted &= chunk.binned == 0 || b >= chunk.last;
+                    chunk.first = if chunk.binned == 0 { b } else { chunk.first };
+                    chunk.last = b;
+                    chunk.binned += 1;
+                    let ti = (v as usize / TILE) * tw + u as usize / TILE;
+                    *zs_out = ti as f64;
+                    let t = &tile[ti];
+                    if zr.to_bits() < t.load(Ordering::Relaxed) {
+                        t.fetch_min(zr.to_bits(), Ordering::Relaxed);
+                    }
                 }
             });
         // Skip depths: the nearest ray end of the tile, capped.
-        let tw = view.w.div_ceil(TILE);
-        let tile_of = |b: u32| {
-            let b = b as usize;
-            (b / view.w / TILE) * tw + (b % view.w) / TILE
-        };
-        self.tile.clear();
-        self.tile.resize(tw * view.h.div_ceil(TILE), z_cap);
-        for (&b, &zr) in self.bin.iter().zip(&self.zr) {
-            if b != u32::MAX {
-                let t = &mut self.tile[tile_of(b)];
-                *t = t.min(zr);
-            }
-        }
-        self.zs.clear();
-        self.zs.extend(self.bin.iter().map(|&b| {
-            if b == u32::MAX {
-                f64::NAN
-            } else {
-                self.tile[tile_of(b)]
-            }
-        }));
-        let z_max = self
-            .zs
+        let skip = |t: &AtomicU64| f64::from_bits(t.load(Ordering::Relaxed)).min(z_cap);
+        self.bin
+            .par_chunks(RAY_CHUNK)
+            .zip(self.zs.par_chunks_mut(RAY_CHUNK))
+            .for_each(|(bins, zs)| {
+                for (&b, z) in bins.iter().zip(zs) {
+                    *z = if b == u32::MAX {
+                        f64::NAN
+                    } else {
+                        skip(&tile[*z as usize])
+                    };
+                }
+            });
+        let z_max = tile
             .iter()
-            .filter(|z| !z.is_nan())
-            .fold(f64::NEG_INFINITY, |a, &b| a.max(b));
+            .filter(|t| t.load(Ordering::Relaxed) != f64::INFINITY.to_bits())
+            .map(skip)
+            .fold(f64::NEG_INFINITY, f64::max);
         if z_max == f64::NEG_INFINITY {
             return None;
         }
@@ -232,9 +296,70 @@ impl NearScratch {
         let spread = (1.0 / (view.fu * view.fu) + 1.0 / (view.fv * view.fv)).sqrt()
             * if view.centred { 0.5 } else { 1.0 };
         let z_accept = ACCEPT_OFFSET / spread;
-        // Bins: offsets and the binned rays in bin order.
-        self.start.clear();
+        self.sort_bins(o, rays, n_bins);
+        self.pyramid(&view);
+        Some(Slab {
+            view,
+            margin,
+            z_max,
+            z_accept,
+        })
+    }
+
+    /// The binned rays in bin order (`packed`) and the offsets of the bins (`start`): in
+    /// parallel when the chunks of rays are in bin order one after the other (a depth
+    /// image), else a serial counting sort.
+    fn sort_bins(&mut self, o: [f64; 3], rays: &[Ray], n_bins: usize) {
+        let pack = |i: usize, b: u32, zr: f64| {
+            let r = &rays[i];
+            let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
+            Packed {
+                d,
+                inv: [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]],
+                zr,
+                ray: i as u32,
+                bin: b,
+            }
+        };
+        let mut sorted = true;
+        let mut last = 0;
+        for c in self.chunks.iter().filter(|c| c.binned > 0) {
+            sorted &= c.sorted && c.first >= last;
+            last = c.last;
+        }
+        let binned: usize = self.chunks.iter().map(|c| c.binned).sum();
+        self.packed.resize(binned, Packed::default());
         self.start.resize(n_bins + 1, 0);
+        if sorted {
+            self.counts.clear();
+            self.counts.extend(self.chunks.iter().map(|c| c.binned));
+            let (bin, zr) = (&self.bin, &self.zr);
+            par_fill(&mut self.packed, &self.counts, 0, &|chunk, out| {
+                let first = chunk * RAY_CHUNK;
+                let rays_in = first..(first + RAY_CHUNK).min(rays.len());
+                let binned_in = rays_in.filter(|&i| bin[i] != u32::MAX);
+                for (i, slot) in binned_in.zip(out) {
+                    *slot = pack(i, bin[i], zr[i]);
+                }
+            });
+            // start[b]: the binned rays in bins before b.
+            let packed = &self.packed;
+            self.start
+                .par_chunks_mut(RAY_CHUNK)
+                .enumerate()
+                .for_each(|(c, starts)| {
+                    let b0 = (c * RAY_CHUNK) as u32;
+                    let mut j = packed.partition_point(|p| p.bin < b0);
+                    for (b, s) in (b0..).zip(starts) {
+                        while j < packed.len() && packed[j].bin < b {
+                            j += 1;
+                        }
+                        *s = j as u32;
+                    }
+                });
+            return;
+        }
+        self.start.fill(0);
         for &b in &self.bin {
             if b != u32::MAX {
                 self.start[b as usize + 1] += 1;
@@ -243,99 +368,105 @@ impl NearScratch {
         for i in 0..n_bins {
             self.start[i + 1] += self.start[i];
         }
-        let binned = self.start[n_bins] as usize;
-        self.packed.clear();
-        self.packed.resize(binned, Packed::default());
         // Fill with a moving cursor per bin (start[b] advanced, then restored).
-        for (i, r) in rays.iter().enumerate() {
-            let b = self.bin[i];
+        for (i, &b) in self.bin.iter().enumerate() {
             if b == u32::MAX {
                 continue;
             }
             let slot = &mut self.start[b as usize];
-            let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
-            self.packed[*slot as usize] = Packed {
-                d,
-                inv: d.map(|c| 1.0 / c),
-                zr: self.zr[i],
-                ray: i as u32,
-            };
+            self.packed[*slot as usize] = pack(i, b, self.zr[i]);
             *slot += 1;
         }
         for i in (1..=n_bins).rev() {
             self.start[i] = self.start[i - 1];
         }
         self.start[0] = 0;
-        // Pyramid of the bins (level 0: per bin).
-        self.mip.clear();
+    }
+
+    /// The pyramid over the bins (level 0: per bin; each level halves the last), in
+    /// parallel over the bins and the rows.
+    fn pyramid(&mut self, view: &View) {
         self.levels.clear();
-        self.mip.resize(n_bins, [-1.0, f32::INFINITY, -1.0]);
-        for p in &self.packed {
-            let i = p.ray as usize;
-            let m = &mut self.mip[self.bin[i] as usize];
-            m[0] = m[0].max(p.zr as f32 + 0.01);
-            m[1] = m[1].min(p.zr as f32 - 0.01);
-            m[2] = m[2].max(self.zs[i] as f32 + 0.01);
-        }
-        for m in &mut self.mip {
-            if m[1] == f32::INFINITY {
-                m[1] = -1.0;
-            }
-        }
         let (mut w, mut h, mut off) = (view.w, view.h, 0);
         self.levels.push((off, w, h));
         while w > 1 || h > 1 {
-            let (w2, h2) = (w.div_ceil(2), h.div_ceil(2));
-            let off2 = self.mip.len();
-            for v in 0..h2 {
-                for u in 0..w2 {
-                    let mut m = [-1.0f32, f32::INFINITY, -1.0];
-                    for (du, dv) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                        let (uu, vv) = (2 * u + du, 2 * v + dv);
-                        if uu < w && vv < h {
-                            m = combine(m, self.mip[off + vv * w + uu]);
-                        }
-                    }
-                    self.mip.push(m);
-                }
-            }
-            (w, h, off) = (w2, h2, off2);
+            off += w * h;
+            (w, h) = (w.div_ceil(2), h.div_ceil(2));
             self.levels.push((off, w, h));
         }
-        Some(Slab {
-            view,
-            z_max,
-            z_accept,
-        })
+        self.mip.resize(off + 1, [0.0; 3]);
+        let (packed, start, zs) = (&self.packed, &self.start, &self.zs);
+        let n_bins = view.w * view.h;
+        self.mip[..n_bins]
+            .par_chunks_mut(RAY_CHUNK)
+            .enumerate()
+            .for_each(|(c, cells)| {
+                for (b, m) in (c * RAY_CHUNK..).zip(cells) {
+                    let rays_in = &packed[start[b] as usize..start[b + 1] as usize];
+                    *m = [-1.0, f32::INFINITY, -1.0];
+                    for p in rays_in {
+                        m[0] = m[0].max(p.zr as f32 + 0.01);
+                        m[1] = m[1].min(p.zr as f32 - 0.01);
+                        m[2] = m[2].max(zs[p.ray as usize] as f32 + 0.01);
+                    }
+                    if m[1] == f32::INFINITY {
+                        m[1] = -1.0;
+                    }
+                }
+            });
+        for l in 1..self.levels.len() {
+            let (off0, w0, h0) = self.levels[l - 1];
+            let (off1, w1, _) = self.levels[l];
+            let (done, next) = self.mip.split_at_mut(off1);
+            let below = &done[off0..];
+            next[..w1 * self.levels[l].2]
+                .par_chunks_mut(w1)
+                .enumerate()
+                .for_each(|(v, row)| {
+                    for (u, cell) in row.iter_mut().enumerate() {
+                        let mut m = [-1.0f32, f32::INFINITY, -1.0];
+                        for (du, dv) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                            let (uu, vv) = (2 * u + du, 2 * v + dv);
+                            if uu < w0 && vv < h0 {
+                                m = combine(m, below[vv * w0 + uu]);
+                            }
+                        }
+                        *cell = m;
+                    }
+                });
+        }
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
-    /// its skip depth): from the origin to `Z_A + MARGIN` and from `zs - MARGIN` to the end;
+    /// its skip depth): from the origin to `Z_A + margin` and from `zs - margin` to the end;
     /// the occupied bit of its end unless it was cut at the maximum range.
     #[inline]
     pub(crate) fn mark_ends(
-        o: [f64; 3],
+        origin: Origin,
         r: &Ray,
         (zr, zs): (f64, f64),
+        margin: f64,
         grid: &ScratchGrid,
         free: &[AtomicU64],
         occ: &[AtomicU64],
     ) {
-        let first = Dda::new(o, r.end);
-        mark_walk(&first, (Z_A + MARGIN) / zr, grid, free);
-        let t_r = (zs - MARGIN) / zr;
+        let o = origin.at;
+        let first = Dda::at(o, r.end, origin.key);
+        mark_walk(&first, (Z_A + margin) / zr, grid, free);
+        let t_r = (zs - margin) / zr;
         if t_r < 1.0 {
             let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
             let len = dot(&d, &d).sqrt();
             let mut t = t_r;
             let mut walk = None;
             for _ in 0..16 {
-                let p = [0, 1, 2].map(|a| o[a] + t * d[a]);
-                if p.iter().all(|c| {
-                    let f = c - floor(*c);
+                let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
+                let k = [floor(p[0]), floor(p[1]), floor(p[2])];
+                if (0..3).all(|a| {
+                    let f = p[a] - k[a];
                     f > 1e-6 && f < 1.0 - 1e-6
                 }) {
-                    walk = Some(first.rekey(o, p.map(|c| floor(c) as i32)));
+                    walk = Some(first.rekey(o, [k[0] as i32, k[1] as i32, k[2] as i32]));
                     break;
                 }
                 // Starting earlier on the ray is always safe.
@@ -345,7 +476,7 @@ impl NearScratch {
             mark_walk(&walk, f64::INFINITY, grid, free);
         }
         if !r.clipped {
-            set_bit(occ, grid.index(r.end.map(|c| floor(c) as i32)));
+            set_bit(occ, grid.index(first.end));
         }
     }
 
@@ -403,8 +534,16 @@ impl NearScratch {
         let axis = |lo: f64, hi: f64, t0: f64, f: f64, n: usize| -> Option<(usize, usize, bool)> {
             let tmin = if lo >= 0.0 { lo / zhi } else { lo / zlo };
             let tmax = if hi >= 0.0 { hi / zlo } else { hi / zhi };
-            let a = floor((tmin - t0) * f) - 1.0;
-            let b = floor((tmax - t0) * f) + 1.0;
+            let (a, b) = if view.centred {
+                // Rays through bin centres, and voxel centres in bins, are in the bins of
+                // the projection, give or take the rounding (CENTRE_SLACK is far more).
+                (
+                    floor((tmin - t0) * f - CENTRE_SLACK),
+                    floor((tmax - t0) * f + CENTRE_SLACK),
+                )
+            } else {
+                (floor((tmin - t0) * f) - 1.0, floor((tmax - t0) * f) + 1.0)
+            };
             let top = n as f64 - 1.0;
             (b >= 0.0 && a <= top).then(|| {
                 (
@@ -457,8 +596,33 @@ impl NearScratch {
         k: [i32; 3],
         bins: Bins,
     ) -> bool {
-        let Bins { u0, u1, v0, v1, .. } = bins;
+        let Bins {
+            mut u0,
+            mut u1,
+            mut v0,
+            mut v1,
+            ..
+        } = bins;
         let zlo = c[2] - h[2];
+        if view.centred {
+            // Each ray goes through its bin's centre: only the bins whose centre is in the
+            // voxel's projection (give or take CENTRE_SLACK) hold rays that can cross it.
+            let zhi = c[2] + h[2];
+            let narrow = |lo: f64, hi: f64, t0: f64, f: f64, a: usize, b: usize| {
+                let tmin = if lo >= 0.0 { lo / zhi } else { lo / zlo };
+                let tmax = if hi >= 0.0 { hi / zlo } else { hi / zhi };
+                let first = -floor(-((tmin - t0) * f - 0.5 - CENTRE_SLACK));
+                let last = floor((tmax - t0) * f - 0.5 + CENTRE_SLACK);
+                let (first, last) = (first.max(a as f64), last.min(b as f64));
+                (first <= last).then_some((first as usize, last as usize))
+            };
+            let nu = narrow(c[0] - h[0], c[0] + h[0], view.x0, view.fu, u0, u1);
+            let nv = narrow(c[1] - h[1], c[1] + h[1], view.y0, view.fv, v0, v1);
+            let (Some(nu), Some(nv)) = (nu, nv) else {
+                return false;
+            };
+            ((u0, u1), (v0, v1)) = (nu, nv);
+        }
         let test_bin = |u: usize, v: usize| -> bool {
             let b = v * view.w + u;
             let rays_in = &self.packed[self.start[b] as usize..self.start[b + 1] as usize];
@@ -499,6 +663,13 @@ impl NearScratch {
         }
         // No ray reaching the voxel's depth in the whole range: occluded.
         let zf = zlo as f32;
+        let bins = Bins {
+            u0,
+            u1,
+            v0,
+            v1,
+            inside: bins.inside,
+        };
         if self.query::<2>(&bins)[0] < zf {
             return false;
         }
@@ -540,19 +711,27 @@ impl Pass<'_> {
     /// halves, down to single voxels. The number of voxels judged.
     fn cube(&self, k0: [i32; 3], bits: u32) -> usize {
         let side = f64::from(1u32 << bits);
-        let hs = self.h.map(|x| side * x);
-        let c = self.to_view(k0.map(|k| f64::from(k) + 0.5 * side));
+        // (Written out per axis: `array::map` is not always inlined.)
+        let hs = [side * self.h[0], side * self.h[1], side * self.h[2]];
+        let centre = |a: usize| f64::from(k0[a]) + 0.5 * side;
+        let c = self.to_view([centre(0), centre(1), centre(2)]);
         let (znear, zfar) = (c[2] - hs[2], c[2] + hs[2]);
         let slab = self.slab;
         if zfar < Z_A || znear > slab.z_max {
             return 0;
         }
         if znear > 0.0 {
+            // A voxel a walk has marked, or a ray's end, is left as it is (checked first:
+            // near the surfaces the walks have marked most voxels).
+            let i = self.grid.index(k0);
+            if bits == 0 && (get_bit(self.occ, i) || get_bit(self.free, i)) {
+                return 0;
+            }
             let Some(bins) = self.scratch.bins_of(&slab.view, &c, &hs) else {
                 // No binned ray in its directions.
                 return 0;
             };
-            let [_, nearest, reach] = self.scratch.query::<4>(&bins);
+            let [_, nearest, reach] = self.scratch.query::<3>(&bins);
             if znear > f64::from(reach) {
                 return 0;
             }
@@ -561,10 +740,6 @@ impl Pass<'_> {
             if bits == 0 {
                 // One voxel: judged when wholly in the depths its rays skip.
                 if znear < Z_A || zfar > f64::from(reach) {
-                    return 0;
-                }
-                let i = self.grid.index(k0);
-                if get_bit(self.occ, i) || get_bit(self.free, i) {
                     return 0;
                 }
                 if proved
@@ -584,13 +759,32 @@ impl Pass<'_> {
             // In front of the view's plane: walked.
             return 0;
         }
+        if bits == 1 && self.all_marked(k0) {
+            // Its eight voxels would each be left as they are.
+            return 0;
+        }
         let half = 1 << (bits - 1);
         let mut judged = 0;
         for child in 0..8 {
-            let k = [0, 1, 2].map(|a| k0[a] + if child >> a & 1 == 1 { half } else { 0 });
+            let k = |a: usize| k0[a] + if child >> a & 1 == 1 { half } else { 0 };
+            let k = [k(0), k(1), k(2)];
             judged += self.cube(k, bits - 1);
         }
         judged
+    }
+
+    /// Whether the 2 x 2 x 2 voxels at `k0` (aligned) have all been marked (free by a walk,
+    /// or a ray's end): the two rows of two bits in each of two words of the block-major
+    /// scratch (see [`Self::set_cube`]).
+    #[inline]
+    fn all_marked(&self, k0: [i32; 3]) -> bool {
+        let i = self.grid.index(k0);
+        let mask = 0x303u64 << (i & 63);
+        let w = i >> 6;
+        (w..w + 2).all(|w| {
+            (self.free[w].load(Ordering::Relaxed) | self.occ[w].load(Ordering::Relaxed)) & mask
+                == mask
+        })
     }
 
     /// Sets the free bits of the cube of `2^bits` voxels a side at `k0` (aligned): in the
@@ -629,7 +823,10 @@ struct Bins {
 /// Two pyramid cells combined: the larger ray end, the smaller, the larger skip depth.
 #[inline]
 fn combine(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[0].max(b[0]), a[1].min(b[1]), a[2].max(b[2])]
+    // (No NaN in the pyramid: plain comparisons, not the NaN-aware max and min.)
+    let max = |x: f32, y: f32| if x > y { x } else { y };
+    let min = |x: f32, y: f32| if x < y { x } else { y };
+    [max(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2])]
 }
 
 /// The box test of a ray against voxel `k`: `Some(true)` when the walk passes through it
@@ -647,8 +844,10 @@ fn box_test(o: [f64; 3], p: &Packed, k: [i32; 3]) -> Option<bool> {
         }
         let t0 = (f64::from(k[a]) - o[a]) * p.inv[a];
         let t1 = (f64::from(k[a]) + 1.0 - o[a]) * p.inv[a];
-        enter = enter.max(t0.min(t1));
-        exit = exit.min(t0.max(t1));
+        // (Finite, no NaN: plain comparisons; the direction's sign orders the two.)
+        let (t_in, t_out) = if p.inv[a] > 0.0 { (t0, t1) } else { (t1, t0) };
+        enter = if t_in > enter { t_in } else { enter };
+        exit = if t_out < exit { t_out } else { exit };
     }
     if exit < enter - DELTA || exit < -DELTA || enter > 1.0 + DELTA {
         return Some(false);
