@@ -181,6 +181,12 @@ impl BallDetector {
         &self.params
     }
 
+    /// The candidates of the last [`BallDetector::detect`] in the left and the right
+    /// image (largest first): for a [`single_view`] fix when the pair did not match.
+    pub fn candidates(&self) -> (&[ImageCircle], &[ImageCircle]) {
+        (&self.circles_l, &self.circles_r)
+    }
+
     /// Ball candidates in one image (largest first), fitted; does not allocate.
     ///
     /// # Errors
@@ -547,6 +553,87 @@ pub fn sphere_centre(c: [f64; 2], a: f64, cx: f64, cy: f64, fx: f64, fy: f64) ->
     let theta = 0.5 * ((t - an).atan() + (t + an).atan());
     let s = theta.tan() / t;
     [cx + nx * s * fx, cy + ny * s * fy]
+}
+
+/// Relative range error floor of a single view of a whole blob (the silhouette's radius
+/// off the fitted circle's by a few per cent off axis).
+const SINGLE_VIEW_RANGE_FLOOR: f64 = 0.03;
+/// ... and of a partial one (hidden in part or cut by the border: its circle's radius is
+/// fitted to part of the boundary).
+const SINGLE_VIEW_RANGE_FLOOR_PARTIAL: f64 = 0.1;
+/// Floor of a single view's centre standard deviation (pixels): the detector's
+/// `sigma_px` is the fit's noise alone, while a single view's direction also carries the
+/// fit's bias (measured 0.1-0.4 mm at 0.45-1.6 m on synthetic renders, 0.2-1 px).
+const SINGLE_VIEW_MIN_SIGMA_PX: f64 = 0.5;
+/// ... and its floor for a partial blob, as a fraction of the radius.
+const SINGLE_VIEW_PARTIAL_SIGMA: f64 = 0.05;
+
+/// The centre of a sphere of known radius `sphere_radius` (m) from its circle in one
+/// rectified image, in the left rectified optical frame (m), with its covariance (m^2):
+/// for a ball the stereo pair cannot match (one camera's view blocked, e.g. by the
+/// robot's own arm reaching for it). The direction is the sphere centre's projection
+/// ([`sphere_centre`]); the range comes from the angular radius `alpha` of the tangent
+/// cone, `alpha = (atan(t + a) - atan(t - a)) / 2` with `t` the silhouette centre's and
+/// `a` the circle's radius in normalised units, `D = R / sin(alpha)`. Its standard
+/// deviation is `D cot(alpha) sigma_alpha` (`sigma_alpha` from the circle's
+/// `sigma_px`), with a floor of 3 % of `D` (10 % for a partial blob); across the ray
+/// `D sigma_px / f`, `sigma_px` at least 0.5 px (5 % of the radius when partial). `right`
+/// says the circle is in the right image (its centre is shifted by the baseline).
+/// `None` for a degenerate circle (radius not positive, a cone of half-angle 60 degrees
+/// or more) or a non-positive sphere radius.
+pub fn single_view(
+    geom: &StereoGeometry,
+    circle: &ImageCircle,
+    right: bool,
+    sphere_radius: f64,
+) -> Option<([f64; 3], Matrix3<f64>)> {
+    let cx = if right { geom.cx + geom.doffs } else { geom.cx };
+    let f = 0.5 * (geom.fx + geom.fy);
+    if !(circle.radius > 0.0 && sphere_radius > 0.0 && f > 0.0) {
+        return None;
+    }
+    let sc = sphere_centre(circle.centre, circle.radius, cx, geom.cy, geom.fx, geom.fy);
+    let (nx, ny) = (
+        (circle.centre[0] - cx) / geom.fx,
+        (circle.centre[1] - geom.cy) / geom.fy,
+    );
+    let t = (nx * nx + ny * ny).sqrt();
+    let an = circle.radius / f;
+    let alpha = 0.5 * ((t + an).atan() - (t - an).atan());
+    if !(alpha > 0.0 && alpha < std::f64::consts::FRAC_PI_3) {
+        return None;
+    }
+    let range = sphere_radius / alpha.sin();
+    let dir = nalgebra::Vector3::new((sc[0] - cx) / geom.fx, (sc[1] - geom.cy) / geom.fy, 1.0)
+        .normalize();
+    // d alpha / d a (pixels) at the circle: the derivative of the two arctangents.
+    let dalpha = 0.5 * (1.0 / (1.0 + (t + an).powi(2)) + 1.0 / (1.0 + (t - an).powi(2))) / f;
+    let (sigma_px, floor) = if circle.partial {
+        (
+            circle
+                .sigma_px
+                .max(SINGLE_VIEW_MIN_SIGMA_PX)
+                .max(SINGLE_VIEW_PARTIAL_SIGMA * circle.radius),
+            SINGLE_VIEW_RANGE_FLOOR_PARTIAL,
+        )
+    } else {
+        (
+            circle.sigma_px.max(SINGLE_VIEW_MIN_SIGMA_PX),
+            SINGLE_VIEW_RANGE_FLOOR,
+        )
+    };
+    let sigma_range = (range / alpha.tan() * dalpha * sigma_px).max(floor * range);
+    let sigma_across = range * sigma_px / f;
+    let along = dir * dir.transpose();
+    let mut cov =
+        along * sigma_range.powi(2) + (Matrix3::identity() - along) * sigma_across.powi(2);
+    let mut p = dir * range;
+    if right {
+        // The right rectified frame is the left one moved by the baseline along x.
+        p.x += geom.baseline;
+    }
+    cov = 0.5 * (cov + cov.transpose());
+    Some(([p.x, p.y, p.z], cov))
 }
 
 /// The 3-D point of rectified centres `q = (u_l, v_l, u_r, v_r)`.

@@ -1,6 +1,6 @@
 //! The pink-ball detector on seeded synthetic scenes with exact truth.
 
-use vision::ball::{BallDetector, BallParams, Detection, NotFound};
+use vision::ball::{BallDetector, BallParams, Detection, NotFound, single_view};
 use vision::depth::StereoGeometry;
 use vision::synthetic::{Material, Object, PINK, Rig, Shape, ball_case, textured_scene};
 
@@ -133,4 +133,76 @@ fn detection_is_deterministic_and_checks_sizes() {
     assert_eq!(a, b);
     let small = camera::RgbImage::new(10, 10, [0; 3]);
     assert!(det.detect(&small, &pair.right.rgb, &geom(&rig)).is_err());
+}
+
+/// A ball seen whole in one image only (the other camera's view blocked): its centre from
+/// the circle's direction and apparent size (`single_view`) lies within the stated
+/// covariance of the truth, from either camera, at 0.4-1.6 m and off axis.
+#[test]
+fn a_ball_in_one_image_is_located_from_its_size() {
+    let rig = Rig::vga();
+    let g = geom(&rig);
+    let mut det = BallDetector::new(BallParams::default(), rig.width, rig.height);
+    let radius = 0.06;
+    let mut worst_rel: f64 = 0.0;
+    let mut n = 0;
+    for (k, centre) in [
+        [0.0, 0.0, 0.6],
+        [0.15, -0.08, 0.9],
+        [-0.25, 0.1, 1.2],
+        [0.3, 0.2, 1.6],
+        [-0.05, 0.04, 0.45],
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut s = textured_scene(3);
+        s.objects.truncate(2);
+        s.objects.push(Object {
+            shape: Shape::Sphere { centre, radius },
+            material: Material {
+                colour: PINK,
+                contrast: 0.1,
+                frequency: 20.0,
+                seed: 5,
+            },
+        });
+        let pair = s.render_pair(&rig);
+        let Detection::Found(stereo) = det.detect(&pair.left.rgb, &pair.right.rgb, &g).unwrap()
+        else {
+            panic!("case {k}: no stereo detection");
+        };
+        let (left, right) = det.candidates();
+        let (l, r) = (left[0], right[0]);
+        for (circle, is_right) in [(l, false), (r, true)] {
+            let (p, cov) = single_view(&g, &circle, is_right, radius).expect("a fix");
+            let e = nalgebra::Vector3::from(p) - nalgebra::Vector3::from(centre);
+            // Within 3 sigma of its own covariance (Mahalanobis distance, 3 dof).
+            let m2 = e.dot(&(cov.try_inverse().unwrap() * e));
+            let rel = e.norm() / centre.iter().map(|c| c * c).sum::<f64>().sqrt();
+            eprintln!(
+                "case {k} right {is_right}: error {:.1} mm ({:.2} %), mahalanobis {:.2}, stereo \
+                 error {:.1} mm",
+                e.norm() * 1e3,
+                rel * 100.0,
+                m2.sqrt(),
+                (nalgebra::Vector3::from(stereo.position) - nalgebra::Vector3::from(centre)).norm()
+                    * 1e3
+            );
+            assert!(m2 < 3.0f64.powi(2) * 3.0, "case {k}: mahalanobis^2 {m2}");
+            assert!(
+                rel < if circle.partial { 0.05 } else { 0.01 },
+                "case {k}: relative error {rel}"
+            );
+            worst_rel = worst_rel.max(rel);
+            n += 1;
+        }
+    }
+    assert_eq!(n, 10);
+    // A degenerate circle or sphere gives no fix.
+    let mut c = det.candidates().0[0];
+    assert!(single_view(&g, &c, false, 0.0).is_none());
+    c.radius = 0.0;
+    assert!(single_view(&g, &c, false, radius).is_none());
+    eprintln!("worst relative error {:.2} %", worst_rel * 100.0);
 }
