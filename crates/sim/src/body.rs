@@ -11,6 +11,19 @@ use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use crate::contact::{Feature, Pose, Shape};
 use crate::scene::{ObjectShape, ObjectSpec};
 
+/// A string from a fixed anchor to a body's centre (see [`RigidBody::apply_tether`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tether {
+    /// The fixed end, world (m).
+    pub anchor: Vector3<f64>,
+    /// Length (m).
+    pub length: f64,
+    /// Stiffness when stretched (N/m).
+    pub stiffness: f64,
+    /// Damping of the stretching speed (N s/m).
+    pub damping: f64,
+}
+
 /// A free rigid object.
 #[derive(Clone, Debug)]
 pub struct RigidBody {
@@ -38,6 +51,8 @@ pub struct RigidBody {
     pub friction: f64,
     /// Restitution.
     pub restitution: f64,
+    /// The string it hangs from, if any (`None` once cut).
+    pub tether: Option<Tether>,
     /// Force accumulated for the current step, world (N).
     pub force: Vector3<f64>,
     /// Torque about the centre of mass accumulated for the current step, world (N m).
@@ -98,6 +113,17 @@ impl RigidBody {
             features,
             friction: spec.friction,
             restitution: spec.restitution,
+            tether: spec.tether.as_ref().map(|t| {
+                let anchor = Vector3::from(t.anchor);
+                Tether {
+                    anchor,
+                    length: t
+                        .length
+                        .unwrap_or_else(|| (Vector3::from(spec.position) - anchor).norm()),
+                    stiffness: t.stiffness,
+                    damping: t.damping,
+                }
+            }),
             force: Vector3::zeros(),
             torque: Vector3::zeros(),
         }
@@ -116,6 +142,22 @@ impl RigidBody {
     #[inline]
     pub fn point_velocity(&self, p: &Vector3<f64>) -> Vector3<f64> {
         self.velocity + self.angular_velocity.cross(&(p - self.position))
+    }
+
+    /// The string's pull on the centre for the current step: `-(k s + c ds/dt)` along the
+    /// string when stretched by `s > 0` (never a push), nothing when slack or absent.
+    pub fn apply_tether(&mut self) {
+        let Some(t) = self.tether else {
+            return;
+        };
+        let d = self.position - t.anchor;
+        let n = d.norm();
+        if n <= t.length || n == 0.0 {
+            return;
+        }
+        let u = d / n;
+        let pull = (t.stiffness * (n - t.length) + t.damping * self.velocity.dot(&u)).max(0.0);
+        self.force -= u * pull;
     }
 
     /// Apply a force `f` at world point `p` for the current step.

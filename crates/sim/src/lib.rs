@@ -46,7 +46,7 @@ pub mod scene;
 pub mod sensors;
 pub mod world;
 
-pub use body::RigidBody;
+pub use body::{RigidBody, Tether};
 pub use camera::{Camera, CameraSpec, RobotCamera};
 pub use contact::{ContactLaw, ContactState, Feature, PairLimit, Penetration, Pose, Shape};
 pub use error::SimError;

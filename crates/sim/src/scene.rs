@@ -518,6 +518,36 @@ pub struct ObjectSpec {
     /// Appearance.
     #[serde(default)]
     pub appearance: Appearance,
+    /// A string from a fixed point to the object's centre (a hung ball: a pendulum).
+    #[serde(default)]
+    pub tether: Option<TetherSpec>,
+}
+
+/// A string from a fixed anchor to an object's centre: it pulls when stretched beyond its
+/// length (a stiff spring with damping along it) and is slack otherwise.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TetherSpec {
+    /// The fixed end, world (m).
+    pub anchor: [f64; 3],
+    /// Length (m); omitted: the initial distance from the anchor to the centre.
+    #[serde(default)]
+    pub length: Option<f64>,
+    /// Stiffness when stretched (N/m). Default 2000 (0.15 mm of stretch under a 30 g
+    /// ball's weight).
+    #[serde(default = "default_tether_stiffness")]
+    pub stiffness: f64,
+    /// Damping of the stretching speed (N s/m). Default 2.
+    #[serde(default = "default_tether_damping")]
+    pub damping: f64,
+}
+
+fn default_tether_stiffness() -> f64 {
+    2000.0
+}
+
+fn default_tether_damping() -> f64 {
+    2.0
 }
 
 impl ObjectSpec {
@@ -981,6 +1011,14 @@ impl Scene {
             quat(&format!("{k}.orientation"), &o.orientation)?;
             surface(&k, o.friction, o.restitution)?;
             appearance(&k, &o.appearance)?;
+            if let Some(t) = &o.tether {
+                finite3(&format!("{k}.tether.anchor"), &t.anchor)?;
+                if let Some(l) = t.length {
+                    positive(&format!("{k}.tether.length"), l)?;
+                }
+                positive(&format!("{k}.tether.stiffness"), t.stiffness)?;
+                non_negative(&format!("{k}.tether.damping"), t.damping)?;
+            }
         }
         if let Some(r) = &self.robot {
             if let Some(p) = &r.base_position {

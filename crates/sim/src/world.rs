@@ -540,6 +540,7 @@ impl Simulator {
         }
         let g = self.gravity;
         for o in self.objects.iter_mut() {
+            o.apply_tether();
             o.integrate(h, &g);
         }
         self.time += h;
