@@ -704,6 +704,17 @@
       <origin xyz="0 0 -0.105" rpy="0 0 0"/>
       <geometry><box size="0.05 0.09 0.12"/></geometry>
     </collision>
+    <!-- the hand's fixed jaw, facing the finger (RARM_LINK6) across the palm's
+         bottom face: the ball is pinched between the two -->
+    <visual>
+      <origin xyz="-0.035 0 -0.175" rpy="0 0 0"/>
+      <geometry><box size="0.02 0.09 0.11"/></geometry>
+      <material name="grey"/>
+    </visual>
+    <collision>
+      <origin xyz="-0.035 0 -0.175" rpy="0 0 0"/>
+      <geometry><box size="0.02 0.09 0.11"/></geometry>
+    </collision>
   </link>
   <!-- 6-axis F/T sensor at the wrist -->
   <joint name="r_wrist_ft_joint" type="fixed">
@@ -728,18 +739,18 @@
   </joint>
   <link name="RARM_LINK6">
     <inertial>
-      <origin xyz="0 0 -0.04" rpy="0 0 0"/>
+      <origin xyz="0 0 -0.055" rpy="0 0 0"/>
       <mass value="0.2"/>
-      <inertia ixx="0.000166666666667" ixy="0" ixz="0" iyy="0.000113333333333" iyz="0" izz="6.66666666667e-05"/>
+      <inertia ixx="0.000336666667" ixy="0" ixz="0" iyy="0.000208333333" iyz="0" izz="0.000141666667"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 -0.04" rpy="0 0 0"/>
-      <geometry><box size="0.02 0.06 0.08"/></geometry>
+      <origin xyz="0 0 -0.055" rpy="0 0 0"/>
+      <geometry><box size="0.02 0.09 0.11"/></geometry>
       <material name="grey"/>
     </visual>
     <collision>
-      <origin xyz="0 0 -0.04" rpy="0 0 0"/>
-      <geometry><box size="0.02 0.06 0.08"/></geometry>
+      <origin xyz="0 0 -0.055" rpy="0 0 0"/>
+      <geometry><box size="0.02 0.09 0.11"/></geometry>
     </collision>
   </link>
 
@@ -881,6 +892,17 @@
       <origin xyz="0 0 -0.105" rpy="0 0 0"/>
       <geometry><box size="0.05 0.09 0.12"/></geometry>
     </collision>
+    <!-- the hand's fixed jaw, facing the finger (LARM_LINK6) across the palm's
+         bottom face: the ball is pinched between the two -->
+    <visual>
+      <origin xyz="-0.035 0 -0.175" rpy="0 0 0"/>
+      <geometry><box size="0.02 0.09 0.11"/></geometry>
+      <material name="grey"/>
+    </visual>
+    <collision>
+      <origin xyz="-0.035 0 -0.175" rpy="0 0 0"/>
+      <geometry><box size="0.02 0.09 0.11"/></geometry>
+    </collision>
   </link>
   <!-- 6-axis F/T sensor at the wrist -->
   <joint name="l_wrist_ft_joint" type="fixed">
@@ -905,18 +927,18 @@
   </joint>
   <link name="LARM_LINK6">
     <inertial>
-      <origin xyz="0 0 -0.04" rpy="0 0 0"/>
+      <origin xyz="0 0 -0.055" rpy="0 0 0"/>
       <mass value="0.2"/>
-      <inertia ixx="0.000166666666667" ixy="0" ixz="0" iyy="0.000113333333333" iyz="0" izz="6.66666666667e-05"/>
+      <inertia ixx="0.000336666667" ixy="0" ixz="0" iyy="0.000208333333" iyz="0" izz="0.000141666667"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 -0.04" rpy="0 0 0"/>
-      <geometry><box size="0.02 0.06 0.08"/></geometry>
+      <origin xyz="0 0 -0.055" rpy="0 0 0"/>
+      <geometry><box size="0.02 0.09 0.11"/></geometry>
       <material name="grey"/>
     </visual>
     <collision>
-      <origin xyz="0 0 -0.04" rpy="0 0 0"/>
-      <geometry><box size="0.02 0.06 0.08"/></geometry>
+      <origin xyz="0 0 -0.055" rpy="0 0 0"/>
+      <geometry><box size="0.02 0.09 0.11"/></geometry>
     </collision>
   </link>
 </robot>

@@ -131,7 +131,7 @@ fn run(close: bool, radius: f64, x_in_wrist: f64, mass: f64, substeps: usize) ->
 
 #[test]
 fn the_closed_gripper_holds_a_light_ball_through_an_arm_swing() {
-    let (radius, x, mass) = (0.015, -0.0185, 0.03);
+    let (radius, x, mass) = (0.015, 0.0, 0.03);
     let held = run(true, radius, x, mass, 4);
     let dropped = run(false, radius, x, mass, 4);
     println!(
