@@ -385,6 +385,12 @@ impl Stack {
         self.last
     }
 
+    /// Which velocity components the last tick locked at a bound of their interval
+    /// (position, velocity or acceleration limit), indexed like `v`.
+    pub fn locked(&self) -> &[bool] {
+        &self.locked
+    }
+
     /// The joint velocity of the last tick.
     pub fn qdot(&self) -> &DVector<f64> {
         &self.qdot
@@ -472,8 +478,25 @@ impl Stack {
             let horizon = self.params.limit_horizon.max(dt);
             for &(iq, iv) in &self.limited {
                 let vmax = s * model.velocity_limit[iv];
-                let p_lo = (model.lower_position_limit[iq] + margin - q[iq]) / horizon;
-                let p_hi = (model.upper_position_limit[iq] - margin - q[iq]) / horizon;
+                let (d_lo, d_hi) = (
+                    model.lower_position_limit[iq] + margin - q[iq],
+                    model.upper_position_limit[iq] - margin - q[iq],
+                );
+                let mut p_lo = d_lo / horizon;
+                let mut p_hi = d_hi / horizon;
+                // A joint whose acceleration is bounded approaches a position limit no
+                // faster than it can stop before it, `sqrt(2 a d)` (else the limit's
+                // damper brakes it within a tick: seen as a 0.56-0.69 rad/s jump of the
+                // elbow reaching out).
+                let a = self.accel[iv];
+                if a.is_finite() {
+                    if d_hi > 0.0 {
+                        p_hi = p_hi.min((2.0 * a * d_hi).sqrt());
+                    }
+                    if d_lo < 0.0 {
+                        p_lo = p_lo.max(-(2.0 * a * -d_lo).sqrt());
+                    }
+                }
                 let mut lo = p_lo.max(-vmax);
                 let mut hi = p_hi.min(vmax);
                 if lo > hi {
@@ -491,7 +514,6 @@ impl Stack {
                         hi = mid;
                     }
                 }
-                let a = self.accel[iv];
                 if self.have_prev && a.is_finite() {
                     let (alo, ahi) = (self.qdot_prev[iv] - a * dt, self.qdot_prev[iv] + a * dt);
                     if alo.max(lo) <= ahi.min(hi) {
