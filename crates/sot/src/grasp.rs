@@ -48,9 +48,14 @@ use serde::Deserialize;
 
 use crate::error::SotError;
 use crate::feature::{BODY_TO_OPTICAL, Feature, FeatureKind};
+use crate::lie::log3;
 use crate::perception::BallEstimate;
 use crate::stack::{Stack, TaskId};
 use crate::task::{Gain, Task};
+
+/// Peak acceleration of a minimum-jerk profile over unit distance and unit time
+/// (`10 sqrt(3) / 3`).
+const MIN_JERK_PEAK: f64 = 5.773_502_691_896_258;
 
 /// Fraction of the finger joint's acceleration limit that its target's profile may use.
 pub const FINGER_HEADROOM: f64 = 0.5;
@@ -106,6 +111,23 @@ pub struct Gains {
     /// Largest speed of the gripper position's reference (m/s) on top of the ball's own
     /// velocity. Default 0.25.
     pub gripper_max_speed: f64,
+    /// Largest acceleration of the gripper position's reference (m/s^2): the reference
+    /// follows the approach's goal as a critically damped second-order system whose
+    /// acceleration is clamped to this, so the arm is never asked for more than its
+    /// drives give (HRP-2's arm joints: about 1.4 rad/s^2, 0.7 m/s^2 at the hand).
+    /// Default 0.5.
+    pub gripper_max_acceleration: f64,
+    /// Natural frequency of that second-order reference (rad/s). Default 3.
+    pub gripper_reference_rate: f64,
+    /// Largest distance (m) by which the gripper position's reference leads the grasp
+    /// point (anti-windup). Default 0.03.
+    pub gripper_max_lead: f64,
+    /// Largest angular acceleration of the gripper orientation's reference (rad/s^2):
+    /// from the hand's orientation when the approach starts, the reference turns to the
+    /// approach orientation along the geodesic with a minimum-jerk profile whose
+    /// duration keeps its peak acceleration (`5.77 angle / T^2`) at this (at least
+    /// 0.5 s), with its angular velocity as feed-forward. Default 2.
+    pub gripper_max_angular_acceleration: f64,
     /// Damping of the gaze's and the gripper tasks' least squares (the reaching arm and
     /// the gaze pass near singularities; the walk's tasks above stay undamped). Default
     /// 0.05.
@@ -127,6 +149,10 @@ impl Default for Gains {
             gripper_orientation: 1.0,
             gaze_max_rate: 0.5,
             gripper_max_speed: 0.25,
+            gripper_max_acceleration: 0.5,
+            gripper_reference_rate: 3.0,
+            gripper_max_angular_acceleration: 2.0,
+            gripper_max_lead: 0.03,
             damping: 0.05,
             acceleration_scale: None,
         }
@@ -190,6 +216,9 @@ pub struct ApproachParams {
     /// Direction of the final approach in the grasp frame (normalised on use). Default
     /// `[0, 0, -1]` (HRP-2's hand points along its grasp frame's -z).
     pub approach_axis: [f64; 3],
+    /// A ball estimate whose position standard deviation (the root of the covariance's
+    /// trace) exceeds this (m) counts as lost. Default 0.1.
+    pub max_ball_sigma: f64,
     /// The final approach moves in while the grasp frame is within this distance of
     /// its pre-grasp point (m). Default 0.02.
     pub align_tolerance: f64,
@@ -210,6 +239,7 @@ impl Default for ApproachParams {
             orientation_rpy: None,
             standoff: 0.0,
             approach_axis: [0.0, 0.0, -1.0],
+            max_ball_sigma: 0.1,
             align_tolerance: 0.02,
             final_speed: 0.1,
         }
@@ -225,6 +255,11 @@ pub struct CloseParams {
     pub distance: f64,
     /// ... for this long (s). Default 0.1.
     pub dwell: f64,
+    /// Closing starts at once when the gripper touches something while its grasp frame
+    /// is within this distance of its target (m): the ball is already between the jaws
+    /// (or resting on the lower one), and waiting would let it roll or be pushed out.
+    /// Default 0.03.
+    pub contact_distance: f64,
     /// Open finger angle (rad). Default -0.2.
     pub finger_open: f64,
     /// Closed finger angle (rad). Default 1.0.
@@ -248,6 +283,11 @@ pub struct CloseParams {
     pub held_lag: f64,
     /// Speed below which the finger counts as stopped (rad/s). Default 0.05.
     pub held_speed: f64,
+    /// Once held, the finger's target is this far (rad) past the angle where the ball
+    /// stopped it, so that the grip is the finger servo's stiffness times it rather than
+    /// the drive's full torque (with HRP-2's 16 N m a 30 g ball is crushed by over 200 N
+    /// and squirts out of the soft contacts). `None`: fully closed. Default `None`.
+    pub hold_squeeze: Option<f64>,
     /// Time with the finger open and the gripper tasks out before a retry (s). Default 1.
     pub retreat_time: f64,
     /// Attempts before giving up. Default 3.
@@ -259,6 +299,7 @@ impl Default for CloseParams {
         Self {
             distance: 0.015,
             dwell: 0.1,
+            contact_distance: 0.03,
             finger_open: -0.2,
             finger_closed: 1.0,
             finger_speed: 2.0,
@@ -268,6 +309,7 @@ impl Default for CloseParams {
             blocked_margin: 0.05,
             held_lag: 0.15,
             held_speed: 0.05,
+            hold_squeeze: None,
             retreat_time: 1.0,
             max_attempts: 3,
         }
@@ -337,7 +379,7 @@ impl GraspParams {
     /// # Errors
     /// [`SotError::BadParameter`] naming the first value out of range.
     pub fn validate(&self) -> Result<(), SotError> {
-        let positive: [(&'static str, f64); 23] = [
+        let positive: [(&'static str, f64); 29] = [
             ("close.held_speed", self.close.held_speed),
             ("close.held_lag", self.close.held_lag),
             ("approach.align_tolerance", self.approach.align_tolerance),
@@ -350,6 +392,19 @@ impl GraspParams {
             ("approach.max_extension", self.approach.max_extension),
             ("gains.gaze_max_rate", self.gains.gaze_max_rate),
             ("gains.gripper_max_speed", self.gains.gripper_max_speed),
+            (
+                "gains.gripper_max_acceleration",
+                self.gains.gripper_max_acceleration,
+            ),
+            (
+                "gains.gripper_reference_rate",
+                self.gains.gripper_reference_rate,
+            ),
+            (
+                "gains.gripper_max_angular_acceleration",
+                self.gains.gripper_max_angular_acceleration,
+            ),
+            ("gains.gripper_max_lead", self.gains.gripper_max_lead),
             ("gains.gaze", self.gains.gaze),
             ("gains.chest", self.gains.chest),
             ("gains.finger", self.gains.finger),
@@ -359,7 +414,9 @@ impl GraspParams {
             ("neck.leave", self.neck.leave),
             ("approach.reach_radius", self.approach.reach_radius),
             ("approach.leave_radius", self.approach.leave_radius),
+            ("approach.max_ball_sigma", self.approach.max_ball_sigma),
             ("close.distance", self.close.distance),
+            ("close.contact_distance", self.close.contact_distance),
             ("close.finger_speed", self.close.finger_speed),
             ("close.check_after", self.close.check_after),
             ("close.torque_min", self.close.torque_min),
@@ -488,6 +545,10 @@ pub struct GraspInput<'a> {
     pub finger_torque: f64,
     /// Whether the gripper touches something (contact or wrist force sensing).
     pub gripper_contact: bool,
+    /// The measured grasp point (m), in the frame of `q` and the ball (a robot whose
+    /// joints lag their commands: the closing is judged where the hand is, the targets
+    /// are set on the command). `None`: the command's.
+    pub gripper_measured: Option<Vector3<f64>>,
 }
 
 /// What a tick did.
@@ -528,11 +589,19 @@ pub struct GraspController {
     near_since: Option<f64>,
     lost_since: Option<f64>,
     standoff: f64,
-    anchor_in_waist: Option<Vector3<f64>>,
+    /// The gripper position's reference and its velocity while approaching.
+    reference: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// Where the gripper stays while closing, from the first touch (world).
+    closing_still: Option<Vector3<f64>>,
+    /// The orientation's turn: start (waist frame), rotation vector to the goal (in the
+    /// start frame), start time and duration.
+    turn: Option<(Matrix3<f64>, Vector3<f64>, f64, f64)>,
     finger_prev: Option<f64>,
     finger_target: f64,
     finger_rate: f64,
     hold_in_waist: Vector3<f64>,
+    /// The finger's angle when the grasp was judged held.
+    hold_angle: f64,
     orientation_in_waist: Matrix3<f64>,
     failed: u32,
     last_failure: Option<GraspFailure>,
@@ -723,11 +792,14 @@ impl GraspController {
             near_since: None,
             lost_since: None,
             standoff: 0.0,
-            anchor_in_waist: None,
+            reference: None,
+            closing_still: None,
+            turn: None,
             finger_prev: None,
             finger_target,
             finger_rate: 0.0,
             hold_in_waist: Vector3::zeros(),
+            hold_angle: 0.0,
             orientation_in_waist: Matrix3::identity(),
             failed: 0,
             last_failure: None,
@@ -759,13 +831,15 @@ impl GraspController {
 
     fn enter(&mut self, phase: GraspPhase, time: f64) {
         self.phase = phase;
-        self.anchor_in_waist = None;
+        self.closing_still = None;
         self.since = time;
         self.near_since = None;
         self.lost_since = None;
     }
 
     fn set_gripper_tasks(&mut self, stack: &mut Stack, on: bool) -> Result<(), SotError> {
+        self.reference = None;
+        self.turn = None;
         for id in [self.position, self.orientation] {
             if on {
                 stack.insert(id)?;
@@ -808,9 +882,13 @@ impl GraspController {
         };
         let p = &self.params;
         let gains = p.gains;
+        let p_max_sigma = p.approach.max_ball_sigma;
         let ball = input.ball.filter(|b| {
-            // A ball behind the camera cannot be gazed at.
-            (BODY_TO_OPTICAL * cam.act_inv_point(&b.position)).z > 0.1
+            // A ball behind the camera cannot be gazed at; an estimate coasting so long
+            // that its position is uncertain beyond `max_ball_sigma` is a lost ball (its
+            // predicted motion would lead the gaze and the hand anywhere).
+            let var = b.covariance[(0, 0)] + b.covariance[(1, 1)] + b.covariance[(2, 2)];
+            (BODY_TO_OPTICAL * cam.act_inv_point(&b.position)).z > 0.1 && var.sqrt() <= p_max_sigma
         });
 
         // Gaze.
@@ -821,13 +899,18 @@ impl GraspController {
                 let ds_dp = Matrix2x3::new(1.0 / z, 0.0, -x / z, 0.0, 1.0 / z, -y / z)
                     * BODY_TO_OPTICAL
                     * cam.rot.transpose();
-                let ff = -(ds_dp * b.velocity);
+                let mut ff = -(ds_dp * b.velocity);
                 // The target moves from the ball's image towards the centre so that the
                 // reference rate `gain |s - s*|` stays below `gaze_max_rate (1 + |s|^2)`
                 // (the angular rate `gaze_max_rate`: `d tan(a) / da = 1 + tan^2(a)`).
                 let sv = nalgebra::Vector2::new(x, y);
                 let n2 = sv.norm_squared();
                 let scale = (gains.gaze_max_rate * (1.0 + n2) / (gains.gaze * n2.sqrt())).min(1.0);
+                // The feed-forward too: the ball's image moves at most at `gaze_max_rate`.
+                let ff_max = gains.gaze_max_rate * (1.0 + n2);
+                if ff.norm() > ff_max {
+                    ff *= ff_max / ff.norm();
+                }
                 let task = stack.task_mut(self.gaze)?;
                 if let FeatureKind::VisualPoint { point, target, .. } =
                     task.feature_mut().kind_mut()
@@ -898,6 +981,13 @@ impl GraspController {
                         None => waist.rot.transpose() * grip.rot,
                     };
                     self.set_gripper_tasks(stack, true)?;
+                    let start = waist.rot.transpose() * grip.rot;
+                    let phi = log3(&(start.transpose() * self.orientation_in_waist));
+                    let duration = (MIN_JERK_PEAK * phi.norm()
+                        / gains.gripper_max_angular_acceleration)
+                        .sqrt()
+                        .max(0.5);
+                    self.turn = Some((start, phi, t, duration));
                     self.standoff = a.standoff;
                     self.enter(GraspPhase::Approaching, t);
                 }
@@ -907,9 +997,13 @@ impl GraspController {
                 Some(b) if reach_distance(b) <= a.leave_radius => {
                     self.lost_since = None;
                     let target = b.position - grip.rot * offset;
-                    let err = (grip.trans - target).norm();
+                    let err = (input.gripper_measured.unwrap_or(grip.trans) - target).norm();
                     gripper_error = Some(err);
-                    if err < c.distance {
+                    // A touch near the target closes at once (the ball is between the
+                    // jaws, or has just been pushed off its support onto the lower jaw).
+                    if input.gripper_contact && err < c.contact_distance {
+                        self.enter(GraspPhase::Closing, t);
+                    } else if err < c.distance {
                         let since = *self.near_since.get_or_insert(t);
                         if t - since >= c.dwell {
                             self.enter(GraspPhase::Closing, t);
@@ -939,23 +1033,19 @@ impl GraspController {
                     gripper_error = Some((grip.trans - (b.position - grip.rot * offset)).norm());
                 }
                 // The finger held back by something between the jaws, pressing on it, in
-                // contact: held at once; otherwise judged at `check_after`. From the first
-                // contact (or a lost ball) the gripper stays where it is in the waist
-                // frame (the estimate no longer leads it once the ball is between the
-                // jaws).
+                // contact: held at once; otherwise judged at `check_after`. Meanwhile the
+                // gripper keeps following the ball (or stays put when it is lost).
                 let stalled = self
                     .finger_prev
                     .is_some_and(|a| ((input.finger_angle - a) / input.dt).abs() < c.held_speed);
                 let held_back = stalled
                     && self.finger_target - input.finger_angle > c.held_lag
                     && input.finger_angle < c.finger_closed - c.blocked_margin;
-                if (input.gripper_contact || ball.is_none()) && self.anchor_in_waist.is_none() {
-                    self.anchor_in_waist = Some(waist.act_inv_point(&grip.trans));
-                }
                 let early =
                     held_back && input.gripper_contact && input.finger_torque.abs() >= c.torque_min;
                 if early {
                     self.hold_in_waist = waist.act_inv_point(&grip.trans);
+                    self.hold_angle = input.finger_angle;
                     self.enter(GraspPhase::Holding, t);
                 } else if t - self.since >= c.check_after {
                     let blocked = input.finger_angle < c.finger_closed - c.blocked_margin;
@@ -972,6 +1062,8 @@ impl GraspController {
                     match failure {
                         None => {
                             self.hold_in_waist = waist.act_inv_point(&grip.trans);
+                            self.hold_angle = input.finger_angle;
+                            self.hold_angle = input.finger_angle;
                             self.enter(GraspPhase::Holding, t);
                         }
                         Some(f) => self.fail(stack, f, t)?,
@@ -1002,46 +1094,84 @@ impl GraspController {
 
         // Gripper targets.
         match self.phase {
-            GraspPhase::Closing if self.anchor_in_waist.is_some() => {
-                let target = waist.act_point(&self.anchor_in_waist.unwrap_or_default());
-                let task = stack.task_mut(self.position)?;
-                if let FeatureKind::Position { target: tg, .. } = task.feature_mut().kind_mut() {
-                    *tg = target;
-                }
-                task.set_feed_forward(input.walk_velocity.as_slice())?;
-            }
             GraspPhase::Approaching | GraspPhase::Closing => {
-                if let Some(b) = &ball {
-                    // A target between the grasp point and the ball, so that the
-                    // reference speed `gain |p - p*|` stays below `gripper_max_speed`.
-                    // The grasp frame's target orientation places the offset and the
-                    // approach axis (the current one would make the target wobble with
-                    // the hand's orientation error).
-                    let rot = waist.rot * self.orientation_in_waist;
-                    let grasp_goal = b.position - rot * offset;
-                    // The pre-grasp point: back from the grasp target along the approach
-                    // axis; it moves in once the gripper is there.
-                    let axis = rot * Vector3::from(a.approach_axis).normalize();
-                    let mut goal = grasp_goal - axis * self.standoff;
-                    if self.phase == GraspPhase::Approaching
-                        && (grip.trans - goal).norm() < a.align_tolerance
-                    {
-                        self.standoff = (self.standoff - a.final_speed * input.dt).max(0.0);
+                // While closing, from the first touch (or a lost ball) the gripper's goal
+                // stays where its reference was then, in the world: the ball is between
+                // the jaws and hangs or rests there; the estimate, its view blocked by the
+                // hand, would drag it out.
+                if self.phase == GraspPhase::Closing
+                    && (input.gripper_contact || ball.is_none())
+                    && self.closing_still.is_none()
+                {
+                    self.closing_still =
+                        Some(self.reference.map_or(grip.trans, |(p_ref, _)| p_ref));
+                }
+                let goal_ff = match (self.closing_still, &ball) {
+                    (Some(still), _) => Some((still, Vector3::zeros())),
+                    (None, Some(b)) => {
+                        // The grasp frame's target orientation places the offset and the
+                        // approach axis (the current one would make the target wobble with
+                        // the hand's orientation error).
+                        let rot = waist.rot * self.orientation_in_waist;
+                        let grasp_goal = b.position - rot * offset;
+                        // The pre-grasp point: back from the grasp target along the
+                        // approach axis; it moves in once the gripper is there.
+                        let axis = rot * Vector3::from(a.approach_axis).normalize();
+                        let mut goal = grasp_goal - axis * self.standoff;
+                        if self.phase == GraspPhase::Approaching
+                            && (grip.trans - goal).norm() < a.align_tolerance
+                        {
+                            self.standoff = (self.standoff - a.final_speed * input.dt).max(0.0);
+                        }
+                        let mut ff = b.velocity;
+                        let from_shoulder = goal - shoulder;
+                        let reach = from_shoulder.norm();
+                        if reach > a.max_extension {
+                            // Out of reach yet: wait at the edge of the workspace, on the
+                            // approach line when it crosses the workspace (the hand aligned
+                            // with the ball already, the walk bringing the ball in along
+                            // the hand's axis), else on the line to the ball; carried by
+                            // the walk.
+                            let g = grasp_goal - shoulder;
+                            let ag = axis.dot(&g);
+                            let disc = ag * ag - g.norm_squared() + a.max_extension.powi(2);
+                            goal = if disc >= 0.0 && ag - disc.sqrt() >= self.standoff {
+                                grasp_goal - axis * (ag - disc.sqrt())
+                            } else {
+                                shoulder + from_shoulder * (a.max_extension / reach)
+                            };
+                            ff = input.walk_velocity;
+                        }
+                        Some((goal, ff))
                     }
-                    let mut ff = b.velocity;
-                    let from_shoulder = goal - shoulder;
-                    let reach = from_shoulder.norm();
-                    if reach > a.max_extension {
-                        // Out of reach yet: wait at the edge of the workspace on the line
-                        // to the ball, carried by the walk.
-                        goal = shoulder + from_shoulder * (a.max_extension / reach);
-                        ff = input.walk_velocity;
+                    (None, None) => None,
+                };
+                if let Some((goal, ff)) = goal_ff {
+                    // The reference: critically damped towards the goal, its acceleration
+                    // and its speed relative to the goal's clamped.
+                    let (p_ref, v_ref) = self
+                        .reference
+                        .get_or_insert((grip.trans, input.walk_velocity));
+                    let w = gains.gripper_reference_rate;
+                    let mut acc = (goal - *p_ref) * (w * w) + (ff - *v_ref) * (2.0 * w);
+                    let an = acc.norm();
+                    if an > gains.gripper_max_acceleration {
+                        acc *= gains.gripper_max_acceleration / an;
                     }
-                    let d = goal - grip.trans;
-                    let scale = (gains.gripper_max_speed
-                        / (gains.gripper_position * d.norm()).max(1e-12))
-                    .min(1.0);
-                    let target = grip.trans + d * scale;
+                    *v_ref += acc * input.dt;
+                    let rel = *v_ref - ff;
+                    if rel.norm() > gains.gripper_max_speed {
+                        *v_ref = ff + rel * (gains.gripper_max_speed / rel.norm());
+                    }
+                    *p_ref += *v_ref * input.dt;
+                    // Anti-windup: the reference leads the hand by at most
+                    // `gripper_max_lead` (a hand slowed by its drives is not asked for ever
+                    // more speed by a reference running away from it).
+                    let lead = *p_ref - grip.trans;
+                    if lead.norm() > gains.gripper_max_lead {
+                        *p_ref = grip.trans + lead * (gains.gripper_max_lead / lead.norm());
+                    }
+                    let (target, ff) = (*p_ref, *v_ref);
                     let task = stack.task_mut(self.position)?;
                     if let FeatureKind::Position { target: tg, .. } = task.feature_mut().kind_mut()
                     {
@@ -1064,16 +1194,31 @@ impl GraspController {
             self.phase,
             GraspPhase::Approaching | GraspPhase::Closing | GraspPhase::Holding
         ) {
-            let r = waist.rot * self.orientation_in_waist;
+            // Along the turn: `R(s) = R0 exp(s phi)`, its body angular velocity `phi ds/dt`.
+            let (r_w, omega) = match self.turn {
+                Some((start, phi, t0, duration)) if t - t0 < duration => {
+                    let tau = ((t - t0) / duration).clamp(0.0, 1.0);
+                    let s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
+                    let ds = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / duration;
+                    (start * *Rotation3::new(phi * s).matrix(), phi * ds)
+                }
+                _ => (self.orientation_in_waist, Vector3::zeros()),
+            };
             let task = stack.task_mut(self.orientation)?;
             if let FeatureKind::Orientation { target, .. } = task.feature_mut().kind_mut() {
-                *target = r;
+                *target = waist.rot * r_w;
             }
+            task.set_feed_forward(omega.as_slice())?;
         }
 
         // Finger: its target ramps to open or closed.
         let goal = match self.phase {
-            GraspPhase::Closing | GraspPhase::Holding => c.finger_closed,
+            GraspPhase::Closing => c.finger_closed,
+            // Held: squeezed `hold_squeeze` past where the ball stopped the finger (a
+            // compliant finger servo turns it into a moderate grip), or fully closed.
+            GraspPhase::Holding => c.hold_squeeze.map_or(c.finger_closed, |sq| {
+                (self.hold_angle + sq).min(c.finger_closed)
+            }),
             _ => c.finger_open,
         };
         // Trapezoidal speed profile: the speed that still stops at the goal, ramped at

@@ -121,6 +121,7 @@ fn grasp_controller_does_not_allocate() {
             finger_angle: 0.4,
             finger_torque: 1.0,
             gripper_contact: k > 300,
+            gripper_measured: None,
         };
         ctrl.tick(&model, stack, &input).unwrap().phase
     };

@@ -212,6 +212,7 @@ fn run_with(
             finger_angle,
             finger_torque: torque,
             gripper_contact: blocked,
+            gripper_measured: None,
         };
         let st = ctrl.tick(&model, &mut stack, &input).unwrap();
         if st.changed {
