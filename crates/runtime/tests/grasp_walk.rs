@@ -7,11 +7,15 @@
 //! the detection is delivered after its measured computation time, stamped with its
 //! capture time, mapped into the world with the configuration at capture and filtered.
 //!
-//! The ball (30 g, 1.5 cm radius: the HRP-2 hand fits balls up to ~2 cm) sits on a stand
-//! that oscillates beside the walking path, 1.35-1.5 m ahead, at up to 0.1 m/s
-//! (kinematic, seeded); the stand lets go once the grasp controller judges the grasp
+//! The ball (30 g, 1.5 cm radius) hangs on a 1 m string (`[object.tether]`, a pendulum)
+//! beside the walking path, 1.35-1.5 m ahead, about 1 m high, swinging on a seeded
+//! ellipse at up to 0.1 m/s; the string is cut once the grasp controller judges the grasp
 //! held (finger torque and contact), and from then on only the gripper's contacts and
-//! friction hold the ball while the robot walks on. The walk has 12 steps, so the ball
+//! friction hold the ball while the robot walks on. The hand has a fixed jaw facing the
+//! finger (HRP-2 model, 9 x 11 cm jaws); the finger servo is compliant (400 N m/rad) and
+//! the hold squeezes 0.01 rad past where the ball stopped it. When one camera's view is
+//! blocked (the reaching arm) the ball is located from the other image and its known size
+//! (`vision::ball::single_view`). The walk has 12 steps, so the ball
 //! comes within reach mid-walk; the controller inserts the gripper tasks when the
 //! predicted ball comes within reach of the shoulder carried by the walk within 1.5 s.
 //! The stack works on the joint command, whose waist drifts from the measured one (the
@@ -31,7 +35,13 @@
 //! forward and 30 degrees up, a pre-grasp point 8 cm back along its axis and a final
 //! approach along it, the ball held off the axis where the finger meets it; a light
 //! stand lets the ball go when pushed harder than 2 N, during a closing too (it held a
-//! kinematic ball against the closing finger, which made the robot fall).
+//! kinematic ball against the closing finger, which made the robot fall). Session 9: the
+//! ball on a string instead (a push swings it, it comes back), the fixed jaw, the
+//! gripper's references shaped to what the arm's drives give (position: a critically
+//! damped reference with 0.5 m/s^2 and a 3 cm lead at most; orientation: a minimum-jerk
+//! turn, the hanging hand is 1.96 rad from the approach orientation), the closing judged
+//! from the measured hand, the hand kept still in the world while the finger closes, a
+//! joint's approach to a position limit braked at its acceleration bound (`sot::Stack`).
 
 use std::time::Instant;
 
@@ -43,13 +53,16 @@ use sim::{Scene, Simulator};
 use sot::grasp::GraspFailure;
 use sot::perception::{BallTracker, TrackerParams};
 use sot::{GraspController, GraspInput, GraspParams, GraspPhase, WalkingParams, WalkingStack};
-use vision::ball::{BallDetector, BallParams, Detection};
+use vision::ball::{BallDetector, BallParams, Detection, NotFound, single_view};
 use vision::color::HsvRange;
 use vision::depth::StereoGeometry;
 use walk::wholebody::sole_placement;
 use walk::{PlanSpec, WalkParams, WalkSample, generate};
 
 const EMPTY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenes/empty_room.toml");
+
+/// The ball's radius (m), known to the perception (the paper's pink ball).
+const BALL_RADIUS: f64 = 0.015;
 
 /// Damping of the least squares (the reaching arm and the gaze pass near singularities).
 const DAMPING: f64 = 0.02;
@@ -64,22 +77,21 @@ const STEPS: usize = 12;
 /// (0.1 s: the smooth switching's time constant).
 const SWITCH_WINDOW: usize = 20;
 
-/// Largest push the stand resists before it lets the ball go (N; the ball weighs 0.3 N).
-const STAND_HOLD: f64 = 2.0;
+/// Length of the ball's string (m): a 2.0 s pendulum.
+const STRING: f64 = 1.0;
 
-/// The ball's stand: it oscillates about `centre` along `dir` (unit) with amplitude
-/// `amp` and angular frequency `omega` (peak speed `amp omega` <= 0.1 m/s).
+/// The ball hung on a string (a pendulum) beside the walking path: at rest it hangs at
+/// `centre`; it starts `start` (m) from there with velocity `velocity` (m/s), both
+/// horizontal, so it swings on an ellipse whose peak speed is at most 0.1 m/s.
 #[derive(Clone, Copy, Debug)]
-struct Stand {
+struct Pendulum {
     centre: Vector3<f64>,
-    dir: Vector3<f64>,
-    amp: f64,
-    omega: f64,
-    phase: f64,
+    start: Vector3<f64>,
+    velocity: Vector3<f64>,
 }
 
-impl Stand {
-    /// A seeded stand about 1 m high beside the walking path, 1.35-1.5 m ahead.
+impl Pendulum {
+    /// A seeded pendulum about 1 m high beside the walking path, 1.35-1.5 m ahead.
     fn seeded(seed: u64) -> Self {
         let mut rng = SmallRng::seed_from_u64(seed);
         let centre = Vector3::new(
@@ -88,25 +100,25 @@ impl Stand {
             rng.random_range(0.95..1.05),
         );
         let az = rng.random_range(0.0..std::f64::consts::TAU);
-        let el = rng.random_range(-0.5..0.5f64);
-        let dir = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
-        let amp = rng.random_range(0.03..0.08);
-        let speed = rng.random_range(0.03..0.1);
+        let (u, w) = (
+            Vector3::new(az.cos(), az.sin(), 0.0),
+            Vector3::new(-az.sin(), az.cos(), 0.0),
+        );
+        // Semi-axes of the swing: peak speed `omega max(a, b)` <= 0.1 m/s.
+        let omega = (9.81 / STRING).sqrt();
+        let a = rng.random_range(0.01..0.1 / omega);
+        let b = rng.random_range(0.0..a);
         Self {
             centre,
-            dir,
-            amp,
-            omega: speed / amp,
-            phase: rng.random_range(0.0..std::f64::consts::TAU),
+            start: u * a,
+            velocity: w * (b * omega),
         }
     }
 
-    fn position(&self, t: f64) -> Vector3<f64> {
-        self.centre + self.dir * (self.amp * (self.omega * t + self.phase).sin())
-    }
-
-    fn velocity(&self, t: f64) -> Vector3<f64> {
-        self.dir * (self.amp * self.omega * (self.omega * t + self.phase).cos())
+    /// Peak speed of the swing (m/s, small-angle).
+    fn peak_speed(&self) -> f64 {
+        let omega = (9.81 / STRING).sqrt();
+        (self.start.norm() * omega).max(self.velocity.norm())
     }
 }
 
@@ -121,7 +133,7 @@ struct Switch {
 }
 
 struct Outcome {
-    stand: Stand,
+    pendulum: Pendulum,
     phases: Vec<(f64, GraspPhase)>,
     failures: Vec<GraspFailure>,
     grasped_at: Option<f64>,
@@ -129,6 +141,12 @@ struct Outcome {
     ball_gripper_end: f64,
     fell: bool,
     detections: usize,
+    /// Frames located from one image (the other camera's view blocked).
+    single_views: usize,
+    /// Ticks with the gripper tasks in, and those where the position task got no rank
+    /// (every free joint at its velocity or acceleration bound).
+    gripper_ticks: usize,
+    gripper_saturated: usize,
     frames: usize,
     latency_mean: f64,
     latency_max: f64,
@@ -143,8 +161,8 @@ struct Outcome {
     gripper_err_min: f64,
     /// Closest distance between the measured grasp point and the ball (m).
     hand_ball_min: f64,
-    /// When the robot pushed the ball off its stand (outside a grasp).
-    knocked_off_at: Option<f64>,
+    /// When the robot first touched the ball outside a closing or a hold.
+    touched_at: Option<f64>,
     /// At each start of a closing: the true ball in the measured grasp frame (m) and the
     /// estimate's error (m).
     closings: Vec<(Vector3<f64>, f64)>,
@@ -212,7 +230,9 @@ fn grasp_params() -> GraspParams {
     // target (the walk carries the hand past the ball). A faster approach than the
     // defaults, since the walk brings the ball past the hand.
     p.approach.orientation_rpy = Some([0.0, -2.094, 0.0]);
-    p.approach.grasp_offset = [-0.0185, 0.0, -0.010];
+    p.approach.grasp_offset = [0.005, 0.0, -0.015];
+    p.gains.damping = 0.3;
+    p.close.hold_squeeze = Some(0.01);
     p.approach.standoff = 0.08;
     p.approach.align_tolerance = 0.05;
     p.approach.final_speed = 0.1;
@@ -273,6 +293,9 @@ fn grasp_params() -> GraspParams {
     if let Ok(v) = std::env::var("GRASP_LEAD") {
         p.approach.lead_time = v.parse().unwrap();
     }
+    if let Ok(v) = std::env::var("GRASP_DAMP") {
+        p.gains.damping = v.parse().unwrap();
+    }
     if let Ok(v) = std::env::var("GRASP_EXT") {
         p.approach.max_extension = v.parse().unwrap();
     }
@@ -280,19 +303,36 @@ fn grasp_params() -> GraspParams {
 }
 
 fn run(seed: u64) -> Outcome {
-    let stand = Stand::seeded(seed);
+    let pendulum = Pendulum::seeded(seed);
     let trace = std::env::var_os("GRASP_TRACE").is_some();
     let mut scene = Scene::from_file(EMPTY).unwrap();
     scene.simulation.substeps = 4;
-    let p0 = stand.position(0.0);
+    let anchor = pendulum.centre + Vector3::new(0.0, 0.0, STRING);
+    // The start on the string's sphere, `start` to the side of the rest point.
+    let mut p0 = pendulum.centre + pendulum.start;
+    p0.z = anchor.z - (STRING * STRING - pendulum.start.norm_squared()).sqrt();
+    let v0 = pendulum.velocity;
     scene.objects = Scene::from_toml_str(&format!(
-        "[[object]]\nname = \"ball\"\nshape = {{ type = \"sphere\", radius = 0.015 }}\nmass = 0.03\n\
-         friction = 1.0\nrestitution = 0.2\nposition = [{}, {}, {}]\n\
-         appearance = {{ color = [1.0, 0.41, 0.71, 1.0], texture = \"plain\" }}\n",
-        p0.x, p0.y, p0.z
+        "[[object]]\nname = \"ball\"\nshape = {{ type = \"sphere\", radius = {} }}\nmass = 0.03\n\
+         friction = 1.0\nrestitution = 0.2\nposition = [{}, {}, {}]\nvelocity = [{}, {}, 0.0]\n\
+         appearance = {{ color = [1.0, 0.41, 0.71, 1.0], texture = \"plain\" }}\n\
+         tether = {{ anchor = [{}, {}, {}], length = {STRING} }}\n",
+        BALL_RADIUS, p0.x, p0.y, p0.z, v0.x, v0.y, anchor.x, anchor.y, anchor.z
     ))
     .unwrap()
     .objects;
+    // A compliant finger servo (a gripper's grip is force-limited): 400 N m/rad, so the
+    // hold's squeeze of 0.01 rad past the ball grips with about 4 N m.
+    if let Some(r) = scene.robot.as_mut() {
+        r.servo.insert(
+            0,
+            sim::scene::ServoGroup {
+                joints: "RARM_JOINT6".into(),
+                kp: 400.0,
+                kd: 40.0,
+            },
+        );
+    }
     let mut s = Simulator::new(&scene, seed).unwrap();
     let model = s.robot.as_ref().unwrap().model.clone();
     let q0 = s.robot.as_ref().unwrap().q.clone();
@@ -352,9 +392,8 @@ fn run(seed: u64) -> Outcome {
     // A detection in flight: (delivery time, capture time, frame, position, covariance).
     type Pending = (f64, f64, u64, Vector3<f64>, nalgebra::Matrix3<f64>);
     let mut pending: Option<Pending> = None;
-    let mut released = false;
     let mut out = Outcome {
-        stand,
+        pendulum,
         phases: vec![(0.0, GraspPhase::Searching)],
         failures: Vec::new(),
         grasped_at: None,
@@ -362,6 +401,9 @@ fn run(seed: u64) -> Outcome {
         ball_gripper_end: f64::INFINITY,
         fell: false,
         detections: 0,
+        single_views: 0,
+        gripper_ticks: 0,
+        gripper_saturated: 0,
         frames: 0,
         latency_mean: 0.0,
         latency_max: 0.0,
@@ -375,7 +417,7 @@ fn run(seed: u64) -> Outcome {
         feet_err: 0.0,
         gripper_err_min: f64::INFINITY,
         hand_ball_min: f64::INFINITY,
-        knocked_off_at: None,
+        touched_at: None,
         closings: Vec::new(),
         steps_end: steps_end(samples),
         walk_end: samples.len() as f64 * dt,
@@ -412,15 +454,35 @@ fn run(seed: u64) -> Outcome {
             if trace && !matches!(det, Detection::Found(_)) && t > 7.0 {
                 eprintln!("  t {t:5.3} frame not detected: {det:?}");
             }
-            if let Detection::Found(b) = det {
-                out.detections += 1;
-                pending = Some((
-                    t + compute,
-                    t,
-                    out.frames as u64,
-                    Vector3::from(b.position),
-                    b.covariance,
-                ));
+            match det {
+                Detection::Found(b) => {
+                    out.detections += 1;
+                    pending = Some((
+                        t + compute,
+                        t,
+                        out.frames as u64,
+                        Vector3::from(b.position),
+                        b.covariance,
+                    ));
+                }
+                Detection::NotFound(
+                    NotFound::OnlyLeft | NotFound::OnlyRight | NotFound::NoStereoMatch,
+                ) => {
+                    // One camera's view blocked (the reaching arm): the ball of known size
+                    // from one image, a whole blob preferred, the left one first.
+                    let (l, r) = detector.candidates();
+                    let pick = [(l.first(), false), (r.first(), true)]
+                        .into_iter()
+                        .filter_map(|(c, right)| c.map(|c| (*c, right)))
+                        .min_by_key(|(c, right)| (c.partial, *right));
+                    if let Some((c, right)) = pick
+                        && let Some((p, cov)) = single_view(&geom, &c, right, BALL_RADIUS)
+                    {
+                        out.single_views += 1;
+                        pending = Some((t + compute, t, out.frames as u64, Vector3::from(p), cov));
+                    }
+                }
+                Detection::NotFound(_) => {}
             }
         }
         if let Some((deliver, capture, frame, p, cov)) = pending
@@ -455,6 +517,16 @@ fn run(seed: u64) -> Outcome {
             e.velocity = m_cmd.rot * (m_meas.rot.transpose() * e.velocity);
             e
         });
+        // The measured grasp point, placed like the ball on the commanded waist.
+        let gripper_measured = {
+            model::forward_kinematics(&model, &mut data_meas, &q_meas);
+            let g = model::frame_placement(&model, &data_meas, gf).trans;
+            let (m_meas, m_cmd) = (
+                model::free_flyer_placement(&q_meas, 0),
+                model::free_flyer_placement(&q_cmd_prev, 0),
+            );
+            m_cmd.act_point(&m_meas.act_inv_point(&g))
+        };
         let input = GraspInput {
             time: t,
             dt,
@@ -464,6 +536,7 @@ fn run(seed: u64) -> Outcome {
             finger_angle: r.q[iq_f],
             finger_torque: r.tau_applied[iv_f],
             gripper_contact: contact > 0,
+            gripper_measured: Some(gripper_measured),
         };
         let st = ctrl.tick(&model, ws.stack_mut(), &input).unwrap();
         if st.changed {
@@ -534,36 +607,34 @@ fn run(seed: u64) -> Outcome {
                 sw.jump = sw.jump.max(jump);
             }
         }
+        if ws.stack().task(task_ids[3]).unwrap().is_active() {
+            out.gripper_ticks += 1;
+            if ws.stack().level_report(task_ids[3]).unwrap().rank == 0 {
+                out.gripper_saturated += 1;
+            }
+        }
         v_prev = Some(v.clone());
+        // Once the grasp is judged held the string is cut: from then on only the gripper's
+        // contacts and friction hold the ball.
         if st.phase == GraspPhase::Holding {
-            released = true;
+            s.objects[0].tether = None;
         }
-        // A light stand does not stop a walking robot: pushed harder than it holds the ball
-        // (outside a grasp), it lets the ball go (kinematic, it would be an immovable
-        // obstacle).
-        if !released && contact_force > STAND_HOLD {
-            released = true;
-            if !matches!(st.phase, GraspPhase::Closing | GraspPhase::Holding) {
-                out.knocked_off_at = Some(t);
-                if trace {
-                    let g = model::frame_placement(&model, &data_meas, gf);
-                    eprintln!(
-                        "  t {t:.3} knocked off: the ball in the measured grasp frame {:.3?}, \
-                         standoff {:.3}, {contact} contacts",
-                        g.act_inv_point(&truth).as_slice(),
-                        ctrl.standoff()
-                    );
-                }
+        if contact > 0
+            && out.touched_at.is_none()
+            && !matches!(st.phase, GraspPhase::Closing | GraspPhase::Holding)
+        {
+            out.touched_at = Some(t);
+            if trace {
+                let g = model::frame_placement(&model, &data_meas, gf);
+                eprintln!(
+                    "  t {t:.3} touched: the ball in the measured grasp frame {:.3?}, standoff \
+                     {:.3}, {contact} contacts, force {contact_force:.2} N",
+                    g.act_inv_point(&truth).as_slice(),
+                    ctrl.standoff()
+                );
             }
         }
-        for j in 0..substeps {
-            if !released {
-                let tt = t + (j + 1) as f64 * s.dt;
-                let o = &mut s.objects[0];
-                o.position = stand.position(tt);
-                o.velocity = stand.velocity(tt);
-                o.angular_velocity = Vector3::zeros();
-            }
+        for _ in 0..substeps {
             s.step();
         }
         // Upper tasks undisturbed: CoM and feet of the command against the generator's
@@ -622,6 +693,15 @@ fn run(seed: u64) -> Outcome {
                 })
                 .collect();
             eprintln!("  arm cmd/meas {}", arm.join(" "));
+            let locks: Vec<String> = model
+                .names
+                .iter()
+                .enumerate()
+                .skip(2)
+                .filter(|&(j, _)| ws.stack().locked()[model.idx_v[j]])
+                .map(|(j, n)| format!("{n} {:.2}", ws.stack().qdot()[model.idx_v[j]]))
+                .collect();
+            eprintln!("  locked: {}", locks.join(", "));
             eprintln!(
                 "  measured grip-ball {:.3} (grip {:.3?})",
                 (gm - truth).norm(),
@@ -644,7 +724,7 @@ fn run(seed: u64) -> Outcome {
             let g = model::frame_placement(&model, &data_meas, gf);
             eprintln!(
                 "  closing t {t:.3}: ball in grasp frame {:.3?} finger {:.3} (target {:.3}) \
-                 contacts {contact} force {contact_force:.2} released {released}",
+                 contacts {contact} force {contact_force:.2}",
                 g.act_inv_point(&s.objects[0].position).as_slice(),
                 r_finger(&s, iq_f),
                 ctrl.finger_target()
@@ -663,7 +743,7 @@ fn run(seed: u64) -> Outcome {
     };
     let ball = s.objects[0].position;
     out.ball_gripper_end = (ball - gpos).norm();
-    out.held_at_end = released
+    out.held_at_end = s.objects[0].tether.is_none()
         && ctrl.phase() == GraspPhase::Holding
         && out.ball_gripper_end < 0.04
         && ball.z > 0.5;
@@ -697,17 +777,17 @@ fn report(seed: u64, o: &Outcome) -> String {
         })
         .collect();
     format!(
-        "seed {seed}: stand {:.3?} dir {:.2?} amp {:.3} m peak {:.3} m/s\n  {}\n  \
+        "seed {seed}: ball hung at {:.3?}, start {:.3?} m, {:.3?} m/s, peak {:.3} m/s\n  {}\n  \
          grasped at {:?} (steps end {:.2} s, walk ends {:.2} s); held at end {} \
-         (ball-gripper {:.3} m); failures {:?}; knocked off the stand at {:?}; at each closing (grasp frame) {:?}; fell {}\n  {} / {} frames detected; latency \
+         (ball-gripper {:.3} m); failures {:?}; first touched at {:?}; at each closing (grasp frame) {:?}; fell {}\n  gripper tasks in {} ticks, {} of them saturated; {} / {} frames detected in stereo, {} from one image; latency \
          mean {:.1} ms max {:.1} ms; ball estimate error max {:.3} m at {:.2} s, rms {:.4} m\n  \
          CoM err {:.2e} m ({:.2e} while reaching), feet err {:.2e} m ({:.2e} while reaching); \
          closest gripper error {:.3} m (measured hand to ball {:.3} m); detection wall time max {:.1} ms\n  switches (largest \
          joint-velocity change within {} ticks, rad/s): {}",
-        o.stand.centre.as_slice(),
-        o.stand.dir.as_slice(),
-        o.stand.amp,
-        o.stand.amp * o.stand.omega,
+        o.pendulum.centre.as_slice(),
+        o.pendulum.start.as_slice(),
+        o.pendulum.velocity.as_slice(),
+        o.pendulum.peak_speed(),
         phases.join(" -> "),
         o.grasped_at,
         o.steps_end,
@@ -715,14 +795,17 @@ fn report(seed: u64, o: &Outcome) -> String {
         o.held_at_end,
         o.ball_gripper_end,
         o.failures,
-        o.knocked_off_at,
+        o.touched_at,
         o.closings
             .iter()
             .map(|(p, e)| format!("ball {:.3?} est err {e:.3}", p.as_slice()))
             .collect::<Vec<_>>(),
         o.fell,
+        o.gripper_ticks,
+        o.gripper_saturated,
         o.detections,
         o.frames,
+        o.single_views,
         o.latency_mean * 1e3,
         o.latency_max * 1e3,
         o.ball_est_err_max,
@@ -820,13 +903,13 @@ fn walking_robot_reaches_for_a_moving_ball_smoothly() {
 
 /// Seed 1, the goal (issue 12), not reached yet: the ball is grasped while the robot
 /// walks (before its last step ends) and held by the gripper's contacts alone until the
-/// end. Session 8, over the 20 seeds: the closing starts in 10 seeds, in seeds 2, 5, 7
-/// and 13 with the true ball within 0.9-3.3 cm of its place in the hand, but the finger
-/// (its servo lags its target by up to 0.4 rad) does not clamp the ball before the stand
-/// lets it go and it drops (`NoContact`); in 14 seeds the walking hand pushes the ball
-/// off the stand on the final approach; from ~0.25 m ahead of the shoulder the ball
-/// leaves the cameras' view under the head's pitch limit (`NoStereoMatch` / `OnlyLeft`)
-/// and the estimate drifts.
+/// end. Session 9, over the 20 seeds (`twenty_seeds_grasped_and_held`): the closing
+/// starts in 14 seeds, often with the ball between the jaws against the palm, but the
+/// finger (HRP-2's gripper drive: 4 kg m^2 of armature, 0.5-1 s to cross the jaws) does
+/// not clamp it before the hand's sideways motion relative to the ball (the walk's sway,
+/// which the arm's drives cannot cancel) slides it out of the jaws' open side
+/// (`NoContact`); in 3 seeds the grasp is judged held and the ball is dropped later
+/// (`Dropped`).
 #[test]
 #[ignore = "the grasp itself is not achieved yet (see the doc comment)"]
 fn walking_robot_grasps_and_holds_a_moving_ball() {
@@ -847,7 +930,7 @@ fn walking_robot_grasps_and_holds_a_moving_ball() {
     );
 }
 
-/// The evaluation over 20 seeds of the stand's placement and motion (issue 12: >= 18
+/// The evaluation over 20 seeds of the pendulum's placement and swing (issue 12: >= 18
 /// grasped and held, no fall). About two minutes per seed:
 /// `cargo test -p walkvision-runtime --test grasp_walk -- --ignored --nocapture`
 /// (`GRASP_SEEDS=a..b` for another range). Each failure is printed with its cause.
@@ -875,8 +958,9 @@ fn twenty_seeds_grasped_and_held() {
         );
         let worst = o.switches.iter().map(|s| s.jump).fold(0.0, f64::max);
         rows.push(format!(
-            "| {seed} | {} | {} | {:?} | {:.3} | {} | {:.3} |",
+            "| {seed} | {} | {} | {} | {:?} | {:.3} | {} | {:.3} |",
             if good { "yes" } else { "no" },
+            o.grasped_at.map_or("-".to_string(), |t| format!("{t:.2}")),
             if o.fell { "yes" } else { "no" },
             o.failures,
             o.hand_ball_min,
@@ -885,8 +969,8 @@ fn twenty_seeds_grasped_and_held() {
         ));
     }
     eprintln!(
-        "| seed | grasped and held | fell | failed attempts | closest hand-ball (m) | switches | \
-         largest change at a switch (rad/s; plain walk {plain:.3}) |"
+        "| seed | grasped and held | judged held at (s) | fell | failed attempts | closest \
+         hand-ball (m) | switches | largest change at a switch (rad/s; plain walk {plain:.3}) |"
     );
     for r in &rows {
         eprintln!("{r}");
