@@ -715,7 +715,9 @@ impl Inserter {
         map.block_indices(targets, |blk| grid.block_coord(blk));
         let owner = &mut self.owner;
         if owner.len() < map.blocks.len() {
-            owner.resize(map.blocks.len(), u32::MAX);
+            // Sized to the map's capacity at once, so that a map growing within the room
+            // reserved for it (`OccupancyMap::reserve_blocks`) costs no allocation here.
+            owner.resize(map.blocks.capacity().max(map.blocks.len()), u32::MAX);
         }
         for (blk, &bi) in targets.iter().enumerate() {
             if bi != u32::MAX {
