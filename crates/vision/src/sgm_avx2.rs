@@ -7,6 +7,21 @@
 
 use std::arch::x86_64::*;
 
+/// Reduces the array `$v` pairwise into `$v[0]` with the intrinsic `$op`, as a balanced tree
+/// (no dependency chain through the operations).
+macro_rules! tree_reduce {
+    ($v:ident, $op:ident) => {{
+        let mut m = $v.len();
+        while m > 1 {
+            let half = m.div_ceil(2);
+            for j in 0..m / 2 {
+                $v[j] = $op($v[j], $v[j + half]);
+            }
+            m = half;
+        }
+    }};
+}
+
 /// 16 lanes of `i16` per register.
 const L: usize = 16;
 
@@ -547,14 +562,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize, const BACK: boo
             // A tree of minima; non-negative keys: the unsigned minimum of the halves,
             // then `phminposuw`.
             let mut mn = keys;
-            let mut m = NS;
-            while m > 1 {
-                let half = m.div_ceil(2);
-                for j in 0..m / 2 {
-                    mn[j] = _mm256_min_epi16(mn[j], mn[j + half]);
-                }
-                m = half;
-            }
+            tree_reduce!(mn, _mm256_min_epi16);
             let half = _mm_min_epu16(
                 _mm256_castsi256_si128(mn[0]),
                 _mm256_extracti128_si256::<1>(mn[0]),
@@ -597,14 +605,7 @@ pub(crate) unsafe fn sweep_row<const NC: usize, const NS: usize, const BACK: boo
                 // compares).
                 let mut cnt: [__m256i; NS] =
                     std::array::from_fn(|j| _mm256_cmpgt_epi16(tv, keys[j]));
-                let mut m = NS;
-                while m > 1 {
-                    let half = m.div_ceil(2);
-                    for j in 0..m / 2 {
-                        cnt[j] = _mm256_add_epi16(cnt[j], cnt[j + half]);
-                    }
-                    m = half;
-                }
+                tree_reduce!(cnt, _mm256_add_epi16);
                 let c32 = _mm256_madd_epi16(cnt[0], _mm256_set1_epi16(-1));
                 let c4 = _mm_add_epi32(
                     _mm256_castsi256_si128(c32),
