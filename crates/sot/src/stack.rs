@@ -485,16 +485,22 @@ impl Stack {
                 let mut p_lo = d_lo / horizon;
                 let mut p_hi = d_hi / horizon;
                 // A joint whose acceleration is bounded approaches a position limit no
-                // faster than it can stop before it, `sqrt(2 a d)` (else the limit's
-                // damper brakes it within a tick: seen as a 0.56-0.69 rad/s jump of the
-                // elbow reaching out).
+                // faster than it can stop before it, braking by `a dt` per tick: the
+                // distance it covers then is `v^2 / (2 a) + v dt / 2`, so `v <= -a dt / 2 +
+                // sqrt((a dt / 2)^2 + 2 a d)` (else the limit's damper brakes it within a
+                // tick: seen as a 0.56-0.69 rad/s jump of the elbow reaching out).
+                // That curve replaces the damper's `d / horizon` (whose exponential approach
+                // decelerates by `v / horizon`, more than `a` near the limit), bounded by
+                // `d / dt` (no tick steps past the limit).
                 let a = self.accel[iv];
                 if a.is_finite() {
+                    let h = 0.5 * a * dt;
+                    let stop = |d: f64| (-h + (h * h + 2.0 * a * d).sqrt()).min(d / dt);
                     if d_hi > 0.0 {
-                        p_hi = p_hi.min((2.0 * a * d_hi).sqrt());
+                        p_hi = stop(d_hi);
                     }
                     if d_lo < 0.0 {
-                        p_lo = p_lo.max(-(2.0 * a * -d_lo).sqrt());
+                        p_lo = -stop(-d_lo);
                     }
                 }
                 let mut lo = p_lo.max(-vmax);

@@ -116,3 +116,69 @@ fn limits_inactive_at_half_sitting() {
     let feet = stack.task(ids.left).unwrap();
     assert!((feet.jacobian() * &v - feet.reference()).amax() < 1e-10);
 }
+
+/// A joint whose acceleration is bounded, pulled fast at its position limit, is braked in
+/// time: the velocity never changes by more than the bound allows in a tick (20 % more on
+/// the tick it lands) and the joint stops at the limit (with only the limit's velocity damper, the damper's bound fell
+/// below the velocity faster than the acceleration bound could follow and the elbow
+/// stopped within a tick: 0.56-0.69 rad/s jumps in the grasp while walking).
+#[test]
+fn an_acceleration_bounded_joint_brakes_before_its_position_limit() {
+    let (model, q0) = common::hrp2();
+    let elbow = model.joint_id("RARM_JOINT3").unwrap();
+    let (iq, iv) = (model.idx_q[elbow], model.idx_v[elbow]);
+    let upper = model.upper_position_limit[iq];
+    for accel in [1.4, 3.0, 8.0] {
+        let mut stack = sot::Stack::new(&model, StackParams::default()).unwrap();
+        let names = ["RARM_JOINT3"];
+        let t = sot::Task::new(
+            "elbow",
+            sot::Feature::posture(&model, &names, &q0).unwrap(),
+            sot::Gain::Constant(10.0),
+        )
+        .unwrap();
+        let id = stack.add_task(t, 0, true).unwrap();
+        let mut limits = DVector::from_element(model.nv, f64::INFINITY);
+        limits[iv] = accel;
+        stack.set_acceleration_limits(&limits).unwrap();
+        let dt = 0.005;
+        let (mut q, mut q_next) = (q0.clone(), q0.clone());
+        // At rest first (the acceleration bound applies from the second tick on), then the
+        // elbow pulled 0.5 rad beyond its upper limit (straight arm) with a high gain.
+        stack.tick(&model, &q, dt).unwrap();
+        if let FeatureKind::Posture { target, .. } =
+            stack.task_mut(id).unwrap().feature_mut().kind_mut()
+        {
+            target[0] = upper + 0.5;
+        }
+        let (mut v_prev, mut v_max, mut worst_change): (f64, f64, f64) = (0.0, 0.0, 0.0);
+        for k in 0..800 {
+            let v = stack.tick(&model, &q, dt).unwrap().clone();
+            let change = (v[iv] - v_prev).abs();
+            worst_change = worst_change.max(change);
+            // Within the bound, but for the last tick of the approach (the discrete
+            // braking curve lands on the limit within 20 % of the bound).
+            assert!(
+                change <= 1.2 * accel * dt + 1e-9,
+                "a = {accel}: tick {k}: the elbow's velocity changed by {change} ({v_prev} -> {})",
+                v[iv]
+            );
+            v_prev = v[iv];
+            v_max = v_max.max(v[iv]);
+            model.integrate(&q, &v, dt, &mut q_next);
+            std::mem::swap(&mut q, &mut q_next);
+            assert!(
+                q[iq] <= upper + 1e-9,
+                "a = {accel}: tick {k}: past the limit"
+            );
+        }
+        eprintln!(
+            "a = {accel} rad/s^2: peak {v_max:.3} rad/s, largest change {worst_change:.4} rad/s \
+             per tick, {:.2e} rad from the limit at the end",
+            upper - q[iq]
+        );
+        // It did move fast, and it ended at the limit.
+        assert!(v_max > 0.5, "peak speed {v_max}");
+        assert!(upper - q[iq] < 1e-3, "stopped {} rad short", upper - q[iq]);
+    }
+}
