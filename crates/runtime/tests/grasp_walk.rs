@@ -904,12 +904,12 @@ fn walking_robot_reaches_for_a_moving_ball_smoothly() {
 /// Seed 1, the goal (issue 12), not reached yet: the ball is grasped while the robot
 /// walks (before its last step ends) and held by the gripper's contacts alone until the
 /// end. Session 9, over the 20 seeds (`twenty_seeds_grasped_and_held`): the closing
-/// starts in 12 seeds, often with the ball between the jaws against the palm, but the
+/// starts in 11 seeds, often with the ball between the jaws against the palm, but the
 /// finger (HRP-2's gripper drive: 4 kg m^2 of armature, 0.5-1 s to cross the jaws) does
 /// not clamp it before the hand's sideways motion relative to the ball (the walk's sway,
 /// which the arm's drives cannot cancel) slides it out of the jaws' open side
-/// (`NoContact`); in 3 seeds the grasp is judged held and the ball is dropped later
-/// (`Dropped`).
+/// (`NoContact`); in an earlier sweep of the session 3 seeds had the grasp judged held
+/// and the ball pinched at the jaws' tips squirted out (`Dropped`).
 #[test]
 #[ignore = "the grasp itself is not achieved yet (see the doc comment)"]
 fn walking_robot_grasps_and_holds_a_moving_ball() {
