@@ -146,6 +146,9 @@ pub struct Stack {
     limited: Vec<(usize, usize)>,
     lo: DVector<f64>,
     hi: DVector<f64>,
+    /// The intervals of the final clamp (see [`Stack::tick`]'s limits).
+    final_lo: DVector<f64>,
+    final_hi: DVector<f64>,
     locked: Vec<bool>,
     lock_value: DVector<f64>,
     /// Largest joint acceleration of each velocity component (rad/s^2; infinite: none).
@@ -224,6 +227,8 @@ impl Stack {
             limited,
             lo: DVector::from_element(nv, f64::NEG_INFINITY),
             hi: DVector::from_element(nv, f64::INFINITY),
+            final_lo: DVector::from_element(nv, f64::NEG_INFINITY),
+            final_hi: DVector::from_element(nv, f64::INFINITY),
             locked: vec![false; nv],
             lock_value: DVector::zeros(nv),
             accel: DVector::from_element(nv, f64::INFINITY),
@@ -520,15 +525,25 @@ impl Stack {
                         hi = mid;
                     }
                 }
+                // The final clamp (after the switches' blends) of an acceleration-bounded
+                // joint: the acceleration bound and no step past the limit this tick,
+                // rather than the braking curve (a blend carrying the joint beyond the curve
+                // decays within a few ticks; snapping it back onto the curve was a jump).
+                let mut hard = None;
                 if self.have_prev && a.is_finite() {
                     let (alo, ahi) = (self.qdot_prev[iv] - a * dt, self.qdot_prev[iv] + a * dt);
                     if alo.max(lo) <= ahi.min(hi) {
                         lo = lo.max(alo);
                         hi = hi.min(ahi);
                     }
+                    let (hlo, hhi) = ((d_lo / dt).max(-vmax), (d_hi / dt).min(vmax));
+                    if hlo <= hhi && alo.max(hlo) <= ahi.min(hhi) {
+                        hard = Some((alo.max(hlo), ahi.min(hhi)));
+                    }
                 }
                 self.lo[iv] = lo;
                 self.hi[iv] = hi;
+                (self.final_lo[iv], self.final_hi[iv]) = hard.unwrap_or((lo, hi));
             }
         }
         // Solve, locking the joints that leave their intervals.
@@ -633,7 +648,7 @@ impl Stack {
         if self.params.joint_limits {
             for &(_, iv) in &self.limited {
                 let v = self.qdot[iv];
-                let c = v.clamp(self.lo[iv], self.hi[iv]);
+                let c = v.clamp(self.final_lo[iv], self.final_hi[iv]);
                 if c != v {
                     self.qdot[iv] = c;
                     report.clamped += 1;
