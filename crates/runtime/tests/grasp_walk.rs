@@ -217,89 +217,39 @@ fn walk_velocity(samples: &[WalkSample], k: usize) -> Vector3<f64> {
     }
 }
 
-/// The grasp parameters of the run (`GRASP_RPY=r,p,y` overrides the orientation).
+/// The grasp parameters of the run (`GraspParams`' TOML). The hand reaches forward and 30
+/// degrees up, the finger above the ball (from below the arm hides less of the ball from
+/// the cameras); the ball's centre is held between the jaws, 0.5 cm towards the finger from
+/// the grasp frame's axis and 1.5 cm out from the palm; the pre-grasp point 8 cm back along
+/// the hand's axis, the final approach at 0.1 m/s relative to the ball; closing as soon as
+/// the grasp point is within 1.5 cm of its target (the walk carries the hand past the
+/// ball). A faster approach than the defaults, since the walk brings the ball past the
+/// hand; the gripper tasks damped more (the hanging arm starts near a singularity).
+const GRASP_PARAMS: &str = r#"
+[approach]
+orientation_rpy = [0.0, -2.094, 0.0]
+grasp_offset = [0.005, 0.0, -0.015]
+standoff = 0.08
+align_tolerance = 0.05
+final_speed = 0.1
+
+[close]
+distance = 0.015
+dwell = 0.0
+hold_squeeze = 0.01
+
+[gains]
+damping = 0.3
+gripper_position = 4.0
+gripper_max_speed = 0.4
+acceleration_scale = 0.8
+"#;
+
+/// [`GRASP_PARAMS`], or the TOML of `GRASP_PARAMS` in the environment instead (to try other
+/// parameters on one seed or the sweep).
 fn grasp_params() -> GraspParams {
-    let mut p = GraspParams::default();
-    // The hand reaches forward and 30 degrees up, the finger above the ball (from below
-    // the arm hides less of the ball from the cameras: session 7 kept 438 of 510 frames
-    // detected this way, 289 with a level hand); the ball's centre is held 1.85 cm off
-    // the hand's axis on the side away from the finger, 1 cm in front of the palm's end
-    // face, where the closing finger meets it (`crates/sim/tests/gripper_holds_ball.rs`);
-    // the pre-grasp point 8 cm back along the hand's axis, the final approach at 0.1 m/s
-    // relative to the ball; closing as soon as the grasp point is within 1.5 cm of its
-    // target (the walk carries the hand past the ball). A faster approach than the
-    // defaults, since the walk brings the ball past the hand.
-    p.approach.orientation_rpy = Some([0.0, -2.094, 0.0]);
-    p.approach.grasp_offset = [0.005, 0.0, -0.015];
-    p.gains.damping = 0.3;
-    p.close.hold_squeeze = Some(0.01);
-    p.approach.standoff = 0.08;
-    p.approach.align_tolerance = 0.05;
-    p.approach.final_speed = 0.1;
-    p.close.distance = 0.015;
-    p.close.dwell = 0.0;
-    p.gains.gripper_position = 4.0;
-    p.gains.gripper_max_speed = 0.4;
-    p.gains.acceleration_scale = Some(0.8);
-    if let Ok(v) = std::env::var("GRASP_RPY") {
-        let a: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
-        p.approach.orientation_rpy = Some([a[0], a[1], a[2]]);
-    }
-    let env3 = |name: &str| {
-        std::env::var(name).ok().map(|v| {
-            let a: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
-            [a[0], a[1], a[2]]
-        })
-    };
-    if let Some(o) = env3("GRASP_OFFSET") {
-        p.approach.grasp_offset = o;
-    }
-    if let Ok(v) = std::env::var("GRASP_STANDOFF") {
-        p.approach.standoff = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_CHECK") {
-        p.close.check_after = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_FOPEN") {
-        p.close.finger_open = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_FSPEED") {
-        p.close.finger_speed = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_DWELL") {
-        p.close.dwell = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_ALIGN") {
-        p.approach.align_tolerance = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_FINAL_SPEED") {
-        p.approach.final_speed = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_OGAIN") {
-        p.gains.gripper_orientation = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_GAIN") {
-        p.gains.gripper_position = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_SPEED") {
-        p.gains.gripper_max_speed = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_CLOSE") {
-        p.close.distance = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_ACC") {
-        p.gains.acceleration_scale = Some(v.parse().unwrap());
-    }
-    if let Ok(v) = std::env::var("GRASP_LEAD") {
-        p.approach.lead_time = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_DAMP") {
-        p.gains.damping = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GRASP_EXT") {
-        p.approach.max_extension = v.parse().unwrap();
-    }
-    p
+    let text = std::env::var("GRASP_PARAMS").unwrap_or_else(|_| GRASP_PARAMS.to_string());
+    GraspParams::from_toml_str(&text).expect("grasp parameters")
 }
 
 fn run(seed: u64) -> Outcome {
@@ -508,25 +458,19 @@ fn run(seed: u64) -> Outcome {
         // The stack works on the command, whose waist drifts from the measured one (no
         // stabilizer): the ball is handed over relative to the measured waist, placed on
         // the commanded waist.
+        let (m_meas, m_cmd) = (
+            model::free_flyer_placement(&q_meas, 0),
+            model::free_flyer_placement(&q_cmd_prev, 0),
+        );
         let ball_cmd = est.map(|mut e| {
-            let (m_meas, m_cmd) = (
-                model::free_flyer_placement(&q_meas, 0),
-                model::free_flyer_placement(&q_cmd_prev, 0),
-            );
             e.position = m_cmd.act_point(&m_meas.act_inv_point(&e.position));
             e.velocity = m_cmd.rot * (m_meas.rot.transpose() * e.velocity);
             e
         });
         // The measured grasp point, placed like the ball on the commanded waist.
-        let gripper_measured = {
-            model::forward_kinematics(&model, &mut data_meas, &q_meas);
-            let g = model::frame_placement(&model, &data_meas, gf).trans;
-            let (m_meas, m_cmd) = (
-                model::free_flyer_placement(&q_meas, 0),
-                model::free_flyer_placement(&q_cmd_prev, 0),
-            );
-            m_cmd.act_point(&m_meas.act_inv_point(&g))
-        };
+        model::forward_kinematics(&model, &mut data_meas, &q_meas);
+        let hand = model::frame_placement(&model, &data_meas, gf).trans;
+        let gripper_measured = m_cmd.act_point(&m_meas.act_inv_point(&hand));
         let input = GraspInput {
             time: t,
             dt,
@@ -542,7 +486,6 @@ fn run(seed: u64) -> Outcome {
         if st.changed {
             out.phases.push((t, st.phase));
             if st.phase == GraspPhase::Closing {
-                model::forward_kinematics(&model, &mut data_meas, &q_meas);
                 let g = model::frame_placement(&model, &data_meas, gf);
                 out.closings.push((
                     g.act_inv_point(&truth),
@@ -573,8 +516,6 @@ fn run(seed: u64) -> Outcome {
         if let Some(e) = st.gripper_error {
             out.gripper_err_min = out.gripper_err_min.min(e);
         }
-        model::forward_kinematics(&model, &mut data_meas, &q_meas);
-        let hand = model::frame_placement(&model, &data_meas, gf).trans;
         out.hand_ball_min = out.hand_ball_min.min((hand - truth).norm());
         // The finger's target is the grasp controller's; the walking stack integrates it.
         let q_cmd = ws.step(&model, sample, next, dt).unwrap().clone();

@@ -837,6 +837,14 @@ impl GraspController {
         self.lost_since = None;
     }
 
+    /// The grasp judged held: the gripper stays at `grip_in_waist`, the finger squeezes
+    /// past `finger_angle`.
+    fn hold(&mut self, grip_in_waist: &Vector3<f64>, finger_angle: f64, time: f64) {
+        self.hold_in_waist = *grip_in_waist;
+        self.hold_angle = finger_angle;
+        self.enter(GraspPhase::Holding, time);
+    }
+
     fn set_gripper_tasks(&mut self, stack: &mut Stack, on: bool) -> Result<(), SotError> {
         self.reference = None;
         self.turn = None;
@@ -882,13 +890,13 @@ impl GraspController {
         };
         let p = &self.params;
         let gains = p.gains;
-        let p_max_sigma = p.approach.max_ball_sigma;
         let ball = input.ball.filter(|b| {
             // A ball behind the camera cannot be gazed at; an estimate coasting so long
             // that its position is uncertain beyond `max_ball_sigma` is a lost ball (its
             // predicted motion would lead the gaze and the hand anywhere).
             let var = b.covariance[(0, 0)] + b.covariance[(1, 1)] + b.covariance[(2, 2)];
-            (BODY_TO_OPTICAL * cam.act_inv_point(&b.position)).z > 0.1 && var.sqrt() <= p_max_sigma
+            (BODY_TO_OPTICAL * cam.act_inv_point(&b.position)).z > 0.1
+                && var.sqrt() <= p.approach.max_ball_sigma
         });
 
         // Gaze.
@@ -976,12 +984,13 @@ impl GraspController {
             GraspPhase::Tracking => match &ball {
                 None => self.enter(GraspPhase::Searching, t),
                 Some(b) if reach_distance(b) < a.reach_radius => {
+                    // The hand's orientation in the waist frame now: the turn's start.
+                    let start = waist.rot.transpose() * grip.rot;
                     self.orientation_in_waist = match a.orientation_rpy {
                         Some(rpy) => *Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).matrix(),
-                        None => waist.rot.transpose() * grip.rot,
+                        None => start,
                     };
                     self.set_gripper_tasks(stack, true)?;
-                    let start = waist.rot.transpose() * grip.rot;
                     let phi = log3(&(start.transpose() * self.orientation_in_waist));
                     let duration = (MIN_JERK_PEAK * phi.norm()
                         / gains.gripper_max_angular_acceleration)
@@ -1044,9 +1053,7 @@ impl GraspController {
                 let early =
                     held_back && input.gripper_contact && input.finger_torque.abs() >= c.torque_min;
                 if early {
-                    self.hold_in_waist = waist.act_inv_point(&grip.trans);
-                    self.hold_angle = input.finger_angle;
-                    self.enter(GraspPhase::Holding, t);
+                    self.hold(&waist.act_inv_point(&grip.trans), input.finger_angle, t);
                 } else if t - self.since >= c.check_after {
                     let blocked = input.finger_angle < c.finger_closed - c.blocked_margin;
                     let torque = input.finger_torque.abs() >= c.torque_min;
@@ -1060,12 +1067,7 @@ impl GraspController {
                         None
                     };
                     match failure {
-                        None => {
-                            self.hold_in_waist = waist.act_inv_point(&grip.trans);
-                            self.hold_angle = input.finger_angle;
-                            self.hold_angle = input.finger_angle;
-                            self.enter(GraspPhase::Holding, t);
-                        }
+                        None => self.hold(&waist.act_inv_point(&grip.trans), input.finger_angle, t),
                         Some(f) => self.fail(stack, f, t)?,
                     }
                 }
