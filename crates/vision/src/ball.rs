@@ -544,15 +544,36 @@ fn ransac_circle(points: &[[f64; 2]], inliers: &mut Vec<[f64; 2]>) -> Option<([f
 /// `(fx, fy)` (see the module docs).
 pub fn sphere_centre(c: [f64; 2], a: f64, cx: f64, cy: f64, fx: f64, fy: f64) -> [f64; 2] {
     let (nx, ny) = ((c[0] - cx) / fx, (c[1] - cy) / fy);
-    let t = (nx * nx + ny * ny).sqrt();
-    if t < 1e-9 {
+    // Radial semi-axis in normalised units (fx ~ fy for the direction).
+    let cone = TangentCone::of(nx, ny, a / (0.5 * (fx + fy)));
+    if cone.t < 1e-9 {
         return c;
     }
-    // Radial semi-axis in normalised units (fx ~ fy for the direction).
-    let an = a / (0.5 * (fx + fy));
-    let theta = 0.5 * ((t - an).atan() + (t + an).atan());
-    let s = theta.tan() / t;
+    let s = cone.theta.tan() / cone.t;
     [cx + nx * s * fx, cy + ny * s * fy]
+}
+
+/// The cone of rays tangent to a sphere, from its silhouette: the silhouette's centre at
+/// radial distance `t` from the principal point (normalised units), its radial ends at
+/// `t +- a` the tangent rays at angles `theta +- alpha` (see the module docs).
+struct TangentCone {
+    t: f64,
+    theta: f64,
+    alpha: f64,
+}
+
+impl TangentCone {
+    /// The cone of a silhouette centred at normalised `(nx, ny)` with radial semi-axis `a`
+    /// (normalised).
+    fn of(nx: f64, ny: f64, a: f64) -> Self {
+        let t = (nx * nx + ny * ny).sqrt();
+        let (lo, hi) = ((t - a).atan(), (t + a).atan());
+        Self {
+            t,
+            theta: 0.5 * (lo + hi),
+            alpha: 0.5 * (hi - lo),
+        }
+    }
 }
 
 /// Relative range error floor of a single view of a whole blob (the silhouette's radius
@@ -592,18 +613,18 @@ pub fn single_view(
     if !(circle.radius > 0.0 && sphere_radius > 0.0 && f > 0.0) {
         return None;
     }
-    let sc = sphere_centre(circle.centre, circle.radius, cx, geom.cy, geom.fx, geom.fy);
     let (nx, ny) = (
         (circle.centre[0] - cx) / geom.fx,
         (circle.centre[1] - geom.cy) / geom.fy,
     );
-    let t = (nx * nx + ny * ny).sqrt();
     let an = circle.radius / f;
-    let alpha = 0.5 * ((t + an).atan() - (t - an).atan());
+    let TangentCone { t, alpha, .. } = TangentCone::of(nx, ny, an);
     if !(alpha > 0.0 && alpha < std::f64::consts::FRAC_PI_3) {
         return None;
     }
     let range = sphere_radius / alpha.sin();
+    // The cone's axis: the sphere centre's direction, through its projection.
+    let sc = sphere_centre(circle.centre, circle.radius, cx, geom.cy, geom.fx, geom.fy);
     let dir = nalgebra::Vector3::new((sc[0] - cx) / geom.fx, (sc[1] - geom.cy) / geom.fy, 1.0)
         .normalize();
     // d alpha / d a (pixels) at the circle: the derivative of the two arctangents.
@@ -625,14 +646,12 @@ pub fn single_view(
     let sigma_range = (range / alpha.tan() * dalpha * sigma_px).max(floor * range);
     let sigma_across = range * sigma_px / f;
     let along = dir * dir.transpose();
-    let mut cov =
-        along * sigma_range.powi(2) + (Matrix3::identity() - along) * sigma_across.powi(2);
+    let cov = along * sigma_range.powi(2) + (Matrix3::identity() - along) * sigma_across.powi(2);
     let mut p = dir * range;
     if right {
         // The right rectified frame is the left one moved by the baseline along x.
         p.x += geom.baseline;
     }
-    cov = 0.5 * (cov + cov.transpose());
     Some(([p.x, p.y, p.z], cov))
 }
 
