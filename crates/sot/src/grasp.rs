@@ -271,6 +271,16 @@ pub struct CloseParams {
     /// capped at [`FINGER_HEADROOM`] times the stack's acceleration limit of the finger
     /// joint. Default 8.
     pub finger_acceleration: f64,
+    /// Finger angle (rad) from which a closing finger moves at `touch_speed` at most: the
+    /// angle just before the finger meets a ball between the jaws. The finger's drive
+    /// reflects a large armature (HRP-2's gripper: 4 kg m^2, over a tonne at the finger's
+    /// face), so a finger arriving fast crushes a light ball through the soft contacts
+    /// however compliant its servo; the target decelerates to `touch_speed` on the way.
+    /// `None` (default): at `finger_speed` up to closed.
+    pub touch_angle: Option<f64>,
+    /// Speed of the finger's target past `touch_angle` while closing or holding (rad/s).
+    /// Default 0.2.
+    pub touch_speed: f64,
     /// The grasp is judged this long after closing starts (s). Default 0.8.
     pub check_after: f64,
     /// Smallest finger joint torque of a grasp (N m, magnitude). Default 0.3.
@@ -304,6 +314,8 @@ impl Default for CloseParams {
             finger_closed: 1.0,
             finger_speed: 2.0,
             finger_acceleration: 8.0,
+            touch_angle: None,
+            touch_speed: 0.2,
             check_after: 0.8,
             torque_min: 0.3,
             blocked_margin: 0.05,
@@ -379,7 +391,8 @@ impl GraspParams {
     /// # Errors
     /// [`SotError::BadParameter`] naming the first value out of range.
     pub fn validate(&self) -> Result<(), SotError> {
-        let positive: [(&'static str, f64); 29] = [
+        let positive: [(&'static str, f64); 30] = [
+            ("close.touch_speed", self.close.touch_speed),
             ("close.held_speed", self.close.held_speed),
             ("close.held_lag", self.close.held_lag),
             ("approach.align_tolerance", self.approach.align_tolerance),
@@ -479,6 +492,19 @@ impl GraspParams {
                 value: axis_norm,
                 expected: "a non-zero vector",
             });
+        }
+        if let Some(a) = self.close.touch_angle {
+            let (lo, hi) = (
+                self.close.finger_open.min(self.close.finger_closed),
+                self.close.finger_open.max(self.close.finger_closed),
+            );
+            if !(a.is_finite() && (lo..=hi).contains(&a)) {
+                return Err(SotError::BadParameter {
+                    name: "close.touch_angle",
+                    value: a,
+                    expected: "finite, between close.finger_open and close.finger_closed",
+                });
+            }
         }
         if let Some(rpy) = &self.approach.orientation_rpy {
             crate::error::check_finite("approach.orientation_rpy", rpy)?;
@@ -1228,7 +1254,23 @@ impl GraspController {
         let d = goal - self.finger_target;
         let acc = c.finger_acceleration;
         let dv = acc * input.dt;
-        let wanted = d.signum() * c.finger_speed.min((2.0 * acc * d.abs()).sqrt());
+        let mut cap = c.finger_speed.min((2.0 * acc * d.abs()).sqrt());
+        if matches!(self.phase, GraspPhase::Closing | GraspPhase::Holding)
+            && let Some(a) = c.touch_angle
+        {
+            // Arriving at the touch angle at `touch_speed`, and no faster past it (the
+            // hold's squeeze too).
+            // (The distance left after this tick's step: the rate changes by at most
+            // `acc dt` a tick, so the deceleration starts a tick early.)
+            let before = (a - self.finger_target) * (c.finger_closed - c.finger_open).signum()
+                - self.finger_rate.abs() * input.dt;
+            cap = cap.min(if before > 0.0 {
+                (c.touch_speed * c.touch_speed + 2.0 * acc * before).sqrt()
+            } else {
+                c.touch_speed
+            });
+        }
+        let wanted = d.signum() * cap;
         self.finger_rate += (wanted - self.finger_rate).clamp(-dv, dv);
         let step = self.finger_rate * input.dt;
         if (d > 0.0 && step >= d) || (d < 0.0 && step <= d) || d == 0.0 {

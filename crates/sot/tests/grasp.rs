@@ -118,6 +118,10 @@ struct Outcome {
     off_line_max: f64,
     /// The closest the grasp point came to the pre-grasp point before moving in (m).
     pre_grasp_min: f64,
+    /// Fastest rate of the finger's target (rad/s) before and past `close.touch_angle`
+    /// (past the open angle when there is none).
+    finger_rate_before: f64,
+    finger_rate_past: f64,
 }
 
 /// Run the controller for `duration` s with the ball at `ball(t)`; `blocks(attempt)` says
@@ -136,6 +140,7 @@ fn run_with(
     let (model, q0) = common::hrp2();
     let (mut stack, ids) = standing_stack(&model, &q0);
     let approach = params.approach;
+    let touch = params.close.touch_angle.unwrap_or(params.close.finger_open);
     let mut ctrl = GraspController::new(&model, &mut stack, &q0, params).expect("grasp");
     let mut tracker = BallTracker::new(&model, "camera_left", TrackerParams::default()).unwrap();
     let mut rng = SmallRng::seed_from_u64(11);
@@ -164,7 +169,10 @@ fn run_with(
         held_distance: None,
         off_line_max: 0.0,
         pre_grasp_min: f64::INFINITY,
+        finger_rate_before: 0.0,
+        finger_rate_past: 0.0,
     };
+    let mut finger_prev = ctrl.finger_target();
     let mut pending: Vec<(f64, Vector3<f64>)> = Vec::new();
     let mut v_prev: Option<DVector<f64>> = None;
     let mut attempts = 0u32;
@@ -215,6 +223,14 @@ fn run_with(
             gripper_measured: None,
         };
         let st = ctrl.tick(&model, &mut stack, &input).unwrap();
+        let finger = ctrl.finger_target();
+        let rate = (finger - finger_prev) / dt;
+        if finger_prev >= touch + 1e-12 {
+            out.finger_rate_past = out.finger_rate_past.max(rate);
+        } else {
+            out.finger_rate_before = out.finger_rate_before.max(rate);
+        }
+        finger_prev = finger;
         if st.changed {
             out.phases.push((t, st.phase));
             if st.phase == GraspPhase::Retreating {
@@ -400,6 +416,37 @@ fn the_chest_turns_when_the_neck_nears_its_limit() {
     );
     assert!(o.gaze_error < 0.02, "ball not centred: {}", o.gaze_error);
     assert!(!o.phases.iter().any(|p| p.1 == GraspPhase::Approaching));
+}
+
+/// With a touch angle the closing finger's target slows to the touch speed before it and
+/// stays at most that fast past it (give or take one tick's acceleration) (a heavy finger drive arriving fast would crush a light
+/// ball); the grasp still succeeds. A touch angle outside the finger's travel is refused.
+#[test]
+fn the_closing_finger_slows_to_its_touch_speed_before_the_ball() {
+    let ball = |t: f64| Vector3::new(0.45, -0.22 + 0.03 * t.min(4.0), 1.05);
+    let mut params = GraspParams::default();
+    params.close.touch_angle = Some(0.35);
+    params.close.touch_speed = 0.2;
+    let o = run_with(params.clone(), ball, 8.0, |_| true);
+    print("touch speed", &o);
+    assert!(
+        o.phases.iter().any(|p| p.1 == GraspPhase::Holding),
+        "{:?}",
+        o.phases
+    );
+    assert!(
+        o.finger_rate_past <= 0.2 + params.close.finger_acceleration * 0.005,
+        "{} rad/s past the touch angle",
+        o.finger_rate_past
+    );
+    assert!(
+        o.finger_rate_before > 0.5,
+        "the finger should close fast before the touch angle ({} rad/s)",
+        o.finger_rate_before
+    );
+    params.close.touch_angle = Some(2.0);
+    let e = params.validate().unwrap_err();
+    assert!(e.to_string().contains("close.touch_angle"), "{e}");
 }
 
 #[test]
