@@ -137,6 +137,12 @@ pub struct Gains {
     /// not bounded), so that the command stays within what the drives can follow (a
     /// simulated or real robot; a kinematic one needs none). Default `None`: no bound.
     pub acceleration_scale: Option<f64>,
+    /// Largest acceleration of those joints (rad/s^2), on top of `acceleration_scale`'s
+    /// bound: a light joint (HRP-2's head: 1.1 kg m^2 of armature) could otherwise change
+    /// its velocity by over 0.4 rad/s in one tick when its braking before a position limit
+    /// or a switch's blend asks for it, more than the walk itself ever does. Default
+    /// `None`: no bound.
+    pub max_acceleration: Option<f64>,
 }
 
 impl Default for Gains {
@@ -155,6 +161,7 @@ impl Default for Gains {
             gripper_max_lead: 0.03,
             damping: 0.05,
             acceleration_scale: None,
+            max_acceleration: None,
         }
     }
 }
@@ -391,7 +398,7 @@ impl GraspParams {
     /// # Errors
     /// [`SotError::BadParameter`] naming the first value out of range.
     pub fn validate(&self) -> Result<(), SotError> {
-        let positive: [(&'static str, f64); 30] = [
+        let positive: [(&'static str, f64); 31] = [
             ("close.touch_speed", self.close.touch_speed),
             ("close.held_speed", self.close.held_speed),
             ("close.held_lag", self.close.held_lag),
@@ -400,6 +407,10 @@ impl GraspParams {
             (
                 "gains.acceleration_scale",
                 self.gains.acceleration_scale.unwrap_or(1.0),
+            ),
+            (
+                "gains.max_acceleration",
+                self.gains.max_acceleration.unwrap_or(1.0),
             ),
             ("close.finger_acceleration", self.close.finger_acceleration),
             ("approach.max_extension", self.approach.max_extension),
@@ -767,14 +778,23 @@ impl GraspController {
             mask
         };
         let (cam_mask, grip_mask) = (chain(camera), chain(gripper));
-        if let Some(scale) = g.acceleration_scale {
+        if g.acceleration_scale.is_some() || g.max_acceleration.is_some() {
             let mut accel = stack.acceleration_limits().clone();
             for iv in 0..model.nv {
+                let ours = cam_mask[iv] || grip_mask[iv] || iv == finger_v;
+                if !ours {
+                    continue;
+                }
                 let arm = model.armature.get(iv).copied().unwrap_or(0.0);
                 let effort = model.effort_limit[iv];
-                let ours = cam_mask[iv] || grip_mask[iv] || iv == finger_v;
-                if ours && arm > 0.0 && effort.is_finite() {
+                if let Some(scale) = g.acceleration_scale
+                    && arm > 0.0
+                    && effort.is_finite()
+                {
                     accel[iv] = accel[iv].min(scale * effort / arm);
+                }
+                if let Some(max) = g.max_acceleration {
+                    accel[iv] = accel[iv].min(max);
                 }
             }
             stack.set_acceleration_limits(&accel)?;

@@ -449,6 +449,34 @@ fn the_closing_finger_slows_to_its_touch_speed_before_the_ball() {
     assert!(e.to_string().contains("close.touch_angle"), "{e}");
 }
 
+/// `gains.max_acceleration` bounds the grasp joints' accelerations (the head's too, whose
+/// armature alone would allow over 80 rad/s^2) and leaves the legs alone.
+#[test]
+fn the_grasp_joints_acceleration_bound_caps_light_joints() {
+    let (model, q0) = common::hrp2();
+    let (mut stack, _) = standing_stack(&model, &q0);
+    let mut params = GraspParams::default();
+    params.gains.acceleration_scale = Some(0.8);
+    params.gains.max_acceleration = Some(20.0);
+    GraspController::new(&model, &mut stack, &q0, params.clone()).unwrap();
+    let acc = stack.acceleration_limits();
+    let iv = |name: &str| model.idx_v[model.joint_id(name).unwrap()];
+    for j in ["HEAD_JOINT0", "HEAD_JOINT1", "RARM_JOINT4", "RARM_JOINT6"] {
+        assert!(acc[iv(j)] <= 20.0, "{j}: {}", acc[iv(j)]);
+    }
+    // The elbow's own bound (0.8 effort / armature) is below the cap and stays.
+    let elbow = model.joint_id("RARM_JOINT3").unwrap();
+    let own = 0.8 * model.effort_limit[model.idx_v[elbow]] / model.armature[model.idx_v[elbow]];
+    assert!((acc[iv("RARM_JOINT3")] - own).abs() < 1e-12 && own < 20.0);
+    assert!(
+        acc[iv("RLEG_JOINT3")].is_infinite(),
+        "the legs are not the grasp's"
+    );
+    params.gains.max_acceleration = Some(-1.0);
+    let e = params.validate().unwrap_err();
+    assert!(e.to_string().contains("gains.max_acceleration"), "{e}");
+}
+
 #[test]
 fn grasp_parameters_load_from_toml_and_name_bad_keys() {
     let p = GraspParams::from_toml_str(
