@@ -73,6 +73,14 @@ static BUILTIN: &[(&str, &str)] = &[
         include_str!("../../../scenes/navigation_room.toml"),
     ),
     (
+        "scenes/grasp_room.toml",
+        include_str!("../../../scenes/grasp_room.toml"),
+    ),
+    (
+        "scenarios/grasp_ball.toml",
+        include_str!("../../../scenarios/grasp_ball.toml"),
+    ),
+    (
         "scenarios/look_at_ball.toml",
         include_str!("../../../scenarios/look_at_ball.toml"),
     ),

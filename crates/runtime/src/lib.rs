@@ -29,6 +29,7 @@ pub mod error;
 pub mod inprocess;
 pub mod msg;
 pub mod node;
+pub mod pendulum;
 pub mod record;
 pub mod room;
 pub mod scenario;

@@ -62,7 +62,9 @@ reuse_clone!(SensorReading {
     imu_angular_velocity,
     imu_linear_acceleration,
     right_foot_wrench,
-    left_foot_wrench
+    left_foot_wrench,
+    joint_torque,
+    gripper_contact
 });
 reuse_clone!(RobotState {
     header,
@@ -269,13 +271,21 @@ pub struct SensorReading {
     pub right_foot_wrench: [f64; 6],
     /// Left ankle force/torque sensor, [f; tau] in the sensor frame (N, N m).
     pub left_foot_wrench: [f64; 6],
+    /// Measured joint torques (N m; the drives' applied torques), model joint order;
+    /// empty (and absent from the JSON) when not measured.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub joint_torque: Vec<f64>,
+    /// Whether the gripper touches something (its contact sensing; in simulation, any
+    /// contact between the robot and a free object). Optional, default false.
+    #[serde(default)]
+    pub gripper_contact: bool,
 }
 
 impl Message for SensorReading {
     const SCHEMA: &'static str = "walkvision.SensorReading";
     const JSON_SCHEMA: &'static str = json_schema!(
         "walkvision.SensorReading",
-        r#""joint_position":{"type":"array","items":{"type":"number"}},"joint_velocity":{"type":"array","items":{"type":"number"}},"imu_orientation":{"type":"array","items":{"type":"number"},"minItems":4,"maxItems":4},"imu_angular_velocity":{"type":"array","items":{"type":"number"}},"imu_linear_acceleration":{"type":"array","items":{"type":"number"}},"right_foot_wrench":{"type":"array","items":{"type":"number"}},"left_foot_wrench":{"type":"array","items":{"type":"number"}}"#,
+        r#""joint_position":{"type":"array","items":{"type":"number"}},"joint_velocity":{"type":"array","items":{"type":"number"}},"imu_orientation":{"type":"array","items":{"type":"number"},"minItems":4,"maxItems":4},"imu_angular_velocity":{"type":"array","items":{"type":"number"}},"imu_linear_acceleration":{"type":"array","items":{"type":"number"}},"right_foot_wrench":{"type":"array","items":{"type":"number"}},"left_foot_wrench":{"type":"array","items":{"type":"number"}},"joint_torque":{"type":"array","items":{"type":"number"}},"gripper_contact":{"type":"boolean"}"#,
         r#""joint_position","joint_velocity","imu_orientation","imu_angular_velocity","imu_linear_acceleration","right_foot_wrench","left_foot_wrench""#
     );
     fn header(&self) -> &Header {
@@ -298,7 +308,9 @@ impl Message for SensorReading {
             &self.imu_linear_acceleration,
         )?;
         finite(topic, "right_foot_wrench", &self.right_foot_wrench)?;
-        finite(topic, "left_foot_wrench", &self.left_foot_wrench)
+        finite(topic, "left_foot_wrench", &self.left_foot_wrench)?;
+        same_len_or_empty(topic, "joint_torque", self.joint_torque.len(), n)?;
+        finite(topic, "joint_torque", &self.joint_torque)
     }
 }
 
@@ -589,7 +601,8 @@ reuse_clone!(BallDetection {
     position_world,
     pixel,
     radius_px,
-    disparity
+    disparity,
+    single_view
 });
 reuse_clone!(DepthSummary {
     header,
@@ -654,15 +667,20 @@ pub struct BallDetection {
     pub pixel: [f64; 2],
     /// Radius of the ball's image circle in the left image (px).
     pub radius_px: f64,
-    /// Disparity of the two centres (px).
+    /// Disparity of the two centres (px); 0 for a single-view fix.
     pub disparity: f64,
+    /// Whether the ball was located from one image and its known size (the other
+    /// camera's view blocked, e.g. by the reaching arm) rather than by stereo; `pixel` and
+    /// `radius_px` are then those of the image it was seen in. Optional, default false.
+    #[serde(default)]
+    pub single_view: bool,
 }
 
 impl Message for BallDetection {
     const SCHEMA: &'static str = "walkvision.BallDetection";
     const JSON_SCHEMA: &'static str = json_schema!(
         "walkvision.BallDetection",
-        r#""capture_ns":{"type":"integer"},"camera":{"type":"string"},"found":{"type":"boolean"},"reason":{"type":"string"},"position":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"covariance":{"type":"array","items":{"type":"number"},"minItems":9,"maxItems":9},"position_world":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"pixel":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"radius_px":{"type":"number"},"disparity":{"type":"number"}"#,
+        r#""capture_ns":{"type":"integer"},"camera":{"type":"string"},"found":{"type":"boolean"},"reason":{"type":"string"},"position":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"covariance":{"type":"array","items":{"type":"number"},"minItems":9,"maxItems":9},"position_world":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"pixel":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"radius_px":{"type":"number"},"disparity":{"type":"number"},"single_view":{"type":"boolean"}"#,
         r#""capture_ns","camera","found","reason","position","covariance","position_world","pixel","radius_px","disparity""#
     );
     fn header(&self) -> &Header {
@@ -1745,6 +1763,164 @@ pub mod base64_bytes {
             }
         }
         d.deserialize_str(V)
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The grasp while walking (the `grasp-motion` and `grasp-referee` components).
+
+/// Number of grasp tasks reported in a [`GraspStatus`] ([`GRASP_TASKS`]).
+pub const N_GRASP_TASKS: usize = 5;
+
+/// Names of the grasp tasks, in the order of [`GraspStatus::active`] and
+/// [`GraspStatus::task_errors`].
+pub const GRASP_TASKS: [&str; N_GRASP_TASKS] = [
+    "gaze",
+    "chest",
+    "finger",
+    "gripper_position",
+    "gripper_orientation",
+];
+
+reuse_clone!(GraspStatus {
+    header,
+    time,
+    phase,
+    phase_changed,
+    active,
+    task_errors,
+    failed_attempts,
+    last_failure,
+    gripper_error,
+    ball_tracked,
+    ball_estimate,
+    detection_age_s,
+    latency_s,
+    velocity_change,
+    velocity_norm,
+    com_error,
+    feet_error
+});
+
+/// Status of the grasp while walking, published by the `grasp-motion` component at its
+/// control rate (200 Hz), one per joint command.
+#[derive(Serialize, Deserialize, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct GraspStatus {
+    /// Header.
+    pub header: Header,
+    /// Control time of the tick (s, from the component's start).
+    pub time: f64,
+    /// Grasp phase: `searching`, `tracking`, `approaching`, `closing`, `holding`,
+    /// `retreating` or `failed`.
+    pub phase: String,
+    /// Whether the phase changed at this tick.
+    pub phase_changed: bool,
+    /// Whether each grasp task is in the stack, in the order of [`GRASP_TASKS`].
+    pub active: [bool; N_GRASP_TASKS],
+    /// Norm of each grasp task's error (rad or m), same order (an inactive task's too).
+    pub task_errors: [f64; N_GRASP_TASKS],
+    /// Grasp attempts that failed so far.
+    pub failed_attempts: u32,
+    /// Cause of the last failure: empty, `missed`, `no_torque`, `no_contact`, `dropped`.
+    pub last_failure: String,
+    /// Distance from the grasp point to its target while approaching or closing (m).
+    #[serde(default)]
+    pub gripper_error: Option<f64>,
+    /// Whether the ball is tracked (a filter estimate exists).
+    pub ball_tracked: bool,
+    /// The ball's estimate predicted to `time`, world frame (m); zeros when not tracked.
+    pub ball_estimate: [f64; 3],
+    /// Time since the capture of the latest detection the tracker used (s).
+    #[serde(default)]
+    pub detection_age_s: Option<f64>,
+    /// Capture-to-command latency (s) of a detection first used by this tick's command.
+    #[serde(default)]
+    pub latency_s: Option<f64>,
+    /// Largest change of a joint-velocity component since the previous tick (rad/s or
+    /// m/s).
+    pub velocity_change: f64,
+    /// Norm of the stack's joint velocity (rad/s, m/s mixed).
+    pub velocity_norm: f64,
+    /// Horizontal distance of the command's CoM from the walk's reference (m).
+    pub com_error: f64,
+    /// Largest distance of a commanded sole from the walk's reference (m).
+    pub feet_error: f64,
+}
+
+impl Message for GraspStatus {
+    const SCHEMA: &'static str = "walkvision.GraspStatus";
+    const JSON_SCHEMA: &'static str = json_schema!(
+        "walkvision.GraspStatus",
+        r#""time":{"type":"number"},"phase":{"type":"string","enum":["searching","tracking","approaching","closing","holding","retreating","failed"]},"phase_changed":{"type":"boolean"},"active":{"type":"array","items":{"type":"boolean"},"minItems":5,"maxItems":5},"task_errors":{"type":"array","items":{"type":"number"},"minItems":5,"maxItems":5},"failed_attempts":{"type":"integer"},"last_failure":{"type":"string"},"gripper_error":{"type":["number","null"]},"ball_tracked":{"type":"boolean"},"ball_estimate":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"detection_age_s":{"type":["number","null"]},"latency_s":{"type":["number","null"]},"velocity_change":{"type":"number"},"velocity_norm":{"type":"number"},"com_error":{"type":"number"},"feet_error":{"type":"number"}"#,
+        r#""time","phase","phase_changed","active","task_errors","failed_attempts","last_failure","ball_tracked","ball_estimate","velocity_change","velocity_norm","com_error","feet_error""#
+    );
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn check_body(&self, topic: &'static str) -> Result<()> {
+        finite(topic, "time", &[self.time])?;
+        finite(topic, "task_errors", &self.task_errors)?;
+        finite(topic, "ball_estimate", &self.ball_estimate)?;
+        for (field, v) in [
+            ("gripper_error", self.gripper_error),
+            ("detection_age_s", self.detection_age_s),
+            ("latency_s", self.latency_s),
+        ] {
+            if let Some(v) = v {
+                finite(topic, field, &[v])?;
+            }
+        }
+        finite(
+            topic,
+            "velocity_change",
+            &[
+                self.velocity_change,
+                self.velocity_norm,
+                self.com_error,
+                self.feet_error,
+            ],
+        )
+    }
+}
+
+reuse_clone!(SceneCommand {
+    header,
+    object,
+    cut_tether
+});
+
+/// Simulation only: an experimenter's action on the scene, applied by the simulated
+/// robot (`sim-robot`) at its next tick; a real robot ignores it.
+#[derive(Serialize, Deserialize, Debug, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneCommand {
+    /// Header.
+    pub header: Header,
+    /// Name of the scene's free `[[object]]` acted on.
+    pub object: String,
+    /// Cut the object's string (`[object.tether]`): from then on it is free.
+    pub cut_tether: bool,
+}
+
+impl Message for SceneCommand {
+    const SCHEMA: &'static str = "walkvision.SceneCommand";
+    const JSON_SCHEMA: &'static str = json_schema!(
+        "walkvision.SceneCommand",
+        r#""object":{"type":"string"},"cut_tether":{"type":"boolean"}"#,
+        r#""object","cut_tether""#
+    );
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn check_body(&self, topic: &'static str) -> Result<()> {
+        max_len(topic, "object", self.object.len(), 256)
     }
 }
 

@@ -118,6 +118,22 @@ const APPEARANCE: [(&str, [f64; 3]); 4] = [
     ("wood", [0.5, 0.55, 0.35]),
 ];
 
+/// The robot's file paths (`urdf`, `posture`, `armature`) of the scene table `t` read
+/// from `base_file`, made to resolve from anywhere (a generated scene is written
+/// elsewhere).
+pub(crate) fn absolute_robot_paths(
+    t: &mut toml::map::Map<String, toml::Value>,
+    base_file: &assets::DataFile,
+) {
+    if let Some(r) = t.get_mut("robot").and_then(|r| r.as_table_mut()) {
+        for key in ["urdf", "posture", "armature"] {
+            if let Some(toml::Value::String(p)) = r.get_mut(key) {
+                *p = base_file.join(Path::new(p.as_str())).display().to_string();
+            }
+        }
+    }
+}
+
 /// Generates the room of `seed` from `spec`, the base scene's text being `base_text` and
 /// its file `base_file` (robot paths are made absolute). Returns the scene TOML text.
 pub fn generate(
@@ -249,13 +265,7 @@ pub fn generate(
         "name".into(),
         toml::Value::String(format!("{}_seed{seed}", base.name)),
     );
-    if let Some(r) = t.get_mut("robot").and_then(|r| r.as_table_mut()) {
-        for key in ["urdf", "posture", "armature"] {
-            if let Some(toml::Value::String(p)) = r.get_mut(key) {
-                *p = base_file.join(Path::new(p.as_str())).display().to_string();
-            }
-        }
-    }
+    absolute_robot_paths(t, base_file);
     let text = toml::to_string(&doc).map_err(|e| bad(e.to_string()))?;
     // The result must be a valid scene.
     Scene::from_toml_str(&text).map_err(|e| bad(format!("generated room: {e}")))?;

@@ -73,6 +73,11 @@ pub struct Scenario {
     /// in-process run and given to every component whose `scene` is the room's base scene.
     #[serde(default)]
     pub room: Option<crate::room::RoomSpec>,
+    /// A seeded pendulum ([`crate::pendulum`]): the base scene's hung ball started on the
+    /// swing of the scenario seed, at the start of an in-process run, for every component
+    /// whose `scene` is the base scene.
+    #[serde(default)]
+    pub pendulum: Option<crate::pendulum::PendulumSpec>,
 }
 
 const SEEDED_KINDS: &[&str] = &["robot", "sim-robot"];
@@ -160,15 +165,21 @@ impl Scenario {
         for c in &mut s.components {
             resolve_config_paths(&mut c.config, &file);
         }
-        if let Some(r) = s.room.as_mut() {
+        let resolve = |scene: &mut String| {
             let mut v = toml::Value::Table(toml::map::Map::from_iter([(
                 "scene".to_owned(),
-                toml::Value::String(r.scene.clone()),
+                toml::Value::String(scene.clone()),
             )]));
             resolve_config_paths(&mut v, &file);
             if let Some(p) = v.get("scene").and_then(|p| p.as_str()) {
-                r.scene = p.to_owned();
+                *scene = p.to_owned();
             }
+        };
+        if let Some(r) = s.room.as_mut() {
+            resolve(&mut r.scene);
+        }
+        if let Some(p) = s.pendulum.as_mut() {
+            resolve(&mut p.scene);
         }
         Ok(s)
     }
@@ -176,9 +187,18 @@ impl Scenario {
     /// With a `[room]`: generates the room of the scenario seed, writes it to
     /// `dir/room.toml` and returns the scenario whose components read it instead of the
     /// base scene. Without one, the scenario as it is.
+    ///
+    /// With a `[pendulum]` likewise: the base scene with its hung ball on the seeded swing,
+    /// written to `dir/pendulum.toml`.
     pub fn with_generated_room(&self, dir: &Path) -> Result<Scenario> {
+        let mut out = self.clone();
+        if let Some(spec) = &self.pendulum {
+            let path = crate::pendulum::write(spec, dir, self.seed)?;
+            out.pendulum = None;
+            out.replace_scene_everywhere(&spec.scene, path);
+        }
         let Some(spec) = &self.room else {
-            return Ok(self.clone());
+            return Ok(out);
         };
         let file = assets::read(Path::new(&spec.scene))?;
         let text = crate::room::generate(spec, &file.text, &file, self.seed)?;
@@ -187,6 +207,13 @@ impl Scenario {
             path: path.display().to_string(),
             source,
         })?;
+        out.room = None;
+        out.replace_scene_everywhere(&spec.scene, path);
+        Ok(out)
+    }
+
+    /// Every component `scene` equal to `old` replaced by `path` (made absolute).
+    fn replace_scene_everywhere(&mut self, old: &str, path: PathBuf) {
         let path = if path.is_relative() {
             std::env::current_dir()
                 .map(|c| assets::normalise(&c.join(&path)))
@@ -194,13 +221,10 @@ impl Scenario {
         } else {
             path
         };
-        let mut out = self.clone();
-        out.room = None;
         let new = path.display().to_string();
-        for c in &mut out.components {
-            replace_scene(&mut c.config, &spec.scene, &new);
+        for c in &mut self.components {
+            replace_scene(&mut c.config, old, &new);
         }
-        Ok(out)
     }
 
     /// The configuration table of component `i`, with the scenario seed filled in.
@@ -275,7 +299,7 @@ pub fn run_in_process_until(
     stop: &AtomicBool,
 ) -> Result<RunSummary> {
     let generated;
-    let scenario = if scenario.room.is_some() {
+    let scenario = if scenario.room.is_some() || scenario.pendulum.is_some() {
         let dir = match out_dir {
             Some(d) => d.to_path_buf(),
             None => std::env::temp_dir().join(format!("walkvision-room-{}", std::process::id())),

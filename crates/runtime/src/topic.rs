@@ -7,9 +7,9 @@
 
 use crate::error::Result;
 use crate::msg::{
-    BallDetection, CameraCalibration, CameraImage, DepthSummary, FootstepRequest, ImageAnnotations,
-    JointCommand, MapUpdate, Message, NavGoal, NavStatus, Ping, PointCloud, RobotState,
-    SensorReading, SlamPose, WalkingStatus, decode, encode_into,
+    BallDetection, CameraCalibration, CameraImage, DepthSummary, FootstepRequest, GraspStatus,
+    ImageAnnotations, JointCommand, MapUpdate, Message, NavGoal, NavStatus, Ping, PointCloud,
+    RobotState, SceneCommand, SensorReading, SlamPose, WalkingStatus, decode, encode_into,
 };
 
 /// One message slot, preallocated and reused: receiving copies into it with `clone_from`
@@ -237,6 +237,11 @@ topics! {
     /// The pattern generator's planned configuration (floating base and joints, before
     /// the stabilizer) and CoM, motion generator -> everyone (the SLAM's motion input).
     planned_state: RobotState => PlannedState, "planned_state";
+    /// Grasp status (phase, tasks, errors, latency), grasp motion generator -> everyone.
+    grasp_status: GraspStatus => GraspStatus, "grasp_status";
+    /// Simulation only: the experimenter's actions on the scene (cutting a ball's string),
+    /// referee -> simulated robot.
+    scene_command: SceneCommand => SceneCommand, "scene_command";
 }
 
 /// Key expression of `topic` for `robot`: `walkvision/<robot>/<topic>`.

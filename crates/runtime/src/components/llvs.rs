@@ -82,6 +82,11 @@ pub struct BallConfig {
     pub min_area: usize,
     /// Largest disparity (px) accepted for a match.
     pub max_disparity: f64,
+    /// The ball's known radius (m): when set, a pair where only one image shows the ball
+    /// (the other camera's view blocked, e.g. by the reaching arm) is located from that
+    /// image and the radius ([`vision::ball::single_view`]) and published as found with
+    /// `single_view = true`. None (default): such pairs are not found.
+    pub single_view_radius: Option<f64>,
 }
 
 impl Default for BallConfig {
@@ -90,6 +95,7 @@ impl Default for BallConfig {
             color: "pink".into(),
             min_area: BallParams::default().min_area,
             max_disparity: BallParams::default().max_disparity,
+            single_view_radius: None,
         }
     }
 }
@@ -136,6 +142,11 @@ pub struct LlvsConfig {
     /// Name of the scene's `[[sphere]]` or free `[[object]]` that is the ball, for the
     /// 3-D error in the summary (evaluation only: the detector never reads it).
     pub truth_sphere: Option<String>,
+    /// Delay (s of the node clock) between a capture and the publication of its ball
+    /// message: the detection's computation time, modelled on the simulated clock so
+    /// in-process runs stay deterministic (0: published at the capture's tick). Below the
+    /// capture period.
+    pub publish_delay_s: f64,
 }
 
 impl Default for LlvsConfig {
@@ -158,6 +169,7 @@ impl Default for LlvsConfig {
             cloud_max_depth: 10.0,
             log_images_hz: None,
             truth_sphere: None,
+            publish_delay_s: 0.0,
         }
     }
 }
@@ -239,6 +251,9 @@ pub struct Llvs {
     render_ms: Stats,
     process_ms: Stats,
     images_logged: u64,
+    /// Node time at which the ball message of the latest capture is due (a delay).
+    ball_due_ns: Option<u64>,
+    single_views: u64,
 }
 
 impl std::fmt::Debug for Llvs {
@@ -459,7 +474,70 @@ impl Llvs {
         m.pixel = [0.0; 2];
         m.radius_px = 0.0;
         m.disparity = 0.0;
-        io.outbox.ball.send();
+        m.single_view = false;
+        self.emit_ball(io, capture_ns);
+    }
+
+    /// Publishes the ball message now, or once the configured delay after the capture.
+    fn emit_ball(&mut self, io: &mut Io, capture_ns: u64) {
+        if self.cfg.publish_delay_s > 0.0 {
+            self.ball_due_ns = Some(capture_ns + (self.cfg.publish_delay_s * 1e9).round() as u64);
+        } else {
+            io.outbox.ball.send();
+        }
+    }
+
+    /// The single-view fallback: the ball of known `radius` from one image, a whole blob
+    /// preferred, the left image first. Returns whether it was published.
+    fn publish_single_view(
+        &mut self,
+        io: &mut Io,
+        capture_ns: u64,
+        radius: f64,
+        pose: &model::Se3,
+    ) -> bool {
+        let (l, r) = self.detector.candidates();
+        let pick = [(l.first(), false), (r.first(), true)]
+            .into_iter()
+            .filter_map(|(c, right)| c.map(|c| (*c, right)))
+            .min_by_key(|(c, right)| (c.partial, *right));
+        let Some((c, right)) = pick else {
+            return false;
+        };
+        let Some((p, cov)) = vision::ball::single_view(&self.geom, &c, right, radius) else {
+            return false;
+        };
+        if !(p[2] > 0.0 && p.iter().all(|x| x.is_finite())) {
+            return false;
+        }
+        self.single_views += 1;
+        let pv = Vector3::from(p);
+        let pw = pose.act_point(&pv);
+        if let Some(truth) = self.truth_position() {
+            self.error_m.add((pv - pose.act_inv_point(&truth)).norm());
+        }
+        let g = &self.geom;
+        let m = io.outbox.ball.msg_mut();
+        m.capture_ns = capture_ns;
+        m.found = true;
+        m.reason.clear();
+        m.position = p;
+        m.covariance = row_major::<3, 3, 9>(&cov);
+        m.position_world = [pw.x, pw.y, pw.z];
+        // Where the centre projects in the left image (the track is the left image's).
+        m.pixel = [g.fx * p[0] / p[2] + g.cx, g.fy * p[1] / p[2] + g.cy];
+        m.radius_px = c.radius;
+        m.disparity = 0.0;
+        m.single_view = true;
+        self.emit_ball(io, capture_ns);
+        true
+    }
+
+    fn truth_position(&self) -> Option<Vector3<f64>> {
+        self.truth.map(|t| match t {
+            Truth::Fixed(p) => p,
+            Truth::Object(i) => self.sim.objects[i].position,
+        })
     }
 
     fn depth_summary(&mut self, io: &mut Io, capture_ns: u64) -> Result<()> {
@@ -637,11 +715,7 @@ impl Llvs {
                 self.last_ball = Ok(b);
                 let p = Vector3::from(b.position);
                 let pw = pose.act_point(&p);
-                let truth = self.truth.map(|t| match t {
-                    Truth::Fixed(p) => p,
-                    Truth::Object(i) => self.sim.objects[i].position,
-                });
-                if let Some(truth) = truth {
+                if let Some(truth) = self.truth_position() {
                     let t_cam = pose.act_inv_point(&truth);
                     self.error_m.add((p - t_cam).norm());
                 }
@@ -655,9 +729,26 @@ impl Llvs {
                 m.pixel = b.left.sphere_centre;
                 m.radius_px = b.left.radius;
                 m.disparity = b.disparity;
-                io.outbox.ball.send();
+                m.single_view = false;
+                self.emit_ball(io, capture_ns);
             }
-            Detection::NotFound(n) => self.publish_not_found(io, capture_ns, reason_of(n)),
+            Detection::NotFound(n) => {
+                let one_view = matches!(
+                    n,
+                    NotFound::OnlyLeft | NotFound::OnlyRight | NotFound::NoStereoMatch
+                );
+                let fixed = match self.cfg.ball.single_view_radius {
+                    Some(radius) if one_view => {
+                        self.publish_single_view(io, capture_ns, radius, &pose)
+                    }
+                    _ => false,
+                };
+                if fixed {
+                    self.last_ball = Err(reason_of(n));
+                } else {
+                    self.publish_not_found(io, capture_ns, reason_of(n));
+                }
+            }
         }
         let now = io.now_ns;
         if self.disparity.as_mut().is_some_and(|d| d.schedule.due(now)) {
@@ -691,6 +782,26 @@ impl Component for Llvs {
         }
         if let Some(r) = cfg.disparity_rate_hz {
             rate_period(&name, "disparity_rate_hz", r)?;
+        }
+        if !(cfg.publish_delay_s.is_finite()
+            && cfg.publish_delay_s >= 0.0
+            && cfg.publish_delay_s < 1.0 / cfg.rate_hz)
+        {
+            return Err(cfg_err(
+                &name,
+                format!(
+                    "publish_delay_s = {} must be in [0, 1 / rate_hz) s",
+                    cfg.publish_delay_s
+                ),
+            ));
+        }
+        if let Some(r) = cfg.ball.single_view_radius
+            && !(r.is_finite() && r > 0.0)
+        {
+            return Err(cfg_err(
+                &name,
+                format!("ball.single_view_radius = {r} must be > 0 m"),
+            ));
         }
         if let Some(r) = cfg.log_images_hz {
             rate_period(&name, "log_images_hz", r)?;
@@ -873,6 +984,8 @@ impl Component for Llvs {
             render_ms: Stats::default(),
             process_ms: Stats::default(),
             images_logged: 0,
+            ball_due_ns: None,
+            single_views: 0,
             cfg,
         })
     }
@@ -938,6 +1051,10 @@ impl Component for Llvs {
     }
 
     fn tick(&mut self, io: &mut Io) -> Result<()> {
+        if self.ball_due_ns.is_some_and(|t| io.now_ns >= t) {
+            self.ball_due_ns = None;
+            io.outbox.ball.send();
+        }
         if !self.capture.due(io.now_ns) {
             return Ok(());
         }
@@ -954,6 +1071,7 @@ impl Component for Llvs {
         serde_json::json!({
             "frames_processed": self.frames_processed,
             "balls_found": self.found,
+            "single_views": self.single_views,
             "detection_rate": self.found as f64 / self.frames_processed.max(1) as f64,
             "not_found": not_found,
             "image_size": [w, h],

@@ -3,6 +3,8 @@
 //! with. [`build_component`] is the one table from a component kind to its constructor,
 //! shared by the CLI (`walkvision serve KIND`), scenarios, tests and benchmarks.
 
+pub mod grasp_motion;
+pub mod grasp_referee;
 pub mod llvs;
 pub mod motion;
 pub mod nav_monitor;
@@ -31,6 +33,8 @@ pub const KINDS: &[&str] = &[
     "world-model",
     "planner",
     "nav-monitor",
+    "grasp-motion",
+    "grasp-referee",
     "slam",
     "counter",
     "echo",
@@ -54,6 +58,10 @@ pub const KINDS: &[&str] = &[
 /// - `planner`: [`planner::PathPlanner`], goals to footstep plans, replanning;
 /// - `nav-monitor`: [`nav_monitor::NavMonitor`], the referee of a navigation scenario
 ///   (distances to the true room);
+/// - `grasp-motion`: [`grasp_motion::GraspMotion`], the motion generator with the stack
+///   of tasks grasping a ball while walking (walk, gaze, chest, gripper, ball tracker);
+/// - `grasp-referee`: [`grasp_referee::GraspReferee`], the referee of the grasp scenario
+///   (the ball's true state, cutting its string once held, the verdict);
 /// - `slam`: [`slam::SlamComponent`], MonoSLAM on the wide-angle camera, the estimated
 ///   camera pose on `slam_pose`;
 /// - `counter`, `echo`: [`testing::Counter`], [`testing::Echo`].
@@ -72,6 +80,8 @@ pub fn build_component(kind: &str, config: toml::Value) -> Result<Box<dyn Task>>
         "world-model" | "world_model" => build::<world_model::WorldModel>(config),
         "planner" => build::<planner::PathPlanner>(config),
         "nav-monitor" | "nav_monitor" => build::<nav_monitor::NavMonitor>(config),
+        "grasp-motion" | "grasp_motion" => build::<grasp_motion::GraspMotion>(config),
+        "grasp-referee" | "grasp_referee" => build::<grasp_referee::GraspReferee>(config),
         "slam" => build::<slam::SlamComponent>(config),
         "counter" => build::<testing::Counter>(config),
         "echo" => build::<testing::Echo>(config),
@@ -126,6 +136,10 @@ impl Stats {
         self.sum += x;
         self.sum_sq += x * x;
         self.max = self.max.max(x);
+    }
+    /// The largest sample (0 before the first).
+    pub(crate) fn max(&self) -> f64 {
+        self.max
     }
     pub(crate) fn json(&self) -> serde_json::Value {
         if self.n == 0 {

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 use crate::component::{Component, ComponentSpec, Io};
 use crate::error::{Result, RuntimeError};
-use crate::msg::{RobotState, SensorReading};
+use crate::msg::{RobotState, SceneCommand, SensorReading};
 use crate::topic::Topic;
 
 /// Joint-space target given to a backend each tick.
@@ -61,6 +61,11 @@ pub trait RobotBackend: Send + 'static {
     fn sensors(&mut self, out: &mut SensorReading);
     /// Writes the current whole-body state (body only).
     fn state(&mut self, out: &mut RobotState);
+    /// Applies an experimenter's action on the scene (simulation only; default: ignored,
+    /// as a real robot does). Returns whether it was applied.
+    fn scene_command(&mut self, _cmd: &SceneCommand) -> bool {
+        false
+    }
 }
 
 /// Configuration of [`Robot`].
@@ -121,6 +126,7 @@ pub struct Robot<B: RobotBackend> {
     rejected_wrong_joints: u64,
     ticks: u64,
     last_q: Vec<f64>,
+    scene_commands: u64,
 }
 
 impl<B: RobotBackend + std::fmt::Debug> Robot<B> {
@@ -159,6 +165,7 @@ impl<B: RobotBackend + std::fmt::Debug> Component for Robot<B> {
             rejected_wrong_joints: 0,
             ticks: 0,
             last_q: Vec::new(),
+            scene_commands: 0,
         })
     }
 
@@ -166,7 +173,7 @@ impl<B: RobotBackend + std::fmt::Debug> Component for Robot<B> {
         ComponentSpec {
             name: self.cfg.name.clone(),
             period_ns: self.period_ns,
-            subscribes: vec![Topic::JointCommand],
+            subscribes: vec![Topic::JointCommand, Topic::SceneCommand],
             publishes: vec![Topic::Sensors, Topic::State],
         }
     }
@@ -192,6 +199,11 @@ impl<B: RobotBackend + std::fmt::Debug> Component for Robot<B> {
         let n = self.backend.n_joints();
         let now = io.now_ns;
         let Io { inbox, outbox, .. } = io;
+        if let Some(c) = inbox.scene_command.take()
+            && self.backend.scene_command(c)
+        {
+            self.scene_commands += 1;
+        }
         if let Some(cmd) = inbox.joint_command.take() {
             if cmd.position.len() == n {
                 self.target.position.copy_from_slice(&cmd.position);
@@ -262,6 +274,7 @@ impl<B: RobotBackend + std::fmt::Debug> Component for Robot<B> {
             "commands_applied": self.commands_applied,
             "watchdog_trips": self.watchdog_trips,
             "rejected_wrong_joints": self.rejected_wrong_joints,
+            "scene_commands_applied": self.scene_commands,
             "q": self.last_q,
         })
     }

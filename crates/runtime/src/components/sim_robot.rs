@@ -13,6 +13,11 @@
 //! consumer that takes one instantaneous 1 kHz sample per 5 ms aliases the contact
 //! vibrations (integrating such gyro samples drifted the stabilizer's attitude estimate by
 //! 1.5 deg over a walk; see `stabilizer`'s documentation). Encoders are not filtered.
+//! The readings also carry the drives' applied torques (`joint_torque`) and the gripper's
+//! contact (`gripper_contact`: any contact between the robot and a free object).
+//!
+//! Scene commands (`scene_command`, simulation only: the experimenter's hand) cut a free
+//! object's string.
 
 use nalgebra::DVector;
 use serde::Deserialize;
@@ -21,7 +26,7 @@ use sim::{Scene, Simulator};
 use super::cfg_err;
 use super::robot::{JointTarget, RobotBackend};
 use crate::error::{Result, RuntimeError};
-use crate::msg::{RobotState, SensorReading};
+use crate::msg::{RobotState, SceneCommand, SensorReading};
 
 /// Configuration of [`SimRobot`].
 #[derive(Deserialize, Clone, Debug)]
@@ -189,6 +194,14 @@ impl RobotBackend for SimRobot {
         let n = self.idx_q.len();
         out.joint_position.resize(n, 0.0);
         out.joint_velocity.resize(n, 0.0);
+        out.joint_torque.resize(n, 0.0);
+        out.gripper_contact =
+            (0..self.sim.objects.len()).any(|i| self.sim.robot_object_contact(i).0 > 0);
+        if let Some(robot) = self.sim.robot.as_ref() {
+            for (t, &iv) in out.joint_torque.iter_mut().zip(&self.idx_v) {
+                *t = robot.tau_applied[iv];
+            }
+        }
         if self.stepped {
             out.joint_position.copy_from_slice(r.encoders.as_slice());
             out.joint_velocity
@@ -222,6 +235,16 @@ impl RobotBackend for SimRobot {
             out.imu_linear_acceleration.copy_from_slice(&m[3..6]);
             out.right_foot_wrench.copy_from_slice(&m[6..12]);
             out.left_foot_wrench.copy_from_slice(&m[12..18]);
+        }
+    }
+
+    fn scene_command(&mut self, cmd: &SceneCommand) -> bool {
+        match self.sim.objects.iter_mut().find(|o| o.name == cmd.object) {
+            Some(o) if cmd.cut_tether && o.tether.is_some() => {
+                o.tether = None;
+                true
+            }
+            _ => false,
         }
     }
 
