@@ -76,7 +76,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .with_context(|| format!("running scenario {}", sc.name))?;
         pb.finish_and_clear();
         print_summary(&s, out);
-        navigation_report(&s, out)
+        navigation_report(&s, out)?;
+        crate::grasp_report::report(&s, out)
     }
 }
 

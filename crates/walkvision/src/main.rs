@@ -17,6 +17,7 @@ mod cmd_slam_record;
 mod cmd_step_over;
 mod cmd_vision;
 mod cmd_walk;
+mod grasp_report;
 mod nav_report;
 mod paths;
 mod plot;

@@ -417,6 +417,7 @@ impl Component for GraspReferee {
             "feet_error_m": self.feet_err,
             "hand_ball_min_m": f(self.hand_ball_min),
             "statuses": self.statuses,
+            "ball_index": self.ball_index,
             "base_z_end_m": f(self.base_z),
         })
     }
