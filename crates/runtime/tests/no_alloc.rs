@@ -294,3 +294,46 @@ fn world_model_ticks_do_not_allocate_while_the_map_grows() {
     eprintln!("{frames} range maps: {n} allocations, {pool} in rayon's job queue");
     assert_eq!(n, 0, "{n} allocations in {frames} world-model range maps");
 }
+
+static GRASP_ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+/// The grasp scenario's motion generator (walk through the stack of tasks, grasp
+/// controllers, ball tracker) and its referee: their ticks never allocate while the robot
+/// walks, tracks the ball (detections fused, the gaze inserted) and publishes its commands
+/// and statuses.
+#[test]
+fn grasp_motion_and_referee_ticks_do_not_allocate() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    COUNTING.with(|c| c.set(true));
+    let path = PathBuf::from(ROOT).join("scenarios/grasp_ball.toml");
+    let dir = std::env::temp_dir().join(format!("wv-noalloc-grasp-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sc = Scenario::from_file(&path)
+        .unwrap()
+        .with_generated_room(&dir)
+        .unwrap();
+    let mut s = InProcess::new(&sc.robot);
+    for (i, e) in sc.components.iter().enumerate() {
+        let task = build_component(&e.kind, sc.component_config(i)).unwrap();
+        if e.kind == "grasp-motion" || e.kind == "grasp-referee" {
+            s.add(Box::new(Counted {
+                inner: task,
+                allocs: &GRASP_ALLOCS,
+            }))
+            .unwrap();
+        } else {
+            s.add(task).unwrap();
+        }
+    }
+    s.start().unwrap();
+    // Past the first ticks (the gaze's insertion, the first detections).
+    s.run_until(200_000_000, u64::MAX, |_| {}).unwrap();
+    GRASP_ALLOCS.store(0, Ordering::Relaxed);
+    s.run_until(1_200_000_000, u64::MAX, |_| {}).unwrap();
+    let m = s.summary("grasp_motion").unwrap();
+    let used = m["detections_used"].as_u64().unwrap();
+    assert!(used >= 30, "{used} detections used");
+    let n = GRASP_ALLOCS.load(Ordering::Relaxed);
+    eprintln!("grasp motion and referee over 1 s: {n} allocations");
+    assert_eq!(n, 0, "{n} allocations in 1 s of grasp-motion and referee ticks");
+}
