@@ -120,7 +120,10 @@ fn a_bad_referee_or_pendulum_is_an_error_naming_it() {
     assert!(e.contains("cube"), "{e}");
     let mut bad = sc.clone();
     bad.pendulum.as_mut().unwrap().object = "cube".into();
-    let e = bad.with_generated_room(&tmp("pendulum")).unwrap_err().to_string();
+    let e = bad
+        .with_generated_room(&tmp("pendulum"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("[pendulum]") && e.contains("cube"), "{e}");
 }
 
@@ -156,11 +159,10 @@ fn a_grasp_run_is_deterministic() {
     assert!(a.0 == b.0, "the MCAP logs differ");
     assert_eq!(a.1, b.1);
     assert_eq!(a.2, b.2);
-    let statuses = a
-        .1
-        .iter()
-        .find(|(n, _)| n == "grasp_referee")
-        .map(|(_, v)| v["statuses"].as_u64().unwrap())
-        .unwrap();
+    let statuses =
+        a.1.iter()
+            .find(|(n, _)| n == "grasp_referee")
+            .map(|(_, v)| v["statuses"].as_u64().unwrap())
+            .unwrap();
     assert!(statuses >= 59, "{statuses} grasp statuses in 0.3 s");
 }

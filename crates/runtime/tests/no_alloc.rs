@@ -335,5 +335,8 @@ fn grasp_motion_and_referee_ticks_do_not_allocate() {
     assert!(used >= 30, "{used} detections used");
     let n = GRASP_ALLOCS.load(Ordering::Relaxed);
     eprintln!("grasp motion and referee over 1 s: {n} allocations");
-    assert_eq!(n, 0, "{n} allocations in 1 s of grasp-motion and referee ticks");
+    assert_eq!(
+        n, 0,
+        "{n} allocations in 1 s of grasp-motion and referee ticks"
+    );
 }

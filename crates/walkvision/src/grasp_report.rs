@@ -60,7 +60,8 @@ pub fn section(s: &RunSummary) -> Option<Value> {
         .and_then(Value::as_array)
         .is_some_and(|a| {
             a.iter().any(|s| {
-                s["task"].as_str() == Some("gripper_position") && s["inserted"].as_bool() == Some(true)
+                s["task"].as_str() == Some("gripper_position")
+                    && s["inserted"].as_bool() == Some(true)
             })
         });
     let fell = r.get("fell").and_then(Value::as_bool).unwrap_or(false) || s.fallen;
@@ -95,6 +96,7 @@ pub fn section(s: &RunSummary) -> Option<Value> {
         "plain_walk_jump": plain,
         "every_switch_below_plain_walk": plain.map(|p| largest < p),
         "ball_estimate_error_m": r.get("ball_estimate_error_m"),
+        "ball_estimate_error_fresh_m": r.get("ball_estimate_error_fresh_m"),
         "hand_ball_min_m": r.get("hand_ball_min_m"),
         "detections_used": f(m, "detections_used"),
         "single_view_detections": f(m, "single_view_detections"),
@@ -114,8 +116,8 @@ struct Traces {
 }
 
 fn read_traces(mcap: &Path, ball_index: usize) -> Result<Traces> {
-    let msgs = runtime::record::read_mcap(mcap)
-        .with_context(|| format!("reading {}", mcap.display()))?;
+    let msgs =
+        runtime::record::read_mcap(mcap).with_context(|| format!("reading {}", mcap.display()))?;
     let mut tr = Traces::default();
     let mut ball = [f64::NAN; 3];
     for (topic, _, bytes) in &msgs {
@@ -147,7 +149,14 @@ fn read_traces(mcap: &Path, ball_index: usize) -> Result<Traces> {
 }
 
 /// Vertical marker lines at `times` from `lo` to `hi`.
-fn markers(times: &[f64], lo: f64, hi: f64, color: usize, dashed: bool, label: &str) -> Vec<Series> {
+fn markers(
+    times: &[f64],
+    lo: f64,
+    hi: f64,
+    color: usize,
+    dashed: bool,
+    label: &str,
+) -> Vec<Series> {
     times
         .iter()
         .enumerate()
@@ -179,7 +188,9 @@ pub fn draw(s: &RunSummary, out: &Path) -> Result<()> {
         .map(|a| {
             a.iter()
                 .filter_map(|s| {
-                    let task = GRASP_TASKS.iter().position(|n| Some(*n) == s["task"].as_str())?;
+                    let task = GRASP_TASKS
+                        .iter()
+                        .position(|n| Some(*n) == s["task"].as_str())?;
                     Some((s["t"].as_f64()?, task, s["inserted"].as_bool()?))
                 })
                 .collect()
@@ -191,11 +202,30 @@ pub fn draw(s: &RunSummary, out: &Path) -> Result<()> {
         let y: Vec<f64> = tr
             .statuses
             .iter()
-            .map(|s| if s.active[i] { s.task_errors[i] } else { f64::NAN })
+            .map(|s| {
+                if s.active[i] {
+                    s.task_errors[i]
+                } else {
+                    f64::NAN
+                }
+            })
             .collect();
-        let hi = y.iter().copied().filter(|v| v.is_finite()).fold(0.0, f64::max).max(1e-3);
-        let ins: Vec<f64> = switches.iter().filter(|s| s.1 == i && s.2).map(|s| s.0).collect();
-        let rem: Vec<f64> = switches.iter().filter(|s| s.1 == i && !s.2).map(|s| s.0).collect();
+        let hi = y
+            .iter()
+            .copied()
+            .filter(|v| v.is_finite())
+            .fold(0.0, f64::max)
+            .max(1e-3);
+        let ins: Vec<f64> = switches
+            .iter()
+            .filter(|s| s.1 == i && s.2)
+            .map(|s| s.0)
+            .collect();
+        let rem: Vec<f64> = switches
+            .iter()
+            .filter(|s| s.1 == i && !s.2)
+            .map(|s| s.0)
+            .collect();
         let mut series = vec![Series::line(format!("{name} error"), tr.t.clone(), y, i)];
         series.extend(markers(&ins, 0.0, hi, 2, false, "inserted"));
         series.extend(markers(&rem, 0.0, hi, 3, true, "removed"));
@@ -227,30 +257,39 @@ pub fn draw(s: &RunSummary, out: &Path) -> Result<()> {
         "time [s]",
         &panels,
     )?;
-    // Joint velocities around each switch.
+    // Joint velocities around each switch (the switches of one tick drawn once).
+    let mut groups: Vec<(f64, String)> = Vec::new();
+    for &(ts, task, inserted) in &switches {
+        let name = format!("{}{}", if inserted { "+" } else { "-" }, GRASP_TASKS[task]);
+        match groups.last_mut() {
+            Some((t, label)) if (*t - ts).abs() < 1e-9 => {
+                label.push(' ');
+                label.push_str(&name);
+            }
+            _ => groups.push((ts, name)),
+        }
+    }
     let mut norm = Vec::new();
     let mut change = Vec::new();
-    for (k, &(ts, task, inserted)) in switches.iter().enumerate() {
-        let (x, (n, c)): (Vec<f64>, (Vec<f64>, Vec<f64>)) = tr
-            .t
-            .iter()
-            .zip(&tr.statuses)
-            .filter(|(t, _)| **t >= ts - 0.1 && **t <= ts + 0.2)
-            .map(|(t, s)| (t - ts, (s.velocity_norm, s.velocity_change)))
-            .unzip();
-        let label = format!(
-            "{}{} @ {ts:.2} s",
-            if inserted { "+" } else { "-" },
-            GRASP_TASKS[task]
-        );
+    for (k, (ts, label)) in groups.iter().enumerate() {
+        let ts = *ts;
+        let (x, (n, c)): (Vec<f64>, (Vec<f64>, Vec<f64>)) =
+            tr.t.iter()
+                .zip(&tr.statuses)
+                .filter(|(t, _)| **t >= ts - 0.1 && **t <= ts + 0.2)
+                .map(|(t, s)| (t - ts, (s.velocity_norm, s.velocity_change)))
+                .unzip();
+        let label = format!("{label} @ {ts:.2} s");
         norm.push(Series::line(label.clone(), x.clone(), n, k));
         change.push(Series::line(label, x, c, k));
     }
     if let Some(p) = plain {
         change.push(Series::line("plain walk's largest", vec![-0.1, 0.2], vec![p, p], 7).dashed());
     }
-    plot::stacked_plots(
+    let rows = u32::try_from(groups.len()).unwrap_or(40);
+    plot::stacked_plots_sized(
         &out.join("grasp_switches.svg"),
+        (1000, (560 + 40 * rows).min(1600)),
         "grasp: joint velocities around each task switch",
         "time from the switch [s]",
         &[
@@ -268,7 +307,13 @@ pub fn draw(s: &RunSummary, out: &Path) -> Result<()> {
     let est = |k: usize| -> Vec<f64> {
         tr.statuses
             .iter()
-            .map(|s| if s.ball_tracked { s.ball_estimate[k] } else { f64::NAN })
+            .map(|s| {
+                if s.ball_tracked {
+                    s.ball_estimate[k]
+                } else {
+                    f64::NAN
+                }
+            })
             .collect()
     };
     let truth = |k: usize| -> Vec<f64> { tr.truth.iter().map(|p| p[k]).collect() };
@@ -348,7 +393,13 @@ pub fn report(s: &RunSummary, out: &Path) -> Result<()> {
         .with_context(|| format!("writing {}", p.display()))?;
     draw(s, out)?;
     let num = |x: &Value| x.as_f64().unwrap_or(f64::NAN);
-    let yes = |x: &Value| if x.as_bool().unwrap_or(false) { "yes" } else { "no" };
+    let yes = |x: &Value| {
+        if x.as_bool().unwrap_or(false) {
+            "yes"
+        } else {
+            "no"
+        }
+    };
     println!(
         "  grasp: grasped {}{}; held at end {} (ball {:.3} m from the gripper); fell {}; causes {}",
         yes(&g["grasped"]),
@@ -370,11 +421,11 @@ pub fn report(s: &RunSummary, out: &Path) -> Result<()> {
         num(&g["latency_s"]["max"]) * 1e3
     );
     println!(
-        "    while reaching: CoM {:.2e} m, feet {:.2e} m off the walk; ball estimate error rms {:.1} mm, max {:.1} mm; closest hand-ball {:.3} m",
+        "    while reaching: CoM {:.2e} m, feet {:.2e} m off the walk; ball estimate error (detection <= 0.1 s old) rms {:.1} mm, max {:.1} mm; closest hand-ball {:.3} m",
         num(&g["task_errors"]["com_error_reaching_m"]),
         num(&g["task_errors"]["feet_error_reaching_m"]),
-        num(&g["ball_estimate_error_m"]["rms"]) * 1e3,
-        num(&g["ball_estimate_error_m"]["max"]) * 1e3,
+        num(&g["ball_estimate_error_fresh_m"]["rms"]) * 1e3,
+        num(&g["ball_estimate_error_fresh_m"]["max"]) * 1e3,
         num(&g["hand_ball_min_m"])
     );
     println!(

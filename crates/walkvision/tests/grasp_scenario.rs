@@ -17,14 +17,24 @@ fn the_grasp_scenario_runs_end_to_end_through_the_cli() {
     let _ = std::fs::remove_dir_all(&out);
     let run = Command::new(env!("CARGO_BIN_EXE_walkvision"))
         .current_dir(&root)
-        .args(["run", "scenarios/grasp_ball.toml", "--seed", "1", "--quiet", "--out"])
+        .args([
+            "run",
+            "scenarios/grasp_ball.toml",
+            "--seed",
+            "1",
+            "--quiet",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&run.stdout);
     eprintln!("{stdout}\n{}", String::from_utf8_lossy(&run.stderr));
     assert!(run.status.success(), "walkvision run failed");
-    assert!(stdout.contains("grasp: grasped"), "no grasp lines in:\n{stdout}");
+    assert!(
+        stdout.contains("grasp: grasped"),
+        "no grasp lines in:\n{stdout}"
+    );
     for f in [
         "grasp_ball.mcap",
         "summary.json",
@@ -39,12 +49,14 @@ fn the_grasp_scenario_runs_end_to_end_through_the_cli() {
         assert!(n > 500, "{} missing or empty ({n} bytes)", p.display());
     }
     let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let g = &v["grasp"];
     eprintln!("{}", serde_json::to_string_pretty(g).unwrap());
     assert_eq!(g["fell"], false, "the robot fell");
-    assert_eq!(g["gripper_tasks_inserted"], true, "the gripper tasks never went in");
+    assert_eq!(
+        g["gripper_tasks_inserted"], true,
+        "the gripper tasks never went in"
+    );
     let plain = g["plain_walk_jump"].as_f64().unwrap();
     let switches = g["switches"].as_array().unwrap();
     assert!(switches.len() >= 3, "{} switches", switches.len());
@@ -55,7 +67,11 @@ fn the_grasp_scenario_runs_end_to_end_through_the_cli() {
     assert_eq!(g["every_switch_below_plain_walk"], true);
     let lat = g["latency_s"]["max"].as_f64().unwrap();
     assert!(lat <= 0.040 + 1e-9, "capture to command {lat} s");
-    assert!(g["latency_s"]["n"].as_u64().unwrap() > 300, "{}", g["latency_s"]);
+    assert!(
+        g["latency_s"]["n"].as_u64().unwrap() > 300,
+        "{}",
+        g["latency_s"]
+    );
     assert!(g["failure_causes"].is_array());
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -15,7 +15,8 @@
 //!   control ticks from it (the tick of the switch included).
 //! - **The upper tasks while reaching** (phases `approaching`, `closing`): the largest CoM
 //!   and feet errors of the command against the walk's reference.
-//! - **The ball's estimate** against the truth (the true ball at the tick), the
+//! - **The ball's estimate** against the truth (the true ball at the tick; overall and
+//!   while the latest detection is at most 0.1 s old, i.e. the ball in view), the
 //!   capture-to-command latencies, the closest true hand-ball distance.
 //!
 //! It publishes only the scene command; its summary is the scenario's verdict. Every
@@ -82,6 +83,10 @@ const MAX_SWITCHES: usize = 512;
 const MAX_LATENCIES: usize = 4096;
 const MAX_FAILURES: usize = 64;
 
+/// Largest age of the latest detection (s) for the "fresh" estimate error (the ball in
+/// view; a lost ball's prediction drifts off).
+const FRESH: f64 = 0.1;
+
 /// The failure causes a status names (`GraspStatus::last_failure`).
 const FAILURES: [&str; 4] = ["missed", "no_torque", "no_contact", "dropped"];
 
@@ -118,6 +123,7 @@ pub struct GraspReferee {
     approached: bool,
     grasped_at: Option<f64>,
     est_err: Stats,
+    est_err_fresh: Stats,
     est_err_max_at: f64,
     com_err_reaching: f64,
     feet_err_reaching: f64,
@@ -227,6 +233,7 @@ impl Component for GraspReferee {
             approached: false,
             grasped_at: None,
             est_err: Stats::default(),
+            est_err_fresh: Stats::default(),
             est_err_max_at: 0.0,
             com_err_reaching: 0.0,
             feet_err_reaching: 0.0,
@@ -340,6 +347,9 @@ impl Component for GraspReferee {
                     self.est_err_max_at = time;
                 }
                 self.est_err.add(e);
+                if st.detection_age_s.is_some_and(|a| a <= FRESH) {
+                    self.est_err_fresh.add(e);
+                }
             }
             self.measure_hand();
         }
@@ -411,6 +421,7 @@ impl Component for GraspReferee {
             },
             "ball_estimate_error_m": self.est_err.json(),
             "ball_estimate_error_max_at_s": self.est_err_max_at,
+            "ball_estimate_error_fresh_m": self.est_err_fresh.json(),
             "com_error_reaching_m": self.com_err_reaching,
             "feet_error_reaching_m": self.feet_err_reaching,
             "com_error_m": self.com_err,
