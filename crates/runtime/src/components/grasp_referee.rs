@@ -19,6 +19,11 @@
 //!   while the latest detection is at most 0.1 s old, i.e. the ball in view), the
 //!   capture-to-command latencies, the closest true hand-ball distance.
 //!
+//! Failure causes: `fell`, `never_reached_for_the_ball` (the gripper tasks never went
+//! in), `never_closed` (approached, the closing never started), each failed attempt's
+//! cause (`missed`, `no_torque`, `no_contact`, `dropped`), `closing_unfinished` (closing
+//! at the end), `not_held_at_end` (judged held, then lost).
+//!
 //! It publishes only the scene command; its summary is the scenario's verdict. Every
 //! buffer is sized in `new`; `tick` allocates nothing.
 
@@ -121,6 +126,7 @@ pub struct GraspReferee {
     failed_attempts: u32,
     phase: String,
     approached: bool,
+    closed: bool,
     grasped_at: Option<f64>,
     est_err: Stats,
     est_err_fresh: Stats,
@@ -231,6 +237,7 @@ impl Component for GraspReferee {
             failed_attempts: 0,
             phase: String::with_capacity(16),
             approached: false,
+            closed: false,
             grasped_at: None,
             est_err: Stats::default(),
             est_err_fresh: Stats::default(),
@@ -297,6 +304,7 @@ impl Component for GraspReferee {
         }
         let reaching = st.phase == "approaching" || st.phase == "closing";
         self.approached |= reaching;
+        self.closed |= st.phase == "closing";
         if st.failed_attempts > self.failed_attempts {
             self.failed_attempts = st.failed_attempts;
             if self.failures.len() < MAX_FAILURES {
@@ -310,12 +318,12 @@ impl Component for GraspReferee {
         }
         // Switches: new ones first (the switch tick's own change counts), then the window.
         if let Some(prev) = self.active {
-            for i in 0..N_GRASP_TASKS {
-                if st.active[i] != prev[i] && self.switches.len() < MAX_SWITCHES {
+            for (i, (&now, &before)) in st.active.iter().zip(&prev).enumerate() {
+                if now != before && self.switches.len() < MAX_SWITCHES {
                     self.switches.push(Switch {
                         time,
                         task: i,
-                        inserted: st.active[i],
+                        inserted: now,
                         jump: 0.0,
                     });
                 }
@@ -387,8 +395,10 @@ impl Component for GraspReferee {
         }
         if self.grasped_at.is_some() && !held {
             causes.push("not_held_at_end".into());
-        } else if self.grasped_at.is_none() && self.approached && self.failures.is_empty() {
-            causes.push(format!("not_grasped (ended {})", self.phase));
+        } else if self.grasped_at.is_none() && self.approached && !self.closed {
+            causes.push("never_closed".into());
+        } else if self.grasped_at.is_none() && self.phase == "closing" {
+            causes.push("closing_unfinished".into());
         }
         let f = |x: f64| if x.is_finite() { Some(x) } else { None };
         serde_json::json!({
