@@ -21,6 +21,7 @@ use runtime::msg::{BallDetection, GRASP_TASKS, GraspStatus, RobotState};
 use runtime::scenario::RunSummary;
 use serde_json::{Value, json};
 
+use crate::nav_report::component;
 use crate::plot::{self, Panel, Series};
 
 /// The perception-to-action bound (s).
@@ -28,13 +29,6 @@ const MAX_LATENCY: f64 = 0.040;
 /// The bounds on the upper tasks while the arm reaches (m).
 const MAX_COM_ERROR: f64 = 2e-3;
 const MAX_FEET_ERROR: f64 = 1e-3;
-
-fn component<'a>(s: &'a RunSummary, key: &str) -> Option<&'a Value> {
-    s.components
-        .iter()
-        .map(|(_, v)| v)
-        .find(|v| v.get(key).is_some())
-}
 
 /// The `grasp` section, `None` when the run had no grasp referee.
 pub fn section(s: &RunSummary) -> Option<Value> {

@@ -16,7 +16,8 @@ use crate::plot::{self, Cells, Polygon, Series};
 const GOAL_TOLERANCE: f64 = 0.10;
 const MIN_CLEARANCE: f64 = 0.05;
 
-fn component<'a>(s: &'a RunSummary, key: &str) -> Option<&'a Value> {
+/// The summary of the run's component that reports `key` (its kind's signature field).
+pub(crate) fn component<'a>(s: &'a RunSummary, key: &str) -> Option<&'a Value> {
     s.components
         .iter()
         .map(|(_, v)| v)
