@@ -1797,6 +1797,7 @@ reuse_clone!(GraspStatus {
     detection_age_s,
     latency_s,
     velocity_change,
+    switch_change,
     velocity_norm,
     com_error,
     feet_error
@@ -1840,6 +1841,11 @@ pub struct GraspStatus {
     /// Largest change of a joint-velocity component since the previous tick (rad/s or
     /// m/s).
     pub velocity_change: f64,
+    /// Largest change of a joint-velocity component since the previous tick beyond the
+    /// plain walk's own change at this tick (the same walk through the stack with no other
+    /// task, computed alongside): what the grasp's tasks and their switches add to the
+    /// walk (rad/s or m/s). The walk's own smooth ramps (a knee's 24 rad/s^2) cancel.
+    pub switch_change: f64,
     /// Norm of the stack's joint velocity (rad/s, m/s mixed).
     pub velocity_norm: f64,
     /// Horizontal distance of the command's CoM from the walk's reference (m).
@@ -1852,8 +1858,8 @@ impl Message for GraspStatus {
     const SCHEMA: &'static str = "walkvision.GraspStatus";
     const JSON_SCHEMA: &'static str = json_schema!(
         "walkvision.GraspStatus",
-        r#""time":{"type":"number"},"phase":{"type":"string","enum":["searching","tracking","approaching","closing","holding","retreating","failed"]},"phase_changed":{"type":"boolean"},"active":{"type":"array","items":{"type":"boolean"},"minItems":5,"maxItems":5},"task_errors":{"type":"array","items":{"type":"number"},"minItems":5,"maxItems":5},"failed_attempts":{"type":"integer"},"last_failure":{"type":"string"},"gripper_error":{"type":["number","null"]},"ball_tracked":{"type":"boolean"},"ball_estimate":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"detection_age_s":{"type":["number","null"]},"latency_s":{"type":["number","null"]},"velocity_change":{"type":"number"},"velocity_norm":{"type":"number"},"com_error":{"type":"number"},"feet_error":{"type":"number"}"#,
-        r#""time","phase","phase_changed","active","task_errors","failed_attempts","last_failure","ball_tracked","ball_estimate","velocity_change","velocity_norm","com_error","feet_error""#
+        r#""time":{"type":"number"},"phase":{"type":"string","enum":["searching","tracking","approaching","closing","holding","retreating","failed"]},"phase_changed":{"type":"boolean"},"active":{"type":"array","items":{"type":"boolean"},"minItems":5,"maxItems":5},"task_errors":{"type":"array","items":{"type":"number"},"minItems":5,"maxItems":5},"failed_attempts":{"type":"integer"},"last_failure":{"type":"string"},"gripper_error":{"type":["number","null"]},"ball_tracked":{"type":"boolean"},"ball_estimate":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3},"detection_age_s":{"type":["number","null"]},"latency_s":{"type":["number","null"]},"velocity_change":{"type":"number"},"switch_change":{"type":"number"},"velocity_norm":{"type":"number"},"com_error":{"type":"number"},"feet_error":{"type":"number"}"#,
+        r#""time","phase","phase_changed","active","task_errors","failed_attempts","last_failure","ball_tracked","ball_estimate","velocity_change","switch_change","velocity_norm","com_error","feet_error""#
     );
     fn header(&self) -> &Header {
         &self.header
@@ -1879,6 +1885,7 @@ impl Message for GraspStatus {
             "velocity_change",
             &[
                 self.velocity_change,
+                self.switch_change,
                 self.velocity_norm,
                 self.com_error,
                 self.feet_error,

@@ -46,8 +46,10 @@
 use std::time::Instant;
 
 use nalgebra::{DVector, Vector3};
-use rand::rngs::SmallRng;
-use rand::{Rng, SeedableRng};
+use runtime::components::grasp_motion::{
+    change_beyond, largest_change, plain_walk_velocities, steps_end, walk_velocity,
+};
+use runtime::pendulum::{Pendulum, STRING};
 use sim::render::Renderer;
 use sim::{Scene, Simulator};
 use sot::grasp::GraspFailure;
@@ -57,7 +59,7 @@ use vision::ball::{BallDetector, BallParams, Detection, NotFound, single_view};
 use vision::color::HsvRange;
 use vision::depth::StereoGeometry;
 use walk::wholebody::sole_placement;
-use walk::{PlanSpec, WalkParams, WalkSample, generate};
+use walk::{PlanSpec, WalkParams, generate};
 
 const EMPTY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenes/empty_room.toml");
 
@@ -77,51 +79,6 @@ const STEPS: usize = 12;
 /// (0.1 s: the smooth switching's time constant).
 const SWITCH_WINDOW: usize = 20;
 
-/// Length of the ball's string (m): a 2.0 s pendulum.
-const STRING: f64 = 1.0;
-
-/// The ball hung on a string (a pendulum) beside the walking path: at rest it hangs at
-/// `centre`; it starts `start` (m) from there with velocity `velocity` (m/s), both
-/// horizontal, so it swings on an ellipse whose peak speed is at most 0.1 m/s.
-#[derive(Clone, Copy, Debug)]
-struct Pendulum {
-    centre: Vector3<f64>,
-    start: Vector3<f64>,
-    velocity: Vector3<f64>,
-}
-
-impl Pendulum {
-    /// A seeded pendulum about 1 m high beside the walking path, 1.35-1.5 m ahead.
-    fn seeded(seed: u64) -> Self {
-        let mut rng = SmallRng::seed_from_u64(seed);
-        let centre = Vector3::new(
-            rng.random_range(1.35..1.5),
-            rng.random_range(-0.26..-0.2),
-            rng.random_range(0.95..1.05),
-        );
-        let az = rng.random_range(0.0..std::f64::consts::TAU);
-        let (u, w) = (
-            Vector3::new(az.cos(), az.sin(), 0.0),
-            Vector3::new(-az.sin(), az.cos(), 0.0),
-        );
-        // Semi-axes of the swing: peak speed `omega max(a, b)` <= 0.1 m/s.
-        let omega = (9.81 / STRING).sqrt();
-        let a = rng.random_range(0.01..0.1 / omega);
-        let b = rng.random_range(0.0..a);
-        Self {
-            centre,
-            start: u * a,
-            velocity: w * (b * omega),
-        }
-    }
-
-    /// Peak speed of the swing (m/s, small-angle).
-    fn peak_speed(&self) -> f64 {
-        let omega = (9.81 / STRING).sqrt();
-        (self.start.norm() * omega).max(self.velocity.norm())
-    }
-}
-
 /// One task insertion or removal and the largest joint-velocity change between two
 /// ticks in the [`SWITCH_WINDOW`] ticks from it.
 #[derive(Clone, Debug)]
@@ -129,7 +86,10 @@ struct Switch {
     time: f64,
     task: &'static str,
     inserted: bool,
+    /// Beyond the plain walk's own change at the same tick (`change_beyond`).
     jump: f64,
+    /// Of any joint-velocity component, the walk's own change included.
+    jump_all: f64,
 }
 
 struct Outcome {
@@ -172,63 +132,27 @@ struct Outcome {
     switches: Vec<Switch>,
 }
 
-/// The end of the last step: the last tick at which a foot's target moves (s).
-fn steps_end(samples: &[WalkSample]) -> f64 {
-    samples
-        .windows(2)
-        .rposition(|w| {
-            let moved = |a: &walk::FootPose, b: &walk::FootPose| {
-                (a.x - b.x).abs() + (a.y - b.y).abs() + (a.z - b.z).abs() > 1e-9
-            };
-            moved(&w[1].left, &w[0].left) || moved(&w[1].right, &w[0].right)
-        })
-        .map_or(0.0, |i| samples[i + 1].t)
-}
-
-/// The largest joint-velocity change between two ticks of the walk through the stack
-/// with no other task (rad/s or m/s, over every velocity component).
-fn plain_walk_jump(model: &model::Model, samples: &[WalkSample], dt: f64) -> f64 {
-    let mut params = WalkingParams::default();
-    params.stack.solver.damping = DAMPING;
-    let mut ws = WalkingStack::new(model, &samples[0].q, params).unwrap();
-    let mut prev: Option<DVector<f64>> = None;
-    let mut jump: f64 = 0.0;
-    for k in 0..samples.len() - 1 {
-        ws.step(model, &samples[k], Some(&samples[k + 1]), dt)
-            .unwrap();
-        let v = ws.stack().qdot().clone();
-        if let Some(p) = &prev {
-            jump = jump.max((&v - p).amax());
-        }
-        prev = Some(v);
-    }
-    jump
-}
-
-/// The walk's velocity for the reach test and the held ball: the generator's CoM
-/// displacement over the next second.
-fn walk_velocity(samples: &[WalkSample], k: usize) -> Vector3<f64> {
-    let a = &samples[k.min(samples.len() - 1)];
-    let b = &samples[(k + 200).min(samples.len() - 1)];
-    if b.t > a.t {
-        (b.com - a.com) / (b.t - a.t)
-    } else {
-        Vector3::zeros()
-    }
-}
-
 /// The grasp parameters of the run (`GraspParams`' TOML). The hand reaches forward and 30
-/// degrees up, the finger above the ball (from below the arm hides less of the ball from
-/// the cameras); the ball's centre is held between the jaws, 0.5 cm towards the finger from
-/// the grasp frame's axis and 1.5 cm out from the palm; the pre-grasp point 8 cm back along
-/// the hand's axis, the final approach at 0.1 m/s relative to the ball; closing as soon as
-/// the grasp point is within 1.5 cm of its target (the walk carries the hand past the
-/// ball). A faster approach than the defaults, since the walk brings the ball past the
-/// hand; the gripper tasks damped more (the hanging arm starts near a singularity).
+/// degrees up, turned a quarter about its axis so that the jaws face sideways (the walk's
+/// sway presses the ball against a jaw instead of sliding it out of the hand's open sides;
+/// a full quarter turn puts the wrist yaw at its limit, and the hand pitched less than 120
+/// degrees was not reached in time), the finger on the robot's side of the ball; the
+/// approach starts 3.5 s ahead of the reach (the turn from the hanging hand takes seconds
+/// with HRP-2's arm drives), the ball's centre is held 0.8 cm towards the fixed jaw and
+/// 1.5 cm out from the palm, the pre-grasp point 8 cm back along the hand's axis, the final
+/// approach at 0.1 m/s relative to the ball; closing as soon as the grasp point is within
+/// 1.5 cm of its target. The finger waits half open (0 rad), closes fast to 0.12 rad and at
+/// 0.3 rad/s from there (its drive's 4 kg m^2 arriving fast crushed the ball out of the
+/// soft contacts); held once it stops 0.05 rad behind its target, squeezing 0.01 rad
+/// past. The grasp joints' accelerations are capped at 20 rad/s^2 (the head's braking at
+/// its pitch limit) and at 0.8 of what their drives give; the gripper tasks damped more
+/// (the hanging arm starts near a singularity). Session 10's sweeps of these choices are
+/// in the README.
 const GRASP_PARAMS: &str = r#"
 [approach]
-orientation_rpy = [0.0, -2.094, 0.0]
-grasp_offset = [0.005, 0.0, -0.015]
+lead_time = 3.5
+orientation_rpy = [-2.094, 0.0, 1.5708]
+grasp_offset = [-0.008, 0.0, -0.015]
 standoff = 0.08
 align_tolerance = 0.05
 final_speed = 0.1
@@ -236,6 +160,11 @@ final_speed = 0.1
 [close]
 distance = 0.015
 dwell = 0.0
+finger_open = 0.0
+touch_angle = 0.12
+touch_speed = 0.3
+finger_acceleration = 3.5
+held_lag = 0.05
 hold_squeeze = 0.01
 
 [gains]
@@ -243,6 +172,7 @@ damping = 0.3
 gripper_position = 4.0
 gripper_max_speed = 0.4
 acceleration_scale = 0.8
+max_acceleration = 20.0
 "#;
 
 /// [`GRASP_PARAMS`], or the TOML of `GRASP_PARAMS` in the environment instead (to try other
@@ -256,11 +186,15 @@ fn run(seed: u64) -> Outcome {
     let pendulum = Pendulum::seeded(seed);
     let trace = std::env::var_os("GRASP_TRACE").is_some();
     let mut scene = Scene::from_file(EMPTY).unwrap();
-    scene.simulation.substeps = 4;
-    let anchor = pendulum.centre + Vector3::new(0.0, 0.0, STRING);
-    // The start on the string's sphere, `start` to the side of the rest point.
-    let mut p0 = pendulum.centre + pendulum.start;
-    p0.z = anchor.z - (STRING * STRING - pendulum.start.norm_squared()).sqrt();
+    // 8 contact substeps (0.125 ms): the ball (7.5 g at a contact point) squeezed by up to
+    // a few hundred newtons needs `1.5 k delta^0.5 h^2 / m < 4` (crates/sim/src/contact.rs);
+    // with 4 it was pinched unstably and squirted out. `GRASP_SUBSTEPS` overrides it.
+    scene.simulation.substeps = std::env::var("GRASP_SUBSTEPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(8);
+    let anchor = pendulum.anchor(STRING);
+    let p0 = pendulum.start_position(STRING);
     let v0 = pendulum.velocity;
     scene.objects = Scene::from_toml_str(&format!(
         "[[object]]\nname = \"ball\"\nshape = {{ type = \"sphere\", radius = {} }}\nmass = 0.03\n\
@@ -313,6 +247,8 @@ fn run(seed: u64) -> Outcome {
     let mut params = WalkingParams::default();
     params.stack.solver.damping = DAMPING;
     let mut ws = WalkingStack::new(&model, &samples[0].q, params).unwrap();
+    // The plain walk alongside: a switch is judged by the change it adds to the walk's own.
+    let plain = plain_walk_velocities(&model, samples, dt, DAMPING).unwrap();
     let mut ctrl =
         GraspController::new(&model, ws.stack_mut(), &samples[0].q, grasp_params()).unwrap();
     let task_ids = ctrl.task_ids();
@@ -510,6 +446,7 @@ fn run(seed: u64) -> Outcome {
                     task: task_names[i],
                     inserted: now,
                     jump: 0.0,
+                    jump_all: 0.0,
                 });
             }
         }
@@ -526,6 +463,8 @@ fn run(seed: u64) -> Outcome {
         let v = ws.stack().qdot();
         if let Some(p) = &v_prev {
             let jump = (v - p).amax();
+            let last = plain.len() - 1;
+            let beyond = change_beyond(v, p, &plain[k.min(last)], &plain[k.saturating_sub(1).min(last)]);
             if trace && jump > 0.05 {
                 let d = v - p;
                 let (iv, _) = d.iamax_full();
@@ -545,7 +484,8 @@ fn run(seed: u64) -> Outcome {
                 if t - sw.time > SWITCH_WINDOW as f64 * dt + 1e-9 {
                     break;
                 }
-                sw.jump = sw.jump.max(jump);
+                sw.jump = sw.jump.max(beyond);
+                sw.jump_all = sw.jump_all.max(jump);
             }
         }
         if ws.stack().task(task_ids[3]).unwrap().is_active() {
@@ -660,12 +600,13 @@ fn run(seed: u64) -> Outcome {
                 s.robot.as_ref().unwrap().tau_applied[iv_f],
             );
         }
-        if trace && matches!(st.phase, GraspPhase::Closing) && k % 4 == 0 {
+        if trace && matches!(st.phase, GraspPhase::Closing | GraspPhase::Holding) && k % 4 == 0 {
             model::forward_kinematics(&model, &mut data_meas, &s.robot.as_ref().unwrap().q);
             let g = model::frame_placement(&model, &data_meas, gf);
             eprintln!(
-                "  closing t {t:.3}: ball in grasp frame {:.3?} finger {:.3} (target {:.3}) \
+                "  {:?} t {t:.3}: ball in grasp frame {:.3?} finger {:.3} (target {:.3}) \
                  contacts {contact} force {contact_force:.2}",
+                st.phase,
                 g.act_inv_point(&s.objects[0].position).as_slice(),
                 r_finger(&s, iq_f),
                 ctrl.finger_target()
@@ -709,11 +650,12 @@ fn report(seed: u64, o: &Outcome) -> String {
         .iter()
         .map(|s| {
             format!(
-                "{}{}@{:.2}:{:.3}",
+                "{}{}@{:.2}:{:.3}/{:.3}",
                 if s.inserted { "+" } else { "-" },
                 s.task,
                 s.time,
-                s.jump
+                s.jump,
+                s.jump_all
             )
         })
         .collect();
@@ -724,11 +666,11 @@ fn report(seed: u64, o: &Outcome) -> String {
          mean {:.1} ms max {:.1} ms; ball estimate error max {:.3} m at {:.2} s, rms {:.4} m\n  \
          CoM err {:.2e} m ({:.2e} while reaching), feet err {:.2e} m ({:.2e} while reaching); \
          closest gripper error {:.3} m (measured hand to ball {:.3} m); detection wall time max {:.1} ms\n  switches (largest \
-         joint-velocity change within {} ticks, rad/s): {}",
+         joint-velocity change within {} ticks beyond the plain walk's own / with it, rad/s): {}",
         o.pendulum.centre.as_slice(),
         o.pendulum.start.as_slice(),
         o.pendulum.velocity.as_slice(),
-        o.pendulum.peak_speed(),
+        o.pendulum.peak_speed(STRING),
         phases.join(" -> "),
         o.grasped_at,
         o.steps_end,
@@ -785,7 +727,7 @@ fn plain_jump(seed: u64) -> f64 {
         &robot.q,
     )
     .unwrap();
-    plain_walk_jump(&robot.model, &walk.samples, wp.dt)
+    largest_change(&plain_walk_velocities(&robot.model, &walk.samples, wp.dt, DAMPING).unwrap())
 }
 
 /// Seed 1, what holds today: the robot walks its 12 steps without falling while the
@@ -842,17 +784,13 @@ fn walking_robot_reaches_for_a_moving_ball_smoothly() {
     );
 }
 
-/// Seed 1, the goal (issue 12), not reached yet: the ball is grasped while the robot
-/// walks (before its last step ends) and held by the gripper's contacts alone until the
-/// end. Session 9, over the 20 seeds (`twenty_seeds_grasped_and_held`): the closing
-/// starts in 11 seeds, often with the ball between the jaws against the palm, but the
-/// finger (HRP-2's gripper drive: 4 kg m^2 of armature, 0.5-1 s to cross the jaws) does
-/// not clamp it before the hand's sideways motion relative to the ball (the walk's sway,
-/// which the arm's drives cannot cancel) slides it out of the jaws' open side
-/// (`NoContact`); in an earlier sweep of the session 3 seeds had the grasp judged held
-/// and the ball pinched at the jaws' tips squirted out (`Dropped`).
+/// Seed 1, the goal (issue 12) on one seed: the ball is grasped while the robot walks
+/// (before its last step ends) and held by the gripper's contacts alone until the end (the
+/// string cut once the grasp is judged held). Over the 20 seeds
+/// (`twenty_seeds_grasped_and_held`, session 10) 7 are held: the others lose the ball after
+/// the grasp is judged held (pinched near the jaws' edge it slides out along their open
+/// side, `Dropped`), close on nothing (`NoContact`) or never get the hand around it.
 #[test]
-#[ignore = "the grasp itself is not achieved yet (see the doc comment)"]
 fn walking_robot_grasps_and_holds_a_moving_ball() {
     let seed = seed_from_env();
     let o = run(seed);
@@ -898,20 +836,23 @@ fn twenty_seeds_grasped_and_held() {
             if good { "ok" } else { "FAILED" }
         );
         let worst = o.switches.iter().map(|s| s.jump).fold(0.0, f64::max);
+        let worst_all = o.switches.iter().map(|s| s.jump_all).fold(0.0, f64::max);
         rows.push(format!(
-            "| {seed} | {} | {} | {} | {:?} | {:.3} | {} | {:.3} |",
+            "| {seed} | {} | {} | {} | {:?} | {:.3} | {} | {:.3} | {:.3} |",
             if good { "yes" } else { "no" },
             o.grasped_at.map_or("-".to_string(), |t| format!("{t:.2}")),
             if o.fell { "yes" } else { "no" },
             o.failures,
             o.hand_ball_min,
             o.switches.len(),
-            worst
+            worst,
+            worst_all
         ));
     }
     eprintln!(
         "| seed | grasped and held | judged held at (s) | fell | failed attempts | closest \
-         hand-ball (m) | switches | largest change at a switch (rad/s; plain walk {plain:.3}) |"
+         hand-ball (m) | switches | largest change at a switch beyond the walk's own (rad/s; \
+         plain walk's largest {plain:.3}) | the same with the walk's own |"
     );
     for r in &rows {
         eprintln!("{r}");

@@ -131,7 +131,7 @@ pub fn failure_name(f: GraspFailure) -> &'static str {
 
 /// The walk's velocity for the reach test and the held ball: the generator's CoM
 /// displacement over the next second (200 ticks).
-fn walk_velocity(samples: &[WalkSample], k: usize) -> Vector3<f64> {
+pub fn walk_velocity(samples: &[WalkSample], k: usize) -> Vector3<f64> {
     let a = &samples[k.min(samples.len() - 1)];
     let b = &samples[(k + 200).min(samples.len() - 1)];
     if b.t > a.t {
@@ -141,10 +141,42 @@ fn walk_velocity(samples: &[WalkSample], k: usize) -> Vector3<f64> {
     }
 }
 
+/// The joint velocities of the walk `samples` through a walking stack with no other task
+/// and the least-squares `damping`, one per tick (the stack's velocity after stepping to
+/// sample `k + 1`): the plain walk, against which a task switch is judged.
+///
+/// # Errors
+/// Those of the stack.
+pub fn plain_walk_velocities(
+    model: &model::Model,
+    samples: &[WalkSample],
+    dt: f64,
+    damping: f64,
+) -> std::result::Result<Vec<DVector<f64>>, sot::SotError> {
+    let mut params = WalkingParams::default();
+    params.stack.solver.damping = damping;
+    let mut ws = WalkingStack::new(model, &samples[0].q, params)?;
+    let n = samples.len().saturating_sub(1);
+    let mut out = Vec::with_capacity(n);
+    for k in 0..n {
+        ws.step(model, &samples[k], Some(&samples[k + 1]), dt)?;
+        out.push(ws.stack().qdot().clone());
+    }
+    Ok(out)
+}
+
 /// The largest joint-velocity change between two ticks (any velocity component, rad/s or
-/// m/s) of the walk `samples` through a walking stack with no other task and the
-/// least-squares `damping`: the plain walk's, the reference a task switch is judged
-/// against.
+/// m/s) of a velocity sequence (the plain walk's: [`plain_walk_velocities`]).
+pub fn largest_change(velocities: &[DVector<f64>]) -> f64 {
+    velocities
+        .windows(2)
+        .map(|w| (&w[1] - &w[0]).amax())
+        .fold(0.0, f64::max)
+}
+
+/// The largest joint-velocity change between two ticks of the walk `samples` through a
+/// walking stack with no other task and the least-squares `damping`: the plain walk's, the
+/// reference a task switch is judged against.
 ///
 /// # Errors
 /// Those of the stack.
@@ -154,25 +186,29 @@ pub fn plain_walk_jump(
     dt: f64,
     damping: f64,
 ) -> std::result::Result<f64, sot::SotError> {
-    let mut params = WalkingParams::default();
-    params.stack.solver.damping = damping;
-    let mut ws = WalkingStack::new(model, &samples[0].q, params)?;
-    let mut prev: Option<DVector<f64>> = None;
-    let mut jump: f64 = 0.0;
-    for k in 0..samples.len().saturating_sub(1) {
-        ws.step(model, &samples[k], Some(&samples[k + 1]), dt)?;
-        let v = ws.stack().qdot();
-        if let Some(p) = &prev {
-            jump = jump.max((v - p).amax());
-        }
-        prev = Some(v.clone());
+    Ok(largest_change(&plain_walk_velocities(
+        model, samples, dt, damping,
+    )?))
+}
+
+/// The largest change of a velocity component between two ticks beyond the plain walk's
+/// own change at that tick: `max_j |(v_j - v_prev_j) - (p_j - p_prev_j)|`.
+pub fn change_beyond(
+    v: &DVector<f64>,
+    v_prev: &DVector<f64>,
+    p: &DVector<f64>,
+    p_prev: &DVector<f64>,
+) -> f64 {
+    let mut m: f64 = 0.0;
+    for j in 0..v.len() {
+        m = m.max(((v[j] - v_prev[j]) - (p[j] - p_prev[j])).abs());
     }
-    Ok(jump)
+    m
 }
 
 /// The end of the last step: the last sample at which a foot's target moves (s from the
 /// walk's start).
-fn steps_end(samples: &[WalkSample]) -> f64 {
+pub fn steps_end(samples: &[WalkSample]) -> f64 {
     samples
         .windows(2)
         .rposition(|w| {
@@ -218,6 +254,8 @@ pub struct GraspMotion {
     failures: Vec<(f64, &'static str)>,
     grasped_at: Option<f64>,
     plain_jump: f64,
+    /// The plain walk's joint velocities per tick ([`plain_walk_velocities`]).
+    plain: Vec<DVector<f64>>,
     steps_end: f64,
     walk_end: f64,
     ticks: u64,
@@ -302,7 +340,8 @@ impl Component for GraspMotion {
             return Err(cfg_err(&name, format!("walk.dt = {dt} s")));
         }
         let sot_cfg = |e: sot::SotError| cfg_err(&name, e);
-        let plain_jump = plain_walk_jump(&model, &samples, dt, cfg.damping).map_err(sot_cfg)?;
+        let plain = plain_walk_velocities(&model, &samples, dt, cfg.damping).map_err(sot_cfg)?;
+        let plain_jump = largest_change(&plain);
         let mut wparams = WalkingParams::default();
         wparams.stack.solver.damping = cfg.damping;
         let mut ws = WalkingStack::new(&model, &samples[0].q, wparams).map_err(sot_cfg)?;
@@ -353,6 +392,7 @@ impl Component for GraspMotion {
             failures: Vec::with_capacity(MAX_EVENTS),
             grasped_at: None,
             plain_jump,
+            plain,
             steps_end,
             walk_end,
             ticks: 0,
@@ -511,10 +551,19 @@ impl Component for GraspMotion {
         // The status: tasks, errors, the velocity change, the upper tasks' errors.
         let qdot = self.ws.stack().qdot();
         let mut change: f64 = 0.0;
+        let mut beyond: f64 = 0.0;
         if self.ticks > 0 {
             for (a, b) in qdot.iter().zip(self.v_prev.iter()) {
                 change = change.max((a - b).abs());
             }
+            // The plain walk's velocities at this tick and the previous one (standing
+            // still after the walk: no change).
+            let last = self.plain.len().saturating_sub(1);
+            let (p, p_prev) = (
+                &self.plain[self.k.min(last)],
+                &self.plain[self.k.saturating_sub(1).min(last)],
+            );
+            beyond = change_beyond(qdot, &self.v_prev, p, p_prev);
         }
         let norm = qdot.norm();
         self.v_prev.copy_from(qdot);
@@ -552,6 +601,7 @@ impl Component for GraspMotion {
         s.detection_age_s = self.last_capture.map(|c| t - c);
         s.latency_s = latency;
         s.velocity_change = change;
+        s.switch_change = beyond;
         s.velocity_norm = norm;
         s.com_error = com_error;
         s.feet_error = feet_error;

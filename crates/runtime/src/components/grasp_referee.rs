@@ -101,7 +101,10 @@ struct Switch {
     time: f64,
     task: usize,
     inserted: bool,
+    /// Largest change beyond the plain walk's own ([`GraspStatus::switch_change`]).
     jump: f64,
+    /// Largest change of any joint-velocity component, the walk's own included.
+    jump_all: f64,
 }
 
 /// See the module documentation.
@@ -325,6 +328,7 @@ impl Component for GraspReferee {
                         task: i,
                         inserted: now,
                         jump: 0.0,
+                        jump_all: 0.0,
                     });
                 }
             }
@@ -335,7 +339,8 @@ impl Component for GraspReferee {
             if time - sw.time > window {
                 break;
             }
-            sw.jump = sw.jump.max(st.velocity_change);
+            sw.jump = sw.jump.max(st.switch_change);
+            sw.jump_all = sw.jump_all.max(st.velocity_change);
         }
         if let Some(l) = st.latency_s
             && self.latencies.len() < MAX_LATENCIES
@@ -382,6 +387,7 @@ impl Component for GraspReferee {
             Some(lat[i])
         };
         let largest = self.switches.iter().map(|s| s.jump).fold(0.0, f64::max);
+        let largest_all = self.switches.iter().map(|s| s.jump_all).fold(0.0, f64::max);
         let held = self.held();
         let mut causes: Vec<String> = Vec::new();
         if self.fell {
@@ -419,8 +425,10 @@ impl Component for GraspReferee {
                 "task": GRASP_TASKS[s.task],
                 "inserted": s.inserted,
                 "largest_change": s.jump,
+                "largest_change_with_walk": s.jump_all,
             })).collect::<Vec<_>>(),
             "largest_switch_change": largest,
+            "largest_switch_change_with_walk": largest_all,
             "latency_s": {
                 "n": lat.len(),
                 "min": lat.first(),
