@@ -284,7 +284,8 @@ pub(crate) fn walk_from<B>(
 pub(crate) fn floor(x: f64) -> f64 {
     const ROUND: f64 = 6_755_399_441_055_744.0;
     let t = (x + ROUND) - ROUND;
-    if t > x { t - 1.0 } else { t }
+    // (Branch-free: whether the nearest is above `x` is a coin toss for the rays' ends.)
+    t - std::hint::select_unpredictable(t > x, 1.0, 0.0)
 }
 
 /// Rays per chunk of the parallel passes over the rays.
@@ -811,6 +812,15 @@ pub(crate) fn set_bit(bits: &[AtomicU64], i: usize) {
     if bits[w].load(Ordering::Relaxed) & bit == 0 {
         bits[w].fetch_or(bit, Ordering::Relaxed);
     }
+}
+
+/// Sets a bit of the scratch that no other thread writes meanwhile (the voxel pass: each
+/// block is judged by one task): a plain load and store, no locked instruction.
+#[inline(always)]
+pub(crate) fn set_bit_owned(bits: &[AtomicU64], i: usize) {
+    let (w, bit) = (i >> 6, 1u64 << (i & 63));
+    let old = bits[w].load(Ordering::Relaxed);
+    bits[w].store(old | bit, Ordering::Relaxed);
 }
 
 /// Whether a bit of the scratch is set.

@@ -38,6 +38,7 @@ use rayon::prelude::*;
 
 use crate::insert::{
     Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, floor, get_bit, mark_walk, par_fill, set_bit,
+    set_bit_owned,
     walk_voxels,
 };
 use crate::map::BLOCK_BITS;
@@ -747,7 +748,7 @@ impl Pass<'_> {
                         .scratch
                         .crossed(self.o, self.rays, &slab.view, &c, &hs, k0, bins)
                 {
-                    set_bit(self.free, i);
+                    set_bit_owned(self.free, i);
                 }
                 return 1;
             }
@@ -803,8 +804,9 @@ impl Pass<'_> {
         }
         mask <<= i & 63;
         let w0 = i >> 6;
+        // (The block is this task's alone during the pass: no locked instruction.)
         for w in &self.free[w0..w0 + side] {
-            w.fetch_or(mask, Ordering::Relaxed);
+            w.store(w.load(Ordering::Relaxed) | mask, Ordering::Relaxed);
         }
     }
 }
