@@ -624,9 +624,9 @@ impl NearScratch {
             };
             ((u0, u1), (v0, v1)) = (nu, nv);
         }
-        let test_bin = |u: usize, v: usize| -> bool {
-            let b = v * view.w + u;
-            let rays_in = &self.packed[self.start[b] as usize..self.start[b + 1] as usize];
+        // Whether a ray of `rays_in` (of the bins' rays, in bin order) walks through the voxel
+        // before its last voxel.
+        let any_crosses = |rays_in: &[Packed]| {
             rays_in.iter().any(|p| {
                 p.zr >= zlo
                     && match box_test(o, p, k) {
@@ -635,35 +635,18 @@ impl NearScratch {
                     }
             })
         };
-        // The bins around the centre's direction first.
+        let row_rays = |v: usize, u0: usize, u1: usize| {
+            let (b0, b1) = (v * view.w + u0, v * view.w + u1);
+            &self.packed[self.start[b0] as usize..self.start[b1 + 1] as usize]
+        };
+        // The bin of the centre's direction first (it answers for most voxels).
         let clampf = |x: f64, a: usize, b: usize| (x.max(a as f64) as usize).min(b);
         let uc = clampf(floor((c[0] / c[2] - view.x0) * view.fu), u0, u1);
         let vc = clampf(floor((c[1] / c[2] - view.y0) * view.fv), v0, v1);
-        if test_bin(uc, vc) {
+        if any_crosses(row_rays(vc, uc, uc)) {
             return true;
         }
-        for (du, dv) in [
-            (-1, 0),
-            (1, 0),
-            (0, -1),
-            (0, 1),
-            (-1, -1),
-            (1, -1),
-            (-1, 1),
-            (1, 1),
-        ] {
-            let (u, v) = (uc as i64 + du, vc as i64 + dv);
-            if u >= u0 as i64
-                && u <= u1 as i64
-                && v >= v0 as i64
-                && v <= v1 as i64
-                && test_bin(u as usize, v as usize)
-            {
-                return true;
-            }
-        }
         // No ray reaching the voxel's depth in the whole range: occluded.
-        let zf = zlo as f32;
         let bins = Bins {
             u0,
             u1,
@@ -671,17 +654,12 @@ impl NearScratch {
             v1,
             inside: bins.inside,
         };
-        if self.query::<2>(&bins)[0] < zf {
+        if self.query::<2>(&bins)[0] < zlo as f32 {
             return false;
         }
-        for v in v0..=v1 {
-            for u in u0..=u1 {
-                if self.mip[v * view.w + u][0] >= zf && test_bin(u, v) {
-                    return true;
-                }
-            }
-        }
-        false
+        // Then the rays of every bin of the range, a row's bins at once (their rays are
+        // consecutive in bin order).
+        (v0..=v1).any(|v| any_crosses(row_rays(v, u0, u1)))
     }
 }
 
