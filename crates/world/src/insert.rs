@@ -149,7 +149,7 @@ impl Dda {
     /// The walk from the voxel of `from`.
     #[inline(always)]
     pub(crate) fn new(from: [f64; 3], to: [f64; 3]) -> Self {
-        Self::at(from, to, from.map(|c| floor(c) as i32))
+        Self::at(from, to, from.map(floor_i32))
     }
 
     /// The walk of the segment `from -> to` continued from `key`, a voxel of the segment
@@ -157,7 +157,7 @@ impl Dda {
     #[inline(always)]
     pub(crate) fn at(from: [f64; 3], to: [f64; 3], key: [i32; 3]) -> Self {
         // (Written out per axis: `array::map` is not always inlined in the walks.)
-        let end = |a: usize| floor(to[a]) as i32;
+        let end = |a: usize| floor_i32(to[a]);
         let inv = |a: usize| 1.0 / (to[a] - from[a]);
         Dda {
             key,
@@ -286,6 +286,18 @@ pub(crate) fn floor(x: f64) -> f64 {
     let t = (x + ROUND) - ROUND;
     // (Branch-free: whether the nearest is above `x` is a coin toss for the rays' ends.)
     t - std::hint::select_unpredictable(t > x, 1.0, 0.0)
+}
+
+/// `floor(x) as i32` for the coordinates of the map (`|x| < 2^31`), inlined: the sum of
+/// [`floor`] holds the nearest integer in its low bits (two's complement), one is taken off
+/// when it is above `x`; no saturating conversion.
+#[inline(always)]
+pub(crate) fn floor_i32(x: f64) -> i32 {
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    let y = x + ROUND;
+    // (Truncated to the low 32 bits on purpose: the nearest integer's two's complement.)
+    let nearest = y.to_bits() as i32;
+    nearest - i32::from((y - ROUND) > x)
 }
 
 /// Rays per chunk of the parallel passes over the rays.
@@ -1044,14 +1056,20 @@ mod tests {
     }
 
     proptest! {
-        /// The inlined floor is `f64::floor` over the map's coordinates, at and next to the
+        /// The inlined floors are `f64::floor` over the map's coordinates, at and next to the
         /// integers too.
         #[test]
-        fn floor_is_the_library_floor(x in -1e12f64..1e12, k in -70_000i64..70_000) {
+        fn floor_is_the_library_floor(
+            x in -1e12f64..1e12,
+            xi in -2.1e9f64..2.1e9,
+            k in -70_000i64..70_000,
+        ) {
             prop_assert_eq!(floor(x), x.floor());
+            prop_assert_eq!(floor_i32(xi), xi.floor() as i32);
             let k = k as f64;
             for y in [k, k - 1e-9, k + 1e-9, k.next_up(), k.next_down(), k + 0.5, k - 0.5] {
                 prop_assert_eq!(floor(y), y.floor(), "{}", y);
+                prop_assert_eq!(floor_i32(y), y.floor() as i32, "{}", y);
             }
         }
 

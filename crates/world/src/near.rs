@@ -37,7 +37,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use rayon::prelude::*;
 
 use crate::insert::{
-    Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, floor, get_bit, mark_walk, par_fill, set_bit,
+    Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, floor, floor_i32, get_bit, mark_walk, par_fill, set_bit,
     set_bit_owned,
     walk_voxels,
 };
@@ -155,6 +155,19 @@ pub(crate) struct NearScratch {
     levels: Vec<(usize, usize, usize)>,
 }
 
+/// `x as usize` for a float in `0..2^32` (a bin, a tile; saturating above): through `u32`,
+/// three instructions where the conversion to `usize` takes fourteen.
+#[inline(always)]
+fn idx(x: f64) -> usize {
+    x as u32 as usize
+}
+
+/// `i as f64` for an index below `2^32` (a bin, a tile).
+#[inline(always)]
+fn fidx(i: usize) -> f64 {
+    f64::from(i as u32)
+}
+
 #[inline(always)]
 fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
@@ -253,17 +266,18 @@ impl NearScratch {
                     }
                     let u = floor((dot(&d, &ax) / zr - view.x0) * view.fu);
                     let v = floor((dot(&d, &ay) / zr - view.y0) * view.fv);
-                    if !(u >= 0.0 && v >= 0.0 && u < view.w as f64 && v < view.h as f64) {
+                    if !(u >= 0.0 && v >= 0.0 && u < fidx(view.w) && v < fidx(view.h)) {
                         continue;
                     }
-                    let b = (v as usize * view.w + u as usize) as u32;
+                    let (u, v) = (idx(u), idx(v));
+                    let b = (v * view.w + u) as u32;
                     (*zr_out, *bin_out) = (zr, b);
                     chunk.sorted &= chunk.binned == 0 || b >= chunk.last;
                     chunk.first = if chunk.binned == 0 { b } else { chunk.first };
                     chunk.last = b;
                     chunk.binned += 1;
-                    let ti = (v as usize / TILE) * tw + u as usize / TILE;
-                    *zs_out = ti as f64;
+                    let ti = (v / TILE) * tw + u / TILE;
+                    *zs_out = fidx(ti);
                     let t = &tile[ti];
                     if zr.to_bits() < t.load(Ordering::Relaxed) {
                         t.fetch_min(zr.to_bits(), Ordering::Relaxed);
@@ -280,7 +294,7 @@ impl NearScratch {
                     *z = if b == u32::MAX {
                         f64::NAN
                     } else {
-                        skip(&tile[*z as usize])
+                        skip(&tile[idx(*z)])
                     };
                 }
             });
@@ -462,12 +476,12 @@ impl NearScratch {
             let mut walk = None;
             for _ in 0..16 {
                 let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
-                let k = [floor(p[0]), floor(p[1]), floor(p[2])];
+                let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
                 if (0..3).all(|a| {
-                    let f = p[a] - k[a];
+                    let f = p[a] - f64::from(k[a]);
                     f > 1e-6 && f < 1.0 - 1e-6
                 }) {
-                    walk = Some(first.rekey(o, [k[0] as i32, k[1] as i32, k[2] as i32]));
+                    walk = Some(first.rekey(o, k));
                     break;
                 }
                 // Starting earlier on the ray is always safe.
@@ -545,11 +559,11 @@ impl NearScratch {
             } else {
                 (floor((tmin - t0) * f) - 1.0, floor((tmax - t0) * f) + 1.0)
             };
-            let top = n as f64 - 1.0;
+            let top = fidx(n) - 1.0;
             (b >= 0.0 && a <= top).then(|| {
                 (
-                    a.max(0.0) as usize,
-                    b.min(top) as usize,
+                    idx(a.max(0.0)),
+                    idx(b.min(top)),
                     a >= 0.0 && b <= top,
                 )
             })
@@ -614,8 +628,8 @@ impl NearScratch {
                 let tmax = if hi >= 0.0 { hi / zlo } else { hi / zhi };
                 let first = -floor(-((tmin - t0) * f - 0.5 - CENTRE_SLACK));
                 let last = floor((tmax - t0) * f - 0.5 + CENTRE_SLACK);
-                let (first, last) = (first.max(a as f64), last.min(b as f64));
-                (first <= last).then_some((first as usize, last as usize))
+                let (first, last) = (first.max(fidx(a)), last.min(fidx(b)));
+                (first <= last).then_some((idx(first), idx(last)))
             };
             let nu = narrow(c[0] - h[0], c[0] + h[0], view.x0, view.fu, u0, u1);
             let nv = narrow(c[1] - h[1], c[1] + h[1], view.y0, view.fv, v0, v1);
@@ -640,7 +654,7 @@ impl NearScratch {
             &self.packed[self.start[b0] as usize..self.start[b1 + 1] as usize]
         };
         // The bin of the centre's direction first (it answers for most voxels).
-        let clampf = |x: f64, a: usize, b: usize| (x.max(a as f64) as usize).min(b);
+        let clampf = |x: f64, a: usize, b: usize| idx(x.max(fidx(a))).min(b);
         let uc = clampf(floor((c[0] / c[2] - view.x0) * view.fu), u0, u1);
         let vc = clampf(floor((c[1] / c[2] - view.y0) * view.fv), v0, v1);
         if any_crosses(row_rays(vc, uc, uc)) {
