@@ -86,13 +86,13 @@ pub(crate) struct View {
     pub centred: bool,
 }
 
-/// A binned ray: direction (end - origin, voxel units), its inverse, the depth of its end in
-/// the view and its index.
+/// A binned ray: the depth of its end in the view, the inverse of its direction (end -
+/// origin, voxel units; `NaN` on an axis where the direction is 0: `1 / d` is never `NaN`),
+/// its index and its bin (40 bytes: the passes over the binned rays read less).
 #[derive(Clone, Copy, Debug, Default)]
 struct Packed {
-    d: [f64; 3],
-    inv: [f64; 3],
     zr: f64,
+    inv: [f64; 3],
     ray: u32,
     bin: u32,
 }
@@ -328,9 +328,9 @@ impl NearScratch {
         let pack = |i: usize, b: u32, zr: f64| {
             let r = &rays[i];
             let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
+            let inv = |a: usize| if d[a] == 0.0 { f64::NAN } else { 1.0 / d[a] };
             Packed {
-                d,
-                inv: [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]],
+                inv: [inv(0), inv(1), inv(2)],
                 zr,
                 ray: i as u32,
                 bin: b,
@@ -829,7 +829,7 @@ fn combine(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
 fn box_test(o: [f64; 3], p: &Packed, k: [i32; 3]) -> Option<bool> {
     let (mut enter, mut exit) = (f64::NEG_INFINITY, f64::INFINITY);
     for a in 0..3 {
-        if p.d[a] == 0.0 {
+        if p.inv[a].is_nan() {
             // The walk never steps on this axis: its key is the origin's.
             if floor(o[a]) as i32 != k[a] {
                 return Some(false);
