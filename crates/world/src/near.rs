@@ -37,9 +37,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use rayon::prelude::*;
 
 use crate::insert::{
-    Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, floor, floor_i32, get_bit, mark_walk, par_fill, set_bit,
-    set_bit_owned,
-    walk_voxels,
+    Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, floor, floor_i32, get_bit, mark_walk, par_fill,
+    set_bit, set_bit_owned, walk_voxels,
 };
 use crate::map::BLOCK_BITS;
 
@@ -560,13 +559,7 @@ impl NearScratch {
                 (floor((tmin - t0) * f) - 1.0, floor((tmax - t0) * f) + 1.0)
             };
             let top = fidx(n) - 1.0;
-            (b >= 0.0 && a <= top).then(|| {
-                (
-                    idx(a.max(0.0)),
-                    idx(b.min(top)),
-                    a >= 0.0 && b <= top,
-                )
-            })
+            (b >= 0.0 && a <= top).then(|| (idx(a.max(0.0)), idx(b.min(top)), a >= 0.0 && b <= top))
         };
         let (u0, u1, iu) = axis(c[0] - h[0], c[0] + h[0], view.x0, view.fu, view.w)?;
         let (v0, v1, iv) = axis(c[1] - h[1], c[1] + h[1], view.y0, view.fv, view.h)?;
