@@ -37,8 +37,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use rayon::prelude::*;
 
 use crate::insert::{
-    Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, floor, get_bit, mark_walk, par_fill, set_bit,
-    walk_voxels,
+    Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, floor, floor_i32, get_bit, mark_walk, par_fill,
+    set_bit, set_bit_owned, walk_voxels,
 };
 use crate::map::BLOCK_BITS;
 
@@ -85,13 +85,13 @@ pub(crate) struct View {
     pub centred: bool,
 }
 
-/// A binned ray: direction (end - origin, voxel units), its inverse, the depth of its end in
-/// the view and its index.
+/// A binned ray: the depth of its end in the view, the inverse of its direction (end -
+/// origin, voxel units; `NaN` on an axis where the direction is 0: `1 / d` is never `NaN`),
+/// its index and its bin (40 bytes: the passes over the binned rays read less).
 #[derive(Clone, Copy, Debug, Default)]
 struct Packed {
-    d: [f64; 3],
-    inv: [f64; 3],
     zr: f64,
+    inv: [f64; 3],
     ray: u32,
     bin: u32,
 }
@@ -152,6 +152,19 @@ pub(crate) struct NearScratch {
     /// outward.
     mip: Vec<[f32; 3]>,
     levels: Vec<(usize, usize, usize)>,
+}
+
+/// `x as usize` for a float in `0..2^32` (a bin, a tile; saturating above): through `u32`,
+/// three instructions where the conversion to `usize` takes fourteen.
+#[inline(always)]
+fn idx(x: f64) -> usize {
+    x as u32 as usize
+}
+
+/// `i as f64` for an index below `2^32` (a bin, a tile).
+#[inline(always)]
+fn fidx(i: usize) -> f64 {
+    f64::from(i as u32)
 }
 
 #[inline(always)]
@@ -252,17 +265,18 @@ impl NearScratch {
                     }
                     let u = floor((dot(&d, &ax) / zr - view.x0) * view.fu);
                     let v = floor((dot(&d, &ay) / zr - view.y0) * view.fv);
-                    if !(u >= 0.0 && v >= 0.0 && u < view.w as f64 && v < view.h as f64) {
+                    if !(u >= 0.0 && v >= 0.0 && u < fidx(view.w) && v < fidx(view.h)) {
                         continue;
                     }
-                    let b = (v as usize * view.w + u as usize) as u32;
+                    let (u, v) = (idx(u), idx(v));
+                    let b = (v * view.w + u) as u32;
                     (*zr_out, *bin_out) = (zr, b);
                     chunk.sorted &= chunk.binned == 0 || b >= chunk.last;
                     chunk.first = if chunk.binned == 0 { b } else { chunk.first };
                     chunk.last = b;
                     chunk.binned += 1;
-                    let ti = (v as usize / TILE) * tw + u as usize / TILE;
-                    *zs_out = ti as f64;
+                    let ti = (v / TILE) * tw + u / TILE;
+                    *zs_out = fidx(ti);
                     let t = &tile[ti];
                     if zr.to_bits() < t.load(Ordering::Relaxed) {
                         t.fetch_min(zr.to_bits(), Ordering::Relaxed);
@@ -279,7 +293,7 @@ impl NearScratch {
                     *z = if b == u32::MAX {
                         f64::NAN
                     } else {
-                        skip(&tile[*z as usize])
+                        skip(&tile[idx(*z)])
                     };
                 }
             });
@@ -313,9 +327,9 @@ impl NearScratch {
         let pack = |i: usize, b: u32, zr: f64| {
             let r = &rays[i];
             let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
+            let inv = |a: usize| if d[a] == 0.0 { f64::NAN } else { 1.0 / d[a] };
             Packed {
-                d,
-                inv: [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]],
+                inv: [inv(0), inv(1), inv(2)],
                 zr,
                 ray: i as u32,
                 bin: b,
@@ -461,12 +475,12 @@ impl NearScratch {
             let mut walk = None;
             for _ in 0..16 {
                 let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
-                let k = [floor(p[0]), floor(p[1]), floor(p[2])];
+                let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
                 if (0..3).all(|a| {
-                    let f = p[a] - k[a];
+                    let f = p[a] - f64::from(k[a]);
                     f > 1e-6 && f < 1.0 - 1e-6
                 }) {
-                    walk = Some(first.rekey(o, [k[0] as i32, k[1] as i32, k[2] as i32]));
+                    walk = Some(first.rekey(o, k));
                     break;
                 }
                 // Starting earlier on the ray is always safe.
@@ -544,14 +558,8 @@ impl NearScratch {
             } else {
                 (floor((tmin - t0) * f) - 1.0, floor((tmax - t0) * f) + 1.0)
             };
-            let top = n as f64 - 1.0;
-            (b >= 0.0 && a <= top).then(|| {
-                (
-                    a.max(0.0) as usize,
-                    b.min(top) as usize,
-                    a >= 0.0 && b <= top,
-                )
-            })
+            let top = fidx(n) - 1.0;
+            (b >= 0.0 && a <= top).then(|| (idx(a.max(0.0)), idx(b.min(top)), a >= 0.0 && b <= top))
         };
         let (u0, u1, iu) = axis(c[0] - h[0], c[0] + h[0], view.x0, view.fu, view.w)?;
         let (v0, v1, iv) = axis(c[1] - h[1], c[1] + h[1], view.y0, view.fv, view.h)?;
@@ -613,8 +621,8 @@ impl NearScratch {
                 let tmax = if hi >= 0.0 { hi / zlo } else { hi / zhi };
                 let first = -floor(-((tmin - t0) * f - 0.5 - CENTRE_SLACK));
                 let last = floor((tmax - t0) * f - 0.5 + CENTRE_SLACK);
-                let (first, last) = (first.max(a as f64), last.min(b as f64));
-                (first <= last).then_some((first as usize, last as usize))
+                let (first, last) = (first.max(fidx(a)), last.min(fidx(b)));
+                (first <= last).then_some((idx(first), idx(last)))
             };
             let nu = narrow(c[0] - h[0], c[0] + h[0], view.x0, view.fu, u0, u1);
             let nv = narrow(c[1] - h[1], c[1] + h[1], view.y0, view.fv, v0, v1);
@@ -623,9 +631,9 @@ impl NearScratch {
             };
             ((u0, u1), (v0, v1)) = (nu, nv);
         }
-        let test_bin = |u: usize, v: usize| -> bool {
-            let b = v * view.w + u;
-            let rays_in = &self.packed[self.start[b] as usize..self.start[b + 1] as usize];
+        // Whether a ray of `rays_in` (of the bins' rays, in bin order) walks through the voxel
+        // before its last voxel.
+        let any_crosses = |rays_in: &[Packed]| {
             rays_in.iter().any(|p| {
                 p.zr >= zlo
                     && match box_test(o, p, k) {
@@ -634,35 +642,18 @@ impl NearScratch {
                     }
             })
         };
-        // The bins around the centre's direction first.
-        let clampf = |x: f64, a: usize, b: usize| (x.max(a as f64) as usize).min(b);
+        let row_rays = |v: usize, u0: usize, u1: usize| {
+            let (b0, b1) = (v * view.w + u0, v * view.w + u1);
+            &self.packed[self.start[b0] as usize..self.start[b1 + 1] as usize]
+        };
+        // The bin of the centre's direction first (it answers for most voxels).
+        let clampf = |x: f64, a: usize, b: usize| idx(x.max(fidx(a))).min(b);
         let uc = clampf(floor((c[0] / c[2] - view.x0) * view.fu), u0, u1);
         let vc = clampf(floor((c[1] / c[2] - view.y0) * view.fv), v0, v1);
-        if test_bin(uc, vc) {
+        if any_crosses(row_rays(vc, uc, uc)) {
             return true;
         }
-        for (du, dv) in [
-            (-1, 0),
-            (1, 0),
-            (0, -1),
-            (0, 1),
-            (-1, -1),
-            (1, -1),
-            (-1, 1),
-            (1, 1),
-        ] {
-            let (u, v) = (uc as i64 + du, vc as i64 + dv);
-            if u >= u0 as i64
-                && u <= u1 as i64
-                && v >= v0 as i64
-                && v <= v1 as i64
-                && test_bin(u as usize, v as usize)
-            {
-                return true;
-            }
-        }
         // No ray reaching the voxel's depth in the whole range: occluded.
-        let zf = zlo as f32;
         let bins = Bins {
             u0,
             u1,
@@ -670,17 +661,12 @@ impl NearScratch {
             v1,
             inside: bins.inside,
         };
-        if self.query::<2>(&bins)[0] < zf {
+        if self.query::<2>(&bins)[0] < zlo as f32 {
             return false;
         }
-        for v in v0..=v1 {
-            for u in u0..=u1 {
-                if self.mip[v * view.w + u][0] >= zf && test_bin(u, v) {
-                    return true;
-                }
-            }
-        }
-        false
+        // Then the rays of every bin of the range, a row's bins at once (their rays are
+        // consecutive in bin order).
+        (v0..=v1).any(|v| any_crosses(row_rays(v, u0, u1)))
     }
 }
 
@@ -747,7 +733,7 @@ impl Pass<'_> {
                         .scratch
                         .crossed(self.o, self.rays, &slab.view, &c, &hs, k0, bins)
                 {
-                    set_bit(self.free, i);
+                    set_bit_owned(self.free, i);
                 }
                 return 1;
             }
@@ -803,8 +789,9 @@ impl Pass<'_> {
         }
         mask <<= i & 63;
         let w0 = i >> 6;
+        // (The block is this task's alone during the pass: no locked instruction.)
         for w in &self.free[w0..w0 + side] {
-            w.fetch_or(mask, Ordering::Relaxed);
+            w.store(w.load(Ordering::Relaxed) | mask, Ordering::Relaxed);
         }
     }
 }
@@ -835,7 +822,7 @@ fn combine(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
 fn box_test(o: [f64; 3], p: &Packed, k: [i32; 3]) -> Option<bool> {
     let (mut enter, mut exit) = (f64::NEG_INFINITY, f64::INFINITY);
     for a in 0..3 {
-        if p.d[a] == 0.0 {
+        if p.inv[a].is_nan() {
             // The walk never steps on this axis: its key is the origin's.
             if floor(o[a]) as i32 != k[a] {
                 return Some(false);
