@@ -464,7 +464,12 @@ fn run(seed: u64) -> Outcome {
         if let Some(p) = &v_prev {
             let jump = (v - p).amax();
             let last = plain.len() - 1;
-            let beyond = change_beyond(v, p, &plain[k.min(last)], &plain[k.saturating_sub(1).min(last)]);
+            let beyond = change_beyond(
+                v,
+                p,
+                &plain[k.min(last)],
+                &plain[k.saturating_sub(1).min(last)],
+            );
             if trace && jump > 0.05 {
                 let d = v - p;
                 let (iv, _) = d.iamax_full();

@@ -70,14 +70,41 @@ static GLOBAL: Counting = Counting;
 
 const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
 
-/// Builds and starts `scenario`, runs it to `warm_ns`, then counts the allocations of the
-/// next `n` base steps (1 ms each).
 /// The counter is global: one measurement at a time.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn allocations_after(sc: &Scenario, warm_ns: u64, n: usize) -> u64 {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+/// Counting this thread's allocations, and the measurement lock; on drop the counting
+/// stops before the lock is released (fields drop in order): the finished test's thread
+/// goes on allocating (the harness's report, thread-locals' destructors), which counted
+/// into the next test's measurement once.
+struct Measuring {
+    _counting: CountingOff,
+    _serial: std::sync::MutexGuard<'static, ()>,
+}
+
+/// Turns this thread's counting off when dropped.
+struct CountingOff;
+
+impl Drop for CountingOff {
+    fn drop(&mut self) {
+        COUNTING.with(|c| c.set(false));
+    }
+}
+
+/// Takes the measurement lock and counts this thread's allocations until dropped.
+fn measuring() -> Measuring {
+    let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     COUNTING.with(|c| c.set(true));
+    Measuring {
+        _counting: CountingOff,
+        _serial: serial,
+    }
+}
+
+/// Builds and starts `scenario`, runs it to `warm_ns`, then counts the allocations of the
+/// next `n` base steps (1 ms each).
+fn allocations_after(sc: &Scenario, warm_ns: u64, n: usize) -> u64 {
+    let _m = measuring();
     let mut s = build_in_process(sc).unwrap();
     s.start().unwrap();
     s.run_until(warm_ns, u64::MAX, |_| {}).unwrap();
@@ -134,8 +161,7 @@ static SCRIPT_ALLOCS: AtomicU64 = AtomicU64::new(0);
 /// the real engine) and footstep script: their ticks never allocate while walking.
 #[test]
 fn walk_engine_ticks_do_not_allocate_while_walking() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    COUNTING.with(|c| c.set(true));
+    let _m = measuring();
     let sc = product_walk();
     let mut s = InProcess::new(&sc.robot);
     let counted = [(1, &MG_ALLOCS), (2, &SCRIPT_ALLOCS)];
@@ -197,8 +223,7 @@ static LLVS_ALLOCS: AtomicU64 = AtomicU64::new(0);
 /// allocate once every stage has run once.
 #[test]
 fn llvs_frames_do_not_allocate() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    COUNTING.with(|c| c.set(true));
+    let _m = measuring();
     let path = PathBuf::from(ROOT).join("scenarios/look_at_ball.toml");
     let mut sc = Scenario::from_file(&path).unwrap();
     // Quarter-size images keep the test quick; every stage still runs.
@@ -242,8 +267,7 @@ static WM_ALLOCS: AtomicU64 = AtomicU64::new(0);
 /// buffers and the grids are allocated up front.
 #[test]
 fn world_model_ticks_do_not_allocate_while_the_map_grows() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    COUNTING.with(|c| c.set(true));
+    let _m = measuring();
     let path = PathBuf::from(ROOT).join("scenarios/navigate.toml");
     let sc = Scenario::from_file(&path).unwrap();
     let mut s = InProcess::new(&sc.robot);
@@ -303,8 +327,7 @@ static GRASP_ALLOCS: AtomicU64 = AtomicU64::new(0);
 /// and statuses.
 #[test]
 fn grasp_motion_and_referee_ticks_do_not_allocate() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    COUNTING.with(|c| c.set(true));
+    let _m = measuring();
     let path = PathBuf::from(ROOT).join("scenarios/grasp_ball.toml");
     let dir = std::env::temp_dir().join(format!("wv-noalloc-grasp-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

@@ -87,6 +87,7 @@ pub fn section(s: &RunSummary) -> Option<Value> {
         "switches": r.get("switches"),
         "switch_count": n_switches,
         "largest_switch_change": largest,
+        "largest_switch_change_with_walk": r.get("largest_switch_change_with_walk"),
         "plain_walk_jump": plain,
         "every_switch_below_plain_walk": plain.map(|p| largest < p),
         "ball_estimate_error_m": r.get("ball_estimate_error_m"),
@@ -407,9 +408,10 @@ pub fn report(s: &RunSummary, out: &Path) -> Result<()> {
         g["failure_causes"]
     );
     println!(
-        "    {} switches, largest joint-velocity change {:.3} rad/s (plain walk {:.3}); latency capture->command p50 {:.1} ms, max {:.1} ms",
+        "    {} switches, largest joint-velocity change {:.3} rad/s beyond the walk's own ({:.3} with it; plain walk's largest {:.3}); latency capture->command p50 {:.1} ms, max {:.1} ms",
         g["switch_count"],
         num(&g["largest_switch_change"]),
+        num(&g["largest_switch_change_with_walk"]),
         num(&g["plain_walk_jump"]),
         num(&g["latency_s"]["p50"]) * 1e3,
         num(&g["latency_s"]["max"]) * 1e3
