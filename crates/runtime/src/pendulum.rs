@@ -121,9 +121,7 @@ pub fn generate(
     base_file: &assets::DataFile,
     seed: u64,
 ) -> Result<String> {
-    let mut doc: toml::Value =
-        toml::from_str(base_text).map_err(|e| bad(format!("base scene {}: {e}", spec.scene)))?;
-    let base = Scene::from_toml_str(base_text).map_err(|e| bad(format!("base scene: {e}")))?;
+    let (mut doc, base) = crate::room::parse_base("[pendulum]", &spec.scene, base_text)?;
     let obj = base
         .objects
         .iter()

@@ -67,6 +67,22 @@ fn bad(reason: impl Into<String>) -> RuntimeError {
     }
 }
 
+/// A generator's base scene `base_text` (named `scene` in the errors), as a TOML document
+/// to edit and as a parsed scene; errors are `section`'s (`[room]`, `[pendulum]`).
+pub(crate) fn parse_base(
+    section: &str,
+    scene: &str,
+    base_text: &str,
+) -> Result<(toml::Value, Scene)> {
+    let err = |reason: String| RuntimeError::Config {
+        what: section.into(),
+        reason,
+    };
+    let doc = toml::from_str(base_text).map_err(|e| err(format!("base scene {scene}: {e}")))?;
+    let base = Scene::from_toml_str(base_text).map_err(|e| err(format!("base scene: {e}")))?;
+    Ok((doc, base))
+}
+
 /// A generated box: centre `(x, y)`, size `(sx, sy, sz)`, yaw.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Obstacle {
@@ -142,9 +158,7 @@ pub fn generate(
     base_file: &assets::DataFile,
     seed: u64,
 ) -> Result<String> {
-    let mut doc: toml::Value =
-        toml::from_str(base_text).map_err(|e| bad(format!("base scene {}: {e}", spec.scene)))?;
-    let base = Scene::from_toml_str(base_text).map_err(|e| bad(format!("base scene: {e}")))?;
+    let (mut doc, base) = parse_base("[room]", &spec.scene, base_text)?;
     let walls: Vec<Obstacle> = base
         .walls
         .iter()
