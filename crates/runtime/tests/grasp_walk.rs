@@ -75,6 +75,12 @@ const DETECT_BUDGET: f64 = 0.010;
 /// Steps of the walk (0.15 m long; the last one brings the feet together).
 const STEPS: usize = 12;
 
+/// Largest distance of a held ball's centre from the grasp point (m): inside the jaws
+/// (9 x 11 cm, the grasp point 6 cm from the palm's end of them: the farthest point of the
+/// region between them is 6.7 cm away). A ball the hand does not hold is on the floor by
+/// the end, 2-5 s after the string's cut.
+const HELD_DISTANCE: f64 = 0.06;
+
 /// Ticks after a task switch over which the joint-velocity change is attributed to it
 /// (0.1 s: the smooth switching's time constant).
 const SWITCH_WINDOW: usize = 20;
@@ -632,7 +638,8 @@ fn run(seed: u64) -> Outcome {
     out.ball_gripper_end = (ball - gpos).norm();
     out.held_at_end = s.objects[0].tether.is_none()
         && ctrl.phase() == GraspPhase::Holding
-        && out.ball_gripper_end < 0.04
+        && out.ball_gripper_end < HELD_DISTANCE
+        && s.robot_object_contact(0).0 > 0
         && ball.z > 0.5;
     let ls = tracker.latency_stats();
     out.latency_mean = ls.mean().unwrap_or(f64::NAN);

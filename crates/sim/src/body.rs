@@ -167,6 +167,12 @@ impl RigidBody {
         self.torque += (p - self.position).cross(f);
     }
 
+    /// Apply a pure torque `t` (world frame) for the current step.
+    #[inline]
+    pub fn apply_torque(&mut self, t: &Vector3<f64>) {
+        self.torque += t;
+    }
+
     /// Integrate one step of `dt` under gravity `g` with the accumulated wrench, then clear
     /// it.
     pub fn integrate(&mut self, dt: f64, g: &Vector3<f64>) {

@@ -350,6 +350,9 @@ pub struct ContactState {
     pub dissipation: f64,
     /// Last normal force (N).
     pub normal_force: f64,
+    /// Torsional stick angle about the normal (rad) of a soft-finger pair
+    /// ([`ContactLaw::spin_torque`]).
+    pub twist: f64,
 }
 
 impl ContactLaw {
@@ -494,6 +497,50 @@ impl ContactLaw {
         }
         state.anchor = target.rot.tr_mul(&disp);
         ft
+    }
+}
+
+impl ContactLaw {
+    /// The torsional friction of a soft contact (a "soft finger"): the torque (N m, about
+    /// the normal, on the feature's body; the target gets its opposite) that resists the
+    /// two bodies' relative spin `spin` (rad/s) about the normal. A point contact has none,
+    /// so a sphere pinched at two points not diametrically opposite (a tilted finger and a
+    /// fixed jaw) rolls about the line through them without slipping at either, and its
+    /// centre walks out of the grasp (`tests/gripper_holds_ball.rs`). The contact patch of a
+    /// sphere of radius `radius` pressed `depth` into a flat has the Hertz radius
+    /// `a = sqrt(radius depth)`; under the Hertz pressure the full-slip torque is
+    /// `3 pi / 16 mu f_n a`. Below it a torsional bristle sticks (angle `twist`, stiffness
+    /// making the stick angle `stick_length / a` at full slip, damping
+    /// `tangential_damping f_n a^2`), both bounded like the tangential ones by the body's
+    /// moment of inertia `inertia` (a quarter of it, for several contacts) and the step.
+    #[allow(clippy::too_many_arguments)]
+    pub fn spin_torque(
+        &self,
+        state: &mut ContactState,
+        spin: f64,
+        fnorm: f64,
+        mu: f64,
+        radius: f64,
+        depth: f64,
+        inertia: f64,
+        step: f64,
+    ) -> f64 {
+        if fnorm <= 0.0 || radius <= 0.0 || depth <= 0.0 {
+            state.twist = 0.0;
+            return 0.0;
+        }
+        let a = (radius * depth).sqrt();
+        let t_max = 3.0 * std::f64::consts::PI / 16.0 * mu * fnorm * a;
+        let i_eff = 0.25 * inertia;
+        let k = (t_max * a / self.stick_length).min(0.5 * i_eff / (step * step));
+        let c = (self.tangential_damping * fnorm * a * a).min(0.5 * i_eff / step);
+        state.twist += spin * step;
+        let mut t = -k * state.twist - c * spin;
+        if t.abs() > t_max {
+            t = t.signum() * t_max;
+            state.twist = if k > 0.0 { -t / k } else { 0.0 };
+        }
+        t
     }
 }
 
@@ -668,5 +715,38 @@ mod tests {
         assert!(st.sliding);
         assert!((ft - 0.5 * f.z).abs() < 1e-9 * f.z.max(1.0));
         assert!(f.x < 0.0);
+    }
+
+    /// Torsional friction: a spin is resisted (the torque opposes it), sticks below the
+    /// full-slip torque `3 pi / 16 mu f_n a` and is clamped to it beyond; nothing without a
+    /// normal force.
+    #[test]
+    fn the_soft_contacts_torsional_friction_sticks_then_slips_at_its_limit() {
+        let law = ContactLaw::from(&ContactSettings::default());
+        let (r, depth, fnorm, mu): (f64, f64, f64, f64) = (0.015, 1e-3, 50.0, 1.0);
+        let a = (r * depth).sqrt();
+        let t_max = 3.0 * std::f64::consts::PI / 16.0 * mu * fnorm * a;
+        let inertia = 0.4 * 0.03 * r * r;
+        let h = 1.25e-4;
+        let mut st = ContactState::default();
+        let t = law.spin_torque(&mut st, 0.01, fnorm, mu, r, depth, inertia, h);
+        assert!(
+            t < 0.0 && t.abs() < t_max,
+            "a slow spin: {t} (limit {t_max})"
+        );
+        let mut st = ContactState::default();
+        let mut last = 0.0;
+        for _ in 0..100_000 {
+            last = law.spin_torque(&mut st, 50.0, fnorm, mu, r, depth, inertia, h);
+        }
+        assert!(
+            (last + t_max).abs() < 1e-12,
+            "a fast spin slips at the limit: {last}"
+        );
+        let mut st = ContactState::default();
+        assert_eq!(
+            law.spin_torque(&mut st, 5.0, 0.0, mu, r, depth, inertia, h),
+            0.0
+        );
     }
 }

@@ -562,6 +562,19 @@ impl Robot {
         m.rot * (v.lin + v.ang.cross(&pl))
     }
 
+    /// World angular velocity of body `joint`.
+    #[inline]
+    pub fn angular_velocity(&self, joint: usize) -> Vector3<f64> {
+        self.data.omi[joint].rot * self.data.v[joint].ang
+    }
+
+    /// Apply a pure world torque `t` on body `joint` for this step.
+    #[inline]
+    pub fn apply_torque(&mut self, joint: usize, t: &Vector3<f64>) {
+        let m = &self.data.omi[joint];
+        self.fext[joint].ang += m.rot.tr_mul(t);
+    }
+
     /// Apply a world force `f` at world point `p` on body `joint` for this step.
     #[inline]
     pub fn apply_force(&mut self, joint: usize, f: &Vector3<f64>, p: &Vector3<f64>) {

@@ -516,6 +516,7 @@ impl Simulator {
                     let Some(pen) = pen else {
                         st.active = false;
                         st.normal_force = 0.0;
+                        st.twist = 0.0;
                         continue;
                     };
                     let o = &mut self.objects[oi];
@@ -528,10 +529,29 @@ impl Simulator {
                         step: h,
                     });
                     let f = law.force_limited(st, &pen, &v_rel, &lpose, mu, e, limit);
+                    // A gripper's soft contact also resists the relative spin about the
+                    // normal (torsional friction).
+                    let spin =
+                        (o.angular_velocity - robot.angular_velocity(lsh.joint)).dot(&pen.normal);
+                    let i_min = o.inertia.diagonal().min();
+                    let t = law.spin_torque(
+                        st,
+                        spin,
+                        st.normal_force,
+                        mu,
+                        feat.radius,
+                        pen.depth,
+                        i_min,
+                        h,
+                    );
+                    let tv = pen.normal * t;
                     o.apply_force(&f, &pen.point);
+                    o.apply_torque(&tv);
                     robot.apply_force(lsh.joint, &(-f), &pen.point);
+                    robot.apply_torque(lsh.joint, &(-tv));
                     self.robot_contact_wrench[lsh.joint] +=
                         Force::at_point(-f * inv_sub, &pen.point);
+                    self.robot_contact_wrench[lsh.joint].ang -= tv * inv_sub;
                 }
             }
         }

@@ -190,3 +190,96 @@ fn the_closed_gripper_holds_a_light_ball_through_an_arm_swing() {
     );
     assert_eq!(dropped.contacts, 0);
 }
+
+/// A ball pinched between the fixed jaw and the closing finger (HRP-2's hand), its weight
+/// along the jaws' open side (gravity turned along the hand's y): the finger meets it
+/// tilted (about 0.2 rad), so the two contact points are not diametrically opposite, and
+/// with point contacts alone the ball rolled about the line through them without slipping
+/// at either, its centre walking out along the open side at 0.3 m/s^2 while it spun up to
+/// 90 rad/s. The soft contacts' torsional friction (`ContactLaw::spin_torque`) holds it.
+#[test]
+fn a_ball_pinched_off_centre_does_not_roll_out_along_the_jaws() {
+    for substeps in [4, 8] {
+        let robot = common::fixed_hrp2(&[]);
+        let mut scene = Scene::from_toml_str("").unwrap();
+        scene.ground.height = -10.0;
+        scene.simulation.substeps = substeps;
+        let mut s = Simulator::with_robot(&scene, Some(robot), 0).unwrap();
+        let (wrist_frame, iq_f, iv_f) = {
+            let m = &s.robot.as_ref().unwrap().model;
+            let j = m.joint_id("RARM_JOINT6").unwrap();
+            (m.frame_id("RARM_LINK5").unwrap(), m.idx_q[j], m.idx_v[j])
+        };
+        let mut q_ref = s.robot.as_ref().unwrap().q.clone();
+        q_ref[iq_f] = 0.0;
+        {
+            let r = s.robot.as_mut().unwrap();
+            r.set_configuration(&q_ref);
+            // A compliant finger servo, as in the grasp scene.
+            r.kp[iv_f] = 400.0;
+            r.kd[iv_f] = 40.0;
+        }
+        let wrist = |s: &mut Simulator| {
+            let r = s.robot.as_mut().unwrap();
+            r.begin_step();
+            r.frame_placement(wrist_frame)
+        };
+        // Against the jaw's inner face (x = -0.025 in the wrist frame), 3 cm below the palm.
+        let c = wrist(&mut s).act_point(&Vector3::new(-0.025 + 0.0152, 0.0, -0.195));
+        scene.objects = Scene::from_toml_str(&format!(
+            "[[object]]\nshape = {{ type = \"sphere\", radius = 0.015 }}\nmass = 0.03\nfriction = 1.0\nrestitution = 0.2\nposition = [{}, {}, {}]\n",
+            c.x, c.y, c.z
+        ))
+        .unwrap()
+        .objects;
+        let robot = s.robot.take();
+        let mut s = Simulator::with_robot(&scene, robot, 0).unwrap();
+        let g = s.gravity;
+        let dt = s.dt;
+        // Weightless while the finger closes; it stops where both jaws touch, squeezed
+        // 0.01 rad further (about 24 N).
+        s.gravity = Vector3::zeros();
+        let mut stop = None;
+        for k in 0..1500 {
+            if stop.is_none() && s.robot_object_contact(0).0 >= 2 {
+                stop = Some(s.robot.as_ref().unwrap().q[iq_f]);
+            }
+            q_ref[iq_f] = stop.map_or((0.3 * k as f64 * dt).min(1.0), |a| a + 0.01);
+            s.set_joint_targets(&q_ref, None).unwrap();
+            s.step();
+        }
+        let stop = stop.expect("the finger never pinched the ball");
+        assert!(
+            stop > 0.1,
+            "the finger met the ball at {stop} rad, not tilted"
+        );
+        // Its weight along the hand's y (the arm hangs: the wrist's y is the world's).
+        s.gravity = Vector3::new(0.0, -g.norm(), 0.0);
+        let p0 = wrist(&mut s).act_inv_point(&s.objects[0].position);
+        let mut spin: f64 = 0.0;
+        for _ in 0..2000 {
+            s.set_joint_targets(&q_ref, None).unwrap();
+            s.step();
+            spin = spin.max(s.objects[0].angular_velocity.norm());
+        }
+        let moved = (wrist(&mut s).act_inv_point(&s.objects[0].position) - p0).norm();
+        println!(
+            "substeps {substeps}: finger stopped at {stop:.3} rad; over 2 s the ball moved \
+             {moved:.2e} m in the hand, spin at most {spin:.2e} rad/s, {} contacts",
+            s.robot_object_contact(0).0
+        );
+        assert_eq!(
+            s.robot_object_contact(0).0,
+            2,
+            "substeps {substeps}: not pinched"
+        );
+        assert!(
+            moved < 1e-3,
+            "substeps {substeps}: the ball moved {moved} m in the hand"
+        );
+        assert!(
+            spin < 1.0,
+            "substeps {substeps}: the ball spun at {spin} rad/s"
+        );
+    }
+}

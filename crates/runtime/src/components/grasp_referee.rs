@@ -55,7 +55,9 @@ pub struct GraspRefereeConfig {
     pub cut_string: bool,
     /// Waist height below which the robot has fallen (m).
     pub fall_height: f64,
-    /// Largest ball-grasp point distance of a ball held at the end (m).
+    /// Largest ball-grasp point distance of a ball held at the end (m). Default 0.06: inside
+    /// HRP-2's jaws (9 x 11 cm; the farthest point between them is 6.7 cm from the grasp
+    /// point); a ball the hand does not hold is on the floor by the end.
     pub held_distance: f64,
     /// Lowest height of a ball held at the end (m).
     pub held_min_z: f64,
@@ -75,7 +77,7 @@ impl Default for GraspRefereeConfig {
             gripper_frame: "r_gripper".into(),
             cut_string: true,
             fall_height: 0.4,
-            held_distance: 0.04,
+            held_distance: 0.06,
             held_min_z: 0.5,
             switch_window: 20,
             control_dt: 0.005,
