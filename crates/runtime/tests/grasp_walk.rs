@@ -799,9 +799,10 @@ fn walking_robot_reaches_for_a_moving_ball_smoothly() {
 /// Seed 1, the goal (issue 12) on one seed: the ball is grasped while the robot walks
 /// (before its last step ends) and held by the gripper's contacts alone until the end (the
 /// string cut once the grasp is judged held). Over the 20 seeds
-/// (`twenty_seeds_grasped_and_held`, session 10) 7 are held: the others lose the ball after
-/// the grasp is judged held (pinched near the jaws' edge it slides out along their open
-/// side, `Dropped`), close on nothing (`NoContact`) or never get the hand around it.
+/// (`twenty_seeds_grasped_and_held`, session 10) 14 are held, none falls: the others close
+/// on nothing (`NoContact`, 4) or never get the hand around the ball (2). (7 before the
+/// simulator's soft contacts had torsional friction: the pinched ball rolled out along the
+/// jaws' open side, `Dropped`.)
 #[test]
 fn walking_robot_grasps_and_holds_a_moving_ball() {
     let seed = seed_from_env();
