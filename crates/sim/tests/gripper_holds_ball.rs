@@ -30,6 +30,25 @@ struct Run {
     spin: f64,
 }
 
+/// The simulator `s` (its scene `scene`) rebuilt with a ball of `radius` and `mass` at world
+/// position `c`, the robot carried over.
+fn with_ball(
+    mut s: Simulator,
+    scene: &mut Scene,
+    c: &Vector3<f64>,
+    radius: f64,
+    mass: f64,
+) -> Simulator {
+    scene.objects = Scene::from_toml_str(&format!(
+        "[[object]]\nshape = {{ type = \"sphere\", radius = {radius} }}\nmass = {mass}\nfriction = 1.0\nrestitution = 0.2\nposition = [{}, {}, {}]\n",
+        c.x, c.y, c.z
+    ))
+    .unwrap()
+    .objects;
+    let robot = s.robot.take();
+    Simulator::with_robot(scene, robot, 0).unwrap()
+}
+
 fn run(close: bool, radius: f64, x_in_wrist: f64, mass: f64, substeps: usize) -> Run {
     let robot = common::fixed_hrp2(&[]);
     let mut scene = Scene::from_toml_str("").unwrap();
@@ -66,14 +85,7 @@ fn run(close: bool, radius: f64, x_in_wrist: f64, mass: f64, substeps: usize) ->
     let w0 = wrist(&mut s);
     let c_wrist = Vector3::new(x_in_wrist, 0.0, -0.165 - radius - 0.0002);
     let c = w0.act_point(&c_wrist);
-    scene.objects = Scene::from_toml_str(&format!(
-        "[[object]]\nshape = {{ type = \"sphere\", radius = {radius} }}\nmass = {mass}\nfriction = 1.0\nrestitution = 0.2\nposition = [{}, {}, {}]\n",
-        c.x, c.y, c.z
-    ))
-    .unwrap()
-    .objects;
-    let robot = s.robot.take();
-    let mut s = Simulator::with_robot(&scene, robot, 0).unwrap();
+    let mut s = with_ball(s, &mut scene, &c, radius, mass);
     let g = s.gravity;
     let dt = s.dt;
     let steps = |t: f64| (t / dt).round() as usize;
@@ -226,14 +238,7 @@ fn a_ball_pinched_off_centre_does_not_roll_out_along_the_jaws() {
         };
         // Against the jaw's inner face (x = -0.025 in the wrist frame), 3 cm below the palm.
         let c = wrist(&mut s).act_point(&Vector3::new(-0.025 + 0.0152, 0.0, -0.195));
-        scene.objects = Scene::from_toml_str(&format!(
-            "[[object]]\nshape = {{ type = \"sphere\", radius = 0.015 }}\nmass = 0.03\nfriction = 1.0\nrestitution = 0.2\nposition = [{}, {}, {}]\n",
-            c.x, c.y, c.z
-        ))
-        .unwrap()
-        .objects;
-        let robot = s.robot.take();
-        let mut s = Simulator::with_robot(&scene, robot, 0).unwrap();
+        let mut s = with_ball(s, &mut scene, &c, 0.015, 0.03);
         let g = s.gravity;
         let dt = s.dt;
         // Weightless while the finger closes; it stops where both jaws touch, squeezed
