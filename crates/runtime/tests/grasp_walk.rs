@@ -134,6 +134,8 @@ struct Outcome {
     closings: Vec<(Vector3<f64>, f64)>,
     steps_end: f64,
     walk_end: f64,
+    /// The plain walk's largest joint-velocity change between two ticks (rad/s).
+    plain_jump: f64,
     detect_ms_max: f64,
     switches: Vec<Switch>,
 }
@@ -312,6 +314,7 @@ fn run(seed: u64) -> Outcome {
         touched_at: None,
         closings: Vec::new(),
         steps_end: steps_end(samples),
+        plain_jump: largest_change(&plain),
         walk_end: samples.len() as f64 * dt,
         detect_ms_max: 0.0,
         switches: Vec::new(),
@@ -725,23 +728,6 @@ fn seed_from_env() -> u64 {
         .unwrap_or(1)
 }
 
-/// The largest joint-velocity change between two ticks of the walk through the stack
-/// with no other task, for the walk of [`run`].
-fn plain_jump(seed: u64) -> f64 {
-    let scene = Scene::from_file(EMPTY).unwrap();
-    let sim = Simulator::new(&scene, seed).unwrap();
-    let robot = sim.robot.as_ref().unwrap();
-    let wp = WalkParams::default();
-    let walk = generate(
-        &robot.model,
-        &wp,
-        &PlanSpec::straight(STEPS, 0.15, 0.19),
-        &robot.q,
-    )
-    .unwrap();
-    largest_change(&plain_walk_velocities(&robot.model, &walk.samples, wp.dt, DAMPING).unwrap())
-}
-
 /// Seed 1, what holds today: the robot walks its 12 steps without falling while the
 /// gaze, the chest and the gripper tasks are switched in and out; every switch changes
 /// the joint velocities less than the plain walk's largest change between two ticks;
@@ -752,7 +738,7 @@ fn walking_robot_reaches_for_a_moving_ball_smoothly() {
     let seed = seed_from_env();
     let o = run(seed);
     eprintln!("{}", report(seed, &o));
-    let plain = plain_jump(seed);
+    let plain = o.plain_jump;
     let worst = o
         .switches
         .iter()
@@ -836,10 +822,12 @@ fn twenty_seeds_grasped_and_held() {
     let seeds: Vec<u64> = range.unwrap_or(1..21).collect();
     let mut ok = 0;
     let mut falls = 0;
-    let plain = plain_jump(1);
+    // The plain walk's largest change (the same walk for every seed).
+    let mut plain = f64::NAN;
     let mut rows = Vec::new();
     for &seed in &seeds {
         let o = run(seed);
+        plain = o.plain_jump;
         let good = !o.fell && o.held_at_end && o.grasped_at.is_some_and(|t| t < o.steps_end);
         ok += usize::from(good);
         falls += usize::from(o.fell);

@@ -537,16 +537,15 @@ impl Stack {
                         hi = hi.min(ahi);
                     }
                     let (mut hlo, mut hhi) = ((d_lo / dt).max(-vmax), (d_hi / dt).min(vmax));
-                    // Towards a limit no faster than the braking curve, or, carried beyond
-                    // it (a blend), braking at `a` from the last velocity: coasting on until
-                    // `d / dt` binds stops the joint within a tick (0.4 rad/s at the head).
-                    let h = 0.5 * a * dt;
-                    let stop = |d: f64| -h + (h * h + 2.0 * a * d).sqrt();
+                    // Towards a limit no faster than the braking curve (`p_hi`, `p_lo`
+                    // above), or, carried beyond it (a blend), braking at `a` from the last
+                    // velocity: coasting on until `d / dt` binds stops the joint within a
+                    // tick (0.4 rad/s at the head).
                     if d_hi > 0.0 {
-                        hhi = hhi.min(stop(d_hi).max(alo));
+                        hhi = hhi.min(p_hi.max(alo));
                     }
                     if d_lo < 0.0 {
-                        hlo = hlo.max((-stop(-d_lo)).min(ahi));
+                        hlo = hlo.max(p_lo.min(ahi));
                     }
                     if hlo <= hhi && alo.max(hlo) <= ahi.min(hhi) {
                         hard = Some((alo.max(hlo), ahi.min(hhi)));

@@ -174,23 +174,6 @@ pub fn largest_change(velocities: &[DVector<f64>]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The largest joint-velocity change between two ticks of the walk `samples` through a
-/// walking stack with no other task and the least-squares `damping`: the plain walk's, the
-/// reference a task switch is judged against.
-///
-/// # Errors
-/// Those of the stack.
-pub fn plain_walk_jump(
-    model: &model::Model,
-    samples: &[WalkSample],
-    dt: f64,
-    damping: f64,
-) -> std::result::Result<f64, sot::SotError> {
-    Ok(largest_change(&plain_walk_velocities(
-        model, samples, dt, damping,
-    )?))
-}
-
 /// The largest change of a velocity component between two ticks beyond the plain walk's
 /// own change at that tick: `max_j |(v_j - v_prev_j) - (p_j - p_prev_j)|`.
 pub fn change_beyond(
