@@ -5,7 +5,7 @@
 //! ## Tasks (added once by [`GraspController::new`], switched at run time)
 //! | task | feature | reference |
 //! |---|---|---|
-//! | `gaze` | [`FeatureKind::VisualPoint`] of the ball in the left camera, target the image centre | `-lambda e + ff`, `ff = -(ds/dp) p'_ball` (the ball's own motion in the image) |
+//! | `gaze` | [`FeatureKind::VisualPoint`] of the ball in the left camera, target the image centre, moving the head joints (the chest too with `neck.gaze_moves_chest`) | `-lambda e + ff`, `ff = -(ds/dp) p'_ball` (the ball's own motion in the image) |
 //! | `chest` | posture of the chest yaw and pitch | target `q_chest + ratio (q_head - clamp(q_head, band))`: the chest takes over the head's deflection beyond the band |
 //! | `finger` | posture of the gripper joint | target ramped at `finger_speed` to open or closed |
 //! | `gripper position` | [`FeatureKind::Position`] of the grasp frame | target the predicted ball (minus the grasp offset), first `standoff` back along the approach axis (the pre-grasp), `ff` its velocity |
@@ -177,6 +177,12 @@ pub struct NeckParams {
     pub leave: f64,
     /// Chest angle per radian of head deflection beyond `leave`. Default 1.
     pub chest_ratio: f64,
+    /// Whether the gaze may move the chest joints too. Default `false`: the gaze turns the
+    /// head and the chest is this controller's (the paper's division of the work), so a
+    /// gaze never swings the shoulder, and the reaching hand with it (HRP-2's chest turned
+    /// by the gaze at 0.67 rad/s moved the hand by 0.3 m/s during a closing, more than the
+    /// arm's drives could make up for).
+    pub gaze_moves_chest: bool,
 }
 
 impl Default for NeckParams {
@@ -185,6 +191,7 @@ impl Default for NeckParams {
             enter: 0.8,
             leave: 0.6,
             chest_ratio: 1.0,
+            gaze_moves_chest: false,
         }
     }
 }
@@ -777,7 +784,15 @@ impl GraspController {
             }
             mask
         };
-        let (cam_mask, grip_mask) = (chain(camera), chain(gripper));
+        let (mut cam_mask, grip_mask) = (chain(camera), chain(gripper));
+        if !params.neck.gaze_moves_chest {
+            // (`joint_q` found them above.)
+            for name in &params.chest_joints {
+                if let Some(j) = model.joint_id(name) {
+                    cam_mask[model.idx_v[j]] = false;
+                }
+            }
+        }
         if g.acceleration_scale.is_some() || g.max_acceleration.is_some() {
             let mut accel = stack.acceleration_limits().clone();
             for iv in 0..model.nv {

@@ -108,6 +108,8 @@ struct Outcome {
     com: f64,
     gaze_error: f64,
     chest_used: bool,
+    /// Largest deflection of a chest joint from its start (rad).
+    chest_moved: f64,
     head_yaw_max: f64,
     jump_at_switch: f64,
     /// Largest joint-velocity change between two ticks away from the switches.
@@ -148,6 +150,7 @@ fn run_with(
     let cam = model.frame_id("camera_left").unwrap();
     let grip = model.frame_id("r_gripper").unwrap();
     let head = model.idx_q[model.joint_id("HEAD_JOINT0").unwrap()];
+    let chest = ["CHEST_JOINT0", "CHEST_JOINT1"].map(|j| model.idx_q[model.joint_id(j).unwrap()]);
     let finger_q = ctrl.finger_q_index();
     model::jacobian_center_of_mass(&model, &mut data, &q0);
     let com0 = data.com;
@@ -163,6 +166,7 @@ fn run_with(
         com: 0.0,
         gaze_error: f64::INFINITY,
         chest_used: false,
+        chest_moved: 0.0,
         head_yaw_max: 0.0,
         jump_at_switch: 0.0,
         jump_elsewhere: 0.0,
@@ -262,6 +266,9 @@ fn run_with(
         }
         out.com = out.com.max((data.com.xy() - com0.xy()).norm());
         out.head_yaw_max = out.head_yaw_max.max(q[head].abs());
+        for iq in chest {
+            out.chest_moved = out.chest_moved.max((q[iq] - q0[iq]).abs());
+        }
         let m = frame_placement(&model, &data, cam);
         let po = BODY_TO_OPTICAL * m.act_inv_point(&ball(t));
         out.gaze_error = Vector2::new(po.x / po.z, po.y / po.z).norm();
@@ -416,6 +423,29 @@ fn the_chest_turns_when_the_neck_nears_its_limit() {
     );
     assert!(o.gaze_error < 0.02, "ball not centred: {}", o.gaze_error);
     assert!(!o.phases.iter().any(|p| p.1 == GraspPhase::Approaching));
+}
+
+/// The gaze turns the head alone (the chest is the neck-limit controller's, so the gaze
+/// never swings the shoulder and the reaching hand): a ball 25 degrees to the left is
+/// centred with the chest still, unless `neck.gaze_moves_chest` lets the gaze use it.
+#[test]
+fn the_gaze_turns_the_head_and_leaves_the_chest_to_the_neck_controller() {
+    let ball = |_t: f64| Vector3::new(1.5, 0.7, 1.2);
+    let o = run(ball, 3.0, |_| true);
+    print("gaze, head only", &o);
+    assert!(!o.chest_used);
+    assert!(o.gaze_error < 0.02, "ball not centred: {}", o.gaze_error);
+    let mut params = GraspParams::default();
+    params.neck.gaze_moves_chest = true;
+    let with = run_with(params, ball, 3.0, |_| true);
+    print("gaze, head and chest", &with);
+    assert!(!with.chest_used && with.gaze_error < 0.02);
+    eprintln!(
+        "chest moved {:.2e} rad (head only), {:.2e} rad (head and chest)",
+        o.chest_moved, with.chest_moved
+    );
+    assert!(with.chest_moved > 0.05, "{}", with.chest_moved);
+    assert!(o.chest_moved < 1e-3, "{}", o.chest_moved);
 }
 
 /// With a touch angle the closing finger's target slows to the touch speed before it and
