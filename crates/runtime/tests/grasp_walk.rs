@@ -146,7 +146,10 @@ struct Outcome {
 /// a full quarter turn puts the wrist yaw at its limit, and the hand pitched less than 120
 /// degrees was not reached in time), the finger on the robot's side of the ball; the
 /// approach starts 3.5 s ahead of the reach (the turn from the hanging hand takes seconds
-/// with HRP-2's arm drives), the ball's centre is held 0.8 cm towards the fixed jaw and
+/// with HRP-2's arm drives) and is abandoned only once the ball's predicted closest
+/// approach is 0.9 m away (that prediction, 3.5 s ahead along the walk, varies with the
+/// walk's speed: abandoned after a second and restarted, the hand's turn began anew and
+/// came too late in 2 of 20 seeds), the ball's centre is held 0.8 cm towards the fixed jaw and
 /// 1.5 cm out from the palm, the pre-grasp point 8 cm back along the hand's axis, the final
 /// approach at 0.1 m/s relative to the ball; closing as soon as the grasp point is within
 /// 1.5 cm of its target. The finger waits half open (0 rad), closes fast to 0.12 rad and at
@@ -159,6 +162,7 @@ struct Outcome {
 const GRASP_PARAMS: &str = r#"
 [approach]
 lead_time = 3.5
+leave_radius = 0.9
 orientation_rpy = [-2.094, 0.0, 1.5708]
 grasp_offset = [-0.008, 0.0, -0.015]
 standoff = 0.08
