@@ -154,7 +154,8 @@ struct Outcome {
 /// approach at 0.1 m/s relative to the ball; closing as soon as the grasp point is within
 /// 1.5 cm of its target. The finger waits half open (0 rad), closes fast to 0.12 rad and at
 /// 0.3 rad/s from there (its drive's 4 kg m^2 arriving fast crushed the ball out of the
-/// soft contacts); held once it stops 0.05 rad behind its target, squeezing 0.01 rad
+/// soft contacts), the verdict waiting for it to stop (at 0.3 rad/s it may meet the ball
+/// after the 0.8 s check); held once it stops 0.05 rad behind its target, squeezing 0.01 rad
 /// past. The grasp joints' accelerations are capped at 20 rad/s^2 (the head's braking at
 /// its pitch limit) and at 0.8 of what their drives give; the gripper tasks damped more
 /// (the hanging arm starts near a singularity). Session 10's sweeps of these choices are
@@ -172,6 +173,7 @@ final_speed = 0.1
 [close]
 distance = 0.015
 dwell = 0.0
+wait_for_finger = true
 finger_open = 0.0
 touch_angle = 0.12
 touch_speed = 0.3

@@ -31,7 +31,8 @@
 //! near the walking path), so the approach starts before the ball is within reach; until
 //! it is, the gripper's target waits on the line from the shoulder to the ball,
 //! `max_extension` from the shoulder. *Out of reach*: the ball beyond `leave_radius` (or
-//! lost) for `leave_after` seconds. *Success* after `check_after` seconds of closing:
+//! lost) for `leave_after` seconds. *Success* after `check_after` seconds of closing
+//! (with `close.wait_for_finger`, once the finger has stopped too):
 //! the finger's measured joint torque is at least `torque_min`, the gripper touches
 //! something, and the finger stopped more than `blocked_margin` short of its closed angle
 //! (something is between the fingers); otherwise the cause is reported
@@ -295,8 +296,18 @@ pub struct CloseParams {
     /// Speed of the finger's target past `touch_angle` while closing or holding (rad/s).
     /// Default 0.2.
     pub touch_speed: f64,
-    /// The grasp is judged this long after closing starts (s). Default 0.8.
+    /// The grasp is judged this long after closing starts (s), or later, once the finger
+    /// has stopped, when `wait_for_finger` is set. Default 0.8.
     pub check_after: f64,
+    /// Whether the verdict waits, past `check_after`, until the finger has stopped
+    /// (slower than `held_speed`) or closed, or `check_timeout` has passed: a finger
+    /// still closing at `touch_speed` with no contact yet may yet meet the ball, and
+    /// declaring `NoContact` then opens it on a ball still between the jaws. Default
+    /// `false`: judged at `check_after`.
+    pub wait_for_finger: bool,
+    /// Longest time from the closing's start to the verdict when waiting for the finger
+    /// (s). Default 4.
+    pub check_timeout: f64,
     /// Smallest finger joint torque of a grasp (N m, magnitude). Default 0.3.
     pub torque_min: f64,
     /// The finger must stop at least this short of closed (rad). Default 0.05.
@@ -331,6 +342,8 @@ impl Default for CloseParams {
             touch_angle: None,
             touch_speed: 0.2,
             check_after: 0.8,
+            wait_for_finger: false,
+            check_timeout: 4.0,
             torque_min: 0.3,
             blocked_margin: 0.05,
             held_lag: 0.15,
@@ -405,7 +418,7 @@ impl GraspParams {
     /// # Errors
     /// [`SotError::BadParameter`] naming the first value out of range.
     pub fn validate(&self) -> Result<(), SotError> {
-        let positive: [(&'static str, f64); 31] = [
+        let positive: [(&'static str, f64); 32] = [
             ("close.touch_speed", self.close.touch_speed),
             ("close.held_speed", self.close.held_speed),
             ("close.held_lag", self.close.held_lag),
@@ -450,6 +463,7 @@ impl GraspParams {
             ("close.contact_distance", self.close.contact_distance),
             ("close.finger_speed", self.close.finger_speed),
             ("close.check_after", self.close.check_after),
+            ("close.check_timeout", self.close.check_timeout),
             ("close.torque_min", self.close.torque_min),
             ("close.retreat_time", self.close.retreat_time),
         ];
@@ -1115,7 +1129,12 @@ impl GraspController {
                     held_back && input.gripper_contact && input.finger_torque.abs() >= c.torque_min;
                 if early {
                     self.hold(&waist.act_inv_point(&grip.trans), input.finger_angle, t);
-                } else if t - self.since >= c.check_after {
+                } else if t - self.since >= c.check_after
+                    && (!c.wait_for_finger
+                        || stalled
+                        || input.finger_angle >= c.finger_closed - c.blocked_margin
+                        || t - self.since >= c.check_timeout)
+                {
                     let blocked = input.finger_angle < c.finger_closed - c.blocked_margin;
                     let torque = input.finger_torque.abs() >= c.torque_min;
                     let failure = if !blocked {

@@ -448,6 +448,39 @@ fn the_gaze_turns_the_head_and_leaves_the_chest_to_the_neck_controller() {
     assert!(o.chest_moved < 1e-3, "{}", o.chest_moved);
 }
 
+/// A finger closing slowly meets the ball after `check_after`: judged at `check_after` the
+/// attempt fails (`NoContact`, the finger opened on a ball between the jaws); with
+/// `close.wait_for_finger` the verdict waits for the finger to stop, and the ball is held.
+#[test]
+fn the_verdict_waits_for_a_slow_finger_when_asked() {
+    let ball = |t: f64| Vector3::new(0.45, -0.22 + 0.03 * t.min(4.0), 1.05);
+    let mut params = GraspParams::default();
+    // From 0.1 rad at 0.15 rad/s the finger's target passes the 0.4 rad where the plant's
+    // finger meets the ball 2 s into the closing.
+    params.close.touch_angle = Some(0.1);
+    params.close.touch_speed = 0.15;
+    let at_check = run_with(params.clone(), ball, 8.0, |_| true);
+    print("slow finger, judged at check_after", &at_check);
+    assert_eq!(
+        at_check.failures.first(),
+        Some(&GraspFailure::NoContact),
+        "{:?}",
+        at_check.phases
+    );
+    params.close.wait_for_finger = true;
+    let waiting = run_with(params.clone(), ball, 8.0, |_| true);
+    print("slow finger, waiting for it", &waiting);
+    assert!(waiting.failures.is_empty(), "{:?}", waiting.failures);
+    assert!(
+        waiting.phases.iter().any(|p| p.1 == GraspPhase::Holding),
+        "{:?}",
+        waiting.phases
+    );
+    params.close.check_timeout = 0.0;
+    let e = params.validate().unwrap_err();
+    assert!(e.to_string().contains("close.check_timeout"), "{e}");
+}
+
 /// With a touch angle the closing finger's target slows to the touch speed before it and
 /// stays at most that fast past it (give or take one tick's acceleration) (a heavy finger drive arriving fast would crush a light
 /// ball); the grasp still succeeds. A touch angle outside the finger's travel is refused.
