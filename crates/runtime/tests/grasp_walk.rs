@@ -42,6 +42,10 @@
 //! turn, the hanging hand is 1.96 rad from the approach orientation), the closing judged
 //! from the measured hand, the hand kept still in the world while the finger closes, a
 //! joint's approach to a position limit braked at its acceleration bound (`sot::Stack`).
+//! Session 11: the gaze turns the head alone (a gaze that also turned HRP-2's chest swung
+//! the reaching hand by up to 0.3 m/s during a closing), the approach is kept until the
+//! ball's predicted closest approach is 0.9 m away, and the verdict waits for the finger
+//! to stop.
 
 use std::time::Instant;
 
@@ -199,6 +203,12 @@ fn grasp_params() -> GraspParams {
 fn run(seed: u64) -> Outcome {
     let pendulum = Pendulum::seeded(seed);
     let trace = std::env::var_os("GRASP_TRACE").is_some();
+    // `GRASP_DETECT_BUDGET` (s) overrides the detection's delivery delay (a robustness
+    // check against the components' timing).
+    let detect_budget = std::env::var("GRASP_DETECT_BUDGET")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(DETECT_BUDGET);
     let mut scene = Scene::from_file(EMPTY).unwrap();
     // 8 contact substeps (0.125 ms): the ball (7.5 g at a contact point) squeezed by up to
     // a few hundred newtons needs `1.5 k delta^0.5 h^2 / m < 4` (crates/sim/src/contact.rs);
@@ -350,7 +360,7 @@ fn run(seed: u64) -> Outcome {
             out.detect_ms_max = out.detect_ms_max.max(t0.elapsed().as_secs_f64() * 1e3);
             // The detection is delivered after a fixed budget of the simulated clock (the
             // run stays deterministic); the measured detection time is reported.
-            let compute = DETECT_BUDGET;
+            let compute = detect_budget;
             out.frames += 1;
             if trace && !matches!(det, Detection::Found(_)) && t > 7.0 {
                 eprintln!("  t {t:5.3} frame not detected: {det:?}");
@@ -791,10 +801,9 @@ fn walking_robot_reaches_for_a_moving_ball_smoothly() {
 /// Seed 1, the goal (issue 12) on one seed: the ball is grasped while the robot walks
 /// (before its last step ends) and held by the gripper's contacts alone until the end (the
 /// string cut once the grasp is judged held). Over the 20 seeds
-/// (`twenty_seeds_grasped_and_held`, session 10) 14 are held, none falls: the others close
-/// on nothing (`NoContact`, 4) or never get the hand around the ball (2). (7 before the
-/// simulator's soft contacts had torsional friction: the pinched ball rolled out along the
-/// jaws' open side, `Dropped`.)
+/// (`twenty_seeds_grasped_and_held`, session 11) 19 are held, none falls (seed 12's
+/// fast-swinging ball is pushed by the hand and missed); with the detections delivered
+/// 12 ms after capture instead of 10 (`GRASP_DETECT_BUDGET=0.012`) 16 are held.
 #[test]
 fn walking_robot_grasps_and_holds_a_moving_ball() {
     let seed = seed_from_env();
