@@ -466,11 +466,12 @@ impl NearScratch {
     ) {
         let o = origin.at;
         let first = Dda::at(o, r.end, origin.key);
-        mark_walk(&first, (Z_A + margin) / zr, grid, free);
-        let t_r = (zs - margin) / zr;
+        // (A reciprocal: the parameters err by an ulp, far less than the margins' slack.)
+        let inv_zr = 1.0 / zr;
+        mark_walk(&first, (Z_A + margin) * inv_zr, grid, free);
+        let t_r = (zs - margin) * inv_zr;
         if t_r < 1.0 {
             let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
-            let len = dot(&d, &d).sqrt();
             let mut t = t_r;
             let mut walk = None;
             for _ in 0..16 {
@@ -484,7 +485,7 @@ impl NearScratch {
                     break;
                 }
                 // Starting earlier on the ray is always safe.
-                t -= 0.01 / len;
+                t -= 0.01 / dot(&d, &d).sqrt();
             }
             let walk = walk.unwrap_or(first);
             mark_walk(&walk, f64::INFINITY, grid, free);
@@ -540,14 +541,10 @@ impl NearScratch {
             .sum()
     }
 
-    /// The bins (widened by one on each side) that the projection of a box in front of the
-    /// view (centre `c`, half extents `h`, `c[2] > h[2]`) covers, within the image; `None`
-    /// when it misses the image.
-    fn bins_of(&self, view: &View, c: &[f64; 3], h: &[f64; 3]) -> Option<Bins> {
-        let (zlo, zhi) = (c[2] - h[2], c[2] + h[2]);
-        let axis = |lo: f64, hi: f64, t0: f64, f: f64, n: usize| -> Option<(usize, usize, bool)> {
-            let tmin = if lo >= 0.0 { lo / zhi } else { lo / zlo };
-            let tmax = if hi >= 0.0 { hi / zlo } else { hi / zhi };
+    /// The bins (widened by one on each side) that the projection `t` of a box in front of
+    /// the view ([`project`]) covers, within the image; `None` when it misses the image.
+    fn bins_of(&self, view: &View, t: &Proj) -> Option<Bins> {
+        let axis = |(tmin, tmax): (f64, f64), t0: f64, f: f64, n: usize| {
             let (a, b) = if view.centred {
                 // Rays through bin centres, and voxel centres in bins, are in the bins of
                 // the projection, give or take the rounding (CENTRE_SLACK is far more).
@@ -561,8 +558,8 @@ impl NearScratch {
             let top = fidx(n) - 1.0;
             (b >= 0.0 && a <= top).then(|| (idx(a.max(0.0)), idx(b.min(top)), a >= 0.0 && b <= top))
         };
-        let (u0, u1, iu) = axis(c[0] - h[0], c[0] + h[0], view.x0, view.fu, view.w)?;
-        let (v0, v1, iv) = axis(c[1] - h[1], c[1] + h[1], view.y0, view.fv, view.h)?;
+        let (u0, u1, iu) = axis(t.u, view.x0, view.fu, view.w)?;
+        let (v0, v1, iv) = axis(t.v, view.y0, view.fv, view.h)?;
         Some(Bins {
             u0,
             u1,
@@ -591,16 +588,16 @@ impl NearScratch {
         m
     }
 
-    /// Whether some binned ray's walk passes through voxel `k` (centre `c` and half extents
-    /// `h` in the view's frame) before its last voxel.
+    /// Whether some binned ray's walk passes through voxel `k` (nearest depth `zlo` and
+    /// projection `t` in the view, [`project`]) before its last voxel.
     #[allow(clippy::too_many_arguments)]
     fn crossed(
         &self,
         o: [f64; 3],
         rays: &[Ray],
         view: &View,
-        c: &[f64; 3],
-        h: &[f64; 3],
+        zlo: f64,
+        t: &Proj,
         k: [i32; 3],
         bins: Bins,
     ) -> bool {
@@ -611,21 +608,17 @@ impl NearScratch {
             mut v1,
             ..
         } = bins;
-        let zlo = c[2] - h[2];
         if view.centred {
             // Each ray goes through its bin's centre: only the bins whose centre is in the
             // voxel's projection (give or take CENTRE_SLACK) hold rays that can cross it.
-            let zhi = c[2] + h[2];
-            let narrow = |lo: f64, hi: f64, t0: f64, f: f64, a: usize, b: usize| {
-                let tmin = if lo >= 0.0 { lo / zhi } else { lo / zlo };
-                let tmax = if hi >= 0.0 { hi / zlo } else { hi / zhi };
+            let narrow = |(tmin, tmax): (f64, f64), t0: f64, f: f64, a: usize, b: usize| {
                 let first = -floor(-((tmin - t0) * f - 0.5 - CENTRE_SLACK));
                 let last = floor((tmax - t0) * f - 0.5 + CENTRE_SLACK);
                 let (first, last) = (first.max(fidx(a)), last.min(fidx(b)));
                 (first <= last).then_some((idx(first), idx(last)))
             };
-            let nu = narrow(c[0] - h[0], c[0] + h[0], view.x0, view.fu, u0, u1);
-            let nv = narrow(c[1] - h[1], c[1] + h[1], view.y0, view.fv, v0, v1);
+            let nu = narrow(t.u, view.x0, view.fu, u0, u1);
+            let nv = narrow(t.v, view.y0, view.fv, v0, v1);
             let (Some(nu), Some(nv)) = (nu, nv) else {
                 return false;
             };
@@ -646,10 +639,12 @@ impl NearScratch {
             let (b0, b1) = (v * view.w + u0, v * view.w + u1);
             &self.packed[self.start[b0] as usize..self.start[b1 + 1] as usize]
         };
-        // The bin of the centre's direction first (it answers for most voxels).
+        // The bin of the projection's middle first (about the centre's direction: it
+        // answers for most voxels).
         let clampf = |x: f64, a: usize, b: usize| idx(x.max(fidx(a))).min(b);
-        let uc = clampf(floor((c[0] / c[2] - view.x0) * view.fu), u0, u1);
-        let vc = clampf(floor((c[1] / c[2] - view.y0) * view.fv), v0, v1);
+        let mid = |(tmin, tmax): (f64, f64)| 0.5 * (tmin + tmax);
+        let uc = clampf(floor((mid(t.u) - view.x0) * view.fu), u0, u1);
+        let vc = clampf(floor((mid(t.v) - view.y0) * view.fv), v0, v1);
         if any_crosses(row_rays(vc, uc, uc)) {
             return true;
         }
@@ -713,7 +708,8 @@ impl Pass<'_> {
             if bits == 0 && (get_bit(self.occ, i) || get_bit(self.free, i)) {
                 return 0;
             }
-            let Some(bins) = self.scratch.bins_of(&slab.view, &c, &hs) else {
+            let t = project(&c, &hs);
+            let Some(bins) = self.scratch.bins_of(&slab.view, &t) else {
                 // No binned ray in its directions.
                 return 0;
             };
@@ -731,7 +727,7 @@ impl Pass<'_> {
                 if proved
                     || self
                         .scratch
-                        .crossed(self.o, self.rays, &slab.view, &c, &hs, k0, bins)
+                        .crossed(self.o, self.rays, &slab.view, znear, &t, k0, bins)
                 {
                     set_bit_owned(self.free, i);
                 }
@@ -805,6 +801,33 @@ struct Bins {
     v1: usize,
     /// Whether the range was not cut at the image's border.
     inside: bool,
+}
+
+/// The projection of a box in front of the view: the ranges of `x / z` and `y / z` over it.
+#[derive(Clone, Copy, Debug)]
+struct Proj {
+    u: (f64, f64),
+    v: (f64, f64),
+}
+
+/// The projection of the box of centre `c` and half extents `h` in the view's frame
+/// (`c[2] > h[2]`): one division for the two reciprocal depths (the ranges err by a few
+/// ulps, far less than the bins' slack: [`CENTRE_SLACK`], or a bin for a cloud).
+#[inline(always)]
+fn project(c: &[f64; 3], h: &[f64; 3]) -> Proj {
+    let (zlo, zhi) = (c[2] - h[2], c[2] + h[2]);
+    let q = 1.0 / (zlo * zhi);
+    let (inv_lo, inv_hi) = (zhi * q, zlo * q);
+    let axis = |lo: f64, hi: f64| {
+        (
+            lo * if lo >= 0.0 { inv_hi } else { inv_lo },
+            hi * if hi >= 0.0 { inv_lo } else { inv_hi },
+        )
+    };
+    Proj {
+        u: axis(c[0] - h[0], c[0] + h[0]),
+        v: axis(c[1] - h[1], c[1] + h[1]),
+    }
 }
 
 /// Two pyramid cells combined: the larger ray end, the smaller, the larger skip depth.
