@@ -11,7 +11,7 @@ use crate::WorldError;
 use crate::map::{
     BLOCK_BITS, BLOCK_VOXELS, KEY_MAX, KEY_MIN, LogOddsModel, OccupancyMap, VoxelKey,
 };
-use crate::near::{NearScratch, View};
+use crate::near::{NearMemo, NearScratch, View};
 
 /// Pinhole intrinsics of a depth camera (pixels; the pixel `(u, v)` has its centre at
 /// integer coordinates, as in OpenCV and ROS `camera_info`).
@@ -686,11 +686,21 @@ impl Inserter {
                     .zip(self.near.zr.par_chunks(2048))
                     .zip(self.near.zs.par_chunks(2048))
                     .for_each(|((chunk, zr), zs)| {
+                        let mut memo = NearMemo::default();
                         for ((r, &z), &s) in chunk.iter().zip(zr).zip(zs) {
                             if z.is_nan() {
                                 mark_ray(origin, r, grid, free, occ);
                             } else {
-                                NearScratch::mark_ends(origin, r, (z, s), margin, grid, free, occ);
+                                NearScratch::mark_ends(
+                                    origin,
+                                    r,
+                                    (z, s),
+                                    margin,
+                                    grid,
+                                    free,
+                                    occ,
+                                    &mut memo,
+                                );
                             }
                         }
                     });

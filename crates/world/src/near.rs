@@ -29,7 +29,9 @@
 //! parameter from the key alone ([`Dda`]), bit for bit as the walk from the origin; (3) the
 //! bins searched for a voxel's rays are those its projection covers, widened by a bin on each
 //! side, or for a depth camera (each ray through its pixel's centre) those whose centre is
-//! in the projection, give or take [`CENTRE_SLACK`], far more than the rounding.
+//! in the projection, give or take [`CENTRE_SLACK`], far more than the rounding; (4) a near
+//! walk is skipped only when it would set no bit ([`NearMemo`]: every voxel of its key box
+//! left unmarked is one its segment misses by more than [`DELTA`]).
 
 use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -455,6 +457,7 @@ impl NearScratch {
     /// its skip depth): from the origin to `Z_A + margin` and from `zs - margin` to the end;
     /// the occupied bit of its end unless it was cut at the maximum range.
     #[inline]
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn mark_ends(
         origin: Origin,
         r: &Ray,
@@ -463,15 +466,17 @@ impl NearScratch {
         grid: &ScratchGrid,
         free: &[AtomicU64],
         occ: &[AtomicU64],
+        memo: &mut NearMemo,
     ) {
         let o = origin.at;
         let first = Dda::at(o, r.end, origin.key);
         // (A reciprocal: the parameters err by an ulp, far less than the margins' slack.)
         let inv_zr = 1.0 / zr;
-        mark_walk(&first, (Z_A + margin) * inv_zr, grid, free);
+        let t_stop = (Z_A + margin) * inv_zr;
+        let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
+        memo.near_walk(origin, &first, t_stop, d, grid, free);
         let t_r = (zs - margin) * inv_zr;
         if t_r < 1.0 {
-            let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
             let mut t = t_r;
             let mut walk = None;
             for _ in 0..16 {
@@ -790,6 +795,159 @@ impl Pass<'_> {
             w.store(w.load(Ordering::Relaxed) | mask, Ordering::Relaxed);
         }
     }
+}
+
+/// Per chunk of rays, the near walks' shortcut: for the voxel keys `k` near the origin
+/// (within 4 voxels on each axis), which voxels of the key box between the origin's key and
+/// `k` have not been marked free (none, or a few named; else too many).
+///
+/// A binned ray's near walk (from the origin to the ray parameter `t_stop`, short of its
+/// last voxel) steps along each axis from the origin's key towards the voxel it is in at
+/// `t_stop`, so it visits only voxels of that box, and only voxels its segment passes
+/// through: when every voxel of the box left unmarked is one the segment misses by more
+/// than [`DELTA`] in the ray parameter (the walk's crossing parameters err by ~1e-15), the
+/// walk would set no bit and is skipped. The voxel at `t_stop` is read off the ray's point
+/// there when that point is more than `1e-6` inside it on every axis (then the walk's voxel
+/// at `t_stop` is that one); else the ray is walked.
+#[derive(Clone, Debug)]
+pub(crate) struct NearMemo {
+    /// Per key offset (`k - origin + 4`, 3 bits per axis): the unmarked voxels of its box
+    /// ([`MEMO_MISSING`] at most, as key offsets, 9 bits of 16 each, bit 9 set; 0: none),
+    /// or `u64::MAX`: unknown or too many.
+    missing: [u64; 512],
+    /// Per key offset: how many of `missing` are named.
+    count: [u8; 512],
+    /// Per key offset: walks since its box was last checked.
+    tries: [u8; 512],
+}
+
+impl Default for NearMemo {
+    fn default() -> Self {
+        Self {
+            missing: [u64::MAX; 512],
+            count: [0; 512],
+            tries: [0; 512],
+        }
+    }
+}
+
+/// Walks after which a key box is checked again.
+const RECHECK: u8 = 32;
+/// Unmarked voxels of a key box named at most.
+const MEMO_MISSING: usize = 4;
+
+impl NearMemo {
+    /// The near walk of a binned ray (`w` its walk from the origin, `d` its direction),
+    /// up to the ray parameter `t_stop`, skipped when it would set no bit.
+    #[inline(always)]
+    pub(crate) fn near_walk(
+        &mut self,
+        origin: Origin,
+        w: &Dda,
+        t_stop: f64,
+        d: [f64; 3],
+        grid: &ScratchGrid,
+        free: &[AtomicU64],
+    ) {
+        let o = origin.at;
+        let p = [
+            o[0] + t_stop * d[0],
+            o[1] + t_stop * d[1],
+            o[2] + t_stop * d[2],
+        ];
+        let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
+        // (Branch-free: `&`, not `&&`.)
+        let inside = |a: usize| {
+            let f = p[a] - f64::from(k[a]);
+            (f > 1e-6) & (f < 1.0 - 1e-6)
+        };
+        let rel = [0, 1, 2].map(|a| (k[a] - origin.key[a] + 4) as u32);
+        let known = inside(0) & inside(1) & inside(2) & ((rel[0] | rel[1] | rel[2]) < 8);
+        let i = (rel[0] | (rel[1] << 3) | (rel[2] << 6)) as usize & 511;
+        if known {
+            let missing = self.missing[i];
+            if missing == 0
+                || missing != u64::MAX
+                    && (0..usize::from(self.count[i])).all(|j| {
+                        let m = (missing >> (16 * j)) as i32;
+                        let v = [0, 1, 2].map(|a| origin.key[a] + ((m >> (3 * a)) & 7) - 4);
+                        segment_misses(o, d, t_stop, v)
+                    })
+            {
+                return;
+            }
+        }
+        mark_walk(w, t_stop, grid, free);
+        if known {
+            let tries = &mut self.tries[i];
+            *tries = tries.wrapping_add(1);
+            if *tries % RECHECK == 1 {
+                self.check(origin, k, i, grid, free);
+            }
+        }
+    }
+
+    /// Names the unmarked voxels of the key box of `k` (offset `i`), when few.
+    #[cold]
+    #[inline(never)]
+    fn check(
+        &mut self,
+        origin: Origin,
+        k: [i32; 3],
+        i: usize,
+        grid: &ScratchGrid,
+        free: &[AtomicU64],
+    ) {
+        let (lo, hi) = (
+            [0, 1, 2].map(|a| origin.key[a].min(k[a])),
+            [0, 1, 2].map(|a| origin.key[a].max(k[a])),
+        );
+        let (mut named, mut n) = (0u64, 0usize);
+        'scan: for z in lo[2]..=hi[2] {
+            for y in lo[1]..=hi[1] {
+                for x in lo[0]..=hi[0] {
+                    if get_bit(free, grid.index([x, y, z])) {
+                        continue;
+                    }
+                    if n == MEMO_MISSING {
+                        n += 1;
+                        break 'scan;
+                    }
+                    let r = [x, y, z];
+                    let off = [0, 1, 2].map(|a| (r[a] - origin.key[a] + 4) as u64);
+                    // (Bit 9 set: a named voxel is never 0, `missing == 0` is "none".)
+                    named |= (off[0] | (off[1] << 3) | (off[2] << 6) | (1 << 9)) << (16 * n);
+                    n += 1;
+                }
+            }
+        }
+        if n <= MEMO_MISSING {
+            (self.missing[i], self.count[i]) = (named, n as u8);
+        }
+    }
+}
+
+/// Whether the segment `o + t d`, `t` in `0..=t_stop`, misses voxel `k` by more than
+/// [`DELTA`] in the parameter (then no walk of it visits the voxel up to `t_stop`).
+#[inline(always)]
+fn segment_misses(o: [f64; 3], d: [f64; 3], t_stop: f64, k: [i32; 3]) -> bool {
+    let (mut enter, mut exit) = (f64::NEG_INFINITY, f64::INFINITY);
+    for a in 0..3 {
+        if d[a] == 0.0 {
+            // The walk never steps on this axis: its key is the origin's.
+            if floor_i32(o[a]) != k[a] {
+                return true;
+            }
+            continue;
+        }
+        let inv = 1.0 / d[a];
+        let t0 = (f64::from(k[a]) - o[a]) * inv;
+        let t1 = (f64::from(k[a]) + 1.0 - o[a]) * inv;
+        let (t_in, t_out) = if inv > 0.0 { (t0, t1) } else { (t1, t0) };
+        enter = if t_in > enter { t_in } else { enter };
+        exit = if t_out < exit { t_out } else { exit };
+    }
+    exit < enter - DELTA || exit < -DELTA || enter > t_stop + DELTA
 }
 
 /// A range of bins.
