@@ -312,27 +312,58 @@ fn is_reading(d: f32) -> bool {
     d != 0.0 && !d.is_infinite()
 }
 
+/// Output buffers that [`par_fill`] splits between consecutive input chunks.
+pub(crate) trait FillOut: Send + Sized {
+    /// The first `items` items (of the first `chunks` input chunks) and the rest.
+    fn split(self, items: usize, chunks: usize) -> (Self, Self);
+}
+
+impl<T: Send> FillOut for &mut [T] {
+    fn split(self, items: usize, _chunks: usize) -> (Self, Self) {
+        self.split_at_mut(items)
+    }
+}
+
 /// Fills `out` in parallel from consecutive input chunks `first..first + counts.len()`,
-/// chunk `i` writing the next `counts[i]` items (`f(i, its part of out)`): a compaction
-/// whose output order is the input order, without locks (the parts are split off `out`).
-pub(crate) fn par_fill<T: Send>(
-    out: &mut [T],
+/// chunk `i` writing the next `counts[i]` items (`f(i, its first item's index, its part of
+/// out)`): a compaction whose output order is the input order, without locks (the parts are
+/// split off `out`).
+pub(crate) fn par_fill<O: FillOut>(
+    out: O,
     counts: &[usize],
-    first: usize,
-    f: &(impl Fn(usize, &mut [T]) + Sync),
+    (first, item): (usize, usize),
+    f: &(impl Fn(usize, usize, O) + Sync),
 ) {
     match counts.len() {
         0 => {}
-        1 => f(first, out),
+        1 => f(first, item, out),
         n => {
             let mid = n / 2;
             let left = counts[..mid].iter().sum();
-            let (a, b) = out.split_at_mut(left);
+            let (a, b) = out.split(left, mid);
             rayon::join(
-                || par_fill(a, &counts[..mid], first, f),
-                || par_fill(b, &counts[mid..], first + mid, f),
+                || par_fill(a, &counts[..mid], (first, item), f),
+                || par_fill(b, &counts[mid..], (first + mid, item + left), f),
             );
         }
+    }
+}
+
+/// The buffers a depth image's ray creation fills when it bins the rays of the near field
+/// on the way ([`NearScratch::camera`]): per ray, per pixel.
+pub(crate) struct CameraOut<'a> {
+    rays: &'a mut [Ray],
+    near: crate::near::CameraRays<'a>,
+}
+
+impl FillOut for CameraOut<'_> {
+    fn split(self, items: usize, chunks: usize) -> (Self, Self) {
+        let (a, b) = self.rays.split_at_mut(items);
+        let (c, d) = self.near.split(items, chunks * PIXEL_CHUNK);
+        (
+            CameraOut { rays: a, near: c },
+            CameraOut { rays: b, near: d },
+        )
     }
 }
 
@@ -482,26 +513,6 @@ impl Inserter {
         dirs.extend((0..w).map(|u| (u as f64 - intrinsics.cx) / intrinsics.fx));
         dirs.extend((0..depth.height).map(|v| (v as f64 - intrinsics.cy) / intrinsics.fy));
         let (xs, ys) = dirs.split_at(w);
-        par_fill(&mut rays, counts, 0, &|chunk, out| {
-            let first = chunk * PIXEL_CHUNK;
-            let px = &depth.depth[first..(first + PIXEL_CHUNK).min(depth.depth.len())];
-            let (mut u, mut v) = (first % w, first / w);
-            let mut slots = out.iter_mut();
-            for &d in px {
-                let (x, y) = (xs[u], ys[v]);
-                u += 1;
-                if u == w {
-                    (u, v) = (0, v + 1);
-                }
-                if !is_reading(d) {
-                    continue;
-                }
-                let Some(slot) = slots.next() else { break };
-                let d = f64::from(d);
-                let p_cam = Vector3::new(x * d, y * d, d);
-                *slot = make_ray(&(rot * p_cam), &origin, max_range, inv);
-            }
-        });
         // The depth camera bins the rays of the near field: bin (u, v) is pixel (u, v).
         let view = View {
             axes: [0, 1, 2].map(|i| [rot[(0, i)], rot[(1, i)], rot[(2, i)]]),
@@ -513,7 +524,75 @@ impl Inserter {
             h: depth.height,
             centred: true,
         };
-        let result = self.cast(map, &origin, &rays, no_reading, Some(view));
+        let ray_at = |d: f32, x: f64, y: f64| {
+            let d = f64::from(d);
+            let p_cam = Vector3::new(x * d, y * d, d);
+            make_ray(&(rot * p_cam), &origin, max_range, inv)
+        };
+        // (The pixel of each chunk's first.)
+        let pixel = |chunk: usize| (chunk * PIXEL_CHUNK % w, chunk * PIXEL_CHUNK / w);
+        let pixels = |chunk: usize| {
+            let first = chunk * PIXEL_CHUNK;
+            &depth.depth[first..(first + PIXEL_CHUNK).min(depth.depth.len())]
+        };
+        let o = [origin.x * inv, origin.y * inv, origin.z * inv];
+        let binning = if self.near_field {
+            self.near.camera(o, &view, valid)
+        } else {
+            None
+        };
+        let prebinned = binning.is_some();
+        match binning {
+            Some((binner, near)) => {
+                let out = CameraOut {
+                    rays: &mut rays,
+                    near,
+                };
+                par_fill(out, counts, (0, 0), &|chunk, item, out: CameraOut<'_>| {
+                    let (mut u, mut v) = pixel(chunk);
+                    let CameraOut { rays, mut near } = out;
+                    let mut j = 0;
+                    for (k, &d) in pixels(chunk).iter().enumerate() {
+                        near.start[k] = (item + j) as u32;
+                        let (x, y) = (xs[u], ys[v]);
+                        let uv = (u, v);
+                        u += 1;
+                        if u == w {
+                            (u, v) = (0, v + 1);
+                        }
+                        if !is_reading(d) {
+                            continue;
+                        }
+                        let Some(slot) = rays.get_mut(j) else { break };
+                        *slot = ray_at(d, x, y);
+                        binner.bin(&mut near, j, item + j, slot.end, uv);
+                        j += 1;
+                    }
+                });
+            }
+            None => par_fill(
+                &mut rays[..],
+                counts,
+                (0, 0),
+                &|chunk, _, out: &mut [Ray]| {
+                    let (mut u, mut v) = pixel(chunk);
+                    let mut slots = out.iter_mut();
+                    for &d in pixels(chunk) {
+                        let (x, y) = (xs[u], ys[v]);
+                        u += 1;
+                        if u == w {
+                            (u, v) = (0, v + 1);
+                        }
+                        if !is_reading(d) {
+                            continue;
+                        }
+                        let Some(slot) = slots.next() else { break };
+                        *slot = ray_at(d, x, y);
+                    }
+                },
+            ),
+        }
+        let result = self.cast(map, &origin, &rays, no_reading, Some(view), prebinned);
         self.rays = rays;
         result
     }
@@ -570,7 +649,7 @@ impl Inserter {
                 .iter()
                 .map(|p| make_ray(&(rot * p.coords), &origin, max_range, inv)),
         );
-        let result = self.cast(map, &origin, &rays, 0, None);
+        let result = self.cast(map, &origin, &rays, 0, None, false);
         self.rays = rays;
         result
     }
@@ -582,6 +661,7 @@ impl Inserter {
         rays: &[Ray],
         no_reading: usize,
         view: Option<View>,
+        prebinned: bool,
     ) -> Result<InsertStats, WorldError> {
         let inv = 1.0 / map.resolution();
         let o = [origin.x * inv, origin.y * inv, origin.z * inv];
@@ -643,7 +723,7 @@ impl Inserter {
                 stats.dense = true;
                 let grid = ScratchGrid { b_lo, nb };
                 let keys = (lo.map(|c| c as i32), hi.map(|c| c as i32));
-                self.cast_dense(map, o, rays, &grid, keys, view, n, &mut stats);
+                self.cast_dense(map, o, rays, &grid, keys, (view, prebinned), n, &mut stats);
             }
             _ => self.cast_hashed(map, o, rays, &mut stats),
         }
@@ -658,7 +738,7 @@ impl Inserter {
         rays: &[Ray],
         grid: &ScratchGrid,
         (key_lo, key_hi): ([i32; 3], [i32; 3]),
-        view: Option<View>,
+        (view, prebinned): (Option<View>, bool),
         voxels: usize,
         stats: &mut InsertStats,
     ) {
@@ -675,7 +755,7 @@ impl Inserter {
             key: o.map(|c| floor(c) as i32),
         };
         let slab = if self.near_field {
-            self.near.plan(o, rays, view)
+            self.near.plan(o, rays, view, prebinned)
         } else {
             None
         };

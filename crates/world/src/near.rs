@@ -3,10 +3,10 @@
 //!
 //! Near the sensor tens to hundreds of rays cross each voxel, and walking all of them is most
 //! of a frame's work. Here the rays are binned by direction in the image of a virtual pinhole
-//! camera at the sensor origin (the depth camera itself for a depth image), and each binned
-//! ray gets a *skip depth* `z_s` (in the camera's depth `z`, voxel units): the nearest ray end
-//! of its tile of [`TILE`] x [`TILE`] bins, capped where fewer than [`VOXEL_COST`] rays cross
-//! a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
+//! camera at the sensor origin (the depth camera itself for a depth image, whose rays are
+//! binned as they are made, each in its pixel's bin), and each binned ray gets a *skip
+//! depth* `z_s` (in the camera's depth `z`, voxel units): the nearest ray end of its tile of
+//! [`TILE`] x [`TILE`] bins, capped where fewer than [`VOXEL_COST`] rays cross a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
 //! its end, `m` a voxel's depth extent in the view (at most its diagonal) and a hair more
 //! ([`MARGIN_SLACK`]); the voxels it visits in between lie wholly at depths `Z_A..=z_s`. Those
 //! voxels are found by the voxel pass instead: every voxel lying wholly at depths
@@ -96,6 +96,151 @@ struct Packed {
     inv: [f64; 3],
     ray: u32,
     bin: u32,
+}
+
+/// A binned ray packed (its inverse direction: `NaN` on an axis where the direction is 0).
+#[inline(always)]
+fn pack(o: [f64; 3], end: &[f64; 3], i: usize, bin: u32, zr: f64) -> Packed {
+    let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
+    let inv = |a: usize| if d[a] == 0.0 { f64::NAN } else { 1.0 / d[a] };
+    Packed {
+        inv: [inv(0), inv(1), inv(2)],
+        zr,
+        ray: i as u32,
+        bin,
+    }
+}
+
+/// A tile's nearest ray end lowered to `zr` (positive).
+#[inline(always)]
+fn tile_min(t: &AtomicU64, zr: f64) {
+    if zr.to_bits() < t.load(Ordering::Relaxed) {
+        t.fetch_min(zr.to_bits(), Ordering::Relaxed);
+    }
+}
+
+/// The near field's parameters for a view.
+struct Params {
+    /// Bins.
+    n_bins: usize,
+    /// Depth margin of the walked ends.
+    margin: f64,
+    /// Rays ending nearer than this are walked whole.
+    z_first: f64,
+    /// Largest skip depth.
+    z_cap: f64,
+}
+
+impl Params {
+    /// `None` when the near field would not pay.
+    fn of(view: &View) -> Option<Self> {
+        let az = view.axes[2];
+        let n_bins = view.w.checked_mul(view.h)?;
+        if n_bins == 0 || n_bins > (1 << 24) {
+            return None;
+        }
+        // Beyond z_cap fewer than VOXEL_COST bins (rays) cross a voxel: walking is cheaper.
+        // A voxel's depth extent in the view: its walked ends' margin.
+        let margin =
+            (az[0].abs() + az[1].abs() + az[2].abs()) * (1.0 + MARGIN_SLACK) + MARGIN_SLACK;
+        let z_first = Z_A + 2.0 * margin + 1.0;
+        let z_cap = (view.fu * view.fv / VOXEL_COST).sqrt();
+        if z_cap.is_nan() || z_cap <= z_first {
+            return None;
+        }
+        Some(Self {
+            n_bins,
+            margin,
+            z_first,
+            z_cap,
+        })
+    }
+}
+
+/// Bins a depth camera's rays as they are made ([`NearScratch::camera`]).
+pub(crate) struct CameraBinner<'a> {
+    o: [f64; 3],
+    az: [f64; 3],
+    z_first: f64,
+    /// Pixels per row.
+    w: usize,
+    /// Tiles per row.
+    tw: usize,
+    tile: &'a [AtomicU64],
+}
+
+/// A depth camera's near-field buffers, split between the chunks of its ray creation: per
+/// ray (from a chunk's first ray) and per pixel (from its first pixel).
+pub(crate) struct CameraRays<'a> {
+    zr: &'a mut [f64],
+    bin: &'a mut [u32],
+    zs: &'a mut [f64],
+    packed: &'a mut [Packed],
+    /// Per pixel: the index of the first ray of its pixel or after.
+    pub(crate) start: &'a mut [u32],
+}
+
+impl CameraRays<'_> {
+    /// The first `rays` rays and `pixels` pixels, and the rest.
+    pub(crate) fn split(self, rays: usize, pixels: usize) -> (Self, Self) {
+        let (zr0, zr1) = self.zr.split_at_mut(rays);
+        let (bin0, bin1) = self.bin.split_at_mut(rays);
+        let (zs0, zs1) = self.zs.split_at_mut(rays);
+        let (p0, p1) = self.packed.split_at_mut(rays);
+        let (s0, s1) = self.start.split_at_mut(pixels);
+        (
+            CameraRays {
+                zr: zr0,
+                bin: bin0,
+                zs: zs0,
+                packed: p0,
+                start: s0,
+            },
+            CameraRays {
+                zr: zr1,
+                bin: bin1,
+                zs: zs1,
+                packed: p1,
+                start: s1,
+            },
+        )
+    }
+}
+
+impl CameraBinner<'_> {
+    /// Bins ray `i` (entry `j` of `out`), ending at `end`, of pixel `(u, v)`: as
+    /// [`NearScratch::plan`] bins a ray, its bin the pixel's (the bin of the direction of
+    /// the pixel's centre); a ray left unbinned is packed at depth `-inf` (its pixel's bin
+    /// holds it: the passes over a bin's rays skip it).
+    #[inline(always)]
+    pub(crate) fn bin(
+        &self,
+        out: &mut CameraRays<'_>,
+        j: usize,
+        i: usize,
+        end: [f64; 3],
+        (u, v): (usize, usize),
+    ) {
+        let o = self.o;
+        let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
+        let zr = dot(&d, &self.az);
+        if !(zr > self.z_first && zr * zr >= MIN_COS * MIN_COS * dot(&d, &d)) {
+            (out.zr[j], out.bin[j]) = (f64::NAN, u32::MAX);
+            out.packed[j] = Packed {
+                zr: f64::NEG_INFINITY,
+                inv: [f64::NAN; 3],
+                ray: i as u32,
+                bin: u32::MAX,
+            };
+            return;
+        }
+        let b = (v * self.w + u) as u32;
+        (out.zr[j], out.bin[j]) = (zr, b);
+        let ti = (v / TILE) * self.tw + u / TILE;
+        out.zs[j] = fidx(ti);
+        tile_min(&self.tile[ti], zr);
+        out.packed[j] = pack(o, &end, i, b, zr);
+    }
 }
 
 /// What the binning found in one chunk of rays.
@@ -216,40 +361,126 @@ impl NearScratch {
     /// Bins the rays of a frame and chooses the slab; `None` (every ray walked whole) when
     /// the near field would not pay. `view` is the depth camera's, or `None` to derive one
     /// from the rays' mean direction.
-    pub(crate) fn plan(&mut self, o: [f64; 3], rays: &[Ray], view: Option<View>) -> Option<Slab> {
+    ///
+    /// With `prebinned` the rays are a depth camera's (`view`), binned as they were made
+    /// ([`NearScratch::camera`]).
+    pub(crate) fn plan(
+        &mut self,
+        o: [f64; 3],
+        rays: &[Ray],
+        view: Option<View>,
+        prebinned: bool,
+    ) -> Option<Slab> {
         let view = match view {
             Some(v) => v,
             None => derive_view(o, rays)?,
         };
-        let [ax, ay, az] = view.axes;
-        let n_bins = view.w.checked_mul(view.h)?;
-        if n_bins == 0 || n_bins > (1 << 24) {
+        let Params {
+            n_bins,
+            margin,
+            z_first,
+            z_cap,
+        } = Params::of(&view)?;
+        if !prebinned {
+            self.bin_rays(o, rays, &view, z_first);
+        }
+        let tile = &self.tile;
+        // Skip depths: the nearest ray end of the tile, capped.
+        let skip = |t: &AtomicU64| f64::from_bits(t.load(Ordering::Relaxed)).min(z_cap);
+        self.bin
+            .par_chunks(RAY_CHUNK)
+            .zip(self.zs.par_chunks_mut(RAY_CHUNK))
+            .for_each(|(bins, zs)| {
+                for (&b, z) in bins.iter().zip(zs) {
+                    *z = if b == u32::MAX {
+                        f64::NAN
+                    } else {
+                        skip(&tile[idx(*z)])
+                    };
+                }
+            });
+        let z_max = tile
+            .iter()
+            .filter(|t| t.load(Ordering::Relaxed) != f64::INFINITY.to_bits())
+            .map(skip)
+            .fold(f64::NEG_INFINITY, f64::max);
+        if z_max == f64::NEG_INFINITY {
             return None;
         }
-        // Beyond z_cap fewer than VOXEL_COST bins (rays) cross a voxel: walking is cheaper.
-        // A voxel's depth extent in the view: its walked ends' margin.
-        let margin =
-            (az[0].abs() + az[1].abs() + az[2].abs()) * (1.0 + MARGIN_SLACK) + MARGIN_SLACK;
-        let z_first = Z_A + 2.0 * margin + 1.0;
-        let z_cap = (view.fu * view.fv / VOXEL_COST).sqrt();
-        if z_cap.is_nan() || z_cap <= z_first {
-            return None;
+        // A block is free whole when the ray of each voxel centre's bin passes within
+        // ACCEPT_OFFSET of the centre: at depth z it is at most z * spread off.
+        let spread = (1.0 / (view.fu * view.fu) + 1.0 / (view.fv * view.fv)).sqrt()
+            * if view.centred { 0.5 } else { 1.0 };
+        let z_accept = ACCEPT_OFFSET / spread;
+        if !prebinned {
+            self.sort_bins(o, rays, n_bins);
         }
-        // Bins and the tiles' nearest ray ends, in parallel (a VGA frame has 300 k rays):
-        // the buffers resized without clearing (every entry is written), and per chunk of
-        // rays whether its binned rays come in bin order (a depth image's always do).
-        let n = rays.len();
+        self.pyramid(&view);
+        Some(Slab {
+            view,
+            margin,
+            z_max,
+            z_accept,
+        })
+    }
+
+    /// The buffers of a frame's `n` rays and of the tiles, resized without clearing (every
+    /// entry is written).
+    fn size(&mut self, view: &View, n: usize) {
         self.zr.resize(n, f64::NAN);
         self.bin.resize(n, u32::MAX);
-        let tw = view.w.div_ceil(TILE);
-        let n_tiles = tw * view.h.div_ceil(TILE);
+        // (zs holds each binned ray's tile until the tiles are complete.)
+        self.zs.resize(n, f64::NAN);
+        let n_tiles = view.w.div_ceil(TILE) * view.h.div_ceil(TILE);
         // (A positive float's bits order as the float: the minimum is an integer minimum.)
         self.tile.clear();
         self.tile
             .resize_with(n_tiles, || AtomicU64::new(f64::INFINITY.to_bits()));
+    }
+
+    /// Sizes the buffers for a depth camera's `n` rays (`view` its camera, `o` the origin)
+    /// that its ray creation bins on the way: the binner and the buffers it fills, per ray
+    /// (in pixel order) and per pixel (the bins' offsets: each ray is in its pixel's bin, the
+    /// bin whose centre it goes through). `None` when the near field would not pay.
+    pub(crate) fn camera(
+        &mut self,
+        o: [f64; 3],
+        view: &View,
+        n: usize,
+    ) -> Option<(CameraBinner<'_>, CameraRays<'_>)> {
+        let Params {
+            n_bins, z_first, ..
+        } = Params::of(view)?;
+        self.size(view, n);
+        self.packed.resize(n, Packed::default());
+        self.start.resize(n_bins + 1, 0);
+        self.start[n_bins] = n as u32;
+        let binner = CameraBinner {
+            o,
+            az: view.axes[2],
+            z_first,
+            w: view.w,
+            tw: view.w.div_ceil(TILE),
+            tile: &self.tile,
+        };
+        let rays = CameraRays {
+            zr: &mut self.zr,
+            bin: &mut self.bin,
+            zs: &mut self.zs,
+            packed: &mut self.packed,
+            start: &mut self.start[..n_bins],
+        };
+        Some((binner, rays))
+    }
+
+    /// Bins the rays and finds the tiles' nearest ray ends, in parallel (a VGA frame has
+    /// 300 k rays), and per chunk of rays whether its binned rays come in bin order.
+    fn bin_rays(&mut self, o: [f64; 3], rays: &[Ray], view: &View, z_first: f64) {
+        let [ax, ay, az] = view.axes;
+        let n = rays.len();
+        self.size(view, n);
         self.chunks.resize(n.div_ceil(RAY_CHUNK), Chunk::default());
-        // (zs holds each binned ray's tile until the tiles are complete.)
-        self.zs.resize(n, f64::NAN);
+        let tw = view.w.div_ceil(TILE);
         let tile = &self.tile;
         rays.par_chunks(RAY_CHUNK)
             .zip(self.zr.par_chunks_mut(RAY_CHUNK))
@@ -279,64 +510,16 @@ impl NearScratch {
                     chunk.binned += 1;
                     let ti = (v / TILE) * tw + u / TILE;
                     *zs_out = fidx(ti);
-                    let t = &tile[ti];
-                    if zr.to_bits() < t.load(Ordering::Relaxed) {
-                        t.fetch_min(zr.to_bits(), Ordering::Relaxed);
-                    }
+                    tile_min(&tile[ti], zr);
                 }
             });
-        // Skip depths: the nearest ray end of the tile, capped.
-        let skip = |t: &AtomicU64| f64::from_bits(t.load(Ordering::Relaxed)).min(z_cap);
-        self.bin
-            .par_chunks(RAY_CHUNK)
-            .zip(self.zs.par_chunks_mut(RAY_CHUNK))
-            .for_each(|(bins, zs)| {
-                for (&b, z) in bins.iter().zip(zs) {
-                    *z = if b == u32::MAX {
-                        f64::NAN
-                    } else {
-                        skip(&tile[idx(*z)])
-                    };
-                }
-            });
-        let z_max = tile
-            .iter()
-            .filter(|t| t.load(Ordering::Relaxed) != f64::INFINITY.to_bits())
-            .map(skip)
-            .fold(f64::NEG_INFINITY, f64::max);
-        if z_max == f64::NEG_INFINITY {
-            return None;
-        }
-        // A block is free whole when the ray of each voxel centre's bin passes within
-        // ACCEPT_OFFSET of the centre: at depth z it is at most z * spread off.
-        let spread = (1.0 / (view.fu * view.fu) + 1.0 / (view.fv * view.fv)).sqrt()
-            * if view.centred { 0.5 } else { 1.0 };
-        let z_accept = ACCEPT_OFFSET / spread;
-        self.sort_bins(o, rays, n_bins);
-        self.pyramid(&view);
-        Some(Slab {
-            view,
-            margin,
-            z_max,
-            z_accept,
-        })
     }
 
     /// The binned rays in bin order (`packed`) and the offsets of the bins (`start`): in
     /// parallel when the chunks of rays are in bin order one after the other (a depth
     /// image), else a serial counting sort.
     fn sort_bins(&mut self, o: [f64; 3], rays: &[Ray], n_bins: usize) {
-        let pack = |i: usize, b: u32, zr: f64| {
-            let r = &rays[i];
-            let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
-            let inv = |a: usize| if d[a] == 0.0 { f64::NAN } else { 1.0 / d[a] };
-            Packed {
-                inv: [inv(0), inv(1), inv(2)],
-                zr,
-                ray: i as u32,
-                bin: b,
-            }
-        };
+        let pack_ray = |i: usize, b: u32, zr: f64| pack(o, &rays[i].end, i, b, zr);
         let mut sorted = true;
         let mut last = 0;
         for c in self.chunks.iter().filter(|c| c.binned > 0) {
@@ -350,14 +533,19 @@ impl NearScratch {
             self.counts.clear();
             self.counts.extend(self.chunks.iter().map(|c| c.binned));
             let (bin, zr) = (&self.bin, &self.zr);
-            par_fill(&mut self.packed, &self.counts, 0, &|chunk, out| {
-                let first = chunk * RAY_CHUNK;
-                let rays_in = first..(first + RAY_CHUNK).min(rays.len());
-                let binned_in = rays_in.filter(|&i| bin[i] != u32::MAX);
-                for (i, slot) in binned_in.zip(out) {
-                    *slot = pack(i, bin[i], zr[i]);
-                }
-            });
+            par_fill(
+                &mut self.packed[..],
+                &self.counts,
+                (0, 0),
+                &|chunk, _, out: &mut [Packed]| {
+                    let first = chunk * RAY_CHUNK;
+                    let rays_in = first..(first + RAY_CHUNK).min(rays.len());
+                    let binned_in = rays_in.filter(|&i| bin[i] != u32::MAX);
+                    for (i, slot) in binned_in.zip(out) {
+                        *slot = pack_ray(i, bin[i], zr[i]);
+                    }
+                },
+            );
             // start[b]: the binned rays in bins before b.
             let packed = &self.packed;
             self.start
@@ -390,7 +578,7 @@ impl NearScratch {
                 continue;
             }
             let slot = &mut self.start[b as usize];
-            self.packed[*slot as usize] = pack(i, b, self.zr[i]);
+            self.packed[*slot as usize] = pack_ray(i, b, self.zr[i]);
             *slot += 1;
         }
         for i in (1..=n_bins).rev() {
@@ -420,7 +608,8 @@ impl NearScratch {
                 for (b, m) in (c * RAY_CHUNK..).zip(cells) {
                     let rays_in = &packed[start[b] as usize..start[b + 1] as usize];
                     *m = [-1.0, f32::INFINITY, -1.0];
-                    for p in rays_in {
+                    // (A depth camera's rays left unbinned are among them, at -inf.)
+                    for p in rays_in.iter().filter(|p| p.zr > f64::NEG_INFINITY) {
                         m[0] = m[0].max(p.zr as f32 + 0.01);
                         m[1] = m[1].min(p.zr as f32 - 0.01);
                         m[2] = m[2].max(zs[p.ray as usize] as f32 + 0.01);
