@@ -408,6 +408,35 @@ fn near_field_equals_walking_every_ray() {
         judged > 100_000,
         "near field hardly used: {judged} voxels judged"
     );
+    // Frames with holes (no reading: 0 and infinite depths, single pixels and patches) and
+    // readings too near for the near field (walked whole, amid binned ones).
+    for (i, pose) in poses.iter().enumerate().step_by(5) {
+        let mut d = render(&scene, pose);
+        for (j, z) in d.iter_mut().enumerate() {
+            let (u, v) = (j % W, j / W);
+            if (u * 7 + v * 13) % 29 == 0 || (100..140).contains(&u) && v < 200 {
+                *z = 0.0;
+            } else if (300..340).contains(&v) && (u / 16) % 3 == 0 {
+                *z = f32::INFINITY;
+            } else if (400..420).contains(&u) && (50..120).contains(&v) || (u + v) % 97 == 0 {
+                *z = 0.03 + 0.001 * (u % 5) as f32;
+            }
+        }
+        let img = DepthImage::new(W, H, &d).unwrap();
+        let mut a = OccupancyMap::new(MapParams::default()).unwrap();
+        let mut b = OccupancyMap::new(MapParams::default()).unwrap();
+        let sa = near
+            .insert_depth(&mut a, &img, &intrinsics(), pose, &opts)
+            .unwrap();
+        whole
+            .insert_depth(&mut b, &img, &intrinsics(), pose, &opts)
+            .unwrap();
+        assert!(
+            sa.judged_voxels > 0 && sa.no_reading > 10_000,
+            "pose {i}: {sa:?}"
+        );
+        assert!(a == b, "pose {i}, with holes: maps differ");
+    }
 }
 
 #[test]
