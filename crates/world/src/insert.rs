@@ -156,11 +156,18 @@ impl Dda {
     /// (the caller makes sure the segment is inside it, away from its faces).
     #[inline(always)]
     pub(crate) fn at(from: [f64; 3], to: [f64; 3], key: [i32; 3]) -> Self {
+        Self::unkeyed(from, to).rekey(from, key)
+    }
+
+    /// The segment `from -> to`'s end key and inverse direction, the rest of a walk's state
+    /// for [`Dda::rekey`] to fill in.
+    #[inline(always)]
+    pub(crate) fn unkeyed(from: [f64; 3], to: [f64; 3]) -> Self {
         // (Written out per axis: `array::map` is not always inlined in the walks.)
         let end = |a: usize| floor_i32(to[a]);
         let inv = |a: usize| 1.0 / (to[a] - from[a]);
         Dda {
-            key,
+            key: [0; 3],
             end: [end(0), end(1), end(2)],
             step: [0; 3],
             kf: [0.0; 3],
@@ -168,7 +175,6 @@ impl Dda {
             inv: [inv(0), inv(1), inv(2)],
             remaining: 0,
         }
-        .rekey(from, key)
     }
 
     /// The walk of the same segment continued from `key` (`from` as given to the walk that

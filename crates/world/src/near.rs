@@ -658,12 +658,13 @@ impl NearScratch {
         memo: &mut NearMemo,
     ) {
         let o = origin.at;
-        let first = Dda::at(o, r.end, origin.key);
+        // (Keyed only where walked: most near walks are skipped.)
+        let ray = Dda::unkeyed(o, r.end);
         // (A reciprocal: the parameters err by an ulp, far less than the margins' slack.)
         let inv_zr = 1.0 / zr;
         let t_stop = (Z_A + margin) * inv_zr;
         let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
-        memo.near_walk(origin, &first, t_stop, d, grid, free);
+        memo.near_walk(origin, &ray, t_stop, d, grid, free);
         let t_r = (zs - margin) * inv_zr;
         if t_r < 1.0 {
             let mut t = t_r;
@@ -671,21 +672,23 @@ impl NearScratch {
             for _ in 0..16 {
                 let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
                 let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
-                if (0..3).all(|a| {
+                // (Branch-free: `&`, not `&&`.)
+                let inside = |a: usize| {
                     let f = p[a] - f64::from(k[a]);
-                    f > 1e-6 && f < 1.0 - 1e-6
-                }) {
-                    walk = Some(first.rekey(o, k));
+                    (f > 1e-6) & (f < 1.0 - 1e-6)
+                };
+                if inside(0) & inside(1) & inside(2) {
+                    walk = Some(ray.rekey(o, k));
                     break;
                 }
                 // Starting earlier on the ray is always safe.
                 t -= 0.01 / dot(&d, &d).sqrt();
             }
-            let walk = walk.unwrap_or(first);
+            let walk = walk.unwrap_or_else(|| ray.rekey(o, origin.key));
             mark_walk(&walk, f64::INFINITY, grid, free);
         }
         if !r.clipped {
-            set_bit(occ, grid.index(first.end));
+            set_bit(occ, grid.index(ray.end));
         }
     }
 
@@ -1026,8 +1029,8 @@ const RECHECK: u8 = 32;
 const MEMO_MISSING: usize = 4;
 
 impl NearMemo {
-    /// The near walk of a binned ray (`w` its walk from the origin, `d` its direction),
-    /// up to the ray parameter `t_stop`, skipped when it would set no bit.
+    /// The near walk of a binned ray (`w` its segment from the origin, [`Dda::unkeyed`], `d`
+    /// its direction), up to the ray parameter `t_stop`, skipped when it would set no bit.
     #[inline(always)]
     pub(crate) fn near_walk(
         &mut self,
@@ -1066,7 +1069,7 @@ impl NearMemo {
                 return;
             }
         }
-        mark_walk(w, t_stop, grid, free);
+        mark_walk(&w.rekey(o, origin.key), t_stop, grid, free);
         if known {
             let tries = &mut self.tries[i];
             *tries = tries.wrapping_add(1);
