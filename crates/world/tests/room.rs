@@ -3,8 +3,8 @@
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
 use world::{
-    DEFAULT_MAX_READ_VOXELS, DepthImage, Frustum, InsertOptions, Inserter, MapParams, Occupancy,
-    OccupancyMap, PinholeIntrinsics, grid_png, read_bt, write_bt,
+    DEFAULT_MAX_READ_VOXELS, DepthImage, Frustum, InsertOptions, InsertStats, Inserter, MapParams,
+    Occupancy, OccupancyMap, PinholeIntrinsics, grid_png, read_bt, write_bt,
 };
 
 /// An axis-aligned box `[lo, hi]`.
@@ -352,6 +352,25 @@ fn same_map_whatever_the_thread_count_and_the_dedup_set() {
     assert!(a == b);
 }
 
+/// A depth frame inserted into fresh maps by `near` and by `whole`: their stats and maps.
+fn both_modes(
+    near: &mut Inserter,
+    whole: &mut Inserter,
+    d: &[f32],
+    pose: &Isometry3<f64>,
+    opts: &InsertOptions,
+) -> ((InsertStats, OccupancyMap), (InsertStats, OccupancyMap)) {
+    let img = DepthImage::new(W, H, d).unwrap();
+    let insert = |ins: &mut Inserter| {
+        let mut m = OccupancyMap::new(MapParams::default()).unwrap();
+        let s = ins
+            .insert_depth(&mut m, &img, &intrinsics(), pose, opts)
+            .unwrap();
+        (s, m)
+    };
+    (insert(near), insert(whole))
+}
+
 /// The near field judged voxel by voxel gives the map of walking every ray whole, voxel for
 /// voxel and log-odds for log-odds: depth frames from poses on the voxel grid (rays through
 /// voxel edges and corners at 45 degrees) and off it, tilted, and the same rays as clouds.
@@ -370,15 +389,7 @@ fn near_field_equals_walking_every_ray() {
     let mut judged = 0;
     for (i, pose) in poses.iter().enumerate() {
         let d = render(&scene, pose);
-        let img = DepthImage::new(W, H, &d).unwrap();
-        let mut a = OccupancyMap::new(MapParams::default()).unwrap();
-        let mut b = OccupancyMap::new(MapParams::default()).unwrap();
-        let sa = near
-            .insert_depth(&mut a, &img, &intrinsics(), pose, &opts)
-            .unwrap();
-        let sb = whole
-            .insert_depth(&mut b, &img, &intrinsics(), pose, &opts)
-            .unwrap();
+        let ((sa, a), (sb, b)) = both_modes(&mut near, &mut whole, &d, pose, &opts);
         assert_eq!(sb.judged_voxels, 0);
         judged += sa.judged_voxels;
         assert_eq!(
@@ -422,15 +433,7 @@ fn near_field_equals_walking_every_ray() {
                 *z = 0.03 + 0.001 * (u % 5) as f32;
             }
         }
-        let img = DepthImage::new(W, H, &d).unwrap();
-        let mut a = OccupancyMap::new(MapParams::default()).unwrap();
-        let mut b = OccupancyMap::new(MapParams::default()).unwrap();
-        let sa = near
-            .insert_depth(&mut a, &img, &intrinsics(), pose, &opts)
-            .unwrap();
-        whole
-            .insert_depth(&mut b, &img, &intrinsics(), pose, &opts)
-            .unwrap();
+        let ((sa, a), (_, b)) = both_modes(&mut near, &mut whole, &d, pose, &opts);
         assert!(
             sa.judged_voxels > 0 && sa.no_reading > 10_000,
             "pose {i}: {sa:?}"
