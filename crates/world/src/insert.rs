@@ -360,17 +360,52 @@ pub(crate) fn par_fill<O: FillOut>(
 pub(crate) struct CameraOut<'a> {
     rays: &'a mut [Ray],
     near: crate::near::CameraRays<'a>,
+    /// Per chunk of pixels: the key bounds of its rays.
+    bounds: &'a mut [Bounds],
 }
 
 impl FillOut for CameraOut<'_> {
     fn split(self, items: usize, chunks: usize) -> (Self, Self) {
         let (a, b) = self.rays.split_at_mut(items);
         let (c, d) = self.near.split(items, chunks * PIXEL_CHUNK);
+        let (e, f) = self.bounds.split_at_mut(chunks);
         (
-            CameraOut { rays: a, near: c },
-            CameraOut { rays: b, near: d },
+            CameraOut {
+                rays: a,
+                near: c,
+                bounds: e,
+            },
+            CameraOut {
+                rays: b,
+                near: d,
+                bounds: f,
+            },
         )
     }
+}
+
+/// The key bounds of a chunk of rays (the floors of the least and largest end coordinates,
+/// voxel units) and its rays cut at the maximum range.
+pub(crate) type Bounds = ([f64; 3], [f64; 3], usize);
+
+/// The bounds of no ray (before [`floor_bounds`]).
+const NO_BOUNDS: Bounds = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], 0);
+
+/// The ray `r` added to bounds (before [`floor_bounds`]).
+#[inline(always)]
+fn add_bounds(b: &mut Bounds, r: &Ray) {
+    for a in 0..3 {
+        b.0[a] = b.0[a].min(r.end[a]);
+        b.1[a] = b.1[a].max(r.end[a]);
+    }
+    b.2 += usize::from(r.clipped);
+}
+
+/// The key bounds of the extreme coordinates (floor is monotonic: the floor of the extremes
+/// is the extreme floor).
+#[inline(always)]
+fn floor_bounds(b: Bounds) -> Bounds {
+    (b.0.map(floor), b.1.map(floor), b.2)
 }
 
 /// One ray of a frame in voxel units: its end point and whether it was cut at the max range.
@@ -395,6 +430,8 @@ pub struct Inserter {
     rays: Vec<Ray>,
     /// Per chunk of pixels: its readings (the parallel ray creation).
     chunk_counts: Vec<usize>,
+    /// Per chunk of pixels: the key bounds of its rays (made with the rays of a depth image).
+    chunk_bounds: Vec<Bounds>,
     /// Per column, then per row, of a depth image: the pixel's direction (`x / z`, `y / z`).
     pixel_dirs: Vec<f64>,
     /// Per block of the scratch: the map block it updates (`u32::MAX`: none).
@@ -435,6 +472,7 @@ impl Inserter {
         Self {
             rays: Vec::new(),
             chunk_counts: Vec::new(),
+            chunk_bounds: Vec::new(),
             pixel_dirs: Vec::new(),
             targets: Vec::new(),
             owner: Vec::new(),
@@ -459,6 +497,8 @@ impl Inserter {
         let chunks = rays.div_ceil(PIXEL_CHUNK);
         self.chunk_counts
             .reserve(chunks.saturating_sub(self.chunk_counts.len()));
+        self.chunk_bounds
+            .reserve(chunks.saturating_sub(self.chunk_bounds.len()));
         let span = (2.0 * max_range / resolution).ceil();
         if span.is_finite() && span > 0.0 && span < f64::from(KEY_MAX) {
             let blocks = (span as usize + 1).div_ceil(1 << BLOCK_BITS) + 1;
@@ -548,15 +588,23 @@ impl Inserter {
             None
         };
         let prebinned = binning.is_some();
+        let bounds = &mut self.chunk_bounds;
+        bounds.resize(counts.len(), NO_BOUNDS);
         match binning {
             Some((binner, near)) => {
                 let out = CameraOut {
                     rays: &mut rays,
                     near,
+                    bounds,
                 };
                 par_fill(out, counts, (0, 0), &|chunk, item, out: CameraOut<'_>| {
                     let (mut u, mut v) = pixel(chunk);
-                    let CameraOut { rays, mut near } = out;
+                    let CameraOut {
+                        rays,
+                        mut near,
+                        bounds,
+                    } = out;
+                    let mut b = NO_BOUNDS;
                     let mut j = 0;
                     for (k, &d) in pixels(chunk).iter().enumerate() {
                         near.start[k] = (item + j) as u32;
@@ -572,8 +620,10 @@ impl Inserter {
                         let Some(slot) = rays.get_mut(j) else { break };
                         *slot = ray_at(d, x, y);
                         binner.bin(&mut near, j, item + j, slot.end, uv);
+                        add_bounds(&mut b, slot);
                         j += 1;
                     }
+                    bounds[0] = floor_bounds(b);
                 });
             }
             None => par_fill(
@@ -598,7 +648,16 @@ impl Inserter {
                 },
             ),
         }
-        let result = self.cast(map, &origin, &rays, no_reading, Some(view), prebinned);
+        let chunk_bounds = std::mem::take(&mut self.chunk_bounds);
+        let result = self.cast(
+            map,
+            &origin,
+            &rays,
+            no_reading,
+            (Some(view), prebinned),
+            prebinned.then_some(&chunk_bounds[..]),
+        );
+        self.chunk_bounds = chunk_bounds;
         self.rays = rays;
         result
     }
@@ -655,47 +714,47 @@ impl Inserter {
                 .iter()
                 .map(|p| make_ray(&(rot * p.coords), &origin, max_range, inv)),
         );
-        let result = self.cast(map, &origin, &rays, 0, None, false);
+        let result = self.cast(map, &origin, &rays, 0, (None, false), None);
         self.rays = rays;
         result
     }
 
+    /// The frame's rays `rays` (from `origin`, m) cast: `(view, prebinned)` the view of the
+    /// near field (none: derived from the rays) and whether the rays were binned as they were
+    /// made; `bounds` per chunk of rays ([`Bounds`]) when the ray creation found them, else
+    /// found here.
     fn cast(
         &mut self,
         map: &mut OccupancyMap,
         origin: &Vector3<f64>,
         rays: &[Ray],
         no_reading: usize,
-        view: Option<View>,
-        prebinned: bool,
+        (view, prebinned): (Option<View>, bool),
+        bounds: Option<&[Bounds]>,
     ) -> Result<InsertStats, WorldError> {
         let inv = 1.0 / map.resolution();
         let o = [origin.x * inv, origin.y * inv, origin.z * inv];
         // Key bounds of the frame (origin and every end point) and the clipped rays, in
         // parallel.
-        let (lo, hi, clipped) = rays
-            .par_chunks(RAY_CHUNK)
-            .map(|chunk| {
-                // (floor is monotonic: the floor of the extremes is the extreme floor.)
-                let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-                let mut clipped = 0;
-                for r in chunk {
-                    for a in 0..3 {
-                        lo[a] = lo[a].min(r.end[a]);
-                        hi[a] = hi[a].max(r.end[a]);
+        let init = (o.map(floor), o.map(floor), 0);
+        let join = |a: Bounds, b: Bounds| {
+            let lo = [0, 1, 2].map(|i| a.0[i].min(b.0[i]));
+            let hi = [0, 1, 2].map(|i| a.1[i].max(b.1[i]));
+            (lo, hi, a.2 + b.2)
+        };
+        let (lo, hi, clipped) = match bounds {
+            Some(b) => b.iter().copied().fold(init, join),
+            None => rays
+                .par_chunks(RAY_CHUNK)
+                .map(|chunk| {
+                    let mut b = NO_BOUNDS;
+                    for r in chunk {
+                        add_bounds(&mut b, r);
                     }
-                    clipped += usize::from(r.clipped);
-                }
-                (lo.map(floor), hi.map(floor), clipped)
-            })
-            .reduce(
-                || (o.map(floor), o.map(floor), 0),
-                |a, b| {
-                    let lo = [0, 1, 2].map(|i| a.0[i].min(b.0[i]));
-                    let hi = [0, 1, 2].map(|i| a.1[i].max(b.1[i]));
-                    (lo, hi, a.2 + b.2)
-                },
-            );
+                    floor_bounds(b)
+                })
+                .reduce(|| init, join),
+        };
         for a in 0..3 {
             if lo[a] < f64::from(KEY_MIN) || hi[a] > f64::from(KEY_MAX) {
                 return Err(WorldError::OutOfRange {
