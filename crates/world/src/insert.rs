@@ -11,7 +11,7 @@ use crate::WorldError;
 use crate::map::{
     BLOCK_BITS, BLOCK_VOXELS, KEY_MAX, KEY_MIN, LogOddsModel, OccupancyMap, VoxelKey,
 };
-use crate::near::{NearScratch, View};
+use crate::near::{NearMemo, NearScratch, View};
 
 /// Pinhole intrinsics of a depth camera (pixels; the pixel `(u, v)` has its centre at
 /// integer coordinates, as in OpenCV and ROS `camera_info`).
@@ -156,11 +156,18 @@ impl Dda {
     /// (the caller makes sure the segment is inside it, away from its faces).
     #[inline(always)]
     pub(crate) fn at(from: [f64; 3], to: [f64; 3], key: [i32; 3]) -> Self {
+        Self::unkeyed(from, to).rekey(from, key)
+    }
+
+    /// The segment `from -> to`'s end key and inverse direction, the rest of a walk's state
+    /// for [`Dda::rekey`] to fill in.
+    #[inline(always)]
+    pub(crate) fn unkeyed(from: [f64; 3], to: [f64; 3]) -> Self {
         // (Written out per axis: `array::map` is not always inlined in the walks.)
         let end = |a: usize| floor_i32(to[a]);
         let inv = |a: usize| 1.0 / (to[a] - from[a]);
         Dda {
-            key,
+            key: [0; 3],
             end: [end(0), end(1), end(2)],
             step: [0; 3],
             kf: [0.0; 3],
@@ -168,7 +175,6 @@ impl Dda {
             inv: [inv(0), inv(1), inv(2)],
             remaining: 0,
         }
-        .rekey(from, key)
     }
 
     /// The walk of the same segment continued from `key` (`from` as given to the walk that
@@ -312,28 +318,94 @@ fn is_reading(d: f32) -> bool {
     d != 0.0 && !d.is_infinite()
 }
 
+/// Output buffers that [`par_fill`] splits between consecutive input chunks.
+pub(crate) trait FillOut: Send + Sized {
+    /// The first `items` items (of the first `chunks` input chunks) and the rest.
+    fn split(self, items: usize, chunks: usize) -> (Self, Self);
+}
+
+impl<T: Send> FillOut for &mut [T] {
+    fn split(self, items: usize, _chunks: usize) -> (Self, Self) {
+        self.split_at_mut(items)
+    }
+}
+
 /// Fills `out` in parallel from consecutive input chunks `first..first + counts.len()`,
-/// chunk `i` writing the next `counts[i]` items (`f(i, its part of out)`): a compaction
-/// whose output order is the input order, without locks (the parts are split off `out`).
-pub(crate) fn par_fill<T: Send>(
-    out: &mut [T],
+/// chunk `i` writing the next `counts[i]` items (`f(i, its first item's index, its part of
+/// out)`): a compaction whose output order is the input order, without locks (the parts are
+/// split off `out`).
+pub(crate) fn par_fill<O: FillOut>(
+    out: O,
     counts: &[usize],
-    first: usize,
-    f: &(impl Fn(usize, &mut [T]) + Sync),
+    (first, item): (usize, usize),
+    f: &(impl Fn(usize, usize, O) + Sync),
 ) {
     match counts.len() {
         0 => {}
-        1 => f(first, out),
+        1 => f(first, item, out),
         n => {
             let mid = n / 2;
             let left = counts[..mid].iter().sum();
-            let (a, b) = out.split_at_mut(left);
+            let (a, b) = out.split(left, mid);
             rayon::join(
-                || par_fill(a, &counts[..mid], first, f),
-                || par_fill(b, &counts[mid..], first + mid, f),
+                || par_fill(a, &counts[..mid], (first, item), f),
+                || par_fill(b, &counts[mid..], (first + mid, item + left), f),
             );
         }
     }
+}
+
+/// The buffers a depth image's ray creation fills when it bins the rays of the near field
+/// on the way ([`NearScratch::camera`]): per ray, per pixel.
+pub(crate) struct CameraOut<'a> {
+    rays: &'a mut [Ray],
+    near: crate::near::CameraRays<'a>,
+    /// Per chunk of pixels: the key bounds of its rays.
+    bounds: &'a mut [Bounds],
+}
+
+impl FillOut for CameraOut<'_> {
+    fn split(self, items: usize, chunks: usize) -> (Self, Self) {
+        let (a, b) = self.rays.split_at_mut(items);
+        let (c, d) = self.near.split(items, chunks * PIXEL_CHUNK);
+        let (e, f) = self.bounds.split_at_mut(chunks);
+        (
+            CameraOut {
+                rays: a,
+                near: c,
+                bounds: e,
+            },
+            CameraOut {
+                rays: b,
+                near: d,
+                bounds: f,
+            },
+        )
+    }
+}
+
+/// The key bounds of a chunk of rays (the floors of the least and largest end coordinates,
+/// voxel units) and its rays cut at the maximum range.
+pub(crate) type Bounds = ([f64; 3], [f64; 3], usize);
+
+/// The bounds of no ray (before [`floor_bounds`]).
+const NO_BOUNDS: Bounds = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], 0);
+
+/// The ray `r` added to bounds (before [`floor_bounds`]).
+#[inline(always)]
+fn add_bounds(b: &mut Bounds, r: &Ray) {
+    for a in 0..3 {
+        b.0[a] = b.0[a].min(r.end[a]);
+        b.1[a] = b.1[a].max(r.end[a]);
+    }
+    b.2 += usize::from(r.clipped);
+}
+
+/// The key bounds of the extreme coordinates (floor is monotonic: the floor of the extremes
+/// is the extreme floor).
+#[inline(always)]
+fn floor_bounds(b: Bounds) -> Bounds {
+    (b.0.map(floor), b.1.map(floor), b.2)
 }
 
 /// One ray of a frame in voxel units: its end point and whether it was cut at the max range.
@@ -358,6 +430,8 @@ pub struct Inserter {
     rays: Vec<Ray>,
     /// Per chunk of pixels: its readings (the parallel ray creation).
     chunk_counts: Vec<usize>,
+    /// Per chunk of pixels: the key bounds of its rays (made with the rays of a depth image).
+    chunk_bounds: Vec<Bounds>,
     /// Per column, then per row, of a depth image: the pixel's direction (`x / z`, `y / z`).
     pixel_dirs: Vec<f64>,
     /// Per block of the scratch: the map block it updates (`u32::MAX`: none).
@@ -398,6 +472,7 @@ impl Inserter {
         Self {
             rays: Vec::new(),
             chunk_counts: Vec::new(),
+            chunk_bounds: Vec::new(),
             pixel_dirs: Vec::new(),
             targets: Vec::new(),
             owner: Vec::new(),
@@ -422,6 +497,8 @@ impl Inserter {
         let chunks = rays.div_ceil(PIXEL_CHUNK);
         self.chunk_counts
             .reserve(chunks.saturating_sub(self.chunk_counts.len()));
+        self.chunk_bounds
+            .reserve(chunks.saturating_sub(self.chunk_bounds.len()));
         let span = (2.0 * max_range / resolution).ceil();
         if span.is_finite() && span > 0.0 && span < f64::from(KEY_MAX) {
             let blocks = (span as usize + 1).div_ceil(1 << BLOCK_BITS) + 1;
@@ -482,26 +559,6 @@ impl Inserter {
         dirs.extend((0..w).map(|u| (u as f64 - intrinsics.cx) / intrinsics.fx));
         dirs.extend((0..depth.height).map(|v| (v as f64 - intrinsics.cy) / intrinsics.fy));
         let (xs, ys) = dirs.split_at(w);
-        par_fill(&mut rays, counts, 0, &|chunk, out| {
-            let first = chunk * PIXEL_CHUNK;
-            let px = &depth.depth[first..(first + PIXEL_CHUNK).min(depth.depth.len())];
-            let (mut u, mut v) = (first % w, first / w);
-            let mut slots = out.iter_mut();
-            for &d in px {
-                let (x, y) = (xs[u], ys[v]);
-                u += 1;
-                if u == w {
-                    (u, v) = (0, v + 1);
-                }
-                if !is_reading(d) {
-                    continue;
-                }
-                let Some(slot) = slots.next() else { break };
-                let d = f64::from(d);
-                let p_cam = Vector3::new(x * d, y * d, d);
-                *slot = make_ray(&(rot * p_cam), &origin, max_range, inv);
-            }
-        });
         // The depth camera bins the rays of the near field: bin (u, v) is pixel (u, v).
         let view = View {
             axes: [0, 1, 2].map(|i| [rot[(0, i)], rot[(1, i)], rot[(2, i)]]),
@@ -513,7 +570,94 @@ impl Inserter {
             h: depth.height,
             centred: true,
         };
-        let result = self.cast(map, &origin, &rays, no_reading, Some(view));
+        let ray_at = |d: f32, x: f64, y: f64| {
+            let d = f64::from(d);
+            let p_cam = Vector3::new(x * d, y * d, d);
+            make_ray(&(rot * p_cam), &origin, max_range, inv)
+        };
+        // (The pixel of each chunk's first.)
+        let pixel = |chunk: usize| (chunk * PIXEL_CHUNK % w, chunk * PIXEL_CHUNK / w);
+        let pixels = |chunk: usize| {
+            let first = chunk * PIXEL_CHUNK;
+            &depth.depth[first..(first + PIXEL_CHUNK).min(depth.depth.len())]
+        };
+        let o = [origin.x * inv, origin.y * inv, origin.z * inv];
+        let binning = if self.near_field {
+            self.near.camera(o, &view, valid)
+        } else {
+            None
+        };
+        let prebinned = binning.is_some();
+        let bounds = &mut self.chunk_bounds;
+        bounds.resize(counts.len(), NO_BOUNDS);
+        match binning {
+            Some((binner, near)) => {
+                let out = CameraOut {
+                    rays: &mut rays,
+                    near,
+                    bounds,
+                };
+                par_fill(out, counts, (0, 0), &|chunk, item, out: CameraOut<'_>| {
+                    let (mut u, mut v) = pixel(chunk);
+                    let CameraOut {
+                        rays,
+                        mut near,
+                        bounds,
+                    } = out;
+                    let mut b = NO_BOUNDS;
+                    let mut j = 0;
+                    for (k, &d) in pixels(chunk).iter().enumerate() {
+                        near.start[k] = (item + j) as u32;
+                        let (x, y) = (xs[u], ys[v]);
+                        let uv = (u, v);
+                        u += 1;
+                        if u == w {
+                            (u, v) = (0, v + 1);
+                        }
+                        if !is_reading(d) {
+                            continue;
+                        }
+                        let Some(slot) = rays.get_mut(j) else { break };
+                        *slot = ray_at(d, x, y);
+                        binner.bin(&mut near, j, item + j, slot.end, uv);
+                        add_bounds(&mut b, slot);
+                        j += 1;
+                    }
+                    bounds[0] = floor_bounds(b);
+                });
+            }
+            None => par_fill(
+                &mut rays[..],
+                counts,
+                (0, 0),
+                &|chunk, _, out: &mut [Ray]| {
+                    let (mut u, mut v) = pixel(chunk);
+                    let mut slots = out.iter_mut();
+                    for &d in pixels(chunk) {
+                        let (x, y) = (xs[u], ys[v]);
+                        u += 1;
+                        if u == w {
+                            (u, v) = (0, v + 1);
+                        }
+                        if !is_reading(d) {
+                            continue;
+                        }
+                        let Some(slot) = slots.next() else { break };
+                        *slot = ray_at(d, x, y);
+                    }
+                },
+            ),
+        }
+        let chunk_bounds = std::mem::take(&mut self.chunk_bounds);
+        let result = self.cast(
+            map,
+            &origin,
+            &rays,
+            no_reading,
+            (Some(view), prebinned),
+            prebinned.then_some(&chunk_bounds[..]),
+        );
+        self.chunk_bounds = chunk_bounds;
         self.rays = rays;
         result
     }
@@ -570,46 +714,47 @@ impl Inserter {
                 .iter()
                 .map(|p| make_ray(&(rot * p.coords), &origin, max_range, inv)),
         );
-        let result = self.cast(map, &origin, &rays, 0, None);
+        let result = self.cast(map, &origin, &rays, 0, (None, false), None);
         self.rays = rays;
         result
     }
 
+    /// The frame's rays `rays` (from `origin`, m) cast: `(view, prebinned)` the view of the
+    /// near field (none: derived from the rays) and whether the rays were binned as they were
+    /// made; `bounds` per chunk of rays ([`Bounds`]) when the ray creation found them, else
+    /// found here.
     fn cast(
         &mut self,
         map: &mut OccupancyMap,
         origin: &Vector3<f64>,
         rays: &[Ray],
         no_reading: usize,
-        view: Option<View>,
+        (view, prebinned): (Option<View>, bool),
+        bounds: Option<&[Bounds]>,
     ) -> Result<InsertStats, WorldError> {
         let inv = 1.0 / map.resolution();
         let o = [origin.x * inv, origin.y * inv, origin.z * inv];
         // Key bounds of the frame (origin and every end point) and the clipped rays, in
         // parallel.
-        let (lo, hi, clipped) = rays
-            .par_chunks(RAY_CHUNK)
-            .map(|chunk| {
-                // (floor is monotonic: the floor of the extremes is the extreme floor.)
-                let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-                let mut clipped = 0;
-                for r in chunk {
-                    for a in 0..3 {
-                        lo[a] = lo[a].min(r.end[a]);
-                        hi[a] = hi[a].max(r.end[a]);
+        let init = (o.map(floor), o.map(floor), 0);
+        let join = |a: Bounds, b: Bounds| {
+            let lo = [0, 1, 2].map(|i| a.0[i].min(b.0[i]));
+            let hi = [0, 1, 2].map(|i| a.1[i].max(b.1[i]));
+            (lo, hi, a.2 + b.2)
+        };
+        let (lo, hi, clipped) = match bounds {
+            Some(b) => b.iter().copied().fold(init, join),
+            None => rays
+                .par_chunks(RAY_CHUNK)
+                .map(|chunk| {
+                    let mut b = NO_BOUNDS;
+                    for r in chunk {
+                        add_bounds(&mut b, r);
                     }
-                    clipped += usize::from(r.clipped);
-                }
-                (lo.map(floor), hi.map(floor), clipped)
-            })
-            .reduce(
-                || (o.map(floor), o.map(floor), 0),
-                |a, b| {
-                    let lo = [0, 1, 2].map(|i| a.0[i].min(b.0[i]));
-                    let hi = [0, 1, 2].map(|i| a.1[i].max(b.1[i]));
-                    (lo, hi, a.2 + b.2)
-                },
-            );
+                    floor_bounds(b)
+                })
+                .reduce(|| init, join),
+        };
         for a in 0..3 {
             if lo[a] < f64::from(KEY_MIN) || hi[a] > f64::from(KEY_MAX) {
                 return Err(WorldError::OutOfRange {
@@ -643,7 +788,7 @@ impl Inserter {
                 stats.dense = true;
                 let grid = ScratchGrid { b_lo, nb };
                 let keys = (lo.map(|c| c as i32), hi.map(|c| c as i32));
-                self.cast_dense(map, o, rays, &grid, keys, view, n, &mut stats);
+                self.cast_dense(map, o, rays, &grid, keys, (view, prebinned), n, &mut stats);
             }
             _ => self.cast_hashed(map, o, rays, &mut stats),
         }
@@ -658,7 +803,7 @@ impl Inserter {
         rays: &[Ray],
         grid: &ScratchGrid,
         (key_lo, key_hi): ([i32; 3], [i32; 3]),
-        view: Option<View>,
+        (view, prebinned): (Option<View>, bool),
         voxels: usize,
         stats: &mut InsertStats,
     ) {
@@ -675,7 +820,7 @@ impl Inserter {
             key: o.map(|c| floor(c) as i32),
         };
         let slab = if self.near_field {
-            self.near.plan(o, rays, view)
+            self.near.plan(o, rays, view, prebinned)
         } else {
             None
         };
@@ -686,11 +831,21 @@ impl Inserter {
                     .zip(self.near.zr.par_chunks(2048))
                     .zip(self.near.zs.par_chunks(2048))
                     .for_each(|((chunk, zr), zs)| {
+                        let mut memo = NearMemo::default();
                         for ((r, &z), &s) in chunk.iter().zip(zr).zip(zs) {
                             if z.is_nan() {
                                 mark_ray(origin, r, grid, free, occ);
                             } else {
-                                NearScratch::mark_ends(origin, r, (z, s), margin, grid, free, occ);
+                                NearScratch::mark_ends(
+                                    origin,
+                                    r,
+                                    (z, s),
+                                    margin,
+                                    grid,
+                                    free,
+                                    occ,
+                                    &mut memo,
+                                );
                             }
                         }
                     });

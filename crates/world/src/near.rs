@@ -3,10 +3,10 @@
 //!
 //! Near the sensor tens to hundreds of rays cross each voxel, and walking all of them is most
 //! of a frame's work. Here the rays are binned by direction in the image of a virtual pinhole
-//! camera at the sensor origin (the depth camera itself for a depth image), and each binned
-//! ray gets a *skip depth* `z_s` (in the camera's depth `z`, voxel units): the nearest ray end
-//! of its tile of [`TILE`] x [`TILE`] bins, capped where fewer than [`VOXEL_COST`] rays cross
-//! a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
+//! camera at the sensor origin (the depth camera itself for a depth image, whose rays are
+//! binned as they are made, each in its pixel's bin), and each binned ray gets a *skip
+//! depth* `z_s` (in the camera's depth `z`, voxel units): the nearest ray end of its tile of
+//! [`TILE`] x [`TILE`] bins, capped where fewer than [`VOXEL_COST`] rays cross a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
 //! its end, `m` a voxel's depth extent in the view (at most its diagonal) and a hair more
 //! ([`MARGIN_SLACK`]); the voxels it visits in between lie wholly at depths `Z_A..=z_s`. Those
 //! voxels are found by the voxel pass instead: every voxel lying wholly at depths
@@ -29,7 +29,9 @@
 //! parameter from the key alone ([`Dda`]), bit for bit as the walk from the origin; (3) the
 //! bins searched for a voxel's rays are those its projection covers, widened by a bin on each
 //! side, or for a depth camera (each ray through its pixel's centre) those whose centre is
-//! in the projection, give or take [`CENTRE_SLACK`], far more than the rounding.
+//! in the projection, give or take [`CENTRE_SLACK`], far more than the rounding; (4) a near
+//! walk is skipped only when it would set no bit ([`NearMemo`]: every voxel of its key box
+//! left unmarked is one its segment misses by more than [`DELTA`]).
 
 use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -94,6 +96,151 @@ struct Packed {
     inv: [f64; 3],
     ray: u32,
     bin: u32,
+}
+
+/// A binned ray packed (its inverse direction: `NaN` on an axis where the direction is 0).
+#[inline(always)]
+fn pack(o: [f64; 3], end: &[f64; 3], i: usize, bin: u32, zr: f64) -> Packed {
+    let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
+    let inv = |a: usize| if d[a] == 0.0 { f64::NAN } else { 1.0 / d[a] };
+    Packed {
+        inv: [inv(0), inv(1), inv(2)],
+        zr,
+        ray: i as u32,
+        bin,
+    }
+}
+
+/// A tile's nearest ray end lowered to `zr` (positive).
+#[inline(always)]
+fn tile_min(t: &AtomicU64, zr: f64) {
+    if zr.to_bits() < t.load(Ordering::Relaxed) {
+        t.fetch_min(zr.to_bits(), Ordering::Relaxed);
+    }
+}
+
+/// The near field's parameters for a view.
+struct Params {
+    /// Bins.
+    n_bins: usize,
+    /// Depth margin of the walked ends.
+    margin: f64,
+    /// Rays ending nearer than this are walked whole.
+    z_first: f64,
+    /// Largest skip depth.
+    z_cap: f64,
+}
+
+impl Params {
+    /// `None` when the near field would not pay.
+    fn of(view: &View) -> Option<Self> {
+        let az = view.axes[2];
+        let n_bins = view.w.checked_mul(view.h)?;
+        if n_bins == 0 || n_bins > (1 << 24) {
+            return None;
+        }
+        // Beyond z_cap fewer than VOXEL_COST bins (rays) cross a voxel: walking is cheaper.
+        // A voxel's depth extent in the view: its walked ends' margin.
+        let margin =
+            (az[0].abs() + az[1].abs() + az[2].abs()) * (1.0 + MARGIN_SLACK) + MARGIN_SLACK;
+        let z_first = Z_A + 2.0 * margin + 1.0;
+        let z_cap = (view.fu * view.fv / VOXEL_COST).sqrt();
+        if z_cap.is_nan() || z_cap <= z_first {
+            return None;
+        }
+        Some(Self {
+            n_bins,
+            margin,
+            z_first,
+            z_cap,
+        })
+    }
+}
+
+/// Bins a depth camera's rays as they are made ([`NearScratch::camera`]).
+pub(crate) struct CameraBinner<'a> {
+    o: [f64; 3],
+    az: [f64; 3],
+    z_first: f64,
+    /// Pixels per row.
+    w: usize,
+    /// Tiles per row.
+    tw: usize,
+    tile: &'a [AtomicU64],
+}
+
+/// A depth camera's near-field buffers, split between the chunks of its ray creation: per
+/// ray (from a chunk's first ray) and per pixel (from its first pixel).
+pub(crate) struct CameraRays<'a> {
+    zr: &'a mut [f64],
+    bin: &'a mut [u32],
+    zs: &'a mut [f64],
+    packed: &'a mut [Packed],
+    /// Per pixel: the index of the first ray of its pixel or after.
+    pub(crate) start: &'a mut [u32],
+}
+
+impl CameraRays<'_> {
+    /// The first `rays` rays and `pixels` pixels, and the rest.
+    pub(crate) fn split(self, rays: usize, pixels: usize) -> (Self, Self) {
+        let (zr0, zr1) = self.zr.split_at_mut(rays);
+        let (bin0, bin1) = self.bin.split_at_mut(rays);
+        let (zs0, zs1) = self.zs.split_at_mut(rays);
+        let (p0, p1) = self.packed.split_at_mut(rays);
+        let (s0, s1) = self.start.split_at_mut(pixels);
+        (
+            CameraRays {
+                zr: zr0,
+                bin: bin0,
+                zs: zs0,
+                packed: p0,
+                start: s0,
+            },
+            CameraRays {
+                zr: zr1,
+                bin: bin1,
+                zs: zs1,
+                packed: p1,
+                start: s1,
+            },
+        )
+    }
+}
+
+impl CameraBinner<'_> {
+    /// Bins ray `i` (entry `j` of `out`), ending at `end`, of pixel `(u, v)`: as
+    /// [`NearScratch::plan`] bins a ray, its bin the pixel's (the bin of the direction of
+    /// the pixel's centre); a ray left unbinned is packed at depth `-inf` (its pixel's bin
+    /// holds it: the passes over a bin's rays skip it).
+    #[inline(always)]
+    pub(crate) fn bin(
+        &self,
+        out: &mut CameraRays<'_>,
+        j: usize,
+        i: usize,
+        end: [f64; 3],
+        (u, v): (usize, usize),
+    ) {
+        let o = self.o;
+        let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
+        let zr = dot(&d, &self.az);
+        if !(zr > self.z_first && zr * zr >= MIN_COS * MIN_COS * dot(&d, &d)) {
+            (out.zr[j], out.bin[j]) = (f64::NAN, u32::MAX);
+            out.packed[j] = Packed {
+                zr: f64::NEG_INFINITY,
+                inv: [f64::NAN; 3],
+                ray: i as u32,
+                bin: u32::MAX,
+            };
+            return;
+        }
+        let b = (v * self.w + u) as u32;
+        (out.zr[j], out.bin[j]) = (zr, b);
+        let ti = (v / TILE) * self.tw + u / TILE;
+        out.zs[j] = fidx(ti);
+        tile_min(&self.tile[ti], zr);
+        out.packed[j] = pack(o, &end, i, b, zr);
+    }
 }
 
 /// What the binning found in one chunk of rays.
@@ -214,40 +361,126 @@ impl NearScratch {
     /// Bins the rays of a frame and chooses the slab; `None` (every ray walked whole) when
     /// the near field would not pay. `view` is the depth camera's, or `None` to derive one
     /// from the rays' mean direction.
-    pub(crate) fn plan(&mut self, o: [f64; 3], rays: &[Ray], view: Option<View>) -> Option<Slab> {
+    ///
+    /// With `prebinned` the rays are a depth camera's (`view`), binned as they were made
+    /// ([`NearScratch::camera`]).
+    pub(crate) fn plan(
+        &mut self,
+        o: [f64; 3],
+        rays: &[Ray],
+        view: Option<View>,
+        prebinned: bool,
+    ) -> Option<Slab> {
         let view = match view {
             Some(v) => v,
             None => derive_view(o, rays)?,
         };
-        let [ax, ay, az] = view.axes;
-        let n_bins = view.w.checked_mul(view.h)?;
-        if n_bins == 0 || n_bins > (1 << 24) {
+        let Params {
+            n_bins,
+            margin,
+            z_first,
+            z_cap,
+        } = Params::of(&view)?;
+        if !prebinned {
+            self.bin_rays(o, rays, &view, z_first);
+        }
+        let tile = &self.tile;
+        // Skip depths: the nearest ray end of the tile, capped.
+        let skip = |t: &AtomicU64| f64::from_bits(t.load(Ordering::Relaxed)).min(z_cap);
+        self.bin
+            .par_chunks(RAY_CHUNK)
+            .zip(self.zs.par_chunks_mut(RAY_CHUNK))
+            .for_each(|(bins, zs)| {
+                for (&b, z) in bins.iter().zip(zs) {
+                    *z = if b == u32::MAX {
+                        f64::NAN
+                    } else {
+                        skip(&tile[idx(*z)])
+                    };
+                }
+            });
+        let z_max = tile
+            .iter()
+            .filter(|t| t.load(Ordering::Relaxed) != f64::INFINITY.to_bits())
+            .map(skip)
+            .fold(f64::NEG_INFINITY, f64::max);
+        if z_max == f64::NEG_INFINITY {
             return None;
         }
-        // Beyond z_cap fewer than VOXEL_COST bins (rays) cross a voxel: walking is cheaper.
-        // A voxel's depth extent in the view: its walked ends' margin.
-        let margin =
-            (az[0].abs() + az[1].abs() + az[2].abs()) * (1.0 + MARGIN_SLACK) + MARGIN_SLACK;
-        let z_first = Z_A + 2.0 * margin + 1.0;
-        let z_cap = (view.fu * view.fv / VOXEL_COST).sqrt();
-        if z_cap.is_nan() || z_cap <= z_first {
-            return None;
+        // A block is free whole when the ray of each voxel centre's bin passes within
+        // ACCEPT_OFFSET of the centre: at depth z it is at most z * spread off.
+        let spread = (1.0 / (view.fu * view.fu) + 1.0 / (view.fv * view.fv)).sqrt()
+            * if view.centred { 0.5 } else { 1.0 };
+        let z_accept = ACCEPT_OFFSET / spread;
+        if !prebinned {
+            self.sort_bins(o, rays, n_bins);
         }
-        // Bins and the tiles' nearest ray ends, in parallel (a VGA frame has 300 k rays):
-        // the buffers resized without clearing (every entry is written), and per chunk of
-        // rays whether its binned rays come in bin order (a depth image's always do).
-        let n = rays.len();
+        self.pyramid(&view);
+        Some(Slab {
+            view,
+            margin,
+            z_max,
+            z_accept,
+        })
+    }
+
+    /// The buffers of a frame's `n` rays and of the tiles, resized without clearing (every
+    /// entry is written).
+    fn size(&mut self, view: &View, n: usize) {
         self.zr.resize(n, f64::NAN);
         self.bin.resize(n, u32::MAX);
-        let tw = view.w.div_ceil(TILE);
-        let n_tiles = tw * view.h.div_ceil(TILE);
+        // (zs holds each binned ray's tile until the tiles are complete.)
+        self.zs.resize(n, f64::NAN);
+        let n_tiles = view.w.div_ceil(TILE) * view.h.div_ceil(TILE);
         // (A positive float's bits order as the float: the minimum is an integer minimum.)
         self.tile.clear();
         self.tile
             .resize_with(n_tiles, || AtomicU64::new(f64::INFINITY.to_bits()));
+    }
+
+    /// Sizes the buffers for a depth camera's `n` rays (`view` its camera, `o` the origin)
+    /// that its ray creation bins on the way: the binner and the buffers it fills, per ray
+    /// (in pixel order) and per pixel (the bins' offsets: each ray is in its pixel's bin, the
+    /// bin whose centre it goes through). `None` when the near field would not pay.
+    pub(crate) fn camera(
+        &mut self,
+        o: [f64; 3],
+        view: &View,
+        n: usize,
+    ) -> Option<(CameraBinner<'_>, CameraRays<'_>)> {
+        let Params {
+            n_bins, z_first, ..
+        } = Params::of(view)?;
+        self.size(view, n);
+        self.packed.resize(n, Packed::default());
+        self.start.resize(n_bins + 1, 0);
+        self.start[n_bins] = n as u32;
+        let binner = CameraBinner {
+            o,
+            az: view.axes[2],
+            z_first,
+            w: view.w,
+            tw: view.w.div_ceil(TILE),
+            tile: &self.tile,
+        };
+        let rays = CameraRays {
+            zr: &mut self.zr,
+            bin: &mut self.bin,
+            zs: &mut self.zs,
+            packed: &mut self.packed,
+            start: &mut self.start[..n_bins],
+        };
+        Some((binner, rays))
+    }
+
+    /// Bins the rays and finds the tiles' nearest ray ends, in parallel (a VGA frame has
+    /// 300 k rays), and per chunk of rays whether its binned rays come in bin order.
+    fn bin_rays(&mut self, o: [f64; 3], rays: &[Ray], view: &View, z_first: f64) {
+        let [ax, ay, az] = view.axes;
+        let n = rays.len();
+        self.size(view, n);
         self.chunks.resize(n.div_ceil(RAY_CHUNK), Chunk::default());
-        // (zs holds each binned ray's tile until the tiles are complete.)
-        self.zs.resize(n, f64::NAN);
+        let tw = view.w.div_ceil(TILE);
         let tile = &self.tile;
         rays.par_chunks(RAY_CHUNK)
             .zip(self.zr.par_chunks_mut(RAY_CHUNK))
@@ -277,64 +510,16 @@ impl NearScratch {
                     chunk.binned += 1;
                     let ti = (v / TILE) * tw + u / TILE;
                     *zs_out = fidx(ti);
-                    let t = &tile[ti];
-                    if zr.to_bits() < t.load(Ordering::Relaxed) {
-                        t.fetch_min(zr.to_bits(), Ordering::Relaxed);
-                    }
+                    tile_min(&tile[ti], zr);
                 }
             });
-        // Skip depths: the nearest ray end of the tile, capped.
-        let skip = |t: &AtomicU64| f64::from_bits(t.load(Ordering::Relaxed)).min(z_cap);
-        self.bin
-            .par_chunks(RAY_CHUNK)
-            .zip(self.zs.par_chunks_mut(RAY_CHUNK))
-            .for_each(|(bins, zs)| {
-                for (&b, z) in bins.iter().zip(zs) {
-                    *z = if b == u32::MAX {
-                        f64::NAN
-                    } else {
-                        skip(&tile[idx(*z)])
-                    };
-                }
-            });
-        let z_max = tile
-            .iter()
-            .filter(|t| t.load(Ordering::Relaxed) != f64::INFINITY.to_bits())
-            .map(skip)
-            .fold(f64::NEG_INFINITY, f64::max);
-        if z_max == f64::NEG_INFINITY {
-            return None;
-        }
-        // A block is free whole when the ray of each voxel centre's bin passes within
-        // ACCEPT_OFFSET of the centre: at depth z it is at most z * spread off.
-        let spread = (1.0 / (view.fu * view.fu) + 1.0 / (view.fv * view.fv)).sqrt()
-            * if view.centred { 0.5 } else { 1.0 };
-        let z_accept = ACCEPT_OFFSET / spread;
-        self.sort_bins(o, rays, n_bins);
-        self.pyramid(&view);
-        Some(Slab {
-            view,
-            margin,
-            z_max,
-            z_accept,
-        })
     }
 
     /// The binned rays in bin order (`packed`) and the offsets of the bins (`start`): in
     /// parallel when the chunks of rays are in bin order one after the other (a depth
     /// image), else a serial counting sort.
     fn sort_bins(&mut self, o: [f64; 3], rays: &[Ray], n_bins: usize) {
-        let pack = |i: usize, b: u32, zr: f64| {
-            let r = &rays[i];
-            let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
-            let inv = |a: usize| if d[a] == 0.0 { f64::NAN } else { 1.0 / d[a] };
-            Packed {
-                inv: [inv(0), inv(1), inv(2)],
-                zr,
-                ray: i as u32,
-                bin: b,
-            }
-        };
+        let pack_ray = |i: usize, b: u32, zr: f64| pack(o, &rays[i].end, i, b, zr);
         let mut sorted = true;
         let mut last = 0;
         for c in self.chunks.iter().filter(|c| c.binned > 0) {
@@ -348,14 +533,19 @@ impl NearScratch {
             self.counts.clear();
             self.counts.extend(self.chunks.iter().map(|c| c.binned));
             let (bin, zr) = (&self.bin, &self.zr);
-            par_fill(&mut self.packed, &self.counts, 0, &|chunk, out| {
-                let first = chunk * RAY_CHUNK;
-                let rays_in = first..(first + RAY_CHUNK).min(rays.len());
-                let binned_in = rays_in.filter(|&i| bin[i] != u32::MAX);
-                for (i, slot) in binned_in.zip(out) {
-                    *slot = pack(i, bin[i], zr[i]);
-                }
-            });
+            par_fill(
+                &mut self.packed[..],
+                &self.counts,
+                (0, 0),
+                &|chunk, _, out: &mut [Packed]| {
+                    let first = chunk * RAY_CHUNK;
+                    let rays_in = first..(first + RAY_CHUNK).min(rays.len());
+                    let binned_in = rays_in.filter(|&i| bin[i] != u32::MAX);
+                    for (i, slot) in binned_in.zip(out) {
+                        *slot = pack_ray(i, bin[i], zr[i]);
+                    }
+                },
+            );
             // start[b]: the binned rays in bins before b.
             let packed = &self.packed;
             self.start
@@ -388,7 +578,7 @@ impl NearScratch {
                 continue;
             }
             let slot = &mut self.start[b as usize];
-            self.packed[*slot as usize] = pack(i, b, self.zr[i]);
+            self.packed[*slot as usize] = pack_ray(i, b, self.zr[i]);
             *slot += 1;
         }
         for i in (1..=n_bins).rev() {
@@ -418,7 +608,8 @@ impl NearScratch {
                 for (b, m) in (c * RAY_CHUNK..).zip(cells) {
                     let rays_in = &packed[start[b] as usize..start[b + 1] as usize];
                     *m = [-1.0, f32::INFINITY, -1.0];
-                    for p in rays_in {
+                    // (A depth camera's rays left unbinned are among them, at -inf.)
+                    for p in rays_in.iter().filter(|p| p.zr > f64::NEG_INFINITY) {
                         m[0] = m[0].max(p.zr as f32 + 0.01);
                         m[1] = m[1].min(p.zr as f32 - 0.01);
                         m[2] = m[2].max(zs[p.ray as usize] as f32 + 0.01);
@@ -455,6 +646,7 @@ impl NearScratch {
     /// its skip depth): from the origin to `Z_A + margin` and from `zs - margin` to the end;
     /// the occupied bit of its end unless it was cut at the maximum range.
     #[inline]
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn mark_ends(
         origin: Origin,
         r: &Ray,
@@ -463,34 +655,40 @@ impl NearScratch {
         grid: &ScratchGrid,
         free: &[AtomicU64],
         occ: &[AtomicU64],
+        memo: &mut NearMemo,
     ) {
         let o = origin.at;
-        let first = Dda::at(o, r.end, origin.key);
-        mark_walk(&first, (Z_A + margin) / zr, grid, free);
-        let t_r = (zs - margin) / zr;
+        // (Keyed only where walked: most near walks are skipped.)
+        let ray = Dda::unkeyed(o, r.end);
+        // (A reciprocal: the parameters err by an ulp, far less than the margins' slack.)
+        let inv_zr = 1.0 / zr;
+        let t_stop = (Z_A + margin) * inv_zr;
+        let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
+        memo.near_walk(origin, &ray, t_stop, d, grid, free);
+        let t_r = (zs - margin) * inv_zr;
         if t_r < 1.0 {
-            let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
-            let len = dot(&d, &d).sqrt();
             let mut t = t_r;
             let mut walk = None;
             for _ in 0..16 {
                 let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
                 let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
-                if (0..3).all(|a| {
+                // (Branch-free: `&`, not `&&`.)
+                let inside = |a: usize| {
                     let f = p[a] - f64::from(k[a]);
-                    f > 1e-6 && f < 1.0 - 1e-6
-                }) {
-                    walk = Some(first.rekey(o, k));
+                    (f > 1e-6) & (f < 1.0 - 1e-6)
+                };
+                if inside(0) & inside(1) & inside(2) {
+                    walk = Some(ray.rekey(o, k));
                     break;
                 }
                 // Starting earlier on the ray is always safe.
-                t -= 0.01 / len;
+                t -= 0.01 / dot(&d, &d).sqrt();
             }
-            let walk = walk.unwrap_or(first);
+            let walk = walk.unwrap_or_else(|| ray.rekey(o, origin.key));
             mark_walk(&walk, f64::INFINITY, grid, free);
         }
         if !r.clipped {
-            set_bit(occ, grid.index(first.end));
+            set_bit(occ, grid.index(ray.end));
         }
     }
 
@@ -540,14 +738,10 @@ impl NearScratch {
             .sum()
     }
 
-    /// The bins (widened by one on each side) that the projection of a box in front of the
-    /// view (centre `c`, half extents `h`, `c[2] > h[2]`) covers, within the image; `None`
-    /// when it misses the image.
-    fn bins_of(&self, view: &View, c: &[f64; 3], h: &[f64; 3]) -> Option<Bins> {
-        let (zlo, zhi) = (c[2] - h[2], c[2] + h[2]);
-        let axis = |lo: f64, hi: f64, t0: f64, f: f64, n: usize| -> Option<(usize, usize, bool)> {
-            let tmin = if lo >= 0.0 { lo / zhi } else { lo / zlo };
-            let tmax = if hi >= 0.0 { hi / zlo } else { hi / zhi };
+    /// The bins (widened by one on each side) that the projection `t` of a box in front of
+    /// the view ([`project`]) covers, within the image; `None` when it misses the image.
+    fn bins_of(&self, view: &View, t: &Proj) -> Option<Bins> {
+        let axis = |(tmin, tmax): (f64, f64), t0: f64, f: f64, n: usize| {
             let (a, b) = if view.centred {
                 // Rays through bin centres, and voxel centres in bins, are in the bins of
                 // the projection, give or take the rounding (CENTRE_SLACK is far more).
@@ -561,8 +755,8 @@ impl NearScratch {
             let top = fidx(n) - 1.0;
             (b >= 0.0 && a <= top).then(|| (idx(a.max(0.0)), idx(b.min(top)), a >= 0.0 && b <= top))
         };
-        let (u0, u1, iu) = axis(c[0] - h[0], c[0] + h[0], view.x0, view.fu, view.w)?;
-        let (v0, v1, iv) = axis(c[1] - h[1], c[1] + h[1], view.y0, view.fv, view.h)?;
+        let (u0, u1, iu) = axis(t.u, view.x0, view.fu, view.w)?;
+        let (v0, v1, iv) = axis(t.v, view.y0, view.fv, view.h)?;
         Some(Bins {
             u0,
             u1,
@@ -591,16 +785,16 @@ impl NearScratch {
         m
     }
 
-    /// Whether some binned ray's walk passes through voxel `k` (centre `c` and half extents
-    /// `h` in the view's frame) before its last voxel.
+    /// Whether some binned ray's walk passes through voxel `k` (nearest depth `zlo` and
+    /// projection `t` in the view, [`project`]) before its last voxel.
     #[allow(clippy::too_many_arguments)]
     fn crossed(
         &self,
         o: [f64; 3],
         rays: &[Ray],
         view: &View,
-        c: &[f64; 3],
-        h: &[f64; 3],
+        zlo: f64,
+        t: &Proj,
         k: [i32; 3],
         bins: Bins,
     ) -> bool {
@@ -611,21 +805,17 @@ impl NearScratch {
             mut v1,
             ..
         } = bins;
-        let zlo = c[2] - h[2];
         if view.centred {
             // Each ray goes through its bin's centre: only the bins whose centre is in the
             // voxel's projection (give or take CENTRE_SLACK) hold rays that can cross it.
-            let zhi = c[2] + h[2];
-            let narrow = |lo: f64, hi: f64, t0: f64, f: f64, a: usize, b: usize| {
-                let tmin = if lo >= 0.0 { lo / zhi } else { lo / zlo };
-                let tmax = if hi >= 0.0 { hi / zlo } else { hi / zhi };
+            let narrow = |(tmin, tmax): (f64, f64), t0: f64, f: f64, a: usize, b: usize| {
                 let first = -floor(-((tmin - t0) * f - 0.5 - CENTRE_SLACK));
                 let last = floor((tmax - t0) * f - 0.5 + CENTRE_SLACK);
                 let (first, last) = (first.max(fidx(a)), last.min(fidx(b)));
                 (first <= last).then_some((idx(first), idx(last)))
             };
-            let nu = narrow(c[0] - h[0], c[0] + h[0], view.x0, view.fu, u0, u1);
-            let nv = narrow(c[1] - h[1], c[1] + h[1], view.y0, view.fv, v0, v1);
+            let nu = narrow(t.u, view.x0, view.fu, u0, u1);
+            let nv = narrow(t.v, view.y0, view.fv, v0, v1);
             let (Some(nu), Some(nv)) = (nu, nv) else {
                 return false;
             };
@@ -646,10 +836,12 @@ impl NearScratch {
             let (b0, b1) = (v * view.w + u0, v * view.w + u1);
             &self.packed[self.start[b0] as usize..self.start[b1 + 1] as usize]
         };
-        // The bin of the centre's direction first (it answers for most voxels).
+        // The bin of the projection's middle first (about the centre's direction: it
+        // answers for most voxels).
         let clampf = |x: f64, a: usize, b: usize| idx(x.max(fidx(a))).min(b);
-        let uc = clampf(floor((c[0] / c[2] - view.x0) * view.fu), u0, u1);
-        let vc = clampf(floor((c[1] / c[2] - view.y0) * view.fv), v0, v1);
+        let mid = |(tmin, tmax): (f64, f64)| 0.5 * (tmin + tmax);
+        let uc = clampf(floor((mid(t.u) - view.x0) * view.fu), u0, u1);
+        let vc = clampf(floor((mid(t.v) - view.y0) * view.fv), v0, v1);
         if any_crosses(row_rays(vc, uc, uc)) {
             return true;
         }
@@ -713,7 +905,8 @@ impl Pass<'_> {
             if bits == 0 && (get_bit(self.occ, i) || get_bit(self.free, i)) {
                 return 0;
             }
-            let Some(bins) = self.scratch.bins_of(&slab.view, &c, &hs) else {
+            let t = project(&c, &hs);
+            let Some(bins) = self.scratch.bins_of(&slab.view, &t) else {
                 // No binned ray in its directions.
                 return 0;
             };
@@ -731,7 +924,7 @@ impl Pass<'_> {
                 if proved
                     || self
                         .scratch
-                        .crossed(self.o, self.rays, &slab.view, &c, &hs, k0, bins)
+                        .crossed(self.o, self.rays, &slab.view, znear, &t, k0, bins)
                 {
                     set_bit_owned(self.free, i);
                 }
@@ -796,6 +989,159 @@ impl Pass<'_> {
     }
 }
 
+/// Per chunk of rays, the near walks' shortcut: for the voxel keys `k` near the origin
+/// (within 4 voxels on each axis), which voxels of the key box between the origin's key and
+/// `k` have not been marked free (none, or a few named; else too many).
+///
+/// A binned ray's near walk (from the origin to the ray parameter `t_stop`, short of its
+/// last voxel) steps along each axis from the origin's key towards the voxel it is in at
+/// `t_stop`, so it visits only voxels of that box, and only voxels its segment passes
+/// through: when every voxel of the box left unmarked is one the segment misses by more
+/// than [`DELTA`] in the ray parameter (the walk's crossing parameters err by ~1e-15), the
+/// walk would set no bit and is skipped. The voxel at `t_stop` is read off the ray's point
+/// there when that point is more than `1e-6` inside it on every axis (then the walk's voxel
+/// at `t_stop` is that one); else the ray is walked.
+#[derive(Clone, Debug)]
+pub(crate) struct NearMemo {
+    /// Per key offset (`k - origin + 4`, 3 bits per axis): the unmarked voxels of its box
+    /// ([`MEMO_MISSING`] at most, as key offsets, 9 bits of 16 each, bit 9 set; 0: none),
+    /// or `u64::MAX`: unknown or too many.
+    missing: [u64; 512],
+    /// Per key offset: how many of `missing` are named.
+    count: [u8; 512],
+    /// Per key offset: walks since its box was last checked.
+    tries: [u8; 512],
+}
+
+impl Default for NearMemo {
+    fn default() -> Self {
+        Self {
+            missing: [u64::MAX; 512],
+            count: [0; 512],
+            tries: [0; 512],
+        }
+    }
+}
+
+/// Walks after which a key box is checked again.
+const RECHECK: u8 = 32;
+/// Unmarked voxels of a key box named at most.
+const MEMO_MISSING: usize = 4;
+
+impl NearMemo {
+    /// The near walk of a binned ray (`w` its segment from the origin, [`Dda::unkeyed`], `d`
+    /// its direction), up to the ray parameter `t_stop`, skipped when it would set no bit.
+    #[inline(always)]
+    pub(crate) fn near_walk(
+        &mut self,
+        origin: Origin,
+        w: &Dda,
+        t_stop: f64,
+        d: [f64; 3],
+        grid: &ScratchGrid,
+        free: &[AtomicU64],
+    ) {
+        let o = origin.at;
+        let p = [
+            o[0] + t_stop * d[0],
+            o[1] + t_stop * d[1],
+            o[2] + t_stop * d[2],
+        ];
+        let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
+        // (Branch-free: `&`, not `&&`.)
+        let inside = |a: usize| {
+            let f = p[a] - f64::from(k[a]);
+            (f > 1e-6) & (f < 1.0 - 1e-6)
+        };
+        let rel = [0, 1, 2].map(|a| (k[a] - origin.key[a] + 4) as u32);
+        let known = inside(0) & inside(1) & inside(2) & ((rel[0] | rel[1] | rel[2]) < 8);
+        let i = (rel[0] | (rel[1] << 3) | (rel[2] << 6)) as usize & 511;
+        if known {
+            let missing = self.missing[i];
+            if missing == 0
+                || missing != u64::MAX
+                    && (0..usize::from(self.count[i])).all(|j| {
+                        let m = (missing >> (16 * j)) as i32;
+                        let v = [0, 1, 2].map(|a| origin.key[a] + ((m >> (3 * a)) & 7) - 4);
+                        segment_misses(o, d, t_stop, v)
+                    })
+            {
+                return;
+            }
+        }
+        mark_walk(&w.rekey(o, origin.key), t_stop, grid, free);
+        if known {
+            let tries = &mut self.tries[i];
+            *tries = tries.wrapping_add(1);
+            if *tries % RECHECK == 1 {
+                self.check(origin, k, i, grid, free);
+            }
+        }
+    }
+
+    /// Names the unmarked voxels of the key box of `k` (offset `i`), when few.
+    #[cold]
+    #[inline(never)]
+    fn check(
+        &mut self,
+        origin: Origin,
+        k: [i32; 3],
+        i: usize,
+        grid: &ScratchGrid,
+        free: &[AtomicU64],
+    ) {
+        let (lo, hi) = (
+            [0, 1, 2].map(|a| origin.key[a].min(k[a])),
+            [0, 1, 2].map(|a| origin.key[a].max(k[a])),
+        );
+        let (mut named, mut n) = (0u64, 0usize);
+        'scan: for z in lo[2]..=hi[2] {
+            for y in lo[1]..=hi[1] {
+                for x in lo[0]..=hi[0] {
+                    if get_bit(free, grid.index([x, y, z])) {
+                        continue;
+                    }
+                    if n == MEMO_MISSING {
+                        n += 1;
+                        break 'scan;
+                    }
+                    let r = [x, y, z];
+                    let off = [0, 1, 2].map(|a| (r[a] - origin.key[a] + 4) as u64);
+                    // (Bit 9 set: a named voxel is never 0, `missing == 0` is "none".)
+                    named |= (off[0] | (off[1] << 3) | (off[2] << 6) | (1 << 9)) << (16 * n);
+                    n += 1;
+                }
+            }
+        }
+        if n <= MEMO_MISSING {
+            (self.missing[i], self.count[i]) = (named, n as u8);
+        }
+    }
+}
+
+/// Whether the segment `o + t d`, `t` in `0..=t_stop`, misses voxel `k` by more than
+/// [`DELTA`] in the parameter (then no walk of it visits the voxel up to `t_stop`).
+#[inline(always)]
+fn segment_misses(o: [f64; 3], d: [f64; 3], t_stop: f64, k: [i32; 3]) -> bool {
+    let (mut enter, mut exit) = (f64::NEG_INFINITY, f64::INFINITY);
+    for a in 0..3 {
+        if d[a] == 0.0 {
+            // The walk never steps on this axis: its key is the origin's.
+            if floor_i32(o[a]) != k[a] {
+                return true;
+            }
+            continue;
+        }
+        let inv = 1.0 / d[a];
+        let t0 = (f64::from(k[a]) - o[a]) * inv;
+        let t1 = (f64::from(k[a]) + 1.0 - o[a]) * inv;
+        let (t_in, t_out) = if inv > 0.0 { (t0, t1) } else { (t1, t0) };
+        enter = if t_in > enter { t_in } else { enter };
+        exit = if t_out < exit { t_out } else { exit };
+    }
+    exit < enter - DELTA || exit < -DELTA || enter > t_stop + DELTA
+}
+
 /// A range of bins.
 #[derive(Clone, Copy, Debug)]
 struct Bins {
@@ -805,6 +1151,33 @@ struct Bins {
     v1: usize,
     /// Whether the range was not cut at the image's border.
     inside: bool,
+}
+
+/// The projection of a box in front of the view: the ranges of `x / z` and `y / z` over it.
+#[derive(Clone, Copy, Debug)]
+struct Proj {
+    u: (f64, f64),
+    v: (f64, f64),
+}
+
+/// The projection of the box of centre `c` and half extents `h` in the view's frame
+/// (`c[2] > h[2]`): one division for the two reciprocal depths (the ranges err by a few
+/// ulps, far less than the bins' slack: [`CENTRE_SLACK`], or a bin for a cloud).
+#[inline(always)]
+fn project(c: &[f64; 3], h: &[f64; 3]) -> Proj {
+    let (zlo, zhi) = (c[2] - h[2], c[2] + h[2]);
+    let q = 1.0 / (zlo * zhi);
+    let (inv_lo, inv_hi) = (zhi * q, zlo * q);
+    let axis = |lo: f64, hi: f64| {
+        (
+            lo * if lo >= 0.0 { inv_hi } else { inv_lo },
+            hi * if hi >= 0.0 { inv_lo } else { inv_hi },
+        )
+    };
+    Proj {
+        u: axis(c[0] - h[0], c[0] + h[0]),
+        v: axis(c[1] - h[1], c[1] + h[1]),
+    }
 }
 
 /// Two pyramid cells combined: the larger ray end, the smaller, the larger skip depth.

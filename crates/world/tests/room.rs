@@ -3,8 +3,8 @@
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
 use world::{
-    DEFAULT_MAX_READ_VOXELS, DepthImage, Frustum, InsertOptions, Inserter, MapParams, Occupancy,
-    OccupancyMap, PinholeIntrinsics, grid_png, read_bt, write_bt,
+    DEFAULT_MAX_READ_VOXELS, DepthImage, Frustum, InsertOptions, InsertStats, Inserter, MapParams,
+    Occupancy, OccupancyMap, PinholeIntrinsics, grid_png, read_bt, write_bt,
 };
 
 /// An axis-aligned box `[lo, hi]`.
@@ -352,6 +352,25 @@ fn same_map_whatever_the_thread_count_and_the_dedup_set() {
     assert!(a == b);
 }
 
+/// A depth frame inserted into fresh maps by `near` and by `whole`: their stats and maps.
+fn both_modes(
+    near: &mut Inserter,
+    whole: &mut Inserter,
+    d: &[f32],
+    pose: &Isometry3<f64>,
+    opts: &InsertOptions,
+) -> ((InsertStats, OccupancyMap), (InsertStats, OccupancyMap)) {
+    let img = DepthImage::new(W, H, d).unwrap();
+    let insert = |ins: &mut Inserter| {
+        let mut m = OccupancyMap::new(MapParams::default()).unwrap();
+        let s = ins
+            .insert_depth(&mut m, &img, &intrinsics(), pose, opts)
+            .unwrap();
+        (s, m)
+    };
+    (insert(near), insert(whole))
+}
+
 /// The near field judged voxel by voxel gives the map of walking every ray whole, voxel for
 /// voxel and log-odds for log-odds: depth frames from poses on the voxel grid (rays through
 /// voxel edges and corners at 45 degrees) and off it, tilted, and the same rays as clouds.
@@ -370,15 +389,7 @@ fn near_field_equals_walking_every_ray() {
     let mut judged = 0;
     for (i, pose) in poses.iter().enumerate() {
         let d = render(&scene, pose);
-        let img = DepthImage::new(W, H, &d).unwrap();
-        let mut a = OccupancyMap::new(MapParams::default()).unwrap();
-        let mut b = OccupancyMap::new(MapParams::default()).unwrap();
-        let sa = near
-            .insert_depth(&mut a, &img, &intrinsics(), pose, &opts)
-            .unwrap();
-        let sb = whole
-            .insert_depth(&mut b, &img, &intrinsics(), pose, &opts)
-            .unwrap();
+        let ((sa, a), (sb, b)) = both_modes(&mut near, &mut whole, &d, pose, &opts);
         assert_eq!(sb.judged_voxels, 0);
         judged += sa.judged_voxels;
         assert_eq!(
@@ -408,6 +419,27 @@ fn near_field_equals_walking_every_ray() {
         judged > 100_000,
         "near field hardly used: {judged} voxels judged"
     );
+    // Frames with holes (no reading: 0 and infinite depths, single pixels and patches) and
+    // readings too near for the near field (walked whole, amid binned ones).
+    for (i, pose) in poses.iter().enumerate().step_by(5) {
+        let mut d = render(&scene, pose);
+        for (j, z) in d.iter_mut().enumerate() {
+            let (u, v) = (j % W, j / W);
+            if (u * 7 + v * 13) % 29 == 0 || (100..140).contains(&u) && v < 200 {
+                *z = 0.0;
+            } else if (300..340).contains(&v) && (u / 16) % 3 == 0 {
+                *z = f32::INFINITY;
+            } else if (400..420).contains(&u) && (50..120).contains(&v) || (u + v) % 97 == 0 {
+                *z = 0.03 + 0.001 * (u % 5) as f32;
+            }
+        }
+        let ((sa, a), (_, b)) = both_modes(&mut near, &mut whole, &d, pose, &opts);
+        assert!(
+            sa.judged_voxels > 0 && sa.no_reading > 10_000,
+            "pose {i}: {sa:?}"
+        );
+        assert!(a == b, "pose {i}, with holes: maps differ");
+    }
 }
 
 #[test]
