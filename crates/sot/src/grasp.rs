@@ -1122,9 +1122,10 @@ impl GraspController {
                 let stalled = self
                     .finger_prev
                     .is_some_and(|a| ((input.finger_angle - a) / input.dt).abs() < c.held_speed);
-                let held_back = stalled
-                    && self.finger_target - input.finger_angle > c.held_lag
-                    && input.finger_angle < c.finger_closed - c.blocked_margin;
+                // The finger short of closed: something between the jaws (or still closing).
+                let blocked = input.finger_angle < c.finger_closed - c.blocked_margin;
+                let held_back =
+                    stalled && self.finger_target - input.finger_angle > c.held_lag && blocked;
                 let early =
                     held_back && input.gripper_contact && input.finger_torque.abs() >= c.torque_min;
                 if early {
@@ -1132,10 +1133,9 @@ impl GraspController {
                 } else if t - self.since >= c.check_after
                     && (!c.wait_for_finger
                         || stalled
-                        || input.finger_angle >= c.finger_closed - c.blocked_margin
+                        || !blocked
                         || t - self.since >= c.check_timeout)
                 {
-                    let blocked = input.finger_angle < c.finger_closed - c.blocked_margin;
                     let torque = input.finger_torque.abs() >= c.torque_min;
                     let failure = if !blocked {
                         Some(GraspFailure::Missed)
