@@ -160,7 +160,9 @@ struct Outcome {
 /// 0.3 rad/s from there (its drive's 4 kg m^2 arriving fast crushed the ball out of the
 /// soft contacts), the verdict waiting for it to stop (at 0.3 rad/s it may meet the ball
 /// after the 0.8 s check); held once it stops 0.05 rad behind its target, squeezing 0.01 rad
-/// past. The grasp joints' accelerations are capped at 20 rad/s^2 (the head's braking at
+/// past; a finger past 0.4 rad has nothing between the jaws (it meets any ball there by
+/// 0.26 rad): missed at once, and the retry keeps the gripper tasks in, backing the
+/// pre-grasp point off 4 cm while the finger reopens. The grasp joints' accelerations are capped at 20 rad/s^2 (the head's braking at
 /// its pitch limit) and at 0.8 of what their drives give; the gripper tasks damped more
 /// (the hanging arm starts near a singularity). Session 10's sweeps of these choices are
 /// in the README.
@@ -184,6 +186,9 @@ touch_speed = 0.3
 finger_acceleration = 3.5
 held_lag = 0.05
 hold_squeeze = 0.01
+miss_angle = 0.4
+retry_in_place = true
+retreat_time = 0.3
 
 [gains]
 damping = 0.3
@@ -604,6 +609,9 @@ fn run(seed: u64) -> Outcome {
                 })
                 .collect();
             eprintln!("  arm cmd/meas {}", arm.join(" "));
+            let rw = nalgebra::Rotation3::from_matrix_unchecked(wm.rot.transpose() * gmp.rot);
+            let (r, p, y) = rw.euler_angles();
+            eprintln!("  grasp frame in the measured waist: rpy [{r:.3}, {p:.3}, {y:.3}]");
             let locks: Vec<String> = model
                 .names
                 .iter()
@@ -628,6 +636,22 @@ fn run(seed: u64) -> Outcome {
                 (g - truth).norm(),
                 r_finger(&s, iq_f),
                 s.robot.as_ref().unwrap().tau_applied[iv_f],
+            );
+        }
+        if trace
+            && st.phase == GraspPhase::Approaching
+            && st.gripper_error.is_some_and(|e| e < 0.12)
+            && k % 4 == 0
+        {
+            model::forward_kinematics(&model, &mut data_meas, &s.robot.as_ref().unwrap().q);
+            let g = model::frame_placement(&model, &data_meas, gf);
+            eprintln!(
+                "  A t {t:.3}: ball {:.3?} est {:.3?} standoff {:.3} err {:.3} contacts {contact}",
+                g.act_inv_point(&s.objects[0].position).as_slice(),
+                est.map(|e| g.act_inv_point(&e.position))
+                    .map(|p| [p.x, p.y, p.z]),
+                ctrl.standoff(),
+                st.gripper_error.unwrap_or(f64::NAN),
             );
         }
         if trace && matches!(st.phase, GraspPhase::Closing | GraspPhase::Holding) && k % 4 == 0 {

@@ -37,7 +37,12 @@
 //! something, and the finger stopped more than `blocked_margin` short of its closed angle
 //! (something is between the fingers); otherwise the cause is reported
 //! ([`GraspFailure`]), the finger opens, the gripper tasks are removed and, after
-//! `retreat_time`, the approach starts again, up to `max_attempts`. While holding, the
+//! `retreat_time`, the approach starts again, up to `max_attempts`. With
+//! `close.miss_angle` a finger closing past that angle is `Missed` at once (nothing
+//! between the jaws stopped it); with `close.retry_in_place` a failed attempt keeps the
+//! gripper tasks in, backs the pre-grasp point off to `retry_standoff` while the finger
+//! opens and moves in again (`Retreating -> Approaching`), so that a retry fits in the
+//! seconds the walk leaves within reach. While holding, the
 //! gripper target is fixed in the waist frame (the ball is carried along the walk) and a
 //! lost contact for `check_after` is a drop.
 //!
@@ -323,8 +328,27 @@ pub struct CloseParams {
     /// the drive's full torque (with HRP-2's 16 N m a 30 g ball is crushed by over 200 N
     /// and squirts out of the soft contacts). `None`: fully closed. Default `None`.
     pub hold_squeeze: Option<f64>,
+    /// Finger angle (rad) past which nothing lies between the jaws: a ball between
+    /// them would have stopped the finger before it, so the attempt is judged `Missed`
+    /// at once instead of once the finger has closed (at `touch_speed` that takes
+    /// seconds the walk does not leave for a retry). For HRP-2's hand and the paper's
+    /// 3 cm ball the finger meets any ball between the jaws by 0.26 rad. `None`
+    /// (default): judged when the finger has closed.
+    pub miss_angle: Option<f64>,
     /// Time with the finger open and the gripper tasks out before a retry (s). Default 1.
+    /// With `retry_in_place`, the least time before the approach moves in again.
     pub retreat_time: f64,
+    /// Whether a failed attempt keeps the gripper tasks in (no switch): the pre-grasp
+    /// point backs off to `retry_standoff` along the approach axis, the finger opens, and
+    /// the final approach moves in again once the finger is back within
+    /// `retry_open_margin` of open and `retreat_time` has passed. Default `false`: the
+    /// tasks are removed and the approach starts anew from `Searching`.
+    pub retry_in_place: bool,
+    /// The pre-grasp distance of a retry in place (m). Default 0.04.
+    pub retry_standoff: f64,
+    /// How far (rad) from open the finger may be when a retry in place moves in again.
+    /// Default 0.05.
+    pub retry_open_margin: f64,
     /// Attempts before giving up. Default 3.
     pub max_attempts: u32,
 }
@@ -349,7 +373,11 @@ impl Default for CloseParams {
             held_lag: 0.15,
             held_speed: 0.05,
             hold_squeeze: None,
+            miss_angle: None,
             retreat_time: 1.0,
+            retry_in_place: false,
+            retry_standoff: 0.04,
+            retry_open_margin: 0.05,
             max_attempts: 3,
         }
     }
@@ -476,7 +504,7 @@ impl GraspParams {
                 });
             }
         }
-        let non_negative: [(&'static str, f64); 7] = [
+        let non_negative: [(&'static str, f64); 9] = [
             ("approach.standoff", self.approach.standoff),
             ("approach.leave_after", self.approach.leave_after),
             ("gains.damping", self.gains.damping),
@@ -484,6 +512,8 @@ impl GraspParams {
             ("approach.lead_time", self.approach.lead_time),
             ("close.dwell", self.close.dwell),
             ("close.blocked_margin", self.close.blocked_margin),
+            ("close.retry_standoff", self.close.retry_standoff),
+            ("close.retry_open_margin", self.close.retry_open_margin),
         ];
         for (name, value) in non_negative {
             if !(value.is_finite() && value >= 0.0) {
@@ -535,6 +565,16 @@ impl GraspParams {
                     name: "close.touch_angle",
                     value: a,
                     expected: "finite, between close.finger_open and close.finger_closed",
+                });
+            }
+        }
+        if let Some(a) = self.close.miss_angle {
+            let (lo, hi) = (self.close.finger_open, self.close.finger_closed);
+            if !(a.is_finite() && a > lo && a <= hi) {
+                return Err(SotError::BadParameter {
+                    name: "close.miss_angle",
+                    value: a,
+                    expected: "finite, above close.finger_open and at most close.finger_closed",
                 });
             }
         }
@@ -664,6 +704,8 @@ pub struct GraspController {
     failed: u32,
     last_failure: Option<GraspFailure>,
     chest_active: bool,
+    /// Retreating with the gripper tasks kept in (`close.retry_in_place`).
+    retrying: bool,
 }
 
 fn joint_q(model: &Model, name: &str) -> Result<usize, SotError> {
@@ -879,6 +921,7 @@ impl GraspController {
             failed: 0,
             last_failure: None,
             chest_active: false,
+            retrying: false,
             params,
         })
     }
@@ -1130,6 +1173,8 @@ impl GraspController {
                     held_back && input.gripper_contact && input.finger_torque.abs() >= c.torque_min;
                 if early {
                     self.hold(&waist.act_inv_point(&grip.trans), input.finger_angle, t);
+                } else if c.miss_angle.is_some_and(|m| input.finger_angle > m) {
+                    self.fail(stack, GraspFailure::Missed, t)?;
                 } else if t - self.since >= c.check_after
                     && (!c.wait_for_finger
                         || stalled
@@ -1162,6 +1207,30 @@ impl GraspController {
                     }
                 }
             }
+            GraspPhase::Retreating if self.retrying => {
+                // The gripper tasks kept in: backing off to the retry's pre-grasp point
+                // while the finger opens; in again once it is open, or abandoned as an
+                // approach is.
+                match &ball {
+                    Some(b) if reach_distance(b) <= a.leave_radius => {
+                        self.lost_since = None;
+                        if t - self.since >= c.retreat_time
+                            && input.finger_angle <= c.finger_open + c.retry_open_margin
+                        {
+                            self.retrying = false;
+                            self.enter(GraspPhase::Approaching, t);
+                        }
+                    }
+                    _ => {
+                        let since = *self.lost_since.get_or_insert(t);
+                        if t - since >= a.leave_after {
+                            self.retrying = false;
+                            self.set_gripper_tasks(stack, false)?;
+                            self.enter(GraspPhase::Searching, t);
+                        }
+                    }
+                }
+            }
             GraspPhase::Retreating => {
                 if t - self.since >= c.retreat_time {
                     if self.failed >= c.max_attempts {
@@ -1176,7 +1245,9 @@ impl GraspController {
 
         // Gripper targets.
         match self.phase {
-            GraspPhase::Approaching | GraspPhase::Closing => {
+            GraspPhase::Approaching | GraspPhase::Closing | GraspPhase::Retreating
+                if self.phase != GraspPhase::Retreating || self.retrying =>
+            {
                 // While closing, from the first touch (or a lost ball) the gripper's goal
                 // stays where its reference was then, in the world: the ball is between
                 // the jaws and hangs or rests there; the estimate, its view blocked by the
@@ -1275,7 +1346,8 @@ impl GraspController {
         if matches!(
             self.phase,
             GraspPhase::Approaching | GraspPhase::Closing | GraspPhase::Holding
-        ) {
+        ) || (self.phase == GraspPhase::Retreating && self.retrying)
+        {
             // Along the turn: `R(s) = R0 exp(s phi)`, its body angular velocity `phi ds/dt`.
             let (r_w, omega) = match self.turn {
                 Some((start, phi, t0, duration)) if t - t0 < duration => {
@@ -1354,7 +1426,14 @@ impl GraspController {
     fn fail(&mut self, stack: &mut Stack, f: GraspFailure, t: f64) -> Result<(), SotError> {
         self.failed += 1;
         self.last_failure = Some(f);
-        self.set_gripper_tasks(stack, false)?;
+        let c = &self.params.close;
+        if c.retry_in_place && self.failed < c.max_attempts {
+            // The tasks stay in (their references too): only the pre-grasp point backs off.
+            self.retrying = true;
+            self.standoff = c.retry_standoff;
+        } else {
+            self.set_gripper_tasks(stack, false)?;
+        }
         self.enter(GraspPhase::Retreating, t);
         Ok(())
     }

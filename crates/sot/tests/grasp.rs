@@ -407,6 +407,65 @@ fn a_missed_grasp_is_detected_and_retried() {
     assert!(o.feet < 1e-3 && o.com < 2e-3);
 }
 
+/// With `close.miss_angle` a finger closing on nothing is judged `Missed` as it passes
+/// that angle (not once it has closed), and with `close.retry_in_place` the gripper tasks
+/// stay in: the pre-grasp point backs off, the finger opens and the approach moves in
+/// again straight from `Retreating` (no `Searching` or `Tracking` between), so the retry
+/// holds the ball sooner after the miss than the retreat's does. A miss angle outside
+/// the finger's travel is refused.
+#[test]
+fn a_miss_is_judged_at_the_miss_angle_and_retried_in_place() {
+    let ball = |_t: f64| Vector3::new(0.45, -0.22, 1.05);
+    let plain = run(ball, 12.0, |attempt| attempt >= 1);
+    let mut params = GraspParams::default();
+    params.close.miss_angle = Some(0.5);
+    params.close.retry_in_place = true;
+    params.close.retreat_time = 0.2;
+    let fast = run_with(params.clone(), ball, 12.0, |attempt| attempt >= 1);
+    print("missed, judged at the miss angle, retried in place", &fast);
+    assert_eq!(fast.failures, [GraspFailure::Missed]);
+    let at = |o: &Outcome, phase: GraspPhase| {
+        o.phases
+            .iter()
+            .find(|p| p.1 == phase)
+            .map(|p| p.0)
+            .unwrap_or_else(|| panic!("no {phase:?} in {:?}", o.phases))
+    };
+    let verdict = |o: &Outcome| at(o, GraspPhase::Retreating) - at(o, GraspPhase::Closing);
+    assert!(
+        verdict(&fast) + 0.1 < verdict(&plain),
+        "judged {:.3} s into the closing, {:.3} s without a miss angle",
+        verdict(&fast),
+        verdict(&plain)
+    );
+    let seq: Vec<GraspPhase> = fast.phases.iter().map(|p| p.1).collect();
+    let r = seq
+        .iter()
+        .position(|p| *p == GraspPhase::Retreating)
+        .unwrap();
+    assert_eq!(
+        &seq[r..],
+        &[
+            GraspPhase::Retreating,
+            GraspPhase::Approaching,
+            GraspPhase::Closing,
+            GraspPhase::Holding
+        ],
+        "{seq:?}"
+    );
+    let again = |o: &Outcome| at(o, GraspPhase::Holding) - at(o, GraspPhase::Retreating);
+    assert!(
+        again(&fast) < again(&plain),
+        "held {:.3} s after the miss, {:.3} s with the retreat",
+        again(&fast),
+        again(&plain)
+    );
+    assert!(fast.feet < 1e-3 && fast.com < 2e-3);
+    params.close.miss_angle = Some(-1.0);
+    let e = params.validate().unwrap_err();
+    assert!(e.to_string().contains("close.miss_angle"), "{e}");
+}
+
 /// A ball far to the left (about 75 degrees off the waist's axis) needs more than the
 /// neck's 45 degrees: the chest task comes in, the head stays within its limits and the
 /// ball is centred. It is out of reach of the right arm: no approach.
