@@ -31,7 +31,11 @@
 //! side, or for a depth camera (each ray through its pixel's centre) those whose centre is
 //! in the projection, give or take [`CENTRE_SLACK`], far more than the rounding; (4) a near
 //! walk is skipped only when it would set no bit ([`NearMemo`]: every voxel of its key box
-//! left unmarked is one its segment misses by more than [`DELTA`]).
+//! left unmarked is one its segment misses by more than [`DELTA`]); (5) a cube is left
+//! unjudged when it lies wholly outside one of the four planes through the origin that bound
+//! the binned rays' directions ([`Slab::cone`]; by more than [`CONE_SLACK`], far more than
+//! the rounding): no binned ray's walk visits it (at the frustum's border the bounding
+//! rectangle of a voxel's projection still covers bins, whose rays all miss it).
 
 use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -62,6 +66,10 @@ const TILE: usize = 8;
 /// Slack (bins) of the test that the centre of a depth camera's pixel lies in a voxel's
 /// projection: far more than the rounding of the rays' directions (~1e-12 bin).
 const CENTRE_SLACK: f64 = 1e-3;
+/// Slack (voxels) of the test that a cube lies outside the binned rays' directions
+/// ([`Slab::cone`]): far more than the rounding of the rays' directions and of the test
+/// (~1e-12 voxel at the depths judged).
+const CONE_SLACK: f64 = 1e-6;
 /// Largest distance (voxels) from a voxel's centre of the ray that proves a block free.
 const ACCEPT_OFFSET: f64 = 0.45;
 
@@ -276,6 +284,14 @@ pub(crate) struct Slab {
     pub(crate) margin: f64,
     /// Depth up to which a block can be proved free whole.
     z_accept: f64,
+    /// The four planes through the origin bounding the binned rays' directions (the
+    /// outermost bins' centres for a depth camera, the image's edges for a cloud's view), in
+    /// the world frame: a point `p` (voxel units, from the origin) is inside when
+    /// `n . p >= 0` for each normal `n`.
+    cone: [[f64; 3]; 4],
+    /// Per plane: the sum of its normal's absolute components (a cube of side `s` reaches
+    /// `s / 2` times it beyond its centre along the normal) and the slack of the test.
+    cone_pad: [(f64, f64); 4],
 }
 
 /// Workspace of the near field, reused across frames.
@@ -317,6 +333,38 @@ fn fidx(i: usize) -> f64 {
 #[inline(always)]
 fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// The planes bounding the binned rays' directions in `view` (see [`Slab::cone`]), their
+/// normals' absolute sums and the slack of a test against them: [`CONE_SLACK`] times the
+/// normal's length.
+fn cone(view: &View) -> ([[f64; 3]; 4], [(f64, f64); 4]) {
+    let [ax, ay, az] = view.axes;
+    // A depth camera's rays go through its pixels' centres; a cloud's anywhere in a bin.
+    let inset = if view.centred { 0.5 } else { 0.0 };
+    let (u_lo, u_hi) = (
+        view.x0 + inset / view.fu,
+        view.x0 + (fidx(view.w) - inset) / view.fu,
+    );
+    let (v_lo, v_hi) = (
+        view.y0 + inset / view.fv,
+        view.y0 + (fidx(view.h) - inset) / view.fv,
+    );
+    // x - u_lo z >= 0, u_hi z - x >= 0, and the same for y.
+    let plane = |s: f64, e: &[f64; 3], k: f64| [0, 1, 2].map(|a| s * e[a] - s * k * az[a]);
+    let cone = [
+        plane(1.0, &ax, u_lo),
+        plane(-1.0, &ax, u_hi),
+        plane(1.0, &ay, v_lo),
+        plane(-1.0, &ay, v_hi),
+    ];
+    let pad = cone.map(|n| {
+        (
+            n[0].abs() + n[1].abs() + n[2].abs(),
+            CONE_SLACK * dot(&n, &n).sqrt(),
+        )
+    });
+    (cone, pad)
 }
 
 /// Axes of a view looking along `z` (unit).
@@ -416,11 +464,14 @@ impl NearScratch {
             self.sort_bins(o, rays, n_bins);
         }
         self.pyramid(&view);
+        let (cone, cone_pad) = cone(&view);
         Some(Slab {
             view,
             margin,
             z_max,
             z_accept,
+            cone,
+            cone_pad,
         })
     }
 
@@ -903,6 +954,21 @@ impl Pass<'_> {
             // near the surfaces the walks have marked most voxels).
             let i = self.grid.index(k0);
             if bits == 0 && (get_bit(self.occ, i) || get_bit(self.free, i)) {
+                return 0;
+            }
+            // Wholly outside the binned rays' directions (the frustum's border: the
+            // projection's bounding rectangle still covers some bins).
+            let rel = [
+                centre(0) - self.o[0],
+                centre(1) - self.o[1],
+                centre(2) - self.o[2],
+            ];
+            let half = 0.5 * side;
+            let outside = |j: usize| {
+                let (pad, slack) = slab.cone_pad[j];
+                dot(&slab.cone[j], &rel) + half * pad < -slack
+            };
+            if outside(0) | outside(1) | outside(2) | outside(3) {
                 return 0;
             }
             let t = project(&c, &hs);
