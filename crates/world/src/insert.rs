@@ -607,7 +607,7 @@ impl Inserter {
                     let mut b = NO_BOUNDS;
                     let mut j = 0;
                     for (k, &d) in pixels(chunk).iter().enumerate() {
-                        near.start[k] = (item + j) as u32;
+                        near.pixel(k, item + j);
                         let (x, y) = (xs[u], ys[v]);
                         let uv = (u, v);
                         u += 1;
@@ -619,7 +619,7 @@ impl Inserter {
                         }
                         let Some(slot) = rays.get_mut(j) else { break };
                         *slot = ray_at(d, x, y);
-                        binner.bin(&mut near, j, item + j, slot.end, uv);
+                        binner.bin(&mut near, j, item + j, slot.end, uv, k);
                         add_bounds(&mut b, slot);
                         j += 1;
                     }

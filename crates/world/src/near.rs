@@ -185,7 +185,9 @@ pub(crate) struct CameraRays<'a> {
     zs: &'a mut [f64],
     packed: &'a mut [Packed],
     /// Per pixel: the index of the first ray of its pixel or after.
-    pub(crate) start: &'a mut [u32],
+    start: &'a mut [u32],
+    /// Per pixel: the pyramid's entry of its bin (level 0), but its skip depth.
+    mip: &'a mut [[f32; 3]],
 }
 
 impl CameraRays<'_> {
@@ -196,6 +198,7 @@ impl CameraRays<'_> {
         let (zs0, zs1) = self.zs.split_at_mut(rays);
         let (p0, p1) = self.packed.split_at_mut(rays);
         let (s0, s1) = self.start.split_at_mut(pixels);
+        let (m0, m1) = self.mip.split_at_mut(pixels);
         (
             CameraRays {
                 zr: zr0,
@@ -203,6 +206,7 @@ impl CameraRays<'_> {
                 zs: zs0,
                 packed: p0,
                 start: s0,
+                mip: m0,
             },
             CameraRays {
                 zr: zr1,
@@ -210,17 +214,28 @@ impl CameraRays<'_> {
                 zs: zs1,
                 packed: p1,
                 start: s1,
+                mip: m1,
             },
         )
+    }
+
+    /// Pixel `k` (of the chunk), whose rays (none or one) are from ray `i` on (of the
+    /// frame): its bin's offset, and its bin empty until [`CameraBinner::bin`] bins a ray.
+    #[inline(always)]
+    pub(crate) fn pixel(&mut self, k: usize, i: usize) {
+        self.start[k] = i as u32;
+        self.mip[k] = [-1.0; 3];
     }
 }
 
 impl CameraBinner<'_> {
-    /// Bins ray `i` (entry `j` of `out`), ending at `end`, of pixel `(u, v)`: as
-    /// [`NearScratch::plan`] bins a ray, its bin the pixel's (the bin of the direction of
-    /// the pixel's centre); a ray left unbinned is packed at depth `-inf` (its pixel's bin
-    /// holds it: the passes over a bin's rays skip it).
+    /// Bins ray `i` (entry `j` of `out`), ending at `end`, of pixel `(u, v)` (pixel `k` of
+    /// `out`): as [`NearScratch::plan`] bins a ray, its bin the pixel's (the bin of the
+    /// direction of the pixel's centre), and its bin's pyramid entry as
+    /// [`NearScratch::pyramid`] makes it (but the skip depth); a ray left unbinned is packed
+    /// at depth `-inf` (its pixel's bin holds it: the passes over a bin's rays skip it).
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn bin(
         &self,
         out: &mut CameraRays<'_>,
@@ -228,6 +243,7 @@ impl CameraBinner<'_> {
         i: usize,
         end: [f64; 3],
         (u, v): (usize, usize),
+        k: usize,
     ) {
         let o = self.o;
         let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
@@ -248,6 +264,8 @@ impl CameraBinner<'_> {
         out.zs[j] = fidx(ti);
         tile_min(&self.tile[ti], zr);
         out.packed[j] = pack(o, &end, i, b, zr);
+        // (One ray per pixel: its bin's largest and smallest ray end.)
+        out.mip[k] = [zr as f32 + 0.01, zr as f32 - 0.01, -1.0];
     }
 }
 
@@ -463,7 +481,7 @@ impl NearScratch {
         if !prebinned {
             self.sort_bins(o, rays, n_bins);
         }
-        self.pyramid(&view);
+        self.pyramid(&view, prebinned, z_cap);
         let (cone, cone_pad) = cone(&view);
         Some(Slab {
             view,
@@ -506,6 +524,7 @@ impl NearScratch {
         self.packed.resize(n, Packed::default());
         self.start.resize(n_bins + 1, 0);
         self.start[n_bins] = n as u32;
+        self.size_pyramid(view);
         let binner = CameraBinner {
             o,
             az: view.axes[2],
@@ -520,6 +539,7 @@ impl NearScratch {
             zs: &mut self.zs,
             packed: &mut self.packed,
             start: &mut self.start[..n_bins],
+            mip: &mut self.mip[..n_bins],
         };
         Some((binner, rays))
     }
@@ -638,9 +658,8 @@ impl NearScratch {
         self.start[0] = 0;
     }
 
-    /// The pyramid over the bins (level 0: per bin; each level halves the last), in
-    /// parallel over the bins and the rows.
-    fn pyramid(&mut self, view: &View) {
+    /// The pyramid's levels (level 0: per bin; each level halves the last) and its size.
+    fn size_pyramid(&mut self, view: &View) {
         self.levels.clear();
         let (mut w, mut h, mut off) = (view.w, view.h, 0);
         self.levels.push((off, w, h));
@@ -650,8 +669,39 @@ impl NearScratch {
             self.levels.push((off, w, h));
         }
         self.mip.resize(off + 1, [0.0; 3]);
-        let (packed, start, zs) = (&self.packed, &self.start, &self.zs);
+    }
+
+    /// The pyramid over the bins, in parallel over the bins and the rows. With `prebinned`
+    /// its level 0 was made as the rays were binned ([`CameraBinner::bin`]) but for the skip
+    /// depths: those of the bins' tiles (`z_cap` the skip depths' cap), as its rays'.
+    fn pyramid(&mut self, view: &View, prebinned: bool, z_cap: f64) {
         let n_bins = view.w * view.h;
+        if prebinned {
+            let (tile, tw) = (&self.tile, view.w.div_ceil(TILE));
+            let w = view.w;
+            self.mip[..n_bins]
+                .par_chunks_mut(w)
+                .enumerate()
+                .for_each(|(v, row)| {
+                    let tiles = &tile[(v / TILE) * tw..];
+                    for (u, m) in row.iter_mut().enumerate() {
+                        // (A bin holding a ray: a positive ray end.)
+                        if m[0] > 0.0 {
+                            let t = f64::from_bits(tiles[u / TILE].load(Ordering::Relaxed));
+                            m[2] = t.min(z_cap) as f32 + 0.01;
+                        }
+                    }
+                });
+        } else {
+            self.size_pyramid(view);
+            self.level0(n_bins);
+        }
+        self.upper_levels();
+    }
+
+    /// The pyramid's level 0 from the binned rays.
+    fn level0(&mut self, n_bins: usize) {
+        let (packed, start, zs) = (&self.packed, &self.start, &self.zs);
         self.mip[..n_bins]
             .par_chunks_mut(RAY_CHUNK)
             .enumerate()
@@ -670,6 +720,10 @@ impl NearScratch {
                     }
                 }
             });
+    }
+
+    /// The pyramid's levels above level 0.
+    fn upper_levels(&mut self) {
         for l in 1..self.levels.len() {
             let (off0, w0, h0) = self.levels[l - 1];
             let (off1, w1, _) = self.levels[l];
