@@ -827,19 +827,20 @@ impl Inserter {
         match slab {
             Some(slab) => {
                 let margin = slab.margin;
+                let near = &self.near;
                 rays.par_chunks(2048)
-                    .zip(self.near.zr.par_chunks(2048))
-                    .zip(self.near.zs.par_chunks(2048))
-                    .for_each(|((chunk, zr), zs)| {
+                    .zip(near.zr.par_chunks(2048))
+                    .zip(near.tile_of.par_chunks(2048))
+                    .for_each(|((chunk, zr), tiles)| {
                         let mut memo = NearMemo::default();
-                        for ((r, &z), &s) in chunk.iter().zip(zr).zip(zs) {
+                        for ((r, &z), &t) in chunk.iter().zip(zr).zip(tiles) {
                             if z.is_nan() {
                                 mark_ray(origin, r, grid, free, occ);
                             } else {
                                 NearScratch::mark_ends(
                                     origin,
                                     r,
-                                    (z, s),
+                                    (z, near.skip_depth(&slab, t)),
                                     margin,
                                     grid,
                                     free,

@@ -181,8 +181,7 @@ pub(crate) struct CameraBinner<'a> {
 /// ray (from a chunk's first ray) and per pixel (from its first pixel).
 pub(crate) struct CameraRays<'a> {
     zr: &'a mut [f64],
-    bin: &'a mut [u32],
-    zs: &'a mut [f64],
+    tile_of: &'a mut [u32],
     packed: &'a mut [Packed],
     /// Per pixel: the index of the first ray of its pixel or after.
     start: &'a mut [u32],
@@ -194,24 +193,21 @@ impl CameraRays<'_> {
     /// The first `rays` rays and `pixels` pixels, and the rest.
     pub(crate) fn split(self, rays: usize, pixels: usize) -> (Self, Self) {
         let (zr0, zr1) = self.zr.split_at_mut(rays);
-        let (bin0, bin1) = self.bin.split_at_mut(rays);
-        let (zs0, zs1) = self.zs.split_at_mut(rays);
+        let (t0, t1) = self.tile_of.split_at_mut(rays);
         let (p0, p1) = self.packed.split_at_mut(rays);
         let (s0, s1) = self.start.split_at_mut(pixels);
         let (m0, m1) = self.mip.split_at_mut(pixels);
         (
             CameraRays {
                 zr: zr0,
-                bin: bin0,
-                zs: zs0,
+                tile_of: t0,
                 packed: p0,
                 start: s0,
                 mip: m0,
             },
             CameraRays {
                 zr: zr1,
-                bin: bin1,
-                zs: zs1,
+                tile_of: t1,
                 packed: p1,
                 start: s1,
                 mip: m1,
@@ -249,7 +245,7 @@ impl CameraBinner<'_> {
         let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
         let zr = dot(&d, &self.az);
         if !(zr > self.z_first && zr * zr >= MIN_COS * MIN_COS * dot(&d, &d)) {
-            (out.zr[j], out.bin[j]) = (f64::NAN, u32::MAX);
+            out.zr[j] = f64::NAN;
             out.packed[j] = Packed {
                 zr: f64::NEG_INFINITY,
                 inv: [f64::NAN; 3],
@@ -259,9 +255,9 @@ impl CameraBinner<'_> {
             return;
         }
         let b = (v * self.w + u) as u32;
-        (out.zr[j], out.bin[j]) = (zr, b);
+        out.zr[j] = zr;
         let ti = (v / TILE) * self.tw + u / TILE;
-        out.zs[j] = fidx(ti);
+        out.tile_of[j] = ti as u32;
         tile_min(&self.tile[ti], zr);
         out.packed[j] = pack(o, &end, i, b, zr);
         // (One ray per pixel: its bin's largest and smallest ray end.)
@@ -302,6 +298,8 @@ pub(crate) struct Slab {
     pub(crate) margin: f64,
     /// Depth up to which a block can be proved free whole.
     z_accept: f64,
+    /// Largest skip depth: a tile's nearest ray end is capped there.
+    z_cap: f64,
     /// The four planes through the origin bounding the binned rays' directions (the
     /// outermost bins' centres for a depth camera, the image's edges for a cloud's view), in
     /// the world frame: a point `p` (voxel units, from the origin) is inside when
@@ -317,8 +315,8 @@ pub(crate) struct Slab {
 pub(crate) struct NearScratch {
     /// Per ray: the depth of its end in the view, `NaN` when it is walked whole.
     pub(crate) zr: Vec<f64>,
-    /// Per binned ray: its skip depth.
-    pub(crate) zs: Vec<f64>,
+    /// Per binned ray: its tile (whose skip depth is the ray's: [`NearScratch::skip_depth`]).
+    pub(crate) tile_of: Vec<u32>,
     bin: Vec<u32>,
     start: Vec<u32>,
     packed: Vec<Packed>,
@@ -411,7 +409,7 @@ impl NearScratch {
         let bins = 2 * rays + 1024;
         let more = |len: usize, want: usize| want.saturating_sub(len);
         self.zr.reserve(more(self.zr.len(), rays));
-        self.zs.reserve(more(self.zs.len(), rays));
+        self.tile_of.reserve(more(self.tile_of.len(), rays));
         self.bin.reserve(more(self.bin.len(), rays));
         self.packed.reserve(more(self.packed.len(), rays));
         self.start.reserve(more(self.start.len(), bins + 1));
@@ -453,18 +451,6 @@ impl NearScratch {
         let tile = &self.tile;
         // Skip depths: the nearest ray end of the tile, capped.
         let skip = |t: &AtomicU64| f64::from_bits(t.load(Ordering::Relaxed)).min(z_cap);
-        self.bin
-            .par_chunks(RAY_CHUNK)
-            .zip(self.zs.par_chunks_mut(RAY_CHUNK))
-            .for_each(|(bins, zs)| {
-                for (&b, z) in bins.iter().zip(zs) {
-                    *z = if b == u32::MAX {
-                        f64::NAN
-                    } else {
-                        skip(&tile[idx(*z)])
-                    };
-                }
-            });
         let z_max = tile
             .iter()
             .filter(|t| t.load(Ordering::Relaxed) != f64::INFINITY.to_bits())
@@ -488,6 +474,7 @@ impl NearScratch {
             margin,
             z_max,
             z_accept,
+            z_cap,
             cone,
             cone_pad,
         })
@@ -497,9 +484,7 @@ impl NearScratch {
     /// entry is written).
     fn size(&mut self, view: &View, n: usize) {
         self.zr.resize(n, f64::NAN);
-        self.bin.resize(n, u32::MAX);
-        // (zs holds each binned ray's tile until the tiles are complete.)
-        self.zs.resize(n, f64::NAN);
+        self.tile_of.resize(n, 0);
         let n_tiles = view.w.div_ceil(TILE) * view.h.div_ceil(TILE);
         // (A positive float's bits order as the float: the minimum is an integer minimum.)
         self.tile.clear();
@@ -535,8 +520,7 @@ impl NearScratch {
         };
         let rays = CameraRays {
             zr: &mut self.zr,
-            bin: &mut self.bin,
-            zs: &mut self.zs,
+            tile_of: &mut self.tile_of,
             packed: &mut self.packed,
             start: &mut self.start[..n_bins],
             mip: &mut self.mip[..n_bins],
@@ -550,17 +534,19 @@ impl NearScratch {
         let [ax, ay, az] = view.axes;
         let n = rays.len();
         self.size(view, n);
+        self.bin.resize(n, u32::MAX);
         self.chunks.resize(n.div_ceil(RAY_CHUNK), Chunk::default());
         let tw = view.w.div_ceil(TILE);
         let tile = &self.tile;
         rays.par_chunks(RAY_CHUNK)
             .zip(self.zr.par_chunks_mut(RAY_CHUNK))
             .zip(self.bin.par_chunks_mut(RAY_CHUNK))
-            .zip(self.zs.par_chunks_mut(RAY_CHUNK))
+            .zip(self.tile_of.par_chunks_mut(RAY_CHUNK))
             .zip(self.chunks.par_iter_mut())
-            .for_each(|((((rays, zrs), bins), zss), chunk)| {
+            .for_each(|((((rays, zrs), bins), tiles), chunk)| {
                 *chunk = Chunk::default();
-                for (((r, zr_out), bin_out), zs_out) in rays.iter().zip(zrs).zip(bins).zip(zss) {
+                for (((r, zr_out), bin_out), tile_out) in rays.iter().zip(zrs).zip(bins).zip(tiles)
+                {
                     (*zr_out, *bin_out) = (f64::NAN, u32::MAX);
                     let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
                     let zr = dot(&d, &az);
@@ -580,7 +566,7 @@ impl NearScratch {
                     chunk.last = b;
                     chunk.binned += 1;
                     let ti = (v / TILE) * tw + u / TILE;
-                    *zs_out = fidx(ti);
+                    *tile_out = ti as u32;
                     tile_min(&tile[ti], zr);
                 }
             });
@@ -694,14 +680,15 @@ impl NearScratch {
                 });
         } else {
             self.size_pyramid(view);
-            self.level0(n_bins);
+            self.level0(n_bins, z_cap);
         }
         self.upper_levels();
     }
 
     /// The pyramid's level 0 from the binned rays.
-    fn level0(&mut self, n_bins: usize) {
-        let (packed, start, zs) = (&self.packed, &self.start, &self.zs);
+    fn level0(&mut self, n_bins: usize, z_cap: f64) {
+        let (packed, start, tile_of, tile) = (&self.packed, &self.start, &self.tile_of, &self.tile);
+        let skip = |t: u32| f64::from_bits(tile[t as usize].load(Ordering::Relaxed)).min(z_cap);
         self.mip[..n_bins]
             .par_chunks_mut(RAY_CHUNK)
             .enumerate()
@@ -713,7 +700,7 @@ impl NearScratch {
                     for p in rays_in.iter().filter(|p| p.zr > f64::NEG_INFINITY) {
                         m[0] = m[0].max(p.zr as f32 + 0.01);
                         m[1] = m[1].min(p.zr as f32 - 0.01);
-                        m[2] = m[2].max(zs[p.ray as usize] as f32 + 0.01);
+                        m[2] = m[2].max(skip(tile_of[p.ray as usize]) as f32 + 0.01);
                     }
                     if m[1] == f32::INFINITY {
                         m[1] = -1.0;
@@ -745,6 +732,13 @@ impl NearScratch {
                     }
                 });
         }
+    }
+
+    /// The skip depth of a binned ray of tile `t` ([`NearScratch::tile_of`]): the tile's
+    /// nearest ray end, capped.
+    #[inline(always)]
+    pub(crate) fn skip_depth(&self, slab: &Slab, t: u32) -> f64 {
+        f64::from_bits(self.tile[t as usize].load(Ordering::Relaxed)).min(slab.z_cap)
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
