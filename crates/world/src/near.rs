@@ -15,9 +15,11 @@
 //!
 //! The pass goes block by block (8^3 voxels). A block is skipped when no skip depth of its
 //! bins reaches it; it is free whole when every bin its projection covers holds rays ending
-//! beyond it and it is near enough that the ray of the bin of each voxel's centre passes
-//! within 0.45 voxel of the centre (then that ray crosses the voxel's inscribed sphere, well
-//! inside it, and ends past it); otherwise its voxels are judged one by one, by testing the
+//! beyond it, each voxel's centre is in a bin (the bounding rectangle of its projection is
+//! within the image, or it lies wholly inside the planes bounding the binned rays'
+//! directions, [`Slab::cone`]) and it is near enough that the ray of the bin of each voxel's
+//! centre passes within 0.45 voxel of the centre (then that ray crosses the voxel's inscribed
+//! sphere, well inside it, and ends past it); otherwise its voxels are judged one by one, by testing the
 //! rays of the bins the voxel's projection covers against its box (the ray through its centre
 //! almost always answers at once).
 //!
@@ -1012,13 +1014,19 @@ impl Pass<'_> {
                 centre(2) - self.o[2],
             ];
             let half = 0.5 * side;
-            let outside = |j: usize| {
+            // Per plane: how far the cube reaches beyond it, and whether it is inside.
+            let beyond = |j: usize| {
                 let (pad, slack) = slab.cone_pad[j];
-                dot(&slab.cone[j], &rel) + half * pad < -slack
+                let d = dot(&slab.cone[j], &rel);
+                (d + half * pad < -slack, d - half * pad > slack)
             };
-            if outside(0) | outside(1) | outside(2) | outside(3) {
+            let (b0, b1, b2, b3) = (beyond(0), beyond(1), beyond(2), beyond(3));
+            if b0.0 | b1.0 | b2.0 | b3.0 {
                 return 0;
             }
+            // Wholly within the binned rays' directions: each voxel centre's direction is in
+            // a bin of the image, whatever the bounding rectangle of its projection says.
+            let in_cone = b0.1 & b1.1 & b2.1 & b3.1;
             let t = project(&c, &hs);
             let Some(bins) = self.scratch.bins_of(&slab.view, &t) else {
                 // No binned ray in its directions.
@@ -1028,8 +1036,10 @@ impl Pass<'_> {
             if znear > f64::from(reach) {
                 return 0;
             }
-            let proved =
-                bins.inside && znear >= Z_A && zfar <= slab.z_accept && f64::from(nearest) > zfar;
+            let proved = (bins.inside || in_cone)
+                && znear >= Z_A
+                && zfar <= slab.z_accept
+                && f64::from(nearest) > zfar;
             if bits == 0 {
                 // One voxel: judged when wholly in the depths its rays skip.
                 if znear < Z_A || zfar > f64::from(reach) {
