@@ -172,6 +172,9 @@ pub(crate) struct CameraBinner<'a> {
     o: [f64; 3],
     az: [f64; 3],
     z_first: f64,
+    /// Whether some pixel's direction is near [`MIN_COS`] or steeper (else no ray is: the
+    /// test is left out).
+    steep: bool,
     /// Pixels per row.
     w: usize,
     /// Tiles per row.
@@ -246,7 +249,7 @@ impl CameraBinner<'_> {
         let o = self.o;
         let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
         let zr = dot(&d, &self.az);
-        if !(zr > self.z_first && zr * zr >= MIN_COS * MIN_COS * dot(&d, &d)) {
+        if !(zr > self.z_first && (!self.steep || zr * zr >= MIN_COS * MIN_COS * dot(&d, &d))) {
             out.zr[j] = f64::NAN;
             out.packed[j] = Packed {
                 zr: f64::NEG_INFINITY,
@@ -512,10 +515,17 @@ impl NearScratch {
         self.start.resize(n_bins + 1, 0);
         self.start[n_bins] = n as u32;
         self.size_pyramid(view);
+        // The largest tangents of the pixels' directions (their centres'); a ray's cosine is
+        // its pixel's but for the rounding (~1e-15), far less than the 1 % spared.
+        let tan =
+            |t0: f64, f: f64, n: usize| (t0 + 0.5 / f).abs().max((t0 + (fidx(n) - 0.5) / f).abs());
+        let (tx, ty) = (tan(view.x0, view.fu, view.w), tan(view.y0, view.fv, view.h));
+        let steep = !(1.0 / (1.0 + tx * tx + ty * ty) >= 1.01 * MIN_COS * MIN_COS);
         let binner = CameraBinner {
             o,
             az: view.axes[2],
             z_first,
+            steep,
             w: view.w,
             tw: view.w.div_ceil(TILE),
             tile: &self.tile,
