@@ -440,6 +440,8 @@ pub struct Inserter {
     owner: Vec<u32>,
     free_bits: Vec<AtomicU64>,
     occ_bits: Vec<AtomicU64>,
+    /// The dense scratch's per-axis offsets ([`ScratchGrid`]).
+    grid_offs: Vec<usize>,
     scratch_limit: usize,
     hashed: HashMap<VoxelKey, bool>,
     /// Block updates of the projective mode ([`Inserter::insert_depth_projected`]).
@@ -478,6 +480,7 @@ impl Inserter {
             owner: Vec::new(),
             free_bits: Vec::new(),
             occ_bits: Vec::new(),
+            grid_offs: Vec::new(),
             scratch_limit: voxels,
             hashed: HashMap::new(),
             projected: Vec::new(),
@@ -511,6 +514,9 @@ impl Inserter {
                     self.free_bits.resize_with(words, || AtomicU64::new(0));
                     self.occ_bits.resize_with(words, || AtomicU64::new(0));
                 }
+                let offs = 3 * (blocks << BLOCK_BITS);
+                self.grid_offs
+                    .reserve(offs.saturating_sub(self.grid_offs.len()));
             }
             self.near.reserve(rays);
         }
@@ -786,9 +792,11 @@ impl Inserter {
         match voxels {
             Some(n) if n <= self.scratch_limit => {
                 stats.dense = true;
-                let grid = ScratchGrid { b_lo, nb };
+                let mut offs = std::mem::take(&mut self.grid_offs);
+                let grid = ScratchGrid::new(b_lo, nb, &mut offs);
                 let keys = (lo.map(|c| c as i32), hi.map(|c| c as i32));
                 self.cast_dense(map, o, rays, &grid, keys, (view, prebinned), n, &mut stats);
+                self.grid_offs = offs;
             }
             _ => self.cast_hashed(map, o, rays, &mut stats),
         }
@@ -1078,45 +1086,67 @@ pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[Atomic
     }
 }
 
-/// Block-major layout of the dense scratch: `index = block * 512 + in-block index`.
-pub(crate) struct ScratchGrid {
+/// Block-major layout of the dense scratch: `index = block * 512 + in-block index`, the sum
+/// of a part per axis (the block's offset along it and the key's bits in the block), each
+/// looked up in a table over the axis's keys (no shifts and multiplications per step).
+pub(crate) struct ScratchGrid<'a> {
     b_lo: [i32; 3],
     nb: [usize; 3],
+    /// The first key of each axis's table (the first block's).
+    base: [i32; 3],
+    /// Per axis, per key from `base`: its part of the index.
+    x: &'a [usize],
+    y: &'a [usize],
+    z: &'a [usize],
 }
 
-impl ScratchGrid {
+impl<'a> ScratchGrid<'a> {
+    /// The grid of the `nb` blocks from block `b_lo`, its tables written into `offs`.
+    pub(crate) fn new(b_lo: [i32; 3], nb: [usize; 3], offs: &'a mut Vec<usize>) -> Self {
+        let side = 1usize << BLOCK_BITS;
+        let m = side - 1;
+        // Block strides (in blocks) along each axis.
+        let stride = [1, nb[0], nb[0] * nb[1]];
+        offs.clear();
+        for a in 0..3 {
+            offs.extend((0..nb[a] * side).map(|j| {
+                ((j >> BLOCK_BITS) * stride[a]) << (3 * BLOCK_BITS)
+                    | (j & m) << (a as u32 * BLOCK_BITS)
+            }));
+        }
+        let (x, rest) = offs.split_at(nb[0] * side);
+        let (y, z) = rest.split_at(nb[1] * side);
+        Self {
+            b_lo,
+            nb,
+            base: b_lo.map(|b| b << BLOCK_BITS),
+            x,
+            y,
+            z,
+        }
+    }
+
     #[inline]
     pub(crate) fn index(&self, k: [i32; 3]) -> usize {
-        let m = (1 << BLOCK_BITS) - 1;
-        let bx = ((k[0] >> BLOCK_BITS) - self.b_lo[0]) as usize;
-        let by = ((k[1] >> BLOCK_BITS) - self.b_lo[1]) as usize;
-        let bz = ((k[2] >> BLOCK_BITS) - self.b_lo[2]) as usize;
-        let b = bx + self.nb[0] * (by + self.nb[1] * bz);
-        (b << (3 * BLOCK_BITS))
-            | (k[0] & m) as usize
-            | (((k[1] & m) as usize) << BLOCK_BITS)
-            | (((k[2] & m) as usize) << (2 * BLOCK_BITS))
+        self.off_x(k[0]) + self.off_y(k[1]) + self.off_z(k[2])
     }
 
     /// The x part of [`Self::index`].
     #[inline(always)]
     fn off_x(&self, k: i32) -> usize {
-        ((((k >> BLOCK_BITS) - self.b_lo[0]) as usize) << (3 * BLOCK_BITS)) | (k & 7) as usize
+        self.x[(k - self.base[0]) as usize]
     }
 
     /// The y part of [`Self::index`].
     #[inline(always)]
     fn off_y(&self, k: i32) -> usize {
-        ((((k >> BLOCK_BITS) - self.b_lo[1]) as usize * self.nb[0]) << (3 * BLOCK_BITS))
-            | (((k & 7) as usize) << BLOCK_BITS)
+        self.y[(k - self.base[1]) as usize]
     }
 
     /// The z part of [`Self::index`].
     #[inline(always)]
     fn off_z(&self, k: i32) -> usize {
-        ((((k >> BLOCK_BITS) - self.b_lo[2]) as usize * self.nb[0] * self.nb[1])
-            << (3 * BLOCK_BITS))
-            | (((k & 7) as usize) << (2 * BLOCK_BITS))
+        self.z[(k - self.base[2]) as usize]
     }
 
     #[inline]

@@ -979,7 +979,7 @@ struct Pass<'a> {
     o: [f64; 3],
     rays: &'a [Ray],
     slab: &'a Slab,
-    grid: &'a ScratchGrid,
+    grid: &'a ScratchGrid<'a>,
     free: &'a [AtomicU64],
     occ: &'a [AtomicU64],
     /// Half extents of a voxel in the view's frame.
