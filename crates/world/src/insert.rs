@@ -394,9 +394,11 @@ const NO_BOUNDS: Bounds = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], 0);
 /// The ray `r` added to bounds (before [`floor_bounds`]).
 #[inline(always)]
 fn add_bounds(b: &mut Bounds, r: &Ray) {
+    // (Finite ends, no NaN: plain comparisons, not the NaN-aware min and max.)
     for a in 0..3 {
-        b.0[a] = b.0[a].min(r.end[a]);
-        b.1[a] = b.1[a].max(r.end[a]);
+        let e = r.end[a];
+        b.0[a] = if e < b.0[a] { e } else { b.0[a] };
+        b.1[a] = if e > b.1[a] { e } else { b.1[a] };
     }
     b.2 += usize::from(r.clipped);
 }
