@@ -732,15 +732,16 @@ impl NearScratch {
                 .par_chunks_mut(w1)
                 .enumerate()
                 .for_each(|(v, row)| {
+                    // (A missing second row or column: the first again, the same extremes.)
+                    let r0 = &below[2 * v * w0..][..w0];
+                    let r1 = if 2 * v + 1 < h0 {
+                        &below[(2 * v + 1) * w0..][..w0]
+                    } else {
+                        r0
+                    };
                     for (u, cell) in row.iter_mut().enumerate() {
-                        let mut m = [-1.0f32, f32::INFINITY, -1.0];
-                        for (du, dv) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                            let (uu, vv) = (2 * u + du, 2 * v + dv);
-                            if uu < w0 && vv < h0 {
-                                m = combine(m, below[vv * w0 + uu]);
-                            }
-                        }
-                        *cell = m;
+                        let (a, b) = (2 * u, (2 * u + 1).min(w0 - 1));
+                        *cell = combine(combine(r0[a], r0[b]), combine(r1[a], r1[b]));
                     }
                 });
         }
