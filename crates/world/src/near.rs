@@ -881,7 +881,10 @@ impl NearScratch {
     /// The pyramid's entries combined over (at least) the bins `b`, from the finest level
     /// at which they span at most `CELLS` x `CELLS` cells.
     fn query<const CELLS: usize>(&self, b: &Bins) -> [f32; 3] {
-        let mut level = 0;
+        // Below the level of the bit length of span / CELLS the wider axis spans at least
+        // CELLS cells (floor(a / 2^l) - floor(b / 2^l) >= floor((a - b) / 2^l)): start there.
+        let span = (b.u1 - b.u0).max(b.v1 - b.v0);
+        let mut level = (usize::BITS - (span / CELLS).leading_zeros()) as usize;
         while ((b.u1 >> level) - (b.u0 >> level)) >= CELLS
             || ((b.v1 >> level) - (b.v0 >> level)) >= CELLS
         {
