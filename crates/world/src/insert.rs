@@ -842,7 +842,7 @@ impl Inserter {
                     .zip(near.zr.par_chunks(2048))
                     .zip(near.tile_of.par_chunks(2048))
                     .for_each(|((chunk, zr), tiles)| {
-                        let mut memo = NearMemo::default();
+                        let mut memo = NearMemo::new(&slab);
                         for ((r, &z), &t) in chunk.iter().zip(zr).zip(tiles) {
                             if z.is_nan() {
                                 mark_ray(origin, r, grid, free, occ);

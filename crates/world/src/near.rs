@@ -33,7 +33,8 @@
 //! side, or for a depth camera (each ray through its pixel's centre) those whose centre is
 //! in the projection, give or take [`CENTRE_SLACK`], far more than the rounding; (4) a near
 //! walk is skipped only when it would set no bit ([`NearMemo`]: every voxel of its key box
-//! left unmarked is one its segment misses by more than [`DELTA`]); (5) a cube is left
+//! left unmarked is one its segment misses by more than [`DELTA`], or one wholly outside the
+//! planes of (5)); (5) a cube is left
 //! unjudged when it lies wholly outside one of the four planes through the origin that bound
 //! the binned rays' directions ([`Slab::cone`]; by more than [`CONE_SLACK`], far more than
 //! the rounding): no binned ray's walk visits it (at the frustum's border the bounding
@@ -1149,14 +1150,21 @@ pub(crate) struct NearMemo {
     count: [u8; 512],
     /// Per key offset: walks since its box was last checked.
     tries: [u8; 512],
+    /// The frame's planes bounding the binned rays' directions ([`Slab::cone`]) and their
+    /// pads: a voxel wholly outside them is one no binned ray's walk visits, never named.
+    cone: [[f64; 3]; 4],
+    cone_pad: [(f64, f64); 4],
 }
 
-impl Default for NearMemo {
-    fn default() -> Self {
+impl NearMemo {
+    /// A memo knowing nothing, for a frame's near field.
+    pub(crate) fn new(slab: &Slab) -> Self {
         Self {
             missing: [u64::MAX; 512],
             count: [0; 512],
             tries: [0; 512],
+            cone: slab.cone,
+            cone_pad: slab.cone_pad,
         }
     }
 }
@@ -1237,6 +1245,20 @@ impl NearMemo {
             for y in lo[1]..=hi[1] {
                 for x in lo[0]..=hi[0] {
                     if get_bit(free, grid.index([x, y, z])) {
+                        continue;
+                    }
+                    // Wholly outside the binned rays' directions: no walk of theirs visits it
+                    // (by more than the slack, far more than the walks' rounding).
+                    let rel = [
+                        f64::from(x) + 0.5 - origin.at[0],
+                        f64::from(y) + 0.5 - origin.at[1],
+                        f64::from(z) + 0.5 - origin.at[2],
+                    ];
+                    let outside = (0..4).any(|j| {
+                        let (pad, slack) = self.cone_pad[j];
+                        dot(&self.cone[j], &rel) + 0.5 * pad < -slack
+                    });
+                    if outside {
                         continue;
                     }
                     if n == MEMO_MISSING {
