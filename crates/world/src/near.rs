@@ -1150,6 +1150,9 @@ pub(crate) struct NearMemo {
     count: [u8; 512],
     /// Per key offset: walks since its box was last checked.
     tries: [u8; 512],
+    /// The key (as floats) of the last voxel at `t_stop` whose box has no unmarked voxel
+    /// (`NaN`: none yet).
+    done: [f64; 3],
     /// The frame's planes bounding the binned rays' directions ([`Slab::cone`]) and their
     /// pads: a voxel wholly outside them is one no binned ray's walk visits, never named.
     cone: [[f64; 3]; 4],
@@ -1163,6 +1166,7 @@ impl NearMemo {
             missing: [u64::MAX; 512],
             count: [0; 512],
             tries: [0; 512],
+            done: [f64::NAN; 3],
             cone: slab.cone,
             cone_pad: slab.cone_pad,
         }
@@ -1193,24 +1197,35 @@ impl NearMemo {
             o[1] + t_stop * d[1],
             o[2] + t_stop * d[2],
         ];
-        let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
         // (Branch-free: `&`, not `&&`.)
-        let inside = |a: usize| {
-            let f = p[a] - f64::from(k[a]);
+        let inside_of = |a: usize, c: f64| {
+            let f = p[a] - c;
             (f > 1e-6) & (f < 1.0 - 1e-6)
         };
+        // At t_stop in the last voxel found with no unmarked one in its box (a neighbouring
+        // pixel's ray, most often): the walk would set no bit (`NaN`: none yet).
+        let done = self.done;
+        if inside_of(0, done[0]) & inside_of(1, done[1]) & inside_of(2, done[2]) {
+            return;
+        }
+        let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
+        let inside = |a: usize| inside_of(a, f64::from(k[a]));
         let rel = [0, 1, 2].map(|a| (k[a] - origin.key[a] + 4) as u32);
         let known = inside(0) & inside(1) & inside(2) & ((rel[0] | rel[1] | rel[2]) < 8);
         let i = (rel[0] | (rel[1] << 3) | (rel[2] << 6)) as usize & 511;
         if known {
             let missing = self.missing[i];
-            if missing == 0
-                || missing != u64::MAX
-                    && (0..usize::from(self.count[i])).all(|j| {
-                        let m = (missing >> (16 * j)) as i32;
-                        let v = [0, 1, 2].map(|a| origin.key[a] + ((m >> (3 * a)) & 7) - 4);
-                        segment_misses(o, d, t_stop, v)
-                    })
+            if missing == 0 {
+                // (A box's voxels, once marked, stay so: none unmarked for good.)
+                self.done = k.map(f64::from);
+                return;
+            }
+            if missing != u64::MAX
+                && (0..usize::from(self.count[i])).all(|j| {
+                    let m = (missing >> (16 * j)) as i32;
+                    let v = [0, 1, 2].map(|a| origin.key[a] + ((m >> (3 * a)) & 7) - 4);
+                    segment_misses(o, d, t_stop, v)
+                })
             {
                 return;
             }
