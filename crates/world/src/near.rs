@@ -521,7 +521,9 @@ impl NearScratch {
         let tan =
             |t0: f64, f: f64, n: usize| (t0 + 0.5 / f).abs().max((t0 + (fidx(n) - 0.5) / f).abs());
         let (tx, ty) = (tan(view.x0, view.fu, view.w), tan(view.y0, view.fv, view.h));
-        let steep = !(1.0 / (1.0 + tx * tx + ty * ty) >= 1.01 * MIN_COS * MIN_COS);
+        // (`NaN`: steep.)
+        let flat = 1.0 / (1.0 + tx * tx + ty * ty) >= 1.01 * MIN_COS * MIN_COS;
+        let steep = !flat;
         let binner = CameraBinner {
             o,
             az: view.axes[2],
