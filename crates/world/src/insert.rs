@@ -1170,10 +1170,21 @@ fn make_ray(
     max_range: Option<f64>,
     inv: f64,
 ) -> Ray {
-    let len = ray_world.norm();
+    // (No square root for a ray well short of the range: its length's square below the
+    // range's by 1e-12, far more than the roundings, decides as `len > r` would.)
+    let len2 = ray_world.norm_squared();
     let (v, clipped) = match max_range {
-        Some(r) if len > r => (ray_world * (r / len), true),
-        _ => (*ray_world, false),
+        Some(r) if len2 < r * r * (1.0 - 1e-12) => (*ray_world, false),
+        Some(r) => {
+            // (`norm` is the square root of `norm_squared`.)
+            let len = len2.sqrt();
+            if len > r {
+                (ray_world * (r / len), true)
+            } else {
+                (*ray_world, false)
+            }
+        }
+        None => (*ray_world, false),
     };
     let end = origin + v;
     Ray {
