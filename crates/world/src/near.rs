@@ -15,9 +15,11 @@
 //!
 //! The pass goes block by block (8^3 voxels). A block is skipped when no skip depth of its
 //! bins reaches it; it is free whole when every bin its projection covers holds rays ending
-//! beyond it and it is near enough that the ray of the bin of each voxel's centre passes
-//! within 0.45 voxel of the centre (then that ray crosses the voxel's inscribed sphere, well
-//! inside it, and ends past it); otherwise its voxels are judged one by one, by testing the
+//! beyond it, each voxel's centre is in a bin (the bounding rectangle of its projection is
+//! within the image, or it lies wholly inside the planes bounding the binned rays'
+//! directions, [`Slab::cone`]) and it is near enough that the ray of the bin of each voxel's
+//! centre passes within 0.45 voxel of the centre (then that ray crosses the voxel's inscribed
+//! sphere, well inside it, and ends past it); otherwise its voxels are judged one by one, by testing the
 //! rays of the bins the voxel's projection covers against its box (the ray through its centre
 //! almost always answers at once).
 //!
@@ -31,7 +33,12 @@
 //! side, or for a depth camera (each ray through its pixel's centre) those whose centre is
 //! in the projection, give or take [`CENTRE_SLACK`], far more than the rounding; (4) a near
 //! walk is skipped only when it would set no bit ([`NearMemo`]: every voxel of its key box
-//! left unmarked is one its segment misses by more than [`DELTA`]).
+//! left unmarked is one its segment misses by more than [`DELTA`], or one wholly outside the
+//! planes of (5)); (5) a cube is left
+//! unjudged when it lies wholly outside one of the four planes through the origin that bound
+//! the binned rays' directions ([`Slab::cone`]; by more than [`CONE_SLACK`], far more than
+//! the rounding): no binned ray's walk visits it (at the frustum's border the bounding
+//! rectangle of a voxel's projection still covers bins, whose rays all miss it).
 
 use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -62,6 +69,10 @@ const TILE: usize = 8;
 /// Slack (bins) of the test that the centre of a depth camera's pixel lies in a voxel's
 /// projection: far more than the rounding of the rays' directions (~1e-12 bin).
 const CENTRE_SLACK: f64 = 1e-3;
+/// Slack (voxels) of the test that a cube lies outside the binned rays' directions
+/// ([`Slab::cone`]): far more than the rounding of the rays' directions and of the test
+/// (~1e-12 voxel at the depths judged).
+const CONE_SLACK: f64 = 1e-6;
 /// Largest distance (voxels) from a voxel's centre of the ray that proves a block free.
 const ACCEPT_OFFSET: f64 = 0.45;
 
@@ -162,6 +173,9 @@ pub(crate) struct CameraBinner<'a> {
     o: [f64; 3],
     az: [f64; 3],
     z_first: f64,
+    /// Whether some pixel's direction is near [`MIN_COS`] or steeper (else no ray is: the
+    /// test is left out).
+    steep: bool,
     /// Pixels per row.
     w: usize,
     /// Tiles per row.
@@ -173,46 +187,57 @@ pub(crate) struct CameraBinner<'a> {
 /// ray (from a chunk's first ray) and per pixel (from its first pixel).
 pub(crate) struct CameraRays<'a> {
     zr: &'a mut [f64],
-    bin: &'a mut [u32],
-    zs: &'a mut [f64],
+    tile_of: &'a mut [u32],
     packed: &'a mut [Packed],
     /// Per pixel: the index of the first ray of its pixel or after.
-    pub(crate) start: &'a mut [u32],
+    start: &'a mut [u32],
+    /// Per pixel: the pyramid's entry of its bin (level 0), but its skip depth.
+    mip: &'a mut [[f32; 3]],
 }
 
 impl CameraRays<'_> {
     /// The first `rays` rays and `pixels` pixels, and the rest.
     pub(crate) fn split(self, rays: usize, pixels: usize) -> (Self, Self) {
         let (zr0, zr1) = self.zr.split_at_mut(rays);
-        let (bin0, bin1) = self.bin.split_at_mut(rays);
-        let (zs0, zs1) = self.zs.split_at_mut(rays);
+        let (t0, t1) = self.tile_of.split_at_mut(rays);
         let (p0, p1) = self.packed.split_at_mut(rays);
         let (s0, s1) = self.start.split_at_mut(pixels);
+        let (m0, m1) = self.mip.split_at_mut(pixels);
         (
             CameraRays {
                 zr: zr0,
-                bin: bin0,
-                zs: zs0,
+                tile_of: t0,
                 packed: p0,
                 start: s0,
+                mip: m0,
             },
             CameraRays {
                 zr: zr1,
-                bin: bin1,
-                zs: zs1,
+                tile_of: t1,
                 packed: p1,
                 start: s1,
+                mip: m1,
             },
         )
+    }
+
+    /// Pixel `k` (of the chunk), whose rays (none or one) are from ray `i` on (of the
+    /// frame): its bin's offset, and its bin empty until [`CameraBinner::bin`] bins a ray.
+    #[inline(always)]
+    pub(crate) fn pixel(&mut self, k: usize, i: usize) {
+        self.start[k] = i as u32;
+        self.mip[k] = [-1.0; 3];
     }
 }
 
 impl CameraBinner<'_> {
-    /// Bins ray `i` (entry `j` of `out`), ending at `end`, of pixel `(u, v)`: as
-    /// [`NearScratch::plan`] bins a ray, its bin the pixel's (the bin of the direction of
-    /// the pixel's centre); a ray left unbinned is packed at depth `-inf` (its pixel's bin
-    /// holds it: the passes over a bin's rays skip it).
+    /// Bins ray `i` (entry `j` of `out`), ending at `end`, of pixel `(u, v)` (pixel `k` of
+    /// `out`): as [`NearScratch::plan`] bins a ray, its bin the pixel's (the bin of the
+    /// direction of the pixel's centre), and its bin's pyramid entry as
+    /// [`NearScratch::pyramid`] makes it (but the skip depth); a ray left unbinned is packed
+    /// at depth `-inf` (its pixel's bin holds it: the passes over a bin's rays skip it).
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn bin(
         &self,
         out: &mut CameraRays<'_>,
@@ -220,12 +245,13 @@ impl CameraBinner<'_> {
         i: usize,
         end: [f64; 3],
         (u, v): (usize, usize),
+        k: usize,
     ) {
         let o = self.o;
         let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
         let zr = dot(&d, &self.az);
-        if !(zr > self.z_first && zr * zr >= MIN_COS * MIN_COS * dot(&d, &d)) {
-            (out.zr[j], out.bin[j]) = (f64::NAN, u32::MAX);
+        if !(zr > self.z_first && (!self.steep || zr * zr >= MIN_COS * MIN_COS * dot(&d, &d))) {
+            out.zr[j] = f64::NAN;
             out.packed[j] = Packed {
                 zr: f64::NEG_INFINITY,
                 inv: [f64::NAN; 3],
@@ -235,11 +261,13 @@ impl CameraBinner<'_> {
             return;
         }
         let b = (v * self.w + u) as u32;
-        (out.zr[j], out.bin[j]) = (zr, b);
+        out.zr[j] = zr;
         let ti = (v / TILE) * self.tw + u / TILE;
-        out.zs[j] = fidx(ti);
+        out.tile_of[j] = ti as u32;
         tile_min(&self.tile[ti], zr);
         out.packed[j] = pack(o, &end, i, b, zr);
+        // (One ray per pixel: its bin's largest and smallest ray end.)
+        out.mip[k] = [zr as f32 + 0.01, zr as f32 - 0.01, -1.0];
     }
 }
 
@@ -276,6 +304,16 @@ pub(crate) struct Slab {
     pub(crate) margin: f64,
     /// Depth up to which a block can be proved free whole.
     z_accept: f64,
+    /// Largest skip depth: a tile's nearest ray end is capped there.
+    z_cap: f64,
+    /// The four planes through the origin bounding the binned rays' directions (the
+    /// outermost bins' centres for a depth camera, the image's edges for a cloud's view), in
+    /// the world frame: a point `p` (voxel units, from the origin) is inside when
+    /// `n . p >= 0` for each normal `n`.
+    cone: [[f64; 3]; 4],
+    /// Per plane: the sum of its normal's absolute components (a cube of side `s` reaches
+    /// `s / 2` times it beyond its centre along the normal) and the slack of the test.
+    cone_pad: [(f64, f64); 4],
 }
 
 /// Workspace of the near field, reused across frames.
@@ -283,8 +321,8 @@ pub(crate) struct Slab {
 pub(crate) struct NearScratch {
     /// Per ray: the depth of its end in the view, `NaN` when it is walked whole.
     pub(crate) zr: Vec<f64>,
-    /// Per binned ray: its skip depth.
-    pub(crate) zs: Vec<f64>,
+    /// Per binned ray: its tile (whose skip depth is the ray's: [`NearScratch::skip_depth`]).
+    pub(crate) tile_of: Vec<u32>,
     bin: Vec<u32>,
     start: Vec<u32>,
     packed: Vec<Packed>,
@@ -319,6 +357,38 @@ fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
+/// The planes bounding the binned rays' directions in `view` (see [`Slab::cone`]), their
+/// normals' absolute sums and the slack of a test against them: [`CONE_SLACK`] times the
+/// normal's length.
+fn cone(view: &View) -> ([[f64; 3]; 4], [(f64, f64); 4]) {
+    let [ax, ay, az] = view.axes;
+    // A depth camera's rays go through its pixels' centres; a cloud's anywhere in a bin.
+    let inset = if view.centred { 0.5 } else { 0.0 };
+    let (u_lo, u_hi) = (
+        view.x0 + inset / view.fu,
+        view.x0 + (fidx(view.w) - inset) / view.fu,
+    );
+    let (v_lo, v_hi) = (
+        view.y0 + inset / view.fv,
+        view.y0 + (fidx(view.h) - inset) / view.fv,
+    );
+    // x - u_lo z >= 0, u_hi z - x >= 0, and the same for y.
+    let plane = |s: f64, e: &[f64; 3], k: f64| [0, 1, 2].map(|a| s * e[a] - s * k * az[a]);
+    let cone = [
+        plane(1.0, &ax, u_lo),
+        plane(-1.0, &ax, u_hi),
+        plane(1.0, &ay, v_lo),
+        plane(-1.0, &ay, v_hi),
+    ];
+    let pad = cone.map(|n| {
+        (
+            n[0].abs() + n[1].abs() + n[2].abs(),
+            CONE_SLACK * dot(&n, &n).sqrt(),
+        )
+    });
+    (cone, pad)
+}
+
 /// Axes of a view looking along `z` (unit).
 fn axes_along(z: [f64; 3]) -> [[f64; 3]; 3] {
     let a = if z[0].abs() < 0.6 {
@@ -345,7 +415,7 @@ impl NearScratch {
         let bins = 2 * rays + 1024;
         let more = |len: usize, want: usize| want.saturating_sub(len);
         self.zr.reserve(more(self.zr.len(), rays));
-        self.zs.reserve(more(self.zs.len(), rays));
+        self.tile_of.reserve(more(self.tile_of.len(), rays));
         self.bin.reserve(more(self.bin.len(), rays));
         self.packed.reserve(more(self.packed.len(), rays));
         self.start.reserve(more(self.start.len(), bins + 1));
@@ -387,18 +457,6 @@ impl NearScratch {
         let tile = &self.tile;
         // Skip depths: the nearest ray end of the tile, capped.
         let skip = |t: &AtomicU64| f64::from_bits(t.load(Ordering::Relaxed)).min(z_cap);
-        self.bin
-            .par_chunks(RAY_CHUNK)
-            .zip(self.zs.par_chunks_mut(RAY_CHUNK))
-            .for_each(|(bins, zs)| {
-                for (&b, z) in bins.iter().zip(zs) {
-                    *z = if b == u32::MAX {
-                        f64::NAN
-                    } else {
-                        skip(&tile[idx(*z)])
-                    };
-                }
-            });
         let z_max = tile
             .iter()
             .filter(|t| t.load(Ordering::Relaxed) != f64::INFINITY.to_bits())
@@ -415,12 +473,16 @@ impl NearScratch {
         if !prebinned {
             self.sort_bins(o, rays, n_bins);
         }
-        self.pyramid(&view);
+        self.pyramid(&view, prebinned, z_cap);
+        let (cone, cone_pad) = cone(&view);
         Some(Slab {
             view,
             margin,
             z_max,
             z_accept,
+            z_cap,
+            cone,
+            cone_pad,
         })
     }
 
@@ -428,9 +490,7 @@ impl NearScratch {
     /// entry is written).
     fn size(&mut self, view: &View, n: usize) {
         self.zr.resize(n, f64::NAN);
-        self.bin.resize(n, u32::MAX);
-        // (zs holds each binned ray's tile until the tiles are complete.)
-        self.zs.resize(n, f64::NAN);
+        self.tile_of.resize(n, 0);
         let n_tiles = view.w.div_ceil(TILE) * view.h.div_ceil(TILE);
         // (A positive float's bits order as the float: the minimum is an integer minimum.)
         self.tile.clear();
@@ -455,20 +515,30 @@ impl NearScratch {
         self.packed.resize(n, Packed::default());
         self.start.resize(n_bins + 1, 0);
         self.start[n_bins] = n as u32;
+        self.size_pyramid(view);
+        // The largest tangents of the pixels' directions (their centres'); a ray's cosine is
+        // its pixel's but for the rounding (~1e-15), far less than the 1 % spared.
+        let tan =
+            |t0: f64, f: f64, n: usize| (t0 + 0.5 / f).abs().max((t0 + (fidx(n) - 0.5) / f).abs());
+        let (tx, ty) = (tan(view.x0, view.fu, view.w), tan(view.y0, view.fv, view.h));
+        // (`NaN`: steep.)
+        let flat = 1.0 / (1.0 + tx * tx + ty * ty) >= 1.01 * MIN_COS * MIN_COS;
+        let steep = !flat;
         let binner = CameraBinner {
             o,
             az: view.axes[2],
             z_first,
+            steep,
             w: view.w,
             tw: view.w.div_ceil(TILE),
             tile: &self.tile,
         };
         let rays = CameraRays {
             zr: &mut self.zr,
-            bin: &mut self.bin,
-            zs: &mut self.zs,
+            tile_of: &mut self.tile_of,
             packed: &mut self.packed,
             start: &mut self.start[..n_bins],
+            mip: &mut self.mip[..n_bins],
         };
         Some((binner, rays))
     }
@@ -479,17 +549,19 @@ impl NearScratch {
         let [ax, ay, az] = view.axes;
         let n = rays.len();
         self.size(view, n);
+        self.bin.resize(n, u32::MAX);
         self.chunks.resize(n.div_ceil(RAY_CHUNK), Chunk::default());
         let tw = view.w.div_ceil(TILE);
         let tile = &self.tile;
         rays.par_chunks(RAY_CHUNK)
             .zip(self.zr.par_chunks_mut(RAY_CHUNK))
             .zip(self.bin.par_chunks_mut(RAY_CHUNK))
-            .zip(self.zs.par_chunks_mut(RAY_CHUNK))
+            .zip(self.tile_of.par_chunks_mut(RAY_CHUNK))
             .zip(self.chunks.par_iter_mut())
-            .for_each(|((((rays, zrs), bins), zss), chunk)| {
+            .for_each(|((((rays, zrs), bins), tiles), chunk)| {
                 *chunk = Chunk::default();
-                for (((r, zr_out), bin_out), zs_out) in rays.iter().zip(zrs).zip(bins).zip(zss) {
+                for (((r, zr_out), bin_out), tile_out) in rays.iter().zip(zrs).zip(bins).zip(tiles)
+                {
                     (*zr_out, *bin_out) = (f64::NAN, u32::MAX);
                     let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
                     let zr = dot(&d, &az);
@@ -509,7 +581,7 @@ impl NearScratch {
                     chunk.last = b;
                     chunk.binned += 1;
                     let ti = (v / TILE) * tw + u / TILE;
-                    *zs_out = fidx(ti);
+                    *tile_out = ti as u32;
                     tile_min(&tile[ti], zr);
                 }
             });
@@ -587,9 +659,8 @@ impl NearScratch {
         self.start[0] = 0;
     }
 
-    /// The pyramid over the bins (level 0: per bin; each level halves the last), in
-    /// parallel over the bins and the rows.
-    fn pyramid(&mut self, view: &View) {
+    /// The pyramid's levels (level 0: per bin; each level halves the last) and its size.
+    fn size_pyramid(&mut self, view: &View) {
         self.levels.clear();
         let (mut w, mut h, mut off) = (view.w, view.h, 0);
         self.levels.push((off, w, h));
@@ -599,8 +670,40 @@ impl NearScratch {
             self.levels.push((off, w, h));
         }
         self.mip.resize(off + 1, [0.0; 3]);
-        let (packed, start, zs) = (&self.packed, &self.start, &self.zs);
+    }
+
+    /// The pyramid over the bins, in parallel over the bins and the rows. With `prebinned`
+    /// its level 0 was made as the rays were binned ([`CameraBinner::bin`]) but for the skip
+    /// depths: those of the bins' tiles (`z_cap` the skip depths' cap), as its rays'.
+    fn pyramid(&mut self, view: &View, prebinned: bool, z_cap: f64) {
         let n_bins = view.w * view.h;
+        if prebinned {
+            let (tile, tw) = (&self.tile, view.w.div_ceil(TILE));
+            let w = view.w;
+            self.mip[..n_bins]
+                .par_chunks_mut(w)
+                .enumerate()
+                .for_each(|(v, row)| {
+                    let tiles = &tile[(v / TILE) * tw..];
+                    for (u, m) in row.iter_mut().enumerate() {
+                        // (A bin holding a ray: a positive ray end.)
+                        if m[0] > 0.0 {
+                            let t = f64::from_bits(tiles[u / TILE].load(Ordering::Relaxed));
+                            m[2] = t.min(z_cap) as f32 + 0.01;
+                        }
+                    }
+                });
+        } else {
+            self.size_pyramid(view);
+            self.level0(n_bins, z_cap);
+        }
+        self.upper_levels();
+    }
+
+    /// The pyramid's level 0 from the binned rays.
+    fn level0(&mut self, n_bins: usize, z_cap: f64) {
+        let (packed, start, tile_of, tile) = (&self.packed, &self.start, &self.tile_of, &self.tile);
+        let skip = |t: u32| f64::from_bits(tile[t as usize].load(Ordering::Relaxed)).min(z_cap);
         self.mip[..n_bins]
             .par_chunks_mut(RAY_CHUNK)
             .enumerate()
@@ -612,13 +715,17 @@ impl NearScratch {
                     for p in rays_in.iter().filter(|p| p.zr > f64::NEG_INFINITY) {
                         m[0] = m[0].max(p.zr as f32 + 0.01);
                         m[1] = m[1].min(p.zr as f32 - 0.01);
-                        m[2] = m[2].max(zs[p.ray as usize] as f32 + 0.01);
+                        m[2] = m[2].max(skip(tile_of[p.ray as usize]) as f32 + 0.01);
                     }
                     if m[1] == f32::INFINITY {
                         m[1] = -1.0;
                     }
                 }
             });
+    }
+
+    /// The pyramid's levels above level 0.
+    fn upper_levels(&mut self) {
         for l in 1..self.levels.len() {
             let (off0, w0, h0) = self.levels[l - 1];
             let (off1, w1, _) = self.levels[l];
@@ -628,18 +735,26 @@ impl NearScratch {
                 .par_chunks_mut(w1)
                 .enumerate()
                 .for_each(|(v, row)| {
+                    // (A missing second row or column: the first again, the same extremes.)
+                    let r0 = &below[2 * v * w0..][..w0];
+                    let r1 = if 2 * v + 1 < h0 {
+                        &below[(2 * v + 1) * w0..][..w0]
+                    } else {
+                        r0
+                    };
                     for (u, cell) in row.iter_mut().enumerate() {
-                        let mut m = [-1.0f32, f32::INFINITY, -1.0];
-                        for (du, dv) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                            let (uu, vv) = (2 * u + du, 2 * v + dv);
-                            if uu < w0 && vv < h0 {
-                                m = combine(m, below[vv * w0 + uu]);
-                            }
-                        }
-                        *cell = m;
+                        let (a, b) = (2 * u, (2 * u + 1).min(w0 - 1));
+                        *cell = combine(combine(r0[a], r0[b]), combine(r1[a], r1[b]));
                     }
                 });
         }
+    }
+
+    /// The skip depth of a binned ray of tile `t` ([`NearScratch::tile_of`]): the tile's
+    /// nearest ray end, capped.
+    #[inline(always)]
+    pub(crate) fn skip_depth(&self, slab: &Slab, t: u32) -> f64 {
+        f64::from_bits(self.tile[t as usize].load(Ordering::Relaxed)).min(slab.z_cap)
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
@@ -769,7 +884,10 @@ impl NearScratch {
     /// The pyramid's entries combined over (at least) the bins `b`, from the finest level
     /// at which they span at most `CELLS` x `CELLS` cells.
     fn query<const CELLS: usize>(&self, b: &Bins) -> [f32; 3] {
-        let mut level = 0;
+        // Below the level of the bit length of span / CELLS the wider axis spans at least
+        // CELLS cells (floor(a / 2^l) - floor(b / 2^l) >= floor((a - b) / 2^l)): start there.
+        let span = (b.u1 - b.u0).max(b.v1 - b.v0);
+        let mut level = (usize::BITS - (span / CELLS).leading_zeros()) as usize;
         while ((b.u1 >> level) - (b.u0 >> level)) >= CELLS
             || ((b.v1 >> level) - (b.v0 >> level)) >= CELLS
         {
@@ -868,7 +986,7 @@ struct Pass<'a> {
     o: [f64; 3],
     rays: &'a [Ray],
     slab: &'a Slab,
-    grid: &'a ScratchGrid,
+    grid: &'a ScratchGrid<'a>,
     free: &'a [AtomicU64],
     occ: &'a [AtomicU64],
     /// Half extents of a voxel in the view's frame.
@@ -905,6 +1023,27 @@ impl Pass<'_> {
             if bits == 0 && (get_bit(self.occ, i) || get_bit(self.free, i)) {
                 return 0;
             }
+            // Wholly outside the binned rays' directions (the frustum's border: the
+            // projection's bounding rectangle still covers some bins).
+            let rel = [
+                centre(0) - self.o[0],
+                centre(1) - self.o[1],
+                centre(2) - self.o[2],
+            ];
+            let half = 0.5 * side;
+            // Per plane: how far the cube reaches beyond it, and whether it is inside.
+            let beyond = |j: usize| {
+                let (pad, slack) = slab.cone_pad[j];
+                let d = dot(&slab.cone[j], &rel);
+                (d + half * pad < -slack, d - half * pad > slack)
+            };
+            let (b0, b1, b2, b3) = (beyond(0), beyond(1), beyond(2), beyond(3));
+            if b0.0 | b1.0 | b2.0 | b3.0 {
+                return 0;
+            }
+            // Wholly within the binned rays' directions: each voxel centre's direction is in
+            // a bin of the image, whatever the bounding rectangle of its projection says.
+            let in_cone = b0.1 & b1.1 & b2.1 & b3.1;
             let t = project(&c, &hs);
             let Some(bins) = self.scratch.bins_of(&slab.view, &t) else {
                 // No binned ray in its directions.
@@ -914,8 +1053,10 @@ impl Pass<'_> {
             if znear > f64::from(reach) {
                 return 0;
             }
-            let proved =
-                bins.inside && znear >= Z_A && zfar <= slab.z_accept && f64::from(nearest) > zfar;
+            let proved = (bins.inside || in_cone)
+                && znear >= Z_A
+                && zfar <= slab.z_accept
+                && f64::from(nearest) > zfar;
             if bits == 0 {
                 // One voxel: judged when wholly in the depths its rays skip.
                 if znear < Z_A || zfar > f64::from(reach) {
@@ -1011,14 +1152,25 @@ pub(crate) struct NearMemo {
     count: [u8; 512],
     /// Per key offset: walks since its box was last checked.
     tries: [u8; 512],
+    /// The key (as floats) of the last voxel at `t_stop` whose box has no unmarked voxel
+    /// (`NaN`: none yet).
+    done: [f64; 3],
+    /// The frame's planes bounding the binned rays' directions ([`Slab::cone`]) and their
+    /// pads: a voxel wholly outside them is one no binned ray's walk visits, never named.
+    cone: [[f64; 3]; 4],
+    cone_pad: [(f64, f64); 4],
 }
 
-impl Default for NearMemo {
-    fn default() -> Self {
+impl NearMemo {
+    /// A memo knowing nothing, for a frame's near field.
+    pub(crate) fn new(slab: &Slab) -> Self {
         Self {
             missing: [u64::MAX; 512],
             count: [0; 512],
             tries: [0; 512],
+            done: [f64::NAN; 3],
+            cone: slab.cone,
+            cone_pad: slab.cone_pad,
         }
     }
 }
@@ -1047,24 +1199,35 @@ impl NearMemo {
             o[1] + t_stop * d[1],
             o[2] + t_stop * d[2],
         ];
-        let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
         // (Branch-free: `&`, not `&&`.)
-        let inside = |a: usize| {
-            let f = p[a] - f64::from(k[a]);
+        let inside_of = |a: usize, c: f64| {
+            let f = p[a] - c;
             (f > 1e-6) & (f < 1.0 - 1e-6)
         };
+        // At t_stop in the last voxel found with no unmarked one in its box (a neighbouring
+        // pixel's ray, most often): the walk would set no bit (`NaN`: none yet).
+        let done = self.done;
+        if inside_of(0, done[0]) & inside_of(1, done[1]) & inside_of(2, done[2]) {
+            return;
+        }
+        let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
+        let inside = |a: usize| inside_of(a, f64::from(k[a]));
         let rel = [0, 1, 2].map(|a| (k[a] - origin.key[a] + 4) as u32);
         let known = inside(0) & inside(1) & inside(2) & ((rel[0] | rel[1] | rel[2]) < 8);
         let i = (rel[0] | (rel[1] << 3) | (rel[2] << 6)) as usize & 511;
         if known {
             let missing = self.missing[i];
-            if missing == 0
-                || missing != u64::MAX
-                    && (0..usize::from(self.count[i])).all(|j| {
-                        let m = (missing >> (16 * j)) as i32;
-                        let v = [0, 1, 2].map(|a| origin.key[a] + ((m >> (3 * a)) & 7) - 4);
-                        segment_misses(o, d, t_stop, v)
-                    })
+            if missing == 0 {
+                // (A box's voxels, once marked, stay so: none unmarked for good.)
+                self.done = k.map(f64::from);
+                return;
+            }
+            if missing != u64::MAX
+                && (0..usize::from(self.count[i])).all(|j| {
+                    let m = (missing >> (16 * j)) as i32;
+                    let v = [0, 1, 2].map(|a| origin.key[a] + ((m >> (3 * a)) & 7) - 4);
+                    segment_misses(o, d, t_stop, v)
+                })
             {
                 return;
             }
@@ -1099,6 +1262,20 @@ impl NearMemo {
             for y in lo[1]..=hi[1] {
                 for x in lo[0]..=hi[0] {
                     if get_bit(free, grid.index([x, y, z])) {
+                        continue;
+                    }
+                    // Wholly outside the binned rays' directions: no walk of theirs visits it
+                    // (by more than the slack, far more than the walks' rounding).
+                    let rel = [
+                        f64::from(x) + 0.5 - origin.at[0],
+                        f64::from(y) + 0.5 - origin.at[1],
+                        f64::from(z) + 0.5 - origin.at[2],
+                    ];
+                    let outside = (0..4).any(|j| {
+                        let (pad, slack) = self.cone_pad[j];
+                        dot(&self.cone[j], &rel) + 0.5 * pad < -slack
+                    });
+                    if outside {
                         continue;
                     }
                     if n == MEMO_MISSING {
