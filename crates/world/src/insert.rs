@@ -541,22 +541,31 @@ impl Inserter {
         world_from_camera: &Isometry3<f64>,
         options: &InsertOptions,
     ) -> Result<InsertStats, WorldError> {
-        let max_range = self.validate_depth(depth, intrinsics, world_from_camera, options)?;
+        let max_range = check_depth_params(intrinsics, world_from_camera, options)?;
+        // In parallel over chunks of pixels: the readings of each chunk counted (and whether
+        // it holds a `NaN` or negative depth: the serial scan finds the first only then),
+        // then each chunk's rays written into its own part of the ray buffer, in pixel order.
+        let counts = &mut self.chunk_counts;
+        counts.clear();
+        counts.resize(depth.depth.len().div_ceil(PIXEL_CHUNK), 0);
+        let bad = depth
+            .depth
+            .par_chunks(PIXEL_CHUNK)
+            .zip(counts.par_iter_mut())
+            .map(|(px, n)| {
+                *n = px.iter().filter(|d| is_reading(**d)).count();
+                // (`!(d >= 0)`: NaN or negative; a fold without early exit, vectorised.)
+                px.iter().fold(false, |bad, &d| bad | !(d >= 0.0))
+            })
+            .reduce(|| false, |a, b| a | b);
+        if bad {
+            check_depth_values(depth)?;
+        }
         let inv = 1.0 / map.resolution();
         let origin = world_from_camera.translation.vector;
         let rot = *world_from_camera.rotation.to_rotation_matrix().matrix();
         let w = depth.width;
         let mut rays = std::mem::take(&mut self.rays);
-        // In parallel over chunks of pixels: the readings of each chunk counted, then each
-        // chunk's rays written into its own part of the ray buffer, in pixel order.
-        let counts = &mut self.chunk_counts;
-        counts.clear();
-        counts.resize(depth.depth.len().div_ceil(PIXEL_CHUNK), 0);
-        depth
-            .depth
-            .par_chunks(PIXEL_CHUNK)
-            .zip(counts.par_iter_mut())
-            .for_each(|(px, n)| *n = px.iter().filter(|d| is_reading(**d)).count());
         let valid: usize = counts.iter().sum();
         let no_reading = depth.depth.len() - valid;
         // (Overwritten whole: resizing without clearing writes only a longer tail.)
@@ -679,16 +688,8 @@ impl Inserter {
         world_from_camera: &Isometry3<f64>,
         options: &InsertOptions,
     ) -> Result<Option<f64>, WorldError> {
-        intrinsics.validate()?;
-        check_pose(world_from_camera)?;
-        let max_range = check_range(options)?;
-        if let Some(i) = depth.depth.iter().position(|d| d.is_nan() || *d < 0.0) {
-            return Err(WorldError::InvalidDepth {
-                u: i % depth.width,
-                v: i / depth.width,
-                value: depth.depth[i],
-            });
-        }
+        let max_range = check_depth_params(intrinsics, world_from_camera, options)?;
+        check_depth_values(depth)?;
         Ok(max_range)
     }
 
@@ -1190,6 +1191,30 @@ fn make_ray(
     Ray {
         end: [end.x * inv, end.y * inv, end.z * inv],
         clipped,
+    }
+}
+
+/// The checks of a depth insertion but the depth values' (intrinsics, pose, range); the
+/// maximum range.
+fn check_depth_params(
+    intrinsics: &PinholeIntrinsics,
+    world_from_camera: &Isometry3<f64>,
+    options: &InsertOptions,
+) -> Result<Option<f64>, WorldError> {
+    intrinsics.validate()?;
+    check_pose(world_from_camera)?;
+    check_range(options)
+}
+
+/// The first `NaN` or negative depth of an image refused, with its pixel.
+fn check_depth_values(depth: &DepthImage<'_>) -> Result<(), WorldError> {
+    match depth.depth.iter().position(|d| d.is_nan() || *d < 0.0) {
+        Some(i) => Err(WorldError::InvalidDepth {
+            u: i % depth.width,
+            v: i / depth.width,
+            value: depth.depth[i],
+        }),
+        None => Ok(()),
     }
 }
 
