@@ -555,7 +555,10 @@ impl Inserter {
             .map(|(px, n)| {
                 *n = px.iter().filter(|d| is_reading(**d)).count();
                 // (`!(d >= 0)`: NaN or negative; a fold without early exit, vectorised.)
-                px.iter().fold(false, |bad, &d| bad | !(d >= 0.0))
+                px.iter().fold(false, |bad, &d| {
+                    let fine = d >= 0.0;
+                    bad | !fine
+                })
             })
             .reduce(|| false, |a, b| a | b);
         if bad {
@@ -587,10 +590,11 @@ impl Inserter {
             h: depth.height,
             centred: true,
         };
+        let range = range_of(max_range);
         let ray_at = |d: f32, x: f64, y: f64| {
             let d = f64::from(d);
             let p_cam = Vector3::new(x * d, y * d, d);
-            make_ray(&(rot * p_cam), &origin, max_range, inv)
+            make_ray(&(rot * p_cam), &origin, range, inv)
         };
         // (The pixel of each chunk's first.)
         let pixel = |chunk: usize| (chunk * PIXEL_CHUNK % w, chunk * PIXEL_CHUNK / w);
@@ -621,9 +625,11 @@ impl Inserter {
                         mut near,
                         bounds,
                     } = out;
+                    let px = pixels(chunk);
+                    near.fit(rays.len(), px.len());
                     let mut b = NO_BOUNDS;
                     let mut j = 0;
-                    for (k, &d) in pixels(chunk).iter().enumerate() {
+                    for (k, &d) in px.iter().enumerate() {
                         near.pixel(k, item + j);
                         let (x, y) = (xs[u], ys[v]);
                         let uv = (u, v);
@@ -718,10 +724,11 @@ impl Inserter {
         let rot = *world_from_sensor.rotation.to_rotation_matrix().matrix();
         let mut rays = std::mem::take(&mut self.rays);
         rays.clear();
+        let range = range_of(max_range);
         rays.extend(
             points_sensor
                 .iter()
-                .map(|p| make_ray(&(rot * p.coords), &origin, max_range, inv)),
+                .map(|p| make_ray(&(rot * p.coords), &origin, range, inv)),
         );
         let result = self.cast(map, &origin, &rays, 0, (None, false), None);
         self.rays = rays;
@@ -1165,18 +1172,21 @@ impl<'a> ScratchGrid<'a> {
     }
 }
 
-fn make_ray(
-    ray_world: &Vector3<f64>,
-    origin: &Vector3<f64>,
-    max_range: Option<f64>,
-    inv: f64,
-) -> Ray {
-    // (No square root for a ray well short of the range: its length's square below the
-    // range's by 1e-12, far more than the roundings, decides as `len > r` would.)
+/// The maximum range `r` (m) and the square below which a ray is short of it ([`make_ray`]).
+type Range = Option<(f64, f64)>;
+
+/// The [`Range`] of a maximum range: no square root for a ray well short of it (its length's
+/// square below the range's by 1e-12, far more than the roundings, decides as `len > r`
+/// would).
+fn range_of(max_range: Option<f64>) -> Range {
+    max_range.map(|r| (r, r * r * (1.0 - 1e-12)))
+}
+
+fn make_ray(ray_world: &Vector3<f64>, origin: &Vector3<f64>, range: Range, inv: f64) -> Ray {
     let len2 = ray_world.norm_squared();
-    let (v, clipped) = match max_range {
-        Some(r) if len2 < r * r * (1.0 - 1e-12) => (*ray_world, false),
-        Some(r) => {
+    let (v, clipped) = match range {
+        Some((_, short2)) if len2 < short2 => (*ray_world, false),
+        Some((r, _)) => {
             // (`norm` is the square root of `norm_squared`.)
             let len = len2.sqrt();
             if len > r {

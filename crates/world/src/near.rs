@@ -221,6 +221,17 @@ impl CameraRays<'_> {
         )
     }
 
+    /// The first `rays` rays and `pixels` pixels only (a chunk's: the compiler then knows
+    /// every buffer's length, no bounds check per ray).
+    #[inline(always)]
+    pub(crate) fn fit(&mut self, rays: usize, pixels: usize) {
+        self.zr = &mut std::mem::take(&mut self.zr)[..rays];
+        self.tile_of = &mut std::mem::take(&mut self.tile_of)[..rays];
+        self.packed = &mut std::mem::take(&mut self.packed)[..rays];
+        self.start = &mut std::mem::take(&mut self.start)[..pixels];
+        self.mip = &mut std::mem::take(&mut self.mip)[..pixels];
+    }
+
     /// Pixel `k` (of the chunk), whose rays (none or one) are from ray `i` on (of the
     /// frame): its bin's offset, and its bin empty until [`CameraBinner::bin`] bins a ray.
     #[inline(always)]
