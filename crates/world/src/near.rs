@@ -98,29 +98,27 @@ pub(crate) struct View {
     pub centred: bool,
 }
 
-/// A binned ray: the depth of its end in the view, the inverse of its direction (end -
-/// origin, voxel units; `NaN` on an axis where the direction is 0: `1 / d` is never `NaN`),
-/// its index and its bin (40 bytes: the passes over the binned rays read less).
+/// A binned ray: the depth of its end in the view, rounded to an `f32` (within a relative
+/// `2^-24` of it: [`ZR_SLACK`]), and its index (8 bytes: the ray creation writes less, and
+/// the box tests, which read the ray's end, are few).
 #[derive(Clone, Copy, Debug, Default)]
 struct Packed {
-    zr: f64,
-    inv: [f64; 3],
+    zr: f32,
     ray: u32,
-    bin: u32,
 }
 
-/// A binned ray packed (its inverse direction: `NaN` on an axis where the direction is 0).
+/// Ray `i`, whose end is at depth `zr` in the view, packed.
 #[inline(always)]
-fn pack(o: [f64; 3], end: &[f64; 3], i: usize, bin: u32, zr: f64) -> Packed {
-    let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
-    let inv = |a: usize| if d[a] == 0.0 { f64::NAN } else { 1.0 / d[a] };
+fn pack(i: usize, zr: f64) -> Packed {
     Packed {
-        inv: [inv(0), inv(1), inv(2)],
-        zr,
+        zr: zr as f32,
         ray: i as u32,
-        bin,
     }
 }
+
+/// Relative slack of a depth compared with a packed ray's ([`Packed::zr`]): far more than
+/// the `f32` rounding (`2^-24`).
+const ZR_SLACK: f64 = 1e-6;
 
 /// A tile's nearest ray end lowered to `zr` (positive).
 #[inline(always)]
@@ -176,8 +174,6 @@ pub(crate) struct CameraBinner<'a> {
     /// Whether some pixel's direction is near [`MIN_COS`] or steeper (else no ray is: the
     /// test is left out).
     steep: bool,
-    /// Pixels per row.
-    w: usize,
     /// Tiles per row.
     tw: usize,
     tile: &'a [AtomicU64],
@@ -264,19 +260,16 @@ impl CameraBinner<'_> {
         if !(zr > self.z_first && (!self.steep || zr * zr >= MIN_COS * MIN_COS * dot(&d, &d))) {
             out.zr[j] = f64::NAN;
             out.packed[j] = Packed {
-                zr: f64::NEG_INFINITY,
-                inv: [f64::NAN; 3],
+                zr: f32::NEG_INFINITY,
                 ray: i as u32,
-                bin: u32::MAX,
             };
             return;
         }
-        let b = (v * self.w + u) as u32;
         out.zr[j] = zr;
         let ti = (v / TILE) * self.tw + u / TILE;
         out.tile_of[j] = ti as u32;
         tile_min(&self.tile[ti], zr);
-        out.packed[j] = pack(o, &end, i, b, zr);
+        out.packed[j] = pack(i, zr);
         // (One ray per pixel: its bin's largest and smallest ray end.)
         out.mip[k] = [zr as f32 + 0.01, zr as f32 - 0.01, -1.0];
     }
@@ -482,7 +475,7 @@ impl NearScratch {
             * if view.centred { 0.5 } else { 1.0 };
         let z_accept = ACCEPT_OFFSET / spread;
         if !prebinned {
-            self.sort_bins(o, rays, n_bins);
+            self.sort_bins(rays, n_bins);
         }
         self.pyramid(&view, prebinned, z_cap);
         let (cone, cone_pad) = cone(&view);
@@ -540,7 +533,6 @@ impl NearScratch {
             az: view.axes[2],
             z_first,
             steep,
-            w: view.w,
             tw: view.w.div_ceil(TILE),
             tile: &self.tile,
         };
@@ -601,8 +593,7 @@ impl NearScratch {
     /// The binned rays in bin order (`packed`) and the offsets of the bins (`start`): in
     /// parallel when the chunks of rays are in bin order one after the other (a depth
     /// image), else a serial counting sort.
-    fn sort_bins(&mut self, o: [f64; 3], rays: &[Ray], n_bins: usize) {
-        let pack_ray = |i: usize, b: u32, zr: f64| pack(o, &rays[i].end, i, b, zr);
+    fn sort_bins(&mut self, rays: &[Ray], n_bins: usize) {
         let mut sorted = true;
         let mut last = 0;
         for c in self.chunks.iter().filter(|c| c.binned > 0) {
@@ -625,20 +616,21 @@ impl NearScratch {
                     let rays_in = first..(first + RAY_CHUNK).min(rays.len());
                     let binned_in = rays_in.filter(|&i| bin[i] != u32::MAX);
                     for (i, slot) in binned_in.zip(out) {
-                        *slot = pack_ray(i, bin[i], zr[i]);
+                        *slot = pack(i, zr[i]);
                     }
                 },
             );
             // start[b]: the binned rays in bins before b.
-            let packed = &self.packed;
+            let (packed, bin) = (&self.packed, &self.bin);
+            let bin_of = |p: &Packed| bin[p.ray as usize];
             self.start
                 .par_chunks_mut(RAY_CHUNK)
                 .enumerate()
                 .for_each(|(c, starts)| {
                     let b0 = (c * RAY_CHUNK) as u32;
-                    let mut j = packed.partition_point(|p| p.bin < b0);
+                    let mut j = packed.partition_point(|p| bin_of(p) < b0);
                     for (b, s) in (b0..).zip(starts) {
-                        while j < packed.len() && packed[j].bin < b {
+                        while j < packed.len() && bin_of(&packed[j]) < b {
                             j += 1;
                         }
                         *s = j as u32;
@@ -661,7 +653,7 @@ impl NearScratch {
                 continue;
             }
             let slot = &mut self.start[b as usize];
-            self.packed[*slot as usize] = pack_ray(i, b, self.zr[i]);
+            self.packed[*slot as usize] = pack(i, self.zr[i]);
             *slot += 1;
         }
         for i in (1..=n_bins).rev() {
@@ -723,9 +715,9 @@ impl NearScratch {
                     let rays_in = &packed[start[b] as usize..start[b + 1] as usize];
                     *m = [-1.0, f32::INFINITY, -1.0];
                     // (A depth camera's rays left unbinned are among them, at -inf.)
-                    for p in rays_in.iter().filter(|p| p.zr > f64::NEG_INFINITY) {
-                        m[0] = m[0].max(p.zr as f32 + 0.01);
-                        m[1] = m[1].min(p.zr as f32 - 0.01);
+                    for p in rays_in.iter().filter(|p| p.zr > f32::NEG_INFINITY) {
+                        m[0] = m[0].max(p.zr + 0.01);
+                        m[1] = m[1].min(p.zr - 0.01);
                         m[2] = m[2].max(skip(tile_of[p.ray as usize]) as f32 + 0.01);
                     }
                     if m[1] == f32::INFINITY {
@@ -952,13 +944,18 @@ impl NearScratch {
         }
         // Whether a ray of `rays_in` (of the bins' rays, in bin order) walks through the voxel
         // before its last voxel.
+        // (A ray ending nearer than the voxel cannot cross it: its packed depth, within
+        // ZR_SLACK of its depth, is below `z_lo`. The others are tested.)
+        let z_lo = zlo * (1.0 - ZR_SLACK);
         let any_crosses = |rays_in: &[Packed]| {
             rays_in.iter().any(|p| {
-                p.zr >= zlo
-                    && match box_test(o, p, k) {
+                f64::from(p.zr) >= z_lo && {
+                    let r = &rays[p.ray as usize];
+                    match box_test(o, &r.end, k) {
                         Some(x) => x,
-                        None => exact(o, &rays[p.ray as usize], k),
+                        None => exact(o, r, k),
                     }
+                }
             })
         };
         let row_rays = |v: usize, u0: usize, u1: usize| {
@@ -1377,23 +1374,26 @@ fn combine(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [max(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2])]
 }
 
-/// The box test of a ray against voxel `k`: `Some(true)` when the walk passes through it
-/// before its last voxel, `Some(false)` when it does not, `None` when too close to call.
+/// The box test of the ray from `o` to `end` against voxel `k`: `Some(true)` when the walk
+/// passes through it before its last voxel, `Some(false)` when it does not, `None` when too
+/// close to call.
 #[inline]
-fn box_test(o: [f64; 3], p: &Packed, k: [i32; 3]) -> Option<bool> {
+fn box_test(o: [f64; 3], end: &[f64; 3], k: [i32; 3]) -> Option<bool> {
     let (mut enter, mut exit) = (f64::NEG_INFINITY, f64::INFINITY);
     for a in 0..3 {
-        if p.inv[a].is_nan() {
+        let d = end[a] - o[a];
+        if d == 0.0 {
             // The walk never steps on this axis: its key is the origin's.
             if floor(o[a]) as i32 != k[a] {
                 return Some(false);
             }
             continue;
         }
-        let t0 = (f64::from(k[a]) - o[a]) * p.inv[a];
-        let t1 = (f64::from(k[a]) + 1.0 - o[a]) * p.inv[a];
+        let inv = 1.0 / d;
+        let t0 = (f64::from(k[a]) - o[a]) * inv;
+        let t1 = (f64::from(k[a]) + 1.0 - o[a]) * inv;
         // (Finite, no NaN: plain comparisons; the direction's sign orders the two.)
-        let (t_in, t_out) = if p.inv[a] > 0.0 { (t0, t1) } else { (t1, t0) };
+        let (t_in, t_out) = if inv > 0.0 { (t0, t1) } else { (t1, t0) };
         enter = if t_in > enter { t_in } else { enter };
         exit = if t_out < exit { t_out } else { exit };
     }
