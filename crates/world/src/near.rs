@@ -851,7 +851,7 @@ impl NearScratch {
                     b_lo[1] + ((bi / nb[0]) % nb[1]) as i32,
                     b_lo[2] + (bi / (nb[0] * nb[1])) as i32,
                 ];
-                pass.cube(bc.map(|c| c << BLOCK_BITS), BLOCK_BITS)
+                pass.cube(bc.map(|c| c << BLOCK_BITS), BLOCK_BITS, false)
             })
             .sum()
     }
@@ -1012,8 +1012,10 @@ impl Pass<'_> {
 
     /// Judges the cube of `2^bits` voxels a side at key `k0` (aligned to its size inside a
     /// block): skipped when no ray skips it, free whole when proved so, else its eight
-    /// halves, down to single voxels. The number of voxels judged.
-    fn cube(&self, k0: [i32; 3], bits: u32) -> usize {
+    /// halves, down to single voxels. The number of voxels judged. `in_cone`: the cube is
+    /// known to lie wholly inside the planes bounding the binned rays' directions (a half of
+    /// a cube found so, by more than the slack: no test against them).
+    fn cube(&self, k0: [i32; 3], bits: u32, mut in_cone: bool) -> usize {
         let side = f64::from(1u32 << bits);
         // (Written out per axis: `array::map` is not always inlined.)
         let hs = [side * self.h[0], side * self.h[1], side * self.h[2]];
@@ -1031,27 +1033,14 @@ impl Pass<'_> {
             if bits == 0 && (get_bit(self.occ, i) || get_bit(self.free, i)) {
                 return 0;
             }
-            // Wholly outside the binned rays' directions (the frustum's border: the
-            // projection's bounding rectangle still covers some bins).
-            let rel = [
-                centre(0) - self.o[0],
-                centre(1) - self.o[1],
-                centre(2) - self.o[2],
-            ];
-            let half = 0.5 * side;
-            // Per plane: how far the cube reaches beyond it, and whether it is inside.
-            let beyond = |j: usize| {
-                let (pad, slack) = slab.cone_pad[j];
-                let d = dot(&slab.cone[j], &rel);
-                (d + half * pad < -slack, d - half * pad > slack)
-            };
-            let (b0, b1, b2, b3) = (beyond(0), beyond(1), beyond(2), beyond(3));
-            if b0.0 | b1.0 | b2.0 | b3.0 {
-                return 0;
+            if !in_cone {
+                in_cone = match self.cone_test(k0, side) {
+                    // Wholly outside the binned rays' directions (the frustum's border: the
+                    // projection's bounding rectangle still covers some bins).
+                    None => return 0,
+                    Some(inside) => inside,
+                };
             }
-            // Wholly within the binned rays' directions: each voxel centre's direction is in
-            // a bin of the image, whatever the bounding rectangle of its projection says.
-            let in_cone = b0.1 & b1.1 & b2.1 & b3.1;
             let t = project(&c, &hs);
             let Some(bins) = self.scratch.bins_of(&slab.view, &t) else {
                 // No binned ray in its directions.
@@ -1096,9 +1085,36 @@ impl Pass<'_> {
         for child in 0..8 {
             let k = |a: usize| k0[a] + if child >> a & 1 == 1 { half } else { 0 };
             let k = [k(0), k(1), k(2)];
-            judged += self.cube(k, bits - 1);
+            judged += self.cube(k, bits - 1, in_cone);
         }
         judged
+    }
+
+    /// The cube of side `side` at key `k0` against the planes bounding the binned rays'
+    /// directions ([`Slab::cone`]): `None` when wholly outside one of them, else whether it
+    /// is wholly inside all four (by more than the slack). Inside, each voxel centre's
+    /// direction is in a bin of the image, whatever the bounding rectangle of its projection
+    /// says.
+    #[inline(always)]
+    fn cone_test(&self, k0: [i32; 3], side: f64) -> Option<bool> {
+        let slab = self.slab;
+        let half = 0.5 * side;
+        let rel = [
+            f64::from(k0[0]) + half - self.o[0],
+            f64::from(k0[1]) + half - self.o[1],
+            f64::from(k0[2]) + half - self.o[2],
+        ];
+        // Per plane: how far the cube reaches beyond it, and whether it is inside.
+        let beyond = |j: usize| {
+            let (pad, slack) = slab.cone_pad[j];
+            let d = dot(&slab.cone[j], &rel);
+            (d + half * pad < -slack, d - half * pad > slack)
+        };
+        let (b0, b1, b2, b3) = (beyond(0), beyond(1), beyond(2), beyond(3));
+        if b0.0 | b1.0 | b2.0 | b3.0 {
+            return None;
+        }
+        Some(b0.1 & b1.1 & b2.1 & b3.1)
     }
 
     /// Whether the 2 x 2 x 2 voxels at `k0` (aligned) have all been marked (free by a walk,
