@@ -133,7 +133,9 @@ pub struct InsertStats {
 /// direction, so that the ray parameter of the next crossing on an axis is
 /// `(key + c) * inv`, a function of the key alone: a walk started at any voxel of the ray
 /// ([`Dda::at`]) computes bit for bit the crossings of the walk from the start.
-/// `remaining` is the number of steps left (`|end - key|` summed over the axes).
+/// `remaining` is the number of steps left (`|end - key|` summed over the axes). The step is
+/// the sign of the direction `to - from`: from any voxel of the segment `end - key` has that
+/// sign or is 0 (an axis never stepped: its next crossing is infinite).
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Dda {
     pub(crate) key: [i32; 3],
@@ -156,7 +158,7 @@ impl Dda {
     /// (the caller makes sure the segment is inside it, away from its faces).
     #[inline(always)]
     pub(crate) fn at(from: [f64; 3], to: [f64; 3], key: [i32; 3]) -> Self {
-        Self::unkeyed(from, to).rekey(from, key)
+        Self::unkeyed(from, to).rekey(key)
     }
 
     /// The segment `from -> to`'s end key and inverse direction, the rest of a walk's state
@@ -165,36 +167,34 @@ impl Dda {
     pub(crate) fn unkeyed(from: [f64; 3], to: [f64; 3]) -> Self {
         // (Written out per axis: `array::map` is not always inlined in the walks.)
         let end = |a: usize| floor_i32(to[a]);
-        let inv = |a: usize| 1.0 / (to[a] - from[a]);
+        let d = [to[0] - from[0], to[1] - from[1], to[2] - from[2]];
+        let inv = |a: usize| 1.0 / d[a];
+        // (On an axis whose direction is 0 the key is the end's: never stepped.)
+        let step = |a: usize| if d[a] > 0.0 { 1 } else { -1 };
+        let c = |a: usize| if d[a] > 0.0 { 1.0 - from[a] } else { -from[a] };
         Dda {
             key: [0; 3],
             end: [end(0), end(1), end(2)],
-            step: [0; 3],
+            step: [step(0), step(1), step(2)],
             kf: [0.0; 3],
-            c: [0.0; 3],
+            c: [c(0), c(1), c(2)],
             inv: [inv(0), inv(1), inv(2)],
             remaining: 0,
         }
     }
 
-    /// The walk of the same segment continued from `key` (`from` as given to the walk that
-    /// made `self`): the key's state (step, crossing offsets, steps left), the end and the
-    /// inverse direction kept, so that restarting a walk mid-ray costs no division.
+    /// The walk of the same segment continued from `key`, a voxel of the segment: the key's
+    /// state (the key as floats, steps left), the end, the steps, the crossing offsets and
+    /// the inverse direction kept, so that restarting a walk mid-ray costs no division.
     #[inline(always)]
-    pub(crate) fn rekey(&self, from: [f64; 3], key: [i32; 3]) -> Self {
+    pub(crate) fn rekey(&self, key: [i32; 3]) -> Self {
         let mut w = *self;
         w.key = key;
         w.remaining = 0;
-        for a in 0..3 {
-            w.kf[a] = f64::from(key[a]);
-            w.remaining += key[a].abs_diff(w.end[a]);
-            (w.step[a], w.c[a]) = if w.end[a] > key[a] {
-                (1, 1.0 - from[a])
-            } else if w.end[a] < key[a] {
-                (-1, -from[a])
-            } else {
-                (0, 0.0)
-            };
+        for (a, &k) in key.iter().enumerate() {
+            w.kf[a] = f64::from(k);
+            // (`end - key` has the step's sign, or is 0.)
+            w.remaining += ((w.end[a] - k) * w.step[a]) as u32;
         }
         w
     }
@@ -1317,7 +1317,7 @@ mod tests {
         ) {
             let k = keys(a, b);
             let i = ((k.len() - 1) as f64 * pick) as usize;
-            let (x, y) = (Dda::new(a, b).rekey(a, k[i]), Dda::at(a, b, k[i]));
+            let (x, y) = (Dda::new(a, b).rekey(k[i]), Dda::at(a, b, k[i]));
             prop_assert_eq!(format!("{x:?}"), format!("{y:?}"));
             // ... and continues the walk from the start exactly: the same remaining keys.
             let mut tail = Vec::new();

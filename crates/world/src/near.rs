@@ -796,13 +796,13 @@ impl NearScratch {
                     (f > 1e-6) & (f < 1.0 - 1e-6)
                 };
                 if inside(0) & inside(1) & inside(2) {
-                    walk = Some(ray.rekey(o, k));
+                    walk = Some(ray.rekey(k));
                     break;
                 }
                 // Starting earlier on the ray is always safe.
                 t -= 0.01 / dot(&d, &d).sqrt();
             }
-            let walk = walk.unwrap_or_else(|| ray.rekey(o, origin.key));
+            let walk = walk.unwrap_or_else(|| ray.rekey(origin.key));
             mark_walk(&walk, f64::INFINITY, grid, free);
         }
         if !r.clipped {
@@ -1256,7 +1256,7 @@ impl NearMemo {
                 return;
             }
         }
-        mark_walk(&w.rekey(o, origin.key), t_stop, grid, free);
+        mark_walk(&w.rekey(origin.key), t_stop, grid, free);
         if known {
             let tries = &mut self.tries[i];
             *tries = tries.wrapping_add(1);
