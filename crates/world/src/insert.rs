@@ -642,7 +642,7 @@ impl Inserter {
                         }
                         let Some(slot) = rays.get_mut(j) else { break };
                         *slot = ray_at(d, x, y);
-                        binner.bin(&mut near, j, item + j, slot.end, uv, k);
+                        binner.bin(&mut near, j, slot.end, uv, k);
                         add_bounds(&mut b, slot);
                         j += 1;
                     }

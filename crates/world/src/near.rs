@@ -98,9 +98,10 @@ pub(crate) struct View {
     pub centred: bool,
 }
 
-/// A binned ray: the depth of its end in the view, rounded to an `f32` (within a relative
-/// `2^-24` of it: [`ZR_SLACK`]), and its index (8 bytes: the ray creation writes less, and
-/// the box tests, which read the ray's end, are few).
+/// A binned ray of a cloud, in bin order: the depth of its end in the view, rounded to an
+/// `f32` (within a relative `2^-24` of it: [`ZR_SLACK`]), and its index (8 bytes; the box
+/// tests, which read the ray's end, are few). A depth camera's rays need none: they are in
+/// bin order themselves ([`NearScratch::rays_are_bins`]).
 #[derive(Clone, Copy, Debug, Default)]
 struct Packed {
     zr: f32,
@@ -184,7 +185,6 @@ pub(crate) struct CameraBinner<'a> {
 pub(crate) struct CameraRays<'a> {
     zr: &'a mut [f64],
     tile_of: &'a mut [u32],
-    packed: &'a mut [Packed],
     /// Per pixel: the index of the first ray of its pixel or after.
     start: &'a mut [u32],
     /// Per pixel: the pyramid's entry of its bin (level 0), but its skip depth.
@@ -196,21 +196,18 @@ impl CameraRays<'_> {
     pub(crate) fn split(self, rays: usize, pixels: usize) -> (Self, Self) {
         let (zr0, zr1) = self.zr.split_at_mut(rays);
         let (t0, t1) = self.tile_of.split_at_mut(rays);
-        let (p0, p1) = self.packed.split_at_mut(rays);
         let (s0, s1) = self.start.split_at_mut(pixels);
         let (m0, m1) = self.mip.split_at_mut(pixels);
         (
             CameraRays {
                 zr: zr0,
                 tile_of: t0,
-                packed: p0,
                 start: s0,
                 mip: m0,
             },
             CameraRays {
                 zr: zr1,
                 tile_of: t1,
-                packed: p1,
                 start: s1,
                 mip: m1,
             },
@@ -223,7 +220,6 @@ impl CameraRays<'_> {
     pub(crate) fn fit(&mut self, rays: usize, pixels: usize) {
         self.zr = &mut std::mem::take(&mut self.zr)[..rays];
         self.tile_of = &mut std::mem::take(&mut self.tile_of)[..rays];
-        self.packed = &mut std::mem::take(&mut self.packed)[..rays];
         self.start = &mut std::mem::take(&mut self.start)[..pixels];
         self.mip = &mut std::mem::take(&mut self.mip)[..pixels];
     }
@@ -238,18 +234,16 @@ impl CameraRays<'_> {
 }
 
 impl CameraBinner<'_> {
-    /// Bins ray `i` (entry `j` of `out`), ending at `end`, of pixel `(u, v)` (pixel `k` of
-    /// `out`): as [`NearScratch::plan`] bins a ray, its bin the pixel's (the bin of the
-    /// direction of the pixel's centre), and its bin's pyramid entry as
-    /// [`NearScratch::pyramid`] makes it (but the skip depth); a ray left unbinned is packed
-    /// at depth `-inf` (its pixel's bin holds it: the passes over a bin's rays skip it).
+    /// Bins ray `j` of `out`, ending at `end`, of pixel `(u, v)` (pixel `k` of `out`): as
+    /// [`NearScratch::plan`] bins a ray, its bin the pixel's (the bin of the direction of the
+    /// pixel's centre), and its bin's pyramid entry as [`NearScratch::pyramid`] makes it (but
+    /// the skip depth); a ray left unbinned has depth `NaN` (its pixel's bin holds it: the
+    /// passes over a bin's rays skip it).
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
     pub(crate) fn bin(
         &self,
         out: &mut CameraRays<'_>,
         j: usize,
-        i: usize,
         end: [f64; 3],
         (u, v): (usize, usize),
         k: usize,
@@ -259,17 +253,12 @@ impl CameraBinner<'_> {
         let zr = dot(&d, &self.az);
         if !(zr > self.z_first && (!self.steep || zr * zr >= MIN_COS * MIN_COS * dot(&d, &d))) {
             out.zr[j] = f64::NAN;
-            out.packed[j] = Packed {
-                zr: f32::NEG_INFINITY,
-                ray: i as u32,
-            };
             return;
         }
         out.zr[j] = zr;
         let ti = (v / TILE) * self.tw + u / TILE;
         out.tile_of[j] = ti as u32;
         tile_min(&self.tile[ti], zr);
-        out.packed[j] = pack(i, zr);
         // (One ray per pixel: its bin's largest and smallest ray end.)
         out.mip[k] = [zr as f32 + 0.01, zr as f32 - 0.01, -1.0];
     }
@@ -328,8 +317,15 @@ pub(crate) struct NearScratch {
     /// Per binned ray: its tile (whose skip depth is the ray's: [`NearScratch::skip_depth`]).
     pub(crate) tile_of: Vec<u32>,
     bin: Vec<u32>,
+    /// Per bin: the index of its first ray in bin order (of `packed`; of the rays
+    /// themselves when `rays_are_bins`).
     start: Vec<u32>,
+    /// The binned rays in bin order (a cloud's; a depth camera's rays are in pixel order,
+    /// their bins': `rays_are_bins`).
     packed: Vec<Packed>,
+    /// Whether the rays are in bin order (a depth camera's, binned as they were made, one
+    /// per pixel, those walked whole `NaN` in `zr`): no `packed`.
+    rays_are_bins: bool,
     /// Per tile: the nearest ray end (the bits of a positive float; infinite when none).
     tile: Vec<AtomicU64>,
     /// Per chunk of rays: what the binning found.
@@ -456,6 +452,7 @@ impl NearScratch {
             z_cap,
         } = Params::of(&view)?;
         if !prebinned {
+            self.rays_are_bins = false;
             self.bin_rays(o, rays, &view, z_first);
         }
         let tile = &self.tile;
@@ -516,7 +513,6 @@ impl NearScratch {
             n_bins, z_first, ..
         } = Params::of(view)?;
         self.size(view, n);
-        self.packed.resize(n, Packed::default());
         self.start.resize(n_bins + 1, 0);
         self.start[n_bins] = n as u32;
         self.size_pyramid(view);
@@ -536,10 +532,10 @@ impl NearScratch {
             tw: view.w.div_ceil(TILE),
             tile: &self.tile,
         };
+        self.rays_are_bins = true;
         let rays = CameraRays {
             zr: &mut self.zr,
             tile_of: &mut self.tile_of,
-            packed: &mut self.packed,
             start: &mut self.start[..n_bins],
             mip: &mut self.mip[..n_bins],
         };
@@ -919,6 +915,26 @@ impl NearScratch {
         k: [i32; 3],
         bins: Bins,
     ) -> bool {
+        if self.rays_are_bins {
+            self.crossed_in::<true>(o, rays, view, zlo, t, k, bins)
+        } else {
+            self.crossed_in::<false>(o, rays, view, zlo, t, k, bins)
+        }
+    }
+
+    /// [`Self::crossed`], `RAYS_ARE_BINS` as `rays_are_bins`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn crossed_in<const RAYS_ARE_BINS: bool>(
+        &self,
+        o: [f64; 3],
+        rays: &[Ray],
+        view: &View,
+        zlo: f64,
+        t: &Proj,
+        k: [i32; 3],
+        bins: Bins,
+    ) -> bool {
         let Bins {
             mut u0,
             mut u1,
@@ -930,10 +946,12 @@ impl NearScratch {
             // Each ray goes through its bin's centre: only the bins whose centre is in the
             // voxel's projection (give or take CENTRE_SLACK) hold rays that can cross it.
             let narrow = |(tmin, tmax): (f64, f64), t0: f64, f: f64, a: usize, b: usize| {
-                let first = -floor(-((tmin - t0) * f - 0.5 - CENTRE_SLACK));
-                let last = floor((tmax - t0) * f - 0.5 + CENTRE_SLACK);
-                let (first, last) = (first.max(fidx(a)), last.min(fidx(b)));
-                (first <= last).then_some((idx(first), idx(last)))
+                // (Integer floors: a voxel judged is at least Z_A deep, its projection's
+                // bins far below 2^31.)
+                let first = -floor_i32(-((tmin - t0) * f - 0.5 - CENTRE_SLACK));
+                let last = floor_i32((tmax - t0) * f - 0.5 + CENTRE_SLACK);
+                let (first, last) = (first.max(a as i32), last.min(b as i32));
+                (first <= last).then_some((first as usize, last as usize))
             };
             let nu = narrow(t.u, view.x0, view.fu, u0, u1);
             let nv = narrow(t.v, view.y0, view.fv, v0, v1);
@@ -944,24 +962,31 @@ impl NearScratch {
         }
         // Whether a ray of `rays_in` (of the bins' rays, in bin order) walks through the voxel
         // before its last voxel.
-        // (A ray ending nearer than the voxel cannot cross it: its packed depth, within
-        // ZR_SLACK of its depth, is below `z_lo`. The others are tested.)
+        // Whether ray `i` walks through the voxel before its last voxel.
+        let crosses = |i: usize| {
+            let r = &rays[i];
+            match box_test(o, &r.end, k) {
+                Some(x) => x,
+                None => exact(o, r, k),
+            }
+        };
+        // (A ray ending nearer than the voxel cannot cross it: its depth is below `zlo`, a
+        // packed depth, within ZR_SLACK of it, below `z_lo`. The others are tested.)
         let z_lo = zlo * (1.0 - ZR_SLACK);
-        let any_crosses = |rays_in: &[Packed]| {
-            rays_in.iter().any(|p| {
-                f64::from(p.zr) >= z_lo && {
-                    let r = &rays[p.ray as usize];
-                    match box_test(o, &r.end, k) {
-                        Some(x) => x,
-                        None => exact(o, r, k),
-                    }
-                }
-            })
+        // Whether a ray of the bins `b0..=b1` (in bin order) crosses it.
+        let any_crosses = |(b0, b1): (usize, usize)| {
+            let rays_in = self.start[b0] as usize..self.start[b1 + 1] as usize;
+            if RAYS_ARE_BINS {
+                // (`NaN` for the rays walked whole: none of the bins'.)
+                let zr = &self.zr[rays_in.clone()];
+                zr.iter().zip(rays_in).any(|(&z, i)| z >= zlo && crosses(i))
+            } else {
+                self.packed[rays_in]
+                    .iter()
+                    .any(|p| f64::from(p.zr) >= z_lo && crosses(p.ray as usize))
+            }
         };
-        let row_rays = |v: usize, u0: usize, u1: usize| {
-            let (b0, b1) = (v * view.w + u0, v * view.w + u1);
-            &self.packed[self.start[b0] as usize..self.start[b1 + 1] as usize]
-        };
+        let row_rays = |v: usize, u0: usize, u1: usize| (v * view.w + u0, v * view.w + u1);
         // The bin of the projection's middle first (about the centre's direction: it
         // answers for most voxels).
         let clampf = |x: f64, a: usize, b: usize| idx(x.max(fidx(a))).min(b);
