@@ -893,13 +893,25 @@ impl NearScratch {
             level += 1;
         }
         let (off, w, _) = self.levels[level];
-        let mut m = [-1.0f32, f32::INFINITY, -1.0];
-        for v in (b.v0 >> level)..=(b.v1 >> level) {
-            for u in (b.u0 >> level)..=(b.u1 >> level) {
-                m = combine(m, self.mip[off + v * w + u]);
+        // At that level the bins span at most CELLS cells a side: the first, the last and
+        // (CELLS = 3) the one after the first (or the last again: the same extremes), no
+        // loop of one to CELLS rounds whose end the branch predictor cannot tell.
+        let (u0, u1, v0, v1) = (b.u0 >> level, b.u1 >> level, b.v0 >> level, b.v1 >> level);
+        let row = |v: usize| {
+            let r = &self.mip[off + v * w..][..=u1];
+            let m = combine(r[u0], r[u1]);
+            if CELLS == 3 {
+                combine(m, r[(u0 + 1).min(u1)])
+            } else {
+                m
             }
+        };
+        let m = combine(row(v0), row(v1));
+        if CELLS == 3 {
+            combine(m, row((v0 + 1).min(v1)))
+        } else {
+            m
         }
-        m
     }
 
     /// Whether some binned ray's walk passes through voxel `k` (nearest depth `zlo` and
