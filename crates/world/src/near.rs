@@ -883,15 +883,14 @@ impl NearScratch {
     /// The pyramid's entries combined over (at least) the bins `b`, from the finest level
     /// at which they span at most `CELLS` x `CELLS` cells.
     fn query<const CELLS: usize>(&self, b: &Bins) -> [f32; 3] {
-        // Below the level of the bit length of span / CELLS the wider axis spans at least
-        // CELLS cells (floor(a / 2^l) - floor(b / 2^l) >= floor((a - b) / 2^l)): start there.
+        // Below the level l of the bit length of span / CELLS the wider axis spans at least
+        // CELLS cells (floor(a / 2^l) - floor(b / 2^l) >= floor((a - b) / 2^l)); at l it
+        // spans at most CELLS (span >> l < CELLS, plus one), at l + 1 fewer (at most
+        // (CELLS - 1) / 2 + 1): the level is l or the next, no loop.
         let span = (b.u1 - b.u0).max(b.v1 - b.v0);
-        let mut level = (usize::BITS - (span / CELLS).leading_zeros()) as usize;
-        while ((b.u1 >> level) - (b.u0 >> level)) >= CELLS
-            || ((b.v1 >> level) - (b.v0 >> level)) >= CELLS
-        {
-            level += 1;
-        }
+        let l = (usize::BITS - (span / CELLS).leading_zeros()) as usize;
+        let wide = |lo: usize, hi: usize| (hi >> l) - (lo >> l) >= CELLS;
+        let level = l + usize::from(wide(b.u0, b.u1) | wide(b.v0, b.v1));
         let (off, w, _) = self.levels[level];
         // At that level the bins span at most CELLS cells a side: the first, the last and
         // (CELLS = 3) the one after the first (or the last again: the same extremes), no
