@@ -957,8 +957,8 @@ impl NearScratch {
             // Each ray goes through its bin's centre: only the bins whose centre is in the
             // voxel's projection (give or take CENTRE_SLACK) hold rays that can cross it.
             let narrow = |(tmin, tmax): (f64, f64), t0: f64, f: f64, a: usize, b: usize| {
-                // (Integer floors: a voxel judged is at least Z_A deep, its projection's
-                // bins far below 2^31.)
+                // (Integer floors: the voxel, at least Z_A deep, has a projection a few focal
+                // lengths wide that meets the image, its bin coordinates far within 2^31.)
                 let first = -floor_i32(-((tmin - t0) * f - 0.5 - CENTRE_SLACK));
                 let last = floor_i32((tmax - t0) * f - 0.5 + CENTRE_SLACK);
                 let (first, last) = (first.max(a as i32), last.min(b as i32));
@@ -1000,10 +1000,11 @@ impl NearScratch {
         let row_rays = |v: usize, u0: usize, u1: usize| (v * view.w + u0, v * view.w + u1);
         // The bin of the projection's middle first (about the centre's direction: it
         // answers for most voxels).
-        let clampf = |x: f64, a: usize, b: usize| idx(x.max(fidx(a))).min(b);
+        // (Integer floors, as in the narrowing.)
+        let clamp = |x: f64, a: usize, b: usize| (floor_i32(x).max(a as i32) as usize).min(b);
         let mid = |(tmin, tmax): (f64, f64)| 0.5 * (tmin + tmax);
-        let uc = clampf(floor((mid(t.u) - view.x0) * view.fu), u0, u1);
-        let vc = clampf(floor((mid(t.v) - view.y0) * view.fv), v0, v1);
+        let uc = clamp((mid(t.u) - view.x0) * view.fu, u0, u1);
+        let vc = clamp((mid(t.v) - view.y0) * view.fv, v0, v1);
         if any_crosses(row_rays(vc, uc, uc)) {
             return true;
         }
