@@ -638,9 +638,13 @@ impl Inserter {
                             (u, v) = (0, v + 1);
                         }
                         if !is_reading(d) {
+                            near.empty(k);
                             continue;
                         }
-                        let Some(slot) = rays.get_mut(j) else { break };
+                        let Some(slot) = rays.get_mut(j) else {
+                            near.empty(k);
+                            break;
+                        };
                         *slot = ray_at(d, x, y);
                         binner.bin(&mut near, j, slot.end, uv, k);
                         add_bounds(&mut b, slot);

@@ -225,16 +225,23 @@ impl CameraRays<'_> {
     }
 
     /// Pixel `k` (of the chunk), whose rays (none or one) are from ray `i` on (of the
-    /// frame): its bin's offset, and its bin empty until [`CameraBinner::bin`] bins a ray.
+    /// frame): its bin's offset (its pyramid entry is written by [`Self::empty`] or
+    /// [`CameraBinner::bin`]).
     #[inline(always)]
     pub(crate) fn pixel(&mut self, k: usize, i: usize) {
         self.start[k] = i as u32;
+    }
+
+    /// Pixel `k` (of the chunk) has no ray: its bin's pyramid entry empty.
+    #[inline(always)]
+    pub(crate) fn empty(&mut self, k: usize) {
         self.mip[k] = [-1.0; 3];
     }
 }
 
 impl CameraBinner<'_> {
-    /// Bins ray `j` of `out`, ending at `end`, of pixel `(u, v)` (pixel `k` of `out`): as
+    /// Bins ray `j` of `out`, ending at `end`, of pixel `(u, v)` (pixel `k` of `out`, its
+    /// pyramid entry written either way): as
     /// [`NearScratch::plan`] bins a ray, its bin the pixel's (the bin of the direction of the
     /// pixel's centre), and its bin's pyramid entry as [`NearScratch::pyramid`] makes it (but
     /// the skip depth); a ray left unbinned has depth `NaN` (its pixel's bin holds it: the
@@ -253,6 +260,7 @@ impl CameraBinner<'_> {
         let zr = dot(&d, &self.az);
         if !(zr > self.z_first && (!self.steep || zr * zr >= MIN_COS * MIN_COS * dot(&d, &d))) {
             out.zr[j] = f64::NAN;
+            out.empty(k);
             return;
         }
         out.zr[j] = zr;
