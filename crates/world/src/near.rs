@@ -685,26 +685,57 @@ impl NearScratch {
     fn pyramid(&mut self, view: &View, prebinned: bool, z_cap: f64) {
         let n_bins = view.w * view.h;
         if prebinned {
-            let (tile, tw) = (&self.tile, view.w.div_ceil(TILE));
-            let w = view.w;
-            self.mip[..n_bins]
-                .par_chunks_mut(w)
-                .enumerate()
-                .for_each(|(v, row)| {
-                    let tiles = &tile[(v / TILE) * tw..];
-                    for (u, m) in row.iter_mut().enumerate() {
-                        // (A bin holding a ray: a positive ray end.)
-                        if m[0] > 0.0 {
-                            let t = f64::from_bits(tiles[u / TILE].load(Ordering::Relaxed));
-                            m[2] = t.min(z_cap) as f32 + 0.01;
-                        }
-                    }
-                });
+            self.level1_with_skips(view, z_cap);
+            self.upper_levels(2);
         } else {
             self.size_pyramid(view);
             self.level0(n_bins, z_cap);
+            self.upper_levels(1);
         }
-        self.upper_levels();
+    }
+
+    /// A prebinned pyramid's level 1 (if any) from level 0, level 0's skip depths written on
+    /// the way (those of the bins' tiles, `z_cap` their cap): one pass over level 0, in
+    /// parallel over the rows of level 1 (each from two rows of level 0).
+    fn level1_with_skips(&mut self, view: &View, z_cap: f64) {
+        let (tile, tw) = (&self.tile, view.w.div_ceil(TILE));
+        let (w0, h0) = (view.w, view.h);
+        let skips = |v: usize, row: &mut [[f32; 3]]| {
+            let tiles = &tile[(v / TILE) * tw..];
+            for (u, m) in row.iter_mut().enumerate() {
+                // (A bin holding a ray: a positive ray end.)
+                if m[0] > 0.0 {
+                    let t = f64::from_bits(tiles[u / TILE].load(Ordering::Relaxed));
+                    m[2] = t.min(z_cap) as f32 + 0.01;
+                }
+            }
+        };
+        let Some(&(off1, w1, h1)) = self.levels.get(1) else {
+            self.mip[..w0 * h0]
+                .par_chunks_mut(w0)
+                .enumerate()
+                .for_each(|(v, row)| skips(v, row));
+            return;
+        };
+        let (below, next) = self.mip.split_at_mut(off1);
+        next[..w1 * h1]
+            .par_chunks_mut(w1)
+            .zip(below[..w0 * h0].par_chunks_mut(2 * w0))
+            .enumerate()
+            .for_each(|(v, (row, pair))| {
+                let two = pair.len() > w0;
+                skips(2 * v, &mut pair[..w0]);
+                if two {
+                    skips(2 * v + 1, &mut pair[w0..2 * w0]);
+                }
+                // (A missing second row or column: the first again, the same extremes.)
+                let r0 = &pair[..w0];
+                let r1 = if two { &pair[w0..2 * w0] } else { r0 };
+                for (u, cell) in row.iter_mut().enumerate() {
+                    let (a, b) = (2 * u, (2 * u + 1).min(w0 - 1));
+                    *cell = combine(combine(r0[a], r0[b]), combine(r1[a], r1[b]));
+                }
+            });
     }
 
     /// The pyramid's level 0 from the binned rays.
@@ -731,9 +762,9 @@ impl NearScratch {
             });
     }
 
-    /// The pyramid's levels above level 0.
-    fn upper_levels(&mut self) {
-        for l in 1..self.levels.len() {
+    /// The pyramid's levels from level `first` on (each from the one below).
+    fn upper_levels(&mut self, first: usize) {
+        for l in first..self.levels.len() {
             let (off0, w0, h0) = self.levels[l - 1];
             let (off1, w1, _) = self.levels[l];
             let (done, next) = self.mip.split_at_mut(off1);

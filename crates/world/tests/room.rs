@@ -442,6 +442,35 @@ fn near_field_equals_walking_every_ray() {
     }
 }
 
+/// The same with an image of odd width and height (a pyramid whose level 0 has a last row
+/// and column without a pair): the rendered frames cropped by a row and a column.
+#[test]
+fn near_field_equals_walking_every_ray_in_odd_images() {
+    let scene = Scene::new();
+    let opts = InsertOptions {
+        max_range: Some(4.0),
+    };
+    let (w, h) = (W - 1, H - 1);
+    let mut near = Inserter::new();
+    let mut whole = Inserter::new();
+    whole.set_near_field(false);
+    for (i, pose) in poses().iter().enumerate().step_by(3) {
+        let d = render(&scene, pose);
+        let crop: Vec<f32> = (0..h).flat_map(|v| d[v * W..][..w].to_vec()).collect();
+        let img = DepthImage::new(w, h, &crop).unwrap();
+        let insert = |ins: &mut Inserter| {
+            let mut m = OccupancyMap::new(MapParams::default()).unwrap();
+            let s = ins
+                .insert_depth(&mut m, &img, &intrinsics(), pose, &opts)
+                .unwrap();
+            (s, m)
+        };
+        let ((sa, a), (_, b)) = (insert(&mut near), insert(&mut whole));
+        assert!(sa.judged_voxels > 0, "pose {i}: {sa:?}");
+        assert!(a == b, "pose {i}, odd image: maps differ");
+    }
+}
+
 #[test]
 fn frustum_query_separates_seen_and_unseen() {
     let scene = Scene::new();
