@@ -886,7 +886,7 @@ impl NearScratch {
                     b_lo[1] + ((bi / nb[0]) % nb[1]) as i32,
                     b_lo[2] + (bi / (nb[0] * nb[1])) as i32,
                 ];
-                pass.cube(bc.map(|c| c << BLOCK_BITS), BLOCK_BITS, false)
+                pass.cube::<false>(bc.map(|c| c << BLOCK_BITS), BLOCK_BITS, false)
             })
             .sum()
     }
@@ -1090,8 +1090,10 @@ impl Pass<'_> {
     /// block): skipped when no ray skips it, free whole when proved so, else its eight
     /// halves, down to single voxels. The number of voxels judged. `in_cone`: the cube is
     /// known to lie wholly inside the planes bounding the binned rays' directions (a half of
-    /// a cube found so, by more than the slack: no test against them).
-    fn cube(&self, k0: [i32; 3], bits: u32, mut in_cone: bool) -> usize {
+    /// a cube found so, by more than the slack: no test against them). `ONE`: whether `bits`
+    /// is 0 (a single voxel: its own code, no test of `bits` per call).
+    fn cube<const ONE: bool>(&self, k0: [i32; 3], bits: u32, mut in_cone: bool) -> usize {
+        let bits = if ONE { 0 } else { bits };
         let side = f64::from(1u32 << bits);
         // (Written out per axis: `array::map` is not always inlined.)
         let hs = [side * self.h[0], side * self.h[1], side * self.h[2]];
@@ -1105,10 +1107,16 @@ impl Pass<'_> {
         if znear > 0.0 {
             // A voxel a walk has marked, or a ray's end, is left as it is (checked first:
             // near the surfaces the walks have marked most voxels).
-            let i = self.grid.index(k0);
-            if bits == 0 && (get_bit(self.occ, i) || get_bit(self.free, i)) {
-                return 0;
-            }
+            // (The scratch index of a single voxel only: a cube's is not needed.)
+            let i = if ONE {
+                let i = self.grid.index(k0);
+                if get_bit(self.occ, i) || get_bit(self.free, i) {
+                    return 0;
+                }
+                i
+            } else {
+                0
+            };
             if !in_cone {
                 in_cone = match self.cone_test(k0, side) {
                     // Wholly outside the binned rays' directions (the frustum's border: the
@@ -1130,7 +1138,7 @@ impl Pass<'_> {
                 && znear >= Z_A
                 && zfar <= slab.z_accept
                 && f64::from(nearest) > zfar;
-            if bits == 0 {
+            if ONE {
                 // One voxel: judged when wholly in the depths its rays skip.
                 if znear < Z_A || zfar > f64::from(reach) {
                     return 0;
@@ -1148,7 +1156,7 @@ impl Pass<'_> {
                 self.set_cube(k0, bits);
                 return 1 << (3 * bits);
             }
-        } else if bits == 0 {
+        } else if ONE {
             // In front of the view's plane: walked.
             return 0;
         }
@@ -1157,13 +1165,19 @@ impl Pass<'_> {
             return 0;
         }
         let half = 1 << (bits - 1);
-        let mut judged = 0;
-        for child in 0..8 {
+        let child = |child: i32| {
             let k = |a: usize| k0[a] + if child >> a & 1 == 1 { half } else { 0 };
-            let k = [k(0), k(1), k(2)];
-            judged += self.cube(k, bits - 1, in_cone);
+            [k(0), k(1), k(2)]
+        };
+        if bits == 1 {
+            (0..8)
+                .map(|c| self.cube::<true>(child(c), 0, in_cone))
+                .sum()
+        } else {
+            (0..8)
+                .map(|c| self.cube::<false>(child(c), bits - 1, in_cone))
+                .sum()
         }
-        judged
     }
 
     /// The cube of side `side` at key `k0` against the planes bounding the binned rays'
