@@ -893,6 +893,7 @@ impl NearScratch {
 
     /// The bins (widened by one on each side) that the projection `t` of a box in front of
     /// the view ([`project`]) covers, within the image; `None` when it misses the image.
+    #[inline(always)]
     fn bins_of(&self, view: &View, t: &Proj) -> Option<Bins> {
         let axis = |(tmin, tmax): (f64, f64), t0: f64, f: f64, n: usize| {
             let (a, b) = if view.centred {
@@ -921,6 +922,7 @@ impl NearScratch {
 
     /// The pyramid's entries combined over (at least) the bins `b`, from the finest level
     /// at which they span at most `CELLS` x `CELLS` cells.
+    #[inline(always)]
     fn query<const CELLS: usize>(&self, b: &Bins) -> [f32; 3] {
         // Below the level l of the bit length of span / CELLS the wider axis spans at least
         // CELLS cells (floor(a / 2^l) - floor(b / 2^l) >= floor((a - b) / 2^l)); at l it
