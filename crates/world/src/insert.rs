@@ -330,6 +330,14 @@ impl<T: Send> FillOut for &mut [T] {
     }
 }
 
+impl<A: FillOut, B: FillOut> FillOut for (A, B) {
+    fn split(self, items: usize, chunks: usize) -> (Self, Self) {
+        let (a0, a1) = self.0.split(items, chunks);
+        let (b0, b1) = self.1.split(items, chunks);
+        ((a0, b0), (a1, b1))
+    }
+}
+
 /// Fills `out` in parallel from consecutive input chunks `first..first + counts.len()`,
 /// chunk `i` writing the next `counts[i]` items (`f(i, its first item's index, its part of
 /// out)`): a compaction whose output order is the input order, without locks (the parts are
@@ -359,6 +367,8 @@ pub(crate) fn par_fill<O: FillOut>(
 /// on the way ([`NearScratch::camera`]): per ray, per pixel.
 pub(crate) struct CameraOut<'a> {
     rays: &'a mut [Ray],
+    /// Per ray: whether it was cut at the maximum range.
+    clipped: &'a mut [bool],
     near: crate::near::CameraRays<'a>,
     /// Per chunk of pixels: the key bounds of its rays.
     bounds: &'a mut [Bounds],
@@ -367,16 +377,19 @@ pub(crate) struct CameraOut<'a> {
 impl FillOut for CameraOut<'_> {
     fn split(self, items: usize, chunks: usize) -> (Self, Self) {
         let (a, b) = self.rays.split_at_mut(items);
+        let (g, h) = self.clipped.split_at_mut(items);
         let (c, d) = self.near.split(items, chunks * PIXEL_CHUNK);
         let (e, f) = self.bounds.split_at_mut(chunks);
         (
             CameraOut {
                 rays: a,
+                clipped: g,
                 near: c,
                 bounds: e,
             },
             CameraOut {
                 rays: b,
+                clipped: h,
                 near: d,
                 bounds: f,
             },
@@ -391,16 +404,17 @@ pub(crate) type Bounds = ([f64; 3], [f64; 3], usize);
 /// The bounds of no ray (before [`floor_bounds`]).
 const NO_BOUNDS: Bounds = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], 0);
 
-/// The ray `r` added to bounds (before [`floor_bounds`]).
+/// The ray `r`, cut at the maximum range or not (`clipped`), added to bounds (before
+/// [`floor_bounds`]).
 #[inline(always)]
-fn add_bounds(b: &mut Bounds, r: &Ray) {
+fn add_bounds(b: &mut Bounds, r: &Ray, clipped: bool) {
     // (Finite ends, no NaN: plain comparisons, not the NaN-aware min and max.)
     for a in 0..3 {
         let e = r.end[a];
         b.0[a] = if e < b.0[a] { e } else { b.0[a] };
         b.1[a] = if e > b.1[a] { e } else { b.1[a] };
     }
-    b.2 += usize::from(r.clipped);
+    b.2 += usize::from(clipped);
 }
 
 /// The key bounds of the extreme coordinates (floor is monotonic: the floor of the extremes
@@ -410,11 +424,11 @@ fn floor_bounds(b: Bounds) -> Bounds {
     (b.0.map(floor), b.1.map(floor), b.2)
 }
 
-/// One ray of a frame in voxel units: its end point and whether it was cut at the max range.
+/// One ray of a frame in voxel units: its end point (whether it was cut at the max range is
+/// kept aside, per ray: the ray buffer is the frame's largest, 24 bytes a ray).
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct Ray {
     pub(crate) end: [f64; 3],
-    pub(crate) clipped: bool,
 }
 
 /// Workspace of insertions (the "data" of the model/data split): ray buffer and per-frame
@@ -430,6 +444,8 @@ pub(crate) struct Ray {
 #[derive(Debug)]
 pub struct Inserter {
     rays: Vec<Ray>,
+    /// Per ray: whether it was cut at the maximum range.
+    clipped: Vec<bool>,
     /// Per chunk of pixels: its readings (the parallel ray creation).
     chunk_counts: Vec<usize>,
     /// Per chunk of pixels: the key bounds of its rays (made with the rays of a depth image).
@@ -475,6 +491,7 @@ impl Inserter {
     pub fn with_scratch_limit(voxels: usize) -> Self {
         Self {
             rays: Vec::new(),
+            clipped: Vec::new(),
             chunk_counts: Vec::new(),
             chunk_bounds: Vec::new(),
             pixel_dirs: Vec::new(),
@@ -499,6 +516,8 @@ impl Inserter {
     /// map's blocks do).
     pub fn reserve(&mut self, rays: usize, max_range: f64, resolution: f64) {
         self.rays.reserve(rays.saturating_sub(self.rays.len()));
+        self.clipped
+            .reserve(rays.saturating_sub(self.clipped.len()));
         let chunks = rays.div_ceil(PIXEL_CHUNK);
         self.chunk_counts
             .reserve(chunks.saturating_sub(self.chunk_counts.len()));
@@ -573,6 +592,8 @@ impl Inserter {
         let no_reading = depth.depth.len() - valid;
         // (Overwritten whole: resizing without clearing writes only a longer tail.)
         rays.resize(valid, Ray::default());
+        let mut clipped = std::mem::take(&mut self.clipped);
+        clipped.resize(valid, false);
         // Per column and row: (u - cx) / fx and (v - cy) / fy, the same values as per pixel.
         let dirs = &mut self.pixel_dirs;
         dirs.clear();
@@ -615,6 +636,7 @@ impl Inserter {
             Some((binner, near)) => {
                 let out = CameraOut {
                     rays: &mut rays,
+                    clipped: &mut clipped,
                     near,
                     bounds,
                 };
@@ -622,11 +644,13 @@ impl Inserter {
                     let (mut u, mut v) = pixel(chunk);
                     let CameraOut {
                         rays,
+                        clipped,
                         mut near,
                         bounds,
                     } = out;
                     let px = pixels(chunk);
                     near.fit(rays.len(), px.len());
+                    let clipped = &mut clipped[..rays.len()];
                     let mut b = NO_BOUNDS;
                     let mut j = 0;
                     for (k, &d) in px.iter().enumerate() {
@@ -645,21 +669,23 @@ impl Inserter {
                             near.empty(k);
                             break;
                         };
-                        *slot = ray_at(d, x, y);
+                        let cut;
+                        (*slot, cut) = ray_at(d, x, y);
+                        clipped[j] = cut;
                         binner.bin(&mut near, j, slot.end, uv, k);
-                        add_bounds(&mut b, slot);
+                        add_bounds(&mut b, slot, cut);
                         j += 1;
                     }
                     bounds[0] = floor_bounds(b);
                 });
             }
             None => par_fill(
-                &mut rays[..],
+                (&mut rays[..], &mut clipped[..]),
                 counts,
                 (0, 0),
-                &|chunk, _, out: &mut [Ray]| {
+                &|chunk, _, (out, cuts): (&mut [Ray], &mut [bool])| {
                     let (mut u, mut v) = pixel(chunk);
-                    let mut slots = out.iter_mut();
+                    let mut slots = out.iter_mut().zip(cuts);
                     for &d in pixels(chunk) {
                         let (x, y) = (xs[u], ys[v]);
                         u += 1;
@@ -669,8 +695,10 @@ impl Inserter {
                         if !is_reading(d) {
                             continue;
                         }
-                        let Some(slot) = slots.next() else { break };
-                        *slot = ray_at(d, x, y);
+                        let Some((slot, cut)) = slots.next() else {
+                            break;
+                        };
+                        (*slot, *cut) = ray_at(d, x, y);
                     }
                 },
             ),
@@ -679,13 +707,14 @@ impl Inserter {
         let result = self.cast(
             map,
             &origin,
-            &rays,
+            (&rays, &clipped),
             no_reading,
             (Some(view), prebinned),
             prebinned.then_some(&chunk_bounds[..]),
         );
         self.chunk_bounds = chunk_bounds;
         self.rays = rays;
+        self.clipped = clipped;
         result
     }
 
@@ -727,19 +756,23 @@ impl Inserter {
         let origin = world_from_sensor.translation.vector;
         let rot = *world_from_sensor.rotation.to_rotation_matrix().matrix();
         let mut rays = std::mem::take(&mut self.rays);
+        let mut clipped = std::mem::take(&mut self.clipped);
         rays.clear();
+        clipped.clear();
         let range = range_of(max_range);
-        rays.extend(
-            points_sensor
-                .iter()
-                .map(|p| make_ray(&(rot * p.coords), &origin, range, inv)),
-        );
-        let result = self.cast(map, &origin, &rays, 0, (None, false), None);
+        for p in points_sensor {
+            let (r, cut) = make_ray(&(rot * p.coords), &origin, range, inv);
+            rays.push(r);
+            clipped.push(cut);
+        }
+        let result = self.cast(map, &origin, (&rays, &clipped), 0, (None, false), None);
         self.rays = rays;
+        self.clipped = clipped;
         result
     }
 
-    /// The frame's rays `rays` (from `origin`, m) cast: `(view, prebinned)` the view of the
+    /// The frame's rays `rays` (from `origin`, m; per ray whether it was cut at the maximum
+    /// range, `clipped`) cast: `(view, prebinned)` the view of the
     /// near field (none: derived from the rays) and whether the rays were binned as they were
     /// made; `bounds` per chunk of rays ([`Bounds`]) when the ray creation found them, else
     /// found here.
@@ -747,7 +780,7 @@ impl Inserter {
         &mut self,
         map: &mut OccupancyMap,
         origin: &Vector3<f64>,
-        rays: &[Ray],
+        (rays, clipped): (&[Ray], &[bool]),
         no_reading: usize,
         (view, prebinned): (Option<View>, bool),
         bounds: Option<&[Bounds]>,
@@ -762,14 +795,15 @@ impl Inserter {
             let hi = [0, 1, 2].map(|i| a.1[i].max(b.1[i]));
             (lo, hi, a.2 + b.2)
         };
-        let (lo, hi, clipped) = match bounds {
+        let (lo, hi, n_clipped) = match bounds {
             Some(b) => b.iter().copied().fold(init, join),
             None => rays
                 .par_chunks(RAY_CHUNK)
-                .map(|chunk| {
+                .zip(clipped.par_chunks(RAY_CHUNK))
+                .map(|(chunk, cuts)| {
                     let mut b = NO_BOUNDS;
-                    for r in chunk {
-                        add_bounds(&mut b, r);
+                    for (r, &cut) in chunk.iter().zip(cuts) {
+                        add_bounds(&mut b, r, cut);
                     }
                     floor_bounds(b)
                 })
@@ -789,7 +823,7 @@ impl Inserter {
         let mut stats = InsertStats {
             rays: rays.len(),
             no_reading,
-            clipped,
+            clipped: n_clipped,
             ..InsertStats::default()
         };
         if rays.is_empty() {
@@ -809,10 +843,11 @@ impl Inserter {
                 let mut offs = std::mem::take(&mut self.grid_offs);
                 let grid = ScratchGrid::new(b_lo, nb, &mut offs);
                 let keys = (lo.map(|c| c as i32), hi.map(|c| c as i32));
+                let rays = (rays, clipped);
                 self.cast_dense(map, o, rays, &grid, keys, (view, prebinned), n, &mut stats);
                 self.grid_offs = offs;
             }
-            _ => self.cast_hashed(map, o, rays, &mut stats),
+            _ => self.cast_hashed(map, o, (rays, clipped), &mut stats),
         }
         Ok(stats)
     }
@@ -822,7 +857,7 @@ impl Inserter {
         &mut self,
         map: &mut OccupancyMap,
         o: [f64; 3],
-        rays: &[Ray],
+        (rays, clipped): (&[Ray], &[bool]),
         grid: &ScratchGrid,
         (key_lo, key_hi): ([i32; 3], [i32; 3]),
         (view, prebinned): (Option<View>, bool),
@@ -851,17 +886,19 @@ impl Inserter {
                 let margin = slab.margin;
                 let near = &self.near;
                 rays.par_chunks(2048)
+                    .zip(clipped.par_chunks(2048))
                     .zip(near.zr.par_chunks(2048))
                     .zip(near.tile_of.par_chunks(2048))
-                    .for_each(|((chunk, zr), tiles)| {
+                    .for_each(|(((chunk, cuts), zr), tiles)| {
                         let mut memo = NearMemo::new(&slab);
-                        for ((r, &z), &t) in chunk.iter().zip(zr).zip(tiles) {
+                        let rays = chunk.iter().zip(cuts).zip(zr).zip(tiles);
+                        for (((r, &cut), &z), &t) in rays {
                             if z.is_nan() {
-                                mark_ray(origin, r, grid, free, occ);
+                                mark_ray(origin, r, cut, grid, free, occ);
                             } else {
                                 NearScratch::mark_ends(
                                     origin,
-                                    r,
+                                    (r, cut),
                                     (z, near.skip_depth(&slab, t)),
                                     margin,
                                     grid,
@@ -876,11 +913,14 @@ impl Inserter {
                     .near
                     .judge(o, rays, &slab, grid, key_lo, key_hi, free, occ);
             }
-            None => rays.par_chunks(2048).for_each(|chunk| {
-                for r in chunk {
-                    mark_ray(origin, r, grid, free, occ);
-                }
-            }),
+            None => rays
+                .par_chunks(2048)
+                .zip(clipped.par_chunks(2048))
+                .for_each(|(chunk, cuts)| {
+                    for (r, &cut) in chunk.iter().zip(cuts) {
+                        mark_ray(origin, r, cut, grid, free, occ);
+                    }
+                }),
         }
         // Apply block by block (8 words per block), clearing the scratch as we go: which
         // scratch blocks hold bits (in parallel), their map blocks found or created (in
@@ -949,15 +989,15 @@ impl Inserter {
         &mut self,
         map: &mut OccupancyMap,
         o: [f64; 3],
-        rays: &[Ray],
+        (rays, clipped): (&[Ray], &[bool]),
         stats: &mut InsertStats,
     ) {
         let set = &mut self.hashed;
         set.clear();
-        for r in rays {
+        for (r, &cut) in rays.iter().zip(clipped) {
             let _ = walk_voxels::<()>(o, r.end, |k, last| {
                 let key = VoxelKey::new(k[0], k[1], k[2]);
-                if last && !r.clipped {
+                if last && !cut {
                     set.insert(key, true);
                 } else if !last {
                     set.entry(key).or_insert(false);
@@ -1021,12 +1061,19 @@ pub(crate) fn get_bit(bits: &[AtomicU64], i: usize) -> bool {
 
 /// Sets the scratch bits of one ray: the same walk as [`walk_voxels`] (the dedup tests
 /// compare the two paths): the free bit of every voxel before the last, the occupied bit of
-/// the last unless the ray was cut at the maximum range.
+/// the last unless the ray was cut at the maximum range (`clipped`).
 #[inline]
-fn mark_ray(o: Origin, r: &Ray, grid: &ScratchGrid, free: &[AtomicU64], occ: &[AtomicU64]) {
+fn mark_ray(
+    o: Origin,
+    r: &Ray,
+    clipped: bool,
+    grid: &ScratchGrid,
+    free: &[AtomicU64],
+    occ: &[AtomicU64],
+) {
     let w = Dda::at(o.at, r.end, o.key);
     mark_walk(&w, f64::INFINITY, grid, free);
-    if !r.clipped {
+    if !clipped {
         set_bit(occ, grid.index(w.end));
     }
 }
@@ -1186,7 +1233,14 @@ fn range_of(max_range: Option<f64>) -> Range {
     max_range.map(|r| (r, r * r * (1.0 - 1e-12)))
 }
 
-fn make_ray(ray_world: &Vector3<f64>, origin: &Vector3<f64>, range: Range, inv: f64) -> Ray {
+/// The ray to `ray_world` (m, from `origin`) in voxel units (`inv` voxels a metre), cut at the
+/// range; whether it was cut.
+fn make_ray(
+    ray_world: &Vector3<f64>,
+    origin: &Vector3<f64>,
+    range: Range,
+    inv: f64,
+) -> (Ray, bool) {
     let len2 = ray_world.norm_squared();
     let (v, clipped) = match range {
         Some((_, short2)) if len2 < short2 => (*ray_world, false),
@@ -1202,10 +1256,12 @@ fn make_ray(ray_world: &Vector3<f64>, origin: &Vector3<f64>, range: Range, inv: 
         None => (*ray_world, false),
     };
     let end = origin + v;
-    Ray {
-        end: [end.x * inv, end.y * inv, end.z * inv],
+    (
+        Ray {
+            end: [end.x * inv, end.y * inv, end.z * inv],
+        },
         clipped,
-    }
+    )
 }
 
 /// The checks of a depth insertion but the depth values' (intrinsics, pose, range); the

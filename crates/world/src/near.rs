@@ -797,12 +797,12 @@ impl NearScratch {
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
     /// its skip depth): from the origin to `Z_A + margin` and from `zs - margin` to the end;
-    /// the occupied bit of its end unless it was cut at the maximum range.
+    /// the occupied bit of its end unless it was cut at the maximum range (`clipped`).
     #[inline]
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn mark_ends(
         origin: Origin,
-        r: &Ray,
+        (r, clipped): (&Ray, bool),
         (zr, zs): (f64, f64),
         margin: f64,
         grid: &ScratchGrid,
@@ -840,7 +840,7 @@ impl NearScratch {
             let walk = walk.unwrap_or_else(|| ray.rekey(origin.key));
             mark_walk(&walk, f64::INFINITY, grid, free);
         }
-        if !r.clipped {
+        if !clipped {
             set_bit(occ, grid.index(ray.end));
         }
     }
