@@ -133,7 +133,9 @@ pub struct InsertStats {
 /// direction, so that the ray parameter of the next crossing on an axis is
 /// `(key + c) * inv`, a function of the key alone: a walk started at any voxel of the ray
 /// ([`Dda::at`]) computes bit for bit the crossings of the walk from the start.
-/// `remaining` is the number of steps left (`|end - key|` summed over the axes).
+/// `remaining` is the number of steps left (`|end - key|` summed over the axes). The step is
+/// the sign of the direction `to - from`: from any voxel of the segment `end - key` has that
+/// sign or is 0 (an axis never stepped: its next crossing is infinite).
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Dda {
     pub(crate) key: [i32; 3],
@@ -156,7 +158,7 @@ impl Dda {
     /// (the caller makes sure the segment is inside it, away from its faces).
     #[inline(always)]
     pub(crate) fn at(from: [f64; 3], to: [f64; 3], key: [i32; 3]) -> Self {
-        Self::unkeyed(from, to).rekey(from, key)
+        Self::unkeyed(from, to).rekey(key)
     }
 
     /// The segment `from -> to`'s end key and inverse direction, the rest of a walk's state
@@ -165,36 +167,34 @@ impl Dda {
     pub(crate) fn unkeyed(from: [f64; 3], to: [f64; 3]) -> Self {
         // (Written out per axis: `array::map` is not always inlined in the walks.)
         let end = |a: usize| floor_i32(to[a]);
-        let inv = |a: usize| 1.0 / (to[a] - from[a]);
+        let d = [to[0] - from[0], to[1] - from[1], to[2] - from[2]];
+        let inv = |a: usize| 1.0 / d[a];
+        // (On an axis whose direction is 0 the key is the end's: never stepped.)
+        let step = |a: usize| if d[a] > 0.0 { 1 } else { -1 };
+        let c = |a: usize| if d[a] > 0.0 { 1.0 - from[a] } else { -from[a] };
         Dda {
             key: [0; 3],
             end: [end(0), end(1), end(2)],
-            step: [0; 3],
+            step: [step(0), step(1), step(2)],
             kf: [0.0; 3],
-            c: [0.0; 3],
+            c: [c(0), c(1), c(2)],
             inv: [inv(0), inv(1), inv(2)],
             remaining: 0,
         }
     }
 
-    /// The walk of the same segment continued from `key` (`from` as given to the walk that
-    /// made `self`): the key's state (step, crossing offsets, steps left), the end and the
-    /// inverse direction kept, so that restarting a walk mid-ray costs no division.
+    /// The walk of the same segment continued from `key`, a voxel of the segment: the key's
+    /// state (the key as floats, steps left), the end, the steps, the crossing offsets and
+    /// the inverse direction kept, so that restarting a walk mid-ray costs no division.
     #[inline(always)]
-    pub(crate) fn rekey(&self, from: [f64; 3], key: [i32; 3]) -> Self {
+    pub(crate) fn rekey(&self, key: [i32; 3]) -> Self {
         let mut w = *self;
         w.key = key;
         w.remaining = 0;
-        for a in 0..3 {
-            w.kf[a] = f64::from(key[a]);
-            w.remaining += key[a].abs_diff(w.end[a]);
-            (w.step[a], w.c[a]) = if w.end[a] > key[a] {
-                (1, 1.0 - from[a])
-            } else if w.end[a] < key[a] {
-                (-1, -from[a])
-            } else {
-                (0, 0.0)
-            };
+        for (a, &k) in key.iter().enumerate() {
+            w.kf[a] = f64::from(k);
+            // (`end - key` has the step's sign, or is 0.)
+            w.remaining += ((w.end[a] - k) * w.step[a]) as u32;
         }
         w
     }
@@ -330,6 +330,14 @@ impl<T: Send> FillOut for &mut [T] {
     }
 }
 
+impl<A: FillOut, B: FillOut> FillOut for (A, B) {
+    fn split(self, items: usize, chunks: usize) -> (Self, Self) {
+        let (a0, a1) = self.0.split(items, chunks);
+        let (b0, b1) = self.1.split(items, chunks);
+        ((a0, b0), (a1, b1))
+    }
+}
+
 /// Fills `out` in parallel from consecutive input chunks `first..first + counts.len()`,
 /// chunk `i` writing the next `counts[i]` items (`f(i, its first item's index, its part of
 /// out)`): a compaction whose output order is the input order, without locks (the parts are
@@ -359,6 +367,8 @@ pub(crate) fn par_fill<O: FillOut>(
 /// on the way ([`NearScratch::camera`]): per ray, per pixel.
 pub(crate) struct CameraOut<'a> {
     rays: &'a mut [Ray],
+    /// Per ray: whether it was cut at the maximum range.
+    clipped: &'a mut [bool],
     near: crate::near::CameraRays<'a>,
     /// Per chunk of pixels: the key bounds of its rays.
     bounds: &'a mut [Bounds],
@@ -367,16 +377,19 @@ pub(crate) struct CameraOut<'a> {
 impl FillOut for CameraOut<'_> {
     fn split(self, items: usize, chunks: usize) -> (Self, Self) {
         let (a, b) = self.rays.split_at_mut(items);
+        let (g, h) = self.clipped.split_at_mut(items);
         let (c, d) = self.near.split(items, chunks * PIXEL_CHUNK);
         let (e, f) = self.bounds.split_at_mut(chunks);
         (
             CameraOut {
                 rays: a,
+                clipped: g,
                 near: c,
                 bounds: e,
             },
             CameraOut {
                 rays: b,
+                clipped: h,
                 near: d,
                 bounds: f,
             },
@@ -391,16 +404,17 @@ pub(crate) type Bounds = ([f64; 3], [f64; 3], usize);
 /// The bounds of no ray (before [`floor_bounds`]).
 const NO_BOUNDS: Bounds = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], 0);
 
-/// The ray `r` added to bounds (before [`floor_bounds`]).
+/// The ray `r`, cut at the maximum range or not (`clipped`), added to bounds (before
+/// [`floor_bounds`]).
 #[inline(always)]
-fn add_bounds(b: &mut Bounds, r: &Ray) {
+fn add_bounds(b: &mut Bounds, r: &Ray, clipped: bool) {
     // (Finite ends, no NaN: plain comparisons, not the NaN-aware min and max.)
     for a in 0..3 {
         let e = r.end[a];
         b.0[a] = if e < b.0[a] { e } else { b.0[a] };
         b.1[a] = if e > b.1[a] { e } else { b.1[a] };
     }
-    b.2 += usize::from(r.clipped);
+    b.2 += usize::from(clipped);
 }
 
 /// The key bounds of the extreme coordinates (floor is monotonic: the floor of the extremes
@@ -410,11 +424,11 @@ fn floor_bounds(b: Bounds) -> Bounds {
     (b.0.map(floor), b.1.map(floor), b.2)
 }
 
-/// One ray of a frame in voxel units: its end point and whether it was cut at the max range.
+/// One ray of a frame in voxel units: its end point (whether it was cut at the max range is
+/// kept aside, per ray: the ray buffer is the frame's largest, 24 bytes a ray).
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct Ray {
     pub(crate) end: [f64; 3],
-    pub(crate) clipped: bool,
 }
 
 /// Workspace of insertions (the "data" of the model/data split): ray buffer and per-frame
@@ -430,6 +444,8 @@ pub(crate) struct Ray {
 #[derive(Debug)]
 pub struct Inserter {
     rays: Vec<Ray>,
+    /// Per ray: whether it was cut at the maximum range.
+    clipped: Vec<bool>,
     /// Per chunk of pixels: its readings (the parallel ray creation).
     chunk_counts: Vec<usize>,
     /// Per chunk of pixels: the key bounds of its rays (made with the rays of a depth image).
@@ -475,6 +491,7 @@ impl Inserter {
     pub fn with_scratch_limit(voxels: usize) -> Self {
         Self {
             rays: Vec::new(),
+            clipped: Vec::new(),
             chunk_counts: Vec::new(),
             chunk_bounds: Vec::new(),
             pixel_dirs: Vec::new(),
@@ -499,6 +516,8 @@ impl Inserter {
     /// map's blocks do).
     pub fn reserve(&mut self, rays: usize, max_range: f64, resolution: f64) {
         self.rays.reserve(rays.saturating_sub(self.rays.len()));
+        self.clipped
+            .reserve(rays.saturating_sub(self.clipped.len()));
         let chunks = rays.div_ceil(PIXEL_CHUNK);
         self.chunk_counts
             .reserve(chunks.saturating_sub(self.chunk_counts.len()));
@@ -541,26 +560,40 @@ impl Inserter {
         world_from_camera: &Isometry3<f64>,
         options: &InsertOptions,
     ) -> Result<InsertStats, WorldError> {
-        let max_range = self.validate_depth(depth, intrinsics, world_from_camera, options)?;
+        let max_range = check_depth_params(intrinsics, world_from_camera, options)?;
+        // In parallel over chunks of pixels: the readings of each chunk counted (and whether
+        // it holds a `NaN` or negative depth: the serial scan finds the first only then),
+        // then each chunk's rays written into its own part of the ray buffer, in pixel order.
+        let counts = &mut self.chunk_counts;
+        counts.clear();
+        counts.resize(depth.depth.len().div_ceil(PIXEL_CHUNK), 0);
+        let bad = depth
+            .depth
+            .par_chunks(PIXEL_CHUNK)
+            .zip(counts.par_iter_mut())
+            .map(|(px, n)| {
+                *n = px.iter().filter(|d| is_reading(**d)).count();
+                // (`!(d >= 0)`: NaN or negative; a fold without early exit, vectorised.)
+                px.iter().fold(false, |bad, &d| {
+                    let fine = d >= 0.0;
+                    bad | !fine
+                })
+            })
+            .reduce(|| false, |a, b| a | b);
+        if bad {
+            check_depth_values(depth)?;
+        }
         let inv = 1.0 / map.resolution();
         let origin = world_from_camera.translation.vector;
         let rot = *world_from_camera.rotation.to_rotation_matrix().matrix();
         let w = depth.width;
         let mut rays = std::mem::take(&mut self.rays);
-        // In parallel over chunks of pixels: the readings of each chunk counted, then each
-        // chunk's rays written into its own part of the ray buffer, in pixel order.
-        let counts = &mut self.chunk_counts;
-        counts.clear();
-        counts.resize(depth.depth.len().div_ceil(PIXEL_CHUNK), 0);
-        depth
-            .depth
-            .par_chunks(PIXEL_CHUNK)
-            .zip(counts.par_iter_mut())
-            .for_each(|(px, n)| *n = px.iter().filter(|d| is_reading(**d)).count());
         let valid: usize = counts.iter().sum();
         let no_reading = depth.depth.len() - valid;
         // (Overwritten whole: resizing without clearing writes only a longer tail.)
         rays.resize(valid, Ray::default());
+        let mut clipped = std::mem::take(&mut self.clipped);
+        clipped.resize(valid, false);
         // Per column and row: (u - cx) / fx and (v - cy) / fy, the same values as per pixel.
         let dirs = &mut self.pixel_dirs;
         dirs.clear();
@@ -578,10 +611,11 @@ impl Inserter {
             h: depth.height,
             centred: true,
         };
+        let range = range_of(max_range);
         let ray_at = |d: f32, x: f64, y: f64| {
             let d = f64::from(d);
             let p_cam = Vector3::new(x * d, y * d, d);
-            make_ray(&(rot * p_cam), &origin, max_range, inv)
+            make_ray(&(rot * p_cam), &origin, range, inv)
         };
         // (The pixel of each chunk's first.)
         let pixel = |chunk: usize| (chunk * PIXEL_CHUNK % w, chunk * PIXEL_CHUNK / w);
@@ -602,6 +636,7 @@ impl Inserter {
             Some((binner, near)) => {
                 let out = CameraOut {
                     rays: &mut rays,
+                    clipped: &mut clipped,
                     near,
                     bounds,
                 };
@@ -609,12 +644,16 @@ impl Inserter {
                     let (mut u, mut v) = pixel(chunk);
                     let CameraOut {
                         rays,
+                        clipped,
                         mut near,
                         bounds,
                     } = out;
+                    let px = pixels(chunk);
+                    near.fit(rays.len(), px.len());
+                    let clipped = &mut clipped[..rays.len()];
                     let mut b = NO_BOUNDS;
                     let mut j = 0;
-                    for (k, &d) in pixels(chunk).iter().enumerate() {
+                    for (k, &d) in px.iter().enumerate() {
                         near.pixel(k, item + j);
                         let (x, y) = (xs[u], ys[v]);
                         let uv = (u, v);
@@ -623,24 +662,30 @@ impl Inserter {
                             (u, v) = (0, v + 1);
                         }
                         if !is_reading(d) {
+                            near.empty(k);
                             continue;
                         }
-                        let Some(slot) = rays.get_mut(j) else { break };
-                        *slot = ray_at(d, x, y);
-                        binner.bin(&mut near, j, item + j, slot.end, uv, k);
-                        add_bounds(&mut b, slot);
+                        let Some(slot) = rays.get_mut(j) else {
+                            near.empty(k);
+                            break;
+                        };
+                        let cut;
+                        (*slot, cut) = ray_at(d, x, y);
+                        clipped[j] = cut;
+                        binner.bin(&mut near, j, slot.end, uv, k);
+                        add_bounds(&mut b, slot, cut);
                         j += 1;
                     }
                     bounds[0] = floor_bounds(b);
                 });
             }
             None => par_fill(
-                &mut rays[..],
+                (&mut rays[..], &mut clipped[..]),
                 counts,
                 (0, 0),
-                &|chunk, _, out: &mut [Ray]| {
+                &|chunk, _, (out, cuts): (&mut [Ray], &mut [bool])| {
                     let (mut u, mut v) = pixel(chunk);
-                    let mut slots = out.iter_mut();
+                    let mut slots = out.iter_mut().zip(cuts);
                     for &d in pixels(chunk) {
                         let (x, y) = (xs[u], ys[v]);
                         u += 1;
@@ -650,8 +695,10 @@ impl Inserter {
                         if !is_reading(d) {
                             continue;
                         }
-                        let Some(slot) = slots.next() else { break };
-                        *slot = ray_at(d, x, y);
+                        let Some((slot, cut)) = slots.next() else {
+                            break;
+                        };
+                        (*slot, *cut) = ray_at(d, x, y);
                     }
                 },
             ),
@@ -660,13 +707,14 @@ impl Inserter {
         let result = self.cast(
             map,
             &origin,
-            &rays,
+            (&rays, &clipped),
             no_reading,
             (Some(view), prebinned),
             prebinned.then_some(&chunk_bounds[..]),
         );
         self.chunk_bounds = chunk_bounds;
         self.rays = rays;
+        self.clipped = clipped;
         result
     }
 
@@ -679,16 +727,8 @@ impl Inserter {
         world_from_camera: &Isometry3<f64>,
         options: &InsertOptions,
     ) -> Result<Option<f64>, WorldError> {
-        intrinsics.validate()?;
-        check_pose(world_from_camera)?;
-        let max_range = check_range(options)?;
-        if let Some(i) = depth.depth.iter().position(|d| d.is_nan() || *d < 0.0) {
-            return Err(WorldError::InvalidDepth {
-                u: i % depth.width,
-                v: i / depth.width,
-                value: depth.depth[i],
-            });
-        }
+        let max_range = check_depth_params(intrinsics, world_from_camera, options)?;
+        check_depth_values(depth)?;
         Ok(max_range)
     }
 
@@ -716,18 +756,23 @@ impl Inserter {
         let origin = world_from_sensor.translation.vector;
         let rot = *world_from_sensor.rotation.to_rotation_matrix().matrix();
         let mut rays = std::mem::take(&mut self.rays);
+        let mut clipped = std::mem::take(&mut self.clipped);
         rays.clear();
-        rays.extend(
-            points_sensor
-                .iter()
-                .map(|p| make_ray(&(rot * p.coords), &origin, max_range, inv)),
-        );
-        let result = self.cast(map, &origin, &rays, 0, (None, false), None);
+        clipped.clear();
+        let range = range_of(max_range);
+        for p in points_sensor {
+            let (r, cut) = make_ray(&(rot * p.coords), &origin, range, inv);
+            rays.push(r);
+            clipped.push(cut);
+        }
+        let result = self.cast(map, &origin, (&rays, &clipped), 0, (None, false), None);
         self.rays = rays;
+        self.clipped = clipped;
         result
     }
 
-    /// The frame's rays `rays` (from `origin`, m) cast: `(view, prebinned)` the view of the
+    /// The frame's rays `rays` (from `origin`, m; per ray whether it was cut at the maximum
+    /// range, `clipped`) cast: `(view, prebinned)` the view of the
     /// near field (none: derived from the rays) and whether the rays were binned as they were
     /// made; `bounds` per chunk of rays ([`Bounds`]) when the ray creation found them, else
     /// found here.
@@ -735,7 +780,7 @@ impl Inserter {
         &mut self,
         map: &mut OccupancyMap,
         origin: &Vector3<f64>,
-        rays: &[Ray],
+        (rays, clipped): (&[Ray], &[bool]),
         no_reading: usize,
         (view, prebinned): (Option<View>, bool),
         bounds: Option<&[Bounds]>,
@@ -750,14 +795,15 @@ impl Inserter {
             let hi = [0, 1, 2].map(|i| a.1[i].max(b.1[i]));
             (lo, hi, a.2 + b.2)
         };
-        let (lo, hi, clipped) = match bounds {
+        let (lo, hi, n_clipped) = match bounds {
             Some(b) => b.iter().copied().fold(init, join),
             None => rays
                 .par_chunks(RAY_CHUNK)
-                .map(|chunk| {
+                .zip(clipped.par_chunks(RAY_CHUNK))
+                .map(|(chunk, cuts)| {
                     let mut b = NO_BOUNDS;
-                    for r in chunk {
-                        add_bounds(&mut b, r);
+                    for (r, &cut) in chunk.iter().zip(cuts) {
+                        add_bounds(&mut b, r, cut);
                     }
                     floor_bounds(b)
                 })
@@ -777,7 +823,7 @@ impl Inserter {
         let mut stats = InsertStats {
             rays: rays.len(),
             no_reading,
-            clipped,
+            clipped: n_clipped,
             ..InsertStats::default()
         };
         if rays.is_empty() {
@@ -797,10 +843,11 @@ impl Inserter {
                 let mut offs = std::mem::take(&mut self.grid_offs);
                 let grid = ScratchGrid::new(b_lo, nb, &mut offs);
                 let keys = (lo.map(|c| c as i32), hi.map(|c| c as i32));
+                let rays = (rays, clipped);
                 self.cast_dense(map, o, rays, &grid, keys, (view, prebinned), n, &mut stats);
                 self.grid_offs = offs;
             }
-            _ => self.cast_hashed(map, o, rays, &mut stats),
+            _ => self.cast_hashed(map, o, (rays, clipped), &mut stats),
         }
         Ok(stats)
     }
@@ -810,7 +857,7 @@ impl Inserter {
         &mut self,
         map: &mut OccupancyMap,
         o: [f64; 3],
-        rays: &[Ray],
+        (rays, clipped): (&[Ray], &[bool]),
         grid: &ScratchGrid,
         (key_lo, key_hi): ([i32; 3], [i32; 3]),
         (view, prebinned): (Option<View>, bool),
@@ -839,17 +886,19 @@ impl Inserter {
                 let margin = slab.margin;
                 let near = &self.near;
                 rays.par_chunks(2048)
+                    .zip(clipped.par_chunks(2048))
                     .zip(near.zr.par_chunks(2048))
                     .zip(near.tile_of.par_chunks(2048))
-                    .for_each(|((chunk, zr), tiles)| {
+                    .for_each(|(((chunk, cuts), zr), tiles)| {
                         let mut memo = NearMemo::new(&slab);
-                        for ((r, &z), &t) in chunk.iter().zip(zr).zip(tiles) {
+                        let rays = chunk.iter().zip(cuts).zip(zr).zip(tiles);
+                        for (((r, &cut), &z), &t) in rays {
                             if z.is_nan() {
-                                mark_ray(origin, r, grid, free, occ);
+                                mark_ray(origin, r, cut, grid, free, occ);
                             } else {
                                 NearScratch::mark_ends(
                                     origin,
-                                    r,
+                                    (r, cut),
                                     (z, near.skip_depth(&slab, t)),
                                     margin,
                                     grid,
@@ -864,11 +913,14 @@ impl Inserter {
                     .near
                     .judge(o, rays, &slab, grid, key_lo, key_hi, free, occ);
             }
-            None => rays.par_chunks(2048).for_each(|chunk| {
-                for r in chunk {
-                    mark_ray(origin, r, grid, free, occ);
-                }
-            }),
+            None => rays
+                .par_chunks(2048)
+                .zip(clipped.par_chunks(2048))
+                .for_each(|(chunk, cuts)| {
+                    for (r, &cut) in chunk.iter().zip(cuts) {
+                        mark_ray(origin, r, cut, grid, free, occ);
+                    }
+                }),
         }
         // Apply block by block (8 words per block), clearing the scratch as we go: which
         // scratch blocks hold bits (in parallel), their map blocks found or created (in
@@ -937,15 +989,15 @@ impl Inserter {
         &mut self,
         map: &mut OccupancyMap,
         o: [f64; 3],
-        rays: &[Ray],
+        (rays, clipped): (&[Ray], &[bool]),
         stats: &mut InsertStats,
     ) {
         let set = &mut self.hashed;
         set.clear();
-        for r in rays {
+        for (r, &cut) in rays.iter().zip(clipped) {
             let _ = walk_voxels::<()>(o, r.end, |k, last| {
                 let key = VoxelKey::new(k[0], k[1], k[2]);
-                if last && !r.clipped {
+                if last && !cut {
                     set.insert(key, true);
                 } else if !last {
                     set.entry(key).or_insert(false);
@@ -1009,12 +1061,19 @@ pub(crate) fn get_bit(bits: &[AtomicU64], i: usize) -> bool {
 
 /// Sets the scratch bits of one ray: the same walk as [`walk_voxels`] (the dedup tests
 /// compare the two paths): the free bit of every voxel before the last, the occupied bit of
-/// the last unless the ray was cut at the maximum range.
+/// the last unless the ray was cut at the maximum range (`clipped`).
 #[inline]
-fn mark_ray(o: Origin, r: &Ray, grid: &ScratchGrid, free: &[AtomicU64], occ: &[AtomicU64]) {
+fn mark_ray(
+    o: Origin,
+    r: &Ray,
+    clipped: bool,
+    grid: &ScratchGrid,
+    free: &[AtomicU64],
+    occ: &[AtomicU64],
+) {
     let w = Dda::at(o.at, r.end, o.key);
     mark_walk(&w, f64::INFINITY, grid, free);
-    if !r.clipped {
+    if !clipped {
         set_bit(occ, grid.index(w.end));
     }
 }
@@ -1164,18 +1223,28 @@ impl<'a> ScratchGrid<'a> {
     }
 }
 
+/// The maximum range `r` (m) and the square below which a ray is short of it ([`make_ray`]).
+type Range = Option<(f64, f64)>;
+
+/// The [`Range`] of a maximum range: no square root for a ray well short of it (its length's
+/// square below the range's by 1e-12, far more than the roundings, decides as `len > r`
+/// would).
+fn range_of(max_range: Option<f64>) -> Range {
+    max_range.map(|r| (r, r * r * (1.0 - 1e-12)))
+}
+
+/// The ray to `ray_world` (m, from `origin`) in voxel units (`inv` voxels a metre), cut at the
+/// range; whether it was cut.
 fn make_ray(
     ray_world: &Vector3<f64>,
     origin: &Vector3<f64>,
-    max_range: Option<f64>,
+    range: Range,
     inv: f64,
-) -> Ray {
-    // (No square root for a ray well short of the range: its length's square below the
-    // range's by 1e-12, far more than the roundings, decides as `len > r` would.)
+) -> (Ray, bool) {
     let len2 = ray_world.norm_squared();
-    let (v, clipped) = match max_range {
-        Some(r) if len2 < r * r * (1.0 - 1e-12) => (*ray_world, false),
-        Some(r) => {
+    let (v, clipped) = match range {
+        Some((_, short2)) if len2 < short2 => (*ray_world, false),
+        Some((r, _)) => {
             // (`norm` is the square root of `norm_squared`.)
             let len = len2.sqrt();
             if len > r {
@@ -1187,9 +1256,35 @@ fn make_ray(
         None => (*ray_world, false),
     };
     let end = origin + v;
-    Ray {
-        end: [end.x * inv, end.y * inv, end.z * inv],
+    (
+        Ray {
+            end: [end.x * inv, end.y * inv, end.z * inv],
+        },
         clipped,
+    )
+}
+
+/// The checks of a depth insertion but the depth values' (intrinsics, pose, range); the
+/// maximum range.
+fn check_depth_params(
+    intrinsics: &PinholeIntrinsics,
+    world_from_camera: &Isometry3<f64>,
+    options: &InsertOptions,
+) -> Result<Option<f64>, WorldError> {
+    intrinsics.validate()?;
+    check_pose(world_from_camera)?;
+    check_range(options)
+}
+
+/// The first `NaN` or negative depth of an image refused, with its pixel.
+fn check_depth_values(depth: &DepthImage<'_>) -> Result<(), WorldError> {
+    match depth.depth.iter().position(|d| d.is_nan() || *d < 0.0) {
+        Some(i) => Err(WorldError::InvalidDepth {
+            u: i % depth.width,
+            v: i / depth.width,
+            value: depth.depth[i],
+        }),
+        None => Ok(()),
     }
 }
 
@@ -1282,7 +1377,7 @@ mod tests {
         ) {
             let k = keys(a, b);
             let i = ((k.len() - 1) as f64 * pick) as usize;
-            let (x, y) = (Dda::new(a, b).rekey(a, k[i]), Dda::at(a, b, k[i]));
+            let (x, y) = (Dda::new(a, b).rekey(k[i]), Dda::at(a, b, k[i]));
             prop_assert_eq!(format!("{x:?}"), format!("{y:?}"));
             // ... and continues the walk from the start exactly: the same remaining keys.
             let mut tail = Vec::new();

@@ -98,29 +98,28 @@ pub(crate) struct View {
     pub centred: bool,
 }
 
-/// A binned ray: the depth of its end in the view, the inverse of its direction (end -
-/// origin, voxel units; `NaN` on an axis where the direction is 0: `1 / d` is never `NaN`),
-/// its index and its bin (40 bytes: the passes over the binned rays read less).
+/// A binned ray of a cloud, in bin order: the depth of its end in the view, rounded to an
+/// `f32` (within a relative `2^-24` of it: [`ZR_SLACK`]), and its index (8 bytes; the box
+/// tests, which read the ray's end, are few). A depth camera's rays need none: they are in
+/// bin order themselves ([`NearScratch::rays_are_bins`]).
 #[derive(Clone, Copy, Debug, Default)]
 struct Packed {
-    zr: f64,
-    inv: [f64; 3],
+    zr: f32,
     ray: u32,
-    bin: u32,
 }
 
-/// A binned ray packed (its inverse direction: `NaN` on an axis where the direction is 0).
+/// Ray `i`, whose end is at depth `zr` in the view, packed.
 #[inline(always)]
-fn pack(o: [f64; 3], end: &[f64; 3], i: usize, bin: u32, zr: f64) -> Packed {
-    let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
-    let inv = |a: usize| if d[a] == 0.0 { f64::NAN } else { 1.0 / d[a] };
+fn pack(i: usize, zr: f64) -> Packed {
     Packed {
-        inv: [inv(0), inv(1), inv(2)],
-        zr,
+        zr: zr as f32,
         ray: i as u32,
-        bin,
     }
 }
+
+/// Relative slack of a depth compared with a packed ray's ([`Packed::zr`]): far more than
+/// the `f32` rounding (`2^-24`).
+const ZR_SLACK: f64 = 1e-6;
 
 /// A tile's nearest ray end lowered to `zr` (positive).
 #[inline(always)]
@@ -176,8 +175,6 @@ pub(crate) struct CameraBinner<'a> {
     /// Whether some pixel's direction is near [`MIN_COS`] or steeper (else no ray is: the
     /// test is left out).
     steep: bool,
-    /// Pixels per row.
-    w: usize,
     /// Tiles per row.
     tw: usize,
     tile: &'a [AtomicU64],
@@ -188,7 +185,6 @@ pub(crate) struct CameraBinner<'a> {
 pub(crate) struct CameraRays<'a> {
     zr: &'a mut [f64],
     tile_of: &'a mut [u32],
-    packed: &'a mut [Packed],
     /// Per pixel: the index of the first ray of its pixel or after.
     start: &'a mut [u32],
     /// Per pixel: the pyramid's entry of its bin (level 0), but its skip depth.
@@ -200,49 +196,61 @@ impl CameraRays<'_> {
     pub(crate) fn split(self, rays: usize, pixels: usize) -> (Self, Self) {
         let (zr0, zr1) = self.zr.split_at_mut(rays);
         let (t0, t1) = self.tile_of.split_at_mut(rays);
-        let (p0, p1) = self.packed.split_at_mut(rays);
         let (s0, s1) = self.start.split_at_mut(pixels);
         let (m0, m1) = self.mip.split_at_mut(pixels);
         (
             CameraRays {
                 zr: zr0,
                 tile_of: t0,
-                packed: p0,
                 start: s0,
                 mip: m0,
             },
             CameraRays {
                 zr: zr1,
                 tile_of: t1,
-                packed: p1,
                 start: s1,
                 mip: m1,
             },
         )
     }
 
+    /// The first `rays` rays and `pixels` pixels only (a chunk's: the compiler then knows
+    /// every buffer's length, no bounds check per ray).
+    #[inline(always)]
+    pub(crate) fn fit(&mut self, rays: usize, pixels: usize) {
+        self.zr = &mut std::mem::take(&mut self.zr)[..rays];
+        self.tile_of = &mut std::mem::take(&mut self.tile_of)[..rays];
+        self.start = &mut std::mem::take(&mut self.start)[..pixels];
+        self.mip = &mut std::mem::take(&mut self.mip)[..pixels];
+    }
+
     /// Pixel `k` (of the chunk), whose rays (none or one) are from ray `i` on (of the
-    /// frame): its bin's offset, and its bin empty until [`CameraBinner::bin`] bins a ray.
+    /// frame): its bin's offset (its pyramid entry is written by [`Self::empty`] or
+    /// [`CameraBinner::bin`]).
     #[inline(always)]
     pub(crate) fn pixel(&mut self, k: usize, i: usize) {
         self.start[k] = i as u32;
+    }
+
+    /// Pixel `k` (of the chunk) has no ray: its bin's pyramid entry empty.
+    #[inline(always)]
+    pub(crate) fn empty(&mut self, k: usize) {
         self.mip[k] = [-1.0; 3];
     }
 }
 
 impl CameraBinner<'_> {
-    /// Bins ray `i` (entry `j` of `out`), ending at `end`, of pixel `(u, v)` (pixel `k` of
-    /// `out`): as [`NearScratch::plan`] bins a ray, its bin the pixel's (the bin of the
-    /// direction of the pixel's centre), and its bin's pyramid entry as
-    /// [`NearScratch::pyramid`] makes it (but the skip depth); a ray left unbinned is packed
-    /// at depth `-inf` (its pixel's bin holds it: the passes over a bin's rays skip it).
+    /// Bins ray `j` of `out`, ending at `end`, of pixel `(u, v)` (pixel `k` of `out`, its
+    /// pyramid entry written either way): as
+    /// [`NearScratch::plan`] bins a ray, its bin the pixel's (the bin of the direction of the
+    /// pixel's centre), and its bin's pyramid entry as [`NearScratch::pyramid`] makes it (but
+    /// the skip depth); a ray left unbinned has depth `NaN` (its pixel's bin holds it: the
+    /// passes over a bin's rays skip it).
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
     pub(crate) fn bin(
         &self,
         out: &mut CameraRays<'_>,
         j: usize,
-        i: usize,
         end: [f64; 3],
         (u, v): (usize, usize),
         k: usize,
@@ -252,20 +260,13 @@ impl CameraBinner<'_> {
         let zr = dot(&d, &self.az);
         if !(zr > self.z_first && (!self.steep || zr * zr >= MIN_COS * MIN_COS * dot(&d, &d))) {
             out.zr[j] = f64::NAN;
-            out.packed[j] = Packed {
-                zr: f64::NEG_INFINITY,
-                inv: [f64::NAN; 3],
-                ray: i as u32,
-                bin: u32::MAX,
-            };
+            out.empty(k);
             return;
         }
-        let b = (v * self.w + u) as u32;
         out.zr[j] = zr;
         let ti = (v / TILE) * self.tw + u / TILE;
         out.tile_of[j] = ti as u32;
         tile_min(&self.tile[ti], zr);
-        out.packed[j] = pack(o, &end, i, b, zr);
         // (One ray per pixel: its bin's largest and smallest ray end.)
         out.mip[k] = [zr as f32 + 0.01, zr as f32 - 0.01, -1.0];
     }
@@ -324,8 +325,15 @@ pub(crate) struct NearScratch {
     /// Per binned ray: its tile (whose skip depth is the ray's: [`NearScratch::skip_depth`]).
     pub(crate) tile_of: Vec<u32>,
     bin: Vec<u32>,
+    /// Per bin: the index of its first ray in bin order (of `packed`; of the rays
+    /// themselves when `rays_are_bins`).
     start: Vec<u32>,
+    /// The binned rays in bin order (a cloud's; a depth camera's rays are in pixel order,
+    /// their bins': `rays_are_bins`).
     packed: Vec<Packed>,
+    /// Whether the rays are in bin order (a depth camera's, binned as they were made, one
+    /// per pixel, those walked whole `NaN` in `zr`): no `packed`.
+    rays_are_bins: bool,
     /// Per tile: the nearest ray end (the bits of a positive float; infinite when none).
     tile: Vec<AtomicU64>,
     /// Per chunk of rays: what the binning found.
@@ -452,6 +460,7 @@ impl NearScratch {
             z_cap,
         } = Params::of(&view)?;
         if !prebinned {
+            self.rays_are_bins = false;
             self.bin_rays(o, rays, &view, z_first);
         }
         let tile = &self.tile;
@@ -471,7 +480,7 @@ impl NearScratch {
             * if view.centred { 0.5 } else { 1.0 };
         let z_accept = ACCEPT_OFFSET / spread;
         if !prebinned {
-            self.sort_bins(o, rays, n_bins);
+            self.sort_bins(rays, n_bins);
         }
         self.pyramid(&view, prebinned, z_cap);
         let (cone, cone_pad) = cone(&view);
@@ -512,7 +521,6 @@ impl NearScratch {
             n_bins, z_first, ..
         } = Params::of(view)?;
         self.size(view, n);
-        self.packed.resize(n, Packed::default());
         self.start.resize(n_bins + 1, 0);
         self.start[n_bins] = n as u32;
         self.size_pyramid(view);
@@ -529,14 +537,13 @@ impl NearScratch {
             az: view.axes[2],
             z_first,
             steep,
-            w: view.w,
             tw: view.w.div_ceil(TILE),
             tile: &self.tile,
         };
+        self.rays_are_bins = true;
         let rays = CameraRays {
             zr: &mut self.zr,
             tile_of: &mut self.tile_of,
-            packed: &mut self.packed,
             start: &mut self.start[..n_bins],
             mip: &mut self.mip[..n_bins],
         };
@@ -590,8 +597,7 @@ impl NearScratch {
     /// The binned rays in bin order (`packed`) and the offsets of the bins (`start`): in
     /// parallel when the chunks of rays are in bin order one after the other (a depth
     /// image), else a serial counting sort.
-    fn sort_bins(&mut self, o: [f64; 3], rays: &[Ray], n_bins: usize) {
-        let pack_ray = |i: usize, b: u32, zr: f64| pack(o, &rays[i].end, i, b, zr);
+    fn sort_bins(&mut self, rays: &[Ray], n_bins: usize) {
         let mut sorted = true;
         let mut last = 0;
         for c in self.chunks.iter().filter(|c| c.binned > 0) {
@@ -614,20 +620,21 @@ impl NearScratch {
                     let rays_in = first..(first + RAY_CHUNK).min(rays.len());
                     let binned_in = rays_in.filter(|&i| bin[i] != u32::MAX);
                     for (i, slot) in binned_in.zip(out) {
-                        *slot = pack_ray(i, bin[i], zr[i]);
+                        *slot = pack(i, zr[i]);
                     }
                 },
             );
             // start[b]: the binned rays in bins before b.
-            let packed = &self.packed;
+            let (packed, bin) = (&self.packed, &self.bin);
+            let bin_of = |p: &Packed| bin[p.ray as usize];
             self.start
                 .par_chunks_mut(RAY_CHUNK)
                 .enumerate()
                 .for_each(|(c, starts)| {
                     let b0 = (c * RAY_CHUNK) as u32;
-                    let mut j = packed.partition_point(|p| p.bin < b0);
+                    let mut j = packed.partition_point(|p| bin_of(p) < b0);
                     for (b, s) in (b0..).zip(starts) {
-                        while j < packed.len() && packed[j].bin < b {
+                        while j < packed.len() && bin_of(&packed[j]) < b {
                             j += 1;
                         }
                         *s = j as u32;
@@ -650,7 +657,7 @@ impl NearScratch {
                 continue;
             }
             let slot = &mut self.start[b as usize];
-            self.packed[*slot as usize] = pack_ray(i, b, self.zr[i]);
+            self.packed[*slot as usize] = pack(i, self.zr[i]);
             *slot += 1;
         }
         for i in (1..=n_bins).rev() {
@@ -678,26 +685,57 @@ impl NearScratch {
     fn pyramid(&mut self, view: &View, prebinned: bool, z_cap: f64) {
         let n_bins = view.w * view.h;
         if prebinned {
-            let (tile, tw) = (&self.tile, view.w.div_ceil(TILE));
-            let w = view.w;
-            self.mip[..n_bins]
-                .par_chunks_mut(w)
-                .enumerate()
-                .for_each(|(v, row)| {
-                    let tiles = &tile[(v / TILE) * tw..];
-                    for (u, m) in row.iter_mut().enumerate() {
-                        // (A bin holding a ray: a positive ray end.)
-                        if m[0] > 0.0 {
-                            let t = f64::from_bits(tiles[u / TILE].load(Ordering::Relaxed));
-                            m[2] = t.min(z_cap) as f32 + 0.01;
-                        }
-                    }
-                });
+            self.level1_with_skips(view, z_cap);
+            self.upper_levels(2);
         } else {
             self.size_pyramid(view);
             self.level0(n_bins, z_cap);
+            self.upper_levels(1);
         }
-        self.upper_levels();
+    }
+
+    /// A prebinned pyramid's level 1 (if any) from level 0, level 0's skip depths written on
+    /// the way (those of the bins' tiles, `z_cap` their cap): one pass over level 0, in
+    /// parallel over the rows of level 1 (each from two rows of level 0).
+    fn level1_with_skips(&mut self, view: &View, z_cap: f64) {
+        let (tile, tw) = (&self.tile, view.w.div_ceil(TILE));
+        let (w0, h0) = (view.w, view.h);
+        let skips = |v: usize, row: &mut [[f32; 3]]| {
+            let tiles = &tile[(v / TILE) * tw..];
+            for (u, m) in row.iter_mut().enumerate() {
+                // (A bin holding a ray: a positive ray end.)
+                if m[0] > 0.0 {
+                    let t = f64::from_bits(tiles[u / TILE].load(Ordering::Relaxed));
+                    m[2] = t.min(z_cap) as f32 + 0.01;
+                }
+            }
+        };
+        let Some(&(off1, w1, h1)) = self.levels.get(1) else {
+            self.mip[..w0 * h0]
+                .par_chunks_mut(w0)
+                .enumerate()
+                .for_each(|(v, row)| skips(v, row));
+            return;
+        };
+        let (below, next) = self.mip.split_at_mut(off1);
+        next[..w1 * h1]
+            .par_chunks_mut(w1)
+            .zip(below[..w0 * h0].par_chunks_mut(2 * w0))
+            .enumerate()
+            .for_each(|(v, (row, pair))| {
+                let two = pair.len() > w0;
+                skips(2 * v, &mut pair[..w0]);
+                if two {
+                    skips(2 * v + 1, &mut pair[w0..2 * w0]);
+                }
+                // (A missing second row or column: the first again, the same extremes.)
+                let r0 = &pair[..w0];
+                let r1 = if two { &pair[w0..2 * w0] } else { r0 };
+                for (u, cell) in row.iter_mut().enumerate() {
+                    let (a, b) = (2 * u, (2 * u + 1).min(w0 - 1));
+                    *cell = combine(combine(r0[a], r0[b]), combine(r1[a], r1[b]));
+                }
+            });
     }
 
     /// The pyramid's level 0 from the binned rays.
@@ -712,9 +750,9 @@ impl NearScratch {
                     let rays_in = &packed[start[b] as usize..start[b + 1] as usize];
                     *m = [-1.0, f32::INFINITY, -1.0];
                     // (A depth camera's rays left unbinned are among them, at -inf.)
-                    for p in rays_in.iter().filter(|p| p.zr > f64::NEG_INFINITY) {
-                        m[0] = m[0].max(p.zr as f32 + 0.01);
-                        m[1] = m[1].min(p.zr as f32 - 0.01);
+                    for p in rays_in.iter().filter(|p| p.zr > f32::NEG_INFINITY) {
+                        m[0] = m[0].max(p.zr + 0.01);
+                        m[1] = m[1].min(p.zr - 0.01);
                         m[2] = m[2].max(skip(tile_of[p.ray as usize]) as f32 + 0.01);
                     }
                     if m[1] == f32::INFINITY {
@@ -724,9 +762,9 @@ impl NearScratch {
             });
     }
 
-    /// The pyramid's levels above level 0.
-    fn upper_levels(&mut self) {
-        for l in 1..self.levels.len() {
+    /// The pyramid's levels from level `first` on (each from the one below).
+    fn upper_levels(&mut self, first: usize) {
+        for l in first..self.levels.len() {
             let (off0, w0, h0) = self.levels[l - 1];
             let (off1, w1, _) = self.levels[l];
             let (done, next) = self.mip.split_at_mut(off1);
@@ -759,12 +797,12 @@ impl NearScratch {
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
     /// its skip depth): from the origin to `Z_A + margin` and from `zs - margin` to the end;
-    /// the occupied bit of its end unless it was cut at the maximum range.
+    /// the occupied bit of its end unless it was cut at the maximum range (`clipped`).
     #[inline]
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn mark_ends(
         origin: Origin,
-        r: &Ray,
+        (r, clipped): (&Ray, bool),
         (zr, zs): (f64, f64),
         margin: f64,
         grid: &ScratchGrid,
@@ -793,16 +831,16 @@ impl NearScratch {
                     (f > 1e-6) & (f < 1.0 - 1e-6)
                 };
                 if inside(0) & inside(1) & inside(2) {
-                    walk = Some(ray.rekey(o, k));
+                    walk = Some(ray.rekey(k));
                     break;
                 }
                 // Starting earlier on the ray is always safe.
                 t -= 0.01 / dot(&d, &d).sqrt();
             }
-            let walk = walk.unwrap_or_else(|| ray.rekey(o, origin.key));
+            let walk = walk.unwrap_or_else(|| ray.rekey(origin.key));
             mark_walk(&walk, f64::INFINITY, grid, free);
         }
-        if !r.clipped {
+        if !clipped {
             set_bit(occ, grid.index(ray.end));
         }
     }
@@ -848,13 +886,14 @@ impl NearScratch {
                     b_lo[1] + ((bi / nb[0]) % nb[1]) as i32,
                     b_lo[2] + (bi / (nb[0] * nb[1])) as i32,
                 ];
-                pass.cube(bc.map(|c| c << BLOCK_BITS), BLOCK_BITS)
+                pass.cube::<false>(bc.map(|c| c << BLOCK_BITS), BLOCK_BITS, false)
             })
             .sum()
     }
 
     /// The bins (widened by one on each side) that the projection `t` of a box in front of
     /// the view ([`project`]) covers, within the image; `None` when it misses the image.
+    #[inline(always)]
     fn bins_of(&self, view: &View, t: &Proj) -> Option<Bins> {
         let axis = |(tmin, tmax): (f64, f64), t0: f64, f: f64, n: usize| {
             let (a, b) = if view.centred {
@@ -883,30 +922,62 @@ impl NearScratch {
 
     /// The pyramid's entries combined over (at least) the bins `b`, from the finest level
     /// at which they span at most `CELLS` x `CELLS` cells.
+    #[inline(always)]
     fn query<const CELLS: usize>(&self, b: &Bins) -> [f32; 3] {
-        // Below the level of the bit length of span / CELLS the wider axis spans at least
-        // CELLS cells (floor(a / 2^l) - floor(b / 2^l) >= floor((a - b) / 2^l)): start there.
+        // Below the level l of the bit length of span / CELLS the wider axis spans at least
+        // CELLS cells (floor(a / 2^l) - floor(b / 2^l) >= floor((a - b) / 2^l)); at l it
+        // spans at most CELLS (span >> l < CELLS, plus one), at l + 1 fewer (at most
+        // (CELLS - 1) / 2 + 1): the level is l or the next, no loop.
         let span = (b.u1 - b.u0).max(b.v1 - b.v0);
-        let mut level = (usize::BITS - (span / CELLS).leading_zeros()) as usize;
-        while ((b.u1 >> level) - (b.u0 >> level)) >= CELLS
-            || ((b.v1 >> level) - (b.v0 >> level)) >= CELLS
-        {
-            level += 1;
-        }
+        let l = (usize::BITS - (span / CELLS).leading_zeros()) as usize;
+        let wide = |lo: usize, hi: usize| (hi >> l) - (lo >> l) >= CELLS;
+        let level = l + usize::from(wide(b.u0, b.u1) | wide(b.v0, b.v1));
         let (off, w, _) = self.levels[level];
-        let mut m = [-1.0f32, f32::INFINITY, -1.0];
-        for v in (b.v0 >> level)..=(b.v1 >> level) {
-            for u in (b.u0 >> level)..=(b.u1 >> level) {
-                m = combine(m, self.mip[off + v * w + u]);
+        // At that level the bins span at most CELLS cells a side: the first, the last and
+        // (CELLS = 3) the one after the first (or the last again: the same extremes), no
+        // loop of one to CELLS rounds whose end the branch predictor cannot tell.
+        let (u0, u1, v0, v1) = (b.u0 >> level, b.u1 >> level, b.v0 >> level, b.v1 >> level);
+        let row = |v: usize| {
+            let r = &self.mip[off + v * w..][..=u1];
+            let m = combine(r[u0], r[u1]);
+            if CELLS == 3 {
+                combine(m, r[(u0 + 1).min(u1)])
+            } else {
+                m
             }
+        };
+        let m = combine(row(v0), row(v1));
+        if CELLS == 3 {
+            combine(m, row((v0 + 1).min(v1)))
+        } else {
+            m
         }
-        m
     }
 
     /// Whether some binned ray's walk passes through voxel `k` (nearest depth `zlo` and
     /// projection `t` in the view, [`project`]) before its last voxel.
     #[allow(clippy::too_many_arguments)]
     fn crossed(
+        &self,
+        o: [f64; 3],
+        rays: &[Ray],
+        view: &View,
+        zlo: f64,
+        t: &Proj,
+        k: [i32; 3],
+        bins: Bins,
+    ) -> bool {
+        if self.rays_are_bins {
+            self.crossed_in::<true>(o, rays, view, zlo, t, k, bins)
+        } else {
+            self.crossed_in::<false>(o, rays, view, zlo, t, k, bins)
+        }
+    }
+
+    /// [`Self::crossed`], `RAYS_ARE_BINS` as `rays_are_bins`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn crossed_in<const RAYS_ARE_BINS: bool>(
         &self,
         o: [f64; 3],
         rays: &[Ray],
@@ -927,10 +998,12 @@ impl NearScratch {
             // Each ray goes through its bin's centre: only the bins whose centre is in the
             // voxel's projection (give or take CENTRE_SLACK) hold rays that can cross it.
             let narrow = |(tmin, tmax): (f64, f64), t0: f64, f: f64, a: usize, b: usize| {
-                let first = -floor(-((tmin - t0) * f - 0.5 - CENTRE_SLACK));
-                let last = floor((tmax - t0) * f - 0.5 + CENTRE_SLACK);
-                let (first, last) = (first.max(fidx(a)), last.min(fidx(b)));
-                (first <= last).then_some((idx(first), idx(last)))
+                // (Integer floors: the voxel, at least Z_A deep, has a projection a few focal
+                // lengths wide that meets the image, its bin coordinates far within 2^31.)
+                let first = -floor_i32(-((tmin - t0) * f - 0.5 - CENTRE_SLACK));
+                let last = floor_i32((tmax - t0) * f - 0.5 + CENTRE_SLACK);
+                let (first, last) = (first.max(a as i32), last.min(b as i32));
+                (first <= last).then_some((first as usize, last as usize))
             };
             let nu = narrow(t.u, view.x0, view.fu, u0, u1);
             let nv = narrow(t.v, view.y0, view.fv, v0, v1);
@@ -941,25 +1014,38 @@ impl NearScratch {
         }
         // Whether a ray of `rays_in` (of the bins' rays, in bin order) walks through the voxel
         // before its last voxel.
-        let any_crosses = |rays_in: &[Packed]| {
-            rays_in.iter().any(|p| {
-                p.zr >= zlo
-                    && match box_test(o, p, k) {
-                        Some(x) => x,
-                        None => exact(o, &rays[p.ray as usize], k),
-                    }
-            })
+        // Whether ray `i` walks through the voxel before its last voxel.
+        let crosses = |i: usize| {
+            let r = &rays[i];
+            match box_test(o, &r.end, k) {
+                Some(x) => x,
+                None => exact(o, r, k),
+            }
         };
-        let row_rays = |v: usize, u0: usize, u1: usize| {
-            let (b0, b1) = (v * view.w + u0, v * view.w + u1);
-            &self.packed[self.start[b0] as usize..self.start[b1 + 1] as usize]
+        // (A ray ending nearer than the voxel cannot cross it: its depth is below `zlo`, a
+        // packed depth, within ZR_SLACK of it, below `z_lo`. The others are tested.)
+        let z_lo = zlo * (1.0 - ZR_SLACK);
+        // Whether a ray of the bins `b0..=b1` (in bin order) crosses it.
+        let any_crosses = |(b0, b1): (usize, usize)| {
+            let rays_in = self.start[b0] as usize..self.start[b1 + 1] as usize;
+            if RAYS_ARE_BINS {
+                // (`NaN` for the rays walked whole: none of the bins'.)
+                let zr = &self.zr[rays_in.clone()];
+                zr.iter().zip(rays_in).any(|(&z, i)| z >= zlo && crosses(i))
+            } else {
+                self.packed[rays_in]
+                    .iter()
+                    .any(|p| f64::from(p.zr) >= z_lo && crosses(p.ray as usize))
+            }
         };
+        let row_rays = |v: usize, u0: usize, u1: usize| (v * view.w + u0, v * view.w + u1);
         // The bin of the projection's middle first (about the centre's direction: it
         // answers for most voxels).
-        let clampf = |x: f64, a: usize, b: usize| idx(x.max(fidx(a))).min(b);
+        // (Integer floors, as in the narrowing.)
+        let clamp = |x: f64, a: usize, b: usize| (floor_i32(x).max(a as i32) as usize).min(b);
         let mid = |(tmin, tmax): (f64, f64)| 0.5 * (tmin + tmax);
-        let uc = clampf(floor((mid(t.u) - view.x0) * view.fu), u0, u1);
-        let vc = clampf(floor((mid(t.v) - view.y0) * view.fv), v0, v1);
+        let uc = clamp((mid(t.u) - view.x0) * view.fu, u0, u1);
+        let vc = clamp((mid(t.v) - view.y0) * view.fv, v0, v1);
         if any_crosses(row_rays(vc, uc, uc)) {
             return true;
         }
@@ -1004,8 +1090,12 @@ impl Pass<'_> {
 
     /// Judges the cube of `2^bits` voxels a side at key `k0` (aligned to its size inside a
     /// block): skipped when no ray skips it, free whole when proved so, else its eight
-    /// halves, down to single voxels. The number of voxels judged.
-    fn cube(&self, k0: [i32; 3], bits: u32) -> usize {
+    /// halves, down to single voxels. The number of voxels judged. `in_cone`: the cube is
+    /// known to lie wholly inside the planes bounding the binned rays' directions (a half of
+    /// a cube found so, by more than the slack: no test against them). `ONE`: whether `bits`
+    /// is 0 (a single voxel: its own code, no test of `bits` per call).
+    fn cube<const ONE: bool>(&self, k0: [i32; 3], bits: u32, mut in_cone: bool) -> usize {
+        let bits = if ONE { 0 } else { bits };
         let side = f64::from(1u32 << bits);
         // (Written out per axis: `array::map` is not always inlined.)
         let hs = [side * self.h[0], side * self.h[1], side * self.h[2]];
@@ -1019,31 +1109,24 @@ impl Pass<'_> {
         if znear > 0.0 {
             // A voxel a walk has marked, or a ray's end, is left as it is (checked first:
             // near the surfaces the walks have marked most voxels).
-            let i = self.grid.index(k0);
-            if bits == 0 && (get_bit(self.occ, i) || get_bit(self.free, i)) {
-                return 0;
-            }
-            // Wholly outside the binned rays' directions (the frustum's border: the
-            // projection's bounding rectangle still covers some bins).
-            let rel = [
-                centre(0) - self.o[0],
-                centre(1) - self.o[1],
-                centre(2) - self.o[2],
-            ];
-            let half = 0.5 * side;
-            // Per plane: how far the cube reaches beyond it, and whether it is inside.
-            let beyond = |j: usize| {
-                let (pad, slack) = slab.cone_pad[j];
-                let d = dot(&slab.cone[j], &rel);
-                (d + half * pad < -slack, d - half * pad > slack)
+            // (The scratch index of a single voxel only: a cube's is not needed.)
+            let i = if ONE {
+                let i = self.grid.index(k0);
+                if get_bit(self.occ, i) || get_bit(self.free, i) {
+                    return 0;
+                }
+                i
+            } else {
+                0
             };
-            let (b0, b1, b2, b3) = (beyond(0), beyond(1), beyond(2), beyond(3));
-            if b0.0 | b1.0 | b2.0 | b3.0 {
-                return 0;
+            if !in_cone {
+                in_cone = match self.cone_test(k0, side) {
+                    // Wholly outside the binned rays' directions (the frustum's border: the
+                    // projection's bounding rectangle still covers some bins).
+                    None => return 0,
+                    Some(inside) => inside,
+                };
             }
-            // Wholly within the binned rays' directions: each voxel centre's direction is in
-            // a bin of the image, whatever the bounding rectangle of its projection says.
-            let in_cone = b0.1 & b1.1 & b2.1 & b3.1;
             let t = project(&c, &hs);
             let Some(bins) = self.scratch.bins_of(&slab.view, &t) else {
                 // No binned ray in its directions.
@@ -1057,7 +1140,7 @@ impl Pass<'_> {
                 && znear >= Z_A
                 && zfar <= slab.z_accept
                 && f64::from(nearest) > zfar;
-            if bits == 0 {
+            if ONE {
                 // One voxel: judged when wholly in the depths its rays skip.
                 if znear < Z_A || zfar > f64::from(reach) {
                     return 0;
@@ -1075,7 +1158,7 @@ impl Pass<'_> {
                 self.set_cube(k0, bits);
                 return 1 << (3 * bits);
             }
-        } else if bits == 0 {
+        } else if ONE {
             // In front of the view's plane: walked.
             return 0;
         }
@@ -1084,13 +1167,46 @@ impl Pass<'_> {
             return 0;
         }
         let half = 1 << (bits - 1);
-        let mut judged = 0;
-        for child in 0..8 {
+        let child = |child: i32| {
             let k = |a: usize| k0[a] + if child >> a & 1 == 1 { half } else { 0 };
-            let k = [k(0), k(1), k(2)];
-            judged += self.cube(k, bits - 1);
+            [k(0), k(1), k(2)]
+        };
+        if bits == 1 {
+            (0..8)
+                .map(|c| self.cube::<true>(child(c), 0, in_cone))
+                .sum()
+        } else {
+            (0..8)
+                .map(|c| self.cube::<false>(child(c), bits - 1, in_cone))
+                .sum()
         }
-        judged
+    }
+
+    /// The cube of side `side` at key `k0` against the planes bounding the binned rays'
+    /// directions ([`Slab::cone`]): `None` when wholly outside one of them, else whether it
+    /// is wholly inside all four (by more than the slack). Inside, each voxel centre's
+    /// direction is in a bin of the image, whatever the bounding rectangle of its projection
+    /// says.
+    #[inline(always)]
+    fn cone_test(&self, k0: [i32; 3], side: f64) -> Option<bool> {
+        let slab = self.slab;
+        let half = 0.5 * side;
+        let rel = [
+            f64::from(k0[0]) + half - self.o[0],
+            f64::from(k0[1]) + half - self.o[1],
+            f64::from(k0[2]) + half - self.o[2],
+        ];
+        // Per plane: how far the cube reaches beyond it, and whether it is inside.
+        let beyond = |j: usize| {
+            let (pad, slack) = slab.cone_pad[j];
+            let d = dot(&slab.cone[j], &rel);
+            (d + half * pad < -slack, d - half * pad > slack)
+        };
+        let (b0, b1, b2, b3) = (beyond(0), beyond(1), beyond(2), beyond(3));
+        if b0.0 | b1.0 | b2.0 | b3.0 {
+            return None;
+        }
+        Some(b0.1 & b1.1 & b2.1 & b3.1)
     }
 
     /// Whether the 2 x 2 x 2 voxels at `k0` (aligned) have all been marked (free by a walk,
@@ -1232,7 +1348,7 @@ impl NearMemo {
                 return;
             }
         }
-        mark_walk(&w.rekey(o, origin.key), t_stop, grid, free);
+        mark_walk(&w.rekey(origin.key), t_stop, grid, free);
         if known {
             let tries = &mut self.tries[i];
             *tries = tries.wrapping_add(1);
@@ -1366,23 +1482,26 @@ fn combine(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [max(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2])]
 }
 
-/// The box test of a ray against voxel `k`: `Some(true)` when the walk passes through it
-/// before its last voxel, `Some(false)` when it does not, `None` when too close to call.
+/// The box test of the ray from `o` to `end` against voxel `k`: `Some(true)` when the walk
+/// passes through it before its last voxel, `Some(false)` when it does not, `None` when too
+/// close to call.
 #[inline]
-fn box_test(o: [f64; 3], p: &Packed, k: [i32; 3]) -> Option<bool> {
+fn box_test(o: [f64; 3], end: &[f64; 3], k: [i32; 3]) -> Option<bool> {
     let (mut enter, mut exit) = (f64::NEG_INFINITY, f64::INFINITY);
     for a in 0..3 {
-        if p.inv[a].is_nan() {
+        let d = end[a] - o[a];
+        if d == 0.0 {
             // The walk never steps on this axis: its key is the origin's.
             if floor(o[a]) as i32 != k[a] {
                 return Some(false);
             }
             continue;
         }
-        let t0 = (f64::from(k[a]) - o[a]) * p.inv[a];
-        let t1 = (f64::from(k[a]) + 1.0 - o[a]) * p.inv[a];
+        let inv = 1.0 / d;
+        let t0 = (f64::from(k[a]) - o[a]) * inv;
+        let t1 = (f64::from(k[a]) + 1.0 - o[a]) * inv;
         // (Finite, no NaN: plain comparisons; the direction's sign orders the two.)
-        let (t_in, t_out) = if p.inv[a] > 0.0 { (t0, t1) } else { (t1, t0) };
+        let (t_in, t_out) = if inv > 0.0 { (t0, t1) } else { (t1, t0) };
         enter = if t_in > enter { t_in } else { enter };
         exit = if t_out < exit { t_out } else { exit };
     }
