@@ -820,25 +820,13 @@ impl NearScratch {
         memo.near_walk(origin, &ray, t_stop, d, grid, free);
         let t_r = (zs - margin) * inv_zr;
         if t_r < 1.0 {
-            let mut t = t_r;
-            let mut walk = None;
-            for _ in 0..16 {
-                let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
-                let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
-                // (Branch-free: `&`, not `&&`.)
-                let inside = |a: usize| {
-                    let f = p[a] - f64::from(k[a]);
-                    (f > 1e-6) & (f < 1.0 - 1e-6)
-                };
-                if inside(0) & inside(1) & inside(2) {
-                    walk = Some(ray.rekey(k));
-                    break;
-                }
-                // Starting earlier on the ray is always safe.
-                t -= 0.01 / dot(&d, &d).sqrt();
-            }
-            let walk = walk.unwrap_or_else(|| ray.rekey(origin.key));
-            mark_walk(&walk, f64::INFINITY, grid, free);
+            // (The first point tried is almost always inside a voxel: the retries, and the
+            // step between them, out of line.)
+            let key = match inside_key(o, d, t_r) {
+                Some(k) => k,
+                None => restart_key(origin, d, t_r),
+            };
+            mark_walk(&ray.rekey(key), f64::INFINITY, grid, free);
         }
         if !clipped {
             set_bit(occ, grid.index(ray.end));
@@ -1410,6 +1398,37 @@ impl NearMemo {
             (self.missing[i], self.count[i]) = (named, n as u8);
         }
     }
+}
+
+/// The key of the voxel of the point `o + t d` when the point is more than `1e-6` inside it
+/// on every axis (then a walk of the segment is in that voxel there).
+#[inline(always)]
+fn inside_key(o: [f64; 3], d: [f64; 3], t: f64) -> Option<[i32; 3]> {
+    let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
+    let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
+    // (Branch-free: `&`, not `&&`.)
+    let inside = |a: usize| {
+        let f = p[a] - f64::from(k[a]);
+        (f > 1e-6) & (f < 1.0 - 1e-6)
+    };
+    (inside(0) & inside(1) & inside(2)).then_some(k)
+}
+
+/// The key a far walk restarts from when the point at `t_r` is too near a face
+/// ([`inside_key`]): points ever earlier on the ray (starting earlier is always safe), the
+/// origin's key after 16 tries.
+#[cold]
+#[inline(never)]
+fn restart_key(origin: Origin, d: [f64; 3], t_r: f64) -> [i32; 3] {
+    let step = 0.01 / dot(&d, &d).sqrt();
+    let mut t = t_r;
+    for _ in 1..16 {
+        t -= step;
+        if let Some(k) = inside_key(origin.at, d, t) {
+            return k;
+        }
+    }
+    origin.key
 }
 
 /// Whether the segment `o + t d`, `t` in `0..=t_stop`, misses voxel `k` by more than
