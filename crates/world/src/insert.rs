@@ -315,7 +315,10 @@ const PIXEL_CHUNK: usize = 4096;
 /// Whether a depth value is a reading (not 0, not infinite; `NaN` is refused before).
 #[inline(always)]
 fn is_reading(d: f32) -> bool {
-    d != 0.0 && !d.is_infinite()
+    // (On the bits of |d|: neither 0 nor infinite, two integer comparisons; the float tests
+    // compiled to a classification of a dozen instructions.)
+    let a = d.to_bits() & 0x7fff_ffff;
+    (a != 0) & (a != f32::INFINITY.to_bits())
 }
 
 /// Output buffers that [`par_fill`] splits between consecutive input chunks.

@@ -701,12 +701,14 @@ impl NearScratch {
         let (tile, tw) = (&self.tile, view.w.div_ceil(TILE));
         let (w0, h0) = (view.w, view.h);
         let skips = |v: usize, row: &mut [[f32; 3]]| {
-            let tiles = &tile[(v / TILE) * tw..];
-            for (u, m) in row.iter_mut().enumerate() {
-                // (A bin holding a ray: a positive ray end.)
-                if m[0] > 0.0 {
-                    let t = f64::from_bits(tiles[u / TILE].load(Ordering::Relaxed));
-                    m[2] = t.min(z_cap) as f32 + 0.01;
+            // (Per tile its skip depth once, then its bins' in the row.)
+            let tiles = &tile[(v / TILE) * tw..][..tw];
+            for (bins, t) in row.chunks_mut(TILE).zip(tiles) {
+                let t = f64::from_bits(t.load(Ordering::Relaxed));
+                let skip = t.min(z_cap) as f32 + 0.01;
+                for m in bins {
+                    // (A bin holding a ray: a positive ray end.)
+                    m[2] = if m[0] > 0.0 { skip } else { m[2] };
                 }
             }
         };
