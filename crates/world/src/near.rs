@@ -794,7 +794,9 @@ impl NearScratch {
     /// nearest ray end, capped.
     #[inline(always)]
     pub(crate) fn skip_depth(&self, slab: &Slab, t: u32) -> f64 {
-        f64::from_bits(self.tile[t as usize].load(Ordering::Relaxed)).min(slab.z_cap)
+        // (No NaN: a positive or infinite nearest end, a finite cap; a plain comparison.)
+        let z = f64::from_bits(self.tile[t as usize].load(Ordering::Relaxed));
+        if z < slab.z_cap { z } else { slab.z_cap }
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
@@ -897,7 +899,9 @@ impl NearScratch {
                 (floor((tmin - t0) * f) - 1.0, floor((tmax - t0) * f) + 1.0)
             };
             let top = fidx(n) - 1.0;
-            (b >= 0.0 && a <= top).then(|| (idx(a.max(0.0)), idx(b.min(top)), a >= 0.0 && b <= top))
+            // (Finite, no NaN: plain comparisons, not the NaN-aware max and min.)
+            let (lo, hi) = (if a > 0.0 { a } else { 0.0 }, if b < top { b } else { top });
+            (b >= 0.0 && a <= top).then(|| (idx(lo), idx(hi), a >= 0.0 && b <= top))
         };
         let (u0, u1, iu) = axis(t.u, view.x0, view.fu, view.w)?;
         let (v0, v1, iv) = axis(t.v, view.y0, view.fv, view.h)?;
