@@ -1009,8 +1009,14 @@ impl NearScratch {
         // Whether a ray of `rays_in` (of the bins' rays, in bin order) walks through the voxel
         // before its last voxel.
         // Whether ray `i` walks through the voxel before its last voxel.
+        // (First without a division: a ray surely crossing it or missing it, [`sure_test`].)
+        let v = [0, 1, 2].map(|a| f64::from(k[a]) + 0.5 - o[a]);
+        let vv = dot(&v, &v);
         let crosses = |i: usize| {
             let r = &rays[i];
+            if let Some(x) = sure_test(o, &r.end, &v, vv) {
+                return x;
+            }
             match box_test(o, &r.end, k) {
                 Some(x) => x,
                 None => exact(o, r, k),
@@ -1543,6 +1549,42 @@ fn box_test(o: [f64; 3], end: &[f64; 3], k: [i32; 3]) -> Option<bool> {
         }
     }
     None
+}
+
+/// Squared distance (voxels) from a voxel's centre within which a ray surely crosses it
+/// ([`sure_test`]): the inscribed sphere's radius 0.5 less a margin.
+const SURE_IN2: f64 = 0.45 * 0.45;
+/// Squared distance (voxels) from a voxel's centre beyond which a point is surely outside it
+/// ([`sure_test`]): the circumscribed sphere's radius (`3 / 4` squared) and a margin.
+const SURE_OUT2: f64 = 0.75 + 1e-3;
+
+/// The box test of the ray from `o` to `end` against the voxel of centre `o + v` (`vv` the
+/// square of `v`) where it is sure without a division, else `None` (then [`box_test`]
+/// decides). `Some(false)` when the ray's line passes farther from the centre than the
+/// circumscribed sphere's radius and a margin: it misses the voxel by more than 5e-4 voxel,
+/// no walk of it visits the voxel (a walk's voxels are those its line passes through, give or
+/// take the rounding of the crossings, ~1e-12 voxel). `Some(true)` when the line passes
+/// within 0.45 voxel of the centre (a chord of the inscribed sphere, wholly in the voxel, at
+/// least 0.43 voxel long: the walk visits the voxel) and both ends lie beyond the
+/// circumscribed sphere along it, the origin before and the end after (the end's voxel,
+/// the walk's last, is another). The products err by far less than the margins (for rays
+/// within 2^11 voxels: below 1e-2 against at least 1e-3 times the squared length).
+#[inline(always)]
+fn sure_test(o: [f64; 3], end: &[f64; 3], v: &[f64; 3], vv: f64) -> Option<bool> {
+    let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
+    let dd = dot(&d, &d);
+    // `s / |d|`: how far along the ray the centre's foot is, `e / |d|` from it to the end;
+    // `q / dd` the squared distance of the centre from the line.
+    let s = dot(v, &d);
+    let e = dd - s;
+    let q = vv * dd - s * s;
+    if q > SURE_OUT2 * dd {
+        return Some(false);
+    }
+    let near = q < SURE_IN2 * dd;
+    let before = (s > 0.0) & (s * s > SURE_OUT2 * dd);
+    let after = (e > 0.0) & (e * e > SURE_OUT2 * dd);
+    (near & before & after).then_some(true)
 }
 
 /// Whether the walk of ray `r` visits voxel `k` before its last voxel (the full walk).
