@@ -6,7 +6,7 @@
 //! camera at the sensor origin (the depth camera itself for a depth image, whose rays are
 //! binned as they are made, each in its pixel's bin), and each binned ray gets a *skip
 //! depth* `z_s` (in the camera's depth `z`, voxel units): the nearest ray end of its tile of
-//! [`TILE`] x [`TILE`] bins, capped where fewer than [`VOXEL_COST`] rays cross a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
+//! [`TILE`] x [`TILE_V`] bins (columns by rows), capped where fewer than [`VOXEL_COST`] rays cross a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
 //! its end, `m` a voxel's depth extent in the view (at most its diagonal) and a hair more
 //! ([`MARGIN_SLACK`]); the voxels it visits in between lie wholly at depths `Z_A..=z_s`. Those
 //! voxels are found by the voxel pass instead: every voxel lying wholly at depths
@@ -64,8 +64,13 @@ const DELTA: f64 = 1e-9;
 const VOXEL_COST: f64 = 6.0;
 /// Rays steeper than this cosine to the virtual camera's axis are walked whole.
 const MIN_COS: f64 = 0.7;
-/// Edge of the tiles (bins) whose nearest ray end is the skip depth of their rays.
+/// Columns (bins) of the tiles whose nearest ray end is the skip depth of their rays.
 const TILE: usize = 8;
+/// Rows (bins) of the tiles: fewer than their columns (on the benchmark frame, a camera
+/// pitched down at the floor, whose depth changes faster down the image than across it,
+/// 8 x 4 took 301.2 M instructions, 8 x 8 302.8 M, 8 x 2 302.5 M, 16 x 4 302.6 M, 4 x 4
+/// 305.8 M; nearer skip depths also make shorter, less mispredicted far walks).
+const TILE_V: usize = 4;
 /// Slack (bins) of the test that the centre of a depth camera's pixel lies in a voxel's
 /// projection: far more than the rounding of the rays' directions (~1e-12 bin).
 const CENTRE_SLACK: f64 = 1e-3;
@@ -264,7 +269,7 @@ impl CameraBinner<'_> {
             return;
         }
         out.zr[j] = zr;
-        let ti = (v / TILE) * self.tw + u / TILE;
+        let ti = (v / TILE_V) * self.tw + u / TILE;
         out.tile_of[j] = ti as u32;
         tile_min(&self.tile[ti], zr);
         // (One ray per pixel: its bin's largest and smallest ray end.)
@@ -428,7 +433,7 @@ impl NearScratch {
         self.packed.reserve(more(self.packed.len(), rays));
         self.start.reserve(more(self.start.len(), bins + 1));
         self.tile
-            .reserve(more(self.tile.len(), bins / (TILE * TILE) + 64));
+            .reserve(more(self.tile.len(), bins / (TILE * TILE_V) + 64));
         self.mip.reserve(more(self.mip.len(), 2 * bins + 64));
         let chunks = rays.div_ceil(RAY_CHUNK);
         self.chunks.reserve(more(self.chunks.len(), chunks));
@@ -500,7 +505,7 @@ impl NearScratch {
     fn size(&mut self, view: &View, n: usize) {
         self.zr.resize(n, f64::NAN);
         self.tile_of.resize(n, 0);
-        let n_tiles = view.w.div_ceil(TILE) * view.h.div_ceil(TILE);
+        let n_tiles = view.w.div_ceil(TILE) * view.h.div_ceil(TILE_V);
         // (A positive float's bits order as the float: the minimum is an integer minimum.)
         self.tile.clear();
         self.tile
@@ -587,7 +592,7 @@ impl NearScratch {
                     chunk.first = if chunk.binned == 0 { b } else { chunk.first };
                     chunk.last = b;
                     chunk.binned += 1;
-                    let ti = (v / TILE) * tw + u / TILE;
+                    let ti = (v / TILE_V) * tw + u / TILE;
                     *tile_out = ti as u32;
                     tile_min(&tile[ti], zr);
                 }
@@ -702,7 +707,7 @@ impl NearScratch {
         let (w0, h0) = (view.w, view.h);
         let skips = |v: usize, row: &mut [[f32; 3]]| {
             // (Per tile its skip depth once, then its bins' in the row.)
-            let tiles = &tile[(v / TILE) * tw..][..tw];
+            let tiles = &tile[(v / TILE_V) * tw..][..tw];
             for (bins, t) in row.chunks_mut(TILE).zip(tiles) {
                 let t = f64::from_bits(t.load(Ordering::Relaxed));
                 let skip = t.min(z_cap) as f32 + 0.01;
