@@ -865,6 +865,17 @@ impl NearScratch {
         let b_lo = lo.map(|c| c >> BLOCK_BITS);
         let b_hi = hi.map(|c| c >> BLOCK_BITS);
         let nb = [0, 1, 2].map(|a| (b_hi[a] - b_lo[a] + 1) as usize);
+        // Per level of the cubes' children (their parent's side 2, 4, 8), per child: its
+        // centre from its parent's in the view's frame, a quarter of the parent's side
+        // along each axis (+ or -, as the child's bits).
+        let mut child_offs = [[[0.0; 3]; 8]; BLOCK_BITS as usize];
+        for (l, offs) in child_offs.iter_mut().enumerate() {
+            let q = f64::from(1u32 << l) * 0.5;
+            for (child, off) in offs.iter_mut().enumerate() {
+                let delta = [0, 1, 2].map(|a| if child >> a & 1 == 1 { q } else { -q });
+                *off = [dot(&r[0], &delta), dot(&r[1], &delta), dot(&r[2], &delta)];
+            }
+        }
         let pass = Pass {
             scratch: self,
             o,
@@ -874,6 +885,7 @@ impl NearScratch {
             free,
             occ,
             h,
+            child_offs,
         };
         (0..nb[0] * nb[1] * nb[2])
             .into_par_iter()
@@ -883,7 +895,10 @@ impl NearScratch {
                     b_lo[1] + ((bi / nb[0]) % nb[1]) as i32,
                     b_lo[2] + (bi / (nb[0] * nb[1])) as i32,
                 ];
-                pass.cube::<false>(bc.map(|c| c << BLOCK_BITS), BLOCK_BITS, false)
+                let k0 = bc.map(|c| c << BLOCK_BITS);
+                let half = 0.5 * f64::from(1u32 << BLOCK_BITS);
+                let c = pass.to_view([0, 1, 2].map(|a| f64::from(k0[a]) + half));
+                pass.cube::<false>(k0, c, BLOCK_BITS, false)
             })
             .sum()
     }
@@ -1082,6 +1097,9 @@ struct Pass<'a> {
     occ: &'a [AtomicU64],
     /// Half extents of a voxel in the view's frame.
     h: [f64; 3],
+    /// Per level (the parent's side 2, 4, 8), per child of a cube: its centre less its
+    /// parent's in the view's frame.
+    child_offs: [[[f64; 3]; 8]; BLOCK_BITS as usize],
 }
 
 impl Pass<'_> {
@@ -1094,18 +1112,23 @@ impl Pass<'_> {
     }
 
     /// Judges the cube of `2^bits` voxels a side at key `k0` (aligned to its size inside a
-    /// block): skipped when no ray skips it, free whole when proved so, else its eight
+    /// block; `c` its centre in the view's frame, [`Self::to_view`], or for a child made from
+    /// its parent's, [`Pass::child_offs`]): skipped when no ray skips it, free whole when proved so, else its eight
     /// halves, down to single voxels. The number of voxels judged. `in_cone`: the cube is
     /// known to lie wholly inside the planes bounding the binned rays' directions (a half of
     /// a cube found so, by more than the slack: no test against them). `ONE`: whether `bits`
     /// is 0 (a single voxel: its own code, no test of `bits` per call).
-    fn cube<const ONE: bool>(&self, k0: [i32; 3], bits: u32, mut in_cone: bool) -> usize {
+    fn cube<const ONE: bool>(
+        &self,
+        k0: [i32; 3],
+        c: [f64; 3],
+        bits: u32,
+        mut in_cone: bool,
+    ) -> usize {
         let bits = if ONE { 0 } else { bits };
         let side = f64::from(1u32 << bits);
         // (Written out per axis: `array::map` is not always inlined.)
         let hs = [side * self.h[0], side * self.h[1], side * self.h[2]];
-        let centre = |a: usize| f64::from(k0[a]) + 0.5 * side;
-        let c = self.to_view([centre(0), centre(1), centre(2)]);
         let (znear, zfar) = (c[2] - hs[2], c[2] + hs[2]);
         let slab = self.slab;
         if zfar < Z_A || znear > slab.z_max {
@@ -1176,13 +1199,20 @@ impl Pass<'_> {
             let k = |a: usize| k0[a] + if child >> a & 1 == 1 { half } else { 0 };
             [k(0), k(1), k(2)]
         };
+        // (A child's centre in the view's frame from its parent's: three additions, not a
+        // rotation; the few ulps it differs by are far below the margins' slack.)
+        let offs = &self.child_offs[bits as usize - 1];
+        let centre = |child: i32| {
+            let off = &offs[child as usize];
+            [c[0] + off[0], c[1] + off[1], c[2] + off[2]]
+        };
         if bits == 1 {
             (0..8)
-                .map(|c| self.cube::<true>(child(c), 0, in_cone))
+                .map(|j| self.cube::<true>(child(j), centre(j), 0, in_cone))
                 .sum()
         } else {
             (0..8)
-                .map(|c| self.cube::<false>(child(c), bits - 1, in_cone))
+                .map(|j| self.cube::<false>(child(j), centre(j), bits - 1, in_cone))
                 .sum()
         }
     }
