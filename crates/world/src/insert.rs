@@ -170,8 +170,11 @@ impl Dda {
         let d = [to[0] - from[0], to[1] - from[1], to[2] - from[2]];
         let inv = |a: usize| 1.0 / d[a];
         // (On an axis whose direction is 0 the key is the end's: never stepped.)
-        let step = |a: usize| if d[a] > 0.0 { 1 } else { -1 };
-        let c = |a: usize| if d[a] > 0.0 { 1.0 - from[a] } else { -from[a] };
+        let up = |a: usize| u8::from(d[a] > 0.0);
+        let step = |a: usize| 2 * i32::from(up(a)) - 1;
+        // (`1 - from` or `0 - from`, as a difference, not a select: `0 - from` is `-from`
+        // but for the sign of a zero, which `key + c` does not see, `key` never being -0.)
+        let c = |a: usize| f64::from(up(a)) - from[a];
         Dda {
             key: [0; 3],
             end: [end(0), end(1), end(2)],
@@ -1190,9 +1193,17 @@ impl<'a> ScratchGrid<'a> {
         }
     }
 
+    /// The scratch index of key `k` (in the grid's blocks): computed, not looked up (the
+    /// tables serve the walks, which update one axis's part per step; for a single key the
+    /// arithmetic takes fewer instructions than three bounds-checked loads).
     #[inline]
     pub(crate) fn index(&self, k: [i32; 3]) -> usize {
-        self.off_x(k[0]) + self.off_y(k[1]) + self.off_z(k[2])
+        let r = |a: usize| (k[a] - self.base[a]) as usize;
+        let (x, y, z) = (r(0), r(1), r(2));
+        let m = (1 << BLOCK_BITS) - 1;
+        let block =
+            ((z >> BLOCK_BITS) * self.nb[1] + (y >> BLOCK_BITS)) * self.nb[0] + (x >> BLOCK_BITS);
+        block << (3 * BLOCK_BITS) | (z & m) << (2 * BLOCK_BITS) | (y & m) << BLOCK_BITS | (x & m)
     }
 
     /// The x part of [`Self::index`].
@@ -1341,6 +1352,23 @@ mod tests {
             ControlFlow::Continue(())
         });
         v
+    }
+
+    #[test]
+    fn scratch_index_is_the_sum_of_the_walks_parts() {
+        let mut offs = Vec::new();
+        let (b_lo, nb) = ([-3, 2, -1], [3, 2, 4]);
+        let grid = ScratchGrid::new(b_lo, nb, &mut offs);
+        let mut seen = std::collections::HashSet::new();
+        for z in b_lo[2] * 8..(b_lo[2] + nb[2] as i32) * 8 {
+            for y in b_lo[1] * 8..(b_lo[1] + nb[1] as i32) * 8 {
+                for x in b_lo[0] * 8..(b_lo[0] + nb[0] as i32) * 8 {
+                    let i = grid.index([x, y, z]);
+                    assert_eq!(i, grid.off_x(x) + grid.off_y(y) + grid.off_z(z));
+                    assert!(i < nb.iter().product::<usize>() * 512 && seen.insert(i));
+                }
+            }
+        }
     }
 
     #[test]
