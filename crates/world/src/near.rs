@@ -898,7 +898,7 @@ impl NearScratch {
                 let k0 = bc.map(|c| c << BLOCK_BITS);
                 let half = 0.5 * f64::from(1u32 << BLOCK_BITS);
                 let c = pass.to_view([0, 1, 2].map(|a| f64::from(k0[a]) + half));
-                pass.cube::<false>(k0, c, BLOCK_BITS, false)
+                pass.cube::<false>(k0, c, BLOCK_BITS, (false, f64::INFINITY))
             })
             .sum()
     }
@@ -1113,17 +1113,20 @@ impl Pass<'_> {
 
     /// Judges the cube of `2^bits` voxels a side at key `k0` (aligned to its size inside a
     /// block; `c` its centre in the view's frame, [`Self::to_view`], or for a child made from
-    /// its parent's, [`Pass::child_offs`]): skipped when no ray skips it, free whole when proved so, else its eight
-    /// halves, down to single voxels. The number of voxels judged. `in_cone`: the cube is
-    /// known to lie wholly inside the planes bounding the binned rays' directions (a half of
-    /// a cube found so, by more than the slack: no test against them). `ONE`: whether `bits`
-    /// is 0 (a single voxel: its own code, no test of `bits` per call).
+    /// its parent's, [`Pass::child_offs`]): skipped when no ray skips it, free whole when
+    /// proved so, else its eight halves, down to single voxels. The number of voxels judged.
+    /// `in_cone`: the cube is known to lie wholly inside the planes bounding the binned rays'
+    /// directions (a half of a cube found so, by more than the slack: no test against them).
+    /// `reach_above`: the largest skip depth of its parent's bins (which hold its own bins:
+    /// a cube nearest beyond it is skipped by no ray; infinite for a block, or below a cube
+    /// in front of the view's plane). `ONE`: whether `bits` is 0 (a single voxel: its own
+    /// code, no test of `bits` per call).
     fn cube<const ONE: bool>(
         &self,
         k0: [i32; 3],
         c: [f64; 3],
         bits: u32,
-        mut in_cone: bool,
+        (mut in_cone, reach_above): (bool, f64),
     ) -> usize {
         let bits = if ONE { 0 } else { bits };
         let side = f64::from(1u32 << bits);
@@ -1131,9 +1134,14 @@ impl Pass<'_> {
         let hs = [side * self.h[0], side * self.h[1], side * self.h[2]];
         let (znear, zfar) = (c[2] - hs[2], c[2] + hs[2]);
         let slab = self.slab;
-        if zfar < Z_A || znear > slab.z_max {
+        // (Beyond the largest skip depth of its parent's bins, which hold its own: no ray
+        // skips it.)
+        if zfar < Z_A || znear > slab.z_max || znear > reach_above {
             return 0;
         }
+        // (The largest skip depth of its bins, for its children; none found in front of the
+        // view's plane.)
+        let mut reach_here = f64::INFINITY;
         if znear > 0.0 {
             // A voxel a walk has marked, or a ray's end, is left as it is (checked first:
             // near the surfaces the walks have marked most voxels).
@@ -1164,6 +1172,7 @@ impl Pass<'_> {
             if znear > f64::from(reach) {
                 return 0;
             }
+            reach_here = f64::from(reach);
             let proved = (bins.inside || in_cone)
                 && znear >= Z_A
                 && zfar <= slab.z_accept
@@ -1206,13 +1215,14 @@ impl Pass<'_> {
             let off = &offs[child as usize];
             [c[0] + off[0], c[1] + off[1], c[2] + off[2]]
         };
+        let above = (in_cone, reach_here);
         if bits == 1 {
             (0..8)
-                .map(|j| self.cube::<true>(child(j), centre(j), 0, in_cone))
+                .map(|j| self.cube::<true>(child(j), centre(j), 0, above))
                 .sum()
         } else {
             (0..8)
-                .map(|j| self.cube::<false>(child(j), centre(j), bits - 1, in_cone))
+                .map(|j| self.cube::<false>(child(j), centre(j), bits - 1, above))
                 .sum()
         }
     }
