@@ -647,6 +647,14 @@ impl Inserter {
                     bounds,
                 };
                 par_fill(out, counts, (0, 0), &|chunk, item, out: CameraOut<'_>| {
+                    // (Local copies: not reloaded from the closures' captures per pixel.)
+                    let (rot, origin, range, inv, w) = (rot, origin, range, inv, w);
+                    let ray_at = |d: f32, x: f64, y: f64| {
+                        let d = f64::from(d);
+                        let p_cam = Vector3::new(x * d, y * d, d);
+                        make_ray(&(rot * p_cam), &origin, range, inv)
+                    };
+                    let binner = &{ binner };
                     let (mut u, mut v) = pixel(chunk);
                     let CameraOut {
                         rays,
@@ -896,6 +904,9 @@ impl Inserter {
                     .zip(near.zr.par_chunks(2048))
                     .zip(near.tile_of.par_chunks(2048))
                     .for_each(|(((chunk, cuts), zr), tiles)| {
+                        // (Local copies: not reloaded from the closure's captures per ray.)
+                        let (origin, margin, free, occ) = (origin, margin, free, occ);
+                        let grid = &{ *grid };
                         let mut memo = NearMemo::new(&slab);
                         let rays = chunk.iter().zip(cuts).zip(zr).zip(tiles);
                         for (((r, &cut), &z), &t) in rays {
@@ -1156,6 +1167,7 @@ pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[Atomic
 /// Block-major layout of the dense scratch: `index = block * 512 + in-block index`, the sum
 /// of a part per axis (the block's offset along it and the key's bits in the block), each
 /// looked up in a table over the axis's keys (no shifts and multiplications per step).
+#[derive(Clone, Copy)]
 pub(crate) struct ScratchGrid<'a> {
     b_lo: [i32; 3],
     nb: [usize; 3],

@@ -173,6 +173,7 @@ impl Params {
 }
 
 /// Bins a depth camera's rays as they are made ([`NearScratch::camera`]).
+#[derive(Clone, Copy)]
 pub(crate) struct CameraBinner<'a> {
     o: [f64; 3],
     az: [f64; 3],
