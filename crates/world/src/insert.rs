@@ -667,28 +667,32 @@ impl Inserter {
                     let clipped = &mut clipped[..rays.len()];
                     let mut b = NO_BOUNDS;
                     let mut j = 0;
-                    for (k, &d) in px.iter().enumerate() {
-                        near.pixel(k, item + j);
-                        let (x, y) = (xs[u], ys[v]);
-                        let uv = (u, v);
-                        u += 1;
-                        if u == w {
-                            (u, v) = (0, v + 1);
+                    // Row by row (the pixels of the chunk in row `v` from column `u` on:
+                    // the row's direction once, the columns' zipped with the pixels).
+                    let mut k = 0;
+                    'rows: while k < px.len() {
+                        let n = (w - u).min(px.len() - k);
+                        let y = ys[v];
+                        for (i, (&d, &x)) in px[k..k + n].iter().zip(&xs[u..u + n]).enumerate() {
+                            let k = k + i;
+                            near.pixel(k, item + j);
+                            if !is_reading(d) {
+                                near.empty(k);
+                                continue;
+                            }
+                            let Some(slot) = rays.get_mut(j) else {
+                                near.empty(k);
+                                break 'rows;
+                            };
+                            // (The ray kept as a value: not read back from the buffer.)
+                            let (ray, cut) = ray_at(d, x, y);
+                            *slot = ray;
+                            clipped[j] = cut;
+                            binner.bin(&mut near, j, ray.end, (u + i, v), k);
+                            add_bounds(&mut b, &ray, cut);
+                            j += 1;
                         }
-                        if !is_reading(d) {
-                            near.empty(k);
-                            continue;
-                        }
-                        let Some(slot) = rays.get_mut(j) else {
-                            near.empty(k);
-                            break;
-                        };
-                        let cut;
-                        (*slot, cut) = ray_at(d, x, y);
-                        clipped[j] = cut;
-                        binner.bin(&mut near, j, slot.end, uv, k);
-                        add_bounds(&mut b, slot, cut);
-                        j += 1;
+                        (k, u, v) = (k + n, 0, v + 1);
                     }
                     bounds[0] = floor_bounds(b);
                 });
