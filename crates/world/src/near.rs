@@ -806,8 +806,10 @@ impl NearScratch {
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
-    /// its skip depth): from the origin to `Z_A + margin` and from `zs - margin` to the end;
-    /// the occupied bit of its end unless it was cut at the maximum range (`clipped`).
+    /// its skip depth): from `zs - margin` to the end, with the occupied bit of its end
+    /// unless it was cut at the maximum range (`clipped`), then from the origin to
+    /// `Z_A + margin` (the near walk's memo decides from the bits set so far, whatever
+    /// their order: [`NearMemo`]).
     #[inline]
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn mark_ends(
@@ -827,7 +829,7 @@ impl NearScratch {
         let inv_zr = 1.0 / zr;
         let t_stop = (Z_A + margin) * inv_zr;
         let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
-        memo.near_walk(origin, &ray, t_stop, d, grid, free);
+        // (The far end first, then the near: the bits' union is the same in any order.)
         let t_r = (zs - margin) * inv_zr;
         if t_r < 1.0 {
             // (The first point tried is almost always inside a voxel: the retries, and the
@@ -841,6 +843,7 @@ impl NearScratch {
         if !clipped {
             set_bit(occ, grid.index(ray.end));
         }
+        memo.near_walk(origin, &ray, t_stop, d, grid, free);
     }
 
     /// Judges the voxels within the key box `lo..=hi` that some binned ray skips (see the
