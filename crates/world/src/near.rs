@@ -902,7 +902,7 @@ impl NearScratch {
                 let k0 = bc.map(|c| c << BLOCK_BITS);
                 let half = 0.5 * f64::from(1u32 << BLOCK_BITS);
                 let c = pass.to_view([0, 1, 2].map(|a| f64::from(k0[a]) + half));
-                pass.cube::<false>(k0, c, BLOCK_BITS, (false, f64::INFINITY))
+                pass.cube::<false>(k0, c, BLOCK_BITS, (false, f64::INFINITY, (0, false)))
             })
             .sum()
     }
@@ -1124,13 +1124,14 @@ impl Pass<'_> {
     /// `reach_above`: the largest skip depth of its parent's bins (which hold its own bins:
     /// a cube nearest beyond it is skipped by no ray; infinite for a block, or below a cube
     /// in front of the view's plane). `ONE`: whether `bits` is 0 (a single voxel: its own
-    /// code, no test of `bits` per call).
+    /// code, no test of `bits` per call); `one`: a single voxel's scratch index and whether
+    /// it is marked (free by a walk, or a ray's end), read with its siblings' by its parent.
     fn cube<const ONE: bool>(
         &self,
         k0: [i32; 3],
         c: [f64; 3],
         bits: u32,
-        (mut in_cone, reach_above): (bool, f64),
+        (mut in_cone, reach_above, one): (bool, f64, (usize, bool)),
     ) -> usize {
         let bits = if ONE { 0 } else { bits };
         let side = f64::from(1u32 << bits);
@@ -1149,10 +1150,11 @@ impl Pass<'_> {
         if znear > 0.0 {
             // A voxel a walk has marked, or a ray's end, is left as it is (checked first:
             // near the surfaces the walks have marked most voxels).
-            // (The scratch index of a single voxel only: a cube's is not needed.)
+            // (The scratch index of a single voxel and whether it is marked, from its
+            // parent's: `one`; a cube's is not needed.)
             let i = if ONE {
-                let i = self.grid.index(k0);
-                if get_bit(self.occ, i) || get_bit(self.free, i) {
+                let (i, marked) = one;
+                if marked {
                     return 0;
                 }
                 i
@@ -1203,10 +1205,6 @@ impl Pass<'_> {
             // In front of the view's plane: walked.
             return 0;
         }
-        if bits == 1 && self.all_marked(k0) {
-            // Its eight voxels would each be left as they are.
-            return 0;
-        }
         let half = 1 << (bits - 1);
         let child = |child: i32| {
             let k = |a: usize| k0[a] + if child >> a & 1 == 1 { half } else { 0 };
@@ -1219,12 +1217,30 @@ impl Pass<'_> {
             let off = &offs[child as usize];
             [c[0] + off[0], c[1] + off[1], c[2] + off[2]]
         };
-        let above = (in_cone, reach_here);
         if bits == 1 {
+            // The eight voxels' marks (free by a walk, or a ray's end): in the block-major
+            // scratch (see [`Self::set_cube`]) two rows of two bits in each of two words.
+            let i = self.grid.index(k0);
+            let (w, at) = (i >> 6, i & 63);
+            let marks = |w: usize| {
+                let m = self.free[w].load(Ordering::Relaxed) | self.occ[w].load(Ordering::Relaxed);
+                (m >> at) & 0x303
+            };
+            let m = [marks(w), marks(w + 1)];
+            if m[0] & m[1] == 0x303 {
+                // Its eight voxels would each be left as they are.
+                return 0;
+            }
             (0..8)
-                .map(|j| self.cube::<true>(child(j), centre(j), 0, above))
+                .map(|j| {
+                    let (x, y, z) = (j as usize & 1, j as usize >> 1 & 1, j as usize >> 2);
+                    let bit = x + 8 * y;
+                    let one = (i + bit + 64 * z, m[z] >> bit & 1 == 1);
+                    self.cube::<true>(child(j), centre(j), 0, (in_cone, reach_here, one))
+                })
                 .sum()
         } else {
+            let above = (in_cone, reach_here, (0, false));
             (0..8)
                 .map(|j| self.cube::<false>(child(j), centre(j), bits - 1, above))
                 .sum()
@@ -1256,20 +1272,6 @@ impl Pass<'_> {
             return None;
         }
         Some(b0.1 & b1.1 & b2.1 & b3.1)
-    }
-
-    /// Whether the 2 x 2 x 2 voxels at `k0` (aligned) have all been marked (free by a walk,
-    /// or a ray's end): the two rows of two bits in each of two words of the block-major
-    /// scratch (see [`Self::set_cube`]).
-    #[inline]
-    fn all_marked(&self, k0: [i32; 3]) -> bool {
-        let i = self.grid.index(k0);
-        let mask = 0x303u64 << (i & 63);
-        let w = i >> 6;
-        (w..w + 2).all(|w| {
-            (self.free[w].load(Ordering::Relaxed) | self.occ[w].load(Ordering::Relaxed)) & mask
-                == mask
-        })
     }
 
     /// Sets the free bits of the cube of `2^bits` voxels a side at `k0` (aligned): in the
