@@ -170,8 +170,11 @@ impl Dda {
         let d = [to[0] - from[0], to[1] - from[1], to[2] - from[2]];
         let inv = |a: usize| 1.0 / d[a];
         // (On an axis whose direction is 0 the key is the end's: never stepped.)
-        let step = |a: usize| if d[a] > 0.0 { 1 } else { -1 };
-        let c = |a: usize| if d[a] > 0.0 { 1.0 - from[a] } else { -from[a] };
+        let up = |a: usize| u8::from(d[a] > 0.0);
+        let step = |a: usize| 2 * i32::from(up(a)) - 1;
+        // (`1 - from` or `0 - from`, as a difference, not a select: `0 - from` is `-from`
+        // but for the sign of a zero, which `key + c` does not see, `key` never being -0.)
+        let c = |a: usize| f64::from(up(a)) - from[a];
         Dda {
             key: [0; 3],
             end: [end(0), end(1), end(2)],
@@ -315,7 +318,10 @@ const PIXEL_CHUNK: usize = 4096;
 /// Whether a depth value is a reading (not 0, not infinite; `NaN` is refused before).
 #[inline(always)]
 fn is_reading(d: f32) -> bool {
-    d != 0.0 && !d.is_infinite()
+    // (On the bits of |d|: neither 0 nor infinite, two integer comparisons; the float tests
+    // compiled to a classification of a dozen instructions.)
+    let a = d.to_bits() & 0x7fff_ffff;
+    (a != 0) & (a != f32::INFINITY.to_bits())
 }
 
 /// Output buffers that [`par_fill`] splits between consecutive input chunks.
@@ -641,6 +647,14 @@ impl Inserter {
                     bounds,
                 };
                 par_fill(out, counts, (0, 0), &|chunk, item, out: CameraOut<'_>| {
+                    // (Local copies: not reloaded from the closures' captures per pixel.)
+                    let (rot, origin, range, inv, w) = (rot, origin, range, inv, w);
+                    let ray_at = |d: f32, x: f64, y: f64| {
+                        let d = f64::from(d);
+                        let p_cam = Vector3::new(x * d, y * d, d);
+                        make_ray(&(rot * p_cam), &origin, range, inv)
+                    };
+                    let binner = &{ binner };
                     let (mut u, mut v) = pixel(chunk);
                     let CameraOut {
                         rays,
@@ -653,28 +667,32 @@ impl Inserter {
                     let clipped = &mut clipped[..rays.len()];
                     let mut b = NO_BOUNDS;
                     let mut j = 0;
-                    for (k, &d) in px.iter().enumerate() {
-                        near.pixel(k, item + j);
-                        let (x, y) = (xs[u], ys[v]);
-                        let uv = (u, v);
-                        u += 1;
-                        if u == w {
-                            (u, v) = (0, v + 1);
+                    // Row by row (the pixels of the chunk in row `v` from column `u` on:
+                    // the row's direction once, the columns' zipped with the pixels).
+                    let mut k = 0;
+                    'rows: while k < px.len() {
+                        let n = (w - u).min(px.len() - k);
+                        let y = ys[v];
+                        for (i, (&d, &x)) in px[k..k + n].iter().zip(&xs[u..u + n]).enumerate() {
+                            let k = k + i;
+                            near.pixel(k, item + j);
+                            if !is_reading(d) {
+                                near.empty(k);
+                                continue;
+                            }
+                            let Some(slot) = rays.get_mut(j) else {
+                                near.empty(k);
+                                break 'rows;
+                            };
+                            // (The ray kept as a value: not read back from the buffer.)
+                            let (ray, cut) = ray_at(d, x, y);
+                            *slot = ray;
+                            clipped[j] = cut;
+                            binner.bin(&mut near, j, ray.end, (u + i, v), k);
+                            add_bounds(&mut b, &ray, cut);
+                            j += 1;
                         }
-                        if !is_reading(d) {
-                            near.empty(k);
-                            continue;
-                        }
-                        let Some(slot) = rays.get_mut(j) else {
-                            near.empty(k);
-                            break;
-                        };
-                        let cut;
-                        (*slot, cut) = ray_at(d, x, y);
-                        clipped[j] = cut;
-                        binner.bin(&mut near, j, slot.end, uv, k);
-                        add_bounds(&mut b, slot, cut);
-                        j += 1;
+                        (k, u, v) = (k + n, 0, v + 1);
                     }
                     bounds[0] = floor_bounds(b);
                 });
@@ -890,6 +908,9 @@ impl Inserter {
                     .zip(near.zr.par_chunks(2048))
                     .zip(near.tile_of.par_chunks(2048))
                     .for_each(|(((chunk, cuts), zr), tiles)| {
+                        // (Local copies: not reloaded from the closure's captures per ray.)
+                        let (origin, margin, free, occ) = (origin, margin, free, occ);
+                        let grid = &{ *grid };
                         let mut memo = NearMemo::new(&slab);
                         let rays = chunk.iter().zip(cuts).zip(zr).zip(tiles);
                         for (((r, &cut), &z), &t) in rays {
@@ -1150,6 +1171,7 @@ pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[Atomic
 /// Block-major layout of the dense scratch: `index = block * 512 + in-block index`, the sum
 /// of a part per axis (the block's offset along it and the key's bits in the block), each
 /// looked up in a table over the axis's keys (no shifts and multiplications per step).
+#[derive(Clone, Copy)]
 pub(crate) struct ScratchGrid<'a> {
     b_lo: [i32; 3],
     nb: [usize; 3],
@@ -1187,9 +1209,17 @@ impl<'a> ScratchGrid<'a> {
         }
     }
 
+    /// The scratch index of key `k` (in the grid's blocks): computed, not looked up (the
+    /// tables serve the walks, which update one axis's part per step; for a single key the
+    /// arithmetic takes fewer instructions than three bounds-checked loads).
     #[inline]
     pub(crate) fn index(&self, k: [i32; 3]) -> usize {
-        self.off_x(k[0]) + self.off_y(k[1]) + self.off_z(k[2])
+        let r = |a: usize| (k[a] - self.base[a]) as usize;
+        let (x, y, z) = (r(0), r(1), r(2));
+        let m = (1 << BLOCK_BITS) - 1;
+        let block =
+            ((z >> BLOCK_BITS) * self.nb[1] + (y >> BLOCK_BITS)) * self.nb[0] + (x >> BLOCK_BITS);
+        block << (3 * BLOCK_BITS) | (z & m) << (2 * BLOCK_BITS) | (y & m) << BLOCK_BITS | (x & m)
     }
 
     /// The x part of [`Self::index`].
@@ -1338,6 +1368,23 @@ mod tests {
             ControlFlow::Continue(())
         });
         v
+    }
+
+    #[test]
+    fn scratch_index_is_the_sum_of_the_walks_parts() {
+        let mut offs = Vec::new();
+        let (b_lo, nb) = ([-3, 2, -1], [3, 2, 4]);
+        let grid = ScratchGrid::new(b_lo, nb, &mut offs);
+        let mut seen = std::collections::HashSet::new();
+        for z in b_lo[2] * 8..(b_lo[2] + nb[2] as i32) * 8 {
+            for y in b_lo[1] * 8..(b_lo[1] + nb[1] as i32) * 8 {
+                for x in b_lo[0] * 8..(b_lo[0] + nb[0] as i32) * 8 {
+                    let i = grid.index([x, y, z]);
+                    assert_eq!(i, grid.off_x(x) + grid.off_y(y) + grid.off_z(z));
+                    assert!(i < nb.iter().product::<usize>() * 512 && seen.insert(i));
+                }
+            }
+        }
     }
 
     #[test]

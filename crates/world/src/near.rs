@@ -6,7 +6,7 @@
 //! camera at the sensor origin (the depth camera itself for a depth image, whose rays are
 //! binned as they are made, each in its pixel's bin), and each binned ray gets a *skip
 //! depth* `z_s` (in the camera's depth `z`, voxel units): the nearest ray end of its tile of
-//! [`TILE`] x [`TILE`] bins, capped where fewer than [`VOXEL_COST`] rays cross a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
+//! [`TILE`] x [`TILE_V`] bins (columns by rows), capped where fewer than [`VOXEL_COST`] rays cross a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
 //! its end, `m` a voxel's depth extent in the view (at most its diagonal) and a hair more
 //! ([`MARGIN_SLACK`]); the voxels it visits in between lie wholly at depths `Z_A..=z_s`. Those
 //! voxels are found by the voxel pass instead: every voxel lying wholly at depths
@@ -64,8 +64,13 @@ const DELTA: f64 = 1e-9;
 const VOXEL_COST: f64 = 6.0;
 /// Rays steeper than this cosine to the virtual camera's axis are walked whole.
 const MIN_COS: f64 = 0.7;
-/// Edge of the tiles (bins) whose nearest ray end is the skip depth of their rays.
+/// Columns (bins) of the tiles whose nearest ray end is the skip depth of their rays.
 const TILE: usize = 8;
+/// Rows (bins) of the tiles: fewer than their columns (on the benchmark frame, a camera
+/// pitched down at the floor, whose depth changes faster down the image than across it,
+/// 8 x 4 took 301.2 M instructions, 8 x 8 302.8 M, 8 x 2 302.5 M, 16 x 4 302.6 M, 4 x 4
+/// 305.8 M; nearer skip depths also make shorter, less mispredicted far walks).
+const TILE_V: usize = 4;
 /// Slack (bins) of the test that the centre of a depth camera's pixel lies in a voxel's
 /// projection: far more than the rounding of the rays' directions (~1e-12 bin).
 const CENTRE_SLACK: f64 = 1e-3;
@@ -168,6 +173,7 @@ impl Params {
 }
 
 /// Bins a depth camera's rays as they are made ([`NearScratch::camera`]).
+#[derive(Clone, Copy)]
 pub(crate) struct CameraBinner<'a> {
     o: [f64; 3],
     az: [f64; 3],
@@ -264,7 +270,7 @@ impl CameraBinner<'_> {
             return;
         }
         out.zr[j] = zr;
-        let ti = (v / TILE) * self.tw + u / TILE;
+        let ti = (v / TILE_V) * self.tw + u / TILE;
         out.tile_of[j] = ti as u32;
         tile_min(&self.tile[ti], zr);
         // (One ray per pixel: its bin's largest and smallest ray end.)
@@ -428,7 +434,7 @@ impl NearScratch {
         self.packed.reserve(more(self.packed.len(), rays));
         self.start.reserve(more(self.start.len(), bins + 1));
         self.tile
-            .reserve(more(self.tile.len(), bins / (TILE * TILE) + 64));
+            .reserve(more(self.tile.len(), bins / (TILE * TILE_V) + 64));
         self.mip.reserve(more(self.mip.len(), 2 * bins + 64));
         let chunks = rays.div_ceil(RAY_CHUNK);
         self.chunks.reserve(more(self.chunks.len(), chunks));
@@ -500,7 +506,7 @@ impl NearScratch {
     fn size(&mut self, view: &View, n: usize) {
         self.zr.resize(n, f64::NAN);
         self.tile_of.resize(n, 0);
-        let n_tiles = view.w.div_ceil(TILE) * view.h.div_ceil(TILE);
+        let n_tiles = view.w.div_ceil(TILE) * view.h.div_ceil(TILE_V);
         // (A positive float's bits order as the float: the minimum is an integer minimum.)
         self.tile.clear();
         self.tile
@@ -587,7 +593,7 @@ impl NearScratch {
                     chunk.first = if chunk.binned == 0 { b } else { chunk.first };
                     chunk.last = b;
                     chunk.binned += 1;
-                    let ti = (v / TILE) * tw + u / TILE;
+                    let ti = (v / TILE_V) * tw + u / TILE;
                     *tile_out = ti as u32;
                     tile_min(&tile[ti], zr);
                 }
@@ -701,12 +707,14 @@ impl NearScratch {
         let (tile, tw) = (&self.tile, view.w.div_ceil(TILE));
         let (w0, h0) = (view.w, view.h);
         let skips = |v: usize, row: &mut [[f32; 3]]| {
-            let tiles = &tile[(v / TILE) * tw..];
-            for (u, m) in row.iter_mut().enumerate() {
-                // (A bin holding a ray: a positive ray end.)
-                if m[0] > 0.0 {
-                    let t = f64::from_bits(tiles[u / TILE].load(Ordering::Relaxed));
-                    m[2] = t.min(z_cap) as f32 + 0.01;
+            // (Per tile its skip depth once, then its bins' in the row.)
+            let tiles = &tile[(v / TILE_V) * tw..][..tw];
+            for (bins, t) in row.chunks_mut(TILE).zip(tiles) {
+                let t = f64::from_bits(t.load(Ordering::Relaxed));
+                let skip = t.min(z_cap) as f32 + 0.01;
+                for m in bins {
+                    // (A bin holding a ray: a positive ray end.)
+                    m[2] = if m[0] > 0.0 { skip } else { m[2] };
                 }
             }
         };
@@ -792,12 +800,16 @@ impl NearScratch {
     /// nearest ray end, capped.
     #[inline(always)]
     pub(crate) fn skip_depth(&self, slab: &Slab, t: u32) -> f64 {
-        f64::from_bits(self.tile[t as usize].load(Ordering::Relaxed)).min(slab.z_cap)
+        // (No NaN: a positive or infinite nearest end, a finite cap; a plain comparison.)
+        let z = f64::from_bits(self.tile[t as usize].load(Ordering::Relaxed));
+        if z < slab.z_cap { z } else { slab.z_cap }
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
-    /// its skip depth): from the origin to `Z_A + margin` and from `zs - margin` to the end;
-    /// the occupied bit of its end unless it was cut at the maximum range (`clipped`).
+    /// its skip depth): from `zs - margin` to the end, with the occupied bit of its end
+    /// unless it was cut at the maximum range (`clipped`), then from the origin to
+    /// `Z_A + margin` (the near walk's memo decides from the bits set so far, whatever
+    /// their order: [`NearMemo`]).
     #[inline]
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn mark_ends(
@@ -817,32 +829,21 @@ impl NearScratch {
         let inv_zr = 1.0 / zr;
         let t_stop = (Z_A + margin) * inv_zr;
         let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
-        memo.near_walk(origin, &ray, t_stop, d, grid, free);
+        // (The far end first, then the near: the bits' union is the same in any order.)
         let t_r = (zs - margin) * inv_zr;
         if t_r < 1.0 {
-            let mut t = t_r;
-            let mut walk = None;
-            for _ in 0..16 {
-                let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
-                let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
-                // (Branch-free: `&`, not `&&`.)
-                let inside = |a: usize| {
-                    let f = p[a] - f64::from(k[a]);
-                    (f > 1e-6) & (f < 1.0 - 1e-6)
-                };
-                if inside(0) & inside(1) & inside(2) {
-                    walk = Some(ray.rekey(k));
-                    break;
-                }
-                // Starting earlier on the ray is always safe.
-                t -= 0.01 / dot(&d, &d).sqrt();
-            }
-            let walk = walk.unwrap_or_else(|| ray.rekey(origin.key));
-            mark_walk(&walk, f64::INFINITY, grid, free);
+            // (The first point tried is almost always inside a voxel: the retries, and the
+            // step between them, out of line.)
+            let key = match inside_key(o, d, t_r) {
+                Some(k) => k,
+                None => restart_key(origin, d, t_r),
+            };
+            mark_walk(&ray.rekey(key), f64::INFINITY, grid, free);
         }
         if !clipped {
             set_bit(occ, grid.index(ray.end));
         }
+        memo.near_walk(origin, &ray, t_stop, d, grid, free);
     }
 
     /// Judges the voxels within the key box `lo..=hi` that some binned ray skips (see the
@@ -868,6 +869,17 @@ impl NearScratch {
         let b_lo = lo.map(|c| c >> BLOCK_BITS);
         let b_hi = hi.map(|c| c >> BLOCK_BITS);
         let nb = [0, 1, 2].map(|a| (b_hi[a] - b_lo[a] + 1) as usize);
+        // Per level of the cubes' children (their parent's side 2, 4, 8), per child: its
+        // centre from its parent's in the view's frame, a quarter of the parent's side
+        // along each axis (+ or -, as the child's bits).
+        let mut child_offs = [[[0.0; 3]; 8]; BLOCK_BITS as usize];
+        for (l, offs) in child_offs.iter_mut().enumerate() {
+            let q = f64::from(1u32 << l) * 0.5;
+            for (child, off) in offs.iter_mut().enumerate() {
+                let delta = [0, 1, 2].map(|a| if child >> a & 1 == 1 { q } else { -q });
+                *off = [dot(&r[0], &delta), dot(&r[1], &delta), dot(&r[2], &delta)];
+            }
+        }
         let pass = Pass {
             scratch: self,
             o,
@@ -877,6 +889,7 @@ impl NearScratch {
             free,
             occ,
             h,
+            child_offs,
         };
         (0..nb[0] * nb[1] * nb[2])
             .into_par_iter()
@@ -886,7 +899,10 @@ impl NearScratch {
                     b_lo[1] + ((bi / nb[0]) % nb[1]) as i32,
                     b_lo[2] + (bi / (nb[0] * nb[1])) as i32,
                 ];
-                pass.cube::<false>(bc.map(|c| c << BLOCK_BITS), BLOCK_BITS, false)
+                let k0 = bc.map(|c| c << BLOCK_BITS);
+                let half = 0.5 * f64::from(1u32 << BLOCK_BITS);
+                let c = pass.to_view([0, 1, 2].map(|a| f64::from(k0[a]) + half));
+                pass.cube::<false>(k0, c, BLOCK_BITS, (false, f64::INFINITY, (0, false)))
             })
             .sum()
     }
@@ -907,7 +923,9 @@ impl NearScratch {
                 (floor((tmin - t0) * f) - 1.0, floor((tmax - t0) * f) + 1.0)
             };
             let top = fidx(n) - 1.0;
-            (b >= 0.0 && a <= top).then(|| (idx(a.max(0.0)), idx(b.min(top)), a >= 0.0 && b <= top))
+            // (Finite, no NaN: plain comparisons, not the NaN-aware max and min.)
+            let (lo, hi) = (if a > 0.0 { a } else { 0.0 }, if b < top { b } else { top });
+            (b >= 0.0 && a <= top).then(|| (idx(lo), idx(hi), a >= 0.0 && b <= top))
         };
         let (u0, u1, iu) = axis(t.u, view.x0, view.fu, view.w)?;
         let (v0, v1, iv) = axis(t.v, view.y0, view.fv, view.h)?;
@@ -1015,8 +1033,14 @@ impl NearScratch {
         // Whether a ray of `rays_in` (of the bins' rays, in bin order) walks through the voxel
         // before its last voxel.
         // Whether ray `i` walks through the voxel before its last voxel.
+        // (First without a division: a ray surely crossing it or missing it, [`sure_test`].)
+        let v = [0, 1, 2].map(|a| f64::from(k[a]) + 0.5 - o[a]);
+        let vv = dot(&v, &v);
         let crosses = |i: usize| {
             let r = &rays[i];
+            if let Some(x) = sure_test(o, &r.end, &v, vv) {
+                return x;
+            }
             match box_test(o, &r.end, k) {
                 Some(x) => x,
                 None => exact(o, r, k),
@@ -1077,6 +1101,9 @@ struct Pass<'a> {
     occ: &'a [AtomicU64],
     /// Half extents of a voxel in the view's frame.
     h: [f64; 3],
+    /// Per level (the parent's side 2, 4, 8), per child of a cube: its centre less its
+    /// parent's in the view's frame.
+    child_offs: [[[f64; 3]; 8]; BLOCK_BITS as usize],
 }
 
 impl Pass<'_> {
@@ -1089,30 +1116,45 @@ impl Pass<'_> {
     }
 
     /// Judges the cube of `2^bits` voxels a side at key `k0` (aligned to its size inside a
-    /// block): skipped when no ray skips it, free whole when proved so, else its eight
-    /// halves, down to single voxels. The number of voxels judged. `in_cone`: the cube is
-    /// known to lie wholly inside the planes bounding the binned rays' directions (a half of
-    /// a cube found so, by more than the slack: no test against them). `ONE`: whether `bits`
-    /// is 0 (a single voxel: its own code, no test of `bits` per call).
-    fn cube<const ONE: bool>(&self, k0: [i32; 3], bits: u32, mut in_cone: bool) -> usize {
+    /// block; `c` its centre in the view's frame, [`Self::to_view`], or for a child made from
+    /// its parent's, [`Pass::child_offs`]): skipped when no ray skips it, free whole when
+    /// proved so, else its eight halves, down to single voxels. The number of voxels judged.
+    /// `in_cone`: the cube is known to lie wholly inside the planes bounding the binned rays'
+    /// directions (a half of a cube found so, by more than the slack: no test against them).
+    /// `reach_above`: the largest skip depth of its parent's bins (which hold its own bins:
+    /// a cube nearest beyond it is skipped by no ray; infinite for a block, or below a cube
+    /// in front of the view's plane). `ONE`: whether `bits` is 0 (a single voxel: its own
+    /// code, no test of `bits` per call); `one`: a single voxel's scratch index and whether
+    /// it is marked (free by a walk, or a ray's end), read with its siblings' by its parent.
+    fn cube<const ONE: bool>(
+        &self,
+        k0: [i32; 3],
+        c: [f64; 3],
+        bits: u32,
+        (mut in_cone, reach_above, one): (bool, f64, (usize, bool)),
+    ) -> usize {
         let bits = if ONE { 0 } else { bits };
         let side = f64::from(1u32 << bits);
         // (Written out per axis: `array::map` is not always inlined.)
         let hs = [side * self.h[0], side * self.h[1], side * self.h[2]];
-        let centre = |a: usize| f64::from(k0[a]) + 0.5 * side;
-        let c = self.to_view([centre(0), centre(1), centre(2)]);
         let (znear, zfar) = (c[2] - hs[2], c[2] + hs[2]);
         let slab = self.slab;
-        if zfar < Z_A || znear > slab.z_max {
+        // (Beyond the largest skip depth of its parent's bins, which hold its own: no ray
+        // skips it.)
+        if zfar < Z_A || znear > slab.z_max || znear > reach_above {
             return 0;
         }
+        // (The largest skip depth of its bins, for its children; none found in front of the
+        // view's plane.)
+        let mut reach_here = f64::INFINITY;
         if znear > 0.0 {
             // A voxel a walk has marked, or a ray's end, is left as it is (checked first:
             // near the surfaces the walks have marked most voxels).
-            // (The scratch index of a single voxel only: a cube's is not needed.)
+            // (The scratch index of a single voxel and whether it is marked, from its
+            // parent's: `one`; a cube's is not needed.)
             let i = if ONE {
-                let i = self.grid.index(k0);
-                if get_bit(self.occ, i) || get_bit(self.free, i) {
+                let (i, marked) = one;
+                if marked {
                     return 0;
                 }
                 i
@@ -1136,6 +1178,7 @@ impl Pass<'_> {
             if znear > f64::from(reach) {
                 return 0;
             }
+            reach_here = f64::from(reach);
             let proved = (bins.inside || in_cone)
                 && znear >= Z_A
                 && zfar <= slab.z_accept
@@ -1162,22 +1205,44 @@ impl Pass<'_> {
             // In front of the view's plane: walked.
             return 0;
         }
-        if bits == 1 && self.all_marked(k0) {
-            // Its eight voxels would each be left as they are.
-            return 0;
-        }
         let half = 1 << (bits - 1);
         let child = |child: i32| {
             let k = |a: usize| k0[a] + if child >> a & 1 == 1 { half } else { 0 };
             [k(0), k(1), k(2)]
         };
+        // (A child's centre in the view's frame from its parent's: three additions, not a
+        // rotation; the few ulps it differs by are far below the margins' slack.)
+        let offs = &self.child_offs[bits as usize - 1];
+        let centre = |child: i32| {
+            let off = &offs[child as usize];
+            [c[0] + off[0], c[1] + off[1], c[2] + off[2]]
+        };
         if bits == 1 {
+            // The eight voxels' marks (free by a walk, or a ray's end): in the block-major
+            // scratch (see [`Self::set_cube`]) two rows of two bits in each of two words.
+            let i = self.grid.index(k0);
+            let (w, at) = (i >> 6, i & 63);
+            let marks = |w: usize| {
+                let m = self.free[w].load(Ordering::Relaxed) | self.occ[w].load(Ordering::Relaxed);
+                (m >> at) & 0x303
+            };
+            let m = [marks(w), marks(w + 1)];
+            if m[0] & m[1] == 0x303 {
+                // Its eight voxels would each be left as they are.
+                return 0;
+            }
             (0..8)
-                .map(|c| self.cube::<true>(child(c), 0, in_cone))
+                .map(|j| {
+                    let (x, y, z) = (j as usize & 1, j as usize >> 1 & 1, j as usize >> 2);
+                    let bit = x + 8 * y;
+                    let one = (i + bit + 64 * z, m[z] >> bit & 1 == 1);
+                    self.cube::<true>(child(j), centre(j), 0, (in_cone, reach_here, one))
+                })
                 .sum()
         } else {
+            let above = (in_cone, reach_here, (0, false));
             (0..8)
-                .map(|c| self.cube::<false>(child(c), bits - 1, in_cone))
+                .map(|j| self.cube::<false>(child(j), centre(j), bits - 1, above))
                 .sum()
         }
     }
@@ -1207,20 +1272,6 @@ impl Pass<'_> {
             return None;
         }
         Some(b0.1 & b1.1 & b2.1 & b3.1)
-    }
-
-    /// Whether the 2 x 2 x 2 voxels at `k0` (aligned) have all been marked (free by a walk,
-    /// or a ray's end): the two rows of two bits in each of two words of the block-major
-    /// scratch (see [`Self::set_cube`]).
-    #[inline]
-    fn all_marked(&self, k0: [i32; 3]) -> bool {
-        let i = self.grid.index(k0);
-        let mask = 0x303u64 << (i & 63);
-        let w = i >> 6;
-        (w..w + 2).all(|w| {
-            (self.free[w].load(Ordering::Relaxed) | self.occ[w].load(Ordering::Relaxed)) & mask
-                == mask
-        })
     }
 
     /// Sets the free bits of the cube of `2^bits` voxels a side at `k0` (aligned): in the
@@ -1412,6 +1463,37 @@ impl NearMemo {
     }
 }
 
+/// The key of the voxel of the point `o + t d` when the point is more than `1e-6` inside it
+/// on every axis (then a walk of the segment is in that voxel there).
+#[inline(always)]
+fn inside_key(o: [f64; 3], d: [f64; 3], t: f64) -> Option<[i32; 3]> {
+    let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
+    let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
+    // (Branch-free: `&`, not `&&`.)
+    let inside = |a: usize| {
+        let f = p[a] - f64::from(k[a]);
+        (f > 1e-6) & (f < 1.0 - 1e-6)
+    };
+    (inside(0) & inside(1) & inside(2)).then_some(k)
+}
+
+/// The key a far walk restarts from when the point at `t_r` is too near a face
+/// ([`inside_key`]): points ever earlier on the ray (starting earlier is always safe), the
+/// origin's key after 16 tries.
+#[cold]
+#[inline(never)]
+fn restart_key(origin: Origin, d: [f64; 3], t_r: f64) -> [i32; 3] {
+    let step = 0.01 / dot(&d, &d).sqrt();
+    let mut t = t_r;
+    for _ in 1..16 {
+        t -= step;
+        if let Some(k) = inside_key(origin.at, d, t) {
+            return k;
+        }
+    }
+    origin.key
+}
+
 /// Whether the segment `o + t d`, `t` in `0..=t_stop`, misses voxel `k` by more than
 /// [`DELTA`] in the parameter (then no walk of it visits the voxel up to `t_stop`).
 #[inline(always)]
@@ -1518,6 +1600,42 @@ fn box_test(o: [f64; 3], end: &[f64; 3], k: [i32; 3]) -> Option<bool> {
         }
     }
     None
+}
+
+/// Squared distance (voxels) from a voxel's centre within which a ray surely crosses it
+/// ([`sure_test`]): the inscribed sphere's radius 0.5 less a margin.
+const SURE_IN2: f64 = 0.45 * 0.45;
+/// Squared distance (voxels) from a voxel's centre beyond which a point is surely outside it
+/// ([`sure_test`]): the circumscribed sphere's radius (`3 / 4` squared) and a margin.
+const SURE_OUT2: f64 = 0.75 + 1e-3;
+
+/// The box test of the ray from `o` to `end` against the voxel of centre `o + v` (`vv` the
+/// square of `v`) where it is sure without a division, else `None` (then [`box_test`]
+/// decides). `Some(false)` when the ray's line passes farther from the centre than the
+/// circumscribed sphere's radius and a margin: it misses the voxel by more than 5e-4 voxel,
+/// no walk of it visits the voxel (a walk's voxels are those its line passes through, give or
+/// take the rounding of the crossings, ~1e-12 voxel). `Some(true)` when the line passes
+/// within 0.45 voxel of the centre (a chord of the inscribed sphere, wholly in the voxel, at
+/// least 0.43 voxel long: the walk visits the voxel) and both ends lie beyond the
+/// circumscribed sphere along it, the origin before and the end after (the end's voxel,
+/// the walk's last, is another). The products err by far less than the margins (for rays
+/// within 2^11 voxels: below 1e-2 against at least 1e-3 times the squared length).
+#[inline(always)]
+fn sure_test(o: [f64; 3], end: &[f64; 3], v: &[f64; 3], vv: f64) -> Option<bool> {
+    let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
+    let dd = dot(&d, &d);
+    // `s / |d|`: how far along the ray the centre's foot is, `e / |d|` from it to the end;
+    // `q / dd` the squared distance of the centre from the line.
+    let s = dot(v, &d);
+    let e = dd - s;
+    let q = vv * dd - s * s;
+    if q > SURE_OUT2 * dd {
+        return Some(false);
+    }
+    let near = q < SURE_IN2 * dd;
+    let before = (s > 0.0) & (s * s > SURE_OUT2 * dd);
+    let after = (e > 0.0) & (e * e > SURE_OUT2 * dd);
+    (near & before & after).then_some(true)
 }
 
 /// Whether the walk of ray `r` visits voxel `k` before its last voxel (the full walk).
