@@ -1367,10 +1367,8 @@ impl NearMemo {
             o[2] + t_stop * d[2],
         ];
         // (Branch-free: `&`, not `&&`.)
-        let inside_of = |a: usize, c: f64| {
-            let f = p[a] - c;
-            (f > 1e-6) & (f < 1.0 - 1e-6)
-        };
+        // (`|f - 0.5| < 0.5 - 1e-6` for `1e-6 < f < 1 - 1e-6`: one comparison, not two.)
+        let inside_of = |a: usize, c: f64| (p[a] - c - 0.5).abs() < 0.5 - 1e-6;
         // At t_stop in the last voxel found with no unmarked one in its box (a neighbouring
         // pixel's ray, most often): the walk would set no bit (`NaN`: none yet).
         let done = self.done;
@@ -1470,10 +1468,8 @@ fn inside_key(o: [f64; 3], d: [f64; 3], t: f64) -> Option<[i32; 3]> {
     let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
     let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
     // (Branch-free: `&`, not `&&`.)
-    let inside = |a: usize| {
-        let f = p[a] - f64::from(k[a]);
-        (f > 1e-6) & (f < 1.0 - 1e-6)
-    };
+    // (The offset `f` in `1e-6..1 - 1e-6` as `|f - 0.5| < 0.5 - 1e-6`: one comparison.)
+    let inside = |a: usize| (p[a] - f64::from(k[a]) - 0.5).abs() < 0.5 - 1e-6;
     (inside(0) & inside(1) & inside(2)).then_some(k)
 }
 
