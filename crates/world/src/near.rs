@@ -1367,8 +1367,7 @@ impl NearMemo {
             o[2] + t_stop * d[2],
         ];
         // (Branch-free: `&`, not `&&`.)
-        // (`|f - 0.5| < 0.5 - 1e-6` for `1e-6 < f < 1 - 1e-6`: one comparison, not two.)
-        let inside_of = |a: usize, c: f64| (p[a] - c - 0.5).abs() < 0.5 - 1e-6;
+        let inside_of = |a: usize, c: f64| well_inside(p[a] - c);
         // At t_stop in the last voxel found with no unmarked one in its box (a neighbouring
         // pixel's ray, most often): the walk would set no bit (`NaN`: none yet).
         let done = self.done;
@@ -1468,9 +1467,17 @@ fn inside_key(o: [f64; 3], d: [f64; 3], t: f64) -> Option<[i32; 3]> {
     let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
     let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
     // (Branch-free: `&`, not `&&`.)
-    // (The offset `f` in `1e-6..1 - 1e-6` as `|f - 0.5| < 0.5 - 1e-6`: one comparison.)
-    let inside = |a: usize| (p[a] - f64::from(k[a]) - 0.5).abs() < 0.5 - 1e-6;
+    let inside = |a: usize| well_inside(p[a] - f64::from(k[a]));
     (inside(0) & inside(1) & inside(2)).then_some(k)
+}
+
+/// Whether a point's offset `f` in its voxel along an axis is more than `1e-6` inside it
+/// (`1e-6 < f < 1 - 1e-6`, as `|f - 0.5| < 0.5 - 1e-6`: one comparison, not two; the forms
+/// differ by the rounding of `f - 0.5`, far below the margin, which only has to exceed the
+/// walks' ~1e-15).
+#[inline(always)]
+fn well_inside(f: f64) -> bool {
+    (f - 0.5).abs() < 0.5 - 1e-6
 }
 
 /// The key a far walk restarts from when the point at `t_r` is too near a face
