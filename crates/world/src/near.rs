@@ -902,7 +902,13 @@ impl NearScratch {
                 let k0 = bc.map(|c| c << BLOCK_BITS);
                 let half = 0.5 * f64::from(1u32 << BLOCK_BITS);
                 let c = pass.to_view([0, 1, 2].map(|a| f64::from(k0[a]) + half));
-                pass.cube::<false>(k0, c, BLOCK_BITS, (false, f64::INFINITY, (0, false)))
+                pass.cube::<false>(
+                    k0,
+                    c,
+                    BLOCK_BITS,
+                    (false, f64::INFINITY, (0, false)),
+                    NO_PARENT,
+                )
             })
             .sum()
     }
@@ -1125,13 +1131,18 @@ impl Pass<'_> {
     /// a cube nearest beyond it is skipped by no ray; infinite for a block, or below a cube
     /// in front of the view's plane). `ONE`: whether `bits` is 0 (a single voxel: its own
     /// code, no test of `bits` per call); `one`: a single voxel's scratch index and whether
-    /// it is marked (free by a walk, or a ray's end), read with its siblings' by its parent.
+    /// it is marked (free by a walk, or a ray's end), read with its siblings' by its parent;
+    /// `(parent_inside, parent_nearest)`: for a single voxel, whether its parent's bins are
+    /// within the image and their nearest ray end (they hold its own bins: a voxel proved
+    /// free from them needs no projection and pyramid query of its own; [`NO_PARENT`] when
+    /// unknown).
     fn cube<const ONE: bool>(
         &self,
         k0: [i32; 3],
         c: [f64; 3],
         bits: u32,
         (mut in_cone, reach_above, one): (bool, f64, (usize, bool)),
+        (parent_inside, parent_nearest): (bool, f32),
     ) -> usize {
         let bits = if ONE { 0 } else { bits };
         let side = f64::from(1u32 << bits);
@@ -1147,6 +1158,9 @@ impl Pass<'_> {
         // (The largest skip depth of its bins, for its children; none found in front of the
         // view's plane.)
         let mut reach_here = f64::INFINITY;
+        // (Whether its bins are within the image and their nearest ray end, for its single
+        // voxels; none known in front of the view's plane.)
+        let mut here = NO_PARENT;
         if znear > 0.0 {
             // A voxel a walk has marked, or a ray's end, is left as it is (checked first:
             // near the surfaces the walks have marked most voxels).
@@ -1169,12 +1183,29 @@ impl Pass<'_> {
                     Some(inside) => inside,
                 };
             }
+            if ONE {
+                // One voxel proved free from its parent's bins (which hold its own): their
+                // nearest ray end beyond it (no projection's bins and pyramid query of its
+                // own); beyond their largest skip depth (`reach_above`) no ray skips it.
+                if znear < Z_A || zfar > reach_above {
+                    return 0;
+                }
+                // (Branch-free: `&`, not `&&`.)
+                if (parent_inside | in_cone)
+                    & (zfar <= slab.z_accept)
+                    & (f64::from(parent_nearest) > zfar)
+                {
+                    set_bit_owned(self.free, i);
+                    return 1;
+                }
+            }
             let t = project(&c, &hs);
             let Some(bins) = self.scratch.bins_of(&slab.view, &t) else {
                 // No binned ray in its directions.
                 return 0;
             };
             let [_, nearest, reach] = self.scratch.query::<3>(&bins);
+            here = (bins.inside, nearest);
             if znear > f64::from(reach) {
                 return 0;
             }
@@ -1236,13 +1267,13 @@ impl Pass<'_> {
                     let (x, y, z) = (j as usize & 1, j as usize >> 1 & 1, j as usize >> 2);
                     let bit = x + 8 * y;
                     let one = (i + bit + 64 * z, m[z] >> bit & 1 == 1);
-                    self.cube::<true>(child(j), centre(j), 0, (in_cone, reach_here, one))
+                    self.cube::<true>(child(j), centre(j), 0, (in_cone, reach_here, one), here)
                 })
                 .sum()
         } else {
             let above = (in_cone, reach_here, (0, false));
             (0..8)
-                .map(|j| self.cube::<false>(child(j), centre(j), bits - 1, above))
+                .map(|j| self.cube::<false>(child(j), centre(j), bits - 1, above, NO_PARENT))
                 .sum()
         }
     }
@@ -1519,6 +1550,11 @@ fn segment_misses(o: [f64; 3], d: [f64; 3], t_stop: f64, k: [i32; 3]) -> bool {
     }
     exit < enter - DELTA || exit < -DELTA || enter > t_stop + DELTA
 }
+
+/// The parent's "bins within the image" and nearest ray end handed to a cube's single
+/// voxels when unknown (a cube in front of the view's plane; to a larger cube's children):
+/// a nearest end that proves nothing.
+const NO_PARENT: (bool, f32) = (false, f32::NEG_INFINITY);
 
 /// A range of bins.
 #[derive(Clone, Copy, Debug)]
