@@ -1132,10 +1132,9 @@ impl Pass<'_> {
     /// in front of the view's plane). `ONE`: whether `bits` is 0 (a single voxel: its own
     /// code, no test of `bits` per call); `one`: a single voxel's scratch index and whether
     /// it is marked (free by a walk, or a ray's end), read with its siblings' by its parent;
-    /// `(parent_inside, parent_nearest)`: for a single voxel, whether its parent's bins are
-    /// within the image and their nearest ray end (they hold its own bins: a voxel proved
-    /// free from them needs no projection and pyramid query of its own; [`NO_PARENT`] when
-    /// unknown).
+    /// `(parent_inside, parent_nearest)`: whether its parent's bins are within the image and
+    /// their nearest ray end (they hold its own bins: a cube proved free from them needs no
+    /// projection and pyramid query of its own; [`NO_PARENT`] when unknown).
     fn cube<const ONE: bool>(
         &self,
         k0: [i32; 3],
@@ -1158,8 +1157,8 @@ impl Pass<'_> {
         // (The largest skip depth of its bins, for its children; none found in front of the
         // view's plane.)
         let mut reach_here = f64::INFINITY;
-        // (Whether its bins are within the image and their nearest ray end, for its single
-        // voxels; none known in front of the view's plane.)
+        // (Whether its bins are within the image and their nearest ray end, for its
+        // children; none known in front of the view's plane.)
         let mut here = NO_PARENT;
         if znear > 0.0 {
             // A voxel a walk has marked, or a ray's end, is left as it is (checked first:
@@ -1198,6 +1197,14 @@ impl Pass<'_> {
                     set_bit_owned(self.free, i);
                     return 1;
                 }
+            } else if (parent_inside | in_cone)
+                // (A cube proved free whole from its parent's bins likewise.)
+                & (znear >= Z_A)
+                & (zfar <= slab.z_accept)
+                & (f64::from(parent_nearest) > zfar)
+            {
+                self.set_cube(k0, bits);
+                return 1 << (3 * bits);
             }
             let t = project(&c, &hs);
             let Some(bins) = self.scratch.bins_of(&slab.view, &t) else {
@@ -1273,7 +1280,7 @@ impl Pass<'_> {
         } else {
             let above = (in_cone, reach_here, (0, false));
             (0..8)
-                .map(|j| self.cube::<false>(child(j), centre(j), bits - 1, above, NO_PARENT))
+                .map(|j| self.cube::<false>(child(j), centre(j), bits - 1, above, here))
                 .sum()
         }
     }
@@ -1551,9 +1558,8 @@ fn segment_misses(o: [f64; 3], d: [f64; 3], t_stop: f64, k: [i32; 3]) -> bool {
     exit < enter - DELTA || exit < -DELTA || enter > t_stop + DELTA
 }
 
-/// The parent's "bins within the image" and nearest ray end handed to a cube's single
-/// voxels when unknown (a cube in front of the view's plane; to a larger cube's children):
-/// a nearest end that proves nothing.
+/// The parent's "bins within the image" and nearest ray end handed to a cube when unknown
+/// (a block; a cube in front of the view's plane): a nearest end that proves nothing.
 const NO_PARENT: (bool, f32) = (false, f32::NEG_INFINITY);
 
 /// A range of bins.
