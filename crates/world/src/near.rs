@@ -19,9 +19,10 @@
 //! within the image, or it lies wholly inside the planes bounding the binned rays'
 //! directions, [`Slab::cone`]) and it is near enough that the ray of the bin of each voxel's
 //! centre passes within 0.45 voxel of the centre (then that ray crosses the voxel's inscribed
-//! sphere, well inside it, and ends past it); otherwise its voxels are judged one by one, by testing the
-//! rays of the bins the voxel's projection covers against its box (the ray through its centre
-//! almost always answers at once).
+//! sphere, well inside it, and ends past it); otherwise its voxels are judged one by one: free
+//! when near enough and the ray of the bin of its centre (a depth camera's) ends past it, as
+//! in a block, else by testing the rays of the bins the voxel's projection covers against its
+//! box (the ray through its centre almost always answers at once).
 //!
 //! The result is exactly the set of the walks because (1) a box test is only trusted when the
 //! segment's parameter interval in the box is wider than [`DELTA`] and its ends are
@@ -913,6 +914,26 @@ impl NearScratch {
             .sum()
     }
 
+    /// Whether the ray of the bin of the direction of `c` (a point in the view's frame, in
+    /// front of it; a depth camera's rays, one through each bin's centre) ends beyond the
+    /// depth `z` by more than 0.01 voxel (the pyramid's rounding outward: far more than the
+    /// depths' rounding); false when the direction is outside the image or its bin holds no
+    /// binned ray.
+    #[inline(always)]
+    fn centre_ray_beyond(&self, view: &View, c: &[f64; 3], z: f64) -> bool {
+        let iz = 1.0 / c[2];
+        let u = (c[0] * iz - view.x0) * view.fu;
+        let v = (c[1] * iz - view.y0) * view.fv;
+        // (Branch-free: `&`, not `&&`.)
+        if !((u >= 0.0) & (u < fidx(view.w)) & (v >= 0.0) & (v < fidx(view.h))) {
+            return false;
+        }
+        let b = idx(v) * view.w + idx(u);
+        let i = self.start[b] as usize;
+        // (`NaN` for a ray walked whole: not beyond.)
+        i < self.start[b + 1] as usize && self.zr[i] > z + 0.01
+    }
+
     /// The bins (widened by one on each side) that the projection `t` of a box in front of
     /// the view ([`project`]) covers, within the image; `None` when it misses the image.
     #[inline(always)]
@@ -1133,8 +1154,9 @@ impl Pass<'_> {
     /// code, no test of `bits` per call); `one`: a single voxel's scratch index and whether
     /// it is marked (free by a walk, or a ray's end), read with its siblings' by its parent;
     /// `(parent_inside, parent_nearest)`: whether its parent's bins are within the image and
-    /// their nearest ray end (they hold its own bins: a cube proved free from them needs no
-    /// projection and pyramid query of its own; [`NO_PARENT`] when unknown).
+    /// their nearest ray end (they hold its own bins: a cube of side 2 or more proved free from
+    /// them needs no projection and pyramid query of its own; [`NO_PARENT`] when unknown; a
+    /// single voxel is proved by the ray of its centre's bin instead).
     fn cube<const ONE: bool>(
         &self,
         k0: [i32; 3],
@@ -1174,6 +1196,20 @@ impl Pass<'_> {
             } else {
                 0
             };
+            if ONE {
+                // One voxel: beyond its parent's largest skip depth (`reach_above`) no ray
+                // skips it; proved free by the ray of its centre's bin.
+                if znear < Z_A || zfar > reach_above {
+                    return 0;
+                }
+                if self.scratch.rays_are_bins
+                    && zfar <= slab.z_accept
+                    && self.scratch.centre_ray_beyond(&slab.view, &c, zfar)
+                {
+                    set_bit_owned(self.free, i);
+                    return 1;
+                }
+            }
             if !in_cone {
                 in_cone = match self.cone_test(k0, side) {
                     // Wholly outside the binned rays' directions (the frustum's border: the
@@ -1182,22 +1218,8 @@ impl Pass<'_> {
                     Some(inside) => inside,
                 };
             }
-            if ONE {
-                // One voxel proved free from its parent's bins (which hold its own): their
-                // nearest ray end beyond it (no projection's bins and pyramid query of its
-                // own); beyond their largest skip depth (`reach_above`) no ray skips it.
-                if znear < Z_A || zfar > reach_above {
-                    return 0;
-                }
-                // (Branch-free: `&`, not `&&`.)
-                if (parent_inside | in_cone)
-                    & (zfar <= slab.z_accept)
-                    & (f64::from(parent_nearest) > zfar)
-                {
-                    set_bit_owned(self.free, i);
-                    return 1;
-                }
-            } else if (parent_inside | in_cone)
+            if !ONE
+                && (parent_inside | in_cone)
                 // (A cube proved free whole from its parent's bins likewise.)
                 & (znear >= Z_A)
                 & (zfar <= slab.z_accept)
