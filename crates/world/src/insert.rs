@@ -673,7 +673,11 @@ impl Inserter {
                     'rows: while k < px.len() {
                         let n = (w - u).min(px.len() - k);
                         let y = ys[v];
-                        for (i, (&d, &x)) in px[k..k + n].iter().zip(&xs[u..u + n]).enumerate() {
+                        // (Indexed, both slices `n` long: zipped iterators the compiler
+                        // set up again after each ray.)
+                        let (row_px, row_xs) = (&px[k..k + n], &xs[u..u + n]);
+                        for i in 0..n {
+                            let (d, x) = (row_px[i], row_xs[i]);
                             let k = k + i;
                             near.pixel(k, item + j);
                             if !is_reading(d) {
