@@ -676,9 +676,39 @@ impl Inserter {
                         // (Indexed, both slices `n` long: zipped iterators the compiler
                         // set up again after each ray.)
                         let (row_px, row_xs) = (&px[k..k + n], &xs[u..u + n]);
-                        for i in 0..n {
+                        let mut i = 0;
+                        while i < n {
                             let (d, x) = (row_px[i], row_xs[i]);
                             let k = k + i;
+                            // Two pixels at once when both are readings whose rays are short
+                            // of the range (most: the same arithmetic in two lanes).
+                            if i + 1 < n
+                                && j + 1 < rays.len()
+                                && is_reading(d)
+                                && is_reading(row_px[i + 1])
+                                && let Some(ends) = pair_ends(
+                                    [d, row_px[i + 1]],
+                                    [x, row_xs[i + 1]],
+                                    y,
+                                    &rot,
+                                    &origin,
+                                    range,
+                                    inv,
+                                )
+                            {
+                                for (l, end) in ends.into_iter().enumerate() {
+                                    let ray = Ray { end };
+                                    near.pixel(k + l, item + j + l);
+                                    rays[j + l] = ray;
+                                    clipped[j + l] = false;
+                                    binner.bin(&mut near, j + l, end, (u + i + l, v), k + l);
+                                    add_bounds(&mut b, &ray, false);
+                                }
+                                (i, j) = (i + 2, j + 2);
+                                continue;
+                            }
+                            let col = u + i;
+                            i += 1;
                             near.pixel(k, item + j);
                             if !is_reading(d) {
                                 near.empty(k);
@@ -692,7 +722,7 @@ impl Inserter {
                             let (ray, cut) = ray_at(d, x, y);
                             *slot = ray;
                             clipped[j] = cut;
-                            binner.bin(&mut near, j, ray.end, (u + i, v), k);
+                            binner.bin(&mut near, j, ray.end, (col, v), k);
                             add_bounds(&mut b, &ray, cut);
                             j += 1;
                         }
@@ -1298,6 +1328,46 @@ fn make_ray(
     )
 }
 
+/// The ray ends ([`make_ray`]'s, bit for bit: the same operations in the same order) of two
+/// pixels' depths `d`, their directions `(x, y)` (`x / z`, `y / z`), seen by a camera rotated
+/// by `rot` at `origin`; `None` unless both rays are short of the range (then [`make_ray`]
+/// makes each).
+#[inline(always)]
+fn pair_ends(
+    d: [f32; 2],
+    x: [f64; 2],
+    y: f64,
+    rot: &nalgebra::Matrix3<f64>,
+    origin: &Vector3<f64>,
+    range: Range,
+    inv: f64,
+) -> Option<[[f64; 3]; 2]> {
+    // (Lane by lane: two-wide vector arithmetic.)
+    let d = [f64::from(d[0]), f64::from(d[1])];
+    let p = [[x[0] * d[0], y * d[0], d[0]], [x[1] * d[1], y * d[1], d[1]]];
+    let row = |r: usize, l: usize| {
+        (rot[(r, 0)] * p[l][0] + rot[(r, 1)] * p[l][1]) + rot[(r, 2)] * p[l][2]
+    };
+    let v = [
+        [row(0, 0), row(1, 0), row(2, 0)],
+        [row(0, 1), row(1, 1), row(2, 1)],
+    ];
+    if let Some((_, short2)) = range {
+        let len2 = |l: usize| (v[l][0] * v[l][0] + v[l][1] * v[l][1]) + v[l][2] * v[l][2];
+        if !((len2(0) < short2) & (len2(1) < short2)) {
+            return None;
+        }
+    }
+    let end = |l: usize| {
+        [
+            (origin.x + v[l][0]) * inv,
+            (origin.y + v[l][1]) * inv,
+            (origin.z + v[l][2]) * inv,
+        ]
+    };
+    Some([end(0), end(1)])
+}
+
 /// The checks of a depth insertion but the depth values' (intrinsics, pose, range); the
 /// maximum range.
 fn check_depth_params(
@@ -1361,6 +1431,49 @@ pub fn ray_keys(map: &OccupancyMap, from: &Point3<f64>, to: &Point3<f64>) -> Vec
 
 #[cfg(test)]
 mod tests {
+    /// The two-lane ray ends are [`make_ray`]'s, bit for bit.
+    #[test]
+    fn pair_ends_are_make_rays() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::SmallRng::seed_from_u64(7);
+        for _ in 0..20_000 {
+            let axis = Vector3::<f64>::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            let rot: nalgebra::Matrix3<f64> = *nalgebra::Rotation3::new(axis * 3.0).matrix();
+            let origin = Vector3::<f64>::new(
+                rng.random_range(-20.0..20.0),
+                rng.random_range(-20.0..20.0),
+                rng.random_range(-3.0..3.0),
+            );
+            let d = [rng.random_range(0.1f32..6.0), rng.random_range(0.1f32..6.0)];
+            let x: [f64; 2] = [rng.random_range(-0.7..0.7), rng.random_range(-0.7..0.7)];
+            let y: f64 = rng.random_range(-0.6..0.6);
+            let (range, inv) = (range_of(Some(5.0)), 1.0 / 0.025);
+            let made = |l: usize| {
+                let d = f64::from(d[l]);
+                make_ray(
+                    &(rot * Vector3::new(x[l] * d, y * d, d)),
+                    &origin,
+                    range,
+                    inv,
+                )
+            };
+            match pair_ends(d, x, y, &rot, &origin, range, inv) {
+                Some(ends) => {
+                    for (l, end) in ends.iter().enumerate() {
+                        let (r, cut) = made(l);
+                        assert!(!cut);
+                        assert_eq!(end.map(f64::to_bits), r.end.map(f64::to_bits));
+                    }
+                }
+                None => assert!(made(0).1 || made(1).1 || d.iter().any(|&d| d > 4.9)),
+            }
+        }
+    }
+
     use super::*;
     use crate::map::{MapParams, Occupancy};
     use proptest::prelude::*;
