@@ -696,14 +696,14 @@ impl Inserter {
                                     inv,
                                 )
                             {
-                                for (l, end) in ends.into_iter().enumerate() {
+                                for (l, &end) in ends.iter().enumerate() {
                                     let ray = Ray { end };
                                     near.pixel(k + l, item + j + l);
                                     rays[j + l] = ray;
                                     clipped[j + l] = false;
-                                    binner.bin(&mut near, j + l, end, (u + i + l, v), k + l);
                                     add_bounds(&mut b, &ray, false);
                                 }
+                                binner.bin2(&mut near, j, &ends, (u + i, v), k);
                                 (i, j) = (i + 2, j + 2);
                                 continue;
                             }

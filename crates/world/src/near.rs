@@ -264,8 +264,39 @@ impl CameraBinner<'_> {
     ) {
         let o = self.o;
         let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
-        let zr = dot(&d, &self.az);
-        if !(zr > self.z_first && (!self.steep || zr * zr >= MIN_COS * MIN_COS * dot(&d, &d))) {
+        self.bin_at(out, j, (dot(&d, &self.az), &d), (u, v), k);
+    }
+
+    /// [`Self::bin`] for two rays of consecutive pixels (`k`, `k + 1` of `out`; `(u, v)`,
+    /// `(u + 1, v)`), `j` and `j + 1`: their depths in two lanes.
+    #[inline(always)]
+    pub(crate) fn bin2(
+        &self,
+        out: &mut CameraRays<'_>,
+        j: usize,
+        ends: &[[f64; 3]; 2],
+        (u, v): (usize, usize),
+        k: usize,
+    ) {
+        let o = self.o;
+        let d = |l: usize| [ends[l][0] - o[0], ends[l][1] - o[1], ends[l][2] - o[2]];
+        let d = [d(0), d(1)];
+        let zr = [dot(&d[0], &self.az), dot(&d[1], &self.az)];
+        self.bin_at(out, j, (zr[0], &d[0]), (u, v), k);
+        self.bin_at(out, j + 1, (zr[1], &d[1]), (u + 1, v), k + 1);
+    }
+
+    /// [`Self::bin`] of a ray whose end is at depth `zr` in the view and `d` from the origin.
+    #[inline(always)]
+    fn bin_at(
+        &self,
+        out: &mut CameraRays<'_>,
+        j: usize,
+        (zr, d): (f64, &[f64; 3]),
+        (u, v): (usize, usize),
+        k: usize,
+    ) {
+        if !(zr > self.z_first && (!self.steep || zr * zr >= MIN_COS * MIN_COS * dot(d, d))) {
             out.zr[j] = f64::NAN;
             out.empty(k);
             return;
