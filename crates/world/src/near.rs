@@ -69,9 +69,10 @@ const MIN_COS: f64 = 0.7;
 const TILE: usize = 8;
 /// Rows (bins) of the tiles: fewer than their columns (on the benchmark frame, a camera
 /// pitched down at the floor, whose depth changes faster down the image than across it,
-/// 8 x 4 took 301.2 M instructions, 8 x 8 302.8 M, 8 x 2 302.5 M, 16 x 4 302.6 M, 4 x 4
-/// 305.8 M; nearer skip depths also make shorter, less mispredicted far walks).
-const TILE_V: usize = 4;
+/// 8 x 2 took 243.6 M instructions and 0.84 M branch mispredictions, 8 x 4 243.7 M and
+/// 0.87 M, 4 x 4 245.7 M and 0.81 M, 4 x 2 246.1 M and 0.78 M, 16 x 2 246.8 M and 0.97 M;
+/// nearer skip depths make shorter, less mispredicted far walks and more voxels judged).
+const TILE_V: usize = 2;
 /// Slack (bins) of the test that the centre of a depth camera's pixel lies in a voxel's
 /// projection: far more than the rounding of the rays' directions (~1e-12 bin).
 const CENTRE_SLACK: f64 = 1e-3;
