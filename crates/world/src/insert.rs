@@ -946,6 +946,7 @@ impl Inserter {
                         let (origin, margin, free, occ) = (origin, margin, free, occ);
                         let grid = &{ *grid };
                         let mut memo = NearMemo::new(&slab);
+                        let (tile, z_cap) = (&near.tile[..], slab.z_cap());
                         let rays = chunk.iter().zip(cuts).zip(zr).zip(tiles);
                         for (((r, &cut), &z), &t) in rays {
                             if z.is_nan() {
@@ -954,7 +955,7 @@ impl Inserter {
                                 NearScratch::mark_ends(
                                     origin,
                                     (r, cut),
-                                    (z, near.skip_depth(&slab, t)),
+                                    (z, NearScratch::skip_depth_in(tile, z_cap, t)),
                                     margin,
                                     grid,
                                     free,

@@ -356,12 +356,19 @@ pub(crate) struct Slab {
     cone_pad: [(f64, f64); 4],
 }
 
+impl Slab {
+    /// The largest skip depth.
+    pub(crate) fn z_cap(&self) -> f64 {
+        self.z_cap
+    }
+}
+
 /// Workspace of the near field, reused across frames.
 #[derive(Debug, Default)]
 pub(crate) struct NearScratch {
     /// Per ray: the depth of its end in the view, `NaN` when it is walked whole.
     pub(crate) zr: Vec<f64>,
-    /// Per binned ray: its tile (whose skip depth is the ray's: [`NearScratch::skip_depth`]).
+    /// Per binned ray: its tile (whose skip depth is the ray's: [`NearScratch::skip_depth_in`]).
     pub(crate) tile_of: Vec<u32>,
     bin: Vec<u32>,
     /// Per bin: the index of its first ray in bin order (of `packed`; of the rays
@@ -374,7 +381,7 @@ pub(crate) struct NearScratch {
     /// per pixel, those walked whole `NaN` in `zr`): no `packed`.
     rays_are_bins: bool,
     /// Per tile: the nearest ray end (the bits of a positive float; infinite when none).
-    tile: Vec<AtomicU64>,
+    pub(crate) tile: Vec<AtomicU64>,
     /// Per chunk of rays: what the binning found.
     chunks: Vec<Chunk>,
     /// Per chunk of rays: its binned rays.
@@ -830,12 +837,13 @@ impl NearScratch {
     }
 
     /// The skip depth of a binned ray of tile `t` ([`NearScratch::tile_of`]): the tile's
-    /// nearest ray end, capped.
+    /// nearest ray end (`tile`: [`NearScratch::tile`], the slice copied out of the workspace
+    /// once per chunk of rays, not reloaded per ray), capped at `z_cap` ([`Slab::z_cap`]).
     #[inline(always)]
-    pub(crate) fn skip_depth(&self, slab: &Slab, t: u32) -> f64 {
+    pub(crate) fn skip_depth_in(tile: &[AtomicU64], z_cap: f64, t: u32) -> f64 {
         // (No NaN: a positive or infinite nearest end, a finite cap; a plain comparison.)
-        let z = f64::from_bits(self.tile[t as usize].load(Ordering::Relaxed));
-        if z < slab.z_cap { z } else { slab.z_cap }
+        let z = f64::from_bits(tile[t as usize].load(Ordering::Relaxed));
+        if z < z_cap { z } else { z_cap }
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
