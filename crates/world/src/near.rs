@@ -1419,9 +1419,9 @@ pub(crate) struct NearMemo {
     count: [u8; 512],
     /// Per key offset: walks since its box was last checked.
     tries: [u8; 512],
-    /// The key (as floats) of the last voxel at `t_stop` whose box has no unmarked voxel
-    /// (`NaN`: none yet).
-    done: [f64; 3],
+    /// The last voxel at `t_stop` whose box has no unmarked voxel, as the bounds of its
+    /// inside 1e-6 from its faces (`NaN`: none yet).
+    done: ([f64; 3], [f64; 3]),
     /// The frame's planes bounding the binned rays' directions ([`Slab::cone`]) and their
     /// pads: a voxel wholly outside them is one no binned ray's walk visits, never named.
     cone: [[f64; 3]; 4],
@@ -1435,7 +1435,7 @@ impl NearMemo {
             missing: [u64::MAX; 512],
             count: [0; 512],
             tries: [0; 512],
-            done: [f64::NAN; 3],
+            done: ([f64::NAN; 3], [f64::NAN; 3]),
             cone: slab.cone,
             cone_pad: slab.cone_pad,
         }
@@ -1470,8 +1470,9 @@ impl NearMemo {
         let inside_of = |a: usize, c: f64| well_inside(p[a] - c);
         // At t_stop in the last voxel found with no unmarked one in its box (a neighbouring
         // pixel's ray, most often): the walk would set no bit (`NaN`: none yet).
-        let done = self.done;
-        if inside_of(0, done[0]) & inside_of(1, done[1]) & inside_of(2, done[2]) {
+        let (lo, hi) = self.done;
+        let within = |a: usize| (p[a] > lo[a]) & (p[a] < hi[a]);
+        if within(0) & within(1) & within(2) {
             return;
         }
         let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
@@ -1483,7 +1484,12 @@ impl NearMemo {
             let missing = self.missing[i];
             if missing == 0 {
                 // (A box's voxels, once marked, stay so: none unmarked for good.)
-                self.done = k.map(f64::from);
+                // (The voxel's inside, 1e-6 from its faces, as `well_inside` tests: a point
+                // within it is within the voxel, whatever the rounding of its bounds.)
+                self.done = (
+                    k.map(|c| f64::from(c) + 1e-6),
+                    k.map(|c| f64::from(c) + (1.0 - 1e-6)),
+                );
                 return;
             }
             if missing != u64::MAX
