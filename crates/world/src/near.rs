@@ -779,9 +779,14 @@ impl NearScratch {
                 // (A missing second row or column: the first again, the same extremes.)
                 let r0 = &pair[..w0];
                 let r1 = if two { &pair[w0..2 * w0] } else { r0 };
-                for (u, cell) in row.iter_mut().enumerate() {
-                    let (a, b) = (2 * u, (2 * u + 1).min(w0 - 1));
-                    *cell = combine(combine(r0[a], r0[b]), combine(r1[a], r1[b]));
+                // (Pairs of columns as exact chunks: no bounds checks; an odd last column
+                // alone, its own pair.)
+                let pairs = r0.chunks_exact(2).zip(r1.chunks_exact(2));
+                for (cell, (p0, p1)) in row.iter_mut().zip(pairs) {
+                    *cell = combine(combine(p0[0], p0[1]), combine(p1[0], p1[1]));
+                }
+                if w0 % 2 == 1 {
+                    row[w1 - 1] = combine(r0[w0 - 1], r1[w0 - 1]);
                 }
             });
     }
