@@ -918,12 +918,15 @@ impl NearScratch {
         // Per level of the cubes' children (their parent's side 2, 4, 8), per child: its
         // centre from its parent's in the view's frame, a quarter of the parent's side
         // along each axis (+ or -, as the child's bits).
+        // And likewise its distances from the planes bounding the binned rays' directions.
         let mut child_offs = [[[0.0; 3]; 8]; BLOCK_BITS as usize];
-        for (l, offs) in child_offs.iter_mut().enumerate() {
+        let mut cone_offs = [[[0.0; 4]; 8]; BLOCK_BITS as usize];
+        for l in 0..BLOCK_BITS as usize {
             let q = f64::from(1u32 << l) * 0.5;
-            for (child, off) in offs.iter_mut().enumerate() {
+            for child in 0..8 {
                 let delta = [0, 1, 2].map(|a| if child >> a & 1 == 1 { q } else { -q });
-                *off = [dot(&r[0], &delta), dot(&r[1], &delta), dot(&r[2], &delta)];
+                child_offs[l][child] = [dot(&r[0], &delta), dot(&r[1], &delta), dot(&r[2], &delta)];
+                cone_offs[l][child] = slab.cone.map(|n| dot(&n, &delta));
             }
         }
         let pass = Pass {
@@ -936,6 +939,7 @@ impl NearScratch {
             occ,
             h,
             child_offs,
+            cone_offs,
         };
         (0..nb[0] * nb[1] * nb[2])
             .into_par_iter()
@@ -947,7 +951,9 @@ impl NearScratch {
                 ];
                 let k0 = bc.map(|c| c << BLOCK_BITS);
                 let half = 0.5 * f64::from(1u32 << BLOCK_BITS);
-                let c = pass.to_view([0, 1, 2].map(|a| f64::from(k0[a]) + half));
+                let centre = [0, 1, 2].map(|a| f64::from(k0[a]) + half);
+                let rel = [0, 1, 2].map(|a| centre[a] - o[a]);
+                let c = (pass.to_view(centre), slab.cone.map(|n| dot(&n, &rel)));
                 pass.cube::<false>(
                     k0,
                     c,
@@ -1176,6 +1182,9 @@ struct Pass<'a> {
     /// Per level (the parent's side 2, 4, 8), per child of a cube: its centre less its
     /// parent's in the view's frame.
     child_offs: [[[f64; 3]; 8]; BLOCK_BITS as usize],
+    /// Per level and child likewise: its centre's distances from the planes bounding the
+    /// binned rays' directions ([`Slab::cone`]) less its parent's.
+    cone_offs: [[[f64; 4]; 8]; BLOCK_BITS as usize],
 }
 
 impl Pass<'_> {
@@ -1189,8 +1198,10 @@ impl Pass<'_> {
 
     /// Judges the cube of `2^bits` voxels a side at key `k0` (aligned to its size inside a
     /// block; `c` its centre in the view's frame, [`Self::to_view`], or for a child made from
-    /// its parent's, [`Pass::child_offs`]): skipped when no ray skips it, free whole when
-    /// proved so, else its eight halves, down to single voxels. The number of voxels judged.
+    /// its parent's, [`Pass::child_offs`], and `cd` the centre's distances from the planes of
+    /// [`Slab::cone`], likewise, [`Pass::cone_offs`]): skipped when no ray skips it, free
+    /// whole when proved so, else its eight halves, down to single voxels. The number of
+    /// voxels judged.
     /// `in_cone`: the cube is known to lie wholly inside the planes bounding the binned rays'
     /// directions (a half of a cube found so, by more than the slack: no test against them).
     /// `reach_above`: the largest skip depth of its parent's bins (which hold its own bins:
@@ -1205,7 +1216,7 @@ impl Pass<'_> {
     fn cube<const ONE: bool>(
         &self,
         k0: [i32; 3],
-        c: [f64; 3],
+        (c, cd): ([f64; 3], [f64; 4]),
         bits: u32,
         (mut in_cone, reach_above, one): (bool, f64, (usize, bool)),
         (parent_inside, parent_nearest): (bool, f32),
@@ -1256,7 +1267,7 @@ impl Pass<'_> {
                 }
             }
             if !in_cone {
-                in_cone = match self.cone_test(k0, side) {
+                in_cone = match self.cone_test(&cd, side) {
                     // Wholly outside the binned rays' directions (the frustum's border: the
                     // projection's bounding rectangle still covers some bins).
                     None => return 0,
@@ -1318,9 +1329,13 @@ impl Pass<'_> {
         // (A child's centre in the view's frame from its parent's: three additions, not a
         // rotation; the few ulps it differs by are far below the margins' slack.)
         let offs = &self.child_offs[bits as usize - 1];
+        let cone_offs = &self.cone_offs[bits as usize - 1];
         let centre = |child: i32| {
-            let off = &offs[child as usize];
-            [c[0] + off[0], c[1] + off[1], c[2] + off[2]]
+            let (off, co) = (&offs[child as usize], &cone_offs[child as usize]);
+            (
+                [c[0] + off[0], c[1] + off[1], c[2] + off[2]],
+                [cd[0] + co[0], cd[1] + co[1], cd[2] + co[2], cd[3] + co[3]],
+            )
         };
         if bits == 1 {
             // The eight voxels' marks (free by a walk, or a ray's end): in the block-major
@@ -1352,24 +1367,21 @@ impl Pass<'_> {
         }
     }
 
-    /// The cube of side `side` at key `k0` against the planes bounding the binned rays'
-    /// directions ([`Slab::cone`]): `None` when wholly outside one of them, else whether it
+    /// The cube of side `side` whose centre is `cd` from the planes bounding the binned rays'
+    /// directions ([`Slab::cone`]; made from its parent's, [`Pass::cone_offs`]: the few ulps
+    /// they differ by are far below [`CONE_SLACK`]) against them: `None` when wholly outside
+    /// one of them, else whether it
     /// is wholly inside all four (by more than the slack). Inside, each voxel centre's
     /// direction is in a bin of the image, whatever the bounding rectangle of its projection
     /// says.
     #[inline(always)]
-    fn cone_test(&self, k0: [i32; 3], side: f64) -> Option<bool> {
+    fn cone_test(&self, cd: &[f64; 4], side: f64) -> Option<bool> {
         let slab = self.slab;
         let half = 0.5 * side;
-        let rel = [
-            f64::from(k0[0]) + half - self.o[0],
-            f64::from(k0[1]) + half - self.o[1],
-            f64::from(k0[2]) + half - self.o[2],
-        ];
         // Per plane: how far the cube reaches beyond it, and whether it is inside.
         let beyond = |j: usize| {
             let (pad, slack) = slab.cone_pad[j];
-            let d = dot(&slab.cone[j], &rel);
+            let d = cd[j];
             (d + half * pad < -slack, d - half * pad > slack)
         };
         let (b0, b1, b2, b3) = (beyond(0), beyond(1), beyond(2), beyond(3));
