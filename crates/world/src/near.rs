@@ -19,9 +19,10 @@
 //! within the image, or it lies wholly inside the planes bounding the binned rays'
 //! directions, [`Slab::cone`]) and it is near enough that the ray of the bin of each voxel's
 //! centre passes within 0.45 voxel of the centre (then that ray crosses the voxel's inscribed
-//! sphere, well inside it, and ends past it); otherwise its voxels are judged one by one, by testing the
-//! rays of the bins the voxel's projection covers against its box (the ray through its centre
-//! almost always answers at once).
+//! sphere, well inside it, and ends past it); otherwise its voxels are judged one by one: free
+//! when near enough and the ray of the bin of its centre (a depth camera's) ends past it, as
+//! in a block, else by testing the rays of the bins the voxel's projection covers against its
+//! box (the ray through its centre almost always answers at once).
 //!
 //! The result is exactly the set of the walks because (1) a box test is only trusted when the
 //! segment's parameter interval in the box is wider than [`DELTA`] and its ends are
@@ -68,9 +69,10 @@ const MIN_COS: f64 = 0.7;
 const TILE: usize = 8;
 /// Rows (bins) of the tiles: fewer than their columns (on the benchmark frame, a camera
 /// pitched down at the floor, whose depth changes faster down the image than across it,
-/// 8 x 4 took 301.2 M instructions, 8 x 8 302.8 M, 8 x 2 302.5 M, 16 x 4 302.6 M, 4 x 4
-/// 305.8 M; nearer skip depths also make shorter, less mispredicted far walks).
-const TILE_V: usize = 4;
+/// 8 x 2 took 243.6 M instructions and 0.84 M branch mispredictions, 8 x 4 243.7 M and
+/// 0.87 M, 4 x 4 245.7 M and 0.81 M, 4 x 2 246.1 M and 0.78 M, 16 x 2 246.8 M and 0.97 M;
+/// nearer skip depths make shorter, less mispredicted far walks and more voxels judged).
+const TILE_V: usize = 2;
 /// Slack (bins) of the test that the centre of a depth camera's pixel lies in a voxel's
 /// projection: far more than the rounding of the rays' directions (~1e-12 bin).
 const CENTRE_SLACK: f64 = 1e-3;
@@ -263,8 +265,39 @@ impl CameraBinner<'_> {
     ) {
         let o = self.o;
         let d = [end[0] - o[0], end[1] - o[1], end[2] - o[2]];
-        let zr = dot(&d, &self.az);
-        if !(zr > self.z_first && (!self.steep || zr * zr >= MIN_COS * MIN_COS * dot(&d, &d))) {
+        self.bin_at(out, j, (dot(&d, &self.az), &d), (u, v), k);
+    }
+
+    /// [`Self::bin`] for two rays of consecutive pixels (`k`, `k + 1` of `out`; `(u, v)`,
+    /// `(u + 1, v)`), `j` and `j + 1`: their depths in two lanes.
+    #[inline(always)]
+    pub(crate) fn bin2(
+        &self,
+        out: &mut CameraRays<'_>,
+        j: usize,
+        ends: &[[f64; 3]; 2],
+        (u, v): (usize, usize),
+        k: usize,
+    ) {
+        let o = self.o;
+        let d = |l: usize| [ends[l][0] - o[0], ends[l][1] - o[1], ends[l][2] - o[2]];
+        let d = [d(0), d(1)];
+        let zr = [dot(&d[0], &self.az), dot(&d[1], &self.az)];
+        self.bin_at(out, j, (zr[0], &d[0]), (u, v), k);
+        self.bin_at(out, j + 1, (zr[1], &d[1]), (u + 1, v), k + 1);
+    }
+
+    /// [`Self::bin`] of a ray whose end is at depth `zr` in the view and `d` from the origin.
+    #[inline(always)]
+    fn bin_at(
+        &self,
+        out: &mut CameraRays<'_>,
+        j: usize,
+        (zr, d): (f64, &[f64; 3]),
+        (u, v): (usize, usize),
+        k: usize,
+    ) {
+        if !(zr > self.z_first && (!self.steep || zr * zr >= MIN_COS * MIN_COS * dot(d, d))) {
             out.zr[j] = f64::NAN;
             out.empty(k);
             return;
@@ -323,12 +356,19 @@ pub(crate) struct Slab {
     cone_pad: [(f64, f64); 4],
 }
 
+impl Slab {
+    /// The largest skip depth.
+    pub(crate) fn z_cap(&self) -> f64 {
+        self.z_cap
+    }
+}
+
 /// Workspace of the near field, reused across frames.
 #[derive(Debug, Default)]
 pub(crate) struct NearScratch {
     /// Per ray: the depth of its end in the view, `NaN` when it is walked whole.
     pub(crate) zr: Vec<f64>,
-    /// Per binned ray: its tile (whose skip depth is the ray's: [`NearScratch::skip_depth`]).
+    /// Per binned ray: its tile (whose skip depth is the ray's: [`NearScratch::skip_depth_in`]).
     pub(crate) tile_of: Vec<u32>,
     bin: Vec<u32>,
     /// Per bin: the index of its first ray in bin order (of `packed`; of the rays
@@ -341,7 +381,7 @@ pub(crate) struct NearScratch {
     /// per pixel, those walked whole `NaN` in `zr`): no `packed`.
     rays_are_bins: bool,
     /// Per tile: the nearest ray end (the bits of a positive float; infinite when none).
-    tile: Vec<AtomicU64>,
+    pub(crate) tile: Vec<AtomicU64>,
     /// Per chunk of rays: what the binning found.
     chunks: Vec<Chunk>,
     /// Per chunk of rays: its binned rays.
@@ -739,9 +779,14 @@ impl NearScratch {
                 // (A missing second row or column: the first again, the same extremes.)
                 let r0 = &pair[..w0];
                 let r1 = if two { &pair[w0..2 * w0] } else { r0 };
-                for (u, cell) in row.iter_mut().enumerate() {
-                    let (a, b) = (2 * u, (2 * u + 1).min(w0 - 1));
-                    *cell = combine(combine(r0[a], r0[b]), combine(r1[a], r1[b]));
+                // (Pairs of columns as exact chunks: no bounds checks; an odd last column
+                // alone, its own pair.)
+                let pairs = r0.chunks_exact(2).zip(r1.chunks_exact(2));
+                for (cell, (p0, p1)) in row.iter_mut().zip(pairs) {
+                    *cell = combine(combine(p0[0], p0[1]), combine(p1[0], p1[1]));
+                }
+                if w0 % 2 == 1 {
+                    row[w1 - 1] = combine(r0[w0 - 1], r1[w0 - 1]);
                 }
             });
     }
@@ -797,12 +842,13 @@ impl NearScratch {
     }
 
     /// The skip depth of a binned ray of tile `t` ([`NearScratch::tile_of`]): the tile's
-    /// nearest ray end, capped.
+    /// nearest ray end (`tile`: [`NearScratch::tile`], the slice copied out of the workspace
+    /// once per chunk of rays, not reloaded per ray), capped at `z_cap` ([`Slab::z_cap`]).
     #[inline(always)]
-    pub(crate) fn skip_depth(&self, slab: &Slab, t: u32) -> f64 {
+    pub(crate) fn skip_depth_in(tile: &[AtomicU64], z_cap: f64, t: u32) -> f64 {
         // (No NaN: a positive or infinite nearest end, a finite cap; a plain comparison.)
-        let z = f64::from_bits(self.tile[t as usize].load(Ordering::Relaxed));
-        if z < slab.z_cap { z } else { slab.z_cap }
+        let z = f64::from_bits(tile[t as usize].load(Ordering::Relaxed));
+        if z < z_cap { z } else { z_cap }
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
@@ -872,12 +918,15 @@ impl NearScratch {
         // Per level of the cubes' children (their parent's side 2, 4, 8), per child: its
         // centre from its parent's in the view's frame, a quarter of the parent's side
         // along each axis (+ or -, as the child's bits).
+        // And likewise its distances from the planes bounding the binned rays' directions.
         let mut child_offs = [[[0.0; 3]; 8]; BLOCK_BITS as usize];
-        for (l, offs) in child_offs.iter_mut().enumerate() {
+        let mut cone_offs = [[[0.0; 4]; 8]; BLOCK_BITS as usize];
+        for l in 0..BLOCK_BITS as usize {
             let q = f64::from(1u32 << l) * 0.5;
-            for (child, off) in offs.iter_mut().enumerate() {
+            for child in 0..8 {
                 let delta = [0, 1, 2].map(|a| if child >> a & 1 == 1 { q } else { -q });
-                *off = [dot(&r[0], &delta), dot(&r[1], &delta), dot(&r[2], &delta)];
+                child_offs[l][child] = [dot(&r[0], &delta), dot(&r[1], &delta), dot(&r[2], &delta)];
+                cone_offs[l][child] = slab.cone.map(|n| dot(&n, &delta));
             }
         }
         let pass = Pass {
@@ -890,6 +939,7 @@ impl NearScratch {
             occ,
             h,
             child_offs,
+            cone_offs,
         };
         (0..nb[0] * nb[1] * nb[2])
             .into_par_iter()
@@ -901,10 +951,38 @@ impl NearScratch {
                 ];
                 let k0 = bc.map(|c| c << BLOCK_BITS);
                 let half = 0.5 * f64::from(1u32 << BLOCK_BITS);
-                let c = pass.to_view([0, 1, 2].map(|a| f64::from(k0[a]) + half));
-                pass.cube::<false>(k0, c, BLOCK_BITS, (false, f64::INFINITY, (0, false)))
+                let centre = [0, 1, 2].map(|a| f64::from(k0[a]) + half);
+                let rel = [0, 1, 2].map(|a| centre[a] - o[a]);
+                let c = (pass.to_view(centre), slab.cone.map(|n| dot(&n, &rel)));
+                pass.cube::<false>(
+                    k0,
+                    c,
+                    BLOCK_BITS,
+                    (false, f64::INFINITY, (0, false)),
+                    NO_PARENT,
+                )
             })
             .sum()
+    }
+
+    /// Whether the ray of the bin of the direction of `c` (a point in the view's frame, in
+    /// front of it; a depth camera's rays, one through each bin's centre) ends beyond the
+    /// depth `z` by more than 0.01 voxel (the pyramid's rounding outward: far more than the
+    /// depths' rounding); false when the direction is outside the image or its bin holds no
+    /// binned ray.
+    #[inline(always)]
+    fn centre_ray_beyond(&self, view: &View, c: &[f64; 3], z: f64) -> bool {
+        let iz = 1.0 / c[2];
+        let u = (c[0] * iz - view.x0) * view.fu;
+        let v = (c[1] * iz - view.y0) * view.fv;
+        // (Branch-free: `&`, not `&&`.)
+        if !((u >= 0.0) & (u < fidx(view.w)) & (v >= 0.0) & (v < fidx(view.h))) {
+            return false;
+        }
+        let b = idx(v) * view.w + idx(u);
+        let i = self.start[b] as usize;
+        // (`NaN` for a ray walked whole: not beyond.)
+        i < self.start[b + 1] as usize && self.zr[i] > z + 0.01
     }
 
     /// The bins (widened by one on each side) that the projection `t` of a box in front of
@@ -1104,6 +1182,9 @@ struct Pass<'a> {
     /// Per level (the parent's side 2, 4, 8), per child of a cube: its centre less its
     /// parent's in the view's frame.
     child_offs: [[[f64; 3]; 8]; BLOCK_BITS as usize],
+    /// Per level and child likewise: its centre's distances from the planes bounding the
+    /// binned rays' directions ([`Slab::cone`]) less its parent's.
+    cone_offs: [[[f64; 4]; 8]; BLOCK_BITS as usize],
 }
 
 impl Pass<'_> {
@@ -1117,21 +1198,28 @@ impl Pass<'_> {
 
     /// Judges the cube of `2^bits` voxels a side at key `k0` (aligned to its size inside a
     /// block; `c` its centre in the view's frame, [`Self::to_view`], or for a child made from
-    /// its parent's, [`Pass::child_offs`]): skipped when no ray skips it, free whole when
-    /// proved so, else its eight halves, down to single voxels. The number of voxels judged.
+    /// its parent's, [`Pass::child_offs`], and `cd` the centre's distances from the planes of
+    /// [`Slab::cone`], likewise, [`Pass::cone_offs`]): skipped when no ray skips it, free
+    /// whole when proved so, else its eight halves, down to single voxels. The number of
+    /// voxels judged.
     /// `in_cone`: the cube is known to lie wholly inside the planes bounding the binned rays'
     /// directions (a half of a cube found so, by more than the slack: no test against them).
     /// `reach_above`: the largest skip depth of its parent's bins (which hold its own bins:
     /// a cube nearest beyond it is skipped by no ray; infinite for a block, or below a cube
     /// in front of the view's plane). `ONE`: whether `bits` is 0 (a single voxel: its own
     /// code, no test of `bits` per call); `one`: a single voxel's scratch index and whether
-    /// it is marked (free by a walk, or a ray's end), read with its siblings' by its parent.
+    /// it is marked (free by a walk, or a ray's end), read with its siblings' by its parent;
+    /// `(parent_inside, parent_nearest)`: whether its parent's bins are within the image and
+    /// their nearest ray end (they hold its own bins: a cube of side 2 or more proved free from
+    /// them needs no projection and pyramid query of its own; [`NO_PARENT`] when unknown; a
+    /// single voxel is proved by the ray of its centre's bin instead).
     fn cube<const ONE: bool>(
         &self,
         k0: [i32; 3],
-        c: [f64; 3],
+        (c, cd): ([f64; 3], [f64; 4]),
         bits: u32,
         (mut in_cone, reach_above, one): (bool, f64, (usize, bool)),
+        (parent_inside, parent_nearest): (bool, f32),
     ) -> usize {
         let bits = if ONE { 0 } else { bits };
         let side = f64::from(1u32 << bits);
@@ -1147,6 +1235,9 @@ impl Pass<'_> {
         // (The largest skip depth of its bins, for its children; none found in front of the
         // view's plane.)
         let mut reach_here = f64::INFINITY;
+        // (Whether its bins are within the image and their nearest ray end, for its
+        // children; none known in front of the view's plane.)
+        let mut here = NO_PARENT;
         if znear > 0.0 {
             // A voxel a walk has marked, or a ray's end, is left as it is (checked first:
             // near the surfaces the walks have marked most voxels).
@@ -1161,13 +1252,37 @@ impl Pass<'_> {
             } else {
                 0
             };
+            if ONE {
+                // One voxel: beyond its parent's largest skip depth (`reach_above`) no ray
+                // skips it; proved free by the ray of its centre's bin.
+                if znear < Z_A || zfar > reach_above {
+                    return 0;
+                }
+                if self.scratch.rays_are_bins
+                    && zfar <= slab.z_accept
+                    && self.scratch.centre_ray_beyond(&slab.view, &c, zfar)
+                {
+                    set_bit_owned(self.free, i);
+                    return 1;
+                }
+            }
             if !in_cone {
-                in_cone = match self.cone_test(k0, side) {
+                in_cone = match self.cone_test(&cd, side) {
                     // Wholly outside the binned rays' directions (the frustum's border: the
                     // projection's bounding rectangle still covers some bins).
                     None => return 0,
                     Some(inside) => inside,
                 };
+            }
+            if !ONE
+                && (parent_inside | in_cone)
+                // (A cube proved free whole from its parent's bins likewise.)
+                & (znear >= Z_A)
+                & (zfar <= slab.z_accept)
+                & (f64::from(parent_nearest) > zfar)
+            {
+                self.set_cube(k0, bits);
+                return 1 << (3 * bits);
             }
             let t = project(&c, &hs);
             let Some(bins) = self.scratch.bins_of(&slab.view, &t) else {
@@ -1175,6 +1290,7 @@ impl Pass<'_> {
                 return 0;
             };
             let [_, nearest, reach] = self.scratch.query::<3>(&bins);
+            here = (bins.inside, nearest);
             if znear > f64::from(reach) {
                 return 0;
             }
@@ -1213,9 +1329,13 @@ impl Pass<'_> {
         // (A child's centre in the view's frame from its parent's: three additions, not a
         // rotation; the few ulps it differs by are far below the margins' slack.)
         let offs = &self.child_offs[bits as usize - 1];
+        let cone_offs = &self.cone_offs[bits as usize - 1];
         let centre = |child: i32| {
-            let off = &offs[child as usize];
-            [c[0] + off[0], c[1] + off[1], c[2] + off[2]]
+            let (off, co) = (&offs[child as usize], &cone_offs[child as usize]);
+            (
+                [c[0] + off[0], c[1] + off[1], c[2] + off[2]],
+                [cd[0] + co[0], cd[1] + co[1], cd[2] + co[2], cd[3] + co[3]],
+            )
         };
         if bits == 1 {
             // The eight voxels' marks (free by a walk, or a ray's end): in the block-major
@@ -1236,35 +1356,32 @@ impl Pass<'_> {
                     let (x, y, z) = (j as usize & 1, j as usize >> 1 & 1, j as usize >> 2);
                     let bit = x + 8 * y;
                     let one = (i + bit + 64 * z, m[z] >> bit & 1 == 1);
-                    self.cube::<true>(child(j), centre(j), 0, (in_cone, reach_here, one))
+                    self.cube::<true>(child(j), centre(j), 0, (in_cone, reach_here, one), here)
                 })
                 .sum()
         } else {
             let above = (in_cone, reach_here, (0, false));
             (0..8)
-                .map(|j| self.cube::<false>(child(j), centre(j), bits - 1, above))
+                .map(|j| self.cube::<false>(child(j), centre(j), bits - 1, above, here))
                 .sum()
         }
     }
 
-    /// The cube of side `side` at key `k0` against the planes bounding the binned rays'
-    /// directions ([`Slab::cone`]): `None` when wholly outside one of them, else whether it
+    /// The cube of side `side` whose centre is `cd` from the planes bounding the binned rays'
+    /// directions ([`Slab::cone`]; made from its parent's, [`Pass::cone_offs`]: the few ulps
+    /// they differ by are far below [`CONE_SLACK`]) against them: `None` when wholly outside
+    /// one of them, else whether it
     /// is wholly inside all four (by more than the slack). Inside, each voxel centre's
     /// direction is in a bin of the image, whatever the bounding rectangle of its projection
     /// says.
     #[inline(always)]
-    fn cone_test(&self, k0: [i32; 3], side: f64) -> Option<bool> {
+    fn cone_test(&self, cd: &[f64; 4], side: f64) -> Option<bool> {
         let slab = self.slab;
         let half = 0.5 * side;
-        let rel = [
-            f64::from(k0[0]) + half - self.o[0],
-            f64::from(k0[1]) + half - self.o[1],
-            f64::from(k0[2]) + half - self.o[2],
-        ];
         // Per plane: how far the cube reaches beyond it, and whether it is inside.
         let beyond = |j: usize| {
             let (pad, slack) = slab.cone_pad[j];
-            let d = dot(&slab.cone[j], &rel);
+            let d = cd[j];
             (d + half * pad < -slack, d - half * pad > slack)
         };
         let (b0, b1, b2, b3) = (beyond(0), beyond(1), beyond(2), beyond(3));
@@ -1319,9 +1436,9 @@ pub(crate) struct NearMemo {
     count: [u8; 512],
     /// Per key offset: walks since its box was last checked.
     tries: [u8; 512],
-    /// The key (as floats) of the last voxel at `t_stop` whose box has no unmarked voxel
-    /// (`NaN`: none yet).
-    done: [f64; 3],
+    /// The last voxel at `t_stop` whose box has no unmarked voxel, as the bounds of its
+    /// inside 1e-6 from its faces (`NaN`: none yet).
+    done: ([f64; 3], [f64; 3]),
     /// The frame's planes bounding the binned rays' directions ([`Slab::cone`]) and their
     /// pads: a voxel wholly outside them is one no binned ray's walk visits, never named.
     cone: [[f64; 3]; 4],
@@ -1335,7 +1452,7 @@ impl NearMemo {
             missing: [u64::MAX; 512],
             count: [0; 512],
             tries: [0; 512],
-            done: [f64::NAN; 3],
+            done: ([f64::NAN; 3], [f64::NAN; 3]),
             cone: slab.cone,
             cone_pad: slab.cone_pad,
         }
@@ -1370,8 +1487,9 @@ impl NearMemo {
         let inside_of = |a: usize, c: f64| well_inside(p[a] - c);
         // At t_stop in the last voxel found with no unmarked one in its box (a neighbouring
         // pixel's ray, most often): the walk would set no bit (`NaN`: none yet).
-        let done = self.done;
-        if inside_of(0, done[0]) & inside_of(1, done[1]) & inside_of(2, done[2]) {
+        let (lo, hi) = self.done;
+        let within = |a: usize| (p[a] > lo[a]) & (p[a] < hi[a]);
+        if within(0) & within(1) & within(2) {
             return;
         }
         let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
@@ -1383,7 +1501,12 @@ impl NearMemo {
             let missing = self.missing[i];
             if missing == 0 {
                 // (A box's voxels, once marked, stay so: none unmarked for good.)
-                self.done = k.map(f64::from);
+                // (The voxel's inside, 1e-6 from its faces, as `well_inside` tests: a point
+                // within it is within the voxel, whatever the rounding of its bounds.)
+                self.done = (
+                    k.map(|c| f64::from(c) + 1e-6),
+                    k.map(|c| f64::from(c) + (1.0 - 1e-6)),
+                );
                 return;
             }
             if missing != u64::MAX
@@ -1519,6 +1642,10 @@ fn segment_misses(o: [f64; 3], d: [f64; 3], t_stop: f64, k: [i32; 3]) -> bool {
     }
     exit < enter - DELTA || exit < -DELTA || enter > t_stop + DELTA
 }
+
+/// The parent's "bins within the image" and nearest ray end handed to a cube when unknown
+/// (a block; a cube in front of the view's plane): a nearest end that proves nothing.
+const NO_PARENT: (bool, f32) = (false, f32::NEG_INFINITY);
 
 /// A range of bins.
 #[derive(Clone, Copy, Debug)]
