@@ -1257,6 +1257,13 @@ impl<'a> ScratchGrid<'a> {
         block << (3 * BLOCK_BITS) | (z & m) << (2 * BLOCK_BITS) | (y & m) << BLOCK_BITS | (x & m)
     }
 
+    /// [`Self::index`] as the sum of the tables' parts (three bounds-checked loads: cheaper
+    /// than the arithmetic where a walk has the tables at hand).
+    #[inline(always)]
+    pub(crate) fn index_by_tables(&self, k: [i32; 3]) -> usize {
+        self.off_x(k[0]) + self.off_y(k[1]) + self.off_z(k[2])
+    }
+
     /// The x part of [`Self::index`].
     #[inline(always)]
     fn off_x(&self, k: i32) -> usize {

@@ -887,7 +887,7 @@ impl NearScratch {
             mark_walk(&ray.rekey(key), f64::INFINITY, grid, free);
         }
         if !clipped {
-            set_bit(occ, grid.index(ray.end));
+            set_bit(occ, grid.index_by_tables(ray.end));
         }
         memo.near_walk(origin, &ray, t_stop, d, grid, free);
     }
