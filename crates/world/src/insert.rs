@@ -202,6 +202,12 @@ impl Dda {
         w
     }
 
+    /// The inverse direction, `1 / (to - from)` per axis (infinite where it is 0).
+    #[inline(always)]
+    pub(crate) fn inv(&self) -> [f64; 3] {
+        self.inv
+    }
+
     /// The ray parameter of the next crossing on each axis (infinite once the end key is
     /// reached on it).
     #[inline(always)]

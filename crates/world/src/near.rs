@@ -1509,11 +1509,12 @@ impl NearMemo {
                 );
                 return;
             }
+            let inv = w.inv();
             if missing != u64::MAX
                 && (0..usize::from(self.count[i])).all(|j| {
                     let m = (missing >> (16 * j)) as i32;
                     let v = [0, 1, 2].map(|a| origin.key[a] + ((m >> (3 * a)) & 7) - 4);
-                    segment_misses(o, d, t_stop, v)
+                    segment_misses(o, (d, &inv), t_stop, v)
                 })
             {
                 return;
@@ -1621,24 +1622,29 @@ fn restart_key(origin: Origin, d: [f64; 3], t_r: f64) -> [i32; 3] {
 }
 
 /// Whether the segment `o + t d`, `t` in `0..=t_stop`, misses voxel `k` by more than
-/// [`DELTA`] in the parameter (then no walk of it visits the voxel up to `t_stop`).
+/// [`DELTA`] in the parameter (then no walk of it visits the voxel up to `t_stop`); `inv` is
+/// `1 / d` per axis (the walk's, [`Dda::inv`]: the same quotients, no division here).
 #[inline(always)]
-fn segment_misses(o: [f64; 3], d: [f64; 3], t_stop: f64, k: [i32; 3]) -> bool {
+fn segment_misses(o: [f64; 3], (d, inv): ([f64; 3], &[f64; 3]), t_stop: f64, k: [i32; 3]) -> bool {
     let (mut enter, mut exit) = (f64::NEG_INFINITY, f64::INFINITY);
-    for a in 0..3 {
+    // Per axis (written out, not a loop the compiler kept): whether the walk never steps on
+    // it and its key there, the origin's, is not the voxel's; else the slab's parameters
+    // narrow the interval.
+    let mut outside = |a: usize| {
         if d[a] == 0.0 {
             // The walk never steps on this axis: its key is the origin's.
-            if floor_i32(o[a]) != k[a] {
-                return true;
-            }
-            continue;
+            return floor_i32(o[a]) != k[a];
         }
-        let inv = 1.0 / d[a];
+        let inv = inv[a];
         let t0 = (f64::from(k[a]) - o[a]) * inv;
         let t1 = (f64::from(k[a]) + 1.0 - o[a]) * inv;
         let (t_in, t_out) = if inv > 0.0 { (t0, t1) } else { (t1, t0) };
         enter = if t_in > enter { t_in } else { enter };
         exit = if t_out < exit { t_out } else { exit };
+        false
+    };
+    if outside(0) || outside(1) || outside(2) {
+        return true;
     }
     exit < enter - DELTA || exit < -DELTA || enter > t_stop + DELTA
 }
