@@ -128,6 +128,10 @@ pub struct InsertStats {
     pub judged_voxels: usize,
 }
 
+/// Per axis a walk's crossing offset, step (as a float) and inverse direction
+/// ([`Dda::slabs`]).
+pub(crate) type Slabs = ([f64; 3], [f64; 3], [f64; 3]);
+
 /// An Amanatides-Woo voxel walk from `from` to `to` (voxel units): current and end keys, step
 /// direction, and per axis the current key as a float, `c = (step > 0) - from` and the inverse
 /// direction, so that the ray parameter of the next crossing on an axis is
@@ -202,10 +206,12 @@ impl Dda {
         w
     }
 
-    /// The inverse direction, `1 / (to - from)` per axis (infinite where it is 0).
+    /// Per axis the crossing offset `c`, the step (as a float) and the inverse direction
+    /// `1 / (to - from)` (infinite where it is 0): the ray leaves the slab of key `k` on that
+    /// axis at the parameter `(k + c) * inv` and enters it at `(k + c - step) * inv`.
     #[inline(always)]
-    pub(crate) fn inv(&self) -> [f64; 3] {
-        self.inv
+    pub(crate) fn slabs(&self) -> Slabs {
+        (self.c, self.step.map(f64::from), self.inv)
     }
 
     /// The ray parameter of the next crossing on each axis (infinite once the end key is

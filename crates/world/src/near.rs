@@ -47,8 +47,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use rayon::prelude::*;
 
 use crate::insert::{
-    Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, floor, floor_i32, get_bit, mark_walk, par_fill,
-    set_bit, set_bit_owned, walk_voxels,
+    Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, Slabs, floor, floor_i32, get_bit, mark_walk,
+    par_fill, set_bit, set_bit_owned, walk_voxels,
 };
 use crate::map::BLOCK_BITS;
 
@@ -1509,12 +1509,12 @@ impl NearMemo {
                 );
                 return;
             }
-            let inv = w.inv();
+            let slabs = w.slabs();
             if missing != u64::MAX
                 && (0..usize::from(self.count[i])).all(|j| {
                     let m = (missing >> (16 * j)) as i32;
                     let v = [0, 1, 2].map(|a| origin.key[a] + ((m >> (3 * a)) & 7) - 4);
-                    segment_misses(o, (d, &inv), t_stop, v)
+                    segment_misses(o, (d, &slabs), t_stop, v)
                 })
             {
                 return;
@@ -1622,10 +1622,16 @@ fn restart_key(origin: Origin, d: [f64; 3], t_r: f64) -> [i32; 3] {
 }
 
 /// Whether the segment `o + t d`, `t` in `0..=t_stop`, misses voxel `k` by more than
-/// [`DELTA`] in the parameter (then no walk of it visits the voxel up to `t_stop`); `inv` is
-/// `1 / d` per axis (the walk's, [`Dda::inv`]: the same quotients, no division here).
+/// [`DELTA`] in the parameter (then no walk of it visits the voxel up to `t_stop`); `slabs`
+/// the walk's crossing offsets, steps and inverse direction ([`Dda::slabs`]: no division
+/// here; the parameters err by a few ulps, far below [`DELTA`]).
 #[inline(always)]
-fn segment_misses(o: [f64; 3], (d, inv): ([f64; 3], &[f64; 3]), t_stop: f64, k: [i32; 3]) -> bool {
+fn segment_misses(
+    o: [f64; 3],
+    (d, (c, step, inv)): ([f64; 3], &Slabs),
+    t_stop: f64,
+    k: [i32; 3],
+) -> bool {
     let (mut enter, mut exit) = (f64::NEG_INFINITY, f64::INFINITY);
     // Per axis (written out, not a loop the compiler kept): whether the walk never steps on
     // it and its key there, the origin's, is not the voxel's; else the slab's parameters
@@ -1635,10 +1641,8 @@ fn segment_misses(o: [f64; 3], (d, inv): ([f64; 3], &[f64; 3]), t_stop: f64, k: 
             // The walk never steps on this axis: its key is the origin's.
             return floor_i32(o[a]) != k[a];
         }
-        let inv = inv[a];
-        let t0 = (f64::from(k[a]) - o[a]) * inv;
-        let t1 = (f64::from(k[a]) + 1.0 - o[a]) * inv;
-        let (t_in, t_out) = if inv > 0.0 { (t0, t1) } else { (t1, t0) };
+        let kc = f64::from(k[a]) + c[a];
+        let (t_in, t_out) = ((kc - step[a]) * inv[a], kc * inv[a]);
         enter = if t_in > enter { t_in } else { enter };
         exit = if t_out < exit { t_out } else { exit };
         false
