@@ -1632,24 +1632,22 @@ fn segment_misses(
     t_stop: f64,
     k: [i32; 3],
 ) -> bool {
-    let (mut enter, mut exit) = (f64::NEG_INFINITY, f64::INFINITY);
-    // Per axis (written out, not a loop the compiler kept): whether the walk never steps on
-    // it and its key there, the origin's, is not the voxel's; else the slab's parameters
-    // narrow the interval.
-    let mut outside = |a: usize| {
+    // Per axis the slab's parameters (everything when the walk never steps on the axis, its
+    // key there the origin's), `None` when that key is not the voxel's.
+    let slab = |a: usize| {
         if d[a] == 0.0 {
-            // The walk never steps on this axis: its key is the origin's.
-            return floor_i32(o[a]) != k[a];
+            return (floor_i32(o[a]) == k[a]).then_some((f64::NEG_INFINITY, f64::INFINITY));
         }
         let kc = f64::from(k[a]) + c[a];
-        let (t_in, t_out) = ((kc - step[a]) * inv[a], kc * inv[a]);
-        enter = if t_in > enter { t_in } else { enter };
-        exit = if t_out < exit { t_out } else { exit };
-        false
+        Some(((kc - step[a]) * inv[a], kc * inv[a]))
     };
-    if outside(0) || outside(1) || outside(2) {
+    let (Some(x), Some(y), Some(z)) = (slab(0), slab(1), slab(2)) else {
         return true;
-    }
+    };
+    // (Finite or infinite, no NaN: plain comparisons.)
+    let max = |p: f64, q: f64| if p > q { p } else { q };
+    let min = |p: f64, q: f64| if p < q { p } else { q };
+    let (enter, exit) = (max(max(x.0, y.0), z.0), min(min(x.1, y.1), z.1));
     exit < enter - DELTA || exit < -DELTA || enter > t_stop + DELTA
 }
 
