@@ -1705,26 +1705,27 @@ fn combine(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
 /// The box test of the ray from `o` to `end` against voxel `k`: `Some(true)` when the walk
 /// passes through it before its last voxel, `Some(false)` when it does not, `None` when too
 /// close to call.
-#[inline]
+#[inline(always)]
 fn box_test(o: [f64; 3], end: &[f64; 3], k: [i32; 3]) -> Option<bool> {
-    let (mut enter, mut exit) = (f64::NEG_INFINITY, f64::INFINITY);
-    for a in 0..3 {
+    // Per axis the slab's parameters (everything when the walk never steps on the axis, its
+    // key there the origin's), `None` when that key is not the voxel's.
+    let slab = |a: usize| {
         let d = end[a] - o[a];
         if d == 0.0 {
-            // The walk never steps on this axis: its key is the origin's.
-            if floor(o[a]) as i32 != k[a] {
-                return Some(false);
-            }
-            continue;
+            return (floor(o[a]) as i32 == k[a]).then_some((f64::NEG_INFINITY, f64::INFINITY));
         }
         let inv = 1.0 / d;
         let t0 = (f64::from(k[a]) - o[a]) * inv;
         let t1 = (f64::from(k[a]) + 1.0 - o[a]) * inv;
         // (Finite, no NaN: plain comparisons; the direction's sign orders the two.)
-        let (t_in, t_out) = if inv > 0.0 { (t0, t1) } else { (t1, t0) };
-        enter = if t_in > enter { t_in } else { enter };
-        exit = if t_out < exit { t_out } else { exit };
-    }
+        Some(if inv > 0.0 { (t0, t1) } else { (t1, t0) })
+    };
+    let (Some(x), Some(y), Some(z)) = (slab(0), slab(1), slab(2)) else {
+        return Some(false);
+    };
+    let max = |p: f64, q: f64| if p > q { p } else { q };
+    let min = |p: f64, q: f64| if p < q { p } else { q };
+    let (enter, exit) = (max(max(x.0, y.0), z.0), min(min(x.1, y.1), z.1));
     if exit < enter - DELTA || exit < -DELTA || enter > 1.0 + DELTA {
         return Some(false);
     }
