@@ -1164,9 +1164,10 @@ impl NearScratch {
         }
         // Then the rays of every bin of the range, a row's bins at once (their rays are
         // consecutive in bin order).
-        // (The middle row's and those below first: nearer the centre, likelier to cross.)
+        // (The middle row's and those below first, then those above it from the nearest:
+        // nearer the centre, likelier to cross.)
         (vc..=v1).any(|v| any_crosses(row_rays(v, u0, u1)))
-            || (v0..vc).any(|v| any_crosses(row_rays(v, u0, u1)))
+            || (v0..vc).rev().any(|v| any_crosses(row_rays(v, u0, u1)))
     }
 }
 
