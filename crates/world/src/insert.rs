@@ -128,6 +128,10 @@ pub struct InsertStats {
     pub judged_voxels: usize,
 }
 
+/// Per axis a walk's crossing offset, step (as a float) and inverse direction
+/// ([`Dda::slabs`]).
+pub(crate) type Slabs = ([f64; 3], [f64; 3], [f64; 3]);
+
 /// An Amanatides-Woo voxel walk from `from` to `to` (voxel units): current and end keys, step
 /// direction, and per axis the current key as a float, `c = (step > 0) - from` and the inverse
 /// direction, so that the ray parameter of the next crossing on an axis is
@@ -200,6 +204,14 @@ impl Dda {
             w.remaining += ((w.end[a] - k) * w.step[a]) as u32;
         }
         w
+    }
+
+    /// Per axis the crossing offset `c`, the step (as a float) and the inverse direction
+    /// `1 / (to - from)` (infinite where it is 0): the ray leaves the slab of key `k` on that
+    /// axis at the parameter `(k + c) * inv` and enters it at `(k + c - step) * inv`.
+    #[inline(always)]
+    pub(crate) fn slabs(&self) -> Slabs {
+        (self.c, self.step.map(f64::from), self.inv)
     }
 
     /// The ray parameter of the next crossing on each axis (infinite once the end key is
@@ -1255,6 +1267,13 @@ impl<'a> ScratchGrid<'a> {
         let block =
             ((z >> BLOCK_BITS) * self.nb[1] + (y >> BLOCK_BITS)) * self.nb[0] + (x >> BLOCK_BITS);
         block << (3 * BLOCK_BITS) | (z & m) << (2 * BLOCK_BITS) | (y & m) << BLOCK_BITS | (x & m)
+    }
+
+    /// [`Self::index`] as the sum of the tables' parts (three bounds-checked loads: cheaper
+    /// than the arithmetic where a walk has the tables at hand).
+    #[inline(always)]
+    pub(crate) fn index_by_tables(&self, k: [i32; 3]) -> usize {
+        self.off_x(k[0]) + self.off_y(k[1]) + self.off_z(k[2])
     }
 
     /// The x part of [`Self::index`].

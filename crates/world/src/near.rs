@@ -47,8 +47,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use rayon::prelude::*;
 
 use crate::insert::{
-    Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, floor, floor_i32, get_bit, mark_walk, par_fill,
-    set_bit, set_bit_owned, walk_voxels,
+    Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, Slabs, floor, floor_i32, get_bit, mark_walk,
+    par_fill, set_bit, set_bit_owned, walk_voxels,
 };
 use crate::map::BLOCK_BITS;
 
@@ -887,7 +887,7 @@ impl NearScratch {
             mark_walk(&ray.rekey(key), f64::INFINITY, grid, free);
         }
         if !clipped {
-            set_bit(occ, grid.index(ray.end));
+            set_bit(occ, grid.index_by_tables(ray.end));
         }
         memo.near_walk(origin, &ray, t_stop, d, grid, free);
     }
@@ -1164,7 +1164,10 @@ impl NearScratch {
         }
         // Then the rays of every bin of the range, a row's bins at once (their rays are
         // consecutive in bin order).
-        (v0..=v1).any(|v| any_crosses(row_rays(v, u0, u1)))
+        // (The middle row's and those below first, then those above it from the nearest:
+        // nearer the centre, likelier to cross.)
+        (vc..=v1).any(|v| any_crosses(row_rays(v, u0, u1)))
+            || (v0..vc).rev().any(|v| any_crosses(row_rays(v, u0, u1)))
     }
 }
 
@@ -1509,11 +1512,12 @@ impl NearMemo {
                 );
                 return;
             }
+            let slabs = w.slabs();
             if missing != u64::MAX
                 && (0..usize::from(self.count[i])).all(|j| {
                     let m = (missing >> (16 * j)) as i32;
                     let v = [0, 1, 2].map(|a| origin.key[a] + ((m >> (3 * a)) & 7) - 4);
-                    segment_misses(o, d, t_stop, v)
+                    segment_misses(o, (d, &slabs), t_stop, v)
                 })
             {
                 return;
@@ -1621,25 +1625,32 @@ fn restart_key(origin: Origin, d: [f64; 3], t_r: f64) -> [i32; 3] {
 }
 
 /// Whether the segment `o + t d`, `t` in `0..=t_stop`, misses voxel `k` by more than
-/// [`DELTA`] in the parameter (then no walk of it visits the voxel up to `t_stop`).
+/// [`DELTA`] in the parameter (then no walk of it visits the voxel up to `t_stop`); `slabs`
+/// the walk's crossing offsets, steps and inverse direction ([`Dda::slabs`]: no division
+/// here; the parameters err by a few ulps, far below [`DELTA`]).
 #[inline(always)]
-fn segment_misses(o: [f64; 3], d: [f64; 3], t_stop: f64, k: [i32; 3]) -> bool {
-    let (mut enter, mut exit) = (f64::NEG_INFINITY, f64::INFINITY);
-    for a in 0..3 {
+fn segment_misses(
+    o: [f64; 3],
+    (d, (c, step, inv)): ([f64; 3], &Slabs),
+    t_stop: f64,
+    k: [i32; 3],
+) -> bool {
+    // Per axis the slab's parameters (everything when the walk never steps on the axis, its
+    // key there the origin's), `None` when that key is not the voxel's.
+    let slab = |a: usize| {
         if d[a] == 0.0 {
-            // The walk never steps on this axis: its key is the origin's.
-            if floor_i32(o[a]) != k[a] {
-                return true;
-            }
-            continue;
+            return (floor_i32(o[a]) == k[a]).then_some((f64::NEG_INFINITY, f64::INFINITY));
         }
-        let inv = 1.0 / d[a];
-        let t0 = (f64::from(k[a]) - o[a]) * inv;
-        let t1 = (f64::from(k[a]) + 1.0 - o[a]) * inv;
-        let (t_in, t_out) = if inv > 0.0 { (t0, t1) } else { (t1, t0) };
-        enter = if t_in > enter { t_in } else { enter };
-        exit = if t_out < exit { t_out } else { exit };
-    }
+        let kc = f64::from(k[a]) + c[a];
+        Some(((kc - step[a]) * inv[a], kc * inv[a]))
+    };
+    let (Some(x), Some(y), Some(z)) = (slab(0), slab(1), slab(2)) else {
+        return true;
+    };
+    // (Finite or infinite, no NaN: plain comparisons.)
+    let max = |p: f64, q: f64| if p > q { p } else { q };
+    let min = |p: f64, q: f64| if p < q { p } else { q };
+    let (enter, exit) = (max(max(x.0, y.0), z.0), min(min(x.1, y.1), z.1));
     exit < enter - DELTA || exit < -DELTA || enter > t_stop + DELTA
 }
 
@@ -1697,26 +1708,27 @@ fn combine(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
 /// The box test of the ray from `o` to `end` against voxel `k`: `Some(true)` when the walk
 /// passes through it before its last voxel, `Some(false)` when it does not, `None` when too
 /// close to call.
-#[inline]
+#[inline(always)]
 fn box_test(o: [f64; 3], end: &[f64; 3], k: [i32; 3]) -> Option<bool> {
-    let (mut enter, mut exit) = (f64::NEG_INFINITY, f64::INFINITY);
-    for a in 0..3 {
+    // Per axis the slab's parameters (everything when the walk never steps on the axis, its
+    // key there the origin's), `None` when that key is not the voxel's.
+    let slab = |a: usize| {
         let d = end[a] - o[a];
         if d == 0.0 {
-            // The walk never steps on this axis: its key is the origin's.
-            if floor(o[a]) as i32 != k[a] {
-                return Some(false);
-            }
-            continue;
+            return (floor(o[a]) as i32 == k[a]).then_some((f64::NEG_INFINITY, f64::INFINITY));
         }
         let inv = 1.0 / d;
         let t0 = (f64::from(k[a]) - o[a]) * inv;
         let t1 = (f64::from(k[a]) + 1.0 - o[a]) * inv;
         // (Finite, no NaN: plain comparisons; the direction's sign orders the two.)
-        let (t_in, t_out) = if inv > 0.0 { (t0, t1) } else { (t1, t0) };
-        enter = if t_in > enter { t_in } else { enter };
-        exit = if t_out < exit { t_out } else { exit };
-    }
+        Some(if inv > 0.0 { (t0, t1) } else { (t1, t0) })
+    };
+    let (Some(x), Some(y), Some(z)) = (slab(0), slab(1), slab(2)) else {
+        return Some(false);
+    };
+    let max = |p: f64, q: f64| if p > q { p } else { q };
+    let min = |p: f64, q: f64| if p < q { p } else { q };
+    let (enter, exit) = (max(max(x.0, y.0), z.0), min(min(x.1, y.1), z.1));
     if exit < enter - DELTA || exit < -DELTA || enter > 1.0 + DELTA {
         return Some(false);
     }
