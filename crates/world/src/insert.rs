@@ -1163,13 +1163,19 @@ pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[Atomic
     if remaining == 0 {
         return;
     }
-    let [mut kx, mut ky, mut kz] = w.key;
-    let (mut ox, mut oy, mut oz) = (grid.off_x(kx), grid.off_y(ky), grid.off_z(kz));
+    // (The keys as their positions in the grid's tables, [`ScratchGrid::at`]: no offset
+    // added per step, and one slice, one pointer and one length, at hand.)
+    let tab = grid.tab;
+    let at = |a: usize| grid.at(a, w.key[a]) as i32;
+    let (mut kx, mut ky, mut kz) = (at(0), at(1), at(2));
+    let (mut ox, mut oy, mut oz) = (tab[kx as usize], tab[ky as usize], tab[kz as usize]);
     set_bit(free, ox + oy + oz);
     let [mut tx, mut ty, mut tz] = w.t_next();
     let [mut fx, mut fy, mut fz] = w.kf;
-    let [ex, ey, ez] = w.end;
+    // (The end key is only compared, never looked up: not checked.)
+    let [ex, ey, ez] = [0, 1, 2].map(|a| w.end[a] + grid.start[a]);
     let [sx, sy, sz] = w.step;
+    let [dx, dy, dz] = w.step.map(f64::from);
     let [cx, cy, cz] = w.c;
     let [ix, iy, iz] = w.inv;
     while remaining > 1 {
@@ -1178,37 +1184,37 @@ pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[Atomic
                 return;
             }
             kx += sx;
-            fx += f64::from(sx);
+            fx += dx;
             tx = if kx == ex {
                 f64::INFINITY
             } else {
                 (fx + cx) * ix
             };
-            ox = grid.off_x(kx);
+            ox = tab[kx as usize];
         } else if ty <= tz {
             if ty > t_stop {
                 return;
             }
             ky += sy;
-            fy += f64::from(sy);
+            fy += dy;
             ty = if ky == ey {
                 f64::INFINITY
             } else {
                 (fy + cy) * iy
             };
-            oy = grid.off_y(ky);
+            oy = tab[ky as usize];
         } else {
             if tz > t_stop {
                 return;
             }
             kz += sz;
-            fz += f64::from(sz);
+            fz += dz;
             tz = if kz == ez {
                 f64::INFINITY
             } else {
                 (fz + cz) * iz
             };
-            oz = grid.off_z(kz);
+            oz = tab[kz as usize];
         }
         remaining -= 1;
         set_bit(free, ox + oy + oz);
@@ -1224,10 +1230,15 @@ pub(crate) struct ScratchGrid<'a> {
     nb: [usize; 3],
     /// The first key of each axis's table (the first block's).
     base: [i32; 3],
-    /// Per axis, per key from `base`: its part of the index.
-    x: &'a [usize],
-    y: &'a [usize],
-    z: &'a [usize],
+    /// The three axes' tables one after the other (x, y, z): per axis, per key from
+    /// `base`, its part of the index (one slice: one pointer and one length for a walk to
+    /// keep at hand, not three of each).
+    tab: &'a [usize],
+    /// Per axis, where its table starts in `tab` less its first key: key `k`'s part is at
+    /// `k + start`.
+    start: [i32; 3],
+    /// Per axis, its table's length (keys `base..base + len`).
+    len: [usize; 3],
 }
 
 impl<'a> ScratchGrid<'a> {
@@ -1244,15 +1255,16 @@ impl<'a> ScratchGrid<'a> {
                     | (j & m) << (a as u32 * BLOCK_BITS)
             }));
         }
-        let (x, rest) = offs.split_at(nb[0] * side);
-        let (y, z) = rest.split_at(nb[1] * side);
+        let base = b_lo.map(|b| b << BLOCK_BITS);
+        let len = nb.map(|n| n * side);
+        let at = [0, len[0], len[0] + len[1]];
         Self {
             b_lo,
             nb,
-            base: b_lo.map(|b| b << BLOCK_BITS),
-            x,
-            y,
-            z,
+            base,
+            tab: offs,
+            start: [0, 1, 2].map(|a| at[a] as i32 - base[a]),
+            len,
         }
     }
 
@@ -1276,22 +1288,33 @@ impl<'a> ScratchGrid<'a> {
         self.off_x(k[0]) + self.off_y(k[1]) + self.off_z(k[2])
     }
 
+    /// Key `k` of axis `a` as its position in [`Self::tab`] (checked against the axis's
+    /// own table in debug builds; in release only the whole slice's bounds are checked).
+    #[inline(always)]
+    fn at(&self, a: usize, k: i32) -> usize {
+        debug_assert!(
+            ((k - self.base[a]) as usize) < self.len[a],
+            "key {k} off axis {a}"
+        );
+        (k + self.start[a]) as usize
+    }
+
     /// The x part of [`Self::index`].
     #[inline(always)]
     fn off_x(&self, k: i32) -> usize {
-        self.x[(k - self.base[0]) as usize]
+        self.tab[self.at(0, k)]
     }
 
     /// The y part of [`Self::index`].
     #[inline(always)]
     fn off_y(&self, k: i32) -> usize {
-        self.y[(k - self.base[1]) as usize]
+        self.tab[self.at(1, k)]
     }
 
     /// The z part of [`Self::index`].
     #[inline(always)]
     fn off_z(&self, k: i32) -> usize {
-        self.z[(k - self.base[2]) as usize]
+        self.tab[self.at(2, k)]
     }
 
     #[inline]
