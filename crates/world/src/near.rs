@@ -1647,11 +1647,17 @@ fn segment_misses(
     let (Some(x), Some(y), Some(z)) = (slab(0), slab(1), slab(2)) else {
         return true;
     };
-    // (Finite or infinite, no NaN: plain comparisons.)
+    let (enter, exit) = slabs_meet(x, y, z);
+    exit < enter - DELTA || exit < -DELTA || enter > t_stop + DELTA
+}
+
+/// The parameter interval where three axes' slabs `(enter, exit)` overlap: the latest entry
+/// and the earliest exit (finite or infinite, no `NaN`: plain comparisons).
+#[inline(always)]
+fn slabs_meet(x: (f64, f64), y: (f64, f64), z: (f64, f64)) -> (f64, f64) {
     let max = |p: f64, q: f64| if p > q { p } else { q };
     let min = |p: f64, q: f64| if p < q { p } else { q };
-    let (enter, exit) = (max(max(x.0, y.0), z.0), min(min(x.1, y.1), z.1));
-    exit < enter - DELTA || exit < -DELTA || enter > t_stop + DELTA
+    (max(max(x.0, y.0), z.0), min(min(x.1, y.1), z.1))
 }
 
 /// The parent's "bins within the image" and nearest ray end handed to a cube when unknown
@@ -1726,9 +1732,7 @@ fn box_test(o: [f64; 3], end: &[f64; 3], k: [i32; 3]) -> Option<bool> {
     let (Some(x), Some(y), Some(z)) = (slab(0), slab(1), slab(2)) else {
         return Some(false);
     };
-    let max = |p: f64, q: f64| if p > q { p } else { q };
-    let min = |p: f64, q: f64| if p < q { p } else { q };
-    let (enter, exit) = (max(max(x.0, y.0), z.0), min(min(x.1, y.1), z.1));
+    let (enter, exit) = slabs_meet(x, y, z);
     if exit < enter - DELTA || exit < -DELTA || enter > 1.0 + DELTA {
         return Some(false);
     }
