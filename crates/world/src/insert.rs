@@ -1159,6 +1159,18 @@ pub(crate) struct Origin {
 /// the scratch index is updated per axis.
 #[inline(always)]
 pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[AtomicU64]) {
+    mark_walk_in::<true>(w, t_stop, grid, free);
+}
+
+/// [`mark_walk`] to the end but for the current voxel, whose bit is left as it is.
+#[inline(always)]
+pub(crate) fn mark_walk_after(w: &Dda, grid: &ScratchGrid, free: &[AtomicU64]) {
+    mark_walk_in::<false>(w, f64::INFINITY, grid, free);
+}
+
+/// [`mark_walk`], the current voxel's bit set only with `FIRST`.
+#[inline(always)]
+fn mark_walk_in<const FIRST: bool>(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[AtomicU64]) {
     let mut remaining = w.remaining;
     if remaining == 0 {
         return;
@@ -1169,7 +1181,9 @@ pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[Atomic
     let at = |a: usize| grid.at(a, w.key[a]) as i32;
     let (mut kx, mut ky, mut kz) = (at(0), at(1), at(2));
     let (mut ox, mut oy, mut oz) = (tab[kx as usize], tab[ky as usize], tab[kz as usize]);
-    set_bit(free, ox + oy + oz);
+    if FIRST {
+        set_bit(free, ox + oy + oz);
+    }
     let [mut tx, mut ty, mut tz] = w.t_next();
     let [mut fx, mut fy, mut fz] = w.kf;
     // (The end key is only compared, never looked up: not checked.)

@@ -8,10 +8,12 @@
 //! depth* `z_s` (in the camera's depth `z`, voxel units): the nearest ray end of its tile of
 //! [`TILE`] x [`TILE_V`] bins (columns by rows), capped where fewer than [`VOXEL_COST`] rays cross a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
 //! its end, `m` a voxel's depth extent in the view (at most its diagonal) and a hair more
-//! ([`MARGIN_SLACK`]); the voxels it visits in between lie wholly at depths `Z_A..=z_s`. Those
-//! voxels are found by the voxel pass instead: every voxel lying wholly at depths
-//! `Z_A..=Z(v)`, `Z(v)` the largest skip depth of the bins its projection covers, is judged
-//! free when some ray's walk passes through it before its last voxel.
+//! ([`MARGIN_SLACK`]); the voxels it visits in between lie wholly at depths `Z_A..=z_s`, and
+//! so does the first voxel of its far walk, that of its point at depth `z_s - m`, whose bit
+//! the walk leaves unset. Those voxels are found by the voxel pass instead: every voxel lying
+//! wholly at depths `Z_A..=Z(v)`, `Z(v)` the largest skip depth of the bins its projection
+//! covers (at least the skip depth of each ray crossing it), is judged free when some ray's
+//! walk passes through it before its last voxel.
 //!
 //! The pass goes block by block (8^3 voxels). A block is skipped when no skip depth of its
 //! bins reaches it; it is free whole when every bin its projection covers holds rays ending
@@ -48,7 +50,7 @@ use rayon::prelude::*;
 
 use crate::insert::{
     Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, Slabs, floor, floor_i32, get_bit, mark_walk,
-    par_fill, set_bit, set_bit_owned, walk_voxels,
+    mark_walk_after, par_fill, set_bit, set_bit_owned, walk_voxels,
 };
 use crate::map::BLOCK_BITS;
 
@@ -852,7 +854,8 @@ impl NearScratch {
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
-    /// its skip depth): from `zs - margin` to the end, with the occupied bit of its end
+    /// its skip depth): from `zs - margin` to the end (the first voxel's bit left to the
+    /// voxel pass: see the module docs), with the occupied bit of its end
     /// unless it was cut at the maximum range (`clipped`), then from the origin to
     /// `Z_A + margin` (the near walk's memo decides from the bits set so far, whatever
     /// their order: [`NearMemo`]).
@@ -882,9 +885,12 @@ impl NearScratch {
             // step between them, out of line.)
             let key = match inside_key(o, d, t_r) {
                 Some(k) => k,
-                None => restart_key(origin, d, t_r),
+                None => restart_key(origin, (ray.end, d), t_r, grid, free),
             };
-            mark_walk(&ray.rekey(key), f64::INFINITY, grid, free);
+            // The voxel of a point at depth `zs - margin` (or a hair nearer) lies wholly at
+            // depths `Z_A..=zs`: the voxel pass judges it (its bins hold this ray's, whose
+            // skip depth is `zs`), its bit is left to it.
+            mark_walk_after(&ray.rekey(key), grid, free);
         }
         if !clipped {
             set_bit(occ, grid.index_by_tables(ray.end));
@@ -1608,11 +1614,20 @@ fn well_inside(f: f64) -> bool {
 }
 
 /// The key a far walk restarts from when the point at `t_r` is too near a face
-/// ([`inside_key`]): points ever earlier on the ray (starting earlier is always safe), the
-/// origin's key after 16 tries.
+/// ([`inside_key`]): points ever earlier on the ray (starting earlier is always safe, each
+/// 0.01 voxel nearer: after 15 tries still at depths far beyond `Z_A`, whose voxel the voxel
+/// pass judges), the origin's key after 16 tries, whose voxel's bit is then set here (the
+/// walk leaves its first voxel's bit to the voxel pass, which does not judge the origin's;
+/// `end` is the ray's end key).
 #[cold]
 #[inline(never)]
-fn restart_key(origin: Origin, d: [f64; 3], t_r: f64) -> [i32; 3] {
+fn restart_key(
+    origin: Origin,
+    (end, d): ([i32; 3], [f64; 3]),
+    t_r: f64,
+    grid: &ScratchGrid,
+    free: &[AtomicU64],
+) -> [i32; 3] {
     let step = 0.01 / dot(&d, &d).sqrt();
     let mut t = t_r;
     for _ in 1..16 {
@@ -1620,6 +1635,10 @@ fn restart_key(origin: Origin, d: [f64; 3], t_r: f64) -> [i32; 3] {
         if let Some(k) = inside_key(origin.at, d, t) {
             return k;
         }
+    }
+    // (Unless the origin's voxel is the ray's last, `end`.)
+    if origin.key != end {
+        set_bit(free, grid.index(origin.key));
     }
     origin.key
 }
