@@ -953,11 +953,16 @@ impl Inserter {
                     .zip(clipped.par_chunks(2048))
                     .zip(near.zr.par_chunks(2048))
                     .zip(near.tile_of.par_chunks(2048))
-                    .for_each(|(((chunk, cuts), zr), tiles)| {
+                    .enumerate()
+                    .for_each(|(c, (((chunk, cuts), zr), tiles))| {
                         // (Local copies: not reloaded from the closure's captures per ray.)
                         let (origin, margin, free, occ) = (origin, margin, free, occ);
                         let grid = &{ *grid };
-                        let mut memo = NearMemo::new(&slab);
+                        // (The memo of the chunk's rays: their bin rows bound their
+                        // directions.)
+                        let first = c * 2048;
+                        let rows = near.rows_of(&slab, first..first + chunk.len());
+                        let mut memo = NearMemo::new(&slab, rows);
                         let (tile, z_cap) = (&near.tile[..], slab.z_cap());
                         let rays = chunk.iter().zip(cuts).zip(zr).zip(tiles);
                         for (((r, &cut), &z), &t) in rays {

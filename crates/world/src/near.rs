@@ -37,7 +37,8 @@
 //! in the projection, give or take [`CENTRE_SLACK`], far more than the rounding; (4) a near
 //! walk is skipped only when it would set no bit ([`NearMemo`]: every voxel of its key box
 //! left unmarked is one its segment misses by more than [`DELTA`], or one wholly outside the
-//! planes of (5)); (5) a cube is left
+//! planes of (5), for a depth camera's rays with the top and bottom ones through the bin rows
+//! of the memo's chunk of rays, which bound their directions); (5) a cube is left
 //! unjudged when it lies wholly outside one of the four planes through the origin that bound
 //! the binned rays' directions ([`Slab::cone`]; by more than [`CONE_SLACK`], far more than
 //! the rounding): no binned ray's walk visits it (at the frustum's border the bounding
@@ -417,6 +418,11 @@ fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
 /// normals' absolute sums and the slack of a test against them: [`CONE_SLACK`] times the
 /// normal's length.
 fn cone(view: &View) -> ([[f64; 3]; 4], [(f64, f64); 4]) {
+    cone_of_rows(view, (0, view.h - 1))
+}
+
+/// [`cone`] of the binned rays of the bin rows `first..=last` only.
+fn cone_of_rows(view: &View, (first, last): (usize, usize)) -> ([[f64; 3]; 4], [(f64, f64); 4]) {
     let [ax, ay, az] = view.axes;
     // A depth camera's rays go through its pixels' centres; a cloud's anywhere in a bin.
     let inset = if view.centred { 0.5 } else { 0.0 };
@@ -425,8 +431,8 @@ fn cone(view: &View) -> ([[f64; 3]; 4], [(f64, f64); 4]) {
         view.x0 + (fidx(view.w) - inset) / view.fu,
     );
     let (v_lo, v_hi) = (
-        view.y0 + inset / view.fv,
-        view.y0 + (fidx(view.h) - inset) / view.fv,
+        view.y0 + (fidx(first) + inset) / view.fv,
+        view.y0 + (fidx(last + 1) - inset) / view.fv,
     );
     // x - u_lo z >= 0, u_hi z - x >= 0, and the same for y.
     let plane = |s: f64, e: &[f64; 3], k: f64| [0, 1, 2].map(|a| s * e[a] - s * k * az[a]);
@@ -841,6 +847,22 @@ impl NearScratch {
                     }
                 });
         }
+    }
+
+    /// The bin rows (first and last) of the rays `rays` when the rays are in bin order
+    /// themselves (a depth camera's, [`NearScratch::rays_are_bins`]), else `None`.
+    pub(crate) fn rows_of(
+        &self,
+        slab: &Slab,
+        rays: std::ops::Range<usize>,
+    ) -> Option<(usize, usize)> {
+        if !self.rays_are_bins || rays.is_empty() {
+            return None;
+        }
+        // The bin of ray i: the last whose first ray is at or before i.
+        let bin = |i: usize| self.start.partition_point(|&s| s as usize <= i) - 1;
+        let w = slab.view.w;
+        Some((bin(rays.start) / w, bin(rays.end - 1) / w))
     }
 
     /// The skip depth of a binned ray of tile `t` ([`NearScratch::tile_of`]): the tile's
@@ -1448,22 +1470,29 @@ pub(crate) struct NearMemo {
     /// The last voxel at `t_stop` whose box has no unmarked voxel, as the bounds of its
     /// inside 1e-6 from its faces (`NaN`: none yet).
     done: ([f64; 3], [f64; 3]),
-    /// The frame's planes bounding the binned rays' directions ([`Slab::cone`]) and their
-    /// pads: a voxel wholly outside them is one no binned ray's walk visits, never named.
+    /// The planes bounding the directions of the binned rays it serves (those of
+    /// [`Slab::cone`], or of the bin rows of its rays) and their pads: a voxel wholly outside
+    /// them is one no walk it serves visits, never named.
     cone: [[f64; 3]; 4],
     cone_pad: [(f64, f64); 4],
 }
 
 impl NearMemo {
-    /// A memo knowing nothing, for a frame's near field.
-    pub(crate) fn new(slab: &Slab) -> Self {
+    /// A memo knowing nothing, for a frame's near field, serving the binned rays of the bin
+    /// rows `rows` (first and last; `None`: any), which bound the directions of the walks it
+    /// serves.
+    pub(crate) fn new(slab: &Slab, rows: Option<(usize, usize)>) -> Self {
+        let (cone, cone_pad) = match rows {
+            Some(rows) => cone_of_rows(&slab.view, rows),
+            None => (slab.cone, slab.cone_pad),
+        };
         Self {
             missing: [u64::MAX; 512],
             count: [0; 512],
             tries: [0; 512],
             done: ([f64::NAN; 3], [f64::NAN; 3]),
-            cone: slab.cone,
-            cone_pad: slab.cone_pad,
+            cone,
+            cone_pad,
         }
     }
 }
