@@ -877,8 +877,9 @@ impl NearScratch {
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
     /// its skip depth): from `zs - margin` to the end (the first voxel's bit left to the
-    /// voxel pass: see the module docs), with the occupied bit of its end
-    /// unless it was cut at the maximum range (`clipped`), then from the origin to
+    /// voxel pass: see the module docs), with the occupied bit of its end unless it was cut
+    /// at the maximum range (`clipped`; nor again when the chunk's last ray to set one ended
+    /// in the same voxel, [`NearMemo`]), then from the origin to
     /// `Z_A + margin` (the near walk's memo decides from the bits set so far, whatever
     /// their order: [`NearMemo`]).
     #[inline]
@@ -914,8 +915,11 @@ impl NearScratch {
             // skip depth is `zs`), its bit is left to it.
             mark_walk_after(&ray.rekey(key), grid, free);
         }
-        if !clipped {
+        // (Not again for the end voxel of the chunk's last ray that set one: neighbouring
+        // pixels' rays mostly end in the same voxel.)
+        if !clipped && ray.end != memo.last_end {
             set_bit(occ, grid.index_by_tables(ray.end));
+            memo.last_end = ray.end;
         }
         memo.near_walk(origin, &ray, t_stop, d, grid, free);
     }
@@ -1475,6 +1479,9 @@ pub(crate) struct NearMemo {
     /// them is one no walk it serves visits, never named.
     cone: [[f64; 3]; 4],
     cone_pad: [(f64, f64); 4],
+    /// The end key of the last of its rays whose occupied bit was set (none yet: a key off
+    /// the map).
+    last_end: [i32; 3],
 }
 
 impl NearMemo {
@@ -1493,6 +1500,7 @@ impl NearMemo {
             done: ([f64::NAN; 3], [f64::NAN; 3]),
             cone,
             cone_pad,
+            last_end: [i32::MIN; 3],
         }
     }
 }
