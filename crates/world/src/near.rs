@@ -6,14 +6,16 @@
 //! camera at the sensor origin (the depth camera itself for a depth image, whose rays are
 //! binned as they are made, each in its pixel's bin), and each binned ray gets a *skip
 //! depth* `z_s` (in the camera's depth `z`, voxel units): the nearest ray end of its tile of
-//! [`TILE`] x [`TILE_V`] bins (columns by rows), capped where fewer than [`VOXEL_COST`] rays cross a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
-//! its end, `m` a voxel's depth extent in the view (at most its diagonal) and a hair more
-//! ([`MARGIN_SLACK`]); the voxels it visits in between lie wholly at depths `Z_A..=z_s`, and
-//! so does the first voxel of its far walk, that of its point at depth `z_s - m`, whose bit
-//! the walk leaves unset. Those voxels are found by the voxel pass instead: every voxel lying
-//! wholly at depths `Z_A..=Z(v)`, `Z(v)` the largest skip depth of the bins its projection
-//! covers (at least the skip depth of each ray crossing it), is judged free when some ray's
-//! walk passes through it before its last voxel.
+//! [`TILE`] x [`TILE_V`] bins (columns by rows), capped where fewer than [`VOXEL_COST`] rays
+//! cross a voxel. The ray is walked from the origin until it is past `Z_A + m`, `m` a voxel's
+//! depth extent in the view (at most its diagonal) and a hair more ([`MARGIN_SLACK`]), and
+//! from its point at depth `z_s` (a hair nearer) to its end; the voxels it visits in between,
+//! and the first voxel of its far walk, whose bit the walk leaves unset, lie at depths from
+//! `Z_A` on and begin (their nearest depth) before `z_s`. Those voxels are found by the voxel
+//! pass instead: every voxel whose nearest depth is within `Z_A..=Z(v)`, `Z(v)` the largest
+//! skip depth of the bins its projection covers (at least the skip depth of each ray
+//! crossing it), is judged free when some ray's walk passes through it before its last
+//! voxel.
 //!
 //! The pass goes block by block (8^3 voxels). A block is skipped when no skip depth of its
 //! bins reaches it; it is free whole when every bin its projection covers holds rays ending
@@ -30,7 +32,7 @@
 //! segment's parameter interval in the box is wider than [`DELTA`] and its ends are
 //! [`DELTA`] away from the segment's: floating-point crossing parameters err by ~1e-15, so the
 //! walk is in that box there; undecided cases walk the ray; (2) the walk restarted at
-//! `z_s - m` starts at a point away from every face and computes each crossing
+//! `z_s` starts at a point away from every face and computes each crossing
 //! parameter from the key alone ([`Dda`]), bit for bit as the walk from the origin; (3) the
 //! bins searched for a voxel's rays are those its projection covers, widened by a bin on each
 //! side, or for a depth camera (each ray through its pixel's centre) those whose centre is
@@ -876,7 +878,7 @@ impl NearScratch {
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
-    /// its skip depth): from `zs - margin` to the end (the first voxel's bit left to the
+    /// its skip depth): from depth `zs` (a hair nearer) to the end (the first voxel's bit left to the
     /// voxel pass: see the module docs), with the occupied bit of its end unless it was cut
     /// at the maximum range (`clipped`; nor again when the chunk's last ray to set one ended
     /// in the same voxel, [`NearMemo`]), then from the origin to
@@ -902,7 +904,9 @@ impl NearScratch {
         let t_stop = (Z_A + margin) * inv_zr;
         let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
         // (The far end first, then the near: the bits' union is the same in any order.)
-        let t_r = (zs - margin) * inv_zr;
+        // (A hair nearer than `zs`: the voxels skipped begin, their nearest depth, before
+        // it by far more than the rounding of the depths.)
+        let t_r = (zs - MARGIN_SLACK) * inv_zr;
         if t_r < 1.0 {
             // (The first point tried is almost always inside a voxel: the retries, and the
             // step between them, out of line.)
@@ -910,9 +914,9 @@ impl NearScratch {
                 Some(k) => k,
                 None => restart_key(origin, (ray.end, d), t_r, grid, free),
             };
-            // The voxel of a point at depth `zs - margin` (or a hair nearer) lies wholly at
-            // depths `Z_A..=zs`: the voxel pass judges it (its bins hold this ray's, whose
-            // skip depth is `zs`), its bit is left to it.
+            // The voxel of a point at depth `zs` (or a hair nearer) begins before `zs`, far
+            // beyond `Z_A`: the voxel pass judges it (its bins hold this ray's, whose skip
+            // depth is `zs`), its bit is left to it.
             mark_walk_after(&ray.rekey(key), grid, free);
         }
         // (Not again for the end voxel of the chunk's last ray that set one: neighbouring
@@ -1288,9 +1292,10 @@ impl Pass<'_> {
                 0
             };
             if ONE {
-                // One voxel: beyond its parent's largest skip depth (`reach_above`) no ray
-                // skips it; proved free by the ray of its centre's bin.
-                if znear < Z_A || zfar > reach_above {
+                // One voxel: beginning beyond its parent's largest skip depth
+                // (`reach_above`, tested above) no ray skips it; proved free by the ray of
+                // its centre's bin.
+                if znear < Z_A {
                     return 0;
                 }
                 if self.scratch.rays_are_bins
@@ -1335,8 +1340,8 @@ impl Pass<'_> {
                 && zfar <= slab.z_accept
                 && f64::from(nearest) > zfar;
             if ONE {
-                // One voxel: judged when wholly in the depths its rays skip.
-                if znear < Z_A || zfar > f64::from(reach) {
+                // One voxel: judged when it begins in the depths its rays skip.
+                if znear < Z_A {
                     return 0;
                 }
                 if proved
