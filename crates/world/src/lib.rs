@@ -60,7 +60,7 @@
 //! In the ray mode, most voxels in front of the surfaces are judged instead of walked: the
 //! rays are binned by direction (the depth camera's pixels, or a view derived from a cloud),
 //! each ray is walked only near the origin and over its last stretch (from the depth of the
-//! nearest surface of its 8 x 2-bin tile), and the voxels the walks skip are judged in an
+//! nearest surface of its 8 x 4-bin tile), and the voxels the walks skip are judged in an
 //! octree pass over the 8^3 blocks: a cube is skipped when no ray skips it, proved free whole
 //! when the ray of each voxel centre's bin passes within 0.45 voxel of the centre and ends
 //! beyond the cube, and otherwise split, down to single voxels, which a box test against the

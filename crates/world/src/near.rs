@@ -73,11 +73,13 @@ const MIN_COS: f64 = 0.7;
 /// Columns (bins) of the tiles whose nearest ray end is the skip depth of their rays.
 const TILE: usize = 8;
 /// Rows (bins) of the tiles: fewer than their columns (on the benchmark frame, a camera
-/// pitched down at the floor, whose depth changes faster down the image than across it,
-/// 8 x 2 took 243.6 M instructions and 0.84 M branch mispredictions, 8 x 4 243.7 M and
-/// 0.87 M, 4 x 4 245.7 M and 0.81 M, 4 x 2 246.1 M and 0.78 M, 16 x 2 246.8 M and 0.97 M;
-/// nearer skip depths make shorter, less mispredicted far walks and more voxels judged).
-const TILE_V: usize = 2;
+/// pitched down at the floor, whose depth changes faster down the image than across it;
+/// with far walks from the skip depth itself, 8 x 4 took 189.7 M instructions and 0.71 M
+/// branch mispredictions, 8 x 2 193.0 M and 0.69 M, 8 x 8 190.6 M and 0.77 M, 16 x 4
+/// 189.0 M and 0.79 M, 16 x 2 190.9 M and 0.77 M, 4 x 4 196.4 M and 0.64 M, 4 x 2 201.0 M
+/// and 0.64 M: nearer skip depths make shorter, less mispredicted far walks and more voxels
+/// judged).
+const TILE_V: usize = 4;
 /// Slack (bins) of the test that the centre of a depth camera's pixel lies in a voxel's
 /// projection: far more than the rounding of the rays' directions (~1e-12 bin).
 const CENTRE_SLACK: f64 = 1e-3;
