@@ -899,8 +899,13 @@ impl NearScratch {
         memo: &mut NearMemo,
     ) {
         let o = origin.at;
-        // (Keyed only where walked: most near walks are skipped.)
-        let ray = Dda::unkeyed(o, r.end);
+        // (The walk's state made only where walked: most far walks set no bit, most near
+        // walks are skipped.)
+        let end = [
+            floor_i32(r.end[0]),
+            floor_i32(r.end[1]),
+            floor_i32(r.end[2]),
+        ];
         // (A reciprocal: the parameters err by an ulp, far less than the margins' slack.)
         let inv_zr = 1.0 / zr;
         let t_stop = (Z_A + margin) * inv_zr;
@@ -914,20 +919,24 @@ impl NearScratch {
             // step between them, out of line.)
             let key = match inside_key(o, d, t_r) {
                 Some(k) => k,
-                None => restart_key(origin, (ray.end, d), t_r, grid, free),
+                None => restart_key(origin, (end, d), t_r, grid, free),
             };
             // The voxel of a point at depth `zs` (or a hair nearer) begins before `zs`, far
             // beyond `Z_A`: the voxel pass judges it (its bins hold this ray's, whose skip
-            // depth is `zs`), its bit is left to it.
-            mark_walk_after(&ray.rekey(key), grid, free);
+            // depth is `zs`), its bit is left to it; so with fewer than two steps left the
+            // walk sets no bit (the last voxel's is not its).
+            let left = |a: usize| end[a].abs_diff(key[a]);
+            if left(0) + left(1) + left(2) > 1 {
+                mark_walk_after(&Dda::unkeyed(o, r.end).rekey(key), grid, free);
+            }
         }
         // (Not again for the end voxel of the chunk's last ray that set one: neighbouring
         // pixels' rays mostly end in the same voxel.)
-        if !clipped && ray.end != memo.last_end {
-            set_bit(occ, grid.index_by_tables(ray.end));
-            memo.last_end = ray.end;
+        if !clipped && end != memo.last_end {
+            set_bit(occ, grid.index_by_tables(end));
+            memo.last_end = end;
         }
-        memo.near_walk(origin, &ray, t_stop, d, grid, free);
+        memo.near_walk(origin, &r.end, t_stop, d, grid, free);
     }
 
     /// Judges the voxels within the key box `lo..=hi` that some binned ray skips (see the
@@ -1518,13 +1527,13 @@ const RECHECK: u8 = 32;
 const MEMO_MISSING: usize = 4;
 
 impl NearMemo {
-    /// The near walk of a binned ray (`w` its segment from the origin, [`Dda::unkeyed`], `d`
-    /// its direction), up to the ray parameter `t_stop`, skipped when it would set no bit.
+    /// The near walk of a binned ray (`end` its end, `d` its direction from the origin), up to
+    /// the ray parameter `t_stop`, skipped when it would set no bit.
     #[inline(always)]
     pub(crate) fn near_walk(
         &mut self,
         origin: Origin,
-        w: &Dda,
+        end: &[f64; 3],
         t_stop: f64,
         d: [f64; 3],
         grid: &ScratchGrid,
@@ -1545,6 +1554,9 @@ impl NearMemo {
         if within(0) & within(1) & within(2) {
             return;
         }
+        // (The walk's segment, [`Dda::unkeyed`], made only here: most near walks are done
+        // above.)
+        let w = Dda::unkeyed(o, *end);
         let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
         let inside = |a: usize| inside_of(a, f64::from(k[a]));
         let rel = [0, 1, 2].map(|a| (k[a] - origin.key[a] + 4) as u32);
