@@ -925,8 +925,12 @@ impl NearScratch {
             // beyond `Z_A`: the voxel pass judges it (its bins hold this ray's, whose skip
             // depth is `zs`), its bit is left to it; so with fewer than two steps left the
             // walk sets no bit (the last voxel's is not its).
-            let left = |a: usize| end[a].abs_diff(key[a]);
-            if left(0) + left(1) + left(2) > 1 {
+            // (Integers: one step or none left when their squares sum to at most 1.)
+            let sq = |a: usize| {
+                let t = i64::from(end[a] - key[a]);
+                t * t
+            };
+            if sq(0) + sq(1) + sq(2) > 1 {
                 mark_walk_after(&Dda::unkeyed(o, r.end).rekey(key), grid, free);
             }
         }
