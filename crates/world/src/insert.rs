@@ -964,8 +964,12 @@ impl Inserter {
                         let rows = near.rows_of(&slab, first..first + chunk.len());
                         let mut memo = NearMemo::new(&slab, rows);
                         let (tile, z_cap) = (&near.tile[..], slab.z_cap());
-                        let rays = chunk.iter().zip(cuts).zip(zr).zip(tiles);
-                        for (((r, &cut), &z), &t) in rays {
+                        // (By index, the four slices the chunk's length: no bounds checks,
+                        // one counter.)
+                        let n = chunk.len();
+                        let (cuts, zr, tiles) = (&cuts[..n], &zr[..n], &tiles[..n]);
+                        for i in 0..n {
+                            let (r, cut, z, t) = (&chunk[i], cuts[i], zr[i], tiles[i]);
                             if z.is_nan() {
                                 mark_ray(origin, r, cut, grid, free, occ);
                             } else {
