@@ -80,6 +80,8 @@ const TILE: usize = 8;
 /// and 0.64 M: nearer skip depths make shorter, less mispredicted far walks and more voxels
 /// judged).
 const TILE_V: usize = 4;
+// (A cell of the pyramid's level 1 covers bins of one tile: [`NearScratch::level1_with_skips`].)
+const _: () = assert!(TILE.is_multiple_of(2) && TILE_V.is_multiple_of(2));
 /// Slack (bins) of the test that the centre of a depth camera's pixel lies in a voxel's
 /// projection: far more than the rounding of the rays' directions (~1e-12 bin).
 const CENTRE_SLACK: f64 = 1e-3;
@@ -394,10 +396,13 @@ pub(crate) struct NearScratch {
     /// Per chunk of rays: its binned rays.
     counts: Vec<usize>,
     /// Pyramid over the bins, level 0 per bin: the largest ray-end depth, the smallest (-1
-    /// where a bin holds no ray) and the largest skip depth (-1 where none), each rounded
-    /// outward.
+    /// where a bin holds no ray) and the largest skip depth (-1 where none; a depth
+    /// camera's level 0 leaves it -1: [`NearScratch::level0_skips`]), each rounded outward.
     mip: Vec<[f32; 3]>,
     levels: Vec<(usize, usize, usize)>,
+    /// Whether level 0 of the pyramid holds the bins' skip depths (else, a depth camera's,
+    /// only level 1 and up: queries read level 1 and up, [`Self::query`]).
+    level0_skips: bool,
 }
 
 /// `x as usize` for a float in `0..2^32` (a bin, a tile; saturating above): through `u32`,
@@ -747,14 +752,16 @@ impl NearScratch {
             self.upper_levels(2);
         } else {
             self.size_pyramid(view);
+            self.level0_skips = true;
             self.level0(n_bins, z_cap);
             self.upper_levels(1);
         }
     }
 
-    /// A prebinned pyramid's level 1 (if any) from level 0, level 0's skip depths written on
-    /// the way (those of the bins' tiles, `z_cap` their cap): one pass over level 0, in
-    /// parallel over the rows of level 1 (each from two rows of level 0).
+    /// A prebinned pyramid's level 1 from level 0 and the skip depths of the bins' tiles
+    /// (`z_cap` their cap), level 0's own skip depths left unwritten (-1) but for an image
+    /// of one bin ([`NearScratch::level0_skips`]): one pass over level 0, in parallel over
+    /// the rows of level 1 (each from two rows of level 0).
     fn level1_with_skips(&mut self, view: &View, z_cap: f64) {
         let (tile, tw) = (&self.tile, view.w.div_ceil(TILE));
         let (w0, h0) = (view.w, view.h);
@@ -771,34 +778,44 @@ impl NearScratch {
             }
         };
         let Some(&(off1, w1, h1)) = self.levels.get(1) else {
+            self.level0_skips = true;
             self.mip[..w0 * h0]
                 .par_chunks_mut(w0)
                 .enumerate()
                 .for_each(|(v, row)| skips(v, row));
             return;
         };
+        // Level 0's skip depths are not written (queries read level 1 and up): a cell of
+        // level 1 covers bins of one tile (whose sides are even), its skip depth the tile's
+        // when one of them holds a ray (a positive ray end), else -1, as the largest of
+        // theirs would be.
+        self.level0_skips = false;
         let (below, next) = self.mip.split_at_mut(off1);
         next[..w1 * h1]
             .par_chunks_mut(w1)
-            .zip(below[..w0 * h0].par_chunks_mut(2 * w0))
+            .zip(below[..w0 * h0].par_chunks(2 * w0))
             .enumerate()
             .for_each(|(v, (row, pair))| {
                 let two = pair.len() > w0;
-                skips(2 * v, &mut pair[..w0]);
-                if two {
-                    skips(2 * v + 1, &mut pair[w0..2 * w0]);
-                }
                 // (A missing second row or column: the first again, the same extremes.)
                 let r0 = &pair[..w0];
                 let r1 = if two { &pair[w0..2 * w0] } else { r0 };
+                let tiles = &tile[(2 * v / TILE_V) * tw..][..tw];
+                let skip = |u: usize| {
+                    let t = f64::from_bits(tiles[u / (TILE / 2)].load(Ordering::Relaxed));
+                    t.min(z_cap) as f32 + 0.01
+                };
+                let with_skip =
+                    |u: usize, m: [f32; 3]| [m[0], m[1], if m[0] > 0.0 { skip(u) } else { -1.0 }];
                 // (Pairs of columns as exact chunks: no bounds checks; an odd last column
                 // alone, its own pair.)
                 let pairs = r0.chunks_exact(2).zip(r1.chunks_exact(2));
-                for (cell, (p0, p1)) in row.iter_mut().zip(pairs) {
-                    *cell = combine(combine(p0[0], p0[1]), combine(p1[0], p1[1]));
+                for (u, (cell, (p0, p1))) in row.iter_mut().zip(pairs).enumerate() {
+                    let m = combine(combine(p0[0], p0[1]), combine(p1[0], p1[1]));
+                    *cell = with_skip(u, m);
                 }
                 if w0 % 2 == 1 {
-                    row[w1 - 1] = combine(r0[w0 - 1], r1[w0 - 1]);
+                    row[w1 - 1] = with_skip(w1 - 1, combine(r0[w0 - 1], r1[w0 - 1]));
                 }
             });
     }
@@ -1078,7 +1095,11 @@ impl NearScratch {
         let span = (b.u1 - b.u0).max(b.v1 - b.v0);
         let l = (usize::BITS - (span / CELLS).leading_zeros()) as usize;
         let wide = |lo: usize, hi: usize| (hi >> l) - (lo >> l) >= CELLS;
-        let level = l + usize::from(wide(b.u0, b.u1) | wide(b.v0, b.v1));
+        // (Level 1 at least when level 0 holds no skip depths, [`Self::level0_skips`]: its
+        // cells cover the bins' and more, its extremes as far out or farther, which every
+        // use of a query allows.)
+        let level = (l + usize::from(wide(b.u0, b.u1) | wide(b.v0, b.v1)))
+            .max(usize::from(!self.level0_skips));
         let (off, w, _) = self.levels[level];
         // At that level the bins span at most CELLS cells a side: the first, the last and
         // (CELLS = 3) the one after the first (or the last again: the same extremes), no
