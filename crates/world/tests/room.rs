@@ -442,6 +442,52 @@ fn near_field_equals_walking_every_ray() {
     }
 }
 
+/// The same from 30 pseudo-random poses in the room (positions, headings and pitches) and
+/// ranges of 1 to 6 m (rays cut at the range among them), every third frame's rays as a
+/// cloud too: the split of each ray between its walks and the voxel pass (which judges
+/// every voxel beginning within the depths the rays skip) away from the grid-aligned poses.
+#[test]
+fn near_field_equals_walking_every_ray_from_random_poses() {
+    let scene = Scene::new();
+    let mut near = Inserter::new();
+    let mut whole = Inserter::new();
+    whole.set_near_field(false);
+    // (A fixed linear congruential sequence: the same poses every run.)
+    let mut state: u64 = 987_654_321;
+    let mut rnd = || {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let k = intrinsics();
+    for i in 0..30 {
+        let pos = Vector3::new(1.0 + 4.0 * rnd(), 1.0 + 3.0 * rnd(), 0.3 + 1.8 * rnd());
+        let pose = camera_pose(pos, std::f64::consts::TAU * rnd(), -0.8 + 1.4 * rnd());
+        let opts = InsertOptions {
+            max_range: Some([4.0, 2.0, 1.0, 6.0, 3.0][i % 5]),
+        };
+        let d = render(&scene, &pose);
+        let ((sa, a), (_, b)) = both_modes(&mut near, &mut whole, &d, &pose, &opts);
+        assert!(a == b, "pose {i}: maps differ ({sa:?})");
+        if i % 3 == 0 {
+            let cloud: Vec<Point3<f64>> = d
+                .iter()
+                .enumerate()
+                .map(|(j, &z)| {
+                    let (u, v, z) = ((j % W) as f64, (j / W) as f64, f64::from(z));
+                    Point3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z)
+                })
+                .collect();
+            let mut a = OccupancyMap::new(MapParams::default()).unwrap();
+            let mut b = OccupancyMap::new(MapParams::default()).unwrap();
+            near.insert_points(&mut a, &cloud, &pose, &opts).unwrap();
+            whole.insert_points(&mut b, &cloud, &pose, &opts).unwrap();
+            assert!(a == b, "pose {i}, cloud: maps differ");
+        }
+    }
+}
+
 /// The same with an image of odd width and height (a pyramid whose level 0 has a last row
 /// and column without a pair): the rendered frames cropped by a row and a column.
 #[test]
