@@ -324,6 +324,11 @@ pub(crate) fn floor_i32(x: f64) -> i32 {
 /// Rays per chunk of the parallel passes over the rays.
 pub(crate) const RAY_CHUNK: usize = 4096;
 
+/// Rays per chunk of the near field's walk pass, each with a near-walk memo of its own
+/// ([`NearMemo`]; on the benchmark frame 4096 took 177.8 M instructions per frame, 2048
+/// 178.1 M, 8192 178.4 M, 1024 179.2 M).
+const WALK_CHUNK: usize = 4096;
+
 /// Pixels per chunk of the parallel ray creation.
 const PIXEL_CHUNK: usize = 4096;
 
@@ -949,18 +954,27 @@ impl Inserter {
             Some(slab) => {
                 let margin = slab.margin;
                 let near = &self.near;
-                rays.par_chunks(2048)
-                    .zip(clipped.par_chunks(2048))
-                    .zip(near.zr.par_chunks(2048))
-                    .zip(near.tile_of.par_chunks(2048))
-                    .for_each(|(((chunk, cuts), zr), tiles)| {
+                rays.par_chunks(WALK_CHUNK)
+                    .zip(clipped.par_chunks(WALK_CHUNK))
+                    .zip(near.zr.par_chunks(WALK_CHUNK))
+                    .zip(near.tile_of.par_chunks(WALK_CHUNK))
+                    .enumerate()
+                    .for_each(|(c, (((chunk, cuts), zr), tiles))| {
                         // (Local copies: not reloaded from the closure's captures per ray.)
                         let (origin, margin, free, occ) = (origin, margin, free, occ);
                         let grid = &{ *grid };
-                        let mut memo = NearMemo::new(&slab);
+                        // (The memo of the chunk's rays: their bin rows bound their
+                        // directions.)
+                        let first = c * WALK_CHUNK;
+                        let rows = near.rows_of(&slab, first..first + chunk.len());
+                        let mut memo = NearMemo::new(&slab, rows);
                         let (tile, z_cap) = (&near.tile[..], slab.z_cap());
-                        let rays = chunk.iter().zip(cuts).zip(zr).zip(tiles);
-                        for (((r, &cut), &z), &t) in rays {
+                        // (By index, the four slices the chunk's length: no bounds checks,
+                        // one counter.)
+                        let n = chunk.len();
+                        let (cuts, zr, tiles) = (&cuts[..n], &zr[..n], &tiles[..n]);
+                        for i in 0..n {
+                            let (r, cut, z, t) = (&chunk[i], cuts[i], zr[i], tiles[i]);
                             if z.is_nan() {
                                 mark_ray(origin, r, cut, grid, free, occ);
                             } else {
@@ -1159,6 +1173,18 @@ pub(crate) struct Origin {
 /// the scratch index is updated per axis.
 #[inline(always)]
 pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[AtomicU64]) {
+    mark_walk_in::<true>(w, t_stop, grid, free);
+}
+
+/// [`mark_walk`] to the end but for the current voxel, whose bit is left as it is.
+#[inline(always)]
+pub(crate) fn mark_walk_after(w: &Dda, grid: &ScratchGrid, free: &[AtomicU64]) {
+    mark_walk_in::<false>(w, f64::INFINITY, grid, free);
+}
+
+/// [`mark_walk`], the current voxel's bit set only with `FIRST`.
+#[inline(always)]
+fn mark_walk_in<const FIRST: bool>(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[AtomicU64]) {
     let mut remaining = w.remaining;
     if remaining == 0 {
         return;
@@ -1169,7 +1195,9 @@ pub(crate) fn mark_walk(w: &Dda, t_stop: f64, grid: &ScratchGrid, free: &[Atomic
     let at = |a: usize| grid.at(a, w.key[a]) as i32;
     let (mut kx, mut ky, mut kz) = (at(0), at(1), at(2));
     let (mut ox, mut oy, mut oz) = (tab[kx as usize], tab[ky as usize], tab[kz as usize]);
-    set_bit(free, ox + oy + oz);
+    if FIRST {
+        set_bit(free, ox + oy + oz);
+    }
     let [mut tx, mut ty, mut tz] = w.t_next();
     let [mut fx, mut fy, mut fz] = w.kf;
     // (The end key is only compared, never looked up: not checked.)

@@ -6,12 +6,16 @@
 //! camera at the sensor origin (the depth camera itself for a depth image, whose rays are
 //! binned as they are made, each in its pixel's bin), and each binned ray gets a *skip
 //! depth* `z_s` (in the camera's depth `z`, voxel units): the nearest ray end of its tile of
-//! [`TILE`] x [`TILE_V`] bins (columns by rows), capped where fewer than [`VOXEL_COST`] rays cross a voxel. The ray is walked from the origin until it is past `Z_A + m` and from `z_s - m` to
-//! its end, `m` a voxel's depth extent in the view (at most its diagonal) and a hair more
-//! ([`MARGIN_SLACK`]); the voxels it visits in between lie wholly at depths `Z_A..=z_s`. Those
-//! voxels are found by the voxel pass instead: every voxel lying wholly at depths
-//! `Z_A..=Z(v)`, `Z(v)` the largest skip depth of the bins its projection covers, is judged
-//! free when some ray's walk passes through it before its last voxel.
+//! [`TILE`] x [`TILE_V`] bins (columns by rows), capped where fewer than [`VOXEL_COST`] rays
+//! cross a voxel. The ray is walked from the origin until it is past `Z_A + m`, `m` a voxel's
+//! depth extent in the view (at most its diagonal) and a hair more ([`MARGIN_SLACK`]), and
+//! from its point at depth `z_s` (a hair nearer) to its end; the voxels it visits in between,
+//! and the first voxel of its far walk, whose bit the walk leaves unset, lie at depths from
+//! `Z_A` on and begin (their nearest depth) before `z_s`. Those voxels are found by the voxel
+//! pass instead: every voxel whose nearest depth is within `Z_A..=Z(v)`, `Z(v)` the largest
+//! skip depth of the bins its projection covers (at least the skip depth of each ray
+//! crossing it), is judged free when some ray's walk passes through it before its last
+//! voxel.
 //!
 //! The pass goes block by block (8^3 voxels). A block is skipped when no skip depth of its
 //! bins reaches it; it is free whole when every bin its projection covers holds rays ending
@@ -28,14 +32,15 @@
 //! segment's parameter interval in the box is wider than [`DELTA`] and its ends are
 //! [`DELTA`] away from the segment's: floating-point crossing parameters err by ~1e-15, so the
 //! walk is in that box there; undecided cases walk the ray; (2) the walk restarted at
-//! `z_s - m` starts at a point away from every face and computes each crossing
+//! `z_s` starts at a point away from every face and computes each crossing
 //! parameter from the key alone ([`Dda`]), bit for bit as the walk from the origin; (3) the
 //! bins searched for a voxel's rays are those its projection covers, widened by a bin on each
 //! side, or for a depth camera (each ray through its pixel's centre) those whose centre is
 //! in the projection, give or take [`CENTRE_SLACK`], far more than the rounding; (4) a near
 //! walk is skipped only when it would set no bit ([`NearMemo`]: every voxel of its key box
 //! left unmarked is one its segment misses by more than [`DELTA`], or one wholly outside the
-//! planes of (5)); (5) a cube is left
+//! planes of (5), for a depth camera's rays with the top and bottom ones through the bin rows
+//! of the memo's chunk of rays, which bound their directions); (5) a cube is left
 //! unjudged when it lies wholly outside one of the four planes through the origin that bound
 //! the binned rays' directions ([`Slab::cone`]; by more than [`CONE_SLACK`], far more than
 //! the rounding): no binned ray's walk visits it (at the frustum's border the bounding
@@ -48,7 +53,7 @@ use rayon::prelude::*;
 
 use crate::insert::{
     Dda, Origin, RAY_CHUNK, Ray, ScratchGrid, Slabs, floor, floor_i32, get_bit, mark_walk,
-    par_fill, set_bit, set_bit_owned, walk_voxels,
+    mark_walk_after, par_fill, set_bit, set_bit_owned, walk_voxels,
 };
 use crate::map::BLOCK_BITS;
 
@@ -68,11 +73,15 @@ const MIN_COS: f64 = 0.7;
 /// Columns (bins) of the tiles whose nearest ray end is the skip depth of their rays.
 const TILE: usize = 8;
 /// Rows (bins) of the tiles: fewer than their columns (on the benchmark frame, a camera
-/// pitched down at the floor, whose depth changes faster down the image than across it,
-/// 8 x 2 took 243.6 M instructions and 0.84 M branch mispredictions, 8 x 4 243.7 M and
-/// 0.87 M, 4 x 4 245.7 M and 0.81 M, 4 x 2 246.1 M and 0.78 M, 16 x 2 246.8 M and 0.97 M;
-/// nearer skip depths make shorter, less mispredicted far walks and more voxels judged).
-const TILE_V: usize = 2;
+/// pitched down at the floor, whose depth changes faster down the image than across it;
+/// with far walks from the skip depth itself, 8 x 4 took 189.7 M instructions and 0.71 M
+/// branch mispredictions, 8 x 2 193.0 M and 0.69 M, 8 x 8 190.6 M and 0.77 M, 16 x 4
+/// 189.0 M and 0.79 M, 16 x 2 190.9 M and 0.77 M, 4 x 4 196.4 M and 0.64 M, 4 x 2 201.0 M
+/// and 0.64 M: nearer skip depths make shorter, less mispredicted far walks and more voxels
+/// judged).
+const TILE_V: usize = 4;
+// (A cell of the pyramid's level 1 covers bins of one tile: [`NearScratch::level1_with_skips`].)
+const _: () = assert!(TILE.is_multiple_of(2) && TILE_V.is_multiple_of(2));
 /// Slack (bins) of the test that the centre of a depth camera's pixel lies in a voxel's
 /// projection: far more than the rounding of the rays' directions (~1e-12 bin).
 const CENTRE_SLACK: f64 = 1e-3;
@@ -387,10 +396,13 @@ pub(crate) struct NearScratch {
     /// Per chunk of rays: its binned rays.
     counts: Vec<usize>,
     /// Pyramid over the bins, level 0 per bin: the largest ray-end depth, the smallest (-1
-    /// where a bin holds no ray) and the largest skip depth (-1 where none), each rounded
-    /// outward.
+    /// where a bin holds no ray) and the largest skip depth (-1 where none; a depth
+    /// camera's level 0 leaves it -1: [`NearScratch::level0_skips`]), each rounded outward.
     mip: Vec<[f32; 3]>,
     levels: Vec<(usize, usize, usize)>,
+    /// Whether level 0 of the pyramid holds the bins' skip depths (else, a depth camera's,
+    /// only level 1 and up: queries read level 1 and up, [`Self::query`]).
+    level0_skips: bool,
 }
 
 /// `x as usize` for a float in `0..2^32` (a bin, a tile; saturating above): through `u32`,
@@ -415,6 +427,11 @@ fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
 /// normals' absolute sums and the slack of a test against them: [`CONE_SLACK`] times the
 /// normal's length.
 fn cone(view: &View) -> ([[f64; 3]; 4], [(f64, f64); 4]) {
+    cone_of_rows(view, (0, view.h - 1))
+}
+
+/// [`cone`] of the binned rays of the bin rows `first..=last` only.
+fn cone_of_rows(view: &View, (first, last): (usize, usize)) -> ([[f64; 3]; 4], [(f64, f64); 4]) {
     let [ax, ay, az] = view.axes;
     // A depth camera's rays go through its pixels' centres; a cloud's anywhere in a bin.
     let inset = if view.centred { 0.5 } else { 0.0 };
@@ -423,8 +440,8 @@ fn cone(view: &View) -> ([[f64; 3]; 4], [(f64, f64); 4]) {
         view.x0 + (fidx(view.w) - inset) / view.fu,
     );
     let (v_lo, v_hi) = (
-        view.y0 + inset / view.fv,
-        view.y0 + (fidx(view.h) - inset) / view.fv,
+        view.y0 + (fidx(first) + inset) / view.fv,
+        view.y0 + (fidx(last + 1) - inset) / view.fv,
     );
     // x - u_lo z >= 0, u_hi z - x >= 0, and the same for y.
     let plane = |s: f64, e: &[f64; 3], k: f64| [0, 1, 2].map(|a| s * e[a] - s * k * az[a]);
@@ -735,14 +752,16 @@ impl NearScratch {
             self.upper_levels(2);
         } else {
             self.size_pyramid(view);
+            self.level0_skips = true;
             self.level0(n_bins, z_cap);
             self.upper_levels(1);
         }
     }
 
-    /// A prebinned pyramid's level 1 (if any) from level 0, level 0's skip depths written on
-    /// the way (those of the bins' tiles, `z_cap` their cap): one pass over level 0, in
-    /// parallel over the rows of level 1 (each from two rows of level 0).
+    /// A prebinned pyramid's level 1 from level 0 and the skip depths of the bins' tiles
+    /// (`z_cap` their cap), level 0's own skip depths left unwritten (-1) but for an image
+    /// of one bin ([`NearScratch::level0_skips`]): one pass over level 0, in parallel over
+    /// the rows of level 1 (each from two rows of level 0).
     fn level1_with_skips(&mut self, view: &View, z_cap: f64) {
         let (tile, tw) = (&self.tile, view.w.div_ceil(TILE));
         let (w0, h0) = (view.w, view.h);
@@ -759,34 +778,44 @@ impl NearScratch {
             }
         };
         let Some(&(off1, w1, h1)) = self.levels.get(1) else {
+            self.level0_skips = true;
             self.mip[..w0 * h0]
                 .par_chunks_mut(w0)
                 .enumerate()
                 .for_each(|(v, row)| skips(v, row));
             return;
         };
+        // Level 0's skip depths are not written (queries read level 1 and up): a cell of
+        // level 1 covers bins of one tile (whose sides are even), its skip depth the tile's
+        // when one of them holds a ray (a positive ray end), else -1, as the largest of
+        // theirs would be.
+        self.level0_skips = false;
         let (below, next) = self.mip.split_at_mut(off1);
         next[..w1 * h1]
             .par_chunks_mut(w1)
-            .zip(below[..w0 * h0].par_chunks_mut(2 * w0))
+            .zip(below[..w0 * h0].par_chunks(2 * w0))
             .enumerate()
             .for_each(|(v, (row, pair))| {
                 let two = pair.len() > w0;
-                skips(2 * v, &mut pair[..w0]);
-                if two {
-                    skips(2 * v + 1, &mut pair[w0..2 * w0]);
-                }
                 // (A missing second row or column: the first again, the same extremes.)
                 let r0 = &pair[..w0];
                 let r1 = if two { &pair[w0..2 * w0] } else { r0 };
+                let tiles = &tile[(2 * v / TILE_V) * tw..][..tw];
+                let skip = |u: usize| {
+                    let t = f64::from_bits(tiles[u / (TILE / 2)].load(Ordering::Relaxed));
+                    t.min(z_cap) as f32 + 0.01
+                };
+                let with_skip =
+                    |u: usize, m: [f32; 3]| [m[0], m[1], if m[0] > 0.0 { skip(u) } else { -1.0 }];
                 // (Pairs of columns as exact chunks: no bounds checks; an odd last column
                 // alone, its own pair.)
                 let pairs = r0.chunks_exact(2).zip(r1.chunks_exact(2));
-                for (cell, (p0, p1)) in row.iter_mut().zip(pairs) {
-                    *cell = combine(combine(p0[0], p0[1]), combine(p1[0], p1[1]));
+                for (u, (cell, (p0, p1))) in row.iter_mut().zip(pairs).enumerate() {
+                    let m = combine(combine(p0[0], p0[1]), combine(p1[0], p1[1]));
+                    *cell = with_skip(u, m);
                 }
                 if w0 % 2 == 1 {
-                    row[w1 - 1] = combine(r0[w0 - 1], r1[w0 - 1]);
+                    row[w1 - 1] = with_skip(w1 - 1, combine(r0[w0 - 1], r1[w0 - 1]));
                 }
             });
     }
@@ -841,6 +870,22 @@ impl NearScratch {
         }
     }
 
+    /// The bin rows (first and last) of the rays `rays` when the rays are in bin order
+    /// themselves (a depth camera's, [`NearScratch::rays_are_bins`]), else `None`.
+    pub(crate) fn rows_of(
+        &self,
+        slab: &Slab,
+        rays: std::ops::Range<usize>,
+    ) -> Option<(usize, usize)> {
+        if !self.rays_are_bins || rays.is_empty() {
+            return None;
+        }
+        // The bin of ray i: the last whose first ray is at or before i.
+        let bin = |i: usize| self.start.partition_point(|&s| s as usize <= i) - 1;
+        let w = slab.view.w;
+        Some((bin(rays.start) / w, bin(rays.end - 1) / w))
+    }
+
     /// The skip depth of a binned ray of tile `t` ([`NearScratch::tile_of`]): the tile's
     /// nearest ray end (`tile`: [`NearScratch::tile`], the slice copied out of the workspace
     /// once per chunk of rays, not reloaded per ray), capped at `z_cap` ([`Slab::z_cap`]).
@@ -852,8 +897,10 @@ impl NearScratch {
     }
 
     /// Walks the near-field ends of a binned ray (`zr`: its end's depth in the view, `zs`
-    /// its skip depth): from `zs - margin` to the end, with the occupied bit of its end
-    /// unless it was cut at the maximum range (`clipped`), then from the origin to
+    /// its skip depth): from depth `zs` (a hair nearer) to the end (the first voxel's bit left to the
+    /// voxel pass: see the module docs), with the occupied bit of its end unless it was cut
+    /// at the maximum range (`clipped`; nor again when the chunk's last ray to set one ended
+    /// in the same voxel, [`NearMemo`]), then from the origin to
     /// `Z_A + margin` (the near walk's memo decides from the bits set so far, whatever
     /// their order: [`NearMemo`]).
     #[inline]
@@ -869,27 +916,48 @@ impl NearScratch {
         memo: &mut NearMemo,
     ) {
         let o = origin.at;
-        // (Keyed only where walked: most near walks are skipped.)
-        let ray = Dda::unkeyed(o, r.end);
+        // (The walk's state made only where walked: most far walks set no bit, most near
+        // walks are skipped.)
+        let end = [
+            floor_i32(r.end[0]),
+            floor_i32(r.end[1]),
+            floor_i32(r.end[2]),
+        ];
         // (A reciprocal: the parameters err by an ulp, far less than the margins' slack.)
         let inv_zr = 1.0 / zr;
         let t_stop = (Z_A + margin) * inv_zr;
         let d = [r.end[0] - o[0], r.end[1] - o[1], r.end[2] - o[2]];
         // (The far end first, then the near: the bits' union is the same in any order.)
-        let t_r = (zs - margin) * inv_zr;
+        // (A hair nearer than `zs`: the voxels skipped begin, their nearest depth, before
+        // it by far more than the rounding of the depths.)
+        let t_r = (zs - MARGIN_SLACK) * inv_zr;
         if t_r < 1.0 {
             // (The first point tried is almost always inside a voxel: the retries, and the
             // step between them, out of line.)
             let key = match inside_key(o, d, t_r) {
                 Some(k) => k,
-                None => restart_key(origin, d, t_r),
+                None => restart_key(origin, (end, d), t_r, grid, free),
             };
-            mark_walk(&ray.rekey(key), f64::INFINITY, grid, free);
+            // The voxel of a point at depth `zs` (or a hair nearer) begins before `zs`, far
+            // beyond `Z_A`: the voxel pass judges it (its bins hold this ray's, whose skip
+            // depth is `zs`), its bit is left to it; so with fewer than two steps left the
+            // walk sets no bit (the last voxel's is not its).
+            // (Integers: one step or none left when their squares sum to at most 1.)
+            let sq = |a: usize| {
+                let t = i64::from(end[a] - key[a]);
+                t * t
+            };
+            if sq(0) + sq(1) + sq(2) > 1 {
+                mark_walk_after(&Dda::unkeyed(o, r.end).rekey(key), grid, free);
+            }
         }
-        if !clipped {
-            set_bit(occ, grid.index_by_tables(ray.end));
+        // (Not again for the end voxel of the chunk's last ray that set one: neighbouring
+        // pixels' rays mostly end in the same voxel.)
+        if !clipped && end != memo.last_end {
+            set_bit(occ, grid.index_by_tables(end));
+            memo.last_end = end;
         }
-        memo.near_walk(origin, &ray, t_stop, d, grid, free);
+        memo.near_walk(origin, &r.end, t_stop, d, grid, free);
     }
 
     /// Judges the voxels within the key box `lo..=hi` that some binned ray skips (see the
@@ -1027,7 +1095,11 @@ impl NearScratch {
         let span = (b.u1 - b.u0).max(b.v1 - b.v0);
         let l = (usize::BITS - (span / CELLS).leading_zeros()) as usize;
         let wide = |lo: usize, hi: usize| (hi >> l) - (lo >> l) >= CELLS;
-        let level = l + usize::from(wide(b.u0, b.u1) | wide(b.v0, b.v1));
+        // (Level 1 at least when level 0 holds no skip depths, [`Self::level0_skips`]: its
+        // cells cover the bins' and more, its extremes as far out or farther, which every
+        // use of a query allows.)
+        let level = (l + usize::from(wide(b.u0, b.u1) | wide(b.v0, b.v1)))
+            .max(usize::from(!self.level0_skips));
         let (off, w, _) = self.levels[level];
         // At that level the bins span at most CELLS cells a side: the first, the last and
         // (CELLS = 3) the one after the first (or the last again: the same extremes), no
@@ -1256,9 +1328,10 @@ impl Pass<'_> {
                 0
             };
             if ONE {
-                // One voxel: beyond its parent's largest skip depth (`reach_above`) no ray
-                // skips it; proved free by the ray of its centre's bin.
-                if znear < Z_A || zfar > reach_above {
+                // One voxel: beginning beyond its parent's largest skip depth
+                // (`reach_above`, tested above) no ray skips it; proved free by the ray of
+                // its centre's bin.
+                if znear < Z_A {
                     return 0;
                 }
                 if self.scratch.rays_are_bins
@@ -1303,8 +1376,8 @@ impl Pass<'_> {
                 && zfar <= slab.z_accept
                 && f64::from(nearest) > zfar;
             if ONE {
-                // One voxel: judged when wholly in the depths its rays skip.
-                if znear < Z_A || zfar > f64::from(reach) {
+                // One voxel: judged when it begins in the depths its rays skip.
+                if znear < Z_A {
                     return 0;
                 }
                 if proved
@@ -1442,22 +1515,33 @@ pub(crate) struct NearMemo {
     /// The last voxel at `t_stop` whose box has no unmarked voxel, as the bounds of its
     /// inside 1e-6 from its faces (`NaN`: none yet).
     done: ([f64; 3], [f64; 3]),
-    /// The frame's planes bounding the binned rays' directions ([`Slab::cone`]) and their
-    /// pads: a voxel wholly outside them is one no binned ray's walk visits, never named.
+    /// The planes bounding the directions of the binned rays it serves (those of
+    /// [`Slab::cone`], or of the bin rows of its rays) and their pads: a voxel wholly outside
+    /// them is one no walk it serves visits, never named.
     cone: [[f64; 3]; 4],
     cone_pad: [(f64, f64); 4],
+    /// The end key of the last of its rays whose occupied bit was set (none yet: a key off
+    /// the map).
+    last_end: [i32; 3],
 }
 
 impl NearMemo {
-    /// A memo knowing nothing, for a frame's near field.
-    pub(crate) fn new(slab: &Slab) -> Self {
+    /// A memo knowing nothing, for a frame's near field, serving the binned rays of the bin
+    /// rows `rows` (first and last; `None`: any), which bound the directions of the walks it
+    /// serves.
+    pub(crate) fn new(slab: &Slab, rows: Option<(usize, usize)>) -> Self {
+        let (cone, cone_pad) = match rows {
+            Some(rows) => cone_of_rows(&slab.view, rows),
+            None => (slab.cone, slab.cone_pad),
+        };
         Self {
             missing: [u64::MAX; 512],
             count: [0; 512],
             tries: [0; 512],
             done: ([f64::NAN; 3], [f64::NAN; 3]),
-            cone: slab.cone,
-            cone_pad: slab.cone_pad,
+            cone,
+            cone_pad,
+            last_end: [i32::MIN; 3],
         }
     }
 }
@@ -1468,13 +1552,13 @@ const RECHECK: u8 = 32;
 const MEMO_MISSING: usize = 4;
 
 impl NearMemo {
-    /// The near walk of a binned ray (`w` its segment from the origin, [`Dda::unkeyed`], `d`
-    /// its direction), up to the ray parameter `t_stop`, skipped when it would set no bit.
+    /// The near walk of a binned ray (`end` its end, `d` its direction from the origin), up to
+    /// the ray parameter `t_stop`, skipped when it would set no bit.
     #[inline(always)]
     pub(crate) fn near_walk(
         &mut self,
         origin: Origin,
-        w: &Dda,
+        end: &[f64; 3],
         t_stop: f64,
         d: [f64; 3],
         grid: &ScratchGrid,
@@ -1495,6 +1579,9 @@ impl NearMemo {
         if within(0) & within(1) & within(2) {
             return;
         }
+        // (The walk's segment, [`Dda::unkeyed`], made only here: most near walks are done
+        // above.)
+        let w = Dda::unkeyed(o, *end);
         let k = [floor_i32(p[0]), floor_i32(p[1]), floor_i32(p[2])];
         let inside = |a: usize| inside_of(a, f64::from(k[a]));
         let rel = [0, 1, 2].map(|a| (k[a] - origin.key[a] + 4) as u32);
@@ -1608,11 +1695,20 @@ fn well_inside(f: f64) -> bool {
 }
 
 /// The key a far walk restarts from when the point at `t_r` is too near a face
-/// ([`inside_key`]): points ever earlier on the ray (starting earlier is always safe), the
-/// origin's key after 16 tries.
+/// ([`inside_key`]): points ever earlier on the ray (starting earlier is always safe, each
+/// 0.01 voxel nearer: after 15 tries still at depths far beyond `Z_A`, whose voxel the voxel
+/// pass judges), the origin's key after 16 tries, whose voxel's bit is then set here (the
+/// walk leaves its first voxel's bit to the voxel pass, which does not judge the origin's;
+/// `end` is the ray's end key).
 #[cold]
 #[inline(never)]
-fn restart_key(origin: Origin, d: [f64; 3], t_r: f64) -> [i32; 3] {
+fn restart_key(
+    origin: Origin,
+    (end, d): ([i32; 3], [f64; 3]),
+    t_r: f64,
+    grid: &ScratchGrid,
+    free: &[AtomicU64],
+) -> [i32; 3] {
     let step = 0.01 / dot(&d, &d).sqrt();
     let mut t = t_r;
     for _ in 1..16 {
@@ -1620,6 +1716,10 @@ fn restart_key(origin: Origin, d: [f64; 3], t_r: f64) -> [i32; 3] {
         if let Some(k) = inside_key(origin.at, d, t) {
             return k;
         }
+    }
+    // (Unless the origin's voxel is the ray's last, `end`.)
+    if origin.key != end {
+        set_bit(free, grid.index(origin.key));
     }
     origin.key
 }
