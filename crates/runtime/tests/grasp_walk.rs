@@ -164,8 +164,12 @@ struct Outcome {
 /// 0.26 rad): missed at once, and the retry keeps the gripper tasks in, backing the
 /// pre-grasp point off 4 cm while the finger reopens. The grasp joints' accelerations are capped at 20 rad/s^2 (the head's braking at
 /// its pitch limit) and at 0.8 of what their drives give; the gripper tasks damped more
-/// (the hanging arm starts near a singularity). Session 10's sweeps of these choices are
-/// in the README.
+/// (the hanging arm starts near a singularity). The gripper position's reference may lead
+/// the hand by 6 cm (anti-windup): with 3 cm the hand's steady lag along the approach, the
+/// walk carrying it forward, took 2.5 cm of that lead, the reference's correction across
+/// the jaws crawled, and the ball came in 2.9 cm off the jaws' middle on average over the
+/// last 0.5 s before the closing (20 seeds through the CLI: 17 held, 19 with 6 cm).
+/// Session 10's sweeps of these choices are in the README.
 const GRASP_PARAMS: &str = r#"
 [approach]
 lead_time = 3.5
@@ -194,6 +198,7 @@ retreat_time = 0.3
 damping = 0.3
 gripper_position = 4.0
 gripper_max_speed = 0.4
+gripper_max_lead = 0.06
 acceleration_scale = 0.8
 max_acceleration = 20.0
 "#;
