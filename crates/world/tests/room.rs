@@ -399,15 +399,7 @@ fn near_field_equals_walking_every_ray() {
         );
         assert!(a == b, "pose {i}: maps differ");
         // The same rays as a cloud in the camera frame (a view derived from the rays).
-        let k = intrinsics();
-        let cloud: Vec<Point3<f64>> = d
-            .iter()
-            .enumerate()
-            .map(|(j, &z)| {
-                let (u, v, z) = ((j % W) as f64, (j / W) as f64, f64::from(z));
-                Point3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z)
-            })
-            .collect();
+        let cloud = cloud_of(&d);
         let mut a = OccupancyMap::new(MapParams::default()).unwrap();
         let mut b = OccupancyMap::new(MapParams::default()).unwrap();
         let sa = near.insert_points(&mut a, &cloud, pose, &opts).unwrap();
@@ -442,6 +434,18 @@ fn near_field_equals_walking_every_ray() {
     }
 }
 
+/// A rendered depth image's readings as a cloud in the camera frame (z along the view).
+fn cloud_of(d: &[f32]) -> Vec<Point3<f64>> {
+    let k = intrinsics();
+    d.iter()
+        .enumerate()
+        .map(|(j, &z)| {
+            let (u, v, z) = ((j % W) as f64, (j / W) as f64, f64::from(z));
+            Point3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z)
+        })
+        .collect()
+}
+
 /// The same from 30 pseudo-random poses in the room (positions, headings and pitches) and
 /// ranges of 1 to 6 m (rays cut at the range among them), every third frame's rays as a
 /// cloud too: the split of each ray between its walks and the voxel pass (which judges
@@ -460,7 +464,6 @@ fn near_field_equals_walking_every_ray_from_random_poses() {
             .wrapping_add(1_442_695_040_888_963_407);
         (state >> 11) as f64 / (1u64 << 53) as f64
     };
-    let k = intrinsics();
     for i in 0..30 {
         let pos = Vector3::new(1.0 + 4.0 * rnd(), 1.0 + 3.0 * rnd(), 0.3 + 1.8 * rnd());
         let pose = camera_pose(pos, std::f64::consts::TAU * rnd(), -0.8 + 1.4 * rnd());
@@ -471,14 +474,7 @@ fn near_field_equals_walking_every_ray_from_random_poses() {
         let ((sa, a), (_, b)) = both_modes(&mut near, &mut whole, &d, &pose, &opts);
         assert!(a == b, "pose {i}: maps differ ({sa:?})");
         if i % 3 == 0 {
-            let cloud: Vec<Point3<f64>> = d
-                .iter()
-                .enumerate()
-                .map(|(j, &z)| {
-                    let (u, v, z) = ((j % W) as f64, (j / W) as f64, f64::from(z));
-                    Point3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z)
-                })
-                .collect();
+            let cloud = cloud_of(&d);
             let mut a = OccupancyMap::new(MapParams::default()).unwrap();
             let mut b = OccupancyMap::new(MapParams::default()).unwrap();
             near.insert_points(&mut a, &cloud, &pose, &opts).unwrap();
