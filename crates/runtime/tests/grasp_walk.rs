@@ -166,9 +166,11 @@ struct Outcome {
 /// its pitch limit) and at 0.8 of what their drives give; the gripper tasks damped more
 /// (the hanging arm starts near a singularity). The gripper position's reference may lead
 /// the hand by 6 cm (anti-windup): with 3 cm the hand's steady lag along the approach, the
-/// walk carrying it forward, took 2.5 cm of that lead, the reference's correction across
-/// the jaws crawled, and the ball came in 2.9 cm off the jaws' middle on average over the
-/// last 0.5 s before the closing (20 seeds through the CLI: 17 held, 19 with 6 cm).
+/// walk carrying it forward, took 2.5 cm of that lead and the reference's correction across
+/// the jaws crawled (seed 1's trace). The ball still comes in about 2.8 cm off the jaws'
+/// middle on average over the last 0.5 s before the closing, either way, and the gain is
+/// within the loops' spread: 20 seeds through the CLI 17 held with 3 cm, 19 with 6 cm; this
+/// harness 19 and 16.
 /// Session 10's sweeps of these choices are in the README.
 const GRASP_PARAMS: &str = r#"
 [approach]
@@ -830,9 +832,11 @@ fn walking_robot_reaches_for_a_moving_ball_smoothly() {
 /// Seed 1, the goal (issue 12) on one seed: the ball is grasped while the robot walks
 /// (before its last step ends) and held by the gripper's contacts alone until the end (the
 /// string cut once the grasp is judged held). Over the 20 seeds
-/// (`twenty_seeds_grasped_and_held`, session 11) 19 are held, none falls (seed 12's
-/// fast-swinging ball is pushed by the hand and missed); with the detections delivered
-/// 12 ms after capture instead of 10 (`GRASP_DETECT_BUDGET=0.012`) 16 are held.
+/// (`twenty_seeds_grasped_and_held`) 16 are held with the 6 cm reference lead of
+/// [`GRASP_PARAMS`] (session 16: seeds 2 missed, 6 dropped, 11 and 12 never closed), 19 with
+/// the former 3 cm (session 11; seed 12's fast-swinging ball pushed by the hand and
+/// missed), none falls; with 3 cm and the detections delivered 12 ms after capture instead
+/// of 10 (`GRASP_DETECT_BUDGET=0.012`) 16 were held.
 #[test]
 fn walking_robot_grasps_and_holds_a_moving_ball() {
     let seed = seed_from_env();
