@@ -936,7 +936,7 @@ impl NearScratch {
             // step between them, out of line.)
             let key = match inside_key(o, d, t_r) {
                 Some(k) => k,
-                None => restart_key(origin, (end, d), t_r, grid, free),
+                None => restart_key(origin, end, d, t_r, grid, free),
             };
             // The voxel of a point at depth `zs` (or a hair nearer) begins before `zs`, far
             // beyond `Z_A`: the voxel pass judges it (its bins hold this ray's, whose skip
@@ -1704,7 +1704,8 @@ fn well_inside(f: f64) -> bool {
 #[inline(never)]
 fn restart_key(
     origin: Origin,
-    (end, d): ([i32; 3], [f64; 3]),
+    end: [i32; 3],
+    d: [f64; 3],
     t_r: f64,
     grid: &ScratchGrid,
     free: &[AtomicU64],
